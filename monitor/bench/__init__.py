@@ -1,0 +1,78 @@
+"""`gearwatch bench`: speed and memory measured on this machine, as ratios to a reference.
+
+Every figure is reported against a reference measured in the same run on the same data
+(e.g. `pywt.wavedec`), because shared machines are noisy. Each suite is a module of this
+package with ``run(quick: bool) -> list[Result]``.
+"""
+
+from __future__ import annotations
+
+import gc
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+
+#: suite name -> module in this package
+SUITES = ("dsp", "model", "drivers", "daemon")
+
+
+@dataclass
+class Result:
+    """One benchmark figure.
+
+    Attributes
+    ----------
+    suite, name : str
+        Where it belongs and what was measured.
+    value : float
+        The measured figure in `unit` (e.g. samples/s).
+    unit : str
+    reference : str or None
+        What the ratio is taken against (measured in the same run).
+    ratio : float or None
+        value / reference value (or reference time / our time: larger is better).
+    target : float or None
+        The ratio the project promises; `ok` compares against it.
+    higher_is_better : bool
+        Direction of `ratio` against `target`.
+    note : str
+    """
+
+    suite: str
+    name: str
+    value: float
+    unit: str
+    reference: str | None = None
+    ratio: float | None = None
+    target: float | None = None
+    higher_is_better: bool = True
+    note: str = ""
+
+    @property
+    def ok(self) -> bool | None:
+        if self.target is None or self.ratio is None:
+            return None
+        return self.ratio >= self.target if self.higher_is_better else self.ratio <= self.target
+
+    def as_dict(self) -> dict:
+        return {**asdict(self), "ok": self.ok}
+
+
+def best_time(fn: Callable[[], object], repeat: int = 5, min_time: float = 0.05) -> float:
+    """Best wall time of ``fn()`` in seconds over ``repeat`` rounds of at least ``min_time``.
+
+    The minimum is the figure least disturbed by other load on a shared machine.
+    """
+    fn()  # warm up (JIT compile, caches)
+    best = float("inf")
+    for _ in range(repeat):
+        gc.collect()
+        n, t0 = 0, time.perf_counter()
+        while True:
+            fn()
+            n += 1
+            dt = time.perf_counter() - t0
+            if dt >= min_time:
+                break
+        best = min(best, dt / n)
+    return best

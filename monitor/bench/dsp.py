@@ -1,0 +1,7 @@
+"""Benchmark suite 'dsp'."""
+
+from monitor.bench import Result
+
+
+def run(quick: bool = False) -> list[Result]:
+    return []
