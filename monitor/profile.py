@@ -1,0 +1,560 @@
+"""The thresholds profile (schema ``gearwatch.thresholds/1``): what the monitor knows of a rig.
+
+The offline diagnostic algorithm writes it; the detector reads it. Per acquisition channel
+it holds the octave bands, the model's healthy feature levels, the ratio of each feature to
+healthy under each simulated defect, the sensitive-band ranking, the alert and danger
+thresholds (as ratios to a baseline learned on the rig and as absolute values from the model)
+and one signature per defect for telling defect types apart online.
+
+Arrays returned by a `ChannelProfile` are ``(n_bands, n_features)`` in band order
+(``d1 … dL, aL``) and the profile's feature order (``peak, p2p, rms``).
+
+Examples
+--------
+>>> p = builtin_profile()                                  # doctest: +SKIP
+>>> vs = p.channel("vs")                                   # doctest: +SKIP
+>>> vs.classify(current / baseline).case                   # doctest: +SKIP
+'tip_2mm'
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from .bands import Band, band_names, band_table
+from .errors import ConfigError
+from .events import FEATURES
+from .schema import Field, check
+
+SCHEMA = "gearwatch.thresholds/1"
+BAND_SIGNALS = ("reconstructed", "coefficients")
+KINDS = ("vs", "ae")
+THRESHOLD_KEYS = ("alert_ratio", "danger_ratio", "alert", "danger")
+
+_BUILTIN = "paper_rig_profile.json"
+
+
+class ProfileError(ConfigError):
+    """A thresholds profile is missing, unreadable or does not follow the schema."""
+
+
+def _wrap(fn, *args, **kwargs):
+    """Call ``fn`` turning its `ConfigError` into a `ProfileError` (same file and key)."""
+    try:
+        return fn(*args, **kwargs)
+    except ProfileError:
+        raise
+    except ConfigError as exc:
+        raise ProfileError(exc.message, exc.file, exc.key) from None
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a profile came from.
+
+    Attributes
+    ----------
+    rig : str
+        Name of the rig description.
+    rig_sha256 : str
+        SHA-256 of the rig file's bytes (hex).
+    package_version : str
+        gearwatch version that computed the profile.
+    seed : int
+        Random seed of the simulations.
+    date : str
+        UTC time of computation, ISO 8601.
+    duration : float
+        Simulated time analysed per case after the start-up transient, s.
+    transient : float
+        Start-up time discarded before the analysed part, s.
+    dt : float
+        Integrator step, s.
+    aggregate : str
+        How the windowed values of one run reduce to one level per band feature.
+    noise_margin : float
+        No threshold lies below ``noise_margin`` × the healthy level.
+    """
+
+    rig: str
+    rig_sha256: str
+    package_version: str
+    seed: int
+    date: str
+    duration: float
+    transient: float
+    dt: float
+    aggregate: str
+    noise_margin: float
+
+
+@dataclass(frozen=True)
+class Threshold:
+    """Alert and danger limits of one band feature.
+
+    Attributes
+    ----------
+    band, feature : str
+    alert_ratio, danger_ratio : float
+        Limits as multiples of the baseline the monitor learns on the running rig.
+    alert, danger : float
+        Limits in the band signal's units from the model's healthy level.
+    """
+
+    band: str
+    feature: str
+    alert_ratio: float
+    danger_ratio: float
+    alert: float
+    danger: float
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    """One entry of the sensitive-band ranking; larger `score` reacts more to defects."""
+
+    band: str
+    feature: str
+    score: float
+
+
+@dataclass(frozen=True)
+class Signature:
+    """The model's response to one defect case.
+
+    Attributes
+    ----------
+    case : str
+        Defect case name (``"tip_1mm"``).
+    type : str
+        Defect type (``"tip_removal"``, ``"crack"``, ``"pitting"``).
+    size : float
+        Characteristic size of the defect, m.
+    vector : tuple of float
+        Natural log of the ratio to healthy over the channel's ``signature_keys``.
+    """
+
+    case: str
+    type: str
+    size: float
+    vector: tuple[float, ...]
+
+
+class Diagnosis(NamedTuple):
+    """The nearest defect signature to an observed set of ratios."""
+
+    case: str
+    type: str
+    size: float
+    distance: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return self._asdict()
+
+
+@dataclass(frozen=True)
+class ChannelProfile:
+    """Everything the profile says of one acquisition channel.
+
+    Attributes
+    ----------
+    name, kind : str
+        Channel name (``"vs"``) and kind (``"vs"`` or ``"ae"``).
+    fs : float
+        Sampling rate, Hz.
+    levels : int
+        Decomposition levels.
+    units : str
+        Units of the signal and of every absolute level (``"m/s^2"``, ``"V"``).
+    features : tuple of str
+    healthy : dict
+        ``{band: {feature: level}}`` of the healthy gear, in `units`.
+    ratios : dict
+        ``{case: {band: {feature: defective / healthy}}}``.
+    thresholds : tuple of Threshold
+        The monitored band features; the others raise no alarm.
+    ranking : tuple of Sensitivity
+        Every band feature, most sensitive first.
+    signature_keys : tuple of str
+        ``"<band>.<feature>"`` order of every signature vector.
+    signatures : tuple of Signature
+    """
+
+    name: str
+    kind: str
+    fs: float
+    levels: int
+    units: str
+    features: tuple[str, ...]
+    healthy: dict[str, dict[str, float]]
+    ratios: dict[str, dict[str, dict[str, float]]]
+    thresholds: tuple[Threshold, ...]
+    ranking: tuple[Sensitivity, ...]
+    signature_keys: tuple[str, ...]
+    signatures: tuple[Signature, ...]
+
+    @property
+    def bands(self) -> tuple[Band, ...]:
+        return band_table(self.fs, self.levels)
+
+    def _grid(self, value) -> np.ndarray:
+        names = band_names(self.levels)
+        return np.array([[value(b, f) for f in self.features] for b in names], dtype=float)
+
+    def healthy_array(self) -> np.ndarray:
+        """Healthy levels, ``(n_bands, n_features)``, in `units`."""
+        return self._grid(lambda b, f: self.healthy[b][f])
+
+    def ratio_array(self, case: str) -> np.ndarray:
+        """Ratios to healthy of ``case``, ``(n_bands, n_features)``."""
+        if case not in self.ratios:
+            raise KeyError(f"no defect case {case!r}; the profile has {', '.join(self.ratios)}")
+        return self._grid(lambda b, f: self.ratios[case][b][f])
+
+    def threshold_array(self, which: str) -> np.ndarray:
+        """One of `THRESHOLD_KEYS` as ``(n_bands, n_features)``; NaN where not monitored."""
+        if which not in THRESHOLD_KEYS:
+            raise KeyError(f"threshold kind must be one of {THRESHOLD_KEYS}, got {which!r}")
+        by_key = {(t.band, t.feature): getattr(t, which) for t in self.thresholds}
+        return self._grid(lambda b, f: by_key.get((b, f), math.nan))
+
+    def signature_vector(self, ratios: Mapping[str, float] | np.ndarray) -> np.ndarray:
+        """Log-ratios over `signature_keys` from ``{"band.feature": ratio}`` or an array.
+
+        Non-positive ratios are floored at 1e-12 so a dead band still gives a finite distance.
+        """
+        if isinstance(ratios, Mapping):
+            missing = [k for k in self.signature_keys if k not in ratios]
+            if missing:
+                raise KeyError(f"ratios lack {', '.join(missing)}")
+            r = np.array([ratios[k] for k in self.signature_keys], dtype=float)
+        else:
+            grid = np.asarray(ratios, dtype=float)
+            shape = (self.levels + 1, len(self.features))
+            if grid.shape != shape:
+                raise ValueError(f"ratios must have shape {shape}, got {grid.shape}")
+            names = band_names(self.levels)
+            pos = {f"{b}.{f}": (i, j) for i, b in enumerate(names)
+                   for j, f in enumerate(self.features)}
+            r = np.array([grid[pos[k]] for k in self.signature_keys])
+        return np.log(np.maximum(r, 1e-12))
+
+    def classify(self, ratios: Mapping[str, float] | np.ndarray) -> Diagnosis | None:
+        """Nearest defect signature (Euclidean, in log-ratio space) to the observed ratios.
+
+        Parameters
+        ----------
+        ratios : mapping or ndarray
+            Current feature values divided by the learned baseline, either
+            ``{"band.feature": ratio}`` covering `signature_keys` or ``(n_bands, n_features)``.
+
+        Returns
+        -------
+        Diagnosis or None
+            None when the profile holds no signatures.
+        """
+        if not self.signatures:
+            return None
+        v = self.signature_vector(ratios)
+        dist = [float(np.linalg.norm(v - np.asarray(s.vector))) for s in self.signatures]
+        best = int(np.argmin(dist))
+        s = self.signatures[best]
+        return Diagnosis(s.case, s.type, s.size, dist[best])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind, "fs": self.fs, "levels": self.levels, "units": self.units,
+            "bands": [{"band": b.name, "f_lo": b.f_lo, "f_hi": b.f_hi} for b in self.bands],
+            "features": list(self.features),
+            "healthy": self.healthy,
+            "ratios": self.ratios,
+            "thresholds": [vars(t) for t in self.thresholds],
+            "ranking": [vars(s) for s in self.ranking],
+            "signature_keys": list(self.signature_keys),
+            "signatures": [{**vars(s), "vector": list(s.vector)} for s in self.signatures],
+        }
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A thresholds profile.
+
+    Attributes
+    ----------
+    provenance : Provenance
+    wavelet : str
+        Wavelet of the decomposition (``"db5"``).
+    band_signal : str
+        ``"reconstructed"`` (band signals at the input rate) or ``"coefficients"``.
+    window, hop : float
+        Feature window length and step, s.
+    cases : tuple of str
+        Defect cases simulated, in the order of every ``ratios`` table.
+    channels : dict of str to ChannelProfile
+    """
+
+    provenance: Provenance
+    wavelet: str
+    band_signal: str
+    window: float
+    hop: float
+    cases: tuple[str, ...]
+    channels: dict[str, ChannelProfile]
+
+    def channel(self, name: str) -> ChannelProfile:
+        """The channel called ``name``; `ProfileError` if the profile has none."""
+        if name not in self.channels:
+            raise ProfileError(f"no channel {name!r}; the profile has "
+                               f"{', '.join(self.channels) or 'none'}", key="channels")
+        return self.channels[name]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "schema": SCHEMA,
+            "provenance": vars(self.provenance),
+            "wavelet": self.wavelet,
+            "band_signal": self.band_signal,
+            "window": self.window,
+            "hop": self.hop,
+            "cases": list(self.cases),
+            "channels": {name: ch.to_dict() for name, ch in self.channels.items()},
+        }
+
+    def save(self, path: str | Path) -> None:
+        """Write the profile as JSON (validated first, so a saved profile always loads)."""
+        d = self.to_dict()
+        from_dict(d, str(path))
+        Path(path).write_text(json.dumps(d, indent=1, allow_nan=False) + "\n")
+
+
+# -- validation ---------------------------------------------------------------------------
+
+_NUM = {"type": float, "minimum": 0.0, "maximum": 1e300}  # also refuses JSON Infinity
+
+_PROVENANCE = {
+    "rig": Field(str, doc="rig name"),
+    "rig_sha256": Field(str, doc="SHA-256 of the rig file, hex"),
+    "package_version": Field(str),
+    "seed": Field(int, minimum=0),
+    "date": Field(str, doc="UTC, ISO 8601"),
+    "duration": Field(float, minimum=0, exclusive=True, doc="s"),
+    "transient": Field(float, minimum=0, doc="s"),
+    "dt": Field(float, minimum=0, exclusive=True, doc="integrator step, s"),
+    "aggregate": Field(str),
+    "noise_margin": Field(float, minimum=1.0, doc="multiple of the healthy level"),
+}
+
+_TOP = {
+    "schema": Field(str, doc=f"must be {SCHEMA!r}"),
+    "provenance": Field(dict, spec=_PROVENANCE),
+    "wavelet": Field(str),
+    "band_signal": Field(str, choices=BAND_SIGNALS),
+    "window": Field(float, minimum=0, exclusive=True, doc="s"),
+    "hop": Field(float, minimum=0, exclusive=True, doc="s"),
+    "cases": Field(list, doc="defect case names"),
+    "channels": Field(dict),
+}
+
+_CHANNEL = {
+    "kind": Field(str, choices=KINDS),
+    "fs": Field(float, minimum=0, exclusive=True, doc="Hz"),
+    "levels": Field(int, minimum=1, maximum=30),
+    "units": Field(str),
+    "bands": Field(list),
+    "features": Field(list),
+    "healthy": Field(dict),
+    "ratios": Field(dict),
+    "thresholds": Field(list),
+    "ranking": Field(list),
+    "signature_keys": Field(list),
+    "signatures": Field(list),
+}
+
+
+def _items(values: list, spec: dict, file: str | None, key: str) -> list[dict]:
+    out = []
+    for i, v in enumerate(values):
+        k = f"{key}[{i}]"
+        if not isinstance(v, dict):
+            raise ProfileError(f"expected a table, got {v!r}", file, k)
+        out.append(check(v, spec, file, k))
+    return out
+
+
+def _one_of(value: str, allowed, file: str | None, key: str) -> str:
+    if value not in allowed:
+        raise ProfileError(f"expected one of {', '.join(map(repr, allowed))}, got {value!r}",
+                           file, key)
+    return value
+
+
+def _names(values: list, allowed, file: str | None, key: str) -> tuple[str, ...]:
+    for i, v in enumerate(values):
+        if not isinstance(v, str):
+            raise ProfileError(f"expected a string, got {v!r}", file, f"{key}[{i}]")
+        _one_of(v, allowed, file, f"{key}[{i}]")
+    if len(set(values)) != len(values):
+        raise ProfileError("names must not repeat", file, key)
+    return tuple(values)
+
+
+def _grid(table: dict, names, features, file, key) -> dict[str, dict[str, float]]:
+    feat = {f: Field(**_NUM) for f in features}
+    spec = {b: Field(dict, spec=feat) for b in names}
+    return check(table, spec, file, key)
+
+
+def _channel(name: str, d: dict, cases: tuple[str, ...], file: str | None) -> ChannelProfile:
+    key = f"channels.{name}"
+    c = check(d, _CHANNEL, file, key)
+    fs, levels = c["fs"], c["levels"]
+    table = band_table(fs, levels)
+    names = band_names(levels)
+
+    bands = _items(c["bands"], {"band": Field(str), "f_lo": Field(float), "f_hi": Field(float)},
+                   file, f"{key}.bands")
+    if len(bands) != len(table):
+        raise ProfileError(f"expected {len(table)} bands ({', '.join(names)}) for "
+                           f"{levels} levels, got {len(bands)}", file, f"{key}.bands")
+    for i, (got, want) in enumerate(zip(bands, table, strict=True)):
+        k = f"{key}.bands[{i}]"
+        if got["band"] != want.name:
+            raise ProfileError(f"expected band {want.name!r}, got {got['band']!r}", file,
+                               f"{k}.band")
+        for lim in ("f_lo", "f_hi"):
+            if not math.isclose(got[lim], getattr(want, lim), rel_tol=1e-9, abs_tol=1e-9):
+                raise ProfileError(f"expected {getattr(want, lim):g} Hz for band {want.name} "
+                                   f"at fs = {fs:g} Hz, got {got[lim]!r}", file, f"{k}.{lim}")
+
+    features = _names(c["features"], FEATURES, file, f"{key}.features")
+    if not features or list(features) != [f for f in FEATURES if f in features]:
+        raise ProfileError(f"expected a non-empty subset of {list(FEATURES)} in that order",
+                           file, f"{key}.features")
+    keys = {f"{b}.{f}" for b in names for f in features}
+
+    healthy = _grid(c["healthy"], names, features, file, f"{key}.healthy")
+    ratio_spec = {case: Field(dict) for case in cases}
+    ratios = check(c["ratios"], ratio_spec, file, f"{key}.ratios")
+    ratios = {case: _grid(t, names, features, file, f"{key}.ratios.{case}")
+              for case, t in ratios.items()}
+
+    pos = {"type": float, "minimum": 0.0, "exclusive": True}
+    th_spec = {"band": Field(str), "feature": Field(str),
+               "alert_ratio": Field(float, minimum=1.0), "danger_ratio": Field(float, minimum=1.0),
+               "alert": Field(**pos), "danger": Field(**pos)}
+    thresholds = []
+    for i, t in enumerate(_items(c["thresholds"], th_spec, file, f"{key}.thresholds")):
+        k = f"{key}.thresholds[{i}]"
+        _one_of(t["band"], names, file, f"{k}.band")
+        _one_of(t["feature"], features, file, f"{k}.feature")
+        if t["danger_ratio"] < t["alert_ratio"]:
+            raise ProfileError(f"danger_ratio must be >= alert_ratio ({t['alert_ratio']:g})",
+                               file, f"{k}.danger_ratio")
+        if t["danger"] < t["alert"]:
+            raise ProfileError(f"danger must be >= alert ({t['alert']:g})", file, f"{k}.danger")
+        thresholds.append(Threshold(**t))
+    if len({(t.band, t.feature) for t in thresholds}) != len(thresholds):
+        raise ProfileError("a band feature has more than one threshold", file,
+                           f"{key}.thresholds")
+
+    ranking = []
+    for i, r in enumerate(_items(c["ranking"], {"band": Field(str), "feature": Field(str),
+                                                "score": Field(float)}, file, f"{key}.ranking")):
+        _one_of(r["band"], names, file, f"{key}.ranking[{i}].band")
+        _one_of(r["feature"], features, file, f"{key}.ranking[{i}].feature")
+        ranking.append(Sensitivity(**r))
+
+    sig_keys = _names(c["signature_keys"], sorted(keys), file, f"{key}.signature_keys")
+    sig_spec = {"case": Field(str), "type": Field(str), "size": Field(float, minimum=0, doc="m"),
+                "vector": Field(list)}
+    signatures = []
+    for i, s in enumerate(_items(c["signatures"], sig_spec, file, f"{key}.signatures")):
+        k = f"{key}.signatures[{i}]"
+        _one_of(s["case"], cases, file, f"{k}.case")
+        vec = s["vector"]
+        if len(vec) != len(sig_keys):
+            raise ProfileError(f"expected {len(sig_keys)} values (one per signature key), "
+                               f"got {len(vec)}", file, f"{k}.vector")
+        for j, x in enumerate(vec):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise ProfileError(f"expected a finite number, got {x!r}", file,
+                                   f"{k}.vector[{j}]")
+        signatures.append(Signature(s["case"], s["type"], s["size"],
+                                    tuple(float(x) for x in vec)))
+
+    return ChannelProfile(name, c["kind"], fs, levels, c["units"], features, healthy, ratios,
+                          tuple(thresholds), tuple(ranking), sig_keys, tuple(signatures))
+
+
+def _from_dict(d: dict, file: str | None) -> Profile:
+    if not isinstance(d, dict):
+        raise ProfileError(f"expected a JSON object, got {type(d).__name__}", file)
+    if d.get("schema") != SCHEMA:
+        raise ProfileError(f"expected schema {SCHEMA!r}, got {d.get('schema')!r}", file,
+                           "schema")
+    top = check(d, _TOP, file)
+    if top["hop"] > top["window"]:
+        raise ProfileError(f"hop must not exceed window ({top['window']:g} s)", file, "hop")
+    cases = top["cases"]
+    for i, c in enumerate(cases):
+        if not isinstance(c, str) or not c:
+            raise ProfileError(f"expected a case name, got {c!r}", file, f"cases[{i}]")
+    if len(set(cases)) != len(cases):
+        raise ProfileError("case names must not repeat", file, "cases")
+    if not top["channels"]:
+        raise ProfileError("expected at least one channel", file, "channels")
+    channels = {name: _channel(name, ch, tuple(cases), file)
+                for name, ch in top["channels"].items()}
+    return Profile(Provenance(**top["provenance"]), top["wavelet"], top["band_signal"],
+                   top["window"], top["hop"], tuple(cases), channels)
+
+
+def from_dict(d: dict, file: str | None = None) -> Profile:
+    """Validate a profile's JSON form and build it.
+
+    Raises
+    ------
+    ProfileError
+        Naming ``file`` and the dotted key that is wrong.
+    """
+    return _wrap(_from_dict, d, file)
+
+
+def loads(text: str, file: str | None = None) -> Profile:
+    """Parse a profile from JSON text."""
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ProfileError(f"not valid JSON at line {exc.lineno} column {exc.colno} "
+                           f"(byte {exc.pos}): {exc.msg}", file) from None
+    return from_dict(d, file)
+
+
+def load_profile(path: str | Path) -> Profile:
+    """Read and validate the thresholds profile at ``path``."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ProfileError("file not found", str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProfileError(f"cannot read: {exc}", str(path)) from None
+    return loads(text, str(path))
+
+
+def builtin_profile() -> Profile:
+    """The profile computed for the paper's rig, shipped with the package."""
+    name = f"monitor/data/{_BUILTIN}"
+    try:
+        text = resources.files("monitor").joinpath("data", _BUILTIN).read_text()
+    except FileNotFoundError:
+        raise ProfileError("the built-in profile is not installed", name) from None
+    return loads(text, name)

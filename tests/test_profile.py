@@ -1,0 +1,167 @@
+"""The thresholds profile: schema round trip, validation errors, thresholds and classifier."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+
+import numpy as np
+import pytest
+
+from monitor.bands import band_names
+from monitor.errors import ConfigError
+from monitor.events import FEATURES
+from monitor.profile import (
+    SCHEMA,
+    ChannelProfile,
+    Profile,
+    ProfileError,
+    Provenance,
+    Sensitivity,
+    Signature,
+    Threshold,
+    from_dict,
+    load_profile,
+)
+
+LEVELS = 2
+NAMES = band_names(LEVELS)  # d1, d2, a2
+CASES = ("tip_1mm", "tip_2mm")
+
+
+def small_profile() -> Profile:
+    """A two-level VS profile with two tip-removal cases, written out by hand."""
+    healthy = {b: {"peak": 3.0, "p2p": 6.0, "rms": 1.0} for b in NAMES}
+    ratios = {
+        "tip_1mm": {b: {"peak": 1.2, "p2p": 1.1, "rms": 1.0} for b in NAMES},
+        "tip_2mm": {b: {"peak": 1.5, "p2p": 1.4, "rms": 1.05} for b in NAMES},
+    }
+    keys = ("d1.peak", "d2.peak")
+    vs = ChannelProfile(
+        name="vs", kind="vs", fs=10_000.0, levels=LEVELS, units="m/s^2", features=FEATURES,
+        healthy=healthy, ratios=ratios,
+        thresholds=(Threshold("d1", "peak", 1.2, 1.5, 3.6, 4.5),
+                    Threshold("d2", "p2p", 1.1, 1.4, 6.6, 8.4)),
+        ranking=(Sensitivity("d1", "peak", 0.4), Sensitivity("d2", "p2p", 0.3)),
+        signature_keys=keys,
+        signatures=(Signature("tip_1mm", "tip_removal", 1e-3, (math.log(1.2), math.log(1.2))),
+                    Signature("tip_2mm", "tip_removal", 2e-3, (math.log(1.5), math.log(1.5)))),
+    )
+    prov = Provenance(rig="paper_rig", rig_sha256="0" * 64, package_version="0.1.0", seed=0,
+                      date="2026-01-01T00:00:00Z", duration=2.0, transient=0.5, dt=1e-6,
+                      aggregate="median", noise_margin=1.1)
+    return Profile(prov, "db5", "reconstructed", 0.2, 0.1, CASES, {"vs": vs})
+
+
+@pytest.fixture
+def saved(tmp_path):
+    path = tmp_path / "profile.json"
+    small_profile().save(path)
+    return path
+
+
+def write(tmp_path, d) -> str:
+    path = tmp_path / "edited.json"
+    path.write_text(json.dumps(d))
+    return str(path)
+
+
+def test_round_trip_gives_the_same_profile(saved):
+    loaded = load_profile(saved)
+    assert loaded == small_profile()
+    assert json.loads(saved.read_text())["schema"] == SCHEMA
+
+
+def test_arrays_are_in_band_and_feature_order():
+    vs = small_profile().channel("vs")
+    assert vs.healthy_array().shape == (3, 3)
+    assert vs.ratio_array("tip_2mm")[0].tolist() == [1.5, 1.4, 1.05]
+    alert = vs.threshold_array("alert_ratio")
+    assert alert[0, 0] == 1.2 and alert[1, 1] == 1.1
+    assert np.isnan(alert[2]).all()  # a2 is not monitored
+    assert [b.name for b in vs.bands] == list(NAMES)
+    assert vs.bands[0].f_lo == 2500.0
+
+
+def test_classifier_picks_the_nearest_signature():
+    vs = small_profile().channel("vs")
+    d = vs.classify({"d1.peak": 1.45, "d2.peak": 1.6})
+    assert (d.case, d.type, d.size) == ("tip_2mm", "tip_removal", 2e-3)
+    assert d.distance == pytest.approx(math.hypot(math.log(1.45 / 1.5), math.log(1.6 / 1.5)))
+    grid = np.ones((3, 3))
+    grid[0, 0] = grid[1, 0] = 1.18
+    assert vs.classify(grid).case == "tip_1mm"
+    assert set(d.to_dict()) == {"case", "type", "size", "distance"}
+    with pytest.raises(KeyError, match="d2.peak"):
+        vs.classify({"d1.peak": 1.2})
+
+
+def test_wrong_schema_version_is_refused(tmp_path, saved):
+    d = json.loads(saved.read_text())
+    d["schema"] = "gearwatch.thresholds/0"
+    with pytest.raises(ProfileError, match="key 'schema'.*gearwatch.thresholds/1") as exc:
+        load_profile(write(tmp_path, d))
+    assert isinstance(exc.value, ConfigError)
+    assert exc.value.file.endswith("edited.json")
+
+
+@pytest.mark.parametrize(
+    ("edit", "key"),
+    [
+        (lambda d: d["provenance"].pop("seed"), "provenance.seed"),
+        (lambda d: d.update(colour="red"), "colour"),
+        (lambda d: d.update(band_signal="wavelets"), "band_signal"),
+        (lambda d: d["channels"]["vs"].update(fs=-1), "channels.vs.fs"),
+        (lambda d: d["channels"]["vs"]["bands"][1].update(f_lo=1000.0),
+         "channels.vs.bands[1].f_lo"),
+        (lambda d: d["channels"]["vs"]["healthy"]["d2"].pop("rms"), "channels.vs.healthy.d2.rms"),
+        (lambda d: d["channels"]["vs"]["ratios"].pop("tip_2mm"), "channels.vs.ratios.tip_2mm"),
+        (lambda d: d["channels"]["vs"]["thresholds"][0].update(danger_ratio=1.1),
+         "channels.vs.thresholds[0].danger_ratio"),
+        (lambda d: d["channels"]["vs"]["thresholds"][1].update(band="d7"),
+         "channels.vs.thresholds[1].band"),
+        (lambda d: d["channels"]["vs"]["signatures"][0]["vector"].append(0.1),
+         "channels.vs.signatures[0].vector"),
+        (lambda d: d["channels"]["vs"]["signature_keys"].append("d1.kurtosis"),
+         "channels.vs.signature_keys[2]"),
+    ],
+)
+def test_a_bad_value_names_its_key(tmp_path, saved, edit, key):
+    d = copy.deepcopy(json.loads(saved.read_text()))
+    edit(d)
+    with pytest.raises(ProfileError) as exc:
+        load_profile(write(tmp_path, d))
+    assert exc.value.key == key
+    assert f"key '{key}'" in str(exc.value)
+
+
+def test_unreadable_files_are_profile_errors(tmp_path):
+    with pytest.raises(ProfileError, match="file not found"):
+        load_profile(tmp_path / "absent.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"schema": ')
+    with pytest.raises(ProfileError, match="not valid JSON at line 1"):
+        load_profile(bad)
+
+
+def test_save_refuses_an_invalid_profile(tmp_path):
+    p = small_profile()
+    broken = Profile(p.provenance, p.wavelet, p.band_signal, window=0.1, hop=0.2,
+                     cases=p.cases, channels=p.channels)
+    with pytest.raises(ProfileError, match="hop"):
+        broken.save(tmp_path / "x.json")
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_unknown_channel_is_a_profile_error():
+    with pytest.raises(ProfileError, match="no channel 'ae'"):
+        small_profile().channel("ae")
+
+
+def test_from_dict_validates_without_a_file():
+    d = small_profile().to_dict()
+    assert from_dict(d) == small_profile()
+    d["window"] = 0
+    with pytest.raises(ProfileError, match=r"^key 'window': expected a number > 0"):
+        from_dict(d)
