@@ -1,0 +1,183 @@
+"""Where the monitor's results go: Zenoh, CAN, rerun, behind a durable alarm journal.
+
+`Outputs` is what the daemon holds: every configured `Output`, with the `Journal` in front of
+alarm delivery. An alarm is journaled before any send; an output that cannot deliver it is
+retried with exponential backoff (from `Outputs.poll`, which the daemon calls regularly) and
+gets its backlog in journal order, so every alarm reaches every output once the link is back.
+A failing output never stops the others, nor the monitor.
+
+Examples
+--------
+>>> journal = Journal("state/alarms.jsonl")                                 # doctest: +SKIP
+>>> outs = Outputs.from_config(cfg["outputs"], rig="paper", channels=("vs",),
+...                            journal=journal, file="rig.toml")             # doctest: +SKIP
+>>> with outs:                                                               # doctest: +SKIP
+...     outs.publish_alarm(alarm)       # journaled, then sent
+...     outs.poll()                     # later: resend what could not be delivered
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+from monitor.errors import ConfigError
+from monitor.events import Alarm, ChannelState
+
+from .base import ACK_SPEC, BUILTIN, Output, OutputContext, OutputError, create_output
+from .journal import Journal, JournalError
+
+__all__ = ["ACK_SPEC", "BUILTIN", "Journal", "JournalError", "Output", "OutputContext",
+           "OutputError", "Outputs", "create_output"]
+
+log = logging.getLogger(__name__)
+
+
+class Outputs:
+    """The set of outputs of a running monitor, fed through the alarm journal.
+
+    Parameters
+    ----------
+    outputs : sequence of Output
+        Built, not yet opened (`open` opens them).
+    journal : Journal
+    retry_initial, retry_max : float
+        First and longest wait between delivery attempts to an output that failed, s.
+    """
+
+    def __init__(self, outputs: Sequence[Output], journal: Journal, retry_initial: float = 0.2,
+                 retry_max: float = 5.0):
+        names = [o.name for o in outputs]
+        if len(set(names)) != len(names):
+            raise ConfigError(f"output names must be unique, got {names}")
+        self.outputs = list(outputs)
+        self.journal = journal
+        self.retry_initial, self.retry_max = retry_initial, retry_max
+        self._wait: dict[str, float] = {}
+        self._next_try: dict[str, float] = {}
+        self._reported: set[tuple[str, str]] = set()
+
+    @classmethod
+    def from_config(cls, table: dict, *, rig: str, channels: Sequence[str], journal: Journal,
+                    status: Callable[[], dict] | None = None,
+                    on_ack: Callable[[dict], None] | None = None, file: str | None = None,
+                    prefix: str = "outputs", **retry: float) -> Outputs:
+        """Build every output of the ``[outputs]`` table (``{name: options}``).
+
+        The Zenoh alarm-history queryable reads ``journal``; ``status`` and ``on_ack`` are
+        passed on through `OutputContext`.
+        """
+        if not isinstance(table, dict):
+            raise ConfigError(f"expected a table of outputs, got {table!r}", file, prefix)
+        context = OutputContext(rig=rig, channels=tuple(channels), status=status,
+                                history=journal.history, on_ack=on_ack)
+        return cls([create_output(name, t, context, file, prefix) for name, t in table.items()],
+                   journal, **retry)
+
+    # -- lifecycle ------------------------------------------------------------------------
+
+    def open(self) -> Outputs:
+        """Open every output (closing those already open if one fails) and send the backlog."""
+        opened = []
+        try:
+            for out in self.outputs:
+                opened.append(out.open())
+                self.journal.register(out.name)
+        except BaseException:
+            for out in reversed(opened):
+                self._guard(out, "close")
+            raise
+        self.poll()
+        return self
+
+    def close(self) -> None:
+        """Try a last delivery of every backlog, then flush and close every output."""
+        self._next_try.clear()
+        self.poll()
+        for out in self.outputs:
+            self._guard(out, "close")
+
+    def __enter__(self) -> Outputs:
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- alarms ---------------------------------------------------------------------------
+
+    def publish_alarm(self, alarm: Alarm) -> bool:
+        """Journal ``alarm``, then send it everywhere; True when every output has it."""
+        self.journal.append(alarm)
+        now = time.monotonic()
+        return all([self._flush(out, now) for out in self.outputs])
+
+    def poll(self, now: float | None = None) -> int:
+        """Retry outputs with a backlog whose backoff has expired; return alarms still pending.
+
+        ``now`` is `time.monotonic` time, s.
+        """
+        now = time.monotonic() if now is None else now
+        pending = 0
+        for out in self.outputs:
+            if self.journal.undelivered(out.name):
+                self._flush(out, now)
+                pending += len(self.journal.undelivered(out.name))
+        return pending
+
+    def pending(self, output: str) -> int:
+        """Number of alarms the output ``output`` has not had yet."""
+        return len(self.journal.undelivered(output))
+
+    def _flush(self, out: Output, now: float) -> bool:
+        if now < self._next_try.get(out.name, 0.0):
+            return False
+        for alarm in self.journal.undelivered(out.name):
+            try:
+                ok = out.publish_alarm(alarm)
+            except Exception:
+                log.exception("output %s failed on alarm %s", out.name, alarm.id)
+                ok = False
+            if not ok:
+                wait = min(self.retry_max, self._wait.get(out.name, self.retry_initial / 2) * 2)
+                self._wait[out.name] = wait
+                self._next_try[out.name] = now + wait
+                log.debug("output %s: alarm %s not delivered, next try in %.2f s",
+                          out.name, alarm.id, wait)
+                return False
+            self.journal.mark_delivered(out.name, alarm)
+        self._wait.pop(out.name, None)
+        self._next_try.pop(out.name, None)
+        return True
+
+    # -- everything else: best effort, one failing output does not stop the others ------
+
+    def _guard(self, out: Output, method: str, *args) -> None:
+        try:
+            getattr(out, method)(*args)
+        except Exception:
+            if (out.name, method) not in self._reported:
+                self._reported.add((out.name, method))
+                log.exception("output %s failed in %s (reported once)", out.name, method)
+
+    def publish_features(self, channel: str, batch) -> None:
+        for out in self.outputs:
+            self._guard(out, "publish_features", channel, batch)
+
+    def publish_state(self, states: Sequence[ChannelState]) -> None:
+        for out in self.outputs:
+            self._guard(out, "publish_state", states)
+
+    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
+        for out in self.outputs:
+            self._guard(out, "set_thresholds", channel, alert, danger)
+
+    def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
+        for out in self.outputs:
+            self._guard(out, "log_signal", channel, t0, fs, samples)
+
+    def log_bands(self, channel: str, band_signals: Sequence[np.ndarray]) -> None:
+        for out in self.outputs:
+            self._guard(out, "log_bands", channel, band_signals)

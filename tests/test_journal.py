@@ -1,0 +1,164 @@
+"""The alarm journal: durable, ordered, per-output cursors, survives a SIGKILL."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+
+import pytest
+
+from monitor.events import Alarm
+from monitor.outputs import Journal, JournalError
+
+
+def alarm(seq: int, channel: str = "vs", level: str = "alert", band: str = "d3",
+          latched: bool = False) -> Alarm:
+    return Alarm(id=f"paper/{channel}/{seq}", rig="paper", channel=channel, seq=seq,
+                 t=0.1 * seq, window=0.2, level=level, previous="normal", band=band,
+                 f_lo=625.0, f_hi=1250.0, feature="rms", value=2.5, threshold=2.0,
+                 source="model", latched=latched)
+
+
+def test_alarms_survive_reopen_in_order(tmp_path):
+    path = tmp_path / "state" / "alarms.jsonl"
+    with Journal(path) as j:
+        for seq in range(3):
+            assert j.append(alarm(seq))
+        j.append(alarm(0, channel="ae"))
+    with Journal(path) as j:
+        assert [a.id for a in j.replay()] == ["paper/vs/0", "paper/vs/1", "paper/vs/2",
+                                              "paper/ae/0"]
+        assert j.last_seq("vs") == 2 and j.last_seq("ae") == 0 and j.last_seq("x") == -1
+        assert list(j.replay())[1] == alarm(1)
+
+
+def test_duplicate_id_is_not_stored_twice(tmp_path):
+    with Journal(tmp_path / "j.jsonl") as j:
+        assert j.append(alarm(0))
+        assert not j.append(alarm(0))
+        assert len(j) == 1
+
+
+def test_cursor_per_output(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path) as j:
+        j.register("zenoh")
+        for seq in range(4):
+            j.append(alarm(seq))
+        j.mark_delivered("zenoh", alarm(1))
+        assert [a.seq for a in j.undelivered("zenoh")] == [2, 3]
+        j.register("can")  # a new output starts at the end: no flood of old alarms
+        assert j.undelivered("can") == []
+    with Journal(path) as j:
+        assert [a.seq for a in j.undelivered("zenoh")] == [2, 3]
+        j.register("zenoh")  # already known: the cursor stays
+        assert [a.seq for a in j.undelivered("zenoh")] == [2, 3]
+        assert j.undelivered("can") == []
+
+
+def test_latched_alarms_restored_until_acknowledged(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path) as j:
+        j.append(alarm(0, band="d3", latched=True))
+        j.append(alarm(1, band="d4", latched=True))
+        j.append(alarm(2, band="d5", latched=True))
+        j.append(alarm(3, band="d5", level="normal"))  # d5 went back to normal: not latched
+    with Journal(path) as j:
+        assert [a.id for a in j.latched()] == ["paper/vs/0", "paper/vs/1"]
+        assert j.acknowledge(channel="vs", band="d3", by="operator") == 1
+    with Journal(path) as j:
+        assert [a.id for a in j.latched()] == ["paper/vs/1"]
+        assert j.acknowledge(id="paper/vs/1") == 1
+        assert j.latched() == []
+
+
+def test_history_filters_and_limits(tmp_path):
+    with Journal(tmp_path / "j.jsonl") as j:
+        for seq in range(5):
+            j.append(alarm(seq))
+        j.append(alarm(0, channel="ae"))
+        assert [a.seq for a in j.history("vs", limit=2)] == [3, 4]
+        assert len(j.history()) == 6
+
+
+def test_torn_last_line_is_dropped_and_appending_continues(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path) as j:
+        j.append(alarm(0))
+        j.append(alarm(1))
+    data = path.read_bytes()
+    path.write_bytes(data[:-25])  # a crash in the middle of the last record
+    with Journal(path) as j:
+        assert [a.seq for a in j.replay()] == [0]
+        j.append(alarm(2))
+    with Journal(path) as j:
+        assert [a.seq for a in j.replay()] == [0, 2]
+    assert all(json.loads(line) for line in path.read_text().splitlines())
+
+
+def test_corruption_before_the_last_line_names_the_byte(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path) as j:
+        j.append(alarm(0))
+        j.append(alarm(1))
+    lines = path.read_bytes().split(b"\n")
+    lines[1] = lines[1][:10]
+    path.write_bytes(b"\n".join(lines))
+    offset = len(lines[0]) + 1
+    with pytest.raises(JournalError, match=f"at byte {offset}: corrupt record"):
+        Journal(path)
+
+
+def test_not_a_journal(tmp_path):
+    path = tmp_path / "notes.jsonl"
+    path.write_text('{"hello": 1}\n')
+    with pytest.raises(JournalError, match="not a gearwatch journal"):
+        Journal(path)
+
+
+WRITER = """
+import sys
+from monitor.events import Alarm
+from monitor.outputs import Journal
+j = Journal(sys.argv[1])
+seq = 0
+while True:
+    j.append(Alarm(id=f"paper/vs/{seq}", rig="paper", channel="vs", seq=seq, t=seq * 0.1,
+                   window=0.2, level="alert", previous="normal", reason="x" * 2000))
+    print(seq, flush=True)
+    seq += 1
+"""
+
+
+def test_sigkill_mid_run_loses_no_acknowledged_append(tmp_path):
+    path = tmp_path / "j.jsonl"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        reported = [int(proc.stdout.readline()) for _ in range(20)]
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        proc.stdout.close()
+    with Journal(path) as j:
+        seqs = [a.seq for a in j.replay()]
+        # every append that returned is there, in order, with nothing after a gap
+        assert seqs[:len(reported)] == reported
+        assert seqs == list(range(len(seqs)))
+        assert j.last_seq("vs") == seqs[-1]
+        j.append(alarm(seqs[-1] + 1))
+    with Journal(path) as j:
+        assert [a.seq for a in j.replay()][-1] == seqs[-1] + 1
+
+
+def test_each_record_is_one_line_on_disk_when_append_returns(tmp_path):
+    path = tmp_path / "j.jsonl"
+    j = Journal(path)
+    j.append(alarm(0))
+    lines = path.read_text().splitlines()
+    j.close()
+    assert json.loads(lines[0]) == {"schema": "gearwatch.journal/1"}
+    assert json.loads(lines[1])["alarm"]["id"] == "paper/vs/0"
