@@ -14,6 +14,7 @@ Examples
 
 from __future__ import annotations
 
+import copy
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -125,8 +126,10 @@ def check(table: dict, spec: dict[str, Field], file: str | None = None,
             out[name] = _value(table[name], f, file, join(name))
         elif f.required:
             raise ConfigError(f"missing; expected {_expected(f)}", file, join(name))
+        elif f.spec is not None and isinstance(f.default, dict):
+            out[name] = check(f.default, f.spec, file, join(name))
         else:
-            out[name] = f.default
+            out[name] = copy.deepcopy(f.default)  # never share a mutable default
     return out
 
 

@@ -1,0 +1,144 @@
+"""The daemon configuration (``gearwatch run --config rig.toml``), validated on load.
+
+Layout::
+
+    [rig]
+    name = "paper-rig"                 # key prefix on Zenoh: gearwatch/<name>/...
+    state_dir = "/var/lib/gearwatch"   # journal, learned baseline, detector state
+
+    [thresholds]
+    profile = "builtin"                # or a path to a profile JSON (gearwatch model thresholds)
+    mode = "learned"                   # "learned": baseline × model ratios; "model": absolute
+    baseline_seconds = 10.0            # stream time spent learning the healthy baseline
+    baseline_file = ""                 # stored baseline to load ("" = in state_dir)
+
+    [detector]
+    features = ["peak", "p2p"]         # band features that raise alarms
+    hysteresis = 0.05                  # clear below threshold × (1 − hysteresis)
+    on_delay = 2                       # windows above a level before it is raised
+    off_delay = 3                      # windows below before it is cleared
+    latch = false                      # hold alert/danger until acknowledged
+
+    [sources.scope]                    # one acquisition source; any name
+    driver = "mtx1054"                 # drivers.open_source kind
+    options = { resource = "TCPIP0::10.0.0.5::5025::SOCKET" }
+
+    [channels.vs]                      # one pipeline per channel the sources deliver
+    source = "scope"
+    levels = 6
+    band_signal = "reconstructed"      # or "coefficients" (MHz AE rates)
+    window = 0.2                       # s
+    hop = 0.1                          # s
+
+    [outputs.zenoh]  ...               # see monitor.outputs for each kind's keys
+    [outputs.can]    ...
+    [outputs.rerun]  ...
+
+Every error names the file, the key and what was expected.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+from .events import FEATURES
+from .schema import Field, check, load_toml
+
+RIG = {
+    "name": Field(str, doc="rig name, used in Zenoh keys and alarm ids"),
+    "state_dir": Field(str, default="gearwatch-state",
+                       doc="folder for the journal, baseline and detector state"),
+}
+THRESHOLDS = {
+    "profile": Field(str, default="builtin", doc="'builtin' or a thresholds profile JSON path"),
+    "mode": Field(str, default="learned", choices=("learned", "model")),
+    "baseline_seconds": Field(float, default=10.0, minimum=0, exclusive=True,
+                              doc="stream time to learn the healthy baseline, s"),
+    "baseline_file": Field(str, default="", doc="stored baseline JSON; '' = in state_dir"),
+}
+DETECTOR = {
+    "features": Field(list, default=["peak", "p2p"], doc="features that raise alarms"),
+    "hysteresis": Field(float, default=0.05, minimum=0, maximum=0.9),
+    "on_delay": Field(int, default=2, minimum=1, maximum=1000, doc="windows"),
+    "off_delay": Field(int, default=3, minimum=1, maximum=1000, doc="windows"),
+    "latch": Field(bool, default=False),
+}
+SOURCE = {
+    "driver": Field(str, doc="acquisition driver kind"),
+    "options": Field(dict, default={}, doc="keyword options of the driver"),
+}
+CHANNEL = {
+    "source": Field(str, doc="name of a [sources.*] table"),
+    "levels": Field(int, default=6, minimum=1, maximum=20),
+    "wavelet": Field(str, default="db5"),
+    "band_signal": Field(str, default="reconstructed", choices=("reconstructed", "coefficients")),
+    "window": Field(float, default=0.2, minimum=0, exclusive=True, doc="s"),
+    "hop": Field(float, default=0.1, minimum=0, exclusive=True, doc="s"),
+    "queue_blocks": Field(int, default=64, minimum=1, maximum=100_000,
+                          doc="bounded queue between source and pipeline, blocks"),
+}
+TOP = {
+    "rig": Field(dict, spec=RIG),
+    "thresholds": Field(dict, default={}, spec=THRESHOLDS),
+    "detector": Field(dict, default={}, spec=DETECTOR),
+    "sources": Field(dict),
+    "channels": Field(dict),
+    "outputs": Field(dict, default={}),
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated daemon configuration; tables as dicts with defaults filled in."""
+
+    file: str | None
+    rig: dict[str, Any]
+    thresholds: dict[str, Any]
+    detector: dict[str, Any]
+    sources: dict[str, dict[str, Any]]
+    channels: dict[str, dict[str, Any]]
+    outputs: dict[str, dict[str, Any]]
+
+    @property
+    def state_dir(self) -> Path:
+        base = Path(self.file).parent if self.file else Path.cwd()
+        return base / self.rig["state_dir"]
+
+
+def from_dict(table: dict, file: str | None = None) -> Config:
+    """Validate a parsed configuration table; raises `ConfigError`."""
+    top = check(table, TOP, file)
+    bad = [f for f in top["detector"]["features"] if f not in FEATURES]
+    if bad or not top["detector"]["features"]:
+        raise ConfigError(f"expected a non-empty list of {', '.join(FEATURES)}, got "
+                          f"{top['detector']['features']!r}", file, "detector.features")
+    sources = {name: check(t, SOURCE, file, f"sources.{name}")
+               for name, t in top["sources"].items()}
+    if not sources:
+        raise ConfigError("expected at least one [sources.<name>] table", file, "sources")
+    channels = {}
+    for name, t in top["channels"].items():
+        ch = check(t, CHANNEL, file, f"channels.{name}")
+        if ch["source"] not in sources:
+            raise ConfigError(f"no source named {ch['source']!r}; sources are "
+                              f"{', '.join(sources)}", file, f"channels.{name}.source")
+        ratio = ch["window"] / ch["hop"]
+        if abs(ratio - round(ratio)) > 1e-9:
+            raise ConfigError(f"window {ch['window']} s must be a whole multiple of hop "
+                              f"{ch['hop']} s", file, f"channels.{name}.window")
+        channels[name] = ch
+    if not channels:
+        raise ConfigError("expected at least one [channels.<name>] table", file, "channels")
+    for kind, t in top["outputs"].items():
+        if not isinstance(t, dict):
+            raise ConfigError(f"expected a table, got {t!r}", file, f"outputs.{kind}")
+    return Config(file, top["rig"], top["thresholds"], top["detector"], sources, channels,
+                  top["outputs"])
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a daemon configuration TOML file."""
+    return from_dict(load_toml(path), str(path))
