@@ -1,0 +1,142 @@
+"""Readers of recorded files, chosen by file suffix: `open_reader(path, fs=None)`.
+
+A `Reader` lists the file's channels as `Column` s and yields `Chunk` s of raw file values,
+one column at a time, in file order and in bounded memory (a file larger than memory is
+read in pieces). Converting values to physical units is the job of `drivers.replay`.
+"""
+
+from __future__ import annotations
+
+import abc
+import importlib
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drivers.base import SourceConfigError, SourceFormatError
+
+#: file suffix (lower case) -> module of this package holding its `Reader`
+SUFFIXES: dict[str, str] = {
+    ".wav": "wav",
+    ".csv": "csv",
+    ".npy": "npz",
+    ".npz": "npz",
+    ".tdms": "tdms",
+    ".uff": "uff",
+    ".unv": "uff",
+    ".dta": "aewin",
+}
+
+
+@dataclass(frozen=True)
+class Column:
+    """One channel as the file describes it.
+
+    Attributes
+    ----------
+    name : str
+        Channel name in the file (column header, TDMS ``group/channel`` …).
+    fs : float
+        Sampling rate, Hz.
+    units : str or None
+        Units of the values when the file says so.
+    kind : {"vs", "ae"} or None
+        Channel kind when the format implies it (AEwin files are AE).
+    """
+
+    name: str
+    fs: float
+    units: str | None = None
+    kind: str | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Chunk:
+    """A contiguous run of raw values of one column.
+
+    Attributes
+    ----------
+    column : int
+        Index into `Reader.columns`.
+    t0 : float
+        File time of the first value, s.
+    values : ndarray, shape (n,)
+        Values as stored (any numeric dtype), not yet scaled.
+    new_segment : bool
+        True when the run does not continue the previous run of this column.
+    """
+
+    column: int
+    t0: float
+    values: np.ndarray
+    new_segment: bool
+
+
+class Reader(abc.ABC):
+    """A recorded file opened for reading in chunks; use as a context manager."""
+
+    #: The file's channels, in the order `Chunk.column` indexes them.
+    columns: tuple[Column, ...] = ()
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+
+    @abc.abstractmethod
+    def chunks(self, block_size: int) -> Iterator[Chunk]:
+        """Yield chunks of at most ``block_size`` values per column, in file order."""
+
+    def close(self) -> None:  # noqa: B027 - readers without open handles need nothing
+        """Release the file."""
+
+    def __enter__(self) -> Reader:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def resolve_fs(file_fs: float | None, given: float | None, where: str,
+               offset: int | None = None) -> float:
+    """The sampling rate from the file or, where the file lacks it, from ``given``.
+
+    Raises
+    ------
+    SourceFormatError
+        Neither the file nor ``given`` has one.
+    SourceConfigError
+        Both have one and they differ.
+    """
+    if file_fs is None:
+        if given is None:
+            raise SourceFormatError(
+                "no sample rate in the file; give fs (Hz) in its sidecar <file>.toml or as "
+                "an option", where, offset)
+        return float(given)
+    if given is not None and abs(given - file_fs) > 1e-9 * file_fs:
+        raise SourceConfigError(f"the file says fs = {file_fs:g} Hz but fs = {given:g} Hz "
+                                "was given", where)
+    return float(file_fs)
+
+
+def open_reader(path: str | Path, fs: float | None = None, **options) -> Reader:
+    """Open ``path`` with the reader its suffix names.
+
+    Parameters
+    ----------
+    path : str or Path
+    fs : float, optional
+        Sampling rate, Hz, for files that do not record one.
+    **options
+        Format-specific options (e.g. ``time_column`` for CSV).
+    """
+    path = Path(path)
+    module = SUFFIXES.get(path.suffix.lower())
+    if module is None:
+        raise SourceConfigError(f"unknown recording format {path.suffix!r}; known: "
+                                f"{', '.join(sorted(SUFFIXES))}", str(path))
+    if not path.is_file():
+        raise SourceConfigError("file not found", str(path))
+    reader_cls = importlib.import_module(f"{__name__}.{module}").READER
+    return reader_cls(path, fs=fs, **options)

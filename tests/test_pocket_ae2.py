@@ -1,0 +1,104 @@
+"""PocketAE2Source: the real AEwin file read whole and followed while a writer appends it."""
+
+from __future__ import annotations
+
+import random
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from drivers import open_source
+from drivers.base import SourceConfigError, SourceFormatError
+from drivers.pocket_ae2 import PocketAE2Source
+
+STOP_AT = 773288  # byte offset of the pause message near the end of the real file
+
+
+@pytest.fixture(scope="module")
+def dta(shared_data):
+    return shared_data / "mistras-dta" / "210527-CH1-15.DTA"
+
+
+@pytest.fixture(scope="module")
+def reference(shared_data):
+    with np.load(shared_data / "mistras-dta" / "210527-CH1-15.npz") as ref:
+        return ref["rec"], ref["wfm"]
+
+
+def assert_matches_reference(blocks, hits, reference):
+    rec, wfm = reference
+    assert len(blocks) == len(wfm) == 8
+    for block, ref in zip(blocks, wfm, strict=True):
+        assert block.channel == f"ae{ref['CH']}"
+        assert block.fs == 10e6 and block.new_segment and block.n_nonfinite == 0
+        assert block.t0 == pytest.approx(ref["SSSSSSSS.mmmuuun"] + ref["TDLY"] / 10e6,
+                                         abs=1e-12)
+        np.testing.assert_array_equal(block.samples, np.frombuffer(ref["WAVEFORM"]))
+    assert [h.t for h in hits] == list(rec["SSSSSSSS.mmmuuun"])
+    assert [h.features["amplitude"] for h in hits] == list(rec["AMP"])
+
+
+def append_in_pieces(src, dst, stop_at=None, delay=0.0, seed=0):
+    """Write ``src`` to ``dst`` in random-sized pieces, as AEwin would while acquiring."""
+    data = src.read_bytes()[:stop_at]
+    rng = random.Random(seed)
+    time.sleep(delay)
+    with open(dst, "ab") as fh:
+        i = 0
+        while i < len(data):
+            n = rng.randint(1, 60000)
+            fh.write(data[i:i + n])
+            fh.flush()
+            i += n
+            time.sleep(rng.uniform(0, 0.003))
+
+
+def test_reads_waveforms_as_blocks_and_hits_as_records(dta, reference):
+    seen = []
+    with open_source("pocket_ae2", path=dta, on_hit=seen.append) as src:
+        assert [c.name for c in src.channels] == [f"ae{n}" for n in range(1, 16)]
+        assert all(c.kind == "ae" and c.units == "V" and c.fs == 10e6 for c in src.channels)
+        blocks = list(src)
+    assert_matches_reference(blocks, src.hits, reference)
+    assert seen == src.hits
+    assert src.start_time.time.year == 2021 and src.setup.gains[7] == 0.0
+    assert [b.seq for b in blocks if b.channel == "ae5"] == [0, 1, 2, 3]
+
+
+def test_follow_a_file_being_written_ends_at_the_stop_message(dta, tmp_path, reference):
+    live = tmp_path / "live.DTA"
+    writer = threading.Thread(target=append_in_pieces, args=(dta, live), kwargs={"delay": 0.1})
+    writer.start()
+    try:
+        src = PocketAE2Source(live, follow=True, poll=0.005, idle_timeout=20.0, read_size=4096)
+        with src:
+            blocks = list(src)
+    finally:
+        writer.join(timeout=60)
+    assert not writer.is_alive()
+    assert_matches_reference(blocks, src.hits, reference)
+
+
+def test_follow_ends_after_idle_timeout_without_a_stop(dta, tmp_path, reference):
+    live = tmp_path / "idle.DTA"
+    append_in_pieces(dta, live, stop_at=STOP_AT, seed=1)
+    t = time.monotonic()
+    with PocketAE2Source(live, follow=True, poll=0.01, idle_timeout=0.3) as src:
+        blocks = list(src)
+    assert time.monotonic() - t >= 0.3
+    assert_matches_reference(blocks, src.hits, reference)
+
+
+def test_follow_of_a_file_cut_mid_message_reports_the_truncation(dta, tmp_path):
+    live = tmp_path / "cut.DTA"
+    live.write_bytes(dta.read_bytes()[:STOP_AT + 4])
+    src = PocketAE2Source(live, follow=True, poll=0.01, idle_timeout=0.2)
+    with src, pytest.raises(SourceFormatError, match=f"at byte {STOP_AT}: truncated"):
+        list(src)
+
+
+def test_missing_file_is_a_clear_error(tmp_path):
+    with pytest.raises(SourceConfigError, match="file not found"):
+        PocketAE2Source(tmp_path / "none.DTA").open()
