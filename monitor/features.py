@@ -32,8 +32,12 @@ from monitor.bands import Band
 # so a non-finite sample still shows in Σx².
 _FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
 
-# Integer state per band (columns of ``BandFeatures._istate``).
-_NEXT, _HOP = 0, 1
+# Per-band integers (columns of ``BandFeatures._band``): samples per band sample, delay in
+# input samples, index of the next band sample in the segment, hop being aggregated.
+_STEP, _DELAY, _NEXT, _HOP = 0, 1, 2, 3
+# The hop grid (``BandFeatures._grid``): hop length in input samples, hops per window, first
+# hop kept in a segment, hop ending the next window to emit.
+_H, _M, _FIRST, _EMIT = 0, 1, 2, 3
 
 
 class FeatureBatch(NamedTuple):
@@ -120,25 +124,27 @@ class BandFeatures:
         n = len(self.bands)
         if n < 1:
             raise ValueError("at least one band is needed")
-        self._hop, self._m = hop_samples(self.fs, window, hop)
-        self._steps = self._per_band("steps", steps, 1, np.int64)
-        self._delays = self._per_band("delays", delays, 0, np.int64)
+        n_hop, m = hop_samples(self.fs, window, hop)
+        steps = self._per_band("steps", steps, 1, np.int64)
+        delays = self._per_band("delays", delays, 0, np.int64)
         self._scales = self._per_band("scales", scales, 1.0, np.float64)
-        if np.any(self._steps < 1):
-            raise ValueError(f"steps must be >= 1, got {self._steps.tolist()}")
+        if np.any(steps < 1):
+            raise ValueError(f"steps must be >= 1, got {steps.tolist()}")
         if not np.all(self._scales > 0):
             raise ValueError(f"scales must be > 0, got {self._scales.tolist()}")
         if int(settle) != settle or settle < 0:
             raise ValueError(f"settle must be a whole number of samples >= 0, got {settle!r}")
-        self._first = -(-int(settle) // self._hop)  # first hop of a segment that is kept
+        first = -(-int(settle) // n_hop)  # first hop of a segment that is kept
         # Bands run ahead of the slowest one by their delay difference plus one band sample
         # (a push ends on a band-sample boundary); the ring holds that lead besides the window.
-        lead = int(self._delays.max() - self._delays.min() + self._steps.max())
-        self._ring = self._m + 2 + -(-lead // self._hop)
-        self._agg = np.empty((3, n, self._ring))  # max, min, Σx² of each hop
-        self._cnt = np.empty((n, self._ring), np.int64)
-        self._istate = np.empty((n, 2), np.int64)  # next band sample index, current hop
-        self._emit = np.empty(1, np.int64)  # hop that ends the next window to emit
+        lead = int(delays.max() - delays.min() + steps.max())
+        ring = m + 2 + -(-lead // n_hop)
+        self._agg = np.empty((3, n, ring))  # max, min, Σx² of each hop
+        self._cnt = np.empty((n, ring), np.int64)
+        self._band = np.zeros((n, 4), np.int64)
+        self._band[:, _STEP], self._band[:, _DELAY] = steps, delays
+        self._grid = np.array([n_hop, m, first, 0], np.int64)
+        self._clock = np.array([0.0, self.fs])  # segment start time (s), fs (Hz)
         self.reset()
 
     def _per_band(self, name, values, default, dtype) -> np.ndarray:
@@ -151,27 +157,33 @@ class BandFeatures:
     @property
     def hop(self) -> float:
         """Hop used, s (a whole number of input samples)."""
-        return self._hop / self.fs
+        return int(self._grid[_H]) / self.fs
 
     @property
     def window(self) -> float:
         """Window used, s."""
-        return self._hop * self._m / self.fs
+        return int(self._grid[_H] * self._grid[_M]) / self.fs
+
+    @property
+    def t0(self) -> float:
+        """Stream time of the current segment's first input sample, s."""
+        return float(self._clock[0])
 
     @property
     def state_bytes(self) -> int:
         """Bytes of state held; fixed at construction."""
-        return sum(a.nbytes for a in (self._agg, self._cnt, self._istate, self._emit))
+        return sum(a.nbytes for a in (self._agg, self._cnt, self._band, self._grid, self._clock))
 
     def reset(self, t0: float = 0.0) -> None:
         """Start a new segment whose first input sample is at stream time ``t0`` s.
 
         The windows of the previous segment that were not complete are dropped.
         """
-        self.t0 = float(t0)
-        self._istate[:, _NEXT] = 0
-        self._istate[:, _HOP] = self._first - 1
-        self._emit[0] = self._first + self._m - 1
+        self._clock[0] = t0
+        first = self._grid[_FIRST]
+        self._band[:, _NEXT] = 0
+        self._band[:, _HOP] = first - 1
+        self._grid[_EMIT] = first + self._grid[_M] - 1
 
     def push(self, signals: Sequence[np.ndarray]) -> FeatureBatch:
         """Add the next samples of every band stream; return the windows they complete.
@@ -179,7 +191,8 @@ class BandFeatures:
         Parameters
         ----------
         signals : sequence of 1-D array
-            The new samples of each band, in band order (lengths may differ between bands).
+            The new samples of each band, in band order (lengths may differ between bands,
+            as the band streams' rates do).
         """
         if len(signals) != len(self.bands):
             raise ValueError(f"expected {len(self.bands)} band signals, got {len(signals)}")
@@ -188,10 +201,13 @@ class BandFeatures:
             if s.ndim != 1:
                 raise ValueError(f"band {self.bands[b].name} signal must be 1-D, "
                                  f"got shape {s.shape}")
-        ends, peak, p2p, rms = _advance(sig, self._steps, self._delays, self._scales,
-                                        self._hop, self._m, self._first, self._agg,
-                                        self._cnt, self._istate, self._emit)
-        return FeatureBatch(self.t0 + ends / self.fs, peak, p2p, rms, self.bands)
+        return self._push(sig)
+
+    def _push(self, signals: tuple[np.ndarray, ...]) -> FeatureBatch:
+        """`push` for a tuple of C-contiguous 1-D float64 arrays, one per band, unchecked."""
+        t, f = _advance(signals, self._band, self._grid, self._clock, self._scales, self._agg,
+                        self._cnt)
+        return FeatureBatch(t, f[0], f[1], f[2], self.bands)
 
     def empty(self) -> FeatureBatch:
         """A batch of no windows."""
@@ -201,36 +217,47 @@ class BandFeatures:
 
 @nb.njit(cache=True, fastmath=_FASTMATH)
 def _hop_reduce(x, lo, hi):
-    mx, mn, sq = -np.inf, np.inf, 0.0
-    for i in range(lo, hi):
+    """max, min and Σx² of ``x[lo:hi]``; four independent lanes let the loop vectorise."""
+    a0 = a1 = a2 = a3 = -np.inf
+    b0 = b1 = b2 = b3 = np.inf
+    s0 = s1 = s2 = s3 = 0.0
+    i = lo
+    while i + 4 <= hi:
+        v0, v1, v2, v3 = x[i], x[i + 1], x[i + 2], x[i + 3]
+        a0, a1, a2, a3 = max(a0, v0), max(a1, v1), max(a2, v2), max(a3, v3)
+        b0, b1, b2, b3 = min(b0, v0), min(b1, v1), min(b2, v2), min(b3, v3)
+        s0, s1, s2, s3 = s0 + v0 * v0, s1 + v1 * v1, s2 + v2 * v2, s3 + v3 * v3
+        i += 4
+    mx, mn, sq = max(max(a0, a1), max(a2, a3)), min(min(b0, b1), min(b2, b3)), s0 + s1 + s2 + s3
+    while i < hi:
         v = x[i]
-        mx = max(mx, v)
-        mn = min(mn, v)
-        sq += v * v
+        mx, mn, sq = max(mx, v), min(mn, v), sq + v * v
+        i += 1
     return mx, mn, sq
 
 
 @nb.njit(cache=True)
-def _open_hops(b, h, agg, cnt, istate):
+def _open_hops(b, h, agg, cnt, band):
     """Start empty aggregates for band ``b`` up to hop ``h``."""
     ring = cnt.shape[1]
-    for hh in range(istate[b, _HOP] + 1, h + 1):
+    for hh in range(band[b, _HOP] + 1, h + 1):
         s = hh % ring
         agg[0, b, s] = -np.inf
         agg[1, b, s] = np.inf
         agg[2, b, s] = 0.0
         cnt[b, s] = 0
-    istate[b, _HOP] = max(istate[b, _HOP], h)
+    band[b, _HOP] = max(band[b, _HOP], h)
 
 
 @nb.njit(cache=True)
-def _consume(x, b, used, bound, step, delay, hop, m, first, agg, cnt, istate, emit):
+def _consume(x, b, used, bound, band, grid, agg, cnt):
     """Aggregate band ``b`` samples from local index ``used`` up to input position ``bound``;
     return the new local index."""
     n = x.shape[0]
     ring = cnt.shape[1]
-    base = istate[b, _NEXT]
-    start = first * hop
+    step, delay, base = band[b, _STEP], band[b, _DELAY], band[b, _NEXT]
+    hop = grid[_H]
+    start = grid[_FIRST] * hop
     while used < n:
         p = (base + used) * step - delay
         if p >= bound:
@@ -239,10 +266,11 @@ def _consume(x, b, used, bound, step, delay, hop, m, first, agg, cnt, istate, em
             used = min(n, -(-(start + delay) // step) - base)
             continue
         h = p // hop
-        if h != istate[b, _HOP]:
-            if h - ring >= emit[0] - m + 1:
-                raise RuntimeError("band ring overrun")  # the lead bound was violated
-            _open_hops(b, h, agg, cnt, istate)
+        if h != band[b, _HOP]:
+            if h - ring >= grid[_EMIT] - grid[_M] + 1:
+                raise ValueError("band streams out of step: push every band's samples of "
+                                 "the same stretch")
+            _open_hops(b, h, agg, cnt, band)
         end = min((h + 1) * hop, bound)
         stop = min(n, -(-(end + delay) // step) - base)
         mx, mn, sq = _hop_reduce(x, used, stop)
@@ -256,34 +284,33 @@ def _consume(x, b, used, bound, step, delay, hop, m, first, agg, cnt, istate, em
 
 
 @nb.njit(cache=True)
-def _advance(signals, steps, delays, scales, hop, m, first, agg, cnt, istate, emit):
-    nbands = steps.shape[0]
+def _advance(signals, band, grid, clock, scales, agg, cnt):
+    nbands = band.shape[0]
     ring = cnt.shape[1]
+    hop, m = grid[_H], grid[_M]
     used = np.zeros(nbands, np.int64)
     # The windows this push can complete end no later than the slowest band's new end.
     reach = np.int64(2**62)
     for b in range(nbands):
-        end = (istate[b, _NEXT] + signals[b].shape[0]) * steps[b] - delays[b]
+        end = (band[b, _NEXT] + signals[b].shape[0]) * band[b, _STEP] - band[b, _DELAY]
         reach = min(reach, end)
-    cap = max(np.int64(0), reach // hop - emit[0])
-    ends = np.empty(cap, np.int64)
-    peak = np.empty((cap, nbands))
-    p2p = np.empty((cap, nbands))
-    rms = np.empty((cap, nbands))
+    cap = max(np.int64(0), reach // hop - grid[_EMIT])
+    t = np.empty(cap)
+    out = np.empty((3, cap, nbands))  # peak, p2p, rms
     k = 0
     while k < cap:
-        bound = (emit[0] + 1) * hop
+        bound = (grid[_EMIT] + 1) * hop
         done = True
         for b in range(nbands):
-            used[b] = _consume(signals[b], b, used[b], bound, steps[b], delays[b], hop, m,
-                               first, agg, cnt, istate, emit)
-            done &= (istate[b, _NEXT] + used[b]) * steps[b] - delays[b] >= bound
+            used[b] = _consume(signals[b], b, used[b], bound, band, grid, agg, cnt)
+            done &= (band[b, _NEXT] + used[b]) * band[b, _STEP] - band[b, _DELAY] >= bound
         if not done:
             break
+        last = grid[_EMIT]
         for b in range(nbands):
-            _open_hops(b, emit[0], agg, cnt, istate)  # hops no sample of a sparse band fell in
+            _open_hops(b, last, agg, cnt, band)  # hops no sample of a sparse band fell in
             mx, mn, sq, c = -np.inf, np.inf, 0.0, 0
-            for hh in range(emit[0] - m + 1, emit[0] + 1):
+            for hh in range(last - m + 1, last + 1):
                 s = hh % ring
                 mx = max(mx, agg[0, b, s])
                 mn = min(mn, agg[1, b, s])
@@ -291,16 +318,15 @@ def _advance(signals, steps, delays, scales, hop, m, first, agg, cnt, istate, em
                 c += cnt[b, s]
             g = scales[b]
             if c == 0 or not np.isfinite(sq):
-                peak[k, b] = p2p[k, b] = rms[k, b] = np.nan
+                out[0, k, b] = out[1, k, b] = out[2, k, b] = np.nan
             else:
-                peak[k, b] = max(mx, -mn) * g
-                p2p[k, b] = (mx - mn) * g
-                rms[k, b] = np.sqrt(sq / c) * g
-        ends[k] = bound
-        emit[0] += 1
+                out[0, k, b] = max(mx, -mn) * g
+                out[1, k, b] = (mx - mn) * g
+                out[2, k, b] = np.sqrt(sq / c) * g
+        t[k] = clock[0] + bound / clock[1]
+        grid[_EMIT] += 1
         k += 1
     for b in range(nbands):
-        _consume(signals[b], b, used[b], np.int64(2**62), steps[b], delays[b], hop, m,
-                 first, agg, cnt, istate, emit)
-        istate[b, _NEXT] += signals[b].shape[0]
-    return ends[:k], peak[:k], p2p[:k], rms[:k]
+        _consume(signals[b], b, used[b], np.int64(2**62), band, grid, agg, cnt)
+        band[b, _NEXT] += signals[b].shape[0]
+    return t[:k], out[:, :k]
