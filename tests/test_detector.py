@@ -1,0 +1,298 @@
+"""The detector: levels with hysteresis, delays, latching, sensor faults, and restart state."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from monitor.bands import band_table
+from monitor.detector import Detector, DetectorSettings
+from monitor.errors import ConfigError
+from monitor.events import Alarm
+from monitor.features import BandFeatures, FeatureBatch
+from monitor.profile import from_dict
+from monitor.thresholds import build_thresholds
+
+BANDS = band_table(1000.0, 2)  # d1, d2, a2
+HEALTHY = np.array([1.0, 2.0, 0.5])  # peak, p2p, rms in every band of the tiny profile
+
+
+@pytest.fixture
+def thresholds(tiny_profile_dict):
+    """Model thresholds of the tiny profile: d1/d2 peak alert 1.2, danger 1.5."""
+    return build_thresholds(from_dict(tiny_profile_dict), "vs", fs=1000.0, levels=2,
+                            mode="reconstructed", window=0.2)
+
+
+def make_detector(thresholds, seq=0, **settings) -> Detector:
+    det = Detector("rig", DetectorSettings(**settings), clock=lambda: 1234.5)
+    det.add_channel("vs", BANDS, window=0.2, thresholds=thresholds, seq=seq)
+    return det
+
+
+def batch(d1_peak, t0=0.1, hop=0.1) -> FeatureBatch:
+    """Windows with healthy features except d1's peak, which takes the given values."""
+    d1_peak = np.atleast_1d(np.asarray(d1_peak, dtype=float))
+    n = d1_peak.size
+    peak, p2p, rms = (np.tile(HEALTHY[i], (n, len(BANDS))) for i in range(3))
+    peak[:, 0] = d1_peak
+    return FeatureBatch(t0 + hop * np.arange(n), peak, p2p, rms, BANDS)
+
+
+def run(det, values, health="ok"):
+    """Push ``values`` of d1 peak one window per push; return (window index, alarm) pairs."""
+    out = []
+    for i, v in enumerate(values):
+        out += [(i, a) for a in det.update("vs", batch(v, t0=0.1 * (i + 1)), health)]
+    return out
+
+
+def levels(pairs):
+    return [(i, a.level) for i, a in pairs]
+
+
+def test_alert_and_danger_carry_band_limits_threshold_and_source(thresholds):
+    det = make_detector(thresholds, on_delay=1)
+    (_, alert), = run(det, [1.0, 1.3])
+    assert (alert.level, alert.previous, alert.band, alert.feature) == ("alert", "normal",
+                                                                        "d1", "peak")
+    assert (alert.f_lo, alert.f_hi) == (250.0, 500.0)
+    assert alert.value == 1.3 and alert.threshold == pytest.approx(1.2)
+    assert alert.source == "model" and alert.window == 0.2
+    assert alert.t == pytest.approx(0.2) and alert.id == "rig/vs/0" and alert.seq == 0
+    assert alert.wall_time == 1234.5
+    (danger,) = det.update("vs", batch(1.7, t0=0.3))
+    assert (danger.level, danger.previous, danger.threshold) == ("danger", "alert", 1.5)
+
+
+def test_hysteresis_holds_the_level_until_below_threshold_times_one_minus_h(thresholds):
+    det = make_detector(thresholds, on_delay=1, off_delay=1, hysteresis=0.1)
+    # alert at 1.2; clears only below 1.2 × 0.9 = 1.08
+    pairs = run(det, [1.25, 1.15, 1.10, 1.09, 1.07, 1.19, 1.21])
+    assert levels(pairs) == [(0, "alert"), (4, "normal"), (6, "alert")]
+    assert pairs[1][1].threshold == pytest.approx(1.08)
+
+
+def test_on_delay_needs_consecutive_windows_above(thresholds):
+    det = make_detector(thresholds, on_delay=3, off_delay=1)
+    pairs = run(det, [1.3, 1.3, 1.0, 1.3, 1.3, 1.3, 1.3])
+    assert levels(pairs) == [(5, "alert")]
+
+
+def test_off_delay_needs_consecutive_windows_below(thresholds):
+    det = make_detector(thresholds, on_delay=1, off_delay=3, hysteresis=0.0)
+    pairs = run(det, [1.3, 1.0, 1.0, 1.3, 1.0, 1.0, 1.0])
+    assert levels(pairs) == [(0, "alert"), (6, "normal")]
+
+
+def test_a_rise_straight_to_danger_and_a_fall_straight_to_normal(thresholds):
+    det = make_detector(thresholds, on_delay=2, off_delay=2)
+    pairs = run(det, [2.0, 2.0, 0.5, 0.5])
+    assert [(i, a.previous, a.level) for i, a in pairs] == [(1, "normal", "danger"),
+                                                            (3, "danger", "normal")]
+    assert pairs[0][1].threshold == pytest.approx(1.5)
+    assert pairs[1][1].threshold == pytest.approx(1.2 * 0.95)  # below alert's clear level
+
+
+def test_latched_levels_hold_until_acknowledged(thresholds):
+    det = make_detector(thresholds, on_delay=1, off_delay=1, latch=True)
+    pairs = run(det, [1.3, 1.0, 1.0])
+    assert levels(pairs) == [(0, "alert")] and pairs[0][1].latched
+    assert det.channel_state("vs").active == {"d1.peak": "alert"}
+    assert det.acknowledge("vs", band="d2") == []  # nothing latched there
+    (ack,) = det.acknowledge("vs", band="d1", feature="peak")
+    assert (ack.level, ack.previous, ack.reason, ack.band) == ("normal", "alert",
+                                                               "acknowledged", "d1")
+    assert ack.value is None and ack.t == pytest.approx(0.3)
+    assert det.channel_state("vs").level == "normal"
+    assert det.acknowledge() == []  # already released
+
+
+def test_acknowledge_while_still_high_keeps_the_live_level(thresholds):
+    det = make_detector(thresholds, on_delay=1, off_delay=1, latch=True)
+    run(det, [1.6, 1.3])  # danger latched, live level back to alert
+    (ack,) = det.acknowledge()
+    assert (ack.previous, ack.level) == ("danger", "alert")
+    assert det.channel_state("vs").active == {"d1.peak": "alert"}
+
+
+def test_a_sensor_fault_raises_one_alarm_and_holds_band_alarms(thresholds):
+    det = make_detector(thresholds, on_delay=1)
+    fault = run(det, [1.0, 1.6, 1.6], health="clipping")
+    assert len(fault) == 1
+    alarm = fault[0][1]
+    assert (alarm.level, alarm.previous, alarm.reason, alarm.band) == ("sensor_fault",
+                                                                       "normal", "clipping",
+                                                                       None)
+    state = det.channel_state("vs")
+    assert (state.level, state.health, state.active) == ("sensor_fault", "clipping", {})
+    # another fault reason while faulted: still the one alarm
+    assert det.update("vs", batch(1.6), "flatline") == []
+    back = det.update("vs", batch(1.6, t0=0.5), "ok")
+    assert [(a.previous, a.level) for a in back] == [("sensor_fault", "normal"),
+                                                     ("normal", "danger")]
+    assert "flatline" in back[0].reason and back[0].seq + 1 == back[1].seq
+
+
+def test_a_fault_freezes_levels_and_restarts_pending_delays(thresholds):
+    det = make_detector(thresholds, on_delay=2, off_delay=1)
+    run(det, [1.6, 1.6])  # danger
+    assert det.update("vs", batch(1.0), "nonfinite")[0].previous == "danger"
+    state = det.channel_state("vs")  # the band levels are held as they were
+    assert (state.level, state.active) == ("sensor_fault", {"d1.peak": "danger"})
+    back = det.update("vs", batch(1.3), "ok")
+    assert [(a.previous, a.level) for a in back] == [("sensor_fault", "danger"),
+                                                     ("danger", "alert")]
+    det2 = make_detector(thresholds, on_delay=2)
+    run(det2, [1.3])  # one window towards the on-delay …
+    det2.update("vs", batch(1.3), "gap")  # … forgotten by the fault
+    # without the restart this window would complete the on-delay
+    assert [a.level for a in det2.update("vs", batch(1.3), "ok")] == ["normal"]
+    assert [a.level for a in det2.update("vs", batch(1.3))] == ["alert"]
+
+
+def test_a_fault_on_an_empty_batch_is_stamped_with_the_block_time(thresholds):
+    det = make_detector(thresholds)
+    empty = batch([])
+    (alarm,) = det.update("vs", empty, "source_error", t=12.5)
+    assert alarm.t == 12.5 and alarm.level == "sensor_fault"
+
+
+def test_only_configured_features_and_monitored_bands_alarm(thresholds):
+    det = make_detector(thresholds, on_delay=1, features=("p2p",))
+    assert run(det, [5.0]) == []  # peak is not a configured feature
+    b = batch(1.0)
+    b.p2p[:, 2] = 100.0  # a2 is not monitored by the profile
+    b.p2p[:, 1] = 2.6  # d2 p2p alert at 2.4
+    (alarm,) = det.update("vs", b)
+    assert (alarm.band, alarm.feature, alarm.level) == ("d2", "p2p", "alert")
+
+
+def test_nan_feature_values_change_nothing(thresholds):
+    det = make_detector(thresholds, on_delay=1, off_delay=1)
+    pairs = run(det, [1.3, np.nan, np.nan, 1.0])
+    assert levels(pairs) == [(0, "alert"), (3, "normal")]
+
+
+def test_rising_alarms_name_the_nearest_defect_signature(thresholds):
+    det = make_detector(thresholds, on_delay=1)
+    b = batch(1.6)
+    b.p2p[:, 0] = 2.0 * 1.6  # d1 up ×1.6, d2 unchanged: the crack signature
+    (alarm,) = [a for a in det.update("vs", b) if a.feature == "peak"]
+    assert alarm.defect["case"] == "crack" and alarm.defect["type"] == "crack"
+    b.peak[:, 1] = 1.6
+    b.p2p[:, 1] = 2.0 * 1.6  # d1 and d2 both ×1.6: tip removal 2 mm
+    det2 = make_detector(thresholds, on_delay=1)
+    alarm = det2.update("vs", b)[0]
+    assert alarm.defect["case"] == "tip_2mm" and alarm.defect["size"] == 2e-3
+    assert alarm.defect["distance"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_alarm_ids_continue_from_the_given_sequence(thresholds):
+    det = make_detector(thresholds, seq=41, on_delay=1, off_delay=1)
+    pairs = run(det, [1.3, 1.0])
+    assert [a.id for _, a in pairs] == ["rig/vs/41", "rig/vs/42"]
+
+
+def _feature_stream(seed: int):
+    """Real windowed features of a noisy d1 band whose amplitude grows halfway through."""
+    rng = np.random.default_rng(seed)
+    fs, n = 1000.0, 6000
+    gain = np.where(np.arange(n) < n // 2, 0.35, 0.6)
+    signals = [gain * rng.standard_normal(n), 0.35 * rng.standard_normal(n),
+               0.35 * rng.standard_normal(n)]
+    feats = BandFeatures(fs, BANDS, window=0.2, hop=0.1)
+    for start in range(0, n, 250):
+        yield feats.push([s[start:start + 250] for s in signals])
+
+
+def _timeline(thresholds, seed):
+    det = make_detector(thresholds, on_delay=2, off_delay=3)
+    clock = iter(range(10_000))
+    det._clock = lambda: float(next(clock))
+    return [a for b in _feature_stream(seed) for a in det.update("vs", b)]
+
+
+def test_same_input_gives_the_same_alarm_timeline(thresholds):
+    first, second = _timeline(thresholds, 7), _timeline(thresholds, 7)
+    assert len(first) >= 2
+    strip = [{**a.to_dict(), "wall_time": 0} for a in first]
+    assert strip == [{**a.to_dict(), "wall_time": 0} for a in second]
+    assert any(a.t > 3.0 and a.level in ("alert", "danger") for a in first)
+    json.dumps([a.to_dict() for a in first], allow_nan=False)  # every alarm is plain JSON
+
+
+def test_state_dict_restores_latched_alarms_and_sequence_after_restart(thresholds):
+    det = make_detector(thresholds, on_delay=1, off_delay=1, latch=True)
+    run(det, [1.6, 1.0])
+    saved = json.loads(json.dumps(det.state_dict()))
+    again = make_detector(thresholds, on_delay=1, off_delay=1, latch=True)
+    again.load_state(saved)
+    assert again.channel_state("vs") == det.channel_state("vs")
+    (ack,) = again.acknowledge()
+    assert (ack.previous, ack.level, ack.id) == ("danger", "normal", "rig/vs/1")
+
+
+def test_load_state_refuses_malformed_or_foreign_state(thresholds):
+    det = make_detector(thresholds)
+    good = det.state_dict()
+    with pytest.raises(ConfigError, match="rig"):
+        det.load_state({**good, "rig": "other"}, "state.json")
+    bad = json.loads(json.dumps(good))
+    bad["channels"]["vs"]["latched"][0][0] = 7
+    with pytest.raises(ConfigError) as err:
+        det.load_state(bad, "state.json")
+    assert err.value.file == "state.json" and err.value.key == "channels.vs.latched"
+    bad["channels"]["vs"]["latched"] = [[0, 0]]
+    with pytest.raises(ConfigError, match="rows"):
+        det.load_state(bad)
+    with pytest.raises(ConfigError, match="schema"):
+        det.load_state({**good, "schema": "gearwatch.detector/0"})
+
+
+def test_restored_state_of_other_bands_keeps_only_the_sequence(thresholds):
+    det = make_detector(thresholds, on_delay=1)
+    run(det, [1.3])
+    saved = det.state_dict()
+    saved["channels"]["vs"]["bands"] = ["d1", "d2", "d3", "a3"]
+    again = make_detector(thresholds)
+    again.load_state(saved)
+    assert again.channel_state("vs").active == {}
+    assert again.update("vs", batch([]), "gap", t=1.0)[0].seq == 1
+
+
+def test_learning_channel_watches_health_only_until_armed(thresholds):
+    det = Detector("rig", DetectorSettings(on_delay=1))
+    det.add_channel("vs", BANDS, window=0.2)
+    assert det.thresholds("vs") is None
+    assert det.update("vs", batch(5.0)) == []
+    assert det.update("vs", batch(5.0), "flatline")[0].level == "sensor_fault"
+    det.set_thresholds("vs", thresholds)
+    assert [a.level for a in det.update("vs", batch(5.0))] == ["normal", "danger"]
+
+
+def test_settings_and_inputs_are_checked(thresholds):
+    with pytest.raises(ConfigError, match="detector.on_delay"):
+        DetectorSettings(on_delay=0)
+    with pytest.raises(ConfigError, match="detector.features"):
+        DetectorSettings(features=("kurtosis",))
+    with pytest.raises(ConfigError, match="detector.hysteresis"):
+        DetectorSettings(hysteresis=1.0)
+    det = make_detector(thresholds)
+    with pytest.raises(ConfigError, match="no channel 'ae'"):
+        det.update("ae", batch(1.0))
+    with pytest.raises(ConfigError, match="already"):
+        det.add_channel("vs", BANDS, 0.2)
+    with pytest.raises(ConfigError, match="do not fit"):
+        det.update("vs", FeatureBatch(np.array([0.1]), *(np.ones((1, 4)),) * 3,
+                                      band_table(1000.0, 3)))
+    with pytest.raises(ConfigError, match="no band 'd9'"):
+        det.acknowledge("vs", band="d9")
+
+
+def test_alarm_json_round_trip(thresholds):
+    det = make_detector(thresholds, on_delay=1)
+    (_, alarm), = run(det, [1.3])
+    assert Alarm.from_dict(json.loads(json.dumps(alarm.to_dict()))) == alarm
