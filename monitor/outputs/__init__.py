@@ -67,13 +67,14 @@ class Outputs:
                     prefix: str = "outputs", **retry: float) -> Outputs:
         """Build every output of the ``[outputs]`` table (``{name: options}``).
 
-        The Zenoh alarm-history queryable reads ``journal``; ``status`` and ``on_ack`` are
-        passed on through `OutputContext`.
+        The alarm history (Zenoh) and the last seq per channel (CAN state frames) come from
+        ``journal``; ``status`` and ``on_ack`` are passed on through `OutputContext`.
         """
         if not isinstance(table, dict):
             raise ConfigError(f"expected a table of outputs, got {table!r}", file, prefix)
         context = OutputContext(rig=rig, channels=tuple(channels), status=status,
-                                history=journal.history, on_ack=on_ack)
+                                history=journal.history, on_ack=on_ack,
+                                last_seq=journal.last_seq)
         return cls([create_output(name, t, context, file, prefix) for name, t in table.items()],
                    journal, **retry)
 
@@ -138,8 +139,10 @@ class Outputs:
             try:
                 ok = out.publish_alarm(alarm)
             except Exception:
-                log.exception("output %s failed on alarm %s", out.name, alarm.id)
-                ok = False
+                # not a link problem: this output can never carry it, so it must not block
+                # the alarms behind it
+                log.exception("output %s cannot send alarm %s; skipped", out.name, alarm.id)
+                ok = True
             if not ok:
                 wait = min(self.retry_max, self._wait.get(out.name, self.retry_initial / 2) * 2)
                 self._wait[out.name] = wait

@@ -56,6 +56,8 @@ class OutputContext:
         ``history(channel, limit) -> list[Alarm]``, oldest first; ``channel`` None means all.
     on_ack : callable, optional
         ``on_ack(request)`` with a validated acknowledge request (see `ACK_SPEC`).
+    last_seq : callable, optional
+        ``last_seq(channel) -> int``: seq of the channel's latest alarm, -1 when none.
     """
 
     rig: str
@@ -63,6 +65,7 @@ class OutputContext:
     status: Callable[[], dict] | None = None
     history: Callable[[str | None, int | None], list[Alarm]] | None = None
     on_ack: Callable[[dict], None] | None = None
+    last_seq: Callable[[str], int] | None = None
 
     def channel_index(self, channel: str) -> int:
         """Position of ``channel`` in `channels`."""
@@ -89,8 +92,9 @@ class Output(abc.ABC):
 
     Subclasses implement `open`, `publish_alarm` and `close`; the other methods default to
     doing nothing, for outputs they do not concern. Every method but `open` must not raise
-    for a link problem: an output that cannot deliver an alarm returns False, and the
-    `monitor.outputs.Outputs` fan-out sends it again later from the journal.
+    for a link problem: an output that cannot deliver an alarm now returns False, and the
+    `monitor.outputs.Outputs` fan-out sends it again later from the journal; an alarm the
+    output can never carry (say, an unknown channel) raises, and is skipped.
 
     Parameters
     ----------
