@@ -247,8 +247,14 @@ class BaselineLearner:
                               "baseline from")
         x = np.concatenate(self._rows, axis=1)  # (3, n_windows, n_bands)
         t = np.concatenate(self._t)
-        med = np.median(x, axis=1)
-        spread = _MAD_TO_STD * np.median(np.abs(x - med[:, None, :]), axis=1)
+        # A window holding a non-finite sample gives NaN features; it is left out.
+        ok = np.isfinite(x).any(axis=1)
+        if not ok.all():
+            f, b = np.argwhere(~ok)[0]
+            raise ConfigError(f"no finite {FEATURES[f]} window in band {self.names[b]} of "
+                              f"channel {self.channel!r} to learn a baseline from")
+        med = np.nanmedian(x, axis=1)
+        spread = _MAD_TO_STD * np.nanmedian(np.abs(x - med[:, None, :]), axis=1)
         return Baseline(self.channel, self.fs, self.levels, self.mode, self.window,
                         float(t[-1] - t[0]), int(t.size), float(t[0]), float(t[-1]),
                         median=dict(zip(FEATURES, med, strict=True)),

@@ -130,11 +130,13 @@ class ChannelHealth:
         s = self.settings
         t_end = t0 + x.size / self.fs
         details = self._details
+        seen = set()
 
         if new_segment and self.t is not None and s.detect_gaps:
             jump = t0 - self.t
             if abs(jump) > s.max_gap + 1.0 / self.fs:
                 self._until["gap"] = t_end + s.recover_seconds
+                seen.add("gap")
                 details["gap"] = f"{jump:+.6g} s jump in stream time at t = {t0:.6g} s"
         self.t = t_end
 
@@ -142,6 +144,7 @@ class ChannelHealth:
         n_bad = x.size - int(np.count_nonzero(finite))
         if n_bad:
             self._until["nonfinite"] = t_end + s.recover_seconds
+            seen.add("nonfinite")
             details["nonfinite"] = f"{n_bad} of {x.size} samples not finite"
             x = x[finite]
 
@@ -150,29 +153,28 @@ class ChannelHealth:
             n_clip = int(np.count_nonzero(np.abs(x) >= level))
             if n_clip > s.clip_fraction * x.size:
                 self._until["clipping"] = t_end + s.recover_seconds
+                seen.add("clipping")
                 details["clipping"] = (f"{n_clip} of {x.size} samples at the ±{self.input_range:g} "
                                        "input range")
 
-        self._judge_flatness(x, t_end - t0, t_end)
+        self._judge_flatness(x, t0, t_end)
         if self._flat:
             details["flatline"] = f"signal flat for {self._flat_run:.3g} s"
 
         active = [r for r in HEALTH[1:]
-                  if self._until[r] > t_end or (r == "flatline" and self._flat)]
+                  if r in seen or self._until[r] > t_end or (r == "flatline" and self._flat)]
         self.state = active[0] if active else "ok"
         self.detail = details.get(self.state, "")
         return self.state
 
-    def _judge_flatness(self, x: np.ndarray, duration: float, t_end: float) -> None:
-        # Without a known resolution only a constant signal (to rounding) counts as flat.
-        floor = self.settings.flatline_lsb * self.lsb if self.lsb is not None else None
+    def _judge_flatness(self, x: np.ndarray, t0: float, t_end: float) -> None:
         n, mean, m2 = self._pool
         if x.size:
             xb = float(x.mean())
             m2b = float(np.sum((x - xb) ** 2))
-            if np.sqrt(m2b / x.size) > (1e-12 * abs(xb) if floor is None else floor):
+            if self._lively(m2b / x.size, xb):
                 # One lively block is proof enough that the sensor is connected.
-                self._end_flat(t_end)
+                self._end_flat(t0)
                 return
             # Chan et al. pairwise combination: exact pooled variance without a sample buffer.
             nt = n + x.size
@@ -181,19 +183,26 @@ class ChannelHealth:
             m2 += m2b + delta * delta * n * x.size / nt
             n = nt
         self._pool = (n, mean, m2)
-        self._pool_t += duration
+        self._pool_t += t_end - t0
         if self._pool_t < self._chunk or n < 2:
             return
         # A tiny block looks flat by chance, so flatness is only credited per pooled chunk.
-        if np.sqrt(m2 / n) > (1e-12 * abs(mean) if floor is None else floor):
-            self._end_flat(t_end)
+        if self._lively(m2 / n, mean):
+            self._end_flat(t0)
             return
         self._flat_run += self._pool_t
         self._flat = self._flat_run >= self.settings.flatline_seconds
         self._pool, self._pool_t = (0, 0.0, 0.0), 0.0
 
-    def _end_flat(self, t_end: float) -> None:
+    def _lively(self, variance: float, mean: float) -> bool:
+        # Without a known resolution only a constant signal (to rounding) counts as flat.
+        floor = (self.settings.flatline_lsb * self.lsb if self.lsb is not None
+                 else 1e-12 * abs(mean))
+        return np.sqrt(variance) > floor
+
+    def _end_flat(self, t_live: float) -> None:
+        """The signal is live from stream time ``t_live`` on."""
         if self._flat:
-            self._until["flatline"] = t_end + self.settings.recover_seconds
+            self._until["flatline"] = t_live + self.settings.recover_seconds
         self._flat, self._flat_run = False, 0.0
         self._pool, self._pool_t = (0, 0.0, 0.0), 0.0
