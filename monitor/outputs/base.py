@@ -101,6 +101,9 @@ class Output(abc.ABC):
     name : str
         Name of the output in the configuration; the journal keeps its delivery cursor.
     context : OutputContext
+    file, key : str, optional
+        Where the options came from (configuration file, dotted key of the table), for
+        error messages about values only the peer library can judge.
     **options
         The output's configuration, validated against `SPEC`.
     """
@@ -108,16 +111,19 @@ class Output(abc.ABC):
     kind: ClassVar[str]
     SPEC: ClassVar[dict[str, Field]] = {}
 
-    def __init__(self, name: str, context: OutputContext, **options: Any):
+    def __init__(self, name: str, context: OutputContext, *, file: str | None = None,
+                 key: str | None = None, **options: Any):
         self.name = name
         self.context = context
+        self.file, self.key = file, key or name
         self.options = options
 
     @classmethod
     def from_config(cls, name: str, table: dict, context: OutputContext,
                     file: str | None = None, prefix: str = "") -> Output:
         """Validate ``table`` against `SPEC` (errors name ``file`` and ``prefix.key``)."""
-        return cls(name, context, **check(table, cls.SPEC, file, prefix))
+        return cls(name, context, file=file, key=prefix or name,
+                   **check(table, cls.SPEC, file, prefix))
 
     @abc.abstractmethod
     def open(self) -> Output:

@@ -101,6 +101,7 @@ class CanOutput(Output):
 
     def __init__(self, name: str, context: OutputContext, **options):
         super().__init__(name, context, **options)
+        options = self.options
         if len(context.channels) > CHANNEL_WIDE + 1:
             raise OutputError(f"CAN frames carry at most 16 channels, got "
                               f"{len(context.channels)}")
