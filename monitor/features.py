@@ -170,6 +170,16 @@ class BandFeatures:
         return float(self._clock[0])
 
     @property
+    def counts(self) -> np.ndarray:
+        """Band samples pushed in the current segment, per band."""
+        return self._band[:, _NEXT].copy()
+
+    @property
+    def scales(self) -> np.ndarray:
+        """Factor applied to each band's features."""
+        return self._scales.copy()
+
+    @property
     def state_bytes(self) -> int:
         """Bytes of state held; fixed at construction."""
         return sum(a.nbytes for a in (self._agg, self._cnt, self._band, self._grid, self._clock))
