@@ -65,7 +65,7 @@ _FILE = {
 }
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class Baseline:
     """Robust healthy levels of one channel's band features.
 

@@ -41,7 +41,7 @@ from .profile import ChannelProfile, Profile, ProfileError
 SOURCES = ("model", "learned")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class Thresholds:
     """The levels the detector applies to one channel.
 

@@ -26,8 +26,8 @@ def thresholds(tiny_profile_dict):
                             mode="reconstructed", window=0.2)
 
 
-def make_detector(thresholds, seq=0, **settings) -> Detector:
-    det = Detector("rig", DetectorSettings(**settings), clock=lambda: 1234.5)
+def make_detector(thresholds, seq=0, clock=lambda: 1234.5, **settings) -> Detector:
+    det = Detector("rig", DetectorSettings(**settings), clock=clock)
     det.add_channel("vs", BANDS, window=0.2, thresholds=thresholds, seq=seq)
     return det
 
@@ -209,9 +209,8 @@ def _feature_stream(seed: int):
 
 
 def _timeline(thresholds, seed):
-    det = make_detector(thresholds, on_delay=2, off_delay=3)
-    clock = iter(range(10_000))
-    det._clock = lambda: float(next(clock))
+    ticks = iter(range(10_000))
+    det = make_detector(thresholds, on_delay=2, off_delay=3, clock=lambda: float(next(ticks)))
     return [a for b in _feature_stream(seed) for a in det.update("vs", b)]
 
 
