@@ -137,7 +137,9 @@ class Signature:
     type : str
         Defect type (``"tip_removal"``, ``"crack"``, ``"pitting"``).
     size : float
-        Characteristic size of the defect, m.
+        Size of its largest defect in `unit`.
+    unit : str
+        ``"m"`` for a tip removal or crack depth, ``""`` for a fraction (severity).
     vector : tuple of float
         Natural log of the ratio to healthy over the channel's ``signature_keys``.
     """
@@ -145,11 +147,13 @@ class Signature:
     case: str
     type: str
     size: float
+    unit: str
     vector: tuple[float, ...]
 
 
 class Diagnosis(NamedTuple):
-    """The nearest defect signature to an observed set of ratios."""
+    """The nearest defect signature to an observed set of ratios (size in its `Signature`'s
+    unit; distance in log-ratio space)."""
 
     case: str
     type: str
@@ -473,8 +477,8 @@ def _channel(name: str, d: dict, cases: tuple[str, ...], file: str | None) -> Ch
         ranking.append(Sensitivity(**r))
 
     sig_keys = _names(c["signature_keys"], sorted(keys), file, f"{key}.signature_keys")
-    sig_spec = {"case": Field(str), "type": Field(str), "size": Field(float, minimum=0, doc="m"),
-                "vector": Field(list)}
+    sig_spec = {"case": Field(str), "type": Field(str), "size": Field(float, minimum=0),
+                "unit": Field(str, choices=("m", "")), "vector": Field(list)}
     signatures = []
     for i, s in enumerate(_items(c["signatures"], sig_spec, file, f"{key}.signatures")):
         k = f"{key}.signatures[{i}]"
@@ -487,7 +491,7 @@ def _channel(name: str, d: dict, cases: tuple[str, ...], file: str | None) -> Ch
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
                 raise ProfileError(f"expected a finite number, got {x!r}", file,
                                    f"{k}.vector[{j}]")
-        signatures.append(Signature(s["case"], s["type"], s["size"],
+        signatures.append(Signature(s["case"], s["type"], s["size"], s["unit"],
                                     tuple(float(x) for x in vec)))
 
     return ChannelProfile(name, c["kind"], fs, levels, c["units"], features, healthy, ratios,

@@ -45,8 +45,8 @@ def small_profile() -> Profile:
                     Threshold("d2", "p2p", 1.1, 1.4, 6.6, 8.4)),
         ranking=(Sensitivity("d1", "peak", 0.4), Sensitivity("d2", "p2p", 0.3)),
         signature_keys=keys,
-        signatures=(Signature("tip_1mm", "tip_removal", 1e-3, (math.log(1.2), math.log(1.2))),
-                    Signature("tip_2mm", "tip_removal", 2e-3, (math.log(1.5), math.log(1.5)))),
+        signatures=(Signature("tip_1mm", "tip_removal", 1e-3, "m", (math.log(1.2), math.log(1.2))),
+                    Signature("tip_2mm", "tip_removal", 2e-3, "m", (math.log(1.5), math.log(1.5)))),
     )
     prov = Provenance(rig="paper_rig", rig_sha256="0" * 64, package_version="0.1.0", seed=0,
                       date="2026-01-01T00:00:00Z", duration=2.0, transient=0.5, dt=1e-6,
