@@ -280,8 +280,13 @@ class MTX1054Source(Source):
                               backoff_max=backoff_max), _OPTIONS)
         except ConfigError as exc:
             raise SourceConfigError(f"option {exc.key}: {exc.message}", where=where) from None
-        self.__dict__.update(opts)
         self.resource = resource
+        self.fs, self.record_length = opts["fs"], opts["record_length"]
+        self.input_range, self.frames = opts["input_range"], opts["frames"]
+        self.timeout, self.transport = opts["timeout"], opts["transport"]
+        self.backend = opts["backend"]
+        self.retries, self.backoff = opts["retries"], opts["backoff"]
+        self.backoff_max = opts["backoff_max"]
         self.table = load_commands(commands)
         self._inputs = self._channel_map(channels, where)
         self._sens = self._sensitivities(sensitivity, where)

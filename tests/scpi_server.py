@@ -53,7 +53,7 @@ class ScopeServer:
     """
 
     def __init__(self, commands=None, idn: str = "METRIX,MTX1054,000123,V1.00",
-                 timeout: float = 5.0):
+                 timeout: float = 2.0):
         self.table = load_commands(commands)
         self.idn = idn
         self.timeout = timeout
