@@ -233,7 +233,8 @@ class VisaTransport(Transport):
     def read_line(self, timeout: float | None = None) -> str:
         # pyvisa reads a whole message in one call, far faster than byte by byte.
         with self._tmo(timeout):
-            return self._inst.read().rstrip("\r")
+            line = self._inst.read_raw()
+        return line.rstrip(b"\n").rstrip(b"\r").decode("ascii", errors="replace")
 
     def _send(self, data: bytes) -> None:
         with self._tmo(None):
