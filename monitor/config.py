@@ -30,6 +30,9 @@ Layout::
     window = 0.2                       # s
     hop = 0.1                          # s
 
+    [health]                           # sensor checks, see monitor.health.SETTINGS_SPEC
+    flatline_seconds = 2.0
+
     [outputs.zenoh]  ...               # see monitor.outputs for each kind's keys
     [outputs.can]    ...
     [outputs.rerun]  ...
@@ -45,6 +48,7 @@ from typing import Any
 
 from .errors import ConfigError
 from .events import FEATURES
+from .health import SETTINGS_SPEC as HEALTH
 from .schema import Field, check, load_toml
 
 RIG = {
@@ -86,6 +90,7 @@ TOP = {
     "detector": Field(dict, default={}, spec=DETECTOR),
     "sources": Field(dict),
     "channels": Field(dict),
+    "health": Field(dict, default={}, spec=HEALTH),
     "outputs": Field(dict, default={}),
 }
 
@@ -100,6 +105,7 @@ class Config:
     detector: dict[str, Any]
     sources: dict[str, dict[str, Any]]
     channels: dict[str, dict[str, Any]]
+    health: dict[str, Any]
     outputs: dict[str, dict[str, Any]]
 
     @property
@@ -136,7 +142,7 @@ def from_dict(table: dict, file: str | None = None) -> Config:
         if not isinstance(t, dict):
             raise ConfigError(f"expected a table, got {t!r}", file, f"outputs.{kind}")
     return Config(file, top["rig"], top["thresholds"], top["detector"], sources, channels,
-                  top["outputs"])
+                  top["health"], top["outputs"])
 
 
 def load_config(path: str | Path) -> Config:
