@@ -1,0 +1,405 @@
+"""The nonlinear gear-pair dynamics (paper eqs. 1–8, 17–22) with its drive train.
+
+Ten degrees of freedom: motor φm, gear 1 φ2, gear 2 φ3 and load φL rotations; the gear
+centres q1, q2 (gear 1, horizontal/vertical) and q3, q4 (gear 2); and the vertical motion of
+each bearing housing z1, z2, where the sensors sit. Gear 2 turns the other way (φ3 < 0 in
+running), as in eq. 2.
+
+Per step the mesh uses the current centres: a_w = |(a0 + q3 − q1, q4 − q2)|, ψ1 its angle,
+cos α_w = (r_b1 + r_b2)/a_w (design.md). A force along the line of action acts on a gear with
+the lever arm r'_w cos α_w = r_b, so eqs. 1–2 are used with the base radii; the rotation
+terms are then exact for any centre distance (the involute's property). The dead zone of eq. 8
+has half-width δ0 (half the backlash) on the driving flank; a larger centre distance opens
+the flanks by Δa sin α_w each: on the driving flank this is the projection of the centre
+displacements in eq. 3, on the back flank it widens the zone by 2 Δa sin α_w. Back-flank
+(rattle) contact uses the same stiffness table and direction, a first-order approximation
+for a flank that is touched only briefly.
+
+Bearings follow eqs. 17–18 per coordinate, with the damping scaled by the penetration rate
+at the start of each contact (Lankarani–Nikravesh), never below ``impact_velocity``. The
+housings sit on a linear spring and damper; their accelerations are the sensor signals.
+
+The motor follows its Kloss curve or a PI speed controller; input and output shafts are
+torsional springs with damping; the load machine is an inertia with a constant torque.
+
+Integration is classical fourth-order Runge–Kutta at a fixed step, compiled with numba.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .rig import Rig
+from .stiffness import MeshStiffness, mesh_stiffness
+
+GRAVITY = 9.80665
+
+# state layout: positions then velocities, then the speed controller's integral
+PHI_M, PHI_1, PHI_2, PHI_L, Q1, Q2, Q3, Q4, Z1, Z2 = range(10)
+N_DOF = 10
+N_STATE = 2 * N_DOF + 1
+INTEGRAL = 2 * N_DOF
+
+# parameter vector layout
+(P_RB1, P_RB2, P_A0, P_ERR, P_D0, P_CM, P_JM, P_J1, P_J2, P_JL, P_M1, P_M2, P_K1, P_C1,
+ P_K2, P_C2, P_KB, P_DB, P_AB, P_VMIN, P_MH, P_KH, P_CH, P_KIND, P_SYNC, P_TK, P_SK,
+ P_WREF, P_KP, P_KI, P_TL, P_G, P_STEP, P_NTAB) = range(34)
+N_PARAM = 34
+
+# mesh record columns
+MESH_COLUMNS = ("force", "te", "deflection", "stiffness", "contact", "speed")
+
+
+@njit(cache=True)
+def _bearing(x, v, clearance, kb, ab, vin):
+    """Eq. 17–18 force on the journal for relative displacement x and velocity v."""
+    if x > clearance:
+        e = x - clearance
+        f = -kb * e * math.sqrt(e) * (1.0 + ab * v / vin)
+        return min(f, 0.0)
+    if x < -clearance:
+        e = -x - clearance
+        f = kb * e * math.sqrt(e) * (1.0 - ab * v / vin)
+        return max(f, 0.0)
+    return 0.0
+
+
+@njit(cache=True)
+def _lookup(table, phi1, p):
+    u = p[P_RB1] * phi1 / p[P_STEP]
+    n = int(p[P_NTAB])
+    f = math.floor(u)
+    i = int(f) % n
+    w = u - f
+    return table[i] + w * (table[i + 1] - table[i])
+
+
+@njit(cache=True)
+def _count(table, phi1, p):
+    u = p[P_RB1] * phi1 / p[P_STEP]
+    return table[int(math.floor(u)) % int(p[P_NTAB])]
+
+
+@njit(cache=True)
+def _motor_torque(y, p):
+    w = y[N_DOF + PHI_M]
+    if p[P_KIND] == 0.0:
+        s = 1.0 - w / p[P_SYNC]
+        if s == 0.0:
+            return 0.0
+        return 2.0 * p[P_TK] / (s / p[P_SK] + p[P_SK] / s)
+    t = p[P_KP] * (p[P_WREF] - w) + p[P_KI] * y[INTEGRAL]
+    return min(max(t, -p[P_TK]), p[P_TK])
+
+
+@njit(cache=True)
+def mesh_state(y, p, ktab):
+    """Mesh quantities at state ``y``: (F, δ, δ̃, k, sin θ, cos θ, contact side).
+
+    θ = ψ1 − α_w is the line-of-action direction of eqs. 1–2; contact side is +1 on the
+    driving flank, −1 on the back flank, 0 inside the backlash or without a tooth pair.
+    """
+    v = N_DOF
+    dr = p[P_ERR] + y[Q3] - y[Q1]
+    ax = p[P_A0] + dr
+    az = y[Q4] - y[Q2]
+    aw = math.sqrt(ax * ax + az * az)
+    ca = (p[P_RB1] + p[P_RB2]) / aw
+    if ca > 1.0:
+        ca = 1.0
+    sa = math.sqrt(1.0 - ca * ca)
+    cpsi, spsi = ax / aw, az / aw
+    st = spsi * ca - cpsi * sa
+    ct = cpsi * ca + spsi * sa
+    # eq. 1–3 with the error and centre displacements projected on the line of action
+    delta = (-p[P_RB1] * y[PHI_1] - p[P_RB2] * y[PHI_2] - dr * st + az * ct)
+    ddelta = (-p[P_RB1] * y[v + PHI_1] - p[P_RB2] * y[v + PHI_2]
+              - (y[v + Q3] - y[v + Q1]) * st + (y[v + Q4] - y[v + Q2]) * ct)
+    d0 = p[P_D0]
+    k = _lookup(ktab, y[PHI_1], p)
+    f = 0.0
+    dt_ = 0.0
+    side = 0.0
+    if k > 0.0:
+        back = delta + 2.0 * dr * st  # the back flank opens with the centre distance too
+        if delta < -d0:
+            dt_ = delta + d0
+            f = max(-k * dt_ - p[P_CM] * ddelta, 0.0)
+            side = 1.0
+        elif back > d0:
+            dt_ = back - d0
+            f = min(-k * dt_ - p[P_CM] * ddelta, 0.0)
+            side = -1.0
+    return f, delta, dt_, k, st, ct, side
+
+
+@njit(cache=True)
+def rhs(y, p, ktab, vin, dy):
+    """Write dy/dt of state ``y`` into ``dy``; ``vin`` are the bearings' impact rates."""
+    v = N_DOF
+    for i in range(N_DOF):
+        dy[i] = y[v + i]
+    f, _, _, _, st, ct, _ = mesh_state(y, p, ktab)
+    db, kb, ab = p[P_DB], p[P_KB], p[P_AB]
+    fb1 = _bearing(y[Q1], y[v + Q1], db, kb, ab, vin[0])
+    fb2 = _bearing(y[Q2] - y[Z1], y[v + Q2] - y[v + Z1], db, kb, ab, vin[1])
+    fb3 = _bearing(y[Q3], y[v + Q3], db, kb, ab, vin[2])
+    fb4 = _bearing(y[Q4] - y[Z2], y[v + Q4] - y[v + Z2], db, kb, ab, vin[3])
+    t1 = p[P_K1] * (y[PHI_M] - y[PHI_1]) + p[P_C1] * (y[v + PHI_M] - y[v + PHI_1])
+    t2 = p[P_K2] * (y[PHI_2] - y[PHI_L]) + p[P_C2] * (y[v + PHI_2] - y[v + PHI_L])
+    dy[v + PHI_M] = (_motor_torque(y, p) - t1) / p[P_JM]
+    dy[v + PHI_1] = (t1 - f * p[P_RB1]) / p[P_J1]
+    dy[v + PHI_2] = (-f * p[P_RB2] - t2) / p[P_J2]
+    dy[v + PHI_L] = (t2 + p[P_TL]) / p[P_JL]
+    g = p[P_G]
+    dy[v + Q1] = (f * st + fb1) / p[P_M1]  # eq. 19
+    dy[v + Q2] = (-f * ct + fb2) / p[P_M1] - g  # eq. 20
+    dy[v + Q3] = (-f * st + fb3) / p[P_M2]  # eq. 21
+    dy[v + Q4] = (f * ct + fb4) / p[P_M2] - g  # eq. 22
+    kh, ch, mh = p[P_KH], p[P_CH], p[P_MH]
+    dy[v + Z1] = (-fb2 - kh * y[Z1] - ch * y[v + Z1]) / mh
+    dy[v + Z2] = (-fb4 - kh * y[Z2] - ch * y[v + Z2]) / mh
+    dy[INTEGRAL] = p[P_WREF] - y[v + PHI_M]
+
+
+@njit(cache=True)
+def _update_impacts(y, p, vin, touching):
+    """Record the penetration rate of every bearing contact that has just begun."""
+    v = N_DOF
+    db = p[P_DB]
+    for j in range(4):
+        if j == 0:
+            x, xd = y[Q1], y[v + Q1]
+        elif j == 1:
+            x, xd = y[Q2] - y[Z1], y[v + Q2] - y[v + Z1]
+        elif j == 2:
+            x, xd = y[Q3], y[v + Q3]
+        else:
+            x, xd = y[Q4] - y[Z2], y[v + Q4] - y[v + Z2]
+        now = abs(x) > db
+        if now and not touching[j]:
+            vin[j] = max(abs(xd), p[P_VMIN])
+        touching[j] = now
+
+
+@njit(cache=True)
+def integrate(y, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase,
+              acc1, acc2, mesh):
+    """Advance state ``y`` by ``n_steps`` RK4 steps of ``dt`` seconds, in place.
+
+    Writes the housing accelerations at the start of every step into ``acc1``/``acc2`` and,
+    every ``mesh_every`` steps (first after ``phase`` steps), a row of `MESH_COLUMNS` into
+    ``mesh``. Returns (rows written, steps to the next row).
+    """
+    n = y.size
+    k1 = np.empty(n)
+    k2 = np.empty(n)
+    k3 = np.empty(n)
+    k4 = np.empty(n)
+    tmp = np.empty(n)
+    rows = 0
+    for s in range(n_steps):
+        rhs(y, p, ktab, vin, k1)
+        acc1[s] = k1[N_DOF + Z1]
+        acc2[s] = k1[N_DOF + Z2]
+        if phase == 0:
+            f, delta, dtil, k, _, _, side = mesh_state(y, p, ktab)
+            mesh[rows, 0] = f
+            mesh[rows, 1] = delta
+            mesh[rows, 2] = dtil
+            mesh[rows, 3] = k
+            mesh[rows, 4] = side * _count(ctab, y[PHI_1], p)
+            mesh[rows, 5] = y[N_DOF + PHI_1]
+            rows += 1
+            phase = mesh_every
+        phase -= 1
+        h = 0.5 * dt
+        for i in range(n):
+            tmp[i] = y[i] + h * k1[i]
+        rhs(tmp, p, ktab, vin, k2)
+        for i in range(n):
+            tmp[i] = y[i] + h * k2[i]
+        rhs(tmp, p, ktab, vin, k3)
+        for i in range(n):
+            tmp[i] = y[i] + dt * k3[i]
+        rhs(tmp, p, ktab, vin, k4)
+        for i in range(n):
+            y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        _update_impacts(y, p, vin, touching)
+    return rows, phase
+
+
+def _damping(ratio: float, k: float, m: float) -> float:
+    return 2.0 * ratio * math.sqrt(k * m)
+
+
+class GearModel:
+    """The rig's equations of motion with their state, advanced in chunks.
+
+    Parameters
+    ----------
+    rig : Rig
+    defects : sequence of defects
+    stiffness : MeshStiffness, optional
+        Mesh stiffness table to use instead of the one built from ``rig`` and ``defects``.
+
+    Attributes
+    ----------
+    y : ndarray
+        State (`N_STATE`,): positions (rad, m) then velocities, then the speed integral.
+    t : float
+        Time since the start, s.
+    """
+
+    def __init__(self, rig: Rig, defects=(), stiffness: MeshStiffness | None = None):
+        self.rig = rig
+        self.set_stiffness(stiffness or mesh_stiffness(rig.pair, defects))
+        self.p = self._parameters()
+        self.y = self.static_state()
+        self.vin = np.full(4, rig.impact_velocity)
+        self.touching = np.zeros(4, dtype=np.bool_)
+        _update_impacts(self.y, self.p, self.vin, self.touching)
+        self.t = 0.0
+
+    def set_stiffness(self, stiffness: MeshStiffness) -> None:
+        """Swap the mesh stiffness table (a defect appears or changes); state is kept."""
+        self.stiffness = stiffness
+        self._ktab = np.ascontiguousarray(stiffness.k, dtype=float)
+        self._ctab = np.ascontiguousarray(stiffness.contacts, dtype=float)
+        if hasattr(self, "p"):
+            self.p[P_STEP] = stiffness.step
+            self.p[P_NTAB] = stiffness.k.size - 1
+
+    @property
+    def mesh_damping(self) -> float:
+        """Mesh damping coefficient c of eq. 7, N·s/m, from the rig's ratio and mean k."""
+        r = self.rig
+        rb1, rb2 = r.pair.rb1, r.pair.rb2
+        me = r.inertia1 * r.inertia2 / (r.inertia1 * rb2**2 + r.inertia2 * rb1**2)
+        return _damping(r.mesh_damping_ratio, self.stiffness.stats()["mean"], me)
+
+    def _parameters(self) -> np.ndarray:
+        r = self.rig
+        pair = r.pair
+        p = np.zeros(N_PARAM)
+        p[P_RB1], p[P_RB2] = pair.rb1, pair.rb2
+        p[P_A0], p[P_ERR] = pair.centre_distance, r.centre_distance_error
+        p[P_D0] = r.backlash / 2.0
+        p[P_CM] = self.mesh_damping
+        p[P_JM], p[P_J1], p[P_J2], p[P_JL] = (r.motor_inertia, r.inertia1, r.inertia2,
+                                              r.load_inertia)
+        p[P_M1], p[P_M2] = r.mass1, r.mass2
+        j_in = r.motor_inertia * r.inertia1 / (r.motor_inertia + r.inertia1)
+        j_out = r.inertia2 * r.load_inertia / (r.inertia2 + r.load_inertia)
+        p[P_K1], p[P_C1] = r.input_stiffness, _damping(r.shaft_damping_ratio,
+                                                       r.input_stiffness, j_in)
+        p[P_K2], p[P_C2] = r.output_stiffness, _damping(r.shaft_damping_ratio,
+                                                        r.output_stiffness, j_out)
+        p[P_KB], p[P_DB] = r.bearing_stiffness, r.bearing_clearance / 2.0
+        p[P_AB] = r.bearing_damping * (1.0 - r.restitution**2)
+        p[P_VMIN] = r.impact_velocity
+        p[P_MH], p[P_KH] = r.housing_mass, r.housing_stiffness
+        p[P_CH] = _damping(r.housing_damping_ratio, r.housing_stiffness, r.housing_mass)
+        p[P_KIND] = 0.0 if r.motor_kind == "kloss" else 1.0
+        p[P_SYNC], p[P_TK], p[P_SK] = r.sync_speed, r.breakdown_torque, r.breakdown_slip
+        p[P_WREF], p[P_KP], p[P_KI] = r.speed, r.speed_gain, r.speed_integral_gain
+        p[P_TL], p[P_G] = r.load_torque, GRAVITY
+        p[P_STEP], p[P_NTAB] = self.stiffness.step, self.stiffness.k.size - 1
+        return p
+
+    def static_state(self) -> np.ndarray:
+        """The state of steady running at the rig's speed under its load (gear 1 at φ = 0).
+
+        Bearings and housings carry the gears' weight and the mesh force, the mesh is
+        compressed by F/k, the shafts are twisted by their torques; the short transient
+        left (the mesh stiffness varies) is discarded by the simulation.
+        """
+        r, p = self.rig, self.p
+        rb1, rb2 = p[P_RB1], p[P_RB2]
+        force = r.load_torque / rb2
+        db, kb, kh = p[P_DB], p[P_KB], p[P_KH]
+
+        def journal(load):  # displacement giving a bearing reaction ``load`` (N)
+            return -math.copysign(db + (abs(load) / kb) ** (2.0 / 3.0), load) if load else 0.0
+
+        y = np.zeros(N_STATE)
+        st, ct = -math.sin(r.pair.working_pressure_angle), math.cos(
+            r.pair.working_pressure_angle)
+        for _ in range(3):  # the direction depends weakly on where the centres settle
+            y[Q1] = journal(-force * st)
+            fb2 = force * ct + r.mass1 * GRAVITY
+            y[Z1] = -fb2 / kh
+            y[Q2] = y[Z1] + journal(fb2)
+            y[Q3] = journal(force * st)
+            fb4 = r.mass2 * GRAVITY - force * ct
+            y[Z2] = -fb4 / kh
+            y[Q4] = y[Z2] + journal(fb4)
+            *_, st, ct, _ = mesh_state(y, p, self._ktab)
+        k0 = _lookup(self._ktab, 0.0, p)
+        dr = p[P_ERR] + y[Q3] - y[Q1]
+        target = -p[P_D0] - force / k0
+        y[PHI_2] = (-dr * st + (y[Q4] - y[Q2]) * ct - target) / rb2
+        torque_in = r.load_torque * rb1 / rb2
+        y[PHI_M] = torque_in / p[P_K1]
+        y[PHI_L] = y[PHI_2] + r.load_torque / p[P_K2]
+        w = r.speed
+        y[N_DOF + PHI_M] = y[N_DOF + PHI_1] = w
+        y[N_DOF + PHI_2] = y[N_DOF + PHI_L] = -w * rb1 / rb2
+        if p[P_KI] > 0:
+            y[INTEGRAL] = torque_in / p[P_KI]
+        return y
+
+    def advance(self, n_steps: int, dt: float, mesh_every: int = 10,
+                phase: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+        """Integrate ``n_steps`` steps of ``dt`` s.
+
+        Returns
+        -------
+        acc1, acc2 : ndarray
+            Vertical acceleration of the housings of gear 1 and gear 2 at every step, m/s².
+        mesh : ndarray, shape (rows, len(MESH_COLUMNS))
+            Mesh force N, transmission error δ m, deflection δ̃ m, stiffness N/m, contact
+            (pairs touching, negative on the back flank), gear-1 speed rad/s, every
+            ``mesh_every`` steps starting ``phase`` steps in.
+        phase : int
+            Steps to the next mesh row, for the following call.
+        """
+        acc1, acc2 = np.empty(n_steps), np.empty(n_steps)
+        mesh = np.empty((n_steps // mesh_every + 1, len(MESH_COLUMNS)))
+        rows, phase = integrate(self.y, self.vin, self.touching, self.p, self._ktab,
+                                self._ctab, dt, n_steps, mesh_every, phase, acc1, acc2, mesh)
+        self.t += n_steps * dt
+        self._unwind()
+        return acc1, acc2, mesh[:rows], phase
+
+    def _unwind(self) -> None:
+        # Subtract whole roll periods from the angles so they stay small in long runs; the
+        # mesh, shafts and stiffness table see exactly the same relative positions.
+        pair = self.rig.pair
+        turns = math.floor(self.y[PHI_1] / (2 * math.pi * pair.mesh_cycles / pair.z1))
+        if turns:
+            d1 = turns * 2 * math.pi * pair.mesh_cycles / pair.z1
+            d2 = turns * 2 * math.pi * pair.mesh_cycles / pair.z2
+            self.y[[PHI_M, PHI_1]] -= d1
+            self.y[[PHI_2, PHI_L]] += d2
+
+    def energy(self) -> float:
+        """Mechanical energy of the state: kinetic, elastic and gravitational, J."""
+        y, p, r = self.y, self.p, self.rig
+        v = y[N_DOF:2 * N_DOF]
+        inertia = np.array([p[P_JM], p[P_J1], p[P_J2], p[P_JL], p[P_M1], p[P_M1], p[P_M2],
+                            p[P_M2], p[P_MH], p[P_MH]])
+        e = 0.5 * float(inertia @ v**2)
+        e += 0.5 * p[P_K1] * (y[PHI_M] - y[PHI_1]) ** 2 + 0.5 * p[P_K2] * (y[PHI_2]
+                                                                            - y[PHI_L]) ** 2
+        _, _, dtil, k, *_ = mesh_state(y, p, self._ktab)
+        e += 0.5 * k * dtil**2
+        for x in (y[Q1], y[Q2] - y[Z1], y[Q3], y[Q4] - y[Z2]):
+            pen = max(abs(x) - p[P_DB], 0.0)
+            e += p[P_KB] * pen**2.5 / 2.5
+        e += 0.5 * p[P_KH] * (y[Z1] ** 2 + y[Z2] ** 2)
+        e += GRAVITY * (r.mass1 * y[Q2] + r.mass2 * y[Q4])
+        return e
