@@ -1,0 +1,288 @@
+"""rerun output: signals, band signals, features with thresholds, alarms and channel states.
+
+Entity paths, for each channel ``<ch>``, all on the timeline ``time`` (stream time, s):
+
+- ``<ch>/signal`` — the raw signal (`rerun.RecordingStream.send_columns`);
+- ``<ch>/bands/<band>`` — each band signal;
+- ``<ch>/features/<band>`` — three series: Peak, Peak-to-Peak, RMS of the window ending at t;
+- ``<ch>/features/<band>/limits`` — the alert and danger limits of the monitored features
+  of that band (``"<feature> alert"``, ``"<feature> danger"``), once thresholds are set;
+- ``<ch>/alarms`` — every alarm as a text log entry (WARN alert, ERROR danger, CRITICAL
+  sensor fault, INFO back to normal);
+- ``<ch>/state/level`` (0 normal … 3 sensor fault) and ``<ch>/state/dropped_samples``.
+
+A blueprint lays out one tab per channel: signal, bands, a grid with one plot per band's
+features and limits, and the state beside the alarm log. It is sent again when a channel's
+bands become known.
+
+Signals faster than ``signal_rate`` are reduced to the minimum and maximum of each group of
+samples, so peaks stay visible at a bounded cost; features are sent in batches of
+``batch_seconds`` of stream time. Sinks: an ``.rrd`` file, a spawned viewer and/or a gRPC
+server that a viewer connects to, always bound to 127.0.0.1.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from monitor.bands import band_names
+from monitor.errors import ConfigError
+from monitor.events import FEATURES, Alarm, ChannelState, Level
+from monitor.schema import Field
+
+from .base import Output, OutputContext, OutputError
+
+log = logging.getLogger(__name__)
+
+_TEXT_LEVEL = {"normal": rr.TextLogLevel.INFO, "alert": rr.TextLogLevel.WARN,
+               "danger": rr.TextLogLevel.ERROR, "sensor_fault": rr.TextLogLevel.CRITICAL}
+_ALERT, _DANGER = (255, 165, 0), (220, 30, 30)
+TIMELINE = "time"
+
+
+def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.ndarray]:
+    """The minimum and maximum of each group of ``factor`` samples.
+
+    Returns
+    -------
+    index : ndarray of float
+        Position of each output point in input samples (group start for the minimum,
+        group middle for the maximum).
+    values : ndarray
+        ``min, max`` of every group (the last group may be shorter), interleaved.
+    """
+    n = samples.shape[0]
+    full = n // factor * factor
+    groups = samples[:full].reshape(-1, factor)
+    lo, hi = groups.min(axis=1), groups.max(axis=1)
+    starts = np.arange(0, full, factor, dtype=float)
+    if full < n:
+        tail = samples[full:]
+        lo, hi = np.append(lo, tail.min()), np.append(hi, tail.max())
+        starts = np.append(starts, float(full))
+    index = np.empty(2 * starts.shape[0])
+    index[0::2], index[1::2] = starts, starts + factor / 2
+    values = np.empty(2 * lo.shape[0], dtype=samples.dtype)
+    values[0::2], values[1::2] = lo, hi
+    return index, values
+
+
+class RerunOutput(Output):
+    """A rerun recording of everything the monitor sees and decides.
+
+    Parameters
+    ----------
+    name : str
+    context : OutputContext
+    **options
+        See `SPEC`; at least one of ``path``, ``spawn`` and ``serve``.
+    """
+
+    kind = "rerun"
+    SPEC = {
+        "path": Field((str, type(None)), default=None, doc="write an .rrd recording here"),
+        "spawn": Field(bool, default=False, doc="start a rerun viewer and stream to it"),
+        "serve": Field(bool, default=False,
+                       doc="serve the recording over gRPC on 127.0.0.1 for viewers to connect"),
+        "port": Field(int, default=9876, minimum=1, maximum=65535,
+                      doc="port of the spawned viewer or of the gRPC server"),
+        "memory_limit": Field(str, default="1GiB",
+                              doc="data the gRPC server keeps for late viewers"),
+        "application_id": Field(str, default="gearwatch", doc="rerun application id"),
+        "signals": Field(bool, default=True, doc="log the raw signals"),
+        "bands": Field(bool, default=True, doc="log the band signals"),
+        "signal_rate": Field(float, default=20000.0, minimum=1.0,
+                             doc="most points per second logged per signal, Hz"),
+        "batch_seconds": Field(float, default=1.0, minimum=0.0,
+                               doc="stream time of features sent together, s"),
+    }
+
+    def __init__(self, name: str, context: OutputContext, **options):
+        super().__init__(name, context, **options)
+        o = self.options
+        if o["path"] is None and not o["spawn"] and not o["serve"]:
+            raise ConfigError("a rerun output needs a sink: set 'path', 'spawn' or 'serve'",
+                              self.file, self.key)
+        if o["spawn"] and o["serve"]:
+            raise ConfigError("'spawn' and 'serve' both use 'port'; choose one", self.file,
+                              self.key)
+        self.rec: rr.RecordingStream | None = None
+        self.url: str | None = None
+        self._last_block: dict[str, tuple[float, float, int]] = {}  # channel -> t0, fs, n
+        self._bands: dict[str, tuple[str, ...]] = {}
+        self._limits: dict[str, tuple[list[str], np.ndarray]] = {}  # channel -> names, values
+        self._pending: dict[str, list] = {}
+
+    # -- setup ----------------------------------------------------------------------------
+
+    def blueprint(self) -> rrb.Blueprint:
+        """One tab per channel: signal, bands, per-band features, state and alarms."""
+        tabs = []
+        for ch in self.context.channels:
+            views: list = [rrb.TimeSeriesView(origin=f"/{ch}/signal", name=f"{ch} signal")]
+            if self.options["bands"]:
+                views.append(rrb.TimeSeriesView(origin=f"/{ch}/bands", name=f"{ch} bands"))
+            if ch in self._bands:
+                views.append(rrb.Grid(*[rrb.TimeSeriesView(origin=f"/{ch}/features/{b}",
+                                                           name=f"{ch} {b} features")
+                                        for b in self._bands[ch]]))
+            views.append(rrb.Horizontal(
+                rrb.TimeSeriesView(origin=f"/{ch}/state", name=f"{ch} state"),
+                rrb.TextLogView(origin=f"/{ch}/alarms", name=f"{ch} alarms")))
+            tabs.append(rrb.Vertical(*views, name=ch))
+        return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
+
+    def open(self) -> RerunOutput:
+        if self.rec is not None:
+            return self
+        o = self.options
+        self.rec = rr.RecordingStream(o["application_id"])
+        sinks = []
+        if o["path"] is not None:
+            sinks.append(rr.FileSink(o["path"]))
+        if o["serve"]:
+            sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=o["port"],
+                                           server_memory_limit=o["memory_limit"]))
+            self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
+        if o["spawn"]:
+            self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
+            try:
+                rr.spawn(port=o["port"], connect=False)
+            except Exception as exc:  # rerun raises plain exceptions for a missing viewer
+                self.rec = None
+                raise OutputError(f"{self.key}: cannot start the rerun viewer: {exc}") \
+                    from None
+            sinks.append(rr.GrpcSink(self.url))
+        try:
+            self.rec.set_sinks(*sinks, default_blueprint=self.blueprint())
+        except Exception as exc:
+            self.rec = None
+            raise OutputError(f"{self.key}: cannot open the rerun sink: {exc}") from None
+        for ch in self.context.channels:
+            self.rec.log(f"{ch}/state/level", rr.SeriesLines(names="level"), static=True)
+        if self.url:
+            log.info("rerun output %s: viewers connect to %s", self.name, self.url)
+        return self
+
+    # -- signals --------------------------------------------------------------------------
+
+    def _series(self, path: str, t0: float, fs: float, samples: np.ndarray) -> None:
+        samples = np.asarray(samples, dtype=np.float64)
+        factor = math.ceil(2.0 * fs / self.options["signal_rate"])
+        if factor > 2:
+            index, samples = minmax_decimate(samples, factor)
+        else:
+            index = np.arange(samples.shape[0], dtype=float)
+        if samples.shape[0]:
+            self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE,
+                                                               duration=t0 + index / fs)],
+                                  columns=rr.Scalars.columns(scalars=samples))
+
+    def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
+        self._last_block[channel] = (t0, fs, len(samples))
+        if self.options["signals"]:
+            self._series(f"{channel}/signal", t0, fs, samples)
+
+    def log_bands(self, channel: str, band_signals: Sequence[np.ndarray]) -> None:
+        if not self.options["bands"] or channel not in self._last_block:
+            return
+        t0, fs, n = self._last_block[channel]
+        levels = len(band_signals) - 1
+        for i, (band, sig) in enumerate(zip(band_names(levels), band_signals, strict=True)):
+            if len(sig) == n:
+                self._series(f"{channel}/bands/{band}", t0, fs, sig)
+            elif len(sig):
+                # coefficients at fs / 2**level: the newest one ends with the block
+                rate = fs / 2 ** min(i + 1, levels)
+                start = t0 + (n - 1) / fs - (len(sig) - 1) / rate
+                self._series(f"{channel}/bands/{band}", start, rate, sig)
+
+    # -- features, thresholds -------------------------------------------------------------
+
+    def _declare_bands(self, channel: str, names: tuple[str, ...]) -> None:
+        if self._bands.get(channel) == names:
+            return
+        self._bands[channel] = names
+        for b in names:
+            self.rec.log(f"{channel}/features/{b}", rr.SeriesLines(names=list(FEATURES)),
+                         static=True)
+        self.rec.send_blueprint(self.blueprint())
+
+    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
+        self._flush_features(channel)
+        names = band_names(len(alert) - 1)
+        self._declare_bands(channel, names)
+        limits = {}
+        for i, band in enumerate(names):
+            cols = [(f"{f} {kind}", float(v[i, k])) for k, f in enumerate(FEATURES)
+                    for kind, v in (("alert", alert), ("danger", danger))
+                    if math.isfinite(v[i, k])]
+            if cols:
+                labels = [c for c, _ in cols]
+                limits[band] = (labels, np.array([x for _, x in cols]))
+                self.rec.log(f"{channel}/features/{band}/limits", rr.SeriesLines(
+                    names=labels, colors=[_ALERT if c.endswith("alert") else _DANGER
+                                          for c in labels]), static=True)
+        self._limits[channel] = limits
+
+    def publish_features(self, channel: str, batch) -> None:
+        if len(batch.t) == 0:
+            return
+        self._declare_bands(channel, tuple(b.name for b in batch.bands))
+        pending = self._pending.setdefault(channel, [])
+        pending.append(batch)
+        if batch.t[-1] - pending[0].t[0] >= self.options["batch_seconds"]:
+            self._flush_features(channel)
+
+    def _flush_features(self, channel: str) -> None:
+        batches = self._pending.pop(channel, [])
+        if not batches:
+            return
+        t = np.concatenate([b.t for b in batches])
+        index = [rr.TimeColumn(TIMELINE, duration=t)]
+        values = np.stack([np.concatenate([getattr(b, f) for b in batches]) for f in FEATURES],
+                          axis=-1)  # (n, n_bands, 3)
+        limits = self._limits.get(channel, {})
+        for i, band in enumerate(self._bands[channel]):
+            self.rec.send_columns(f"{channel}/features/{band}", indexes=index,
+                                  columns=rr.Scalars.columns(scalars=values[:, i, :]))
+            if band in limits:
+                self.rec.send_columns(f"{channel}/features/{band}/limits", indexes=index,
+                                      columns=rr.Scalars.columns(
+                                          scalars=np.tile(limits[band][1], (len(t), 1))))
+
+    # -- alarms, states -------------------------------------------------------------------
+
+    def publish_alarm(self, alarm: Alarm) -> bool:
+        self.rec.set_time(TIMELINE, duration=alarm.t)
+        where = f"{alarm.band} {alarm.feature}" if alarm.band else "channel"
+        text = f"{alarm.previous} → {alarm.level}: {where}"
+        if alarm.value is not None and alarm.threshold is not None:
+            text += f" {alarm.value:.4g} vs {alarm.threshold:.4g} ({alarm.source})"
+        if alarm.reason:
+            text += f" — {alarm.reason}"
+        if alarm.defect:
+            text += f" [likely {alarm.defect.get('case')}]"
+        self.rec.log(f"{alarm.channel}/alarms", rr.TextLog(text, level=_TEXT_LEVEL[alarm.level]))
+        return True
+
+    def publish_state(self, states: Sequence[ChannelState]) -> None:
+        for s in states:
+            self.rec.set_time(TIMELINE, duration=s.t)
+            self.rec.log(f"{s.channel}/state/level", rr.Scalars(int(Level.parse(s.level))))
+            self.rec.log(f"{s.channel}/state/dropped_samples", rr.Scalars(s.dropped_samples))
+
+    def close(self) -> None:
+        if self.rec is None:
+            return
+        for ch in list(self._pending):
+            self._flush_features(ch)
+        self.rec.flush()
+        self.rec.disconnect()
+        self.rec = None

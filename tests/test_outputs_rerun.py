@@ -1,0 +1,152 @@
+"""rerun output: write an .rrd, read it back with rr.chunk.RrdReader and check what is in it."""
+
+from __future__ import annotations
+
+import socket
+from collections import defaultdict
+
+import numpy as np
+import psutil
+import pyarrow as pa
+import pytest
+import rerun as rr
+
+from monitor.bands import band_table
+from monitor.cli import main
+from monitor.cli.view import check_recording
+from monitor.errors import ConfigError
+from monitor.events import Alarm, ChannelState
+from monitor.features import FeatureBatch
+from monitor.outputs import OutputContext, create_output
+from monitor.outputs.rerun import minmax_decimate
+
+CTX = OutputContext(rig="paper", channels=("vs",))
+
+
+def read_back(path) -> dict[str, dict[str, list]]:
+    """``{entity path: {column: values}}`` of the temporal data of a recording."""
+    out: dict[str, dict[str, list]] = defaultdict(lambda: defaultdict(list))
+    for chunk in rr.chunk.RrdReader(path).stream():
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            col = batch.column(name)
+            if pa.types.is_duration(col.type) or pa.types.is_timestamp(col.type):  # ns
+                col = col.cast(pa.int64())
+            out[chunk.entity_path][name] += col.to_pylist()
+    return out
+
+
+def seconds(column: list) -> np.ndarray:
+    return np.array(column) * 1e-9
+
+
+def test_minmax_decimation_keeps_the_extremes():
+    x = np.array([0.0, 5.0, -1.0, 2.0, 7.0, 3.0, -4.0])
+    index, values = minmax_decimate(x, 3)
+    assert values.tolist() == [-1.0, 5.0, 2.0, 7.0, -4.0, -4.0]
+    assert index.tolist() == [0.0, 1.5, 3.0, 4.5, 6.0, 7.5]
+
+
+def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path):
+    path = tmp_path / "run.rrd"
+    fs = 1000.0
+    bands = band_table(fs, 2)
+    out = create_output("rerun", {"path": str(path), "signal_rate": 1000.0,
+                                  "batch_seconds": 10.0}, CTX)
+    with out:
+        samples = np.sin(np.arange(100) / 5.0)
+        out.log_signal("vs", 2.0, fs, samples)
+        out.log_bands("vs", [samples * 0.5, samples[::4][:25], samples[::4][:25]])
+        limits = np.full((3, 3), np.nan)
+        limits[1, 2] = 0.3
+        out.set_thresholds("vs", limits, limits * 2)
+        rms = np.array([[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]])
+        out.publish_features("vs", FeatureBatch(t=np.array([2.05, 2.1]), peak=rms * 2,
+                                                p2p=rms * 3, rms=rms, bands=bands))
+        assert out.publish_alarm(Alarm(
+            id="paper/vs/0", rig="paper", channel="vs", seq=0, t=2.1, window=0.1,
+            level="danger", previous="normal", band="d2", feature="rms", value=0.5,
+            threshold=0.3, source="model"))
+        out.publish_state([ChannelState("vs", t=2.1, level="danger", dropped_samples=0)])
+    rec = read_back(path)
+
+    sig = rec["/vs/signal"]
+    assert np.allclose(sig["Scalars:scalars"], [[v] for v in samples])
+    assert np.allclose(seconds(sig["time"]), 2.0 + np.arange(100) / fs)
+
+    d1 = rec["/vs/bands/d1"]
+    assert np.allclose(seconds(d1["time"]), 2.0 + np.arange(100) / fs)
+    assert np.allclose(d1["Scalars:scalars"], [[v] for v in samples * 0.5])
+    d2 = seconds(rec["/vs/bands/d2"]["time"])  # coefficients at fs/4, newest at block end
+    assert d2[-1] == pytest.approx(2.099) and np.allclose(np.diff(d2), 4 / fs)
+    a2 = seconds(rec["/vs/bands/a2"]["time"])
+    assert np.allclose(np.diff(a2), 4 / fs)
+
+    feats = rec["/vs/features/d2"]
+    assert np.allclose(seconds(feats["time"]), [2.05, 2.1])
+    assert np.allclose(feats["Scalars:scalars"], [[0.4, 0.6, 0.2], [1.0, 1.5, 0.5]])
+    lim = rec["/vs/features/d2/limits"]
+    assert np.allclose(lim["Scalars:scalars"], [[0.3, 0.6], [0.3, 0.6]])
+    assert "/vs/features/d1/limits" not in rec
+
+    assert rec["/vs/alarms"]["TextLog:text"] == [["normal → danger: d2 rms 0.5 vs 0.3 (model)"]]
+    assert rec["/vs/alarms"]["TextLog:level"] == [["ERROR"]]
+    assert rec["/vs/state/level"]["Scalars:scalars"] == [[2.0]]
+
+    reader = rr.chunk.RrdReader(path)
+    assert reader.recordings()[0].application_id == "gearwatch"
+    assert reader.blueprints(), "the recording carries its layout"
+
+
+def test_fast_signal_is_reduced_to_its_envelope(tmp_path):
+    path = tmp_path / "fast.rrd"
+    fs = 100_000.0
+    x = np.random.default_rng(1).normal(size=10_000)
+    x[1234] = 50.0
+    with create_output("rerun", {"path": str(path), "signal_rate": 10_000.0,
+                                 "bands": False}, CTX) as out:
+        out.log_signal("vs", 0.0, fs, x)
+    values = np.array(read_back(path)["/vs/signal"]["Scalars:scalars"]).ravel()
+    assert len(values) <= 10_000 * (len(x) / fs) + 2
+    assert values.max() == 50.0 and values.min() == x.min()
+
+
+def test_a_sink_is_required_and_spawn_excludes_serve():
+    with pytest.raises(ConfigError, match="needs a sink"):
+        create_output("rerun", {}, CTX)
+    with pytest.raises(ConfigError, match="choose one"):
+        create_output("rerun", {"spawn": True, "serve": True}, CTX)
+    with pytest.raises(ConfigError, match="key 'outputs.rerun.port'"):
+        create_output("rerun", {"serve": True, "port": 0}, CTX)
+
+
+def test_grpc_server_binds_loopback_only():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with create_output("rerun", {"serve": True, "port": port}, CTX) as out:
+        assert out.url == f"rerun+http://127.0.0.1:{port}/proxy"
+        with socket.create_connection(("127.0.0.1", port), timeout=5.0):
+            pass
+        listening = {c.laddr.ip for c in psutil.Process().net_connections(kind="inet")
+                     if c.status == psutil.CONN_LISTEN and c.laddr.port == port}
+    assert listening == {"127.0.0.1"}
+
+
+def test_view_refuses_a_missing_or_invalid_file(tmp_path, capsys):
+    assert main(["view", str(tmp_path / "none.rrd")]) == 2
+    assert "none.rrd: no such file" in capsys.readouterr().err
+    bad = tmp_path / "bad.rrd"
+    bad.write_text("not a recording")
+    assert main(["view", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bad.rrd: not a rerun recording" in err and "Traceback" not in err
+
+
+def test_view_accepts_a_recording_the_output_wrote(tmp_path):
+    path = tmp_path / "ok.rrd"
+    with create_output("rerun", {"path": str(path)}, CTX):
+        pass
+    assert check_recording(path) == "gearwatch"
