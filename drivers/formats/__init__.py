@@ -44,12 +44,15 @@ class Column:
         Units of the values when the file says so.
     kind : {"vs", "ae"} or None
         Channel kind when the format implies it (AEwin files are AE).
+    scale : float
+        Factor from a stored value to the file's unit (a PCM WAV's full scale is 1.0).
     """
 
     name: str
     fs: float
     units: str | None = None
     kind: str | None = None
+    scale: float = 1.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -95,6 +98,15 @@ class Reader(abc.ABC):
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def rate_from_interval(dt: float) -> float:
+    """Sampling rate, Hz, from a sample interval in s, without the rounding error of 1/dt.
+
+    Files that store the interval (TDMS, UFF) hold 1e-5 for 100 kHz, whose reciprocal is
+    99999.99999999999; 12 significant digits give the rate the instrument was set to.
+    """
+    return float(f"{1.0 / dt:.12g}")
 
 
 def resolve_fs(file_fs: float | None, given: float | None, where: str,

@@ -1,0 +1,221 @@
+"""Sidecar and manifest files: what a recording's channels are and what it shows.
+
+A recording rarely says everything the monitor needs. A TOML **sidecar** beside it, named
+``<file>.toml`` (``run1.wav.toml`` for ``run1.wav``), fills in the rest::
+
+    fs = 10000.0              # Hz; only for files that do not record a rate (CSV, NPY)
+
+    [labels]                  # what the recording shows, for detection statistics
+    condition = "defect"      # "healthy" or "defect"
+    defect = "tip"            # "tip", "crack" or "pitting" (defect only)
+    size = 1.0e-3             # m: tip removal, crack depth or pit size (optional)
+    onset = 10.0              # s from the start of the recording; healthy before
+
+    [[channels]]              # when given, exactly these channels are replayed
+    column = "ch0"            # the file's channel name, or its position from 0
+    name = "vs"               # name of the channel in Blocks
+    kind = "vs"               # "vs" (vibration) or "ae" (acoustic emission)
+    units = "m/s^2"           # units of the samples after conversion
+    scale = 10.0              # file value -> volts (a PCM WAV's full scale is 1.0)
+    sensitivity = 0.0102      # V per unit; volts are divided by it (AS-065: 0.1 V/g)
+    input_range = 490.0       # ± full scale of the digitiser, in units (optional)
+    adc_bits = 10             # digitiser resolution (optional)
+
+A sample becomes ``value × scale / sensitivity`` (without a sensitivity, ``value × scale``
+in the file's units or volts).
+
+A **manifest** lists several recordings, replayed one after the other; its top-level
+``fs``, ``labels`` and ``channels`` are defaults for every recording, which may override
+them. Paths are relative to the manifest::
+
+    fs = 10000.0
+    [[channels]]
+    column = 0
+    name = "vs"
+    sensitivity = 0.0102
+
+    [[recordings]]
+    file = "healthy.csv"
+    labels = { condition = "healthy" }
+
+    [[recordings]]
+    file = "tip_1mm.csv"
+    labels = { condition = "defect", defect = "tip", size = 1.0e-3, onset = 5.0 }
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from monitor.errors import ConfigError
+from monitor.schema import Field, check, load_toml
+
+CONDITIONS = ("healthy", "defect")
+DEFECTS = ("tip", "crack", "pitting")
+
+LABEL_SPEC = {
+    "condition": Field(str, choices=CONDITIONS, doc="what the recording shows"),
+    "defect": Field(str, default=None, choices=DEFECTS, doc="defect type"),
+    "size": Field(float, default=None, minimum=0, exclusive=True, doc="defect size, m"),
+    "onset": Field(float, default=None, minimum=0, doc="s from the start of the recording"),
+}
+
+CHANNEL_SPEC = {
+    "column": Field((str, int), default=None, doc="channel name or position in the file"),
+    "name": Field(str, default=None, doc="channel name in Blocks"),
+    "kind": Field(str, default=None, choices=("vs", "ae")),
+    "units": Field(str, default=None, doc="units after conversion"),
+    "scale": Field(float, default=1.0, doc="file value -> volts"),
+    "sensitivity": Field(float, default=None, minimum=0, exclusive=True,
+                         doc="V per unit of the measurand"),
+    "input_range": Field(float, default=None, minimum=0, exclusive=True,
+                         doc="± full scale in units"),
+    "adc_bits": Field(int, default=None, minimum=1, maximum=32),
+}
+
+RECORDING_SPEC = {
+    "fs": Field(float, default=None, minimum=0, exclusive=True, doc="sampling rate, Hz"),
+    "labels": Field(dict, default=None, spec=LABEL_SPEC),
+    "channels": Field(list, default=None, spec=CHANNEL_SPEC),
+}
+
+MANIFEST_SPEC = {
+    **RECORDING_SPEC,
+    "recordings": Field(list, spec={"file": Field(str, doc="path, relative to the manifest"),
+                                    **RECORDING_SPEC}),
+}
+
+
+@dataclass(frozen=True)
+class Labels:
+    """The ground truth of a recording.
+
+    Attributes
+    ----------
+    condition : {"healthy", "defect"}
+    defect : {"tip", "crack", "pitting"} or None
+    size : float or None
+        Defect size, m.
+    onset : float or None
+        Time from the start of the recording from which the defect is present, s
+        (None for a healthy recording; 0 for a defect throughout).
+    """
+
+    condition: str
+    defect: str | None = None
+    size: float | None = None
+    onset: float | None = None
+
+    def defect_at(self, t: float) -> bool:
+        """Whether the defect is present at time ``t`` s from the start of the recording."""
+        return self.condition == "defect" and t >= self.onset
+
+
+@dataclass(frozen=True)
+class ChannelMap:
+    """How one channel of the file becomes a channel of the stream (see module doc)."""
+
+    column: str | int | None = None
+    name: str | None = None
+    kind: str | None = None
+    units: str | None = None
+    scale: float = 1.0
+    sensitivity: float | None = None
+    input_range: float | None = None
+    adc_bits: int | None = None
+
+
+@dataclass(frozen=True)
+class Recording:
+    """One recorded file and what its sidecar or manifest says of it."""
+
+    path: Path
+    fs: float | None = None
+    labels: Labels | None = None
+    channels: tuple[ChannelMap, ...] | None = None
+
+
+def _labels(table: dict | None, file: str, key: str) -> Labels | None:
+    if table is None:
+        return None
+    if table["condition"] == "healthy":
+        extra = [k for k in ("defect", "size", "onset") if table[k] is not None]
+        if extra:
+            raise ConfigError("a healthy recording has no defect, size or onset", file,
+                              f"{key}.{extra[0]}")
+        return Labels("healthy")
+    if table["defect"] is None:
+        raise ConfigError(f"missing; a defect recording needs one of {', '.join(DEFECTS)}",
+                          file, f"{key}.defect")
+    onset = 0.0 if table["onset"] is None else table["onset"]
+    return Labels("defect", table["defect"], table["size"], onset)
+
+
+def _channels(items: list | None, file: str, key: str) -> tuple[ChannelMap, ...] | None:
+    if items is None:
+        return None
+    out = []
+    for i, item in enumerate(items):
+        if not isinstance(item, dict):
+            raise ConfigError(f"expected a table, got {item!r}", file, f"{key}[{i}]")
+        if not (math.isfinite(item["scale"]) and item["scale"] != 0):
+            raise ConfigError("expected a finite non-zero number", file, f"{key}[{i}].scale")
+        out.append(ChannelMap(**item))
+    names = [c.name or str(c.column) for c in out]
+    dup = next((n for n in names if names.count(n) > 1), None)
+    if dup is not None:
+        raise ConfigError(f"channel {dup!r} is listed twice", file, key)
+    return tuple(out)
+
+
+def _recording(table: dict, path: Path, file: str, prefix: str = "") -> Recording:
+    join = (lambda k: f"{prefix}.{k}") if prefix else (lambda k: k)
+    return Recording(path, table["fs"], _labels(table["labels"], file, join("labels")),
+                     _channels(table["channels"], file, join("channels")))
+
+
+def sidecar_path(path: str | Path) -> Path:
+    """Where the sidecar of recording ``path`` lives: ``<file>.toml`` beside it."""
+    path = Path(path)
+    return path.with_name(path.name + ".toml")
+
+
+def load_sidecar(path: str | Path) -> Recording:
+    """The recording ``path`` with its sidecar applied (or bare if it has none)."""
+    path = Path(path)
+    side = sidecar_path(path)
+    if not side.is_file():
+        return Recording(path)
+    table = check(load_toml(side), RECORDING_SPEC, str(side))
+    return _recording(table, path, str(side))
+
+
+def load_manifest(path: str | Path) -> tuple[Recording, ...]:
+    """The recordings a manifest lists, with its defaults applied."""
+    path = Path(path)
+    file = str(path)
+    table = check(load_toml(path), MANIFEST_SPEC, file)
+    out = []
+    for i, item in enumerate(table["recordings"]):
+        key = f"recordings[{i}]"
+        if not isinstance(item, dict):
+            raise ConfigError(f"expected a table, got {item!r}", file, key)
+        given = {k: item.get(k) for k in RECORDING_SPEC}
+        merged = {k: table[k] if given[k] is None else given[k] for k in RECORDING_SPEC}
+        rec_path = (path.parent / item["file"])
+        if not rec_path.is_file():
+            raise ConfigError(f"recording {str(rec_path)!r} not found", file, f"{key}.file")
+        out.append(_recording(merged, rec_path, file, key))
+    if not out:
+        raise ConfigError("expected at least one recording", file, "recordings")
+    return tuple(out)
+
+
+def load(path: str | Path) -> tuple[Recording, ...]:
+    """The recordings behind ``path``: a manifest (``.toml``) or a recording and its sidecar."""
+    path = Path(path)
+    if path.suffix.lower() == ".toml":
+        return load_manifest(path)
+    return (load_sidecar(path),)

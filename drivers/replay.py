@@ -1,0 +1,251 @@
+"""Recorded files as a stream of Blocks (registry kind ``replay``).
+
+Formats, by suffix: ``.wav`` (PCM 16/24/32, float), ``.csv``, ``.npy``/``.npz``, ``.tdms``,
+``.uff``/``.unv`` (type 58) and AEwin ``.dta`` (each waveform a segment); see
+`drivers.formats`. Files are read in blocks, so one larger than memory replays in bounded
+memory. A sidecar ``<file>.toml`` or a manifest ``.toml`` listing several files gives what a
+file lacks (sampling rate, channel names, kinds, units, sensitivity) and the labels of what
+it shows (`drivers.manifest`).
+
+Stream time: the first recording starts at its own file time (0 s for most formats); each
+further recording, and each pass when looping, starts where the previous one ended. Every
+recording starts a new segment; so does a gap inside one (CSV time column, AE hits).
+`timeline` maps stream time back to recordings and their labels.
+
+Examples
+--------
+>>> with ReplaySource("runs/manifest.toml", speed=1.0) as src:   # doctest: +SKIP
+...     for block in src:
+...         span = src.span_at(block.t0)
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from monitor.errors import ConfigError
+
+from . import manifest
+from .base import Block, ChannelSpec, Source, SourceConfigError
+from .formats import Reader, open_reader
+from .manifest import ChannelMap, Labels, Recording
+
+
+@dataclass
+class Span:
+    """Where one pass over a recording lies in stream time.
+
+    Attributes
+    ----------
+    recording : Recording
+    t_start : float
+        Stream time of the recording's file time 0, s.
+    t_end : float or None
+        Stream time just after its last sample, s; None while it is being replayed.
+    """
+
+    recording: Recording
+    t_start: float
+    t_end: float | None = None
+
+    @property
+    def labels(self) -> Labels | None:
+        return self.recording.labels
+
+    @property
+    def onset(self) -> float | None:
+        """Stream time from which the labelled defect is present, s (None if healthy)."""
+        lab = self.labels
+        if lab is None or lab.condition != "defect":
+            return None
+        return self.t_start + lab.onset
+
+    def defect_at(self, t: float) -> bool | None:
+        """Whether the labelled defect is present at stream time ``t`` (None: unlabelled)."""
+        return None if self.labels is None else self.labels.defect_at(t - self.t_start)
+
+
+@dataclass(frozen=True)
+class _Route:
+    column: int
+    spec: ChannelSpec
+    gain: float  # file value -> units
+
+
+def _routes(rec: Recording, reader: Reader) -> list[_Route]:
+    """Map the reader's columns through the recording's channel table to stream channels."""
+    cols = reader.columns
+    where = str(rec.path)
+    names = [c.name for c in cols]
+    maps = rec.channels if rec.channels is not None else tuple(
+        ChannelMap(column=k) for k in range(len(cols)))
+    out = []
+    for i, m in enumerate(maps):
+        key = m.column if m.column is not None else i
+        if isinstance(key, int):
+            if not 0 <= key < len(cols):
+                raise SourceConfigError(f"channel {i}: column {key} out of range; the file has "
+                                        f"{len(cols)} channels ({', '.join(names)})", where)
+            k = key
+        elif key in names:
+            k = names.index(key)
+        else:
+            raise SourceConfigError(f"channel {i}: no column {key!r}; the file has "
+                                    f"{', '.join(names)}", where)
+        col = cols[k]
+        kind = m.kind or col.kind or "vs"
+        if m.sensitivity is not None:
+            units = m.units or ("m/s^2" if kind == "vs" else None)
+            if units is None:
+                raise SourceConfigError(f"channel {i}: give the units the sensitivity "
+                                        "converts to", where)
+        else:
+            units = m.units or col.units or "V"
+        spec = ChannelSpec(m.name or col.name, kind, col.fs, units, m.sensitivity,
+                           m.input_range, m.adc_bits)
+        out.append(_Route(k, spec, col.scale * m.scale / (m.sensitivity or 1.0)))
+    return out
+
+
+class _Pacer:
+    """Sleeps so stream time advances at ``speed`` × wall time (None: no waiting)."""
+
+    def __init__(self, speed: float | None):
+        self.speed = speed
+        self._origin: tuple[float, float] | None = None
+
+    def wait(self, t: float) -> None:
+        if self.speed is None:
+            return
+        now = time.monotonic()
+        if self._origin is None:
+            self._origin = (now, t)
+        delay = self._origin[0] + (t - self._origin[1]) / self.speed - now
+        if delay > 0:
+            time.sleep(delay)
+
+
+class ReplaySource(Source):
+    """Replay recorded files as Blocks.
+
+    Parameters
+    ----------
+    path : str or Path
+        A recording (with its optional sidecar ``<file>.toml``) or a manifest ``.toml``.
+    block_size : int
+        Samples per Block (a DTA waveform is one Block whatever its length).
+    speed : float, optional
+        None replays as fast as possible; 1.0 in real time; k at k × real time.
+    loop : bool
+        Start over after the last recording (stream time keeps increasing).
+    channels : sequence of str, optional
+        Replay only these channels (names after the manifest's mapping).
+    fs : float, optional
+        Sampling rate, Hz, for files that record none and have no sidecar saying it.
+    """
+
+    kind = "replay"
+
+    def __init__(self, path: str | Path, block_size: int = 16384, speed: float | None = None,
+                 loop: bool = False, channels: Sequence[str] | None = None,
+                 fs: float | None = None):
+        super().__init__()
+        if not (isinstance(block_size, int) and block_size > 0):
+            raise SourceConfigError(f"block_size must be a whole number > 0, got {block_size!r}")
+        if speed is not None and not (np.isfinite(speed) and speed > 0):
+            raise SourceConfigError(f"speed must be None or > 0, got {speed!r}")
+        if fs is not None and not (np.isfinite(fs) and fs > 0):
+            raise SourceConfigError(f"fs must be > 0 Hz, got {fs!r}")
+        self.path = Path(path)
+        self.block_size, self.speed, self.loop, self.fs = block_size, speed, loop, fs
+        self._wanted = tuple(channels) if channels is not None else None
+        try:
+            self.recordings: tuple[Recording, ...] = manifest.load(self.path)
+        except ConfigError as exc:
+            raise SourceConfigError(str(exc)) from None
+        #: spans of stream time, one per recording replayed so far
+        self.timeline: list[Span] = []
+        self._routes: list[list[_Route]] = []
+        self._reader: Reader | None = None
+
+    @property
+    def channels(self) -> tuple[ChannelSpec, ...]:
+        """The replayed channels (read from the files' headers on first use)."""
+        self.open()
+        return tuple(r.spec for r in self._routes[0])
+
+    def _open(self) -> None:
+        self._routes = []
+        for rec in self.recordings:
+            with self._open_reader(rec) as reader:
+                routes = _routes(rec, reader)
+            if self._wanted is not None:
+                known = [r.spec.name for r in routes]
+                missing = [n for n in self._wanted if n not in known]
+                if missing:
+                    raise SourceConfigError(f"no channel {missing[0]!r}; channels: "
+                                            f"{', '.join(known)}", str(rec.path))
+                routes = [r for r in routes if r.spec.name in self._wanted]
+            if self._routes and [r.spec for r in routes] != [r.spec for r in self._routes[0]]:
+                raise SourceConfigError(
+                    "channels differ from the first recording's: "
+                    f"{[r.spec for r in routes]} vs {[r.spec for r in self._routes[0]]}",
+                    str(rec.path))
+            self._routes.append(routes)
+
+    def _open_reader(self, rec: Recording) -> Reader:
+        fs = rec.fs if rec.fs is not None else self.fs
+        return open_reader(rec.path, fs=fs)
+
+    def _close(self) -> None:
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    def span_at(self, t: float) -> Span | None:
+        """The span of recording that stream time ``t`` falls in, if any."""
+        for span in reversed(self.timeline):
+            if span.t_start <= t and (span.t_end is None or t < span.t_end):
+                return span
+        return None
+
+    def _blocks(self) -> Iterator[Block]:
+        pacer = _Pacer(self.speed)
+        seq = {r.spec.name: 0 for r in self._routes[0]}
+        base = 0.0
+        while True:
+            produced = False
+            for rec, routes in zip(self.recordings, self._routes, strict=True):
+                by_column = {r.column: r for r in routes}
+                started: set[int] = set()
+                span = Span(rec, base)
+                self.timeline.append(span)
+                end = base
+                self._reader = self._open_reader(rec)
+                try:
+                    for chunk in self._reader.chunks(self.block_size):
+                        route = by_column.get(chunk.column)
+                        if route is None:
+                            continue
+                        x = chunk.values.astype(np.float64)
+                        if route.gain != 1.0:
+                            x *= route.gain
+                        name = route.spec.name
+                        block = Block(name, base + chunk.t0, route.spec.fs, x, seq[name],
+                                      chunk.new_segment or chunk.column not in started)
+                        started.add(chunk.column)
+                        seq[name] += 1
+                        end = max(end, block.t_end)
+                        pacer.wait(block.t_end)
+                        yield block
+                finally:
+                    self._close()
+                span.t_end = base = end
+                produced = produced or bool(started)
+            if not (self.loop and produced):
+                return

@@ -1,0 +1,80 @@
+"""CSV reader: files written with the csv module."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+
+from drivers.base import SourceFormatError
+from drivers.formats import open_reader
+
+
+def write_csv(path, rows, header=None, comments=()):
+    with open(path, "w", newline="") as fh:
+        for c in comments:
+            fh.write(f"# {c}\n")
+        w = csv.writer(fh)
+        if header:
+            w.writerow(header)
+        w.writerows(rows)
+
+
+def test_header_comment_row_and_time_column(tmp_path):
+    n, fs = 2500, 1000.0
+    t = 3.0 + np.arange(n) / fs
+    vs, ae = np.sin(t), np.cos(t)
+    path = tmp_path / "run.csv"
+    write_csv(path, zip(t, vs, ae, strict=True), ["time", "vs", "ae"], ["fs = 1000"])
+    with open_reader(path) as r:
+        assert [c.name for c in r.columns] == ["vs", "ae"]
+        assert r.columns[0].fs == fs
+        chunks = list(r.chunks(1000))
+    assert [(c.column, c.t0, c.new_segment) for c in chunks[:3]] == [
+        (0, 3.0, True), (1, 3.0, True), (0, 4.0, False)]
+    np.testing.assert_allclose(np.concatenate([c.values for c in chunks if c.column == 1]), ae)
+
+
+def test_sample_rate_from_the_time_column_and_gap_starts_a_segment(tmp_path):
+    t = np.r_[np.arange(100), np.arange(150, 200)] / 100.0
+    path = tmp_path / "gap.csv"
+    write_csv(path, ((f"{ti:.2f}", ti * 2) for ti in t), ["t", "x"])
+    with open_reader(path) as r:
+        assert r.columns[0].fs == pytest.approx(100.0)
+        chunks = list(r.chunks(64))
+    assert [(c.t0, c.values.size, c.new_segment) for c in chunks] == [
+        (0.0, 64, True), (0.64, 36, False), (1.5, 28, True), (1.78, 22, False)]
+
+
+def test_no_header_fs_from_option_and_non_finite_values(tmp_path):
+    path = tmp_path / "plain.csv"
+    write_csv(path, [[1.5, "nan"], [2.5, "inf"], [3.5, -1]])
+    with open_reader(path, fs=10.0) as r:
+        assert [c.name for c in r.columns] == ["ch0", "ch1"]
+        chunks = list(r.chunks(10))
+    assert np.isnan(chunks[1].values[0]) and np.isinf(chunks[1].values[1])
+    assert chunks[0].values.tolist() == [1.5, 2.5, 3.5]
+
+
+def test_non_numeric_cell_names_file_line_and_column(tmp_path):
+    path = tmp_path / "bad.csv"
+    write_csv(path, [[0, 1], [1, 2], [2, "x3"]], ["a", "b"], ["fs = 5"])
+    with open_reader(path) as r, pytest.raises(SourceFormatError) as err:
+        list(r.chunks(100))
+    assert str(err.value) == f"{path}, line 5, column 2: non-numeric value 'x3'"
+
+
+def test_row_of_the_wrong_width_names_its_line(tmp_path):
+    path = tmp_path / "short.csv"
+    path.write_text("# fs = 5\n1,2\n3\n")
+    with open_reader(path) as r, pytest.raises(SourceFormatError, match="line 3: 1 values"):
+        list(r.chunks(100))
+
+
+def test_missing_sample_rate_names_the_file(tmp_path):
+    path = tmp_path / "nofs.csv"
+    write_csv(path, [[1, 2]], ["a", "b"])
+    with pytest.raises(SourceFormatError, match="no sample rate") as err:
+        open_reader(path)
+    assert str(path) in str(err.value) and "line 1" in str(err.value)
