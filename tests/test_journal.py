@@ -50,6 +50,7 @@ def test_cursor_per_output(tmp_path):
             j.append(alarm(seq))
         j.mark_delivered("zenoh", alarm(1))
         assert [a.seq for a in j.undelivered("zenoh")] == [2, 3]
+        assert j.pending("zenoh") == 2
         j.register("can")  # a new output starts at the end: no flood of old alarms
         assert j.undelivered("can") == []
     with Journal(path) as j:

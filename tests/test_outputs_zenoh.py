@@ -93,7 +93,8 @@ def test_alarms_features_status_history_ack_and_liveliness(port, tmp_path):
     rx = Receiver(port)
     journal = Journal(tmp_path / "alarms.jsonl")
     outs = Outputs.from_config({"zenoh": zenoh_table(port)}, rig="paper", channels=("vs", "ae"),
-                               journal=journal, status=lambda: {"dropped_samples": 0},
+                               journal=journal, status=lambda: {"dropped_samples": 0,
+                                               "channels": {"vs": {"blocks": 7}}},
                                on_ack=acks.put, retry_initial=0.02, retry_max=0.2)
     try:
         with outs:
@@ -121,6 +122,7 @@ def test_alarms_features_status_history_ack_and_liveliness(port, tmp_path):
             (status,) = rx.query("gearwatch/paper/status")
             assert status["rig"] == "paper" and status["uptime"] >= 0
             assert status["channels"]["vs"]["level"] == "alert"
+            assert status["channels"]["vs"]["blocks"] == 7
             assert status["thresholds"]["vs"] == {"d2": {"rms": [2.0, 4.0]}}
             assert status["dropped_samples"] == 0
 

@@ -123,14 +123,14 @@ class Outputs:
         now = time.monotonic() if now is None else now
         pending = 0
         for out in self.outputs:
-            if self.journal.undelivered(out.name):
+            if self.journal.pending(out.name):
                 self._flush(out, now)
-                pending += len(self.journal.undelivered(out.name))
+                pending += self.journal.pending(out.name)
         return pending
 
     def pending(self, output: str) -> int:
         """Number of alarms the output ``output`` has not had yet."""
-        return len(self.journal.undelivered(output))
+        return self.journal.pending(output)
 
     def _flush(self, out: Output, now: float) -> bool:
         if now < self._next_try.get(out.name, 0.0):

@@ -1,6 +1,7 @@
 """The durable alarm journal: every alarm is on disk before any output sends it.
 
-A JSON-lines file, one record a line, each written with a single ``write`` and ``fsync``'d:
+A JSON-lines file, one record a line, each written with a single ``write``; alarms and
+acknowledgements are ``fsync``'d before the call returns:
 
 - ``{"schema": "gearwatch.journal/1"}`` — the first line;
 - ``{"alarm": {...}}`` — an `Alarm` (`Alarm.to_dict`), in the order they were raised;
@@ -139,11 +140,12 @@ class Journal:
             if _matches(ack, self._alarms[entry[0]]):
                 entry[1] = True
 
-    def _write(self, record: dict) -> None:
+    def _write(self, record: dict, sync: bool = True) -> None:
         line = json.dumps(record, separators=(",", ":"), allow_nan=True) + "\n"
         # one write per record: a crash tears at most this line
         os.write(self._fd, line.encode())
-        os.fsync(self._fd)
+        if sync:
+            os.fsync(self._fd)
 
     # -- public API -----------------------------------------------------------------------
 
@@ -168,13 +170,19 @@ class Journal:
         with self._lock:
             return self._alarms[self._cursor.get(output, 0):]
 
+    def pending(self, output: str) -> int:
+        """How many alarms ``output`` has not had yet."""
+        with self._lock:
+            return len(self._alarms) - self._cursor.get(output, 0)
+
     def mark_delivered(self, output: str, alarm: Alarm) -> None:
         """Move the cursor of ``output`` past ``alarm`` (and every alarm before it)."""
         with self._lock:
             n = self._index[alarm.id] + 1
             if n > self._cursor.get(output, 0):
                 self._cursor[output] = n
-                self._write({"delivered": {"output": output, "n": n}})
+                # not synced: losing it to a power cut only means the alarm is sent again
+                self._write({"delivered": {"output": output, "n": n}}, sync=False)
 
     def acknowledge(self, *, id: str | None = None, channel: str | None = None,
                     band: str | None = None, feature: str | None = None, by: str = "") -> int:

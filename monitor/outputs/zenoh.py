@@ -235,11 +235,17 @@ class ZenohOutput(Output):
     # -- callbacks (Zenoh threads) ----------------------------------------------------------
 
     def status(self) -> dict:
-        """What the status queryable replies."""
+        """What the status queryable replies: the channel states, merged with the daemon's."""
         reply = {"rig": self.context.rig, "uptime": time.monotonic() - self._opened,
-                 "channels": self._states, "thresholds": self._thresholds}
-        if self.context.status is not None:
-            reply |= self.context.status()
+                 "channels": {ch: dict(st) for ch, st in self._states.items()},
+                 "thresholds": self._thresholds}
+        extra = self.context.status() if self.context.status is not None else {}
+        for key, value in extra.items():
+            if key == "channels":
+                for ch, figures in value.items():
+                    reply["channels"][ch] = reply["channels"].get(ch, {}) | figures
+            else:
+                reply[key] = value
         return reply
 
     def _on_status(self, query: zenoh.Query) -> None:
