@@ -22,7 +22,7 @@ housings sit on a linear spring and damper; their accelerations are the sensor s
 The motor follows its Kloss curve or a PI speed controller; input and output shafts are
 torsional springs with damping; the load machine is an inertia with a constant torque.
 
-Integration is classical fourth-order Runge–Kutta at a fixed step, compiled with numba.
+Integration is the explicit leapfrog (velocity Verlet) at a fixed step, compiled with numba.
 """
 
 from __future__ import annotations
@@ -46,8 +46,9 @@ INTEGRAL = 2 * N_DOF
 # parameter vector layout
 (P_RB1, P_RB2, P_A0, P_ERR, P_D0, P_CM, P_JM, P_J1, P_J2, P_JL, P_M1, P_M2, P_K1, P_C1,
  P_K2, P_C2, P_KB, P_DB, P_AB, P_VMIN, P_MH, P_KH, P_CH, P_KIND, P_SYNC, P_TK, P_SK,
- P_WREF, P_KP, P_KI, P_TL, P_G, P_STEP, P_NTAB) = range(34)
-N_PARAM = 34
+ P_WREF, P_KP, P_KI, P_TL, P_G, P_STEP, P_NTAB, P_IJM, P_IJ1, P_IJ2, P_IJL, P_IM1, P_IM2,
+ P_IMH, P_ISTEP) = range(42)
+N_PARAM = 42
 
 # mesh record columns
 MESH_COLUMNS = ("force", "te", "deflection", "stiffness", "contact", "speed")
@@ -68,19 +69,29 @@ def _bearing(x, v, clearance, kb, ab, vin):
 
 
 @njit(cache=True)
-def _lookup(table, phi1, p):
-    u = p[P_RB1] * phi1 / p[P_STEP]
-    n = int(p[P_NTAB])
+def _grid(phi1, p):
+    """Table index and interpolation weight of gear-1 angle ``phi1``."""
+    u = phi1 * p[P_ISTEP]
     f = math.floor(u)
-    i = int(f) % n
-    w = u - f
+    i = int(f)
+    n = int(p[P_NTAB])
+    # angles are unwound between chunks, so a loop of a turn or two replaces a division
+    while i >= n:
+        i -= n
+    while i < 0:
+        i += n
+    return i, u - f
+
+
+@njit(cache=True)
+def _lookup(table, phi1, p):
+    i, w = _grid(phi1, p)
     return table[i] + w * (table[i + 1] - table[i])
 
 
 @njit(cache=True)
 def _count(table, phi1, p):
-    u = p[P_RB1] * phi1 / p[P_STEP]
-    return table[int(math.floor(u)) % int(p[P_NTAB])]
+    return table[_grid(phi1, p)[0]]
 
 
 @njit(cache=True)
@@ -106,12 +117,10 @@ def mesh_state(y, p, ktab):
     dr = p[P_ERR] + y[Q3] - y[Q1]
     ax = p[P_A0] + dr
     az = y[Q4] - y[Q2]
-    aw = math.sqrt(ax * ax + az * az)
-    ca = (p[P_RB1] + p[P_RB2]) / aw
-    if ca > 1.0:
-        ca = 1.0
+    inv_aw = 1.0 / math.sqrt(ax * ax + az * az)
+    ca = min((p[P_RB1] + p[P_RB2]) * inv_aw, 1.0)
     sa = math.sqrt(1.0 - ca * ca)
-    cpsi, spsi = ax / aw, az / aw
+    cpsi, spsi = ax * inv_aw, az * inv_aw
     st = spsi * ca - cpsi * sa
     ct = cpsi * ca + spsi * sa
     # eq. 1–3 with the error and centre displacements projected on the line of action
@@ -150,18 +159,18 @@ def rhs(y, p, ktab, vin, dy):
     fb4 = _bearing(y[Q4] - y[Z2], y[v + Q4] - y[v + Z2], db, kb, ab, vin[3])
     t1 = p[P_K1] * (y[PHI_M] - y[PHI_1]) + p[P_C1] * (y[v + PHI_M] - y[v + PHI_1])
     t2 = p[P_K2] * (y[PHI_2] - y[PHI_L]) + p[P_C2] * (y[v + PHI_2] - y[v + PHI_L])
-    dy[v + PHI_M] = (_motor_torque(y, p) - t1) / p[P_JM]
-    dy[v + PHI_1] = (t1 - f * p[P_RB1]) / p[P_J1]
-    dy[v + PHI_2] = (-f * p[P_RB2] - t2) / p[P_J2]
-    dy[v + PHI_L] = (t2 + p[P_TL]) / p[P_JL]
+    dy[v + PHI_M] = (_motor_torque(y, p) - t1) * p[P_IJM]
+    dy[v + PHI_1] = (t1 - f * p[P_RB1]) * p[P_IJ1]
+    dy[v + PHI_2] = (-f * p[P_RB2] - t2) * p[P_IJ2]
+    dy[v + PHI_L] = (t2 + p[P_TL]) * p[P_IJL]
     g = p[P_G]
-    dy[v + Q1] = (f * st + fb1) / p[P_M1]  # eq. 19
-    dy[v + Q2] = (-f * ct + fb2) / p[P_M1] - g  # eq. 20
-    dy[v + Q3] = (-f * st + fb3) / p[P_M2]  # eq. 21
-    dy[v + Q4] = (f * ct + fb4) / p[P_M2] - g  # eq. 22
-    kh, ch, mh = p[P_KH], p[P_CH], p[P_MH]
-    dy[v + Z1] = (-fb2 - kh * y[Z1] - ch * y[v + Z1]) / mh
-    dy[v + Z2] = (-fb4 - kh * y[Z2] - ch * y[v + Z2]) / mh
+    dy[v + Q1] = (f * st + fb1) * p[P_IM1]  # eq. 19
+    dy[v + Q2] = (-f * ct + fb2) * p[P_IM1] - g  # eq. 20
+    dy[v + Q3] = (-f * st + fb3) * p[P_IM2]  # eq. 21
+    dy[v + Q4] = (f * ct + fb4) * p[P_IM2] - g  # eq. 22
+    kh, ch, imh = p[P_KH], p[P_CH], p[P_IMH]
+    dy[v + Z1] = (-fb2 - kh * y[Z1] - ch * y[v + Z1]) * imh
+    dy[v + Z2] = (-fb4 - kh * y[Z2] - ch * y[v + Z2]) * imh
     dy[INTEGRAL] = p[P_WREF] - y[v + PHI_M]
 
 
@@ -186,25 +195,26 @@ def _update_impacts(y, p, vin, touching):
 
 
 @njit(cache=True)
-def integrate(y, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase,
+def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase,
               acc1, acc2, mesh):
-    """Advance state ``y`` by ``n_steps`` RK4 steps of ``dt`` seconds, in place.
+    """Advance state ``y`` by ``n_steps`` leapfrog steps of ``dt`` seconds, in place.
+
+    Kick–drift–kick (velocity Verlet): half a step of acceleration, a full step of position,
+    one right-hand side, half a step of acceleration. The damping forces are evaluated with
+    the half-step velocity, a relative error of order ζ ω dt (≈ 1e-3 here). ``a`` holds the
+    last right-hand side and is carried between calls, so the result does not depend on how
+    a run is chunked. One right-hand side per step, symplectic for the undamped system.
 
     Writes the housing accelerations at the start of every step into ``acc1``/``acc2`` and,
     every ``mesh_every`` steps (first after ``phase`` steps), a row of `MESH_COLUMNS` into
     ``mesh``. Returns (rows written, steps to the next row).
     """
-    n = y.size
-    k1 = np.empty(n)
-    k2 = np.empty(n)
-    k3 = np.empty(n)
-    k4 = np.empty(n)
-    tmp = np.empty(n)
+    v = N_DOF
+    h = 0.5 * dt
     rows = 0
     for s in range(n_steps):
-        rhs(y, p, ktab, vin, k1)
-        acc1[s] = k1[N_DOF + Z1]
-        acc2[s] = k1[N_DOF + Z2]
+        acc1[s] = a[v + Z1]
+        acc2[s] = a[v + Z2]
         if phase == 0:
             f, delta, dtil, k, _, _, side = mesh_state(y, p, ktab)
             mesh[rows, 0] = f
@@ -212,22 +222,18 @@ def integrate(y, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase,
             mesh[rows, 2] = dtil
             mesh[rows, 3] = k
             mesh[rows, 4] = side * _count(ctab, y[PHI_1], p)
-            mesh[rows, 5] = y[N_DOF + PHI_1]
+            mesh[rows, 5] = y[v + PHI_1]
             rows += 1
             phase = mesh_every
         phase -= 1
-        h = 0.5 * dt
-        for i in range(n):
-            tmp[i] = y[i] + h * k1[i]
-        rhs(tmp, p, ktab, vin, k2)
-        for i in range(n):
-            tmp[i] = y[i] + h * k2[i]
-        rhs(tmp, p, ktab, vin, k3)
-        for i in range(n):
-            tmp[i] = y[i] + dt * k3[i]
-        rhs(tmp, p, ktab, vin, k4)
-        for i in range(n):
-            y[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        for i in range(N_DOF):
+            y[v + i] += h * a[v + i]
+        for i in range(N_DOF):
+            y[i] += dt * y[v + i]
+        y[INTEGRAL] += dt * (p[P_WREF] - y[v + PHI_M])
+        rhs(y, p, ktab, vin, a)
+        for i in range(N_DOF):
+            y[v + i] += h * a[v + i]
         _update_impacts(y, p, vin, touching)
     return rows, phase
 
@@ -262,6 +268,8 @@ class GearModel:
         self.vin = np.full(4, rig.impact_velocity)
         self.touching = np.zeros(4, dtype=np.bool_)
         _update_impacts(self.y, self.p, self.vin, self.touching)
+        self.a = np.zeros(N_STATE)
+        rhs(self.y, self.p, self._ktab, self.vin, self.a)
         self.t = 0.0
 
     def set_stiffness(self, stiffness: MeshStiffness) -> None:
@@ -270,8 +278,11 @@ class GearModel:
         self._ktab = np.ascontiguousarray(stiffness.k, dtype=float)
         self._ctab = np.ascontiguousarray(stiffness.contacts, dtype=float)
         if hasattr(self, "p"):
-            self.p[P_STEP] = stiffness.step
-            self.p[P_NTAB] = stiffness.k.size - 1
+            self._set_table(self.p)
+
+    def _set_table(self, p: np.ndarray) -> None:
+        p[P_STEP], p[P_NTAB] = self.stiffness.step, self.stiffness.k.size - 1
+        p[P_ISTEP] = self.rig.pair.rb1 / self.stiffness.step
 
     @property
     def mesh_damping(self) -> float:
@@ -307,7 +318,10 @@ class GearModel:
         p[P_SYNC], p[P_TK], p[P_SK] = r.sync_speed, r.breakdown_torque, r.breakdown_slip
         p[P_WREF], p[P_KP], p[P_KI] = r.speed, r.speed_gain, r.speed_integral_gain
         p[P_TL], p[P_G] = r.load_torque, GRAVITY
-        p[P_STEP], p[P_NTAB] = self.stiffness.step, self.stiffness.k.size - 1
+        self._set_table(p)
+        for inv, val in ((P_IJM, P_JM), (P_IJ1, P_J1), (P_IJ2, P_J2), (P_IJL, P_JL),
+                         (P_IM1, P_M1), (P_IM2, P_M2), (P_IMH, P_MH)):
+            p[inv] = 1.0 / p[val]
         return p
 
     def static_state(self) -> np.ndarray:
@@ -369,7 +383,7 @@ class GearModel:
         """
         acc1, acc2 = np.empty(n_steps), np.empty(n_steps)
         mesh = np.empty((n_steps // mesh_every + 1, len(MESH_COLUMNS)))
-        rows, phase = integrate(self.y, self.vin, self.touching, self.p, self._ktab,
+        rows, phase = integrate(self.y, self.a, self.vin, self.touching, self.p, self._ktab,
                                 self._ctab, dt, n_steps, mesh_every, phase, acc1, acc2, mesh)
         self.t += n_steps * dt
         self._unwind()
