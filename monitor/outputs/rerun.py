@@ -97,7 +97,7 @@ class RerunOutput(Output):
         "application_id": Field(str, default="gearwatch", doc="rerun application id"),
         "signals": Field(bool, default=True, doc="log the raw signals"),
         "bands": Field(bool, default=True, doc="log the band signals"),
-        "signal_rate": Field(float, default=20000.0, minimum=1.0,
+        "signal_rate": Field(float, default=5000.0, minimum=1.0,
                              doc="most points per second logged per signal, Hz"),
         "batch_seconds": Field(float, default=1.0, minimum=0.0,
                                doc="stream time of features sent together, s"),
