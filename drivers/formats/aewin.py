@@ -64,7 +64,7 @@ HIT_FEATURES: dict[int, tuple[str, str, float, str]] = {
 _NO_FEATURES: Mapping[str, float] = MappingProxyType({})
 _CONTROL = {128: "resume", 129: "stop", 130: "pause", 15: "abort"}
 _U16 = struct.Struct("<H")
-_WFM_SETUP = struct.Struct("<HBHHBHHHHHhHH")  # 173/42 body after its sub-id: 23 bytes
+_WFM_SETUP = struct.Struct("<HBHHBHHHHHhHH")  # 173/42 body after its sub-id: 24 bytes
 
 
 @dataclass(frozen=True, slots=True)
