@@ -54,6 +54,8 @@ def _check_levels(levels) -> int:
 
 def _as_block(x) -> np.ndarray:
     """x as a contiguous 1-D float32/float64 array, or a ValueError saying what is wrong."""
+    if type(x) is np.ndarray and x.ndim == 1 and x.dtype.char in "fd" and x.flags.c_contiguous:
+        return x
     x = np.asarray(x)
     if x.ndim != 1:
         raise ValueError(f"a block must be a 1-D array of samples, got shape {x.shape}")
@@ -115,31 +117,34 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     else:
         last = hist[j, 2 * h]
     if npairs > 0:
+        # Zero-based views keep every index provably non-negative (no wraparound checks),
+        # which lets the loops vectorise.
         e = work[0]
         o = work[1]
         size = h + npairs + r
-        for i in range(h):
-            e[i] = hist[j, i]
-            o[i] = hist[j, h + i]
+        hv = hist[j]
+        e[:h] = hv[:h]
+        o[:h] = hv[h : 2 * h]
+        en = e[h : h + npairs]
+        on = o[h : h + npairs]
         if pend == 1:
-            e[h] = hist[j, 2 * h]
-            o[h] = src[0]
+            en[0] = hv[2 * h]
+            on[0] = src[0]
+            s1 = src[1:]
             for p in range(1, npairs):
-                e[h + p] = src[2 * p - 1]
-                o[h + p] = src[2 * p]
+                en[p] = s1[2 * p - 2]
+                on[p] = s1[2 * p - 1]
         else:
             for p in range(npairs):
-                e[h + p] = src[2 * p]
-                o[h + p] = src[2 * p + 1]
+                en[p] = src[2 * p]
+                on[p] = src[2 * p + 1]
         # Read-ahead of the steps meets zeros: those inputs carry no net weight.
-        for i in range(h + npairs, size):
-            e[i] = 0.0
-            o[i] = 0.0
+        e[h + npairs : size] = 0.0
+        o[h + npairs : size] = 0.0
         for c in range(2, nch):
             work[c, :size] = 0.0
-        for i in range(h):
-            hist[j, i] = e[npairs + i]
-            hist[j, h + i] = o[npairs + i]
+        hv[:h] = e[npairs : npairs + h]
+        hv[h : 2 * h] = o[npairs : npairs + h]
         taps0 = 8 + 6 * nsteps
         for s in range(nsteps):
             b = 8 + 6 * s
@@ -147,32 +152,45 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             srcc = work[pi[b + 1]]
             lo = pi[b + 4]
             hi = size - pi[b + 5]
-            for t in range(pi[b + 2]):
-                off = pi[taps0 + pi[b + 3] + t]
-                c = pf[2 + pi[b + 3] + t]
-                for i in range(lo, hi):
-                    tgt[i] += c * srcc[i + off]
-        ach = work[pi[4]]
-        dch = work[pi[6]]
-        a0 = h + pi[5]
-        dd = h + pi[7]
+            tv = tgt[lo:hi]
+            first = pi[b + 3]
+            ntaps = pi[b + 2]
+            t = 0
+            while t + 1 < ntaps:  # two taps per pass: half the memory traffic
+                c0 = pf[2 + first + t]
+                c1 = pf[3 + first + t]
+                s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
+                s1 = srcc[lo + pi[taps0 + first + t + 1] : hi + pi[taps0 + first + t + 1]]
+                for i in range(hi - lo):
+                    tv[i] += c0 * s0[i] + c1 * s1[i]
+                t += 2
+            if t < ntaps:
+                c0 = pf[2 + first + t]
+                s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
+                for i in range(hi - lo):
+                    tv[i] += c0 * s0[i]
+        av = work[pi[4], h + pi[5] : h + pi[5] + npairs]
+        dv = work[pi[6], h + pi[7] : h + pi[7] + npairs]
+        ov = dst_d[d0 : d0 + npairs]
         sa = pf[0]
         sd = pf[1]
         for p in range(npairs):
-            dst_a[p] = sa * ach[a0 + p]
-            dst_d[d0 + p] = sd * dch[dd + p]
+            dst_a[p] = sa * av[p]
+            ov[p] = sd * dv[p]
     hist[j, 2 * h] = last
     hist[j, 2 * h + 1] = total % 2
     return npairs
 
 
 @njit(cache=True)
-def _analysis(x, out, starts, hist, work, abuf, pi, pf):
-    """Push block x through all levels; coefficients go to ``out`` from ``starts``.
+def _analysis(x, out, pos, hist, work, abuf, pi, pf):
+    """Push block x through all levels, writing the new coefficients into ``out``.
 
-    ``starts`` (int64, L + 1) holds where each level's details (and last, the approximation)
-    begin in ``out``; it is advanced in place. Returns False, touching nothing, if x has a
-    non-finite sample.
+    ``pos`` (int64, 2L + 4): pos[0] counts the samples so far; the kernel writes the bounds
+    of the block's coefficients in ``out`` to pos[1 : L + 3] (level-j details between
+    pos[j] and pos[j + 1], the approximation between pos[L + 1] and pos[L + 2]); the rest is
+    scratch. ``out`` needs len(x) + L + 1 elements. Returns False, touching nothing, if x
+    has a non-finite sample.
 
     Program layout (`_encode`): pi = [n_channels, n_steps, before, after, approx channel,
     approx offset, detail channel, detail offset, then per step (target, source, n_taps,
@@ -181,20 +199,28 @@ def _analysis(x, out, starts, hist, work, abuf, pi, pf):
     if not _all_finite(x):
         return False
     levels = hist.shape[0]
-    cpairs = abuf.shape[1]
     n = x.shape[0]
+    n0 = pos[0]
+    n1 = n0 + n
+    bounds = pos[1 : levels + 3]
+    at = pos[levels + 3 :]
+    bounds[0] = 0
+    for j in range(levels):
+        at[j] = bounds[j]
+        bounds[j + 1] = bounds[j] + (n1 >> (j + 1)) - (n0 >> (j + 1))
+    at[levels] = bounds[levels]
+    bounds[levels + 1] = bounds[levels] + (n1 >> levels) - (n0 >> levels)
+    cpairs = abuf.shape[1]
     for c0 in range(0, n, 2 * cpairs):
         m = min(2 * cpairs, n - c0)
-        src = x[c0 : c0 + m]
-        k = _level(src, m, 0, hist, work, pi, pf, abuf[0], out, starts[0])
-        starts[0] += k
+        k = _level(x[c0 : c0 + m], m, 0, hist, work, pi, pf, abuf[0], out, at[0])
+        at[0] += k
         for j in range(1, levels):
-            k = _level(abuf[(j - 1) % 2], k, j, hist, work, pi, pf, abuf[j % 2], out, starts[j])
-            starts[j] += k
-        src_a = abuf[(levels - 1) % 2]
-        for p in range(k):
-            out[starts[levels] + p] = src_a[p]
-        starts[levels] += k
+            k = _level(abuf[(j - 1) % 2], k, j, hist, work, pi, pf, abuf[j % 2], out, at[j])
+            at[j] += k
+        out[at[levels] : at[levels] + k] = abuf[(levels - 1) % 2, :k]
+        at[levels] += k
+    pos[0] = n1
     return True
 
 
@@ -229,23 +255,18 @@ class StreamingDWT:
         self._hist = np.zeros((self.levels, 2 * before + 2))
         self._work = np.zeros((self.program.n_channels, before + cpairs + after))
         self._abuf = np.zeros((2, cpairs))
-        self._n = 0
+        self._pos = np.zeros(2 * self.levels + 4, dtype=np.int64)
+        self._bounds = self._pos[1 : self.levels + 3]
 
     @property
     def n_samples(self) -> int:
         """Samples pushed since construction or the last `reset`."""
-        return self._n
+        return int(self._pos[0])
 
     def reset(self) -> None:
         """Start a new segment: the stream restarts from zeros, as if just constructed."""
         self._hist[:] = 0.0
-        self._n = 0
-
-    def counts(self, n: int) -> np.ndarray:
-        """Coefficients per level (d1 … dL, then aL) the next ``n`` samples will produce."""
-        n0, n1 = self._n, self._n + n
-        c = [(n1 >> j) - (n0 >> j) for j in range(1, self.levels + 1)]
-        return np.array(c + c[-1:], dtype=np.int64)
+        self._pos[0] = 0
 
     def push(self, x) -> DWTOutput:
         """Transform the next block of samples.
@@ -266,14 +287,10 @@ class StreamingDWT:
             x is not 1-D, not real, or holds a non-finite sample (the state is then unchanged).
         """
         x = _as_block(x)
-        counts = self.counts(len(x))
-        ends = np.cumsum(counts)
-        starts = ends - counts
-        out = np.empty(int(ends[-1]))
-        if not _analysis(
-            x, out, starts.copy(), self._hist, self._work, self._abuf, self._pi, self._pf
-        ):
+        out = np.empty(len(x) + self.levels + 1)
+        if not _analysis(x, out, self._pos, self._hist, self._work, self._abuf, self._pi, self._pf):
             raise _nonfinite_error(x)
-        self._n += len(x)
-        parts = [out[a:b] for a, b in zip(starts.tolist(), ends.tolist(), strict=True)]
-        return DWTOutput(tuple(parts[:-1]), parts[-1])
+        b = self._bounds.tolist()
+        return DWTOutput(
+            tuple([out[b[j] : b[j + 1]] for j in range(self.levels)]), out[b[-2] : b[-1]]
+        )
