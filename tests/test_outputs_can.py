@@ -137,6 +137,9 @@ def test_unknown_interface_and_bad_option_are_errors(channel):
         make(channel, cycle=-1.0)
     with pytest.raises(ConfigError, match="key 'outputs.can.bitrat'"):
         make(channel, bitrat=500000)
+    many = OutputContext(rig="paper", channels=tuple(f"ch{i}" for i in range(17)))
+    with pytest.raises(ConfigError, match="at most 16 channels"):
+        create_output("can", {}, many)
 
 
 def test_frames_are_written_to_a_can_log(channel, tmp_path):

@@ -26,6 +26,7 @@ from importlib import resources
 import can
 import cantools
 
+from monitor.errors import ConfigError
 from monitor.events import HEALTH, Alarm, ChannelState, Level
 from monitor.schema import Field
 
@@ -103,8 +104,8 @@ class CanOutput(Output):
         super().__init__(name, context, **options)
         options = self.options
         if len(context.channels) > CHANNEL_WIDE + 1:
-            raise OutputError(f"CAN frames carry at most 16 channels, got "
-                              f"{len(context.channels)}")
+            raise ConfigError(f"CAN frames carry at most 16 channels, the rig has "
+                              f"{len(context.channels)}", self.file, self.key)
         db = database()
         self._alarm = db.get_message_by_name("GW_Alarm")
         self._limit = db.get_message_by_name("GW_AlarmThreshold")
@@ -133,7 +134,6 @@ class CanOutput(Output):
         if o["fd"]:
             kwargs["fd"] = True
         self.bus = can.Bus(interface=o["interface"], channel=o["channel"], **kwargs)
-        self._wait = o["retry_initial"]
         log.info("CAN output %s: bus %s/%s open", self.name, o["interface"], o["channel"])
 
     def _fail(self, exc: Exception) -> None:
@@ -169,6 +169,7 @@ class CanOutput(Output):
             except _BUS_ERRORS as exc:
                 self._fail(exc)
                 return False
+            self._wait = self.options["retry_initial"]  # only a working bus resets the backoff
             return True
 
     def _frame(self, message, values: dict) -> can.Message:
