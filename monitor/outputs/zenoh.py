@@ -179,7 +179,11 @@ class ZenohOutput(Output):
         s, p = self.session, self.prefix
         try:
             for ch in self.context.channels:
-                self._alarm_pubs[ch] = s.declare_publisher(f"{p}/{ch}/alarm", encoding=_JSON)
+                # alarms are rare and must not be dropped under load; features may be
+                self._alarm_pubs[ch] = s.declare_publisher(
+                    f"{p}/{ch}/alarm", encoding=_JSON, reliability=zenoh.Reliability.RELIABLE,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                    priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
                 self._feature_pubs[ch] = s.declare_publisher(f"{p}/{ch}/features",
                                                              encoding=_JSON)
             self._entities = [
