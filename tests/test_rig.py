@@ -1,0 +1,95 @@
+"""The shipped paper rig and the validation of rig files."""
+
+import math
+
+import pytest
+
+from offline_model.rig import PAPER_RIG, RigError, load_rig, rig_from_table
+
+PAPER_TEXT = PAPER_RIG.read_text(encoding="utf-8")
+
+
+def write(tmp_path, text):
+    path = tmp_path / "rig.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def edited(old, new):
+    assert old in PAPER_TEXT
+    return PAPER_TEXT.replace(old, new, 1)
+
+
+def test_paper_rig_has_the_papers_initial_data_in_si():
+    rig = load_rig()
+    assert rig.pair.teeth == (30, 30)
+    assert rig.pair.module == pytest.approx(2.5e-3)
+    assert rig.pair.face_width == pytest.approx(10e-3)
+    assert rig.speed_rpm == 1487.0
+    assert rig.speed == pytest.approx(1487 * math.pi / 30)
+    assert rig.mesh_frequency == pytest.approx(743.5)
+    assert rig.bearing_clearance == pytest.approx(10e-6)
+    assert rig.accelerometer.f_hi == 15000.0
+    assert rig.ae_sensor.resonance == 75000.0
+    assert len(rig.digest) == 64 and rig.source == str(PAPER_RIG)
+
+
+def test_absent_load_torque_is_where_the_motor_curve_runs_at_the_rigs_speed():
+    rig = load_rig()
+    assert rig.load_torque == pytest.approx(rig.motor_torque(rig.speed))
+    assert 1.0 < rig.load_torque < 1.5  # 0.87 % slip on a 1.1 kW motor
+
+
+def test_an_explicit_load_torque_is_kept(tmp_path):
+    text = edited("speed_rpm = 1487.0", "speed_rpm = 1487.0\nload_torque_Nm = 3.0")
+    assert load_rig(write(tmp_path, text)).load_torque == 3.0
+
+
+@pytest.mark.parametrize("old, new, key", [
+    ("z1 = 30 ", "z1 = -30 ", "geometry.z1"),
+    ("module_mm = 2.5", "module_mm = 0", "geometry.module_mm"),
+    ("module_mm = 2.5", "module_mm = \"2.5\"", "geometry.module_mm"),
+    ("addendum = 1.0", "addendum = 0.4", "geometry.addendum"),
+    ("restitution = 0.8", "restitution = 1.8", "bearings.restitution"),
+    ("restitution = 0.8", "restitutoin = 0.8", "bearings.restitutoin"),
+    ("kind = \"kloss\"", "kind = \"diesel\"", "motor.kind"),
+    ("speed_rpm = 1487.0", "speed_rpm = 1510.0", "operation.speed_rpm"),
+    ("speed_rpm = 1487.0", "speed_rpm = 1487.0\nload_torque_Nm = 40.0",
+     "operation.load_torque_Nm"),
+    ("[housing]\n", "[housing]\nmass_kg = 1.0\n", None),
+])
+def test_bad_values_are_refused_naming_file_and_key(tmp_path, old, new, key):
+    path = write(tmp_path, edited(old, new))
+    with pytest.raises(RigError) as err:
+        load_rig(path)
+    assert str(path) in str(err.value)
+    if key is not None:
+        assert err.value.key == key
+        assert f"key '{key}'" in str(err.value)
+
+
+def test_contact_ratio_below_one_is_explained(tmp_path):
+    with pytest.raises(RigError, match=r"contact ratio 0\.\d+ < 1"):
+        load_rig(write(tmp_path, edited("addendum = 1.0", "addendum = 0.4")))
+
+
+def test_missing_section_and_missing_file(tmp_path):
+    start = PAPER_TEXT.index("[load]")
+    end = PAPER_TEXT.index("[sensors]")
+    with pytest.raises(RigError) as err:
+        load_rig(write(tmp_path, PAPER_TEXT[:start] + PAPER_TEXT[end:]))
+    assert err.value.key == "load"
+    with pytest.raises(RigError, match="file not found"):
+        load_rig(tmp_path / "nowhere.toml")
+
+
+def test_a_table_validates_like_a_file():
+    import tomllib
+
+    table = tomllib.loads(PAPER_TEXT)
+    del table["sensors"]  # every sensor value has a default
+    rig = rig_from_table(table, "mine")
+    assert rig.accelerometer.noise_rms == 0.0 and rig.ae_sensor.q == 4.0
+    table["geometry"]["z2"] = 7
+    with pytest.raises(RigError, match="geometry.z2"):
+        rig_from_table(table, "mine")
