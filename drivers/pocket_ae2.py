@@ -104,7 +104,7 @@ class PocketAE2Source(Source):
         try:
             while True:
                 if fh is None and self.path.is_file():
-                    fh = open(self.path, "rb")  # noqa: SIM115 - closed in finally
+                    fh = open(self.path, "rb")  # closed in finally
                 data = fh.read(self.read_size) if fh is not None else b""
                 if data:
                     last = time.monotonic()

@@ -211,3 +211,13 @@ def test_file_without_setup_is_an_error(tmp_path):
     path.write_bytes(message(7, b"label\x00"))
     with pytest.raises(SourceFormatError, match="no hardware setup"):
         DTAReader(path)
+
+
+def test_gain_change_during_the_test_rescales_later_waveforms(dta):
+    wave = message(173, b"\x01" + tot(5.0) + bytes([3, 0]) + struct.pack("<h", 16384))
+    parser = DTAParser(str(dta))
+    records = parser.feed(header(dta) + wave + message(23, bytes([3, 20, 0x14])) + wave)
+    first, setup, second = records[-3:]
+    assert setup.gains[3] == 20.0 and parser.setup is setup
+    assert first.samples[0] == pytest.approx(5.0)  # half of the 10 V full scale at 0 dB
+    assert second.samples[0] == pytest.approx(0.5)  # the same counts at 20 dB gain

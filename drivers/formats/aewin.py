@@ -10,7 +10,7 @@ id    meaning
 99    date and time of the test start (ASCII, ``"Thu May 27 10:53:54 2021\\n"``)
 42    hardware setup: sub-messages 5 (hit feature list), 6 (time-driven feature list),
       23 (gain, dB), 173/42 (waveform setup: sample rate in kHz, trigger delay, max input)
-22/23 threshold / gain change during the test
+23    gain change during the test
 1     hit: time of test, channel, the hit features of sub-message 5
 2, 3  time-driven / user-forced sample data
 173   sub-id 1: waveform, int16 samples, V = s·max_input/(10^(gain_dB/20)·32768)
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from datetime import datetime
 from pathlib import Path
 from types import MappingProxyType
@@ -264,8 +264,8 @@ class DTAParser:
             out.append(Control(offset, _tot(buf, i), _CONTROL[mid]))
         elif mid == 42:
             out.append(self._setup(buf, i + 2, end, offset))
-        elif mid in (22, 23):
-            self._set_channel(mid, buf, i, end, offset)
+        elif mid == 23:
+            out.append(self._set_gain(buf, i, end, offset))
         elif mid == 99:
             text = bytes(buf[i:end]).decode("ascii", "replace").strip("\x00")
             try:
@@ -329,11 +329,12 @@ class DTAParser:
         samples = scale * counts.astype(np.float64)
         return Waveform(offset, t, cid, setup.fs, t + setup.delay / setup.fs, samples)
 
-    def _set_channel(self, mid: int, buf, i: int, end: int, offset: int) -> None:
+    def _set_gain(self, buf, i: int, end: int, offset: int) -> Setup:
         if end - i < 2:
-            self._fail(f"impossible length {end - i + 1} for message id {mid}", offset)
-        if mid == 23:
-            self.setup.gains[buf[i]] = float(buf[i + 1])
+            self._fail(f"impossible length {end - i + 1} for a gain setting", offset)
+        self.setup = replace(self.setup, offset=offset,
+                             gains={**self.setup.gains, buf[i]: float(buf[i + 1])})
+        return self.setup
 
     def _setup(self, buf, i: int, end: int, offset: int) -> Setup:
         s = Setup(offset, self.setup.hit_features, self.setup.demand_features,
@@ -349,6 +350,9 @@ class DTAParser:
                 self._fail(f"impossible length {lsub} of the hardware sub-message at byte "
                            f"{self.offset + i}", offset)
             sid = buf[i + 2]
+            if sid in (5, 6) and j + 1 + buf[j] > sub_end:
+                self._fail(f"feature list of {buf[j]} ids overruns its sub-message at byte "
+                           f"{self.offset + i}", offset)
             if sid == 5:
                 n = buf[j]
                 hit = tuple(buf[j + 1:j + 1 + n])

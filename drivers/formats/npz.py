@@ -75,7 +75,7 @@ class NpzReader(Reader):
         arrays: list[tuple[str, _Array]] = []
         file_fs = None
         if self.path.suffix.lower() == ".npy":
-            fh = open(self.path, "rb")  # noqa: SIM115 - closed in close()
+            fh = open(self.path, "rb")  # closed in close()
             shape, dtype = _header(fh, where)
             arrays.append(("", _Array(fh, shape, dtype, where)))
         else:

@@ -2,9 +2,9 @@
 
 Each type-58 dataset is one channel (a time record with even abscissa spacing): named by its
 ``id1`` line (``ch<k>`` where that is empty or repeated), sampled at 1/``abscissa_inc``,
-starting at ``abscissa_min`` s, in ``ordinate_axis_units_lab``. pyuff reads a dataset
-whole, so memory is bounded by the largest dataset, not the file; channels are replayed one
-after another.
+starting at ``abscissa_min`` s, in ``ordinate_axis_units_lab``. Channels are replayed one
+after another. Unlike the other formats, UFF is not read in bounded memory: pyuff reads the
+whole file once to index its datasets, and each dataset whole to decode it.
 """
 
 from __future__ import annotations
