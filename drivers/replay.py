@@ -10,7 +10,9 @@ it shows (`drivers.manifest`).
 Stream time: the first recording starts at its own file time (0 s for most formats); each
 further recording, and each pass when looping, starts where the previous one ended. Every
 recording starts a new segment; so does a gap inside one (CSV time column, AE hits).
-`timeline` maps stream time back to recordings and their labels.
+`timeline` maps stream time back to recordings and their labels: with it an alarm at stream
+time t is a detection when ``span_at(t).defect_at(t)`` (delay ``t - span.onset``) and a
+false alarm when that is False; ``healthy_time`` sums to the hours false alarms are per.
 
 Examples
 --------
@@ -64,6 +66,17 @@ class Span:
         if lab is None or lab.condition != "defect":
             return None
         return self.t_start + lab.onset
+
+    @property
+    def healthy_time(self) -> float | None:
+        """Stream time of this span labelled healthy, s (for false alarms per hour).
+
+        None while the span is being replayed or when it has no labels.
+        """
+        if self.labels is None or self.t_end is None:
+            return None
+        onset = self.onset
+        return (self.t_end if onset is None else min(onset, self.t_end)) - self.t_start
 
     def defect_at(self, t: float) -> bool | None:
         """Whether the labelled defect is present at stream time ``t`` (None: unlabelled)."""

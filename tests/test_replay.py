@@ -103,6 +103,7 @@ labels = { condition = "defect", defect = "tip", size = 1e-3, onset = 1.5 }
     assert src.span_at(2.9) is spans[0] and src.span_at(3.0) is spans[1]
     assert [spans[1].defect_at(t) for t in (4.4, 4.5)] == [False, True]
     assert spans[0].defect_at(1.0) is False
+    assert [s.healthy_time for s in spans] == [3.0, 1.5]
 
 
 def test_loop_restarts_with_increasing_time(tmp_path):
