@@ -113,6 +113,20 @@ def test_corruption_before_the_last_line_names_the_byte(tmp_path):
         Journal(path)
 
 
+def test_one_monitor_at_a_time(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path):
+        with pytest.raises(JournalError, match="in use by another running monitor"):
+            Journal(path)
+    Journal(path).close()  # free again once closed
+
+
+def test_unopenable_path(tmp_path):
+    (tmp_path / "file").write_text("")
+    with pytest.raises(JournalError, match="cannot open"):
+        Journal(tmp_path / "file" / "alarms.jsonl")
+
+
 def test_not_a_journal(tmp_path):
     path = tmp_path / "notes.jsonl"
     path.write_text('{"hello": 1}\n')

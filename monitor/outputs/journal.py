@@ -25,6 +25,7 @@ Examples
 
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
 import os
@@ -64,6 +65,7 @@ class Journal:
     ----------
     path : str or Path
         The journal file; created (with its folder) when absent, reloaded when present.
+        One `Journal` at a time may hold it (an exclusive lock until `close`).
 
     All methods are thread-safe: Zenoh queries read the history from another thread.
     """
@@ -77,9 +79,17 @@ class Journal:
         self._last_seq: dict[str, int] = {}
         # (channel, band, feature) -> (position of its latest alarm, acknowledged since)
         self._latest: dict[tuple, list] = {}
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
+        except OSError as exc:
+            raise JournalError(f"cannot open: {exc.strerror}", self.path) from None
+        try:
+            try:
+                # two monitors appending to one journal would interleave their alarms
+                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                raise JournalError("in use by another running monitor", self.path) from None
             self._load()
         except BaseException:
             os.close(self._fd)
