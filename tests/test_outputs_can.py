@@ -161,3 +161,19 @@ def test_socketcan_when_vcan_is_present():
         assert out.publish_alarm(alarm(1))
         (a,) = receive(rx, "GW_Alarm")
     assert a["Seq"] == 1
+
+
+def test_a_failing_bus_does_not_hold_up_the_other_outputs(channel, tmp_path):
+    journal = Journal(tmp_path / "alarms.jsonl")
+    outs = Outputs.from_config(
+        {"can": {"interface": "virtual", "channel": channel, "retry_initial": 5.0},
+         "recording": {"kind": "rerun", "path": str(tmp_path / "run.rrd")}},
+        rig="paper", channels=("vs", "ae"), journal=journal)
+    with outs:
+        outs.outputs[0].bus.shutdown()
+        assert not outs.publish_alarm(alarm(0))
+        outs.publish_state([ChannelState("ae", t=1.5, level="danger")])
+        assert (outs.pending("can"), outs.pending("recording")) == (1, 0)
+    journal.close()
+    with Journal(tmp_path / "alarms.jsonl") as reopened:  # kept for the next start
+        assert [a.id for a in reopened.undelivered("can")] == ["paper/ae/0"]
