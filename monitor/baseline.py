@@ -27,13 +27,12 @@ True
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import atomic
 from .bands import band_names, band_table
 from .errors import ConfigError
 from .events import FEATURES
@@ -148,23 +147,7 @@ class Baseline:
 
     def save(self, path: str | Path) -> None:
         """Write atomically: a crash at any point leaves the previous file or this one."""
-        path = Path(path)
-        text = json.dumps(self.to_dict(), indent=1)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dir_fd)
-        finally:
-            os.close(dir_fd)
+        atomic.write_text(path, json.dumps(self.to_dict(), indent=1, allow_nan=False))
 
 
 def load_baseline(path: str | Path) -> Baseline:
