@@ -23,6 +23,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
+import pywt
 from numba import njit
 
 from monitor import lifting
@@ -224,6 +225,128 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     return True
 
 
+@njit(cache=True)
+def _upsample(src, cnt, hist, ext, u, filt):
+    """Even and odd outputs (u[0], u[1]) of the 2× upsampling FIR ``filt`` on src[:cnt].
+
+    u[p, k] = Σ_t filt[2t + p]·c[k − t], the full convolution of the upsampled input;
+    ``hist`` carries the last len(filt)/2 − 1 inputs across calls.
+    """
+    h = hist.shape[0]
+    ext[:h] = hist
+    ext[h : h + cnt] = src[:cnt]
+    hist[:] = ext[cnt : cnt + h]
+    ue = u[0, :cnt]
+    uo = u[1, :cnt]
+    sv = ext[h : h + cnt]
+    re = filt[0]
+    ro = filt[1]
+    for k in range(cnt):
+        ue[k] = re * sv[k]
+        uo[k] = ro * sv[k]
+    for t in range(1, h + 1):
+        sv = ext[h - t : h - t + cnt]
+        re = filt[2 * t]
+        ro = filt[2 * t + 1]
+        for k in range(cnt):
+            ue[k] += re * sv[k]
+            uo[k] += ro * sv[k]
+
+
+@njit(cache=True)
+def _emit(u, cnt, dst, need, slot):
+    """Interleave u[:, :cnt] into dst[:need] behind a one-sample delay.
+
+    The delay makes every band's signal at this level as long as the level's own coefficient
+    stream (⌊n/2^i⌋ after n input samples). slot = [held sample, 1.0 if held].
+    """
+    f = int(slot[1])
+    n = 2 * cnt
+    if f == 1 and need > 0:
+        dst[0] = slot[0]
+    m = need - f
+    full = max(m, 0) // 2
+    dv = dst[f:]
+    ue = u[0]
+    uo = u[1]
+    for k in range(full):
+        dv[2 * k] = ue[k]
+        dv[2 * k + 1] = uo[k]
+    if m > 0 and m % 2 == 1:
+        dv[m - 1] = ue[full]
+    if n + f - need == 1:
+        if n > max(m, 0):
+            slot[0] = uo[cnt - 1]
+        slot[1] = 1.0
+    else:
+        slot[1] = 0.0
+
+
+@njit(cache=True)
+def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
+    """Single-band signals of a block's coefficients, written to bands[:, :2·n1].
+
+    coef holds the block's d1 … dL then aL back to back (as `_analysis` writes them) with n1
+    level-1 coefficients. spos (int64, 2L + 3): spos[0] counts level-1 coefficients so far,
+    the rest is scratch. fir (L + 1, L, F/2 − 1) is each band's FIR history per stage,
+    fifo (L + 1, L, 2) its one-sample delay per stage, sig (2, L + 1, C + 1), ext and
+    u (2, C + 1) are work space for chunks of C = u.shape[1] − 1 level-1 coefficients,
+    filt = [rec_lo, rec_hi].
+    """
+    levels = fir.shape[1]
+    c1 = u.shape[1] - 1
+    k1 = spos[0]
+    rd = spos[1 : levels + 2]
+    dk = spos[levels + 2 :]
+    start = 0
+    for i in range(1, levels + 1):
+        rd[i - 1] = start
+        start += ((k1 + n1) >> (i - 1)) - (k1 >> (i - 1))
+    rd[levels] = start
+    done = 0
+    while done < n1:
+        c = min(c1, n1 - done)
+        k1n = k1 + c
+        for i in range(1, levels + 1):
+            dk[i] = (k1n >> (i - 1)) - (k1 >> (i - 1))
+        for i in range(levels, 0, -1):
+            cnt = dk[i]
+            for b in range(i - 1, levels + 1):
+                if b == i - 1:
+                    src = coef[rd[b] : rd[b] + cnt]
+                    frow = filt[1]
+                elif i == levels:
+                    src = coef[rd[levels] : rd[levels] + cnt]
+                    frow = filt[0]
+                else:
+                    src = sig[i % 2, b]
+                    frow = filt[0]
+                _upsample(src, cnt, fir[b, i - 1], ext, u, frow)
+                if i > 1:
+                    _emit(u, cnt, sig[(i - 1) % 2, b], dk[i - 1], fifo[b, i - 1])
+                else:
+                    dst = bands[b, 2 * done : 2 * done + 2 * cnt]
+                    ue = u[0]
+                    uo = u[1]
+                    for k in range(cnt):
+                        dst[2 * k] = ue[k]
+                        dst[2 * k + 1] = uo[k]
+            rd[i - 1] += cnt
+        rd[levels] += dk[levels]
+        k1 = k1n
+        done += c
+    spos[0] = k1
+
+
+@njit(cache=True)
+def _split(x, out, pos, hist, work, abuf, pi, pf, bands, spos, fir, fifo, sig, ext, u, filt):
+    """`_analysis` then `_synthesis` of its coefficients: one call per block for both."""
+    if not _analysis(x, out, pos, hist, work, abuf, pi, pf):
+        return False
+    _synthesis(out, pos[2] - pos[1], bands, spos, fir, fifo, sig, ext, u, filt)
+    return True
+
+
 class StreamingDWT:
     """Causal streaming ``pywt.wavedec(·, wavelet, mode="zero", level=levels)``.
 
@@ -288,9 +411,123 @@ class StreamingDWT:
         """
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
-        if not _analysis(x, out, self._pos, self._hist, self._work, self._abuf, self._pi, self._pf):
+        if not _analysis(x, out, *self._state()):
             raise _nonfinite_error(x)
+        return self._output(out)
+
+    def _state(self):
+        return (self._pos, self._hist, self._work, self._abuf, self._pi, self._pf)
+
+    def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()
         return DWTOutput(
             tuple([out[b[j] : b[j + 1]] for j in range(self.levels)]), out[b[-2] : b[-1]]
         )
+
+
+class BandSynthesis:
+    """Streaming single-band reconstruction of a `StreamingDWT`'s coefficients.
+
+    Band b's signal is what ``pywt.waverec`` gives with every other band zeroed (``d1`` …
+    ``dL``, then ``aL``), causal and delayed: band sample i is the band signal at input
+    sample ``i − delays[b]``. All bands advance together: after n input samples each has
+    2·⌊n/2⌋ samples, so a push returns arrays of equal length (an odd sample comes out with
+    the next push). The aligned sum of all bands is the input (perfect reconstruction).
+
+    Parameters
+    ----------
+    wavelet : str
+    levels : int
+        As the `StreamingDWT` whose output is pushed.
+
+    Notes
+    -----
+    For the pipeline, `push_samples` runs analysis and synthesis in one compiled call and
+    returns the bands as one (L + 1, n) array: the cheapest way to band signals.
+    """
+
+    def __init__(self, wavelet: str = "db5", levels: int = 6):
+        self.levels = _check_levels(levels)
+        self.wavelet = wavelet
+        lifting.program(wavelet)  # the same names, and errors, as the analysis
+        w = pywt.Wavelet(wavelet)
+        taps = len(w.rec_lo)
+        depth = np.array(list(range(1, self.levels + 1)) + [self.levels])
+        self.delays = (taps - 1) * (2**depth - 1) - 1
+        self.delays.flags.writeable = False
+        cpairs = CHUNK // 2
+        nb = self.levels + 1
+        self._filt = np.array([w.rec_lo, w.rec_hi], dtype=np.float64)
+        self._fir = np.zeros((nb, self.levels, taps // 2 - 1))
+        self._fifo = np.zeros((nb, self.levels, 2))
+        self._sig = np.zeros((2, nb, cpairs + 1))
+        self._ext = np.zeros(taps // 2 + cpairs)
+        self._u = np.zeros((2, cpairs + 1))
+        self._spos = np.zeros(2 * self.levels + 3, dtype=np.int64)
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new segment, matching `StreamingDWT.reset`."""
+        self._fir[:] = 0.0
+        self._fifo[:] = 0.0
+        self._fifo[:, :, 1] = 1.0  # every one-sample delay starts holding a zero
+        self._spos[0] = 0
+
+    def _state(self):
+        return (self._spos, self._fir, self._fifo, self._sig, self._ext, self._u, self._filt)
+
+    def push(self, coeffs: DWTOutput) -> tuple[np.ndarray, ...]:
+        """Band signals (d1 … dL, aL) of the next coefficients of the stream.
+
+        Raises
+        ------
+        ValueError
+            The coefficient counts are not those of the next block of one stream with this
+            number of levels.
+        """
+        details, approx = coeffs
+        if len(details) != self.levels:
+            raise ValueError(f"expected {self.levels} detail levels, got {len(details)}")
+        k1, n1 = int(self._spos[0]), len(details[0])
+        want = [((k1 + n1) >> i) - (k1 >> i) for i in range(self.levels)]
+        got = [len(d) for d in details]
+        if got != want or len(approx) != want[-1]:
+            raise ValueError(
+                f"coefficient counts {got + [len(approx)]} are not the next block of one "
+                f"stream (expected {want + want[-1:]}); push every DWTOutput in order"
+            )
+        coef = np.concatenate([*details, approx]).astype(np.float64, copy=False)
+        bands = np.empty((self.levels + 1, 2 * n1))
+        _synthesis(coef, n1, bands, *self._state())
+        return tuple(bands)
+
+    def push_samples(self, dwt: StreamingDWT, x) -> tuple[DWTOutput, np.ndarray]:
+        """Push samples through ``dwt`` and this synthesis in one compiled call.
+
+        Parameters
+        ----------
+        dwt : StreamingDWT
+            The analysis feeding this synthesis (same wavelet and levels, same history).
+        x : array_like, 1-D
+            As `StreamingDWT.push`.
+
+        Returns
+        -------
+        coeffs : DWTOutput
+            What ``dwt.push(x)`` returns.
+        bands : ndarray, shape (L + 1, m)
+            Row b is what ``push(coeffs)[b]`` returns (m = 2·⌊n/2⌋ − 2·⌊n0/2⌋ for n0
+            samples before and n after).
+        """
+        if (dwt.wavelet, dwt.levels) != (self.wavelet, self.levels):
+            raise ValueError(
+                f"StreamingDWT({dwt.wavelet!r}, {dwt.levels}) does not match "
+                f"BandSynthesis({self.wavelet!r}, {self.levels})"
+            )
+        x = _as_block(x)
+        out = np.empty(len(x) + self.levels + 1)
+        n0 = dwt.n_samples
+        bands = np.empty((self.levels + 1, 2 * (((n0 + len(x)) >> 1) - (n0 >> 1))))
+        if not _split(x, out, *dwt._state(), bands, *self._state()):
+            raise _nonfinite_error(x)
+        return dwt._output(out), bands

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import pywt
 
-from monitor.dwt import StreamingDWT
+from monitor.dwt import BandSynthesis, StreamingDWT
 
 
 def wavedec_zero(x, wavelet, levels):
@@ -137,3 +137,100 @@ def test_levels_deeper_than_the_data_just_produce_no_coefficients_yet():
     assert len(dwt.push(np.ones(4095)).approx) == 0
     out = dwt.push(np.ones(1))
     assert out.approx.tolist() == pytest.approx([2**6])
+
+
+def band_reference(x, wavelet, levels):
+    """pywt.waverec of each band alone (d1 … dL, aL), aligned with x."""
+    ref = wavedec_zero(x, wavelet, levels)
+    out = []
+    for b in range(levels + 1):
+        keep = 0 if b == levels else levels - b  # wavedec order is aL, dL, …, d1
+        coeffs = [c if i == keep else np.zeros_like(c) for i, c in enumerate(ref)]
+        out.append(pywt.waverec(coeffs, wavelet, mode="zero")[: len(x)])
+    return out
+
+
+def synthesize(wavelet, levels, blocks):
+    dwt, syn = StreamingDWT(wavelet, levels), BandSynthesis(wavelet, levels)
+    outs = [syn.push(dwt.push(b)) for b in blocks]
+    assert all(len({len(s) for s in o}) == 1 for o in outs)  # all bands advance together
+    return syn, [np.concatenate([o[b] for o in outs]) for b in range(levels + 1)]
+
+
+@pytest.mark.parametrize("wavelet", ["db1", "db2", "db5", "db8", "db10", "sym4"])
+def test_each_band_is_waverec_of_that_band_alone_delayed(wavelet):
+    rng = np.random.default_rng(11)
+    for levels in (1, 2, 5, 7):
+        x = rng.standard_normal(1001 + 20 * 2**levels)  # longer than the deepest delay
+        syn, bands = synthesize(wavelet, levels, random_blocks(rng, x))
+        ref = band_reference(x, wavelet, levels)
+        for b, (got, want) in enumerate(zip(bands, ref, strict=True)):
+            assert len(got) == len(x) - 1
+            # Causal: every band sample after the delay is final, up to the stream's end.
+            delay = int(syn.delays[b])
+            interior = len(got) - delay
+            np.testing.assert_allclose(
+                got[delay : delay + interior], want[:interior], rtol=0, atol=1e-12
+            )
+
+
+def test_delays_follow_the_filter_length_and_depth():
+    # (F − 1)(2^j − 1) − 1 samples for band dj (and aL with j = L), F = 10 taps for db5
+    assert BandSynthesis("db5", 6).delays.tolist() == [8, 26, 62, 134, 278, 566, 566]
+    assert BandSynthesis("db1", 3).delays.tolist() == [0, 2, 6, 6]
+
+
+@pytest.mark.parametrize("wavelet", ["db3", "db5"])
+def test_aligned_sum_of_all_bands_is_the_input(wavelet):
+    rng = np.random.default_rng(12)
+    x = rng.standard_normal(5000)
+    syn, bands = synthesize(wavelet, 6, random_blocks(rng, x))
+    d = syn.delays
+    n = len(bands[0]) - d.max()
+    total = sum(band[k : k + n] for band, k in zip(bands, d, strict=True))
+    np.testing.assert_allclose(total, x[:n], rtol=0, atol=1e-12 * np.max(np.abs(x)))
+
+
+def test_band_synthesis_reset_and_long_blocks_match_small_blocks():
+    rng = np.random.default_rng(13)
+    x = rng.standard_normal(20_000)
+    dwt, syn = StreamingDWT("db5", 9), BandSynthesis("db5", 9)
+    syn.push(dwt.push(rng.standard_normal(333)))
+    dwt.reset()
+    syn.reset()
+    whole = syn.push(dwt.push(x))
+    _, parts = synthesize("db5", 9, np.array_split(x, 29))
+    for a, b in zip(whole, parts, strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-13)
+
+
+def test_push_samples_is_push_then_synthesis_in_one_call():
+    rng = np.random.default_rng(14)
+    x = rng.standard_normal(3001).astype(np.float32)
+    dwt_a, syn_a = StreamingDWT("db5", 4), BandSynthesis("db5", 4)
+    dwt_b, syn_b = StreamingDWT("db5", 4), BandSynthesis("db5", 4)
+    for block in random_blocks(rng, x):
+        coeffs, bands = syn_a.push_samples(dwt_a, block)
+        ref = dwt_b.push(block)
+        for a, b in zip(
+            coeffs.details + (coeffs.approx,), ref.details + (ref.approx,), strict=True
+        ):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(bands, np.array(syn_b.push(ref)).reshape(bands.shape))
+    assert dwt_a.n_samples == 3001
+    with pytest.raises(ValueError, match="non-finite"):
+        syn_a.push_samples(dwt_a, [1.0, np.nan])
+    with pytest.raises(ValueError, match="does not match"):
+        syn_a.push_samples(StreamingDWT("db5", 3), x)
+
+
+def test_coefficients_out_of_order_are_rejected():
+    dwt, syn = StreamingDWT("db5", 3), BandSynthesis("db5", 3)
+    first = dwt.push(np.ones(10))
+    second = dwt.push(np.ones(7))
+    syn.push(first)
+    syn.push(second)
+    with pytest.raises(ValueError, match="not the next block"):
+        syn.push(dwt.push(np.ones(2))._replace(approx=np.ones(5)))
+    with pytest.raises(ValueError, match="3 detail levels"):
+        syn.push(StreamingDWT("db5", 2).push(np.ones(8)))
