@@ -89,8 +89,14 @@ def _grid(ch: ChannelProfile, array: np.ndarray) -> np.ndarray:
     return out
 
 
-def _require(profile: Profile, channel: str, *, fs: float, levels: int, mode: str,
-             window: float, wavelet: str, absolute: bool, file: str | None) -> ChannelProfile:
+def check_profile(profile: Profile, channel: str, *, fs: float, levels: int, mode: str,
+                  window: float, wavelet: str = "db5", absolute: bool = True,
+                  file: str | None = None) -> ChannelProfile:
+    """The profile's channel, if it fits the channel's configuration; else `ConfigError`.
+
+    ``absolute=False`` (levels to be learned) does not insist on the profile's window: its
+    ratios hold for the window the baseline is learned with.
+    """
     try:
         ch = profile.channel(channel)
     except ProfileError as exc:
@@ -137,7 +143,7 @@ def build_thresholds(profile: Profile, channel: str, *, fs: float, levels: int, 
     ConfigError
         The profile or baseline does not fit the channel's configuration.
     """
-    ch = _require(profile, channel, fs=fs, levels=levels, mode=mode, window=window,
+    ch = check_profile(profile, channel, fs=fs, levels=levels, mode=mode, window=window,
                   wavelet=wavelet, absolute=baseline is None, file=profile_file)
     if baseline is None:
         return Thresholds(channel, ch.bands, "model", _grid(ch, ch.threshold_array("alert")),

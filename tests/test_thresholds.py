@@ -11,7 +11,7 @@ from monitor.bands import band_table
 from monitor.baseline import Baseline
 from monitor.errors import ConfigError
 from monitor.profile import ProfileError, from_dict, load_profile
-from monitor.thresholds import build_thresholds
+from monitor.thresholds import build_thresholds, check_profile
 
 CONFIG = {"fs": 1000.0, "levels": 2, "mode": "reconstructed", "window": 0.2}
 
@@ -74,6 +74,14 @@ def test_learned_levels_do_not_depend_on_the_profiles_window(tiny_profile_dict):
     th = build_thresholds(from_dict(tiny_profile_dict), "vs", **{**CONFIG, "window": 0.5},
                           baseline=baseline((1, 1, 1), (0, 0, 0), window=0.5))
     assert th.source == "learned"
+
+
+def test_a_profile_can_be_checked_before_learning_starts(tiny_profile_dict):
+    profile = from_dict(tiny_profile_dict)
+    other_window = {**CONFIG, "window": 0.5}
+    assert check_profile(profile, "vs", **other_window, absolute=False).name == "vs"
+    with pytest.raises(ConfigError, match="feature window"):
+        check_profile(profile, "vs", **other_window)
 
 
 def test_a_baseline_of_another_configuration_is_refused(tiny_profile_dict):
