@@ -1,0 +1,121 @@
+"""The gear-pair equations of motion: statics, steady running, dead zones, energy."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from offline_model.dynamics import (
+    N_DOF,
+    PHI_1,
+    PHI_2,
+    PHI_L,
+    PHI_M,
+    Q1,
+    Q2,
+    Q3,
+    Q4,
+    Z1,
+    GearModel,
+    mesh_state,
+)
+from offline_model.rig import load_rig
+
+DT = 1e-6
+RIG = load_rig()
+
+
+@pytest.fixture(scope="module")
+def running():
+    """The paper rig after 50 ms, then 100 ms of mesh record at 100 kHz."""
+    model = GearModel(RIG)
+    model.advance(50_000, DT)
+    _, _, mesh, _ = model.advance(100_000, DT, mesh_every=10)
+    return model, mesh
+
+
+def test_mean_mesh_force_carries_the_load_torque(running):
+    _, mesh = running
+    assert mesh[:, 0].mean() == pytest.approx(RIG.load_torque / RIG.pair.rb2, rel=0.01)
+
+
+def test_static_mesh_deflection_is_load_over_mesh_stiffness(running):
+    _, mesh = running
+    force = RIG.load_torque / RIG.pair.rb2
+    # the mesh mode (≈ 6.5 kHz) is far above the mesh frequency: quasi-static deflection
+    assert -mesh[:, 2].mean() == pytest.approx(force * np.mean(1 / mesh[:, 3]), rel=0.03)
+    assert -mesh[:, 2].mean() == pytest.approx(force / 2.21e8, rel=0.08)
+
+
+def test_steady_speed_is_the_rigs(running):
+    _, mesh = running
+    assert mesh[:, 5].mean() * 30 / math.pi == pytest.approx(1487.0, rel=2e-4)
+    # driving flank in contact all the time, one or two pairs
+    assert set(np.unique(mesh[:, 4])) == {1.0, 2.0}
+
+
+def test_a_heavier_load_slows_the_induction_motor_and_not_the_speed_controlled_drive():
+    speeds = {}
+    for kind in ("kloss", "speed_control"):
+        rig = dataclasses.replace(RIG, motor_kind=kind, load_torque=4.0)
+        model = GearModel(rig)
+        model.advance(150_000, DT)
+        _, _, mesh, _ = model.advance(50_000, DT, mesh_every=10)
+        speeds[kind] = mesh[:, 5].mean() * 30 / math.pi
+    slip_speed = 1500 * (1 - 4.0 / RIG.load_torque * (1 - 1487 / 1500))
+    assert speeds["kloss"] == pytest.approx(slip_speed, rel=2e-3)  # linear Kloss region
+    assert speeds["speed_control"] == pytest.approx(1487.0, rel=1e-3)
+
+
+def test_inside_the_backlash_there_is_no_mesh_force():
+    model = GearModel(RIG)
+    p, y = model.p, model.y.copy()
+    force, delta, deflection, k, st, ct, side = mesh_state(y, p, model._ktab)
+    assert side == 1 and force > 0 and deflection < 0
+    assert force == pytest.approx(RIG.load_torque / RIG.pair.rb2, rel=1e-6)
+    y[PHI_2] -= RIG.backlash / 2 / RIG.pair.rb2  # turn gear 2 back into the dead zone
+    force, *_, side = mesh_state(y, p, model._ktab)
+    assert force == 0 and side == 0
+    y[PHI_2] -= RIG.backlash / RIG.pair.rb2  # and onto the back flank
+    force, *_, side = mesh_state(y, p, model._ktab)
+    assert force < 0 and side == -1
+
+
+def test_centre_distance_growth_opens_both_flanks():
+    model = GearModel(RIG)
+    p, y = model.p, model.y.copy()
+    y[[Q1, Q2, Q3, Q4]] = 0.0
+    _, delta0, *_ = mesh_state(y, p, model._ktab)
+    y[Q3] = 20e-6  # gear 2 moves away along the line of centres
+    _, delta1, _, _, st, ct, _ = mesh_state(y, p, model._ktab)
+    aw = RIG.pair.centre_distance + 20e-6
+    alpha_w = math.acos((RIG.pair.rb1 + RIG.pair.rb2) / aw)
+    assert st == pytest.approx(-math.sin(alpha_w)) and ct == pytest.approx(math.cos(alpha_w))
+    assert delta1 - delta0 == pytest.approx(20e-6 * math.sin(alpha_w), rel=1e-6)
+
+
+def test_energy_is_conserved_without_damping_or_drive():
+    rig = dataclasses.replace(
+        RIG, mesh_damping_ratio=0.0, shaft_damping_ratio=0.0, housing_damping_ratio=0.0,
+        restitution=1.0, motor_kind="speed_control", speed_gain=0.0,
+        speed_integral_gain=0.0, load_torque=0.0, speed_rpm=1e-3)
+    model = GearModel(rig)
+    y, v = model.y.copy(), N_DOF
+    turn = 2.4e-3 / rig.pair.rb1  # into the middle of a double-contact zone
+    y[[PHI_M, PHI_1]] += turn
+    y[[PHI_2, PHI_L]] -= turn * rig.pair.rb1 / rig.pair.rb2
+    kick = {Q1: 0.02, Q2: -0.05, Q4: 0.04, Z1: 0.03, PHI_1: 0.05}
+    for i, dv in kick.items():
+        y[v + i] += dv
+    model.set_state(y)
+    e0 = model.energy()
+    scale = 0.5 * (rig.mass1 * (0.02**2 + 0.05**2) + rig.mass2 * 0.04**2
+                   + rig.housing_mass * 0.03**2)
+    drift = []
+    for _ in range(20):
+        model.advance(1000, DT)
+        drift.append(model.energy() - e0)
+    assert np.max(np.abs(drift)) < 2e-3 * scale
+    # and it did move: the bearings and the mesh traded that energy back and forth
+    assert np.ptp(model.y[[Q1, Q2, Q3, Q4]]) > 1e-6
