@@ -11,9 +11,9 @@ the lever arm r'_w cos α_w = r_b, so eqs. 1–2 are used with the base radii; t
 terms are then exact for any centre distance (the involute's property). The dead zone of eq. 8
 has half-width δ0 (half the backlash) on the driving flank; a larger centre distance opens
 the flanks by Δa sin α_w each: on the driving flank this is the projection of the centre
-displacements in eq. 3, on the back flank it widens the zone by 2 Δa sin α_w. Back-flank
-(rattle) contact uses the same stiffness table and direction, a first-order approximation
-for a flank that is touched only briefly.
+displacements in eq. 3; the back flank's line of action is the mirror image about the line of
+centres, so there the radial projection changes sign. Back-flank (rattle) contact uses the
+same stiffness table, as the flanks are alike.
 
 Bearings follow eqs. 17–18 per coordinate, with the damping scaled by the penetration rate
 at the start of each contact (Lankarani–Nikravesh), never below ``impact_velocity``. The
@@ -108,10 +108,13 @@ def _motor_torque(y, p):
 
 @njit(cache=True)
 def mesh_state(y, p, ktab):
-    """Mesh quantities at state ``y``: (F, δ, δ̃, k, sin θ, cos θ, contact side).
+    """Mesh quantities at state ``y``: (F, δ, δ̃, k, s, c, contact side).
 
-    θ = ψ1 − α_w is the line-of-action direction of eqs. 1–2; contact side is +1 on the
-    driving flank, −1 on the back flank, 0 inside the backlash or without a tooth pair.
+    θ = ψ1 − α_w is the line-of-action direction of eqs. 1–2, and (s, c) the factors of the
+    centre forces: (sin θ, cos θ) on the driving flank (eqs. 19–22), (−sin θ, cos θ) on the
+    back flank, whose line of action is the mirror image about the line of centres. Contact
+    side is +1 on the driving flank, −1 on the back flank, 0 inside the backlash or without
+    a tooth pair.
     """
     v = N_DOF
     dr = p[P_ERR] + y[Q3] - y[Q1]
@@ -123,26 +126,31 @@ def mesh_state(y, p, ktab):
     cpsi, spsi = ax * inv_aw, az * inv_aw
     st = spsi * ca - cpsi * sa
     ct = cpsi * ca + spsi * sa
-    # eq. 1–3 with the error and centre displacements projected on the line of action
-    delta = (-p[P_RB1] * y[PHI_1] - p[P_RB2] * y[PHI_2] - dr * st + az * ct)
-    ddelta = (-p[P_RB1] * y[v + PHI_1] - p[P_RB2] * y[v + PHI_2]
-              - (y[v + Q3] - y[v + Q1]) * st + (y[v + Q4] - y[v + Q2]) * ct)
+    rot = -p[P_RB1] * y[PHI_1] - p[P_RB2] * y[PHI_2]
+    drot = -p[P_RB1] * y[v + PHI_1] - p[P_RB2] * y[v + PHI_2]
+    ddr = y[v + Q3] - y[v + Q1]
+    daz = y[v + Q4] - y[v + Q2]
+    # eqs. 1–3 with the error and centre displacements projected on the line of action
+    delta = rot - dr * st + az * ct
     d0 = p[P_D0]
     k = _lookup(ktab, y[PHI_1], p)
     f = 0.0
-    dt_ = 0.0
+    dtil = 0.0
     side = 0.0
+    sr = st
     if k > 0.0:
-        back = delta + 2.0 * dr * st  # the back flank opens with the centre distance too
         if delta < -d0:
-            dt_ = delta + d0
-            f = max(-k * dt_ - p[P_CM] * ddelta, 0.0)
+            dtil = delta + d0
+            f = max(-k * dtil - p[P_CM] * (drot - ddr * st + daz * ct), 0.0)
             side = 1.0
-        elif back > d0:
-            dt_ = back - d0
-            f = min(-k * dt_ - p[P_CM] * ddelta, 0.0)
-            side = -1.0
-    return f, delta, dt_, k, st, ct, side
+        else:
+            back = rot + dr * st + az * ct  # the back flank also opens with the distance
+            if back > d0:
+                dtil = back - d0
+                f = min(-k * dtil - p[P_CM] * (drot + ddr * st + daz * ct), 0.0)
+                side = -1.0
+                sr = -st
+    return f, delta, dtil, k, sr, ct, side
 
 
 @njit(cache=True)
@@ -265,12 +273,19 @@ class GearModel:
         self.set_stiffness(stiffness or mesh_stiffness(rig.pair, defects))
         self.p = self._parameters()
         self.y = self.static_state()
-        self.vin = np.full(4, rig.impact_velocity)
+        self.vin = np.empty(4)
         self.touching = np.zeros(4, dtype=np.bool_)
-        _update_impacts(self.y, self.p, self.vin, self.touching)
         self.a = np.zeros(N_STATE)
-        rhs(self.y, self.p, self._ktab, self.vin, self.a)
+        self.set_state(self.y)
         self.t = 0.0
+
+    def set_state(self, y: np.ndarray) -> None:
+        """Continue from state ``y`` (layout as `y`); bearing contacts start afresh."""
+        self.y = np.array(y, dtype=float)
+        self.vin[:] = self.rig.impact_velocity
+        self.touching[:] = False
+        _update_impacts(self.y, self.p, self.vin, self.touching)
+        rhs(self.y, self.p, self._ktab, self.vin, self.a)
 
     def set_stiffness(self, stiffness: MeshStiffness) -> None:
         """Swap the mesh stiffness table (a defect appears or changes); state is kept."""
