@@ -69,8 +69,9 @@ class Thresholds:
     def diagnose(self, values: np.ndarray) -> dict | None:
         """Most likely defect for one window's feature values ``(n_bands, 3)``.
 
-        Returns ``{"case", "type", "size", "distance"}`` (size in m, distance in log-ratio
-        space) of the nearest model signature, or None when the profile has no signatures.
+        Returns ``{"case", "type", "size", "unit", "distance"}`` of the nearest model
+        signature (size in ``unit``: ``"m"``, or ``""`` for a fraction; distance in log-ratio
+        space), or None when the profile has no signatures.
         """
         with np.errstate(divide="ignore", invalid="ignore"):
             ratios = np.asarray(values, dtype=float) / self.reference
@@ -78,7 +79,10 @@ class Thresholds:
         # A band whose reference is zero carries no information about the defect: ratio 1.
         ratios = np.where(np.isfinite(ratios), ratios, 1.0)[:, cols]
         d = self.profile.classify(ratios)
-        return None if d is None else d.to_dict()
+        if d is None:
+            return None
+        unit = next(s.unit for s in self.profile.signatures if s.case == d.case)
+        return {**d.to_dict(), "unit": unit}
 
 
 def _grid(ch: ChannelProfile, array: np.ndarray) -> np.ndarray:

@@ -56,7 +56,7 @@ def _tiny_profile_dict() -> dict:
                            for b in ("d1", "d2") for f in ("peak", "p2p")],
             "ranking": [{"band": b, "feature": f, "score": 1.0} for b in names for f in feats],
             "signature_keys": keys,
-            "signatures": [{"case": c, "type": kinds[c][0], "size": kinds[c][1],
+            "signatures": [{"case": c, "type": kinds[c][0], "size": kinds[c][1], "unit": "m",
                             "vector": [math.log(ratios[c][k.split(".")[0]][k.split(".")[1]])
                                        for k in keys]} for c in rises],
         }},

@@ -186,7 +186,8 @@ def test_rising_alarms_name_the_nearest_defect_signature(thresholds):
     b.p2p[:, 1] = 2.0 * 1.6  # d1 and d2 both ×1.6: tip removal 2 mm
     det2 = make_detector(thresholds, on_delay=1)
     alarm = det2.update("vs", b)[0]
-    assert alarm.defect["case"] == "tip_2mm" and alarm.defect["size"] == 2e-3
+    assert alarm.defect["case"] == "tip_2mm"
+    assert (alarm.defect["size"], alarm.defect["unit"]) == (2e-3, "m")
     assert alarm.defect["distance"] == pytest.approx(0.0, abs=1e-12)
 
 
