@@ -213,8 +213,9 @@ class BandFeatures:
                                  f"got shape {s.shape}")
         return self._push(sig)
 
-    def _push(self, signals: tuple[np.ndarray, ...]) -> FeatureBatch:
-        """`push` for a tuple of C-contiguous 1-D float64 arrays, one per band, unchecked."""
+    def _push(self, signals: tuple[np.ndarray, ...] | np.ndarray) -> FeatureBatch:
+        """`push`, unchecked, for a tuple of C-contiguous 1-D float64 arrays, one per band,
+        or a C-contiguous 2-D float64 array with one row per band."""
         t, f = _advance(signals, self._band, self._grid, self._clock, self._scales, self._agg,
                         self._cnt)
         return FeatureBatch(t, f[0], f[1], f[2], self.bands)
