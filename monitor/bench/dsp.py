@@ -1,7 +1,90 @@
-"""Benchmark suite 'dsp'."""
+"""Benchmark suite 'dsp': streaming DWT and channel pipeline against pywt, and real-time headroom.
 
-from monitor.bench import Result
+All figures come from one white-noise signal, timed in this run:
+
+- ``pywt.wavedec`` (L = 9) on the whole array, and ``wavedec`` + one ``waverec`` per band (the
+  offline way to get band signals) are the references;
+- the streaming DWT alone and the pipeline (DWT + band features) in both band-signal modes, at
+  block sizes 256, 4096 and 65536, as ratios of samples/s to those references;
+- a 2 MHz acoustic-emission channel and a 25.6 kHz vibration channel as multiples of real time
+  (the share of one core they take is ``100 % / ratio``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pywt
+
+from monitor.bench import Result, best_time
+from monitor.dwt import StreamingDWT
+from monitor.pipeline import ChannelPipeline
+
+SUITE = "dsp"
+WAVELET, LEVELS = "db5", 9
+BLOCKS = (256, 4096, 65536)
+TARGET_BLOCK = 4096  # block size the ratio targets apply to
+AE_FS, VS_FS, VS_LEVELS = 2e6, 25_600.0, 6
+
+
+def _stream(push, reset, blocks):
+    def run():
+        reset()
+        for b in blocks:
+            push(b)
+    return run
+
+
+def _rate(fn, n, quick) -> float:
+    """Samples per second of ``fn`` over ``n`` samples."""
+    return n / best_time(fn, repeat=2 if quick else 5, min_time=0.01 if quick else 0.05)
+
+
+def _wavedec_waverec(x):
+    c = pywt.wavedec(x, WAVELET, mode="zero", level=LEVELS)
+    for keep in range(len(c)):
+        pywt.waverec([a if i == keep else np.zeros_like(a) for i, a in enumerate(c)], WAVELET,
+                     mode="zero")
 
 
 def run(quick: bool = False) -> list[Result]:
-    return []
+    n = 2**18 if quick else 2**21
+    x = np.random.default_rng(0).standard_normal(n)
+    ms = 1e-6
+    wavedec = _rate(lambda: pywt.wavedec(x, WAVELET, mode="zero", level=LEVELS), n, quick)
+    offline = _rate(lambda: _wavedec_waverec(x), n, quick)
+    ref_dec, ref_rec = "pywt.wavedec, whole array", "pywt.wavedec + waverec per band"
+    results = [
+        Result(SUITE, f"pywt.wavedec db5 L={LEVELS}, whole array", wavedec * ms, "MS/s"),
+        Result(SUITE, f"pywt.wavedec + {LEVELS + 1}× waverec, whole array", offline * ms,
+               "MS/s"),
+    ]
+
+    def figure(name, rate, ref_name, ref, target):
+        results.append(Result(SUITE, name, rate * ms, "MS/s", ref_name, rate / ref, target))
+
+    for size in BLOCKS:
+        blocks = [x[i:i + size] for i in range(0, n, size)]
+        at_target = size == TARGET_BLOCK
+        dwt = StreamingDWT(WAVELET, LEVELS)
+        figure(f"streaming DWT L={LEVELS}, {size}-sample blocks",
+               _rate(_stream(dwt.push, dwt.reset, blocks), n, quick), ref_dec, wavedec,
+               4.0 if at_target else None)
+        for mode, ref_name, ref, target in (("coefficients", ref_dec, wavedec, 3.0),
+                                            ("reconstructed", ref_rec, offline, 3.0)):
+            p = ChannelPipeline(AE_FS, LEVELS, WAVELET, mode)
+            figure(f"pipeline {mode} L={LEVELS}, {size}-sample blocks",
+                   _rate(_stream(p.push, p.reset, blocks), n, quick), ref_name, ref,
+                   target if at_target else None)
+
+    blocks = [x[i:i + TARGET_BLOCK] for i in range(0, n, TARGET_BLOCK)]
+    for label, fs, levels, mode, target in (
+            ("2 MHz AE channel", AE_FS, LEVELS, "coefficients", 50.0),  # < 2 % of one core
+            ("2 MHz AE channel", AE_FS, LEVELS, "reconstructed", 1.0),
+            ("25.6 kHz VS channel", VS_FS, VS_LEVELS, "reconstructed", 1.0)):
+        p = ChannelPipeline(fs, levels, WAVELET, mode)
+        rate = _rate(_stream(p.push, p.reset, blocks), n, quick)
+        results.append(Result(
+            SUITE, f"{label}, {mode} L={levels}, real-time headroom", 100.0 * fs / rate,
+            "% of a core", f"real time ({fs:g} S/s)", rate / fs, target,
+            note=f"{TARGET_BLOCK}-sample blocks"))
+    return results

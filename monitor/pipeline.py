@@ -1,0 +1,214 @@
+"""One channel's streaming DSP: samples in, windowed band features out.
+
+``samples → StreamingDWT → band signals → BandFeatures → FeatureBatch``
+
+Two band-signal modes:
+
+``"reconstructed"`` (default, the paper's)
+    Each band is synthesised back to the input rate on its own (`monitor.dwt.BandSynthesis`,
+    as MATLAB's ``wrcoef``), so features are in the input's units and comparable with the
+    raw signal's.
+``"coefficients"``
+    The level-j detail coefficients themselves, scaled by ``2^(−j/2)`` (``2^(−L/2)`` for
+    ``aL``). The wavelets are orthonormal, so level-j coefficients carry the band's energy in
+    ``2^j`` times fewer samples; the scaling gives them the band signal's RMS, and about its
+    peak, at a fraction of the cost (no synthesis). Meant for MHz acoustic-emission rates.
+
+Time: each band sample is placed at the input time it describes (its delay compensated), so
+all bands of one window cover the same stretch of signal. In coefficients mode a level-j
+coefficient is placed at the energy centroid of its equivalent analysis filter.
+
+Segments: the first push, `reset`, ``new_segment=True`` and a block whose ``t0`` does not
+follow on from the previous block start a new segment: transform and windows restart, the
+windows open at the break are dropped, and the first windows of the new segment wait for the
+filters' warm-up (the longest band filter's support) so the zero-padded start does not show.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import pywt
+
+from monitor.bands import Band, band_table
+from monitor.dwt import BandSynthesis, StreamingDWT
+from monitor.features import BandFeatures, FeatureBatch
+
+MODES = ("reconstructed", "coefficients")
+
+#: Fewest level-L coefficients a window may hold.
+MIN_COEFFICIENTS = 4
+
+
+class BandSignal(NamedTuple):
+    """The new samples of one band from the last push, placed in stream time.
+
+    Attributes
+    ----------
+    band : Band
+    t0 : float
+        Stream time of ``samples[0]``, s (band delay compensated).
+    fs : float
+        Sample rate of the band stream, Hz.
+    samples : ndarray
+        Band signal (reconstructed mode) or scaled coefficients, input units.
+    """
+
+    band: Band
+    t0: float
+    fs: float
+    samples: np.ndarray
+
+
+class ChannelPipeline:
+    """Streaming DWT and windowed band features of one channel.
+
+    Parameters
+    ----------
+    fs : float
+        Sampling rate, Hz.
+    levels : int
+        Decomposition levels L; bands ``d1 … dL, aL``.
+    wavelet : str
+        An orthogonal pywt wavelet, default ``"db5"``.
+    mode : {"reconstructed", "coefficients"}
+        Band signals at the input rate, or scaled coefficients (module docstring).
+    window, hop : float
+        Feature window and reporting interval, s. The hop is rounded to whole samples; the
+        window must be a whole multiple of it and hold at least `MIN_COEFFICIENTS`
+        coefficients of level L.
+
+    Examples
+    --------
+    >>> p = ChannelPipeline(10_000.0, levels=6)
+    >>> x = np.sin(2 * np.pi * 743.5 * np.arange(20_000) / 10_000.0)
+    >>> batch = p.push(x)
+    >>> batch.t[:2], [b.name for b in batch.bands][:3]
+    (array([0.4, 0.5]), ['d1', 'd2', 'd3'])
+    """
+
+    def __init__(self, fs: float, levels: int = 6, wavelet: str = "db5",
+                 mode: str = "reconstructed", window: float = 0.2, hop: float = 0.1):
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
+        self.bands = band_table(fs, levels)  # checks fs and levels
+        self.fs, self.levels, self.wavelet, self.mode = float(fs), int(levels), wavelet, mode
+        deepest = 2**self.levels
+        min_window = MIN_COEFFICIENTS * deepest / self.fs
+        if not window >= min_window * (1 - 1e-12):
+            raise ValueError(
+                f"window {window!r} s is too short for {self.levels} levels at fs = {fs:g} Hz: "
+                f"it must hold at least {MIN_COEFFICIENTS} level-{self.levels} coefficients, "
+                f"i.e. window >= {min_window:.6g} s")
+        self._dwt = StreamingDWT(wavelet, self.levels)
+        taps = pywt.Wavelet(wavelet).dec_len
+        steps = np.array([2**j for j in range(1, self.levels + 1)] + [deepest])
+        if mode == "reconstructed":
+            self._synth = BandSynthesis(wavelet, self.levels)
+            delays = np.asarray(self._synth.delays)
+            kw = {"delays": delays}
+            # A band sample sees the zero-padded start until analysis and synthesis filters
+            # (each (2^L − 1)(taps − 1) + 1 long at level L) have passed it.
+            settle = 2 * (deepest - 1) * (taps - 1)
+        else:
+            self._synth = None
+            delays = np.array([_centroid(wavelet, b) for b in self.bands])
+            kw = {"steps": steps, "delays": delays, "scales": 2.0 ** (-np.log2(steps) / 2)}
+            support = (steps - 1) * (taps - 1) + 1  # equivalent analysis filter lengths
+            settle = int(max(0, (support - steps - delays).max()))
+        self._features = BandFeatures(self.fs, self.bands, window, hop, settle=settle, **kw)
+        self._steps = steps if mode == "coefficients" else np.ones_like(steps)
+        self._delays = delays
+        self._t, self._n = 0.0, 0  # segment start (s), input samples pushed in the segment
+        self._started = False
+        self._last: tuple[np.ndarray, ...] | np.ndarray = ()
+
+    @property
+    def window(self) -> float:
+        """Window used, s."""
+        return self._features.window
+
+    @property
+    def hop(self) -> float:
+        """Hop used, s."""
+        return self._features.hop
+
+    @property
+    def delays(self) -> np.ndarray:
+        """Delay of each band stream, input samples (band sample i ↔ input i·step − delay)."""
+        return self._delays.copy()
+
+    def reset(self) -> None:
+        """Start a new segment at the current stream time (the next sample follows on)."""
+        self._restart(self._t + self._n / self.fs)
+
+    def _restart(self, t0: float) -> None:
+        self._dwt.reset()
+        if self._synth is not None:
+            self._synth.reset()
+        self._features.reset(t0)
+        self._t, self._n, self._started = float(t0), 0, True
+
+    def push(self, x, t0: float | None = None, new_segment: bool = False) -> FeatureBatch:
+        """Add the next block of samples; return the windows it completes.
+
+        Parameters
+        ----------
+        x : array_like, 1-D
+            Samples, in the channel's units (float32 or float64). A block with a
+            non-finite sample is refused with a ValueError (`monitor.dwt`) and changes
+            nothing but a segment start it asked for.
+        t0 : float, optional
+            Stream time of ``x[0]``, s. Default: following on from the previous block (0 for
+            the first). A ``t0`` more than half a sample away from that is a gap and starts
+            a new segment.
+        new_segment : bool
+            Start a new segment at this block (a gap in acquisition).
+        """
+        expected = self._t + self._n / self.fs
+        if t0 is None:
+            t0 = expected
+        if new_segment or not self._started or abs(t0 - expected) > 0.5 / self.fs:
+            self._restart(t0)
+        # The transform validates x; its outputs are fresh C-contiguous float64 arrays, one
+        # per band (a tuple of coefficient arrays, or the rows of one band-signal array),
+        # so the features take them unchecked.
+        if self._synth is None:
+            out = self._dwt.push(x)
+            sig = (*out.details, out.approx)
+        else:
+            sig = self._synth.push_samples(self._dwt, x)[1]
+        self._last = sig
+        self._n += len(x)
+        return self._features._push(sig)
+
+    @property
+    def band_signals(self) -> tuple[BandSignal, ...]:
+        """The last push's band signals (or scaled coefficients), placed in stream time."""
+        f = self._features
+        out = []
+        for b, (band, s) in enumerate(zip(self.bands, self._last, strict=True)):
+            step, first = int(self._steps[b]), int(f.counts[b]) - len(s)
+            t0 = f.t0 + (first * step - int(self._delays[b])) / self.fs
+            out.append(BandSignal(band, t0, self.fs / step, s * f.scales[b]
+                                  if self.mode == "coefficients" else s))
+        return tuple(out)
+
+
+def _centroid(wavelet: str, band: Band) -> int:
+    """Energy centroid of a band's equivalent analysis filter, input samples, as a delay.
+
+    Level-j coefficient k of pywt's causal convolution ends at input sample 2^j (k+1) − 1;
+    the returned delay d places it at input sample 2^j k − d.
+    """
+    w = pywt.Wavelet(wavelet)
+    h = np.array([1.0])
+    for j in range(1, band.level + 1):
+        taps = w.dec_lo if (band.is_approx or j < band.level) else w.dec_hi
+        up = np.zeros((len(taps) - 1) * 2 ** (j - 1) + 1)
+        up[:: 2 ** (j - 1)] = taps
+        h = np.convolve(h, up)
+    # h[i] weighs input sample (last − i); the centroid lies sum(i h²)/sum(h²) before the end.
+    lag = float(np.sum(np.arange(len(h)) * h**2) / np.sum(h**2))
+    return round(lag - (2**band.level - 1))
