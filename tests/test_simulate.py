@@ -1,0 +1,98 @@
+"""Simulated sensor signals: rates, streaming, determinism, step convergence, defects."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from monitor.errors import ConfigError
+from monitor.pipeline import ChannelPipeline
+from offline_model.defects import CASES, TipRemoval
+from offline_model.rig import load_rig
+from offline_model.sensors import Accelerometer
+from offline_model.simulate import Simulator, simulate
+
+RIG = load_rig()
+QUIET = dataclasses.replace(RIG, accelerometer=Accelerometer())  # no sensor noise
+
+
+def test_channels_come_at_their_rates_after_the_transient():
+    sim = simulate(RIG, duration=0.05, transient=0.02)
+    assert sim.fs == {"vs": 10_000.0, "ae": 100_000.0}
+    assert sim.signals["vs"].shape == (500,) and sim.signals["ae"].shape == (5000,)
+    assert sim.t0 == pytest.approx(0.02)
+    assert np.isfinite(sim.signals["vs"]).all() and np.std(sim.signals["vs"]) > 0.01
+    # the mesh record: 100 kHz point samples of force, stiffness and contact
+    assert sim.mesh_fs == 100_000.0
+    assert np.diff(sim.mesh["t"]) == pytest.approx(1e-5)
+    assert sim.mesh["force"].mean() == pytest.approx(RIG.load_torque / RIG.pair.rb2, rel=0.02)
+    assert set(np.unique(sim.mesh["contact"])) == {1.0, 2.0}
+
+
+def test_any_output_rate_and_the_second_housing():
+    sim = simulate(RIG, duration=0.05, rates={"vs": 25_600.0, "vs2": 8_000.0}, transient=0.0)
+    assert sim.signals["vs"].shape == (1280,)  # k / 25.6 kHz for t in [0, 0.05) s
+    assert sim.signals["vs2"].shape == (400,)
+    assert np.std(sim.signals["vs2"]) > 0.01
+
+
+def test_streaming_in_pieces_equals_one_run_and_is_deterministic_per_seed():
+    whole = simulate(RIG, duration=0.03, transient=0.01, seed=3).signals
+    stream = Simulator(RIG, transient=0.01, seed=3)
+    parts = [stream.advance(d) for d in (0.0105, 0.0007, 0.0188)]
+    assert stream.t == pytest.approx(0.03)
+    for name in ("vs", "ae"):
+        joined = np.concatenate([p[name] for p in parts])
+        assert joined == pytest.approx(whole[name], rel=1e-9, abs=1e-12)
+    other = simulate(RIG, duration=0.03, transient=0.01, seed=4).signals
+    assert not np.array_equal(other["vs"], whole["vs"])
+    assert np.corrcoef(other["vs"], whole["vs"])[0, 1] > 0.99  # only the noise differs
+
+
+def test_defects_can_change_mid_run():
+    stream = Simulator(RIG, rates={"vs": 10_000.0}, transient=0.0)
+    stream.advance(0.05)
+    healthy_min = stream.mesh["stiffness"].min()
+    stream.set_defects(CASES["tip_2mm"])
+    stream.advance(0.05)
+    assert stream.mesh["stiffness"].min() == pytest.approx(1.01e8, rel=0.02)
+    assert healthy_min == pytest.approx(1.49e8, rel=0.02)
+
+
+@pytest.mark.parametrize("kwargs, key", [
+    ({"dt": 2e-6}, "dt"),
+    ({"rates": {"oil": 100.0}}, "rates.oil"),
+    ({"rates": {"vs": 300_000.0}}, "rates.vs"),
+    ({"defects": (TipRemoval(2.04),)}, "dt"),  # 2.4 µs of double contact left
+])
+def test_bad_requests_are_refused(kwargs, key):
+    with pytest.raises(ConfigError) as err:
+        Simulator(RIG, transient=0.0, **kwargs)
+    assert err.value.key == key
+
+
+def band_features(x, fs=10_000.0):
+    """Mean over 0.2 s windows of the paper's X1 Peak, X2 Peak-to-Peak, X3 RMS per band."""
+    batch = ChannelPipeline(fs).push(x)
+    return {f: getattr(batch, f).mean(axis=0) for f in ("peak", "p2p", "rms")}
+
+
+def test_band_rms_has_converged_at_one_microsecond():
+    rms = []
+    for dt in (1e-6, 0.5e-6):
+        sim = simulate(QUIET, duration=0.6, rates={"vs": 10_000.0}, dt=dt, transient=0.1)
+        rms.append(band_features(sim.signals["vs"])["rms"][:4])  # d1 … d4 carry the energy
+    assert rms[0] == pytest.approx(rms[1], rel=0.02)
+
+
+def test_peak_rises_with_tip_removal_in_the_sensitive_bands_while_rms_barely_moves():
+    feats = {name: band_features(simulate(QUIET, CASES[name], duration=1.0,
+                                          rates={"vs": 10_000.0}, transient=0.2).signals["vs"])
+             for name in ("healthy", "tip_1mm", "tip_2mm")}
+    for band in (0, 1):  # d1 2500–5000 Hz, d2 1250–2500 Hz
+        for f in ("peak", "p2p"):
+            h, t1, t2 = (feats[c][f][band] for c in ("healthy", "tip_1mm", "tip_2mm"))
+            assert h < t1 < t2, (band, f)
+        rms = feats["tip_2mm"]["rms"][band] / feats["healthy"]["rms"][band]
+        peak = feats["tip_2mm"]["peak"][band] / feats["healthy"]["peak"][band]
+        assert abs(rms - 1) < 0.5 * (peak - 1)
