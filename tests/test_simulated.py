@@ -84,7 +84,7 @@ def test_schedule_switches_at_its_time(healthy):
 
 def test_digitiser_clips_and_quantises(healthy):
     ideal = healthy["vs"]
-    rng, bits = 0.5 * np.abs(ideal).max(), 6
+    rng, bits = 0.5 * np.abs(ideal).max(), 10  # the paper's 10-bit digitiser, overdriven
     # the same channels as `healthy`: the model's own randomness is shared by its channels
     got = _run(duration=0.08, seed=3,
                channels={"vs": {"input_range": rng, "adc_bits": bits}, "ae": {}})
@@ -92,7 +92,7 @@ def test_digitiser_clips_and_quantises(healthy):
     codes = np.round(got["vs"] / lsb)
     assert np.allclose(got["vs"], codes * lsb, rtol=0, atol=1e-12)  # every sample on a step
     assert codes.min() == -(2 ** (bits - 1)) and codes.max() == 2 ** (bits - 1) - 1  # clipped
-    assert np.array_equal(codes, np.clip(np.floor(ideal / lsb + 0.5), -32, 31))
+    assert np.array_equal(codes, np.clip(np.floor(ideal / lsb + 0.5), -512, 511))
     with SimulatedSource(channels={"vs": {"input_range": rng, "adc_bits": bits}}) as src:
         assert src.channels[0].lsb == pytest.approx(lsb)
 
