@@ -1,7 +1,58 @@
-"""Benchmark suite 'model'."""
+"""Benchmark suite 'model': speed of the offline gear model on this machine.
 
-from monitor.bench import Result
+- ``integrator``: simulated seconds per wall second of the numba leapfrog at dt = 1 µs on the
+  paper rig, as a ratio to real time (target ≥ 2).
+- ``simulate``: the same including sensors, anti-aliasing and resampling to VS 10 kHz and
+  AE 100 kHz.
+- ``vs_solve_ivp``: the integrator against scipy's adaptive ``solve_ivp`` (RK45) on the same
+  right-hand side over a short span, as the ratio of wall time per simulated second.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from monitor.bench import Result, best_time
+from offline_model.dynamics import GearModel, rhs
+from offline_model.rig import load_rig
+from offline_model.simulate import Simulator
+
+DT = 1e-6
 
 
 def run(quick: bool = False) -> list[Result]:
-    return []
+    rig = load_rig()
+    span = 0.02 if quick else 0.1
+    model = GearModel(rig)
+    t_model = best_time(lambda: model.advance(round(span / DT), DT), repeat=3 if quick else 5)
+    model_rate = span / t_model
+
+    sim = Simulator(rig, transient=0.0)
+    t_sim = best_time(lambda: sim.advance(span), repeat=3 if quick else 5)
+    sim_rate = span / t_sim
+
+    ref = GearModel(rig)
+    dy = np.empty_like(ref.y)
+
+    def fun(t, y):
+        rhs(y, ref.p, ref._ktab, ref.vin, dy)
+        return dy.copy()
+
+    ivp_span = 2e-4 if quick else 1e-3
+    fun(0.0, ref.y)  # compiled already; warm the call path
+    t0 = time.perf_counter()
+    out = solve_ivp(fun, (0.0, ivp_span), ref.y, method="RK45", rtol=1e-6, atol=1e-12)
+    t_ivp = time.perf_counter() - t0
+    ivp_rate = ivp_span / t_ivp
+    note = f"RK45 rtol 1e-6, {out.nfev} right-hand sides over {ivp_span * 1e3:g} ms"
+    return [
+        Result("model", "integrator", model_rate, "simulated s / wall s", "real time",
+               model_rate, 2.0, True, "paper rig, dt = 1 µs, one core"),
+        Result("model", "simulate", sim_rate, "simulated s / wall s", "real time", sim_rate,
+               None, True, "with sensors and resampling to VS 10 kHz + AE 100 kHz"),
+        Result("model", "vs_solve_ivp", model_rate, "simulated s / wall s",
+               "scipy solve_ivp RK45 on the same rhs", model_rate / ivp_rate, None, True, note),
+    ]
