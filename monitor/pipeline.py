@@ -166,6 +166,7 @@ class ChannelPipeline:
         new_segment : bool
             Start a new segment at this block (a gap in acquisition).
         """
+        self._last = ()  # a refused block leaves no stale band signals behind
         expected = self._t + self._n / self.fs
         if t0 is None:
             t0 = expected
@@ -185,8 +186,11 @@ class ChannelPipeline:
 
     @property
     def band_signals(self) -> tuple[BandSignal, ...]:
-        """The last push's band signals (or scaled coefficients), placed in stream time."""
+        """The last push's band signals (or scaled coefficients), placed in stream time;
+        empty before the first push and after a refused block."""
         f = self._features
+        if len(self._last) == 0:
+            return ()
         out = []
         for b, (band, s) in enumerate(zip(self.bands, self._last, strict=True)):
             step, first = int(self._steps[b]), int(f.counts[b]) - len(s)

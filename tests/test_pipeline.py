@@ -204,3 +204,20 @@ def test_bad_arguments_say_what_is_wrong(kwargs, message):
 def test_a_2d_block_is_refused():
     with pytest.raises(ValueError, match=r"1-D array of samples, got shape \(2, 3\)"):
         ChannelPipeline(FS, LEVELS).push(np.zeros((2, 3)))
+
+
+def test_a_non_finite_block_is_refused_and_the_stream_restarts_after_it():
+    rng = np.random.default_rng(6)
+    a, b = rng.standard_normal(3000), rng.standard_normal(3000)
+    p = ChannelPipeline(FS, LEVELS)
+    assert p.band_signals == ()
+    p.push(a)
+    bad = a.copy()
+    bad[7] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        p.push(bad)
+    assert p.band_signals == ()
+    resumed = p.push(b, t0=6.0)  # the refused block's 3 s are a gap: a new segment
+    fresh = ChannelPipeline(FS, LEVELS).push(b, t0=6.0)
+    np.testing.assert_array_equal(resumed.rms, fresh.rms)
+    np.testing.assert_array_equal(resumed.t, fresh.t)
