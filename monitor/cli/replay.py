@@ -1,12 +1,125 @@
-"""``gearwatch replay``."""
+"""``gearwatch replay FILE ...``: the monitor's pipeline over recordings, scored by their labels."""
 
-from monitor.errors import GearwatchError
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+from monitor.errors import ConfigError
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("replay", help="(in development)")
+    p = sub.add_parser(
+        "replay", help="run the monitor over recordings as fast as possible and score it",
+        description="Replay recordings (WAV, CSV, NPY/NPZ, TDMS, UFF, AEwin DTA, or a manifest) "
+                    "through the same pipeline as 'gearwatch run'. With labels in a sidecar or "
+                    "manifest it reports detection rate, false alarms per hour and detection "
+                    "delay.")
+    p.add_argument("files", nargs="+", metavar="FILE", help="recordings or manifests, in order")
+    p.add_argument("--config", metavar="FILE",
+                   help="rig configuration: channels, thresholds, detector, outputs")
+    p.add_argument("--profile", metavar="FILE",
+                   help="thresholds profile JSON (default: the config's, else the built-in)")
+    p.add_argument("--baseline-seconds", type=float, metavar="S",
+                   help="learn the healthy baseline over the first S s (default without "
+                        "--config: the profile's absolute levels)")
+    p.add_argument("--json", metavar="OUT", help="write alarms and scores as JSON ('-': stdout)")
+    p.add_argument("--rrd", metavar="OUT", help="write a rerun recording")
+    p.add_argument("--zenoh-connect", metavar="ENDPOINT",
+                   help="publish alarms on Zenoh, connecting to ENDPOINT (e.g. tcp/127.0.0.1:7447)")
+    p.add_argument("--can-log", metavar="OUT.asc",
+                   help="send alarms on a virtual CAN bus and log the frames to this file")
+    p.add_argument("--state-dir", metavar="DIR",
+                   help="keep journal and baseline here (default: a temporary folder)")
     p.set_defaults(func=run)
 
 
+def _outputs(args, base: dict) -> dict:
+    outputs = dict(base)
+    if args.rrd:
+        outputs["rerun"] = {"path": args.rrd}
+    if args.zenoh_connect:
+        outputs["zenoh"] = {"connect": [args.zenoh_connect], "listen": [],
+                            "multicast_scouting": False}
+    if args.can_log:
+        outputs["can"] = {"interface": "virtual", "channel": "gearwatch-replay",
+                          "log": args.can_log}
+    return outputs
+
+
+def _config(args, state_dir: str):
+    from drivers.replay import ReplaySource
+    from monitor.config import load_config
+    from monitor.profile import builtin_profile, load_profile
+    from monitor.replay import default_config
+
+    if args.config:
+        cfg = load_config(args.config)
+        thresholds = dict(cfg.thresholds)
+        if args.profile:
+            thresholds["profile"] = str(Path(args.profile).resolve())
+        if args.baseline_seconds:
+            thresholds.update(mode="learned", baseline_seconds=args.baseline_seconds,
+                              baseline_file="")
+        return dataclasses.replace(cfg, thresholds=thresholds,
+                                   rig={**cfg.rig, "state_dir": str(Path(state_dir).resolve())},
+                                   outputs=_outputs(args, cfg.outputs))
+    profile = load_profile(args.profile) if args.profile else builtin_profile()
+    with ReplaySource(args.files[0]) as src:
+        names = [s.name for s in src.channels if s.name in profile.channels]
+    if not names:
+        raise ConfigError(f"none of the recording's channels is in the profile (it has "
+                          f"{', '.join(profile.channels)}); name them in a sidecar", args.files[0])
+    cfg = default_config(str(Path(args.profile).resolve()) if args.profile else "builtin",
+                         names, profile, args.baseline_seconds, state_dir)
+    return dataclasses.replace(cfg, outputs=_outputs(args, {}))
+
+
+def _print(report) -> None:
+    s = report.summary
+    for r in report.recordings:
+        lab = r.labels
+        what = "unlabelled" if lab is None else (
+            lab.condition if lab.condition == "healthy" else
+            f"{lab.defect or 'defect'}{f' {lab.size * 1e3:g} mm' if lab.size else ''}"
+            f"{f' from {lab.onset:g} s' if lab.onset else ''}")
+        result = ("" if r.detected is None else
+                  (f"detected after {r.delay:.2f} s" if r.detected else "MISSED"))
+        print(f"{Path(r.file).name:<28} {what:<24} alarms {r.alarms:<4} "
+              f"false {r.false_alarms:<3} {result}")
+
+    def fmt(v, f="{:.3g}"):
+        return "n/a" if v is None else f.format(v)
+
+    print(f"detection rate {fmt(s['detection_rate'], '{:.0%}')}, false alarms per hour "
+          f"{fmt(s['false_alarms_per_hour'])}, median delay {fmt(s['median_delay'])} s, "
+          f"sensor faults {s['sensor_faults']}")
+
+
 def run(args) -> int:
-    raise GearwatchError("'gearwatch replay' is not available yet")
+    from rich.progress import Progress, TextColumn, TimeElapsedColumn
+
+    from monitor.replay import replay
+
+    with tempfile.TemporaryDirectory(prefix="gearwatch-replay-") as tmp:
+        cfg = _config(args, args.state_dir or tmp)
+        with Progress(TextColumn("{task.description}"), TimeElapsedColumn(),
+                      transient=True, disable=not sys.stderr.isatty()) as bar:
+            task = bar.add_task("replaying")
+
+            def progress(file: str, t: float) -> None:
+                bar.update(task, description=f"replaying {Path(file).name}: {t:8.2f} s")
+
+            report = replay(args.files, cfg, progress=progress)
+    if args.json:
+        text = json.dumps(report.to_dict(), indent=1)
+        if args.json == "-":
+            print(text)
+        else:
+            Path(args.json).write_text(text + "\n", encoding="utf-8")
+    if args.json != "-":
+        _print(report)
+    return 0

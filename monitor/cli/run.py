@@ -1,12 +1,27 @@
-"""``gearwatch run``."""
+"""``gearwatch run --config rig.toml``: the monitor daemon."""
 
-from monitor.errors import GearwatchError
+from __future__ import annotations
+
+import logging
+
+from monitor.config import load_config
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("run", help="(in development)")
+    p = sub.add_parser("run", help="run the monitor daemon on a rig configuration",
+                       description="Run the monitor: acquire, decompose, detect, publish. "
+                                   "SIGTERM or Ctrl-C stops it cleanly.")
+    p.add_argument("--config", required=True, metavar="FILE", help="rig configuration (TOML)")
+    p.add_argument("--forever", action="store_true",
+                   help="keep running after every source has ended (wait for a signal)")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    raise GearwatchError("'gearwatch run' is not available yet")
+    from monitor.daemon import Daemon
+
+    if not args.verbose:
+        logging.getLogger().setLevel(logging.INFO)
+    daemon = Daemon(load_config(args.config))
+    daemon.install_signal_handlers()
+    return daemon.run(until_sources_end=not args.forever)

@@ -1,0 +1,158 @@
+"""`gearwatch demo`: a simulated rig turns healthy, then grows a tooth-tip defect.
+
+Nothing else needs to run: the simulated source drives the offline model; the monitor learns
+the healthy baseline, raises the alarms, publishes them on an embedded Zenoh peer (loopback
+only) and a virtual CAN bus, and writes a rerun recording. A second Zenoh session and a CAN
+receiver, opened here like any client would, count what really arrived; a live table shows
+every channel in the terminal.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import zenoh
+from rich.console import Console, Group
+from rich.live import Live
+from rich.table import Table
+
+from .config import Config, from_dict
+from .daemon import Daemon
+from .outputs.can import database
+
+#: stream time of each case, s
+SCHEDULE = [[0.0, "healthy"], [14.0, "tip_1mm"], [22.0, "tip_2mm"]]
+DURATION = 30.0
+BASELINE = 8.0
+CAN_CHANNEL = "gearwatch-demo"
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 nobody listens on now."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def demo_config(out_dir: Path, port: int, duration: float = DURATION, seed: int = 0) -> Config:
+    """The demo rig: VS at 10 kHz and AE at 100 kHz from the simulated paper rig."""
+    return from_dict({
+        "rig": {"name": "demo", "state_dir": str(out_dir / "state")},
+        "thresholds": {"profile": "builtin", "mode": "learned", "baseline_seconds": BASELINE},
+        "detector": {"features": ["peak", "p2p"], "on_delay": 2, "off_delay": 3},
+        "sources": {"rig": {"driver": "simulated", "options": {
+            "schedule": SCHEDULE, "duration": duration, "seed": seed,
+            "channels": {"vs": {"noise": 0.05}, "ae": {}}}}},
+        "channels": {
+            "vs": {"source": "rig", "levels": 6, "band_signal": "reconstructed"},
+            "ae": {"source": "rig", "levels": 9, "band_signal": "reconstructed"},
+        },
+        "outputs": {
+            "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False},
+            "can": {"interface": "virtual", "channel": CAN_CHANNEL},
+            "rerun": {"path": str(out_dir / "gearwatch-demo.rrd")},
+        },
+    })
+
+
+@dataclass
+class Received:
+    """What the demo's own Zenoh and CAN clients saw."""
+
+    zenoh_alarms: list[dict] = field(default_factory=list)
+    can_alarm_frames: int = 0
+    can_frames: int = 0
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def _view(daemon: Daemon, received: Received) -> Group:
+    rig = daemon.rig
+    states = {s.channel: s for s in rig.channel_states()}
+    table = Table(title=f"gearwatch demo — rig {rig.rig!r}", expand=True)
+    for col in ("channel", "stream t [s]", "state", "health", "thresholds", "active alarms"):
+        table.add_column(col)
+    for name, st in rig.stats.items():
+        mon = rig.monitors.get(name)
+        s = states.get(name)
+        if mon is None or s is None:
+            table.add_row(name, "-", "starting", "-", "-", "")
+            continue
+        if mon.learning:
+            armed = f"learning {mon.learner.progress:.0%}"
+        else:
+            armed = rig.detector.thresholds(name).source
+        colour = {"normal": "green", "alert": "yellow", "danger": "red"}.get(s.level, "magenta")
+        active = ", ".join(f"{k} {v}" for k, v in sorted(s.active.items())) or "—"
+        table.add_row(name, f"{st.t:7.2f}", f"[{colour}]{s.level}[/]", s.health, armed, active)
+    alarms = Table(title="latest alarms", expand=True)
+    for col in ("id", "t [s]", "band", "feature", "level", "value / threshold", "likely defect"):
+        alarms.add_column(col)
+    for a in rig.journal.history(None, 6):
+        defect = a.defect["case"] if a.defect else ""
+        vt = "" if a.value is None else f"{a.value:.3g} / {a.threshold:.3g}"
+        alarms.add_row(a.id, f"{a.t:.2f}", a.band or "", a.feature or "",
+                       f"{a.previous} → {a.level}", vt, defect)
+    with received.lock:
+        counts = (f"received by a separate Zenoh session: {len(received.zenoh_alarms)} alarms; "
+                  f"on the virtual CAN bus: {received.can_alarm_frames} alarm frames "
+                  f"of {received.can_frames}")
+    return Group(table, alarms, counts)
+
+
+def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None = None) -> dict:
+    """Run the demo; return a summary (alarms raised and received, recording path)."""
+    console = console or Console()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    port = free_port()
+    config = demo_config(out_dir, port, duration)
+    # a fresh state each run: the demo learns its baseline again
+    for f in (out_dir / "state").glob("*"):
+        f.unlink()
+    daemon = Daemon(config)
+    daemon.install_signal_handlers()
+    received = Received()
+    db = database()
+    alarm_id = db.get_message_by_name("GW_Alarm").frame_id
+
+    def on_frame(msg: can.Message) -> None:
+        with received.lock:
+            received.can_frames += 1
+            received.can_alarm_frames += msg.arbitration_id == alarm_id
+
+    def on_alarm(sample) -> None:
+        with received.lock:
+            received.zenoh_alarms.append(json.loads(sample.payload.to_bytes()))
+
+    zcfg = zenoh.Config()
+    zcfg.insert_json5("mode", '"peer"')
+    zcfg.insert_json5("scouting/multicast/enabled", "false")
+    zcfg.insert_json5("listen/endpoints", "[]")
+    zcfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    with zenoh.open(zcfg) as session, \
+            can.Bus(interface="virtual", channel=CAN_CHANNEL) as bus:
+        sub = session.declare_subscriber("gearwatch/demo/*/alarm", on_alarm)
+        notifier = can.Notifier(bus, [on_frame])
+        try:
+            with Live(console=console, refresh_per_second=4, transient=False) as live:
+                daemon.run(tick=lambda: live.update(_view(daemon, received)))
+                live.update(_view(daemon, received))
+            # the last alarms travel while the daemon closes
+            daemon.stop_event.wait(0.5)
+        finally:
+            notifier.stop()
+            sub.undeclare()
+    raised = daemon.rig.journal.history(None, None)
+    return {"alarms": len(raised),
+            "band_alarms": sum(a.band is not None and a.level in ("alert", "danger")
+                               for a in raised),
+            "zenoh_received": len(received.zenoh_alarms),
+            "can_alarm_frames": received.can_alarm_frames,
+            "recording": str(out_dir / "gearwatch-demo.rrd"),
+            "defect_guesses": sorted(
+                {a.defect["case"] for a in raised if a.defect})}
+

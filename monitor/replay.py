@@ -1,0 +1,197 @@
+"""Replay validation: the monitor's own pipeline over recordings, scored against their labels.
+
+`replay` runs every recording through a `monitor.rig.RigMonitor` as fast as possible, one
+block after the other (deterministic: the same files give the same alarm timeline), and
+scores the alarms against the labels of the recordings' sidecars or manifest
+(`drivers.manifest`): a defect recording is *detected* when an alert or danger alarm rises at
+or after its onset; its *detection delay* is the time from the onset to the end of the window
+that raised the first such alarm; every alarm rising while the gear is healthy is a *false
+alarm*, counted per hour of healthy stream time. Sensor faults are reported, not scored.
+
+Recordings follow each other in one stream (stream time runs on from one to the next), as if
+the rig had run through them in turn, so a baseline learned at the start of the first
+(healthy) recording serves for the rest.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drivers.manifest import Labels
+from drivers.replay import ReplaySource
+
+from .config import Config, from_dict
+from .events import Alarm, Level
+from .outputs import Outputs
+from .profile import Profile
+from .rig import RigMonitor
+
+
+@dataclass
+class RecordingScore:
+    """How the monitor did on one recording.
+
+    Attributes
+    ----------
+    file : str
+    t_start, t_end : float
+        Where the recording lies in the replay's stream time, s.
+    labels : Labels or None
+    alarms : int
+        Alert and danger alarms rising inside the recording.
+    detected : bool or None
+        None where the recording shows no defect or has no labels.
+    delay : float or None
+        From the onset to the first rising alarm, s.
+    false_alarms : int
+        Rising alarms before the onset (all of them in a healthy recording).
+    healthy_seconds : float
+        Stream time of the recording with a healthy gear, s.
+    """
+
+    file: str
+    t_start: float
+    t_end: float
+    labels: Labels | None
+    alarms: int = 0
+    detected: bool | None = None
+    delay: float | None = None
+    false_alarms: int = 0
+    healthy_seconds: float = 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["labels"] = None if self.labels is None else dataclasses.asdict(self.labels)
+        return d
+
+
+@dataclass
+class ReplayReport:
+    """All alarms of a replay and the scores per recording."""
+
+    alarms: list[Alarm] = field(default_factory=list)
+    recordings: list[RecordingScore] = field(default_factory=list)
+
+    @property
+    def summary(self) -> dict[str, Any]:
+        defects = [r for r in self.recordings if r.detected is not None]
+        delays = [r.delay for r in defects if r.delay is not None]
+        healthy_h = sum(r.healthy_seconds for r in self.recordings) / 3600.0
+        false = sum(r.false_alarms for r in self.recordings)
+        return {
+            "recordings": len(self.recordings),
+            "defect_recordings": len(defects),
+            "detection_rate": (sum(r.detected for r in defects) / len(defects)
+                               if defects else None),
+            "false_alarms": false,
+            "healthy_hours": healthy_h,
+            "false_alarms_per_hour": false / healthy_h if healthy_h > 0 else None,
+            "median_delay": statistics.median(delays) if delays else None,
+            "sensor_faults": sum(a.level == "sensor_fault" for a in self.alarms),
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"alarms": [a.to_dict() for a in self.alarms],
+                "recordings": [r.to_dict() for r in self.recordings],
+                "summary": self.summary}
+
+
+def _rising(alarm: Alarm) -> bool:
+    level, previous = Level.parse(alarm.level), Level.parse(alarm.previous)
+    return level in (Level.ALERT, Level.DANGER) and previous < level
+
+
+def score(file: str, t_start: float, t_end: float, labels: Labels | None,
+          alarms: Sequence[Alarm]) -> RecordingScore:
+    """Score the alarms that fall in ``[t_start, t_end)`` against a recording's labels."""
+    inside = [a for a in alarms if t_start <= a.t < t_end and _rising(a)]
+    s = RecordingScore(file, t_start, t_end, labels, alarms=len(inside))
+    if labels is None:
+        return s
+    if labels.condition == "healthy":
+        s.false_alarms, s.healthy_seconds = len(inside), t_end - t_start
+        return s
+    onset = t_start + (labels.onset or 0.0)
+    s.false_alarms = sum(a.t < onset for a in inside)
+    s.healthy_seconds = max(0.0, min(onset, t_end) - t_start)
+    after = [a.t for a in inside if a.t >= onset]
+    s.detected = bool(after)
+    s.delay = min(after) - onset if after else None
+    return s
+
+
+def default_config(profile_name: str, channels: Sequence[str], profile: Profile,
+                   baseline_seconds: float | None, state_dir: str) -> Config:
+    """A configuration for replaying ``channels`` with the profile's own settings.
+
+    Thresholds are learned over ``baseline_seconds`` when given, else the profile's absolute
+    (model) levels.
+    """
+    thresholds = {"profile": profile_name,
+                  "mode": "learned" if baseline_seconds else "model"}
+    if baseline_seconds:
+        thresholds["baseline_seconds"] = baseline_seconds
+    table = {
+        "rig": {"name": "replay", "state_dir": state_dir},
+        "thresholds": thresholds,
+        "sources": {"replay": {"driver": "replay"}},
+        "channels": {name: {"source": "replay", "levels": profile.channel(name).levels,
+                            "wavelet": profile.wavelet, "band_signal": profile.band_signal,
+                            "window": profile.window, "hop": profile.hop}
+                     for name in channels},
+    }
+    return from_dict(table)
+
+
+def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None = None,
+           block_size: int = 16384,
+           progress: Callable[[str, float], None] | None = None) -> ReplayReport:
+    """Replay recordings through the monitor configured by ``config`` and score them.
+
+    Parameters
+    ----------
+    paths : sequence of path
+        Recordings (with sidecars) or manifests, replayed one after the other.
+    config : Config
+        Channels, thresholds, detector and outputs; its sources are not used.
+    outputs : Outputs, optional
+        Replaces ``config``'s outputs.
+    block_size : int
+        Samples per block.
+    progress : callable, optional
+        ``progress(file, stream_time)`` after every block.
+    """
+    rig = RigMonitor(config, outputs)
+    report = ReplayReport()
+    offset = 0.0
+    rig.outputs.open()
+    try:
+        for path in paths:
+            with ReplaySource(path, block_size=block_size,
+                              channels=[c for c in config.channels]) as src:
+                specs = {s.name: s for s in src.channels}
+                end = offset
+                for block in src:
+                    block = dataclasses.replace(block, t0=block.t0 + offset)
+                    result = rig.handle(block, specs[block.channel])
+                    report.alarms.extend(result.alarms)
+                    end = max(end, block.t_end)
+                    if progress is not None:
+                        progress(str(path), block.t_end)
+                for span in src.timeline:
+                    t1 = offset + span.t_end if span.t_end is not None else end
+                    report.recordings.append(score(str(span.recording.path),
+                                                   offset + span.t_start, t1, span.labels,
+                                                   report.alarms))
+            offset = end
+    finally:
+        rig.close()
+    return report
+
+
+__all__ = ["RecordingScore", "ReplayReport", "default_config", "replay", "score"]

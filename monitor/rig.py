@@ -1,0 +1,223 @@
+"""`RigMonitor`: every channel of a rig, the shared detector, the alarm journal and outputs.
+
+It is the synchronous core: `RigMonitor.handle` runs one `drivers.Block` through its channel's
+`monitor.channel.ChannelMonitor` and sends what came out. The daemon calls it from one
+worker thread per channel; `gearwatch replay` calls it in a plain loop, so that replaying a
+recording is the same computation as monitoring the rig. Everything shared is touched under
+`lock`.
+
+State that survives a restart, in ``state_dir``: the alarm journal (``alarms.jsonl``), the
+learned baselines (``baseline-<channel>.json``) and the detector's levels and latches
+(``detector.json``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from drivers import Block, ChannelSpec
+
+from . import atomic
+from .channel import ChannelMonitor, ChannelResult
+from .config import Config
+from .detector import Detector, DetectorSettings
+from .errors import ConfigError
+from .events import Alarm, ChannelState
+from .features import FeatureBatch
+from .health import HealthSettings
+from .outputs import Journal, Outputs
+from .profile import Profile, builtin_profile, load_profile
+
+log = logging.getLogger(__name__)
+
+
+def load_rig_profile(config: Config) -> tuple[Profile, str | None]:
+    """The thresholds profile a configuration names, and its file (None for the built-in)."""
+    name = config.thresholds["profile"]
+    if name == "builtin":
+        return builtin_profile(), None
+    path = Path(name)
+    if config.file and not path.is_absolute():
+        path = Path(config.file).parent / path
+    return load_profile(path), str(path)
+
+
+@dataclass
+class ChannelStats:
+    """Counters of one channel, reported in the status."""
+
+    blocks: int = 0
+    samples: int = 0
+    dropped_samples: int = 0
+    t: float = 0.0  # stream time just after the last sample, s
+    last_block: float = field(default_factory=time.monotonic)  # monotonic s
+    stalled: bool = False
+    ended: bool = False  # its source is exhausted
+
+
+class RigMonitor:
+    """The monitor of one rig, without threads.
+
+    Parameters
+    ----------
+    config : Config
+        Rig, thresholds, detector, channels and outputs (sources are the daemon's).
+    outputs : Outputs, optional
+        Replaces the configured outputs; built from ``config.outputs`` if None.
+    """
+
+    def __init__(self, config: Config, outputs: Outputs | None = None):
+        self.config = config
+        self.rig = config.rig["name"]
+        self.state_dir = config.state_dir
+        self.state_dir.mkdir(parents=True, exist_ok=True)
+        self.profile, self.profile_file = load_rig_profile(config)
+        self.health = HealthSettings.from_table(config.health, config.file, "health")
+        d = config.detector
+        self.detector = Detector(self.rig, DetectorSettings(
+            features=tuple(d["features"]), hysteresis=d["hysteresis"], on_delay=d["on_delay"],
+            off_delay=d["off_delay"], latch=d["latch"]))
+        self.journal = Journal(self.state_dir / "alarms.jsonl")
+        self.outputs = outputs or Outputs.from_config(
+            config.outputs, rig=self.rig, channels=list(config.channels), journal=self.journal,
+            status=self.status, on_ack=self.acknowledge, file=config.file)
+        self.lock = threading.RLock()
+        self.monitors: dict[str, ChannelMonitor] = {}
+        self.stats = {name: ChannelStats() for name in config.channels}
+        self.source_errors: dict[str, str] = {}
+        self.started = time.time()
+        self._saved_state = self._load_detector_state()
+
+    # -- persistent state ---------------------------------------------------------------------
+
+    @property
+    def detector_state_path(self) -> Path:
+        return self.state_dir / "detector.json"
+
+    def _load_detector_state(self) -> dict | None:
+        path = self.detector_state_path
+        if not path.exists():
+            return None
+        try:
+            return json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"cannot read detector state: {exc}", str(path)) from None
+
+    def save_state(self) -> None:
+        with self.lock:
+            atomic.write_text(self.detector_state_path, json.dumps(self.detector.state_dict()))
+
+    # -- channels -----------------------------------------------------------------------------
+
+    def channel(self, spec: ChannelSpec) -> ChannelMonitor:
+        """The monitor of ``spec``'s channel, created (and its state restored) on first use."""
+        with self.lock:
+            mon = self.monitors.get(spec.name)
+            if mon is not None:
+                return mon
+            if spec.name not in self.config.channels:
+                raise ConfigError(f"no [channels.{spec.name}] table for the source's channel "
+                                  f"{spec.name!r}", self.config.file, "channels")
+            mon = ChannelMonitor(spec, self.config.channels[spec.name], self.detector,
+                                 self.profile, self.config.thresholds,
+                                 self.state_dir / f"baseline-{spec.name}.json",
+                                 seq=self.journal.last_seq(spec.name) + 1, health=self.health,
+                                 profile_file=self.profile_file)
+            if self._saved_state is not None:
+                self.detector.load_state(self._saved_state, str(self.detector_state_path))
+            armed = self.detector.thresholds(spec.name)
+            if armed is not None:
+                self.outputs.set_thresholds(spec.name, armed.alert, armed.danger)
+            self.monitors[spec.name] = mon
+            log.info("%s: %s channel at %g Hz, %s", spec.name, spec.kind, spec.fs,
+                     "learning the baseline" if mon.learning else f"armed ({armed.source})")
+            return mon
+
+    def handle(self, block: Block, spec: ChannelSpec) -> ChannelResult:
+        """Run one block through its channel and send what it produced."""
+        mon = self.channel(spec)
+        result = mon.process(block)
+        with self.lock:
+            st = self.stats[block.channel]
+            st.blocks += 1
+            st.samples += block.samples.size
+            st.t = block.t_end
+            st.last_block = time.monotonic()
+            st.stalled = False
+            self.deliver(result.alarms)
+            if result.armed is not None:
+                self.outputs.set_thresholds(block.channel, result.armed.alert,
+                                            result.armed.danger)
+            self.outputs.log_signal(block.channel, block.t0, block.fs, block.samples)
+            self.outputs.log_bands(block.channel, mon.pipeline.band_signals)
+            if len(result.batch.t):
+                self.outputs.publish_features(block.channel, result.batch)
+        return result
+
+    def deliver(self, alarms: list[Alarm]) -> None:
+        """Journal and send alarms; persist the detector state they changed."""
+        with self.lock:
+            for alarm in alarms:
+                log.info("alarm %s: %s %s %s %s -> %s %s", alarm.id, alarm.channel,
+                            alarm.band or "", alarm.feature or "", alarm.previous, alarm.level,
+                            alarm.reason)
+                self.outputs.publish_alarm(alarm)
+            if alarms:
+                self.save_state()
+
+    def fault(self, channel: str, health: str, t: float | None = None) -> None:
+        """Raise a sensor fault on a channel whose source failed or stalled."""
+        with self.lock:
+            mon = self.monitors.get(channel)
+            if mon is None:
+                return
+            bands = mon.pipeline.bands
+            empty = FeatureBatch(np.empty(0), *(np.empty((0, len(bands))),) * 3, bands)
+            self.deliver(self.detector.update(channel, empty, health, t=t))
+
+    def acknowledge(self, request: dict) -> list[Alarm]:
+        """Release latched levels (Zenoh's ack key); returns the alarms that released them."""
+        with self.lock:
+            self.journal.acknowledge(**{k: request.get(k)
+                                        for k in ("id", "channel", "band", "feature")})
+            alarms = self.detector.acknowledge(request.get("channel"), request.get("band"),
+                                               request.get("feature"))
+            self.deliver(alarms)
+            return alarms
+
+    # -- reporting ----------------------------------------------------------------------------
+
+    def status(self) -> dict:
+        """Daemon-wide figures (the Zenoh status queryable)."""
+        with self.lock:
+            return {"rig": self.rig, "uptime": time.time() - self.started,
+                    "dropped_samples": sum(s.dropped_samples for s in self.stats.values()),
+                    "source_errors": dict(self.source_errors),
+                    "channels": {name: {"blocks": s.blocks, "samples": s.samples,
+                                        "dropped_samples": s.dropped_samples, "t": s.t,
+                                        "learning": name in self.monitors
+                                        and self.monitors[name].learning}
+                                 for name, s in self.stats.items()}}
+
+    def channel_states(self) -> list[ChannelState]:
+        with self.lock:
+            return [self.detector.channel_state(name, self.stats[name].dropped_samples)
+                    for name in self.monitors]
+
+    def publish_state(self) -> None:
+        self.outputs.publish_state(self.channel_states())
+
+    def close(self) -> None:
+        """Last state, a last delivery attempt, flush and close every output and the journal."""
+        with self.lock:
+            self.publish_state()
+            self.save_state()
+            self.outputs.close()
+            self.journal.close()
