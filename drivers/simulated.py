@@ -105,8 +105,8 @@ class SimulatedSource(Source):
         Any of ``"vs"``, ``"vs2"``, ``"ae"``; a mapping gives each channel's settings: ``fs``
         (Hz), ``noise`` (RMS in the channel's units), ``input_range`` (± in its units: clip),
         ``adc_bits`` (quantise; needs ``input_range``) and, for the accelerometers,
-        ``sensitivity`` (V per m/s², default AS-065). Default ``vs`` and ``ae`` with ideal
-        digitisers.
+        ``sensitivity`` (V per m/s², default AS-065; carried in the `ChannelSpec`, as
+        samples are in m/s²). Default ``vs`` and ``ae`` with ideal digitisers.
     seed : int
         Seed of the sensor models' noise and of the added noise: a run is reproducible.
     realtime : bool

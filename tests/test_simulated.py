@@ -166,3 +166,13 @@ def test_bad_options(options, message):
     with pytest.raises(SourceConfigError, match=message) as err:
         SimulatedSource(**options)
     assert str(err.value).startswith("simulated source: ")
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(dt=2e-6), r"option dt: expected a step in \(0, 1e-06\] s"),
+    (dict(channels={"ae": {"fs": 200_000}}), r"option rates.ae: expected a rate in"),
+])
+def test_options_the_model_refuses_fail_at_open(options, message):
+    src = SimulatedSource(**options, **SHORT)
+    with pytest.raises(SourceConfigError, match=message):
+        src.open()
