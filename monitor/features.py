@@ -296,6 +296,8 @@ def _consume(x, b, used, bound, band, grid, agg, cnt):
 
 @nb.njit(cache=True)
 def _advance(signals, band, grid, clock, scales, agg, cnt):
+    """Take one push of every band; return the end times and features of the windows it
+    completes, interleaving the bands hop by hop so none outruns the ring."""
     nbands = band.shape[0]
     ring = cnt.shape[1]
     hop, m = grid[_H], grid[_M]
@@ -308,15 +310,10 @@ def _advance(signals, band, grid, clock, scales, agg, cnt):
     cap = max(np.int64(0), reach // hop - grid[_EMIT])
     t = np.empty(cap)
     out = np.empty((3, cap, nbands))  # peak, p2p, rms
-    k = 0
-    while k < cap:
+    for k in range(cap):
         bound = (grid[_EMIT] + 1) * hop
-        done = True
-        for b in range(nbands):
+        for b in range(nbands):  # every band covers the window: bound <= reach
             used[b] = _consume(signals[b], b, used[b], bound, band, grid, agg, cnt)
-            done &= (band[b, _NEXT] + used[b]) * band[b, _STEP] - band[b, _DELAY] >= bound
-        if not done:
-            break
         last = grid[_EMIT]
         for b in range(nbands):
             _open_hops(b, last, agg, cnt, band)  # hops no sample of a sparse band fell in
@@ -336,8 +333,7 @@ def _advance(signals, band, grid, clock, scales, agg, cnt):
                 out[2, k, b] = np.sqrt(sq / c) * g
         t[k] = clock[0] + bound / clock[1]
         grid[_EMIT] += 1
-        k += 1
-    for b in range(nbands):
+    for b in range(nbands):  # the rest runs ahead into the ring, for the next pushes
         _consume(signals[b], b, used[b], np.int64(2**62), band, grid, agg, cnt)
         band[b, _NEXT] += signals[b].shape[0]
-    return t[:k], out[:, :k]
+    return t, out

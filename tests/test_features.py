@@ -203,6 +203,13 @@ def test_bad_arguments_say_what_is_wrong(kwargs, message):
         BandFeatures(**args)
 
 
+def test_band_streams_out_of_step_are_refused():
+    feat = BandFeatures(1000.0, band_table(1000.0, 1), 0.02, 0.01)
+    with pytest.raises(ValueError, match="band streams out of step"):
+        for _ in range(10):  # d1 runs on while a1 never comes
+            feat.push([np.ones(100), np.ones(0)])
+
+
 def test_bad_pushes_say_what_is_wrong():
     feat = BandFeatures(1000.0, band_table(1000.0, 1), 0.2, 0.1)
     with pytest.raises(ValueError, match="expected 2 band signals"):
