@@ -34,7 +34,6 @@ class Accelerometer:
     f_lo: float = 1.0
     f_hi: float = 15_000.0
     noise_rms: float = 0.0
-    unit = "m/s²"
 
     def sos(self, fs: float) -> np.ndarray:
         """Second-order sections of the sensor at sampling rate ``fs`` (Hz)."""
@@ -75,7 +74,6 @@ class AESensor:
     peak_sensitivity: float = 10 ** (69 / 20)
     f_hp: float = 10.0
     noise_rms: float = 0.0
-    unit = "V"
 
     def _analog(self, wr: float):
         b = [self.peak_sensitivity * wr / self.q]

@@ -164,6 +164,7 @@ class Simulator:
         self._run(round(transient / dt), emit=False)
         self._step = 0
         self._phase = 0
+        self._requested = 0.0  # stream time asked for so far, s
 
     @property
     def t(self) -> float:
@@ -218,7 +219,9 @@ class Simulator:
         """Run ``seconds`` more of model time; return each channel's new output samples."""
         if not seconds >= 0:
             raise ConfigError(f"expected a duration >= 0 s, got {seconds!r}", key="seconds")
-        return self._run(round(seconds / self.dt), emit=True)
+        # steps are counted against the total asked for, so short calls do not drift
+        self._requested += seconds
+        return self._run(round(self._requested / self.dt) - self._step, emit=True)
 
 
 def simulate(rig: Rig, defects=(), duration: float = 2.0, rates: dict | None = None,

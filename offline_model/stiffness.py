@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from monitor.errors import ConfigError
+
 from .geometry import GearPair
 
 
@@ -84,8 +86,6 @@ def pair_stiffness(pair: GearPair, contact: PairContact, s, defects=()) -> np.nd
 
 
 def _check_teeth(pair: GearPair, defects) -> None:
-    from monitor.errors import ConfigError
-
     for d in defects:
         z = pair.z1 if d.gear == 1 else pair.z2
         if d.tooth >= z:

@@ -96,3 +96,9 @@ def test_peak_rises_with_tip_removal_in_the_sensitive_bands_while_rms_barely_mov
         rms = feats["tip_2mm"]["rms"][band] / feats["healthy"]["rms"][band]
         peak = feats["tip_2mm"]["peak"][band] / feats["healthy"]["peak"][band]
         assert abs(rms - 1) < 0.5 * (peak - 1)
+
+
+def test_many_short_calls_do_not_drift():
+    stream = Simulator(RIG, rates={"vs": 25_600.0}, transient=0.0)
+    n = sum(stream.advance(1 / 25_600)["vs"].size for _ in range(256))
+    assert n == 256 and stream.t == pytest.approx(0.01, abs=1e-6)
