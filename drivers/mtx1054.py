@@ -410,13 +410,15 @@ class MTX1054Source(Source):
 
     def _blocks(self) -> Iterator[Block]:
         done, failures = 0, 0
-        while self.frames is None or done < self.frames:
+        while self._is_open and (self.frames is None or done < self.frames):
             try:
                 if self._link is None:
                     self._connect()
                 blocks = self._frame(self._link)
             except SourceConnectionError as exc:
                 self._drop_link()
+                if not self._is_open:  # closed while waiting for the instrument
+                    return
                 failures += 1
                 if failures > self.retries:
                     raise SourceConnectionError(

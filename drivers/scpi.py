@@ -180,6 +180,11 @@ class SocketTransport(Transport):
         return out
 
     def close(self) -> None:
+        # shutdown wakes a reader blocked in recv on another thread; close alone does not.
+        try:
+            self._sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass  # already disconnected
         self._sock.close()
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -190,6 +192,22 @@ def test_gives_up_after_bounded_retries(scope):
     assert scope.connections == 3
     assert str(err.value) == (f"{scope.resource}: connection closed by the instrument during "
                               f"'TRAC? INT1' (gave up after 2 reconnect attempts)")
+
+
+def test_close_from_another_thread_ends_a_stalled_frame(scope):
+    src = MTX1054Source(scope.resource, retries=5, **{**FAST, "timeout": 2.0}).open()
+    scope.stall_after = 300
+    result = []
+    reader = threading.Thread(target=lambda: result.append(list(src)))
+    reader.start()
+    for _ in range(200):  # until the reader waits on the stalled fetch
+        if "TRAC? INT1" in scope.log:
+            break
+        time.sleep(0.01)
+    src.close()
+    reader.join(timeout=2.0)
+    assert not reader.is_alive() and result == [[]]
+    assert scope.connections == 1  # no reconnect after close
 
 
 def test_reply_that_is_no_waveform_reports_error_queue(scope):
