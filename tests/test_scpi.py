@@ -83,9 +83,13 @@ def test_connection_closed_by_instrument(scope):
                                       "TCPIP0::127.0.0.1::{port}::SOCKET"])
 def test_connection_refused(resource):
     resource = resource.format(port=_free_port())
+    link = None
     with pytest.raises(SourceConnectionError) as err:
         # pyvisa-py connects on first use, the raw socket at once: both fail by then.
-        open_transport(resource, timeout=0.5).query("*IDN?")
+        link = open_transport(resource, timeout=0.5)
+        link.query("*IDN?")
+    if link is not None:
+        link.close()
     assert str(err.value).startswith(f"{resource}: ")
     assert "refused" in str(err.value)
 
