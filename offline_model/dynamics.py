@@ -32,7 +32,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .rig import Rig
+from .rig import Rig, kloss_torque
 from .stiffness import MeshStiffness, mesh_stiffness
 
 GRAVITY = 9.80665
@@ -98,10 +98,7 @@ def _count(table, phi1, p):
 def _motor_torque(y, p):
     w = y[N_DOF + PHI_M]
     if p[P_KIND] == 0.0:
-        s = 1.0 - w / p[P_SYNC]
-        if s == 0.0:
-            return 0.0
-        return 2.0 * p[P_TK] / (s / p[P_SK] + p[P_SK] / s)
+        return kloss_torque(w, p[P_SYNC], p[P_TK], p[P_SK])
     t = p[P_KP] * (p[P_WREF] - w) + p[P_KI] * y[INTEGRAL]
     return min(max(t, -p[P_TK]), p[P_TK])
 

@@ -20,6 +20,8 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from numba import njit
+
 from monitor.errors import ConfigError
 from monitor.schema import Field, check, load_toml
 
@@ -184,6 +186,7 @@ class Rig:
         return kloss_torque(omega, self.sync_speed, self.breakdown_torque, self.breakdown_slip)
 
 
+@njit(cache=True)
 def kloss_torque(omega: float, sync: float, t_k: float, s_k: float) -> float:
     """Kloss curve T = 2 T_k / (s/s_k + s_k/s), s = 1 − ω/ω_sync (N·m, rad/s)."""
     s = 1.0 - omega / sync
