@@ -2,10 +2,10 @@
 
 All figures come from one white-noise signal, timed in this run:
 
-- ``pywt.wavedec`` (L = 9) on the whole array, and ``wavedec`` + one ``waverec`` per band (the
-  offline way to get band signals) are the references;
 - the streaming DWT alone and the pipeline (DWT + band features) in both band-signal modes, at
-  block sizes 256, 4096 and 65536, as ratios of samples/s to those references;
+  block sizes 256, 4096 and 65536, as ratios of samples/s to a reference timed alongside
+  (its rate is in the note): ``pywt.wavedec`` (L = 9) on the whole array, or for band signals
+  ``wavedec`` + one ``waverec`` per band, the offline way to get them;
 - a 2 MHz acoustic-emission channel and a 25.6 kHz vibration channel as multiples of real time
   (the share of one core they take is ``100 % / ratio``).
 """
@@ -34,9 +34,18 @@ def _stream(push, reset, blocks):
     return run
 
 
-def _rate(fn, n, quick) -> float:
-    """Samples per second of ``fn`` over ``n`` samples."""
-    return n / best_time(fn, repeat=2 if quick else 5, min_time=0.01 if quick else 0.05)
+def _rates(fn, ref, n, quick) -> tuple[float, float]:
+    """Samples per second of ``fn`` and of ``ref`` over ``n`` samples each.
+
+    The two are timed in alternating rounds, best of each kept, so that load from other
+    processes that comes and goes during the run weighs on both alike.
+    """
+    t_fn = t_ref = float("inf")
+    min_time = 0.01 if quick else 0.05
+    for _ in range(2 if quick else 5):
+        t_ref = min(t_ref, best_time(ref, repeat=1, min_time=min_time))
+        t_fn = min(t_fn, best_time(fn, repeat=1, min_time=min_time))
+    return n / t_fn, n / t_ref
 
 
 def _wavedec_waverec(x):
@@ -50,31 +59,29 @@ def run(quick: bool = False) -> list[Result]:
     n = 2**18 if quick else 2**21
     x = np.random.default_rng(0).standard_normal(n)
     ms = 1e-6
-    wavedec = _rate(lambda: pywt.wavedec(x, WAVELET, mode="zero", level=LEVELS), n, quick)
-    offline = _rate(lambda: _wavedec_waverec(x), n, quick)
-    ref_dec, ref_rec = "pywt.wavedec, whole array", "pywt.wavedec + waverec per band"
-    results = [
-        Result(SUITE, f"pywt.wavedec db5 L={LEVELS}, whole array", wavedec * ms, "MS/s"),
-        Result(SUITE, f"pywt.wavedec + {LEVELS + 1}× waverec, whole array", offline * ms,
-               "MS/s"),
-    ]
+    references = {
+        "pywt.wavedec, whole array":
+            lambda: pywt.wavedec(x, WAVELET, mode="zero", level=LEVELS),
+        "pywt.wavedec + waverec per band": lambda: _wavedec_waverec(x),
+    }
+    dec, rec = references
+    results = []
 
-    def figure(name, rate, ref_name, ref, target):
-        results.append(Result(SUITE, name, rate * ms, "MS/s", ref_name, rate / ref, target))
+    def figure(name, fn, ref_name, target):
+        rate, ref = _rates(fn, references[ref_name], n, quick)
+        results.append(Result(SUITE, name, rate * ms, "MS/s", ref_name, rate / ref, target,
+                              note=f"reference {ref * ms:.4g} MS/s"))
 
     for size in BLOCKS:
         blocks = [x[i:i + size] for i in range(0, n, size)]
         at_target = size == TARGET_BLOCK
         dwt = StreamingDWT(WAVELET, LEVELS)
         figure(f"streaming DWT L={LEVELS}, {size}-sample blocks",
-               _rate(_stream(dwt.push, dwt.reset, blocks), n, quick), ref_dec, wavedec,
-               4.0 if at_target else None)
-        for mode, ref_name, ref, target in (("coefficients", ref_dec, wavedec, 3.0),
-                                            ("reconstructed", ref_rec, offline, 3.0)):
+               _stream(dwt.push, dwt.reset, blocks), dec, 4.0 if at_target else None)
+        for mode, ref_name in (("coefficients", dec), ("reconstructed", rec)):
             p = ChannelPipeline(AE_FS, LEVELS, WAVELET, mode)
             figure(f"pipeline {mode} L={LEVELS}, {size}-sample blocks",
-                   _rate(_stream(p.push, p.reset, blocks), n, quick), ref_name, ref,
-                   target if at_target else None)
+                   _stream(p.push, p.reset, blocks), ref_name, 3.0 if at_target else None)
 
     blocks = [x[i:i + TARGET_BLOCK] for i in range(0, n, TARGET_BLOCK)]
     for label, fs, levels, mode, target in (
@@ -82,7 +89,9 @@ def run(quick: bool = False) -> list[Result]:
             ("2 MHz AE channel", AE_FS, LEVELS, "reconstructed", 1.0),
             ("25.6 kHz VS channel", VS_FS, VS_LEVELS, "reconstructed", 1.0)):
         p = ChannelPipeline(fs, levels, WAVELET, mode)
-        rate = _rate(_stream(p.push, p.reset, blocks), n, quick)
+        fn = _stream(p.push, p.reset, blocks)
+        rate = n / min(best_time(fn, repeat=1, min_time=0.01 if quick else 0.05)
+                       for _ in range(2 if quick else 5))
         results.append(Result(
             SUITE, f"{label}, {mode} L={levels}, real-time headroom", 100.0 * fs / rate,
             "% of a core", f"real time ({fs:g} S/s)", rate / fs, target,
