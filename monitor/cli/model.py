@@ -1,12 +1,227 @@
-"""``gearwatch model``."""
+"""``gearwatch model``: the offline gear model and the diagnostic algorithm.
 
-from monitor.errors import GearwatchError
+``simulate`` writes a case to a recording the replay driver reads; ``sensitivity`` prints the
+ratio of each band feature to the healthy gear; ``thresholds`` writes a thresholds profile;
+``report`` writes the plots.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from monitor.errors import ConfigError
+
+CHANNEL_HELP = ("acquisition channel NAME[:FS[:LEVELS]] (vs or ae; Hz; DWT levels), "
+                "repeatable; default vs:10000:6 and ae:100000:9")
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("model", help="(in development)")
-    p.set_defaults(func=run)
+    p = sub.add_parser("model", help="simulate the gear model and derive thresholds from it",
+                       description=__doc__.split("\n\n")[0])
+    msub = p.add_subparsers(dest="model_command", required=True, metavar="ACTION")
+
+    def common(q, channels_default=None):
+        q.add_argument("--rig", type=Path, default=None,
+                       help="rig description (TOML); default: the paper's rig")
+        q.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+        q.add_argument("--duration", type=float, default=2.0,
+                       help="simulated seconds per case after the start-up (default 2)")
+        q.add_argument("--transient", type=float, default=0.5,
+                       help="start-up seconds simulated and discarded first (default 0.5)")
+        q.add_argument("--dt", type=float, default=1e-6, help="integrator step, s (1e-6)")
+        q.add_argument("--channel", action="append", default=None, metavar="SPEC",
+                       help=CHANNEL_HELP if channels_default is None else
+                       f"acquisition channel NAME[:FS[:LEVELS]] (default {channels_default})")
+
+    def study(q, channels_default=None):
+        common(q, channels_default)
+        q.add_argument("--case", action="append", default=None, metavar="CASE",
+                       help="defect case, repeatable (default tip_1mm tip_2mm crack pitting)")
+        q.add_argument("--mode", choices=("reconstructed", "coefficients"),
+                       default="reconstructed", help="band signals (default reconstructed)")
+        q.add_argument("--window", type=float, default=0.2, help="feature window, s (0.2)")
+        q.add_argument("--hop", type=float, default=0.1, help="feature hop, s (0.1)")
+        q.add_argument("--workers", type=int, default=2, help="worker processes (2)")
+        q.add_argument("--quiet", action="store_true", help="no progress display")
+
+    q = msub.add_parser("simulate", help="simulate one case to an NPZ recording for replay")
+    common(q, "vs; one channel per file, since a recording has one rate")
+    q.add_argument("--case", default="healthy", help="defect case (default healthy)")
+    q.add_argument("--onset", type=float, default=0.0,
+                   help="seconds of healthy gear before the defect appears (default 0)")
+    q.add_argument("--out", type=Path, required=True,
+                   help="output .npz; its sidecar <file>.toml is written beside it")
+    q.set_defaults(func=run_simulate)
+
+    q = msub.add_parser("sensitivity", help="ratio of each band feature to the healthy gear")
+    study(q, "vs; one channel only")
+    q.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    q.set_defaults(func=run_sensitivity)
+
+    q = msub.add_parser("thresholds", help="write the thresholds profile (JSON)")
+    study(q)
+    q.add_argument("--noise-margin", type=float, default=1.1,
+                   help="smallest threshold as a multiple of the healthy level (1.1)")
+    q.add_argument("--out", type=Path, required=True, help="profile file to write")
+    q.set_defaults(func=run_thresholds)
+
+    q = msub.add_parser("report", help="write the plots (PNG) of a study")
+    study(q)
+    q.add_argument("--out", type=Path, required=True, help="output folder")
+    q.set_defaults(func=run_report)
 
 
-def run(args) -> int:
-    raise GearwatchError("'gearwatch model' is not available yet")
+def parse_channels(specs: list[str] | None):
+    """``["vs", "ae:50000:8"]`` -> ``{name: ChannelSetup}``; None gives the paper's two."""
+    from offline_model.diagnostics import DEFAULT_CHANNELS, ChannelSetup
+
+    if not specs:
+        return dict(DEFAULT_CHANNELS)
+    out = {}
+    for spec in specs:
+        name, *rest = spec.split(":")
+        if name not in DEFAULT_CHANNELS or len(rest) > 2:
+            raise ConfigError(f"expected NAME[:FS[:LEVELS]] with NAME one of "
+                              f"{', '.join(DEFAULT_CHANNELS)}, got {spec!r}", key="--channel")
+        base = DEFAULT_CHANNELS[name]
+        try:
+            fs = float(rest[0]) if rest else base.fs
+            levels = int(rest[1]) if len(rest) > 1 else base.levels
+        except ValueError:
+            raise ConfigError(f"FS must be a number and LEVELS a whole number, got {spec!r}",
+                              key="--channel") from None
+        if not fs > 0 or levels < 1:
+            raise ConfigError(f"FS must be > 0 Hz and LEVELS >= 1, got {spec!r}",
+                              key="--channel")
+        out[name] = ChannelSetup(base.kind, fs, levels)
+    return out
+
+
+def _check_common(args) -> None:
+    for key in ("duration", "dt"):
+        if not getattr(args, key) > 0:
+            raise ConfigError(f"must be > 0, got {getattr(args, key)!r}", key=f"--{key}")
+    if not args.transient >= 0:
+        raise ConfigError(f"must be >= 0, got {args.transient!r}", key="--transient")
+
+
+def _study(args):
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    from offline_model.diagnostics import DEFAULT_CASES, Settings, run_study
+
+    _check_common(args)
+    channels = parse_channels(args.channel)
+    settings = Settings(duration=args.duration, transient=args.transient, seed=args.seed,
+                        dt=args.dt, window=args.window, hop=args.hop, mode=args.mode)
+    cases = tuple(args.case) if args.case else DEFAULT_CASES
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), transient=True,
+                  disable=args.quiet) as bar:
+        task = bar.add_task("simulating cases", total=len(cases) + 1)
+        return run_study(args.rig, cases, channels, settings, workers=args.workers,
+                         progress=lambda case: bar.update(
+                             task, advance=1, description=f"done: {case}"))
+
+
+def run_sensitivity(args) -> int:
+    args.channel = args.channel or ["vs"]
+    if len(args.channel) > 1:
+        raise ConfigError("sensitivity takes one channel (vs or ae)", key="--channel")
+    study = _study(args)
+    (channel,) = study.channels
+    table = study.sensitivity(channel)
+    if args.json:
+        json.dump(table, sys.stdout, indent=1)
+        print()
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title=f"{channel.upper()} at {table['fs']:g} Hz, ratio to healthy "
+                    f"({table['aggregate']}, {table['band_signal']} bands)")
+    t.add_column("band")
+    t.add_column("Hz", justify="right")
+    t.add_column(f"healthy X1/X2/X3 ({table['units']})", justify="right")
+    for case in table["cases"]:
+        t.add_column(f"{case} X1/X2/X3", justify="right")
+    for b in table["bands"]:
+        h = b["healthy"]
+        t.add_row(b["band"], f"{b['f_lo']:g}–{b['f_hi']:g}",
+                  " / ".join(f"{h[f]:.3g}" for f in ("peak", "p2p", "rms")),
+                  *(" / ".join(f"{b['ratios'][c][f]:.2f}" for f in ("peak", "p2p", "rms"))
+                    for c in table["cases"]))
+    Console().print(t)
+    return 0
+
+
+def run_thresholds(args) -> int:
+    from offline_model.diagnostics import build_profile
+
+    profile = build_profile(_study(args), noise_margin=args.noise_margin)
+    profile.save(args.out)
+    for name, ch in profile.channels.items():
+        top = ", ".join(f"{s.band}.{s.feature}" for s in ch.ranking[:3])
+        print(f"{name}: {len(ch.thresholds)} band features monitored; most sensitive: {top}")
+    print(f"wrote {args.out}")
+    return 0
+
+
+def run_report(args) -> int:
+    from offline_model.report import write_report
+
+    paths = write_report(_study(args), args.out, args.rig)
+    print(f"wrote {len(paths)} plots to {args.out}")
+    return 0
+
+
+#: manifest label of each defect kind (drivers.manifest.DEFECTS)
+_LABELS = {"tip_removal": "tip", "crack": "crack", "pitting": "pitting"}
+
+
+def run_simulate(args) -> int:
+    import numpy as np
+
+    from drivers.manifest import sidecar_path
+    from offline_model.defects import case_info
+    from offline_model.diagnostics import case_defects
+    from offline_model.rig import load_rig
+    from offline_model.simulate import Simulator
+
+    _check_common(args)
+    (name, setup), *more = parse_channels(args.channel or ["vs"]).items()
+    if more:
+        raise ConfigError("simulate writes one channel per file", key="--channel")
+    defects = case_defects(args.case)
+    if not 0 <= args.onset < args.duration:
+        raise ConfigError(f"must be in [0, --duration) s, got {args.onset!r}", key="--onset")
+    if args.out.suffix != ".npz":
+        raise ConfigError(f"expected a .npz file name, got {str(args.out)!r}", key="--out")
+    info = case_info(args.case)
+    rig = load_rig(args.rig)
+    sim = Simulator(rig, () if args.onset else defects, {name: setup.fs},
+                    seed=args.seed, dt=args.dt, transient=args.transient)
+    parts = [sim.advance(args.onset)[name]] if args.onset else []
+    sim.set_defects(defects)
+    parts.append(sim.advance(args.duration - args.onset)[name])
+    x = np.concatenate(parts)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(args.out, **{name: x, "fs": np.float64(setup.fs)})
+
+    lines = [f"# gearwatch model simulate --case {args.case} --seed {args.seed}",
+             f"# {info.text}; rig {rig.name}", "", "[labels]"]
+    if info.kind == "healthy":
+        lines.append('condition = "healthy"')
+    else:
+        lines += ['condition = "defect"', f'defect = "{_LABELS[info.kind]}"',
+                  f"onset = {args.onset!r}"]
+        if info.unit == "mm":
+            lines.append(f"size = {info.size * 1e-3!r}  # m")
+    lines += ["", "[[channels]]", f'column = "{name}"', f'name = "{name}"',
+              f'kind = "{setup.kind}"', f'units = "{setup.units}"', ""]
+    side = sidecar_path(args.out)
+    side.write_text("\n".join(lines))
+    print(f"wrote {args.out} ({x.size} samples at {setup.fs:g} Hz) and {side}")
+    return 0

@@ -1,0 +1,351 @@
+"""The paper's diagnostic algorithm (§5): from a rig description to a thresholds profile.
+
+For each defect case the gear is simulated with the same seed as the healthy gear (so the
+cases differ by the defect alone, not by their noise), and each acquisition channel is cut
+into octave bands and windowed features by `monitor.pipeline.ChannelPipeline`, the code the
+monitor runs online, in the same band-signal mode.
+
+Aggregate
+    One run gives one X1/X2/X3 value per window (``window`` s, every ``hop`` s); the level of
+    a band feature in that run is the **median over its windows**, which ignores the odd
+    window that catches one impact more or less.
+
+Ratios and ranking
+    ``ratio = level(case) / level(healthy)``. A band feature's sensitivity score is the mean
+    natural log of its ratios over the defect cases; the ranking lists every band feature by
+    that score, highest first.
+
+Thresholds (ratios to a learned baseline; absolute = healthy level × ratio)
+    ``floor = max(noise_margin, largest healthy window / healthy median)``: no threshold lies
+    where the healthy gear itself goes. A band feature is monitored when at least one defect
+    lifts it above the floor. With ``l_min``, ``l_max`` the smallest and largest log-ratio of
+    the defects above the floor,
+
+    - alert  = ``max(floor, exp(l_min / 2))``: halfway (in log) from healthy to the mildest
+      defect the band sees, so that defect is caught, not merely touched;
+    - danger = ``max(alert, exp((l_min + l_max) / 2))``: halfway from the mildest to the
+      most severe defect (the defect itself when it is the only one).
+
+Signatures
+    Each defect case's vector of log-ratios over the monitored band features; the monitor
+    names the nearest one when it alarms (`monitor.profile.ChannelProfile.classify`).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from monitor import __version__
+from monitor.bands import Band, band_names, band_table
+from monitor.errors import ConfigError
+from monitor.events import FEATURES
+from monitor.pipeline import ChannelPipeline
+from monitor.profile import (
+    ChannelProfile,
+    Profile,
+    Provenance,
+    Sensitivity,
+    Signature,
+    Threshold,
+)
+
+from .defects import CASES, case_info
+from .rig import load_rig
+from .simulate import simulate
+
+#: The defect cases of the paper's study plus a crack and pitting.
+DEFAULT_CASES = ("tip_1mm", "tip_2mm", "crack", "pitting")
+HEALTHY = "healthy"
+AGGREGATE = "median over windows"
+
+
+@dataclass(frozen=True)
+class ChannelSetup:
+    """One acquisition channel of the study.
+
+    Attributes
+    ----------
+    kind : str
+        ``"vs"`` (vertical bearing-housing acceleration) or ``"ae"`` (AE sensor output).
+    fs : float
+        Sampling rate, Hz.
+    levels : int
+        DWT levels.
+    """
+
+    kind: str
+    fs: float
+    levels: int
+
+    @property
+    def units(self) -> str:
+        return UNITS[self.kind]
+
+    @property
+    def bands(self) -> tuple[Band, ...]:
+        return band_table(self.fs, self.levels)
+
+
+UNITS = {"vs": "m/s^2", "ae": "V"}
+
+#: The paper's acquisition: VS at 10 kHz in 6 bands, AE at 100 kHz in 9.
+DEFAULT_CHANNELS: dict[str, ChannelSetup] = {
+    "vs": ChannelSetup("vs", 10_000.0, 6),
+    "ae": ChannelSetup("ae", 100_000.0, 9),
+}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """How every case is simulated and analysed.
+
+    Attributes
+    ----------
+    duration : float
+        Analysed simulated time per case, s.
+    transient : float
+        Start-up time simulated and discarded first, s.
+    seed : int
+    dt : float
+        Integrator step, s.
+    window, hop : float
+        Feature window and step, s.
+    mode : str
+        Band-signal mode of the pipeline: ``"reconstructed"`` or ``"coefficients"``.
+    excerpt : float
+        Length of the signal kept per channel and case for plots, s.
+    """
+
+    duration: float = 2.0
+    transient: float = 0.5
+    seed: int = 0
+    dt: float = 1e-6
+    window: float = 0.2
+    hop: float = 0.1
+    mode: str = "reconstructed"
+    excerpt: float = 0.1
+
+
+@dataclass
+class CaseRun:
+    """What one simulated case gave on every channel.
+
+    Attributes
+    ----------
+    case : str
+    levels : dict of str to ndarray
+        Channel -> ``(n_bands, 3)`` aggregated X1, X2, X3 in the channel's units.
+    spread : dict of str to ndarray
+        Channel -> ``(n_bands, 3)`` largest window value / median.
+    signals : dict of str to ndarray
+        Channel -> the first ``excerpt`` s of the analysed signal.
+    """
+
+    case: str
+    levels: dict[str, np.ndarray]
+    spread: dict[str, np.ndarray]
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass
+class Study:
+    """The healthy run and every defect run of one rig, ready to become a profile."""
+
+    rig: str
+    rig_sha256: str
+    channels: dict[str, ChannelSetup]
+    cases: tuple[str, ...]
+    settings: Settings
+    runs: dict[str, CaseRun]
+
+    def levels(self, channel: str, case: str = HEALTHY) -> np.ndarray:
+        """``(n_bands, 3)`` X1, X2, X3 of ``case`` on ``channel``."""
+        return self.runs[case].levels[channel]
+
+    def ratios(self, channel: str, case: str) -> np.ndarray:
+        """``(n_bands, 3)`` ratio of ``case`` to healthy on ``channel``."""
+        return self.levels(channel, case) / self.levels(channel)
+
+    def sensitivity(self, channel: str) -> dict:
+        """The ratio table of one channel as plain data (the ``model sensitivity`` JSON)."""
+        setup = self.channels[channel]
+        healthy = self.levels(channel)
+        bands = []
+        for i, b in enumerate(setup.bands):
+            bands.append({
+                "band": b.name, "f_lo": b.f_lo, "f_hi": b.f_hi,
+                "healthy": dict(zip(FEATURES, healthy[i].tolist(), strict=True)),
+                "ratios": {c: dict(zip(FEATURES, self.ratios(channel, c)[i].tolist(),
+                                       strict=True)) for c in self.cases},
+            })
+        return {"rig": self.rig, "channel": channel, "kind": setup.kind, "fs": setup.fs,
+                "levels": setup.levels, "units": setup.units, "seed": self.settings.seed,
+                "duration": self.settings.duration, "band_signal": self.settings.mode,
+                "aggregate": AGGREGATE, "cases": list(self.cases), "bands": bands,
+                "ranking": [vars(s) for s in ranking(self, channel)]}
+
+
+def case_defects(case: str) -> tuple:
+    """The defects of a case name of `offline_model.defects.CASES`."""
+    if case not in CASES:
+        raise ConfigError(f"unknown defect case {case!r}; expected one of {', '.join(CASES)}",
+                          key="case")
+    return CASES[case]
+
+
+def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup],
+              s: Settings) -> CaseRun:
+    rig = load_rig(rig_path)
+    sim = simulate(rig, case_defects(case), duration=s.duration,
+                   rates={name: ch.fs for name, ch in channels.items()}, seed=s.seed,
+                   dt=s.dt, transient=s.transient)
+    levels, spread, signals = {}, {}, {}
+    for name, ch in channels.items():
+        x = np.asarray(sim.signals[name], dtype=float)
+        pipe = ChannelPipeline(ch.fs, levels=ch.levels, wavelet="db5", mode=s.mode,
+                               window=s.window, hop=s.hop)
+        batch = pipe.push(x, t0=sim.t0)
+        if len(batch) == 0:
+            raise ConfigError(f"{s.duration:g} s of signal gives no whole {s.window:g} s "
+                              f"feature window on channel {name}", key="duration")
+        values = np.stack([batch.peak, batch.p2p, batch.rms], axis=-1)  # (n, bands, 3)
+        med = np.median(values, axis=0)
+        levels[name] = med
+        spread[name] = np.max(values, axis=0) / np.where(med > 0, med, np.inf)
+        signals[name] = x[: int(round(s.excerpt * ch.fs))].copy()
+    return CaseRun(case, levels, spread, signals)
+
+
+def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT_CASES,
+              channels: Mapping[str, ChannelSetup] | None = None,
+              settings: Settings = Settings(), workers: int = 2,
+              progress: Callable[[str], None] | None = None) -> Study:
+    """Simulate the healthy gear and every case, in parallel processes.
+
+    Parameters
+    ----------
+    rig_path : path or None
+        Rig description (TOML); None is the paper's rig shipped with the package.
+    cases : sequence of str
+        Defect case names (`offline_model.defects.CASES`).
+    channels : mapping, optional
+        Channel name (``"vs"``, ``"ae"``) -> `ChannelSetup`; default `DEFAULT_CHANNELS`.
+    settings : Settings
+    workers : int
+        Worker processes; 1 runs in this process.
+    progress : callable, optional
+        Called with each case name as it finishes.
+    """
+    channels = dict(DEFAULT_CHANNELS if channels is None else channels)
+    cases = tuple(dict.fromkeys(c for c in cases if c != HEALTHY))
+    for c in cases:
+        case_defects(c)
+    if settings.mode not in ("reconstructed", "coefficients"):
+        raise ConfigError(f"band-signal mode must be 'reconstructed' or 'coefficients', got "
+                          f"{settings.mode!r}", key="mode")
+    rig = load_rig(rig_path)
+    rig_path = None if rig_path is None else str(rig_path)
+    todo = (HEALTHY, *cases)
+    runs: dict[str, CaseRun] = {}
+    if workers <= 1:
+        for c in todo:
+            runs[c] = _run_case(rig_path, c, channels, settings)
+            if progress:
+                progress(c)
+    else:
+        # Spawned workers: a fork would copy the parent's threads (progress display) and
+        # locks in whatever state they happen to be.
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx) as pool:
+            futures = {pool.submit(_run_case, rig_path, c, channels, settings): c
+                       for c in todo}
+            for fut in as_completed(futures):
+                runs[futures[fut]] = fut.result()
+                if progress:
+                    progress(futures[fut])
+    return Study(rig.name, rig.digest, channels, cases, settings, {c: runs[c] for c in todo})
+
+
+def ranking(study: Study, channel: str) -> tuple[Sensitivity, ...]:
+    """Every band feature of ``channel``, most sensitive first (mean log-ratio over cases)."""
+    if not study.cases:
+        return ()
+    logs = np.mean([np.log(study.ratios(channel, c)) for c in study.cases], axis=0)
+    names = band_names(study.channels[channel].levels)
+    items = [Sensitivity(b, f, float(logs[i, j]))
+             for i, b in enumerate(names) for j, f in enumerate(FEATURES)]
+    return tuple(sorted(items, key=lambda s: -s.score))
+
+
+def thresholds(study: Study, channel: str, noise_margin: float) -> tuple[Threshold, ...]:
+    """Alert and danger limits of the monitored band features (rule in the module doc)."""
+    healthy = study.levels(channel)
+    floor = np.maximum(noise_margin, study.runs[HEALTHY].spread[channel])
+    names = band_names(study.channels[channel].levels)
+    out = []
+    for i, b in enumerate(names):
+        for j, f in enumerate(FEATURES):
+            r = np.array([study.ratios(channel, c)[i, j] for c in study.cases])
+            seen = np.log(r[r > floor[i, j]])
+            if seen.size == 0:
+                continue
+            alert = max(floor[i, j], math.exp(seen.min() / 2))
+            danger = max(alert, math.exp((seen.min() + seen.max()) / 2))
+            out.append(Threshold(b, f, float(alert), float(danger),
+                                 float(alert * healthy[i, j]), float(danger * healthy[i, j])))
+    return tuple(out)
+
+
+def _signature(case: str, keys: Sequence[tuple[int, int]], logs: np.ndarray) -> Signature:
+    info = case_info(case)
+    # sizes in mm become metres; severities stay fractions
+    size, unit = (info.size * 1e-3, "m") if info.unit == "mm" else (info.size, "")
+    return Signature(case, info.kind, size, unit, tuple(float(logs[i, j]) for i, j in keys))
+
+
+def channel_profile(study: Study, channel: str, noise_margin: float) -> ChannelProfile:
+    """The profile section of one channel."""
+    setup = study.channels[channel]
+    names = band_names(setup.levels)
+    grid = lambda a: {b: dict(zip(FEATURES, map(float, a[i]), strict=True))  # noqa: E731
+                      for i, b in enumerate(names)}
+    th = thresholds(study, channel, noise_margin)
+    pos = {(b, f): (i, j) for i, b in enumerate(names) for j, f in enumerate(FEATURES)}
+    keys = [(t.band, t.feature) for t in th]
+    sigs = tuple(_signature(c, [pos[k] for k in keys], np.log(study.ratios(channel, c)))
+                 for c in study.cases) if keys else ()
+    return ChannelProfile(
+        name=channel, kind=setup.kind, fs=setup.fs, levels=setup.levels, units=setup.units,
+        features=FEATURES, healthy=grid(study.levels(channel)),
+        ratios={c: grid(study.ratios(channel, c)) for c in study.cases},
+        thresholds=th, ranking=ranking(study, channel),
+        signature_keys=tuple(f"{b}.{f}" for b, f in keys), signatures=sigs)
+
+
+def build_profile(study: Study, noise_margin: float = 1.1) -> Profile:
+    """The thresholds profile of a study.
+
+    Parameters
+    ----------
+    noise_margin : float
+        Smallest threshold as a multiple of the healthy level (≥ 1); covers the spread of
+        the baseline the monitor learns on the running rig.
+    """
+    if not noise_margin >= 1.0:
+        raise ConfigError(f"noise margin must be >= 1, got {noise_margin!r}",
+                          key="noise_margin")
+    s = study.settings
+    prov = Provenance(rig=study.rig, rig_sha256=study.rig_sha256, package_version=__version__,
+                      seed=s.seed, date=datetime.now(UTC).isoformat(timespec="seconds"),
+                      duration=s.duration, transient=s.transient, dt=s.dt,
+                      aggregate=AGGREGATE, noise_margin=noise_margin)
+    return Profile(prov, "db5", s.mode, s.window, s.hop, study.cases,
+                   {name: channel_profile(study, name, noise_margin) for name in study.channels})

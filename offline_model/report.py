@@ -1,0 +1,124 @@
+"""Plots of a diagnostic study: band features per case (the paper's Figs. 6, 7 and 14), the
+mesh stiffness over a revolution, and the simulated signals.
+
+Every function writes PNG files with matplotlib's Agg backend (no display needed) and returns
+their paths.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from monitor.events import FEATURES  # noqa: E402
+
+from .diagnostics import HEALTHY, Study, case_defects  # noqa: E402
+from .rig import load_rig  # noqa: E402
+from .stiffness import mesh_stiffness  # noqa: E402
+
+LABELS = {"peak": "X1 Peak", "p2p": "X2 Peak-to-Peak", "rms": "X3 RMS"}
+
+
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def feature_bars(study: Study, channel: str, out_dir: Path) -> list[Path]:
+    """One grouped bar chart per feature: the value in every band for every case."""
+    setup = study.channels[channel]
+    cases = (HEALTHY, *study.cases)
+    bands = setup.bands
+    x = np.arange(len(bands))
+    width = 0.8 / len(cases)
+    paths = []
+    for j, feat in enumerate(FEATURES):
+        fig, ax = plt.subplots(figsize=(9, 4))
+        for k, case in enumerate(cases):
+            ax.bar(x + (k - (len(cases) - 1) / 2) * width, study.levels(channel, case)[:, j],
+                   width, label=case)
+        ax.set_xticks(x, [f"{b.name}\n{b.f_lo:g}–{b.f_hi:g}" for b in bands], fontsize=7)
+        ax.set_yscale("log")
+        ax.set_xlabel("band (Hz)")
+        ax.set_ylabel(f"{LABELS[feat]} ({setup.units})")
+        ax.set_title(f"{channel.upper()} {setup.fs:g} Hz, {study.settings.mode} bands: "
+                     f"{LABELS[feat]} per band ({study.rig})")
+        ax.legend(fontsize=8)
+        ax.grid(axis="y", alpha=0.3, which="both")
+        paths.append(_save(fig, out_dir / f"{channel}_{feat}_bands.png"))
+    return paths
+
+
+def ratio_bars(study: Study, channel: str, out_dir: Path) -> Path:
+    """Ratio to healthy per band, one panel per feature, one bar per defect case."""
+    setup = study.channels[channel]
+    bands = setup.bands
+    x = np.arange(len(bands))
+    width = 0.8 / max(len(study.cases), 1)
+    fig, axes = plt.subplots(len(FEATURES), 1, figsize=(9, 8), sharex=True)
+    for j, (ax, feat) in enumerate(zip(axes, FEATURES, strict=True)):
+        for k, case in enumerate(study.cases):
+            ax.bar(x + (k - (len(study.cases) - 1) / 2) * width,
+                   study.ratios(channel, case)[:, j], width, label=case)
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_ylabel(f"{LABELS[feat]}\n/ healthy")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].set_title(f"{channel.upper()}: ratio of each defect case to the healthy gear")
+    axes[0].legend(fontsize=8, ncol=len(study.cases))
+    axes[-1].set_xticks(x, [f"{b.name}\n{b.f_lo:g}–{b.f_hi:g}" for b in bands], fontsize=7)
+    axes[-1].set_xlabel("band (Hz)")
+    return _save(fig, out_dir / f"{channel}_ratios.png")
+
+
+def stiffness_plot(rig_path, cases, out_dir: Path) -> Path:
+    """Mesh stiffness over one revolution of the driving gear, healthy and each case."""
+    rig = load_rig(rig_path)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for case in (HEALTHY, *cases):
+        # 10 µm of roll resolves the shortest contact zone (117 µm at 2 mm tip removal)
+        mesh = mesh_stiffness(rig.pair, case_defects(case), step=1e-5)
+        keep = mesh.angles <= 2 * np.pi
+        ax.plot(np.degrees(mesh.angles[keep]), mesh.k[keep], lw=0.9, label=case)
+    ax.set_xlabel("rotation of the driving gear (°)")
+    ax.set_ylabel("mesh stiffness (N/m)")
+    ax.set_title(f"Mesh stiffness over a revolution ({rig.name})")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return _save(fig, out_dir / "mesh_stiffness.png")
+
+
+def signal_plot(study: Study, channel: str, out_dir: Path) -> Path:
+    """The start of the analysed signal of every case, one panel each, same scale."""
+    setup = study.channels[channel]
+    cases = (HEALTHY, *study.cases)
+    fig, axes = plt.subplots(len(cases), 1, figsize=(9, 1.6 * len(cases) + 1), sharex=True,
+                             sharey=True)
+    axes = np.atleast_1d(axes)
+    for ax, case in zip(axes, cases, strict=True):
+        x = study.runs[case].signals[channel]
+        ax.plot(np.arange(x.size) / setup.fs * 1e3, x, lw=0.5)
+        ax.set_ylabel(f"{case}\n({setup.units})", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"{channel.upper()} signal at {setup.fs:g} Hz")
+    axes[-1].set_xlabel("time (ms)")
+    return _save(fig, out_dir / f"{channel}_signal.png")
+
+
+def write_report(study: Study, out_dir: str | Path, rig_path=None) -> list[Path]:
+    """Every plot of ``study`` into ``out_dir`` (created); the rig drives the stiffness plot."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [stiffness_plot(rig_path, study.cases, out)]
+    for ch in study.channels:
+        paths += feature_bars(study, ch, out)
+        paths.append(ratio_bars(study, ch, out))
+        paths.append(signal_plot(study, ch, out))
+    return paths

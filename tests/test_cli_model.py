@@ -1,0 +1,81 @@
+"""``gearwatch model``: simulate to a replayable file, sensitivity table, thresholds profile."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from drivers.replay import ReplaySource
+from monitor.cli import main
+from monitor.profile import load_profile
+
+#: short runs: 0.5 s after 0.2 s of start-up, 0.1 s windows
+SHORT = ["--duration", "0.5", "--transient", "0.2", "--window", "0.1", "--hop", "0.05"]
+
+
+def test_sensitivity_json_gives_bands_with_healthy_levels_and_ratios():
+    out = subprocess.run(
+        [sys.executable, "-m", "monitor", "model", "sensitivity", "--json", "--quiet",
+         "--case", "tip_1mm", "--case", "tip_2mm", *SHORT],
+        capture_output=True, text=True, timeout=300, check=True)
+    table = json.loads(out.stdout)
+    assert table["channel"] == "vs" and table["cases"] == ["tip_1mm", "tip_2mm"]
+    bands = table["bands"]
+    assert [b["band"] for b in bands] == ["d1", "d2", "d3", "d4", "d5", "d6", "a6"]
+    d1 = bands[0]
+    assert (d1["f_lo"], d1["f_hi"]) == (2500.0, 5000.0)
+    assert set(d1["healthy"]) == {"peak", "p2p", "rms"}
+    assert set(d1["ratios"]) == {"tip_1mm", "tip_2mm"}
+    assert set(d1["ratios"]["tip_2mm"]) == {"peak", "p2p", "rms"}
+    assert bands[1]["ratios"]["tip_2mm"]["peak"] > 1.0
+
+
+def test_thresholds_writes_a_profile_the_monitor_loads(tmp_path, capsys):
+    out = tmp_path / "profile.json"
+    code = main(["model", "thresholds", "--quiet", "--workers", "1", "--channel", "vs",
+                 "--case", "tip_2mm", *SHORT, "--out", str(out)])
+    assert code == 0
+    profile = load_profile(out)
+    assert list(profile.channels) == ["vs"] and profile.cases == ("tip_2mm",)
+    assert profile.provenance.duration == 0.5 and profile.window == 0.1
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_simulate_writes_a_recording_the_replay_driver_reads(tmp_path):
+    path = tmp_path / "tip.npz"
+    assert main(["model", "simulate", "--case", "tip_1mm", "--duration", "0.3",
+                 "--transient", "0.1", "--onset", "0.1", "--out", str(path)]) == 0
+    with ReplaySource(path, block_size=1000) as src:
+        (spec,) = src.channels
+        blocks = list(src)
+        labels = src.recordings[0].labels
+    assert (spec.name, spec.kind, spec.fs, spec.units) == ("vs", "vs", 10_000.0, "m/s^2")
+    x = np.concatenate([b.samples for b in blocks])
+    assert x.size == 3000 and np.all(np.isfinite(x)) and x.std() > 0
+    assert (labels.condition, labels.defect, labels.onset) == ("defect", "tip", 0.1)
+    assert labels.size == pytest.approx(1e-3)
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["sensitivity", "--channel", "xy"], "--channel"),
+        (["sensitivity", "--channel", "vs:abc"], "FS must be a number"),
+        (["sensitivity", "--channel", "vs", "--channel", "ae"], "one channel"),
+        (["thresholds", "--case", "dent", "--out", "p.json"], "unknown defect case 'dent'"),
+        (["simulate", "--out", "x.npz", "--duration", "-1"], "--duration"),
+        (["simulate", "--out", "x.wav"], "expected a .npz"),
+        (["report", "--rig", "no_such_rig.toml", "--out", "r"], "no_such_rig.toml"),
+    ],
+)
+def test_mistakes_are_one_line_errors(tmp_path, monkeypatch, capsys, argv, message):
+    monkeypatch.chdir(tmp_path)
+    assert main(["model", *argv, "--quiet"] if argv[0] != "simulate" else
+                ["model", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gearwatch: error:") and message in err
+    assert err.count("\n") == 1

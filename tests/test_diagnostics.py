@@ -1,0 +1,122 @@
+"""The diagnostic algorithm: simulated cases through the monitor's pipeline to a profile."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from monitor.errors import ConfigError
+from monitor.profile import load_profile
+from offline_model.diagnostics import (
+    HEALTHY,
+    CaseRun,
+    ChannelSetup,
+    Settings,
+    Study,
+    build_profile,
+    ranking,
+    run_study,
+    thresholds,
+)
+
+SHORT = Settings(duration=0.5, transient=0.2, window=0.1, hop=0.05)
+VS = {"vs": ChannelSetup("vs", 10_000.0, 6)}
+
+
+@pytest.fixture(scope="module")
+def short_study() -> Study:
+    """The paper's rig, healthy and both tip removals, 0.5 s each, VS only."""
+    return run_study(None, ("tip_1mm", "tip_2mm"), VS, SHORT, workers=1)
+
+
+def handmade_study() -> Study:
+    """A two-level study whose levels are written out, to check the threshold rule."""
+    ones = np.ones((3, 3))
+    healthy = 2.0 * ones
+    spread = np.full((3, 3), 1.05)
+    spread[1, 2] = 1.3  # the healthy d2 RMS wanders by 30 % between windows
+    tip1, tip2 = healthy.copy(), healthy.copy()
+    tip1[0, 0], tip2[0, 0] = 2.0 * 1.44, 2.0 * 1.69  # d1 peak sees both defects
+    tip1[1, 1], tip2[1, 1] = 2.0 * 1.05, 2.0 * 1.15  # d2 p2p sees only the larger
+    tip1[1, 2], tip2[1, 2] = 2.0 * 1.2, 2.0 * 1.25   # d2 rms rises, but within its spread
+    runs = {c: CaseRun(c, {"vs": lv}, {"vs": spread}, {"vs": np.zeros(10)})
+            for c, lv in ((HEALTHY, healthy), ("tip_1mm", tip1), ("tip_2mm", tip2))}
+    return Study("hand rig", "0" * 64, {"vs": ChannelSetup("vs", 10_000.0, 2)},
+                 ("tip_1mm", "tip_2mm"), Settings(), runs)
+
+
+def test_tip_removal_raises_peak_in_d1_and_d2(short_study):
+    ratios = short_study.ratios("vs", "tip_2mm")
+    assert ratios[0, 0] > 1.0 and ratios[1, 0] > 1.0   # X1 in d1 and d2
+    assert short_study.levels("vs").shape == (7, 3)
+    assert np.all(short_study.levels("vs") > 0)
+
+
+def test_same_seed_makes_runs_repeatable(short_study):
+    again = run_study(None, ("tip_2mm",), VS, SHORT, workers=1)
+    np.testing.assert_array_equal(again.levels("vs", "tip_2mm"),
+                                  short_study.levels("vs", "tip_2mm"))
+
+
+def test_sensitivity_table_lists_every_band(short_study):
+    table = short_study.sensitivity("vs")
+    assert [b["band"] for b in table["bands"]] == ["d1", "d2", "d3", "d4", "d5", "d6", "a6"]
+    d2 = table["bands"][1]
+    assert (d2["f_lo"], d2["f_hi"]) == (1250.0, 2500.0)
+    assert set(d2["ratios"]) == {"tip_1mm", "tip_2mm"}
+    expected = short_study.ratios("vs", "tip_2mm")[1, 0]
+    assert d2["ratios"]["tip_2mm"]["peak"] == pytest.approx(expected)
+
+
+def test_threshold_rule():
+    th = {(t.band, t.feature): t for t in thresholds(handmade_study(), "vs", 1.1)}
+    assert set(th) == {("d1", "peak"), ("d2", "p2p")}
+    d1 = th["d1", "peak"]
+    assert d1.alert_ratio == pytest.approx(1.2)          # halfway (log) to the 1 mm defect
+    assert d1.danger_ratio == pytest.approx(1.2 * 1.3)   # halfway from 1 mm to 2 mm
+    assert d1.alert == pytest.approx(2.4) and d1.danger == pytest.approx(2 * 1.56)
+    d2 = th["d2", "p2p"]
+    assert d2.alert_ratio == pytest.approx(1.1)          # the noise margin holds it up
+    assert d2.danger_ratio == pytest.approx(1.15)
+
+
+def test_ranking_puts_the_most_sensitive_first():
+    r = ranking(handmade_study(), "vs")
+    assert len(r) == 9
+    assert (r[0].band, r[0].feature) == ("d1", "peak")
+    assert r[0].score == pytest.approx((math.log(1.44) + math.log(1.69)) / 2)
+
+
+def test_profile_signatures_classify_their_own_case(tmp_path):
+    profile = build_profile(handmade_study())
+    path = tmp_path / "profile.json"
+    profile.save(path)
+    vs = load_profile(path).channel("vs")
+    assert vs.signature_keys == ("d1.peak", "d2.p2p")
+    for case in ("tip_1mm", "tip_2mm"):
+        d = vs.classify(vs.ratio_array(case))
+        assert (d.case, d.type, d.distance) == (case, "tip_removal", 0.0)
+    assert vs.signatures[1].size == pytest.approx(2e-3) and vs.signatures[1].unit == "m"
+    assert load_profile(path).provenance.rig_sha256 == "0" * 64
+
+
+def test_short_study_gives_a_valid_profile(short_study, tmp_path):
+    profile = build_profile(short_study)
+    profile.save(tmp_path / "p.json")
+    p = load_profile(tmp_path / "p.json")
+    assert p.provenance.rig_sha256 == short_study.rig_sha256 and len(p.provenance.rig_sha256) == 64
+    assert p.cases == ("tip_1mm", "tip_2mm")
+    for t in p.channel("vs").thresholds:
+        assert t.alert_ratio >= 1.1 and t.danger_ratio >= t.alert_ratio
+
+
+def test_bad_requests_are_config_errors():
+    with pytest.raises(ConfigError, match="unknown defect case 'tip_9mm'"):
+        run_study(None, ("tip_9mm",), VS, SHORT, workers=1)
+    with pytest.raises(ConfigError, match="noise margin"):
+        build_profile(handmade_study(), noise_margin=0.5)
+    with pytest.raises(ConfigError, match="no whole 0.5 s feature window"):
+        run_study(None, (), VS, Settings(duration=0.1, transient=0.0, window=0.5, hop=0.25),
+                  workers=1)
