@@ -298,11 +298,13 @@ class GearModel:
 
     @property
     def mesh_damping(self) -> float:
-        """Mesh damping coefficient c of eq. 7, N·s/m, from the rig's ratio and mean k."""
+        """Mesh damping coefficient c of eq. 7, N·s/m: the rig's damping ratio on the
+        equivalent mass and the healthy mean stiffness (a defect does not change c)."""
         r = self.rig
         rb1, rb2 = r.pair.rb1, r.pair.rb2
         me = r.inertia1 * r.inertia2 / (r.inertia1 * rb2**2 + r.inertia2 * rb1**2)
-        return _damping(r.mesh_damping_ratio, self.stiffness.stats()["mean"], me)
+        k_mean = mesh_stiffness(r.pair, step=1e-5).stats()["mean"]
+        return _damping(r.mesh_damping_ratio, k_mean, me)
 
     def _parameters(self) -> np.ndarray:
         r = self.rig
