@@ -102,7 +102,7 @@ def _all_finite(x):
     return s == 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract"})
 def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     """One level on ``m`` new input samples; returns the number of new coefficient pairs.
 
@@ -225,37 +225,54 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     return True
 
 
-@njit(cache=True)
-def _upsample(src, cnt, hist, ext, u, filt):
-    """Even and odd outputs (u[0], u[1]) of the 2× upsampling FIR ``filt`` on src[:cnt].
+@njit(cache=True, fastmath={"contract"})
+def _upsample(src, cnt, hist, ext, dst, filt):
+    """dst[:2·cnt] = the 2× upsampling FIR ``filt`` on src[:cnt], full convolution.
 
-    u[p, k] = Σ_t filt[2t + p]·c[k − t], the full convolution of the upsampled input;
-    ``hist`` carries the last len(filt)/2 − 1 inputs across calls.
+    dst[2k + p] = Σ_t filt[2t + p]·c[k − t]; ``hist`` carries the last len(filt)/2 − 1
+    inputs across calls. Taps go four per pass over the data, to spare loads and stores.
     """
     h = hist.shape[0]
     ext[:h] = hist
     ext[h : h + cnt] = src[:cnt]
     hist[:] = ext[cnt : cnt + h]
-    ue = u[0, :cnt]
-    uo = u[1, :cnt]
-    sv = ext[h : h + cnt]
-    re = filt[0]
-    ro = filt[1]
-    for k in range(cnt):
-        ue[k] = re * sv[k]
-        uo[k] = ro * sv[k]
-    for t in range(1, h + 1):
-        sv = ext[h - t : h - t + cnt]
-        re = filt[2 * t]
-        ro = filt[2 * t + 1]
-        for k in range(cnt):
-            ue[k] += re * sv[k]
-            uo[k] += ro * sv[k]
+    ntaps = h + 1
+    t = 0
+    while t < ntaps:
+        if t + 4 <= ntaps:
+            s0 = ext[h - t : h - t + cnt]
+            s1 = ext[h - t - 1 : h - t - 1 + cnt]
+            s2 = ext[h - t - 2 : h - t - 2 + cnt]
+            s3 = ext[h - t - 3 : h - t - 3 + cnt]
+            e0, e1, e2, e3 = filt[2 * t], filt[2 * t + 2], filt[2 * t + 4], filt[2 * t + 6]
+            o0, o1, o2, o3 = filt[2 * t + 1], filt[2 * t + 3], filt[2 * t + 5], filt[2 * t + 7]
+            if t == 0:
+                for k in range(cnt):
+                    dst[2 * k] = e0 * s0[k] + e1 * s1[k] + e2 * s2[k] + e3 * s3[k]
+                    dst[2 * k + 1] = o0 * s0[k] + o1 * s1[k] + o2 * s2[k] + o3 * s3[k]
+            else:
+                for k in range(cnt):
+                    dst[2 * k] += e0 * s0[k] + e1 * s1[k] + e2 * s2[k] + e3 * s3[k]
+                    dst[2 * k + 1] += o0 * s0[k] + o1 * s1[k] + o2 * s2[k] + o3 * s3[k]
+            t += 4
+        else:
+            s0 = ext[h - t : h - t + cnt]
+            e0 = filt[2 * t]
+            o0 = filt[2 * t + 1]
+            if t == 0:
+                for k in range(cnt):
+                    dst[2 * k] = e0 * s0[k]
+                    dst[2 * k + 1] = o0 * s0[k]
+            else:
+                for k in range(cnt):
+                    dst[2 * k] += e0 * s0[k]
+                    dst[2 * k + 1] += o0 * s0[k]
+            t += 1
 
 
 @njit(cache=True)
 def _emit(u, cnt, dst, need, slot):
-    """Interleave u[:, :cnt] into dst[:need] behind a one-sample delay.
+    """Copy u[:2·cnt] into dst[:need] behind a one-sample delay.
 
     The delay makes every band's signal at this level as long as the level's own coefficient
     stream (⌊n/2^i⌋ after n input samples). slot = [held sample, 1.0 if held].
@@ -265,18 +282,11 @@ def _emit(u, cnt, dst, need, slot):
     if f == 1 and need > 0:
         dst[0] = slot[0]
     m = need - f
-    full = max(m, 0) // 2
-    dv = dst[f:]
-    ue = u[0]
-    uo = u[1]
-    for k in range(full):
-        dv[2 * k] = ue[k]
-        dv[2 * k + 1] = uo[k]
-    if m > 0 and m % 2 == 1:
-        dv[m - 1] = ue[full]
+    if m > 0:
+        dst[f:need] = u[:m]
     if n + f - need == 1:
         if n > max(m, 0):
-            slot[0] = uo[cnt - 1]
+            slot[0] = u[n - 1]
         slot[1] = 1.0
     else:
         slot[1] = 0.0
@@ -290,11 +300,11 @@ def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
     level-1 coefficients. spos (int64, 2L + 3): spos[0] counts level-1 coefficients so far,
     the rest is scratch. fir (L + 1, L, F/2 − 1) is each band's FIR history per stage,
     fifo (L + 1, L, 2) its one-sample delay per stage, sig (2, L + 1, C + 1), ext and
-    u (2, C + 1) are work space for chunks of C = u.shape[1] − 1 level-1 coefficients,
+    u (2·C + 2) are work space for chunks of C = u.shape[0]/2 − 1 level-1 coefficients,
     filt = [rec_lo, rec_hi].
     """
     levels = fir.shape[1]
-    c1 = u.shape[1] - 1
+    c1 = u.shape[0] // 2 - 1
     k1 = spos[0]
     rd = spos[1 : levels + 2]
     dk = spos[levels + 2 :]
@@ -321,16 +331,11 @@ def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
                 else:
                     src = sig[i % 2, b]
                     frow = filt[0]
-                _upsample(src, cnt, fir[b, i - 1], ext, u, frow)
                 if i > 1:
+                    _upsample(src, cnt, fir[b, i - 1], ext, u, frow)
                     _emit(u, cnt, sig[(i - 1) % 2, b], dk[i - 1], fifo[b, i - 1])
                 else:
-                    dst = bands[b, 2 * done : 2 * done + 2 * cnt]
-                    ue = u[0]
-                    uo = u[1]
-                    for k in range(cnt):
-                        dst[2 * k] = ue[k]
-                        dst[2 * k + 1] = uo[k]
+                    _upsample(src, cnt, fir[b, 0], ext, bands[b, 2 * done :], frow)
             rd[i - 1] += cnt
         rd[levels] += dk[levels]
         k1 = k1n
@@ -462,7 +467,7 @@ class BandSynthesis:
         self._fifo = np.zeros((nb, self.levels, 2))
         self._sig = np.zeros((2, nb, cpairs + 1))
         self._ext = np.zeros(taps // 2 + cpairs)
-        self._u = np.zeros((2, cpairs + 1))
+        self._u = np.zeros(2 * cpairs + 2)
         self._spos = np.zeros(2 * self.levels + 3, dtype=np.int64)
         self.reset()
 
