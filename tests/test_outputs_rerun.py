@@ -17,8 +17,9 @@ from monitor.cli.view import check_recording
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState
 from monitor.features import FeatureBatch
-from monitor.outputs import OutputContext, create_output
+from monitor.outputs import OutputContext, OutputError, create_output
 from monitor.outputs.rerun import minmax_decimate
+from monitor.pipeline import BandSignal
 
 CTX = OutputContext(rig="paper", channels=("vs",))
 
@@ -58,7 +59,9 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
     with out:
         samples = np.sin(np.arange(100) / 5.0)
         out.log_signal("vs", 2.0, fs, samples)
-        out.log_bands("vs", [samples * 0.5, samples[::4][:25], samples[::4][:25]])
+        out.log_bands("vs", [BandSignal(bands[0], 1.997, fs, samples * 0.5),
+                             BandSignal(bands[1], 1.99, fs / 4, samples[::4]),
+                             BandSignal(bands[2], 1.98, fs / 4, samples[::4])])
         limits = np.full((3, 3), np.nan)
         limits[1, 2] = 0.3
         out.set_thresholds("vs", limits, limits * 2)
@@ -77,12 +80,11 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
     assert np.allclose(seconds(sig["time"]), 2.0 + np.arange(100) / fs)
 
     d1 = rec["/vs/bands/d1"]
-    assert np.allclose(seconds(d1["time"]), 2.0 + np.arange(100) / fs)
+    assert np.allclose(seconds(d1["time"]), 1.997 + np.arange(100) / fs)
     assert np.allclose(d1["Scalars:scalars"], [[v] for v in samples * 0.5])
-    d2 = seconds(rec["/vs/bands/d2"]["time"])  # coefficients at fs/4, newest at block end
-    assert d2[-1] == pytest.approx(2.099) and np.allclose(np.diff(d2), 4 / fs)
-    a2 = seconds(rec["/vs/bands/a2"]["time"])
-    assert np.allclose(np.diff(a2), 4 / fs)
+    a2 = rec["/vs/bands/a2"]  # coefficients at fs/4
+    assert np.allclose(seconds(a2["time"]), 1.98 + np.arange(25) * 4 / fs)
+    assert np.allclose(a2["Scalars:scalars"], [[v] for v in samples[::4]])
 
     feats = rec["/vs/features/d2"]
     assert np.allclose(seconds(feats["time"]), [2.05, 2.1])
@@ -120,6 +122,17 @@ def test_a_sink_is_required_and_spawn_excludes_serve():
         create_output("rerun", {"spawn": True, "serve": True}, CTX)
     with pytest.raises(ConfigError, match="key 'outputs.rerun.port'"):
         create_output("rerun", {"serve": True, "port": 0}, CTX)
+
+
+def test_unwritable_path_is_an_output_error(tmp_path):
+    (tmp_path / "file").write_text("")
+    out = create_output("rerun", {"path": str(tmp_path / "file" / "run.rrd")}, CTX)
+    with pytest.raises(OutputError, match="outputs.rerun: cannot write"):
+        out.open()
+    nested = tmp_path / "runs" / "today" / "run.rrd"
+    with create_output("rerun", {"path": str(nested)}, CTX):
+        pass
+    assert check_recording(nested) == "gearwatch"
 
 
 def test_grpc_server_binds_loopback_only():

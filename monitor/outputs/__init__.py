@@ -181,6 +181,6 @@ class Outputs:
         for out in self.outputs:
             self._guard(out, "log_signal", channel, t0, fs, samples)
 
-    def log_bands(self, channel: str, band_signals: Sequence[np.ndarray]) -> None:
+    def log_bands(self, channel: str, band_signals: Sequence) -> None:
         for out in self.outputs:
             self._guard(out, "log_bands", channel, band_signals)

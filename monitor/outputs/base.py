@@ -148,11 +148,12 @@ class Output(abc.ABC):
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:  # noqa: B027 (no-op default)
         """Record raw samples starting at stream time ``t0`` s, at ``fs`` Hz."""
 
-    def log_bands(self, channel: str, band_signals: Sequence[np.ndarray]) -> None:  # noqa: B027 (no-op default)
-        """Record the band signals (``d1 … dL, aL``) of the samples last given to `log_signal`.
+    def log_bands(self, channel: str, band_signals: Sequence) -> None:  # noqa: B027 (no-op default)
+        """Record the new band samples of one push, ``d1 … dL, aL``.
 
-        Each is either at the input rate (reconstructed bands, one value per input sample) or
-        the scaled coefficients at ``fs / 2**level``.
+        Each is a ``monitor.pipeline.BandSignal``: ``band``, ``t0`` (stream time of its
+        first sample, s), ``fs`` (its rate, Hz) and ``samples`` (reconstructed band signal
+        or scaled coefficients).
         """
 
     @abc.abstractmethod

@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import rerun as rr
@@ -114,7 +115,6 @@ class RerunOutput(Output):
                               self.key)
         self.rec: rr.RecordingStream | None = None
         self.url: str | None = None
-        self._last_block: dict[str, tuple[float, float, int]] = {}  # channel -> t0, fs, n
         self._bands: dict[str, tuple[str, ...]] = {}
         self._limits: dict[str, tuple[list[str], np.ndarray]] = {}  # channel -> names, values
         self._pending: dict[str, list] = {}
@@ -145,6 +145,12 @@ class RerunOutput(Output):
         self.rec = rr.RecordingStream(o["application_id"])
         sinks = []
         if o["path"] is not None:
+            try:
+                Path(o["path"]).parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                self.rec = None
+                raise OutputError(f"{self.key}: cannot write {o['path']}: {exc.strerror}") \
+                    from None
             sinks.append(rr.FileSink(o["path"]))
         if o["serve"]:
             sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=o["port"],
@@ -185,23 +191,13 @@ class RerunOutput(Output):
                                   columns=rr.Scalars.columns(scalars=samples))
 
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
-        self._last_block[channel] = (t0, fs, len(samples))
         if self.options["signals"]:
             self._series(f"{channel}/signal", t0, fs, samples)
 
-    def log_bands(self, channel: str, band_signals: Sequence[np.ndarray]) -> None:
-        if not self.options["bands"] or channel not in self._last_block:
-            return
-        t0, fs, n = self._last_block[channel]
-        levels = len(band_signals) - 1
-        for i, (band, sig) in enumerate(zip(band_names(levels), band_signals, strict=True)):
-            if len(sig) == n:
-                self._series(f"{channel}/bands/{band}", t0, fs, sig)
-            elif len(sig):
-                # coefficients at fs / 2**level: the newest one ends with the block
-                rate = fs / 2 ** min(i + 1, levels)
-                start = t0 + (n - 1) / fs - (len(sig) - 1) / rate
-                self._series(f"{channel}/bands/{band}", start, rate, sig)
+    def log_bands(self, channel: str, band_signals: Sequence) -> None:
+        if self.options["bands"]:
+            for b in band_signals:
+                self._series(f"{channel}/bands/{b.band.name}", b.t0, b.fs, b.samples)
 
     # -- features, thresholds -------------------------------------------------------------
 
