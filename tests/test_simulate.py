@@ -77,11 +77,12 @@ def band_features(x, fs=10_000.0):
     return {f: getattr(batch, f).mean(axis=0) for f in ("peak", "p2p", "rms")}
 
 
-def test_band_rms_has_converged_at_one_microsecond():
+def test_band_rms_has_converged_at_one_microsecond_even_with_the_contact_sliver():
     rms = []
     for dt in (1e-6, 0.5e-6):
-        sim = simulate(QUIET, duration=0.6, rates={"vs": 10_000.0}, dt=dt, transient=0.1)
-        rms.append(band_features(sim.signals["vs"])["rms"][:4])  # d1 … d4 carry the energy
+        sim = simulate(QUIET, CASES["tip_2mm"], duration=0.6, rates={"vs": 10_000.0}, dt=dt,
+                       transient=0.1)
+        rms.append(band_features(sim.signals["vs"])["rms"])
     assert rms[0] == pytest.approx(rms[1], rel=0.02)
 
 
