@@ -158,7 +158,8 @@ class ChannelPipeline:
         x : array_like, 1-D
             Samples, in the channel's units (float32 or float64). A block with a
             non-finite sample is refused with a ValueError (`monitor.dwt`) and changes
-            nothing but a segment start it asked for.
+            nothing but a segment start it asked for; the next block, not following on
+            from the last accepted one, then starts a new segment.
         t0 : float, optional
             Stream time of ``x[0]``, s. Default: following on from the previous block (0 for
             the first). A ``t0`` more than half a sample away from that is a gap and starts
@@ -191,12 +192,12 @@ class ChannelPipeline:
         f = self._features
         if len(self._last) == 0:
             return ()
+        counts, scales, coefficients = f.counts, f.scales, self.mode == "coefficients"
         out = []
         for b, (band, s) in enumerate(zip(self.bands, self._last, strict=True)):
-            step, first = int(self._steps[b]), int(f.counts[b]) - len(s)
+            step, first = int(self._steps[b]), int(counts[b]) - len(s)
             t0 = f.t0 + (first * step - int(self._delays[b])) / self.fs
-            out.append(BandSignal(band, t0, self.fs / step, s * f.scales[b]
-                                  if self.mode == "coefficients" else s))
+            out.append(BandSignal(band, t0, self.fs / step, s * scales[b] if coefficients else s))
         return tuple(out)
 
 
