@@ -158,8 +158,8 @@ class ChannelPipeline:
         x : array_like, 1-D
             Samples, in the channel's units (float32 or float64). A block with a
             non-finite sample is refused with a ValueError (`monitor.dwt`) and changes
-            nothing but a segment start it asked for; the next block, not following on
-            from the last accepted one, then starts a new segment.
+            nothing but a segment start it asked for; a next block pushed with its
+            ``t0`` then lies past a gap and starts a new segment.
         t0 : float, optional
             Stream time of ``x[0]``, s. Default: following on from the previous block (0 for
             the first). A ``t0`` more than half a sample away from that is a gap and starts
