@@ -17,7 +17,8 @@ same stiffness table, as the flanks are alike.
 
 Bearings follow eqs. 17–18 per coordinate, with the damping scaled by the penetration rate
 at the start of each contact (Lankarani–Nikravesh), never below ``impact_velocity``. The
-housings sit on a linear spring and damper; their accelerations are the sensor signals.
+housings sit on a linear spring and damper, their motion measured from rest under their own
+weight; their accelerations are the sensor signals.
 
 The motor follows its Kloss curve or a PI speed controller; input and output shafts are
 torsional springs with damping; the load machine is an inertia with a constant torque.

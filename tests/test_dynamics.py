@@ -119,3 +119,13 @@ def test_energy_is_conserved_without_damping_or_drive():
     assert np.max(np.abs(drift)) < 2e-3 * scale
     # and it did move: the bearings and the mesh traded that energy back and forth
     assert np.ptp(model.y[[Q1, Q2, Q3, Q4]]) > 1e-6
+
+
+def test_the_induction_motor_pulls_the_train_back_to_speed():
+    model = GearModel(RIG)
+    y = model.y.copy()
+    y[N_DOF:N_DOF + 4] *= 0.95  # every rotation 5 % slow
+    model.set_state(y)
+    model.advance(100_000, DT)  # the Kloss slope settles it in ≈ 8 ms
+    _, _, mesh, _ = model.advance(20_000, DT, mesh_every=10)
+    assert mesh[:, 5].mean() * 30 / math.pi == pytest.approx(1487.0, rel=5e-4)
