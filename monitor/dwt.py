@@ -55,7 +55,13 @@ def _check_levels(levels) -> int:
 
 def _as_block(x) -> np.ndarray:
     """x as a contiguous 1-D float32/float64 array, or a ValueError saying what is wrong."""
-    if type(x) is np.ndarray and x.ndim == 1 and x.dtype.char in "fd" and x.flags.c_contiguous:
+    if (
+        type(x) is np.ndarray
+        and x.ndim == 1
+        and x.dtype.char in "fd"
+        and x.dtype.isnative
+        and x.flags.c_contiguous
+    ):
         return x
     x = np.asarray(x)
     if x.ndim != 1:
@@ -385,6 +391,7 @@ class StreamingDWT:
         self._abuf = np.zeros((2, cpairs))
         self._pos = np.zeros(2 * self.levels + 4, dtype=np.int64)
         self._bounds = self._pos[1 : self.levels + 3]
+        self._args = (self._pos, self._hist, self._work, self._abuf, self._pi, self._pf)
 
     @property
     def n_samples(self) -> int:
@@ -416,12 +423,9 @@ class StreamingDWT:
         """
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
-        if not _analysis(x, out, *self._state()):
+        if not _analysis(x, out, *self._args):
             raise _nonfinite_error(x)
         return self._output(out)
-
-    def _state(self):
-        return (self._pos, self._hist, self._work, self._abuf, self._pi, self._pf)
 
     def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()
@@ -469,6 +473,7 @@ class BandSynthesis:
         self._ext = np.zeros(taps // 2 + cpairs)
         self._u = np.zeros(2 * cpairs + 2)
         self._spos = np.zeros(2 * self.levels + 3, dtype=np.int64)
+        self._args = (self._spos, self._fir, self._fifo, self._sig, self._ext, self._u, self._filt)
         self.reset()
 
     def reset(self) -> None:
@@ -477,9 +482,6 @@ class BandSynthesis:
         self._fifo[:] = 0.0
         self._fifo[:, :, 1] = 1.0  # every one-sample delay starts holding a zero
         self._spos[0] = 0
-
-    def _state(self):
-        return (self._spos, self._fir, self._fifo, self._sig, self._ext, self._u, self._filt)
 
     def push(self, coeffs: DWTOutput) -> tuple[np.ndarray, ...]:
         """Band signals (d1 … dL, aL) of the next coefficients of the stream.
@@ -503,7 +505,7 @@ class BandSynthesis:
             )
         coef = np.concatenate([*details, approx]).astype(np.float64, copy=False)
         bands = np.empty((self.levels + 1, 2 * n1))
-        _synthesis(coef, n1, bands, *self._state())
+        _synthesis(coef, n1, bands, *self._args)
         return tuple(bands)
 
     def push_samples(self, dwt: StreamingDWT, x) -> tuple[DWTOutput, np.ndarray]:
@@ -533,6 +535,6 @@ class BandSynthesis:
         out = np.empty(len(x) + self.levels + 1)
         n0 = dwt.n_samples
         bands = np.empty((self.levels + 1, 2 * (((n0 + len(x)) >> 1) - (n0 >> 1))))
-        if not _split(x, out, *dwt._state(), bands, *self._state()):
+        if not _split(x, out, *dwt._args, bands, *self._args):
             raise _nonfinite_error(x)
         return dwt._output(out), bands

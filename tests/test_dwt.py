@@ -89,10 +89,18 @@ def test_reset_starts_a_fresh_stream():
     assert_matches_pywt(x, details, approx, "db5", 4)
 
 
-def test_integer_samples_are_accepted():
-    x = np.arange(-50, 50)
-    out = StreamingDWT("db2", 2).push(x)
+@pytest.mark.parametrize("dtype", [np.int16, np.int64, ">f8", "<f4"])
+def test_integer_and_non_native_samples_are_accepted(dtype):
+    x = np.arange(-50, 50).astype(dtype)
+    out = StreamingDWT("db2", 2).push(x[::-1][::-1])
     assert_matches_pywt(x.astype(float), out.details, out.approx, "db2", 2)
+
+
+def test_strided_block_is_the_same_as_its_copy():
+    x = np.random.default_rng(6).standard_normal(2000)
+    a = StreamingDWT("db5", 3).push(x[::2])
+    b = StreamingDWT("db5", 3).push(x[::2].copy())
+    np.testing.assert_array_equal(a.approx, b.approx)
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
