@@ -20,6 +20,9 @@ from monitor.errors import ConfigError
 
 from .geometry import GearPair
 
+#: Largest table: 32 MB of float64 stiffness.
+MAX_POINTS = 4_000_000
+
 
 def ky_coefficients(z: float) -> tuple[float, float, float, float]:
     """Kuang & Yang's A0 … A3 for a gear of ``z`` teeth (eqs. 10–13, corrected A2)."""
@@ -160,12 +163,13 @@ def mesh_stiffness(pair: GearPair, defects=(), step: float = 1e-6) -> MeshStiffn
     defects : sequence of defects
     step : float
         Roll-distance grid spacing, m. 1 µm is 0.2 µs of roll at the paper's speed, far finer
-        than any contact zone (the shortest, 2 mm tip removal, is 117 µm).
+        than any contact zone (the shortest, 2 mm tip removal, is 117 µm). Pairs whose tooth
+        pairing repeats only after many revolutions get a coarser grid of `MAX_POINTS`.
     """
     defects = tuple(defects)
     _check_teeth(pair, defects)
     period = pair.roll_period
-    n_grid = int(math.ceil(period / step))
+    n_grid = min(int(math.ceil(period / step)), MAX_POINTS)
     step = period / n_grid
     k = np.zeros(n_grid + 1)
     count = np.zeros(n_grid + 1, dtype=np.int8)

@@ -93,3 +93,11 @@ def test_tooth_outside_the_gear_is_refused():
 
     with pytest.raises(ConfigError, match="tooth"):
         mesh_stiffness(PAPER, (TipRemoval(1.0, tooth=30),))
+
+
+def test_a_hunting_tooth_pair_gets_a_bounded_table():
+    pair = GearPair(31, 67, 2.5e-3, 10e-3)  # pairing repeats after 2077 mesh cycles
+    table = mesh_stiffness(pair)
+    assert table.k.size <= 4_000_001
+    assert table.period == pytest.approx(2077 * pair.base_pitch)
+    assert (table.k > 0).all()
