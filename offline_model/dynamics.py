@@ -1,12 +1,13 @@
 """The nonlinear gear-pair dynamics (paper eqs. 1–8, 17–22) with its drive train.
 
-Ten degrees of freedom: motor φm, gear 1 φ2, gear 2 φ3 and load φL rotations; the gear
-centres q1, q2 (gear 1, horizontal/vertical) and q3, q4 (gear 2); and the vertical motion of
-each bearing housing z1, z2, where the sensors sit. Gear 2 turns the other way (φ3 < 0 in
+Ten degrees of freedom: the rotations of the motor φm, gear 1 φ2, gear 2 φ3 and the load φL
+(state indices PHI_M, PHI_1, PHI_2, PHI_L); the gear centres q1, q2 (gear 1, horizontal and
+vertical) and q3, q4 (gear 2); and the vertical motion z1, z2 of each bearing housing, where
+the sensors sit. Gear 2 turns the other way (φ3 < 0 in
 running), as in eq. 2.
 
 Per step the mesh uses the current centres: a_w = |(a0 + q3 − q1, q4 − q2)|, ψ1 its angle,
-cos α_w = (r_b1 + r_b2)/a_w (design.md). A force along the line of action acts on a gear with
+cos α_w = (r_b1 + r_b2)/a_w. A force along the line of action acts on a gear with
 the lever arm r'_w cos α_w = r_b, so eqs. 1–2 are used with the base radii; the rotation
 terms are then exact for any centre distance (the involute's property). The dead zone of eq. 8
 has half-width δ0 (half the backlash) on the driving flank; a larger centre distance opens

@@ -1,4 +1,4 @@
-"""The paper's gear pair against the reference numbers in design.md."""
+"""The paper's gear pair against its published geometry (z = 30, m = 2.5 mm, α = 20°)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Kuang & Yang mesh stiffness of the paper's pair against design.md."""
+"""Kuang & Yang mesh stiffness of the paper's gear pair: tooth, pair and mesh values."""
 
 import numpy as np
 import pytest
