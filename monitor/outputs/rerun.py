@@ -16,7 +16,9 @@ features and limits, and the state beside the alarm log. It is sent again when a
 bands become known.
 
 Signals faster than ``signal_rate`` are reduced to the minimum and maximum of each group of
-samples, so peaks stay visible at a bounded cost; features are sent in batches of
+samples, so peaks stay visible at a bounded cost (the paper's VS and AE channels with their
+bands are 19 signals: about 1 MB/s of recording at the default 2000 points/s each; set
+``bands = false`` for long runs); features are sent in batches of
 ``batch_seconds`` of stream time. Sinks: an ``.rrd`` file, a spawned viewer and/or a gRPC
 server that a viewer connects to, always bound to 127.0.0.1.
 """
@@ -41,8 +43,12 @@ from .base import Output, OutputContext, OutputError
 
 log = logging.getLogger(__name__)
 
-_TEXT_LEVEL = {"normal": rr.TextLogLevel.INFO, "alert": rr.TextLogLevel.WARN,
-               "danger": rr.TextLogLevel.ERROR, "sensor_fault": rr.TextLogLevel.CRITICAL}
+_TEXT_LEVEL = {
+    "normal": rr.TextLogLevel.INFO,
+    "alert": rr.TextLogLevel.WARN,
+    "danger": rr.TextLogLevel.ERROR,
+    "sensor_fault": rr.TextLogLevel.CRITICAL,
+}
 _ALERT, _DANGER = (255, 165, 0), (220, 30, 30)
 TIMELINE = "time"
 
@@ -89,30 +95,46 @@ class RerunOutput(Output):
     SPEC = {
         "path": Field((str, type(None)), default=None, doc="write an .rrd recording here"),
         "spawn": Field(bool, default=False, doc="start a rerun viewer and stream to it"),
-        "serve": Field(bool, default=False,
-                       doc="serve the recording over gRPC on 127.0.0.1 for viewers to connect"),
-        "port": Field(int, default=9876, minimum=1, maximum=65535,
-                      doc="port of the spawned viewer or of the gRPC server"),
-        "memory_limit": Field(str, default="1GiB",
-                              doc="data the gRPC server keeps for late viewers"),
+        "serve": Field(
+            bool,
+            default=False,
+            doc="serve the recording over gRPC on 127.0.0.1 for viewers to connect",
+        ),
+        "port": Field(
+            int,
+            default=9876,
+            minimum=1,
+            maximum=65535,
+            doc="port of the spawned viewer or of the gRPC server",
+        ),
+        "memory_limit": Field(
+            str, default="1GiB", doc="data the gRPC server keeps for late viewers"
+        ),
         "application_id": Field(str, default="gearwatch", doc="rerun application id"),
         "signals": Field(bool, default=True, doc="log the raw signals"),
         "bands": Field(bool, default=True, doc="log the band signals"),
-        "signal_rate": Field(float, default=5000.0, minimum=1.0,
-                             doc="most points per second logged per signal, Hz"),
-        "batch_seconds": Field(float, default=1.0, minimum=0.0,
-                               doc="stream time of features sent together, s"),
+        "signal_rate": Field(
+            float,
+            default=2000.0,
+            minimum=1.0,
+            doc="most points per second logged per signal, Hz (about 25 bytes each in the .rrd)",
+        ),
+        "batch_seconds": Field(
+            float, default=1.0, minimum=0.0, doc="stream time of features sent together, s"
+        ),
     }
 
     def __init__(self, name: str, context: OutputContext, **options):
         super().__init__(name, context, **options)
         o = self.options
         if o["path"] is None and not o["spawn"] and not o["serve"]:
-            raise ConfigError("a rerun output needs a sink: set 'path', 'spawn' or 'serve'",
-                              self.file, self.key)
+            raise ConfigError(
+                "a rerun output needs a sink: set 'path', 'spawn' or 'serve'", self.file, self.key
+            )
         if o["spawn"] and o["serve"]:
-            raise ConfigError("'spawn' and 'serve' both use 'port'; choose one", self.file,
-                              self.key)
+            raise ConfigError(
+                "'spawn' and 'serve' both use 'port'; choose one", self.file, self.key
+            )
         self.rec: rr.RecordingStream | None = None
         self.url: str | None = None
         self._bands: dict[str, tuple[str, ...]] = {}
@@ -129,12 +151,22 @@ class RerunOutput(Output):
             if self.options["bands"]:
                 views.append(rrb.TimeSeriesView(origin=f"/{ch}/bands", name=f"{ch} bands"))
             if ch in self._bands:
-                views.append(rrb.Grid(*[rrb.TimeSeriesView(origin=f"/{ch}/features/{b}",
-                                                           name=f"{ch} {b} features")
-                                        for b in self._bands[ch]]))
-            views.append(rrb.Horizontal(
-                rrb.TimeSeriesView(origin=f"/{ch}/state", name=f"{ch} state"),
-                rrb.TextLogView(origin=f"/{ch}/alarms", name=f"{ch} alarms")))
+                views.append(
+                    rrb.Grid(
+                        *[
+                            rrb.TimeSeriesView(
+                                origin=f"/{ch}/features/{b}", name=f"{ch} {b} features"
+                            )
+                            for b in self._bands[ch]
+                        ]
+                    )
+                )
+            views.append(
+                rrb.Horizontal(
+                    rrb.TimeSeriesView(origin=f"/{ch}/state", name=f"{ch} state"),
+                    rrb.TextLogView(origin=f"/{ch}/alarms", name=f"{ch} alarms"),
+                )
+            )
             tabs.append(rrb.Vertical(*views, name=ch))
         return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
 
@@ -149,12 +181,14 @@ class RerunOutput(Output):
                 Path(o["path"]).parent.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
                 self.rec = None
-                raise OutputError(f"{self.key}: cannot write {o['path']}: {exc.strerror}") \
-                    from None
+                raise OutputError(f"{self.key}: cannot write {o['path']}: {exc.strerror}") from None
             sinks.append(rr.FileSink(o["path"]))
         if o["serve"]:
-            sinks.append(rr.GrpcServerSink(bind_ip="127.0.0.1", port=o["port"],
-                                           server_memory_limit=o["memory_limit"]))
+            sinks.append(
+                rr.GrpcServerSink(
+                    bind_ip="127.0.0.1", port=o["port"], server_memory_limit=o["memory_limit"]
+                )
+            )
             self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
         if o["spawn"]:
             self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
@@ -162,8 +196,7 @@ class RerunOutput(Output):
                 rr.spawn(port=o["port"], connect=False)
             except Exception as exc:  # rerun raises plain exceptions for a missing viewer
                 self.rec = None
-                raise OutputError(f"{self.key}: cannot start the rerun viewer: {exc}") \
-                    from None
+                raise OutputError(f"{self.key}: cannot start the rerun viewer: {exc}") from None
             sinks.append(rr.GrpcSink(self.url))
         try:
             self.rec.set_sinks(*sinks, default_blueprint=self.blueprint())
@@ -186,9 +219,11 @@ class RerunOutput(Output):
         else:
             index = np.arange(samples.shape[0], dtype=float)
         if samples.shape[0]:
-            self.rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE,
-                                                               duration=t0 + index / fs)],
-                                  columns=rr.Scalars.columns(scalars=samples))
+            self.rec.send_columns(
+                path,
+                indexes=[rr.TimeColumn(TIMELINE, duration=t0 + index / fs)],
+                columns=rr.Scalars.columns(scalars=samples),
+            )
 
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
         if self.options["signals"]:
@@ -206,8 +241,9 @@ class RerunOutput(Output):
             return
         self._bands[channel] = names
         for b in names:
-            self.rec.log(f"{channel}/features/{b}", rr.SeriesLines(names=list(FEATURES)),
-                         static=True)
+            self.rec.log(
+                f"{channel}/features/{b}", rr.SeriesLines(names=list(FEATURES)), static=True
+            )
         self.rec.send_blueprint(self.blueprint())
 
     def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
@@ -216,15 +252,23 @@ class RerunOutput(Output):
         self._declare_bands(channel, names)
         limits = {}
         for i, band in enumerate(names):
-            cols = [(f"{f} {kind}", float(v[i, k])) for k, f in enumerate(FEATURES)
-                    for kind, v in (("alert", alert), ("danger", danger))
-                    if math.isfinite(v[i, k])]
+            cols = [
+                (f"{f} {kind}", float(v[i, k]))
+                for k, f in enumerate(FEATURES)
+                for kind, v in (("alert", alert), ("danger", danger))
+                if math.isfinite(v[i, k])
+            ]
             if cols:
                 labels = [c for c, _ in cols]
                 limits[band] = (labels, np.array([x for _, x in cols]))
-                self.rec.log(f"{channel}/features/{band}/limits", rr.SeriesLines(
-                    names=labels, colors=[_ALERT if c.endswith("alert") else _DANGER
-                                          for c in labels]), static=True)
+                self.rec.log(
+                    f"{channel}/features/{band}/limits",
+                    rr.SeriesLines(
+                        names=labels,
+                        colors=[_ALERT if c.endswith("alert") else _DANGER for c in labels],
+                    ),
+                    static=True,
+                )
         self._limits[channel] = limits
 
     def publish_features(self, channel: str, batch) -> None:
@@ -242,16 +286,22 @@ class RerunOutput(Output):
             return
         t = np.concatenate([b.t for b in batches])
         index = [rr.TimeColumn(TIMELINE, duration=t)]
-        values = np.stack([np.concatenate([getattr(b, f) for b in batches]) for f in FEATURES],
-                          axis=-1)  # (n, n_bands, 3)
+        values = np.stack(
+            [np.concatenate([getattr(b, f) for b in batches]) for f in FEATURES], axis=-1
+        )  # (n, n_bands, 3)
         limits = self._limits.get(channel, {})
         for i, band in enumerate(self._bands[channel]):
-            self.rec.send_columns(f"{channel}/features/{band}", indexes=index,
-                                  columns=rr.Scalars.columns(scalars=values[:, i, :]))
+            self.rec.send_columns(
+                f"{channel}/features/{band}",
+                indexes=index,
+                columns=rr.Scalars.columns(scalars=values[:, i, :]),
+            )
             if band in limits:
-                self.rec.send_columns(f"{channel}/features/{band}/limits", indexes=index,
-                                      columns=rr.Scalars.columns(
-                                          scalars=np.tile(limits[band][1], (len(t), 1))))
+                self.rec.send_columns(
+                    f"{channel}/features/{band}/limits",
+                    indexes=index,
+                    columns=rr.Scalars.columns(scalars=np.tile(limits[band][1], (len(t), 1))),
+                )
 
     # -- alarms, states -------------------------------------------------------------------
 
