@@ -9,11 +9,19 @@ from monitor.errors import GearwatchError
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("dbc", help="print the DBC file of the CAN frames",
-                       description="Print the DBC file describing gearwatch's CAN frames "
-                                   "(alarm, alarm threshold, channel state, heartbeat).")
-    p.add_argument("-o", "--output", metavar="FILE", type=Path,
-                   help="write the DBC to FILE instead of standard output")
+    p = sub.add_parser(
+        "dbc",
+        help="print the DBC file of the CAN frames",
+        description="Print the DBC file describing gearwatch's CAN frames "
+        "(alarm, alarm threshold, channel state, heartbeat).",
+    )
+    p.add_argument(
+        "-o",
+        "--output",
+        metavar="FILE",
+        type=Path,
+        help="write the DBC to FILE instead of standard output",
+    )
     p.set_defaults(func=run)
 
 

@@ -10,9 +10,12 @@ from monitor.errors import GearwatchError
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("view", help="open a rerun recording (.rrd) in the viewer",
-                       description="Open a recording written by 'gearwatch run', 'replay' or "
-                                   "'demo' in the rerun viewer (started as its own process).")
+    p = sub.add_parser(
+        "view",
+        help="open a rerun recording (.rrd) in the viewer",
+        description="Open a recording written by 'gearwatch run', 'replay' or "
+        "'demo' in the rerun viewer (started as its own process).",
+    )
     p.add_argument("file", type=Path, metavar="FILE.rrd", help="the recording")
     p.set_defaults(func=run)
 
@@ -37,8 +40,11 @@ def run(args) -> int:
     app = check_recording(args.file)
     try:
         # the viewer of the installed rerun-sdk, so it reads what this version wrote
-        subprocess.Popen([sys.executable, "-m", "rerun", str(args.file)],
-                         start_new_session=True, stdin=subprocess.DEVNULL)
+        subprocess.Popen(
+            [sys.executable, "-m", "rerun", str(args.file)],
+            start_new_session=True,
+            stdin=subprocess.DEVNULL,
+        )
     except OSError as exc:
         raise GearwatchError(f"cannot start the rerun viewer: {exc}") from None
     print(f"opening {args.file} ({app}) in the rerun viewer")

@@ -30,8 +30,17 @@ from monitor.events import Alarm, ChannelState
 from .base import ACK_SPEC, BUILTIN, Output, OutputContext, OutputError, create_output
 from .journal import Journal, JournalError
 
-__all__ = ["ACK_SPEC", "BUILTIN", "Journal", "JournalError", "Output", "OutputContext",
-           "OutputError", "Outputs", "create_output"]
+__all__ = [
+    "ACK_SPEC",
+    "BUILTIN",
+    "Journal",
+    "JournalError",
+    "Output",
+    "OutputContext",
+    "OutputError",
+    "Outputs",
+    "create_output",
+]
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +57,13 @@ class Outputs:
         First and longest wait between delivery attempts to an output that failed, s.
     """
 
-    def __init__(self, outputs: Sequence[Output], journal: Journal, retry_initial: float = 0.2,
-                 retry_max: float = 5.0):
+    def __init__(
+        self,
+        outputs: Sequence[Output],
+        journal: Journal,
+        retry_initial: float = 0.2,
+        retry_max: float = 5.0,
+    ):
         names = [o.name for o in outputs]
         if len(set(names)) != len(names):
             raise ConfigError(f"output names must be unique, got {names}")
@@ -61,10 +75,19 @@ class Outputs:
         self._reported: set[tuple[str, str]] = set()
 
     @classmethod
-    def from_config(cls, table: dict, *, rig: str, channels: Sequence[str], journal: Journal,
-                    status: Callable[[], dict] | None = None,
-                    on_ack: Callable[[dict], None] | None = None, file: str | None = None,
-                    prefix: str = "outputs", **retry: float) -> Outputs:
+    def from_config(
+        cls,
+        table: dict,
+        *,
+        rig: str,
+        channels: Sequence[str],
+        journal: Journal,
+        status: Callable[[], dict] | None = None,
+        on_ack: Callable[[dict], None] | None = None,
+        file: str | None = None,
+        prefix: str = "outputs",
+        **retry: float,
+    ) -> Outputs:
         """Build every output of the ``[outputs]`` table (``{name: options}``).
 
         The alarm history (Zenoh) and the last seq per channel (CAN state frames) come from
@@ -72,11 +95,19 @@ class Outputs:
         """
         if not isinstance(table, dict):
             raise ConfigError(f"expected a table of outputs, got {table!r}", file, prefix)
-        context = OutputContext(rig=rig, channels=tuple(channels), status=status,
-                                history=journal.history, on_ack=on_ack,
-                                last_seq=journal.last_seq)
-        return cls([create_output(name, t, context, file, prefix) for name, t in table.items()],
-                   journal, **retry)
+        context = OutputContext(
+            rig=rig,
+            channels=tuple(channels),
+            status=status,
+            history=journal.history,
+            on_ack=on_ack,
+            last_seq=journal.last_seq,
+        )
+        return cls(
+            [create_output(name, t, context, file, prefix) for name, t in table.items()],
+            journal,
+            **retry,
+        )
 
     # -- lifecycle ------------------------------------------------------------------------
 
@@ -147,8 +178,12 @@ class Outputs:
                 wait = min(self.retry_max, self._wait.get(out.name, self.retry_initial / 2) * 2)
                 self._wait[out.name] = wait
                 self._next_try[out.name] = now + wait
-                log.debug("output %s: alarm %s not delivered, next try in %.2f s",
-                          out.name, alarm.id, wait)
+                log.debug(
+                    "output %s: alarm %s not delivered, next try in %.2f s",
+                    out.name,
+                    alarm.id,
+                    wait,
+                )
                 return False
             self.journal.mark_delivered(out.name, alarm)
         self._wait.pop(out.name, None)

@@ -72,8 +72,9 @@ class OutputContext:
         try:
             return self.channels.index(channel)
         except ValueError:
-            raise OutputError(f"unknown channel {channel!r}; channels are "
-                              f"{', '.join(self.channels)}") from None
+            raise OutputError(
+                f"unknown channel {channel!r}; channels are {', '.join(self.channels)}"
+            ) from None
 
 
 #: An acknowledge request: every field narrows what is acknowledged; none means everything.
@@ -81,8 +82,9 @@ ACK_SPEC = {
     "id": Field((str, type(None)), default=None, doc="one alarm id"),
     "channel": Field((str, type(None)), default=None, doc="channel name"),
     "band": Field((str, type(None)), default=None, doc="band name, e.g. 'd3'"),
-    "feature": Field((str, type(None)), default=None, choices=("peak", "p2p", "rms", None),
-                     doc="band feature"),
+    "feature": Field(
+        (str, type(None)), default=None, choices=("peak", "p2p", "rms", None), doc="band feature"
+    ),
     "by": Field(str, default="", doc="who acknowledged"),
 }
 
@@ -111,19 +113,33 @@ class Output(abc.ABC):
     kind: ClassVar[str]
     SPEC: ClassVar[dict[str, Field]] = {}
 
-    def __init__(self, name: str, context: OutputContext, *, file: str | None = None,
-                 key: str | None = None, **options: Any):
+    def __init__(
+        self,
+        name: str,
+        context: OutputContext,
+        *,
+        file: str | None = None,
+        key: str | None = None,
+        **options: Any,
+    ):
         self.name = name
         self.context = context
         self.file, self.key = file, key or name
         self.options = options
 
     @classmethod
-    def from_config(cls, name: str, table: dict, context: OutputContext,
-                    file: str | None = None, prefix: str = "") -> Output:
+    def from_config(
+        cls,
+        name: str,
+        table: dict,
+        context: OutputContext,
+        file: str | None = None,
+        prefix: str = "",
+    ) -> Output:
         """Validate ``table`` against `SPEC` (errors name ``file`` and ``prefix.key``)."""
-        return cls(name, context, file=file, key=prefix or name,
-                   **check(table, cls.SPEC, file, prefix))
+        return cls(
+            name, context, file=file, key=prefix or name, **check(table, cls.SPEC, file, prefix)
+        )
 
     @abc.abstractmethod
     def open(self) -> Output:
@@ -178,8 +194,9 @@ def output_class(kind: str) -> type[Output]:
     return getattr(importlib.import_module(module), cls)
 
 
-def create_output(name: str, table: dict, context: OutputContext, file: str | None = None,
-                  prefix: str = "outputs") -> Output:
+def create_output(
+    name: str, table: dict, context: OutputContext, file: str | None = None, prefix: str = "outputs"
+) -> Output:
     """Build (not open) the output ``[<prefix>.<name>]`` from its configuration table.
 
     The table's ``kind`` selects the class and defaults to ``name``, so ``[outputs.can]``
@@ -191,6 +208,9 @@ def create_output(name: str, table: dict, context: OutputContext, file: str | No
     table = dict(table)
     kind = table.pop("kind", name)
     if kind not in BUILTIN:
-        raise ConfigError(f"expected an output kind, one of {', '.join(map(repr, BUILTIN))}, "
-                          f"got {kind!r}", file, f"{key}.kind")
+        raise ConfigError(
+            f"expected an output kind, one of {', '.join(map(repr, BUILTIN))}, got {kind!r}",
+            file,
+            f"{key}.kind",
+        )
     return output_class(kind).from_config(name, table, context, file, key)

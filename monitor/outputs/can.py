@@ -83,29 +83,53 @@ class CanOutput(Output):
 
     kind = "can"
     SPEC = {
-        "interface": Field(str, default="virtual",
-                           doc="python-can interface: socketcan, pcan, kvaser, virtual, ..."),
+        "interface": Field(
+            str,
+            default="virtual",
+            doc="python-can interface: socketcan, pcan, kvaser, virtual, ...",
+        ),
         "channel": Field(str, default="gearwatch", doc="interface channel, e.g. 'can0'"),
         "bitrate": Field((int, type(None)), default=None, minimum=1, doc="bit/s"),
         "fd": Field(bool, default=False, doc="open the bus in CAN FD mode"),
         "options": Field(dict, default={}, doc="further keyword arguments of can.Bus"),
-        "cycle": Field((float, type(None)), default=None, minimum=0, exclusive=True,
-                       doc="period of state and heartbeat frames, s; default from the DBC"),
+        "cycle": Field(
+            (float, type(None)),
+            default=None,
+            minimum=0,
+            exclusive=True,
+            doc="period of state and heartbeat frames, s; default from the DBC",
+        ),
         "send_timeout": Field(float, default=0.1, minimum=0, doc="s to wait for a free slot"),
-        "retry_initial": Field(float, default=0.1, minimum=0, exclusive=True,
-                               doc="first wait before reopening a failed bus, s"),
-        "retry_max": Field(float, default=10.0, minimum=0, exclusive=True,
-                           doc="longest wait before reopening a failed bus, s"),
-        "log": Field((str, type(None)), default=None,
-                     doc="also write every sent frame to this can.Logger file (.asc, .blf, ...)"),
+        "retry_initial": Field(
+            float,
+            default=0.1,
+            minimum=0,
+            exclusive=True,
+            doc="first wait before reopening a failed bus, s",
+        ),
+        "retry_max": Field(
+            float,
+            default=10.0,
+            minimum=0,
+            exclusive=True,
+            doc="longest wait before reopening a failed bus, s",
+        ),
+        "log": Field(
+            (str, type(None)),
+            default=None,
+            doc="also write every sent frame to this can.Logger file (.asc, .blf, ...)",
+        ),
     }
 
     def __init__(self, name: str, context: OutputContext, **options):
         super().__init__(name, context, **options)
         options = self.options
         if len(context.channels) > CHANNEL_WIDE + 1:
-            raise ConfigError(f"CAN frames carry at most 16 channels, the rig has "
-                              f"{len(context.channels)}", self.file, self.key)
+            raise ConfigError(
+                f"CAN frames carry at most 16 channels, the rig has {len(context.channels)}",
+                self.file,
+                self.key,
+            )
         db = database()
         self._alarm = db.get_message_by_name("GW_Alarm")
         self._limit = db.get_message_by_name("GW_AlarmThreshold")
@@ -139,13 +163,15 @@ class CanOutput(Output):
     def _fail(self, exc: Exception) -> None:
         self.send_failures += 1
         if self.bus is not None:
-            log.warning("CAN output %s: bus error (%s); reopening in %.2f s", self.name, exc,
-                        self._wait)
+            log.warning(
+                "CAN output %s: bus error (%s); reopening in %.2f s", self.name, exc, self._wait
+            )
             try:
                 self.bus.shutdown()
             except Exception:  # a broken bus may fail to close too; it is dropped either way
-                log.debug("CAN output %s: shutdown of the failed bus raised", self.name,
-                          exc_info=True)
+                log.debug(
+                    "CAN output %s: shutdown of the failed bus raised", self.name, exc_info=True
+                )
             self.bus = None
         self._reopen_at = time.monotonic() + self._wait
         self._wait = min(self.options["retry_max"], self._wait * 2)
@@ -173,8 +199,12 @@ class CanOutput(Output):
             return True
 
     def _frame(self, message, values: dict) -> can.Message:
-        return can.Message(arbitration_id=message.frame_id, is_extended_id=False,
-                           data=message.encode(values), is_fd=self.options["fd"])
+        return can.Message(
+            arbitration_id=message.frame_id,
+            is_extended_id=False,
+            data=message.encode(values),
+            is_fd=self.options["fd"],
+        )
 
     # -- Output ---------------------------------------------------------------------------
 
@@ -190,39 +220,61 @@ class CanOutput(Output):
             with self._lock:
                 self._open_bus()
         except can.CanInterfaceNotImplementedError as exc:
-            raise OutputError(f"CAN interface {self.options['interface']!r} is not "
-                              f"available: {exc}") from None
+            raise OutputError(
+                f"CAN interface {self.options['interface']!r} is not available: {exc}"
+            ) from None
         except _BUS_ERRORS as exc:
             self._fail(exc)
-            log.warning("CAN output %s: cannot open %s/%s yet (%s); retrying", self.name,
-                        self.options["interface"], self.options["channel"], exc)
+            log.warning(
+                "CAN output %s: cannot open %s/%s yet (%s); retrying",
+                self.name,
+                self.options["interface"],
+                self.options["channel"],
+                exc,
+            )
         if self.options["log"] is not None:
             try:
                 self._logger = can.Logger(self.options["log"])
             except (OSError, ValueError) as exc:
                 self.close()
-                raise OutputError(f"cannot write CAN log {self.options['log']!r}: {exc}") \
-                    from None
+                raise OutputError(f"cannot write CAN log {self.options['log']!r}: {exc}") from None
         self._started = time.monotonic()
         self._stop.clear()
-        self._thread = threading.Thread(target=self._cyclic, name=f"gearwatch-can-{self.name}",
-                                        daemon=True)
+        self._thread = threading.Thread(
+            target=self._cyclic, name=f"gearwatch-can-{self.name}", daemon=True
+        )
         self._thread.start()
         return self
 
     def publish_alarm(self, alarm: Alarm) -> bool:
         ch = self.context.channel_index(alarm.channel)
         seq = alarm.seq & 0xFFFF
-        return self._send([
-            self._frame(self._alarm, {
-                "Channel": ch, "Band": band_index(alarm.band),
-                "Feature": _FEATURE[alarm.feature], "Level": int(Level.parse(alarm.level)),
-                "Previous": int(Level.parse(alarm.previous)), "Latched": int(alarm.latched),
-                "Seq": seq, "Value": _float(alarm.value)}),
-            self._frame(self._limit, {
-                "Channel": ch, "Source": _SOURCE[alarm.source], "Seq": seq,
-                "Threshold": _float(alarm.threshold)}),
-        ])
+        return self._send(
+            [
+                self._frame(
+                    self._alarm,
+                    {
+                        "Channel": ch,
+                        "Band": band_index(alarm.band),
+                        "Feature": _FEATURE[alarm.feature],
+                        "Level": int(Level.parse(alarm.level)),
+                        "Previous": int(Level.parse(alarm.previous)),
+                        "Latched": int(alarm.latched),
+                        "Seq": seq,
+                        "Value": _float(alarm.value),
+                    },
+                ),
+                self._frame(
+                    self._limit,
+                    {
+                        "Channel": ch,
+                        "Source": _SOURCE[alarm.source],
+                        "Seq": seq,
+                        "Threshold": _float(alarm.threshold),
+                    },
+                ),
+            ]
+        )
 
     def publish_state(self, states: Sequence[ChannelState]) -> None:
         # encoded here, so a bad state raises to the caller, not in the cyclic thread
@@ -232,20 +284,33 @@ class CanOutput(Output):
 
     def _state_frame(self, state: ChannelState) -> can.Message:
         last = self.context.last_seq(state.channel) if self.context.last_seq else -1
-        return self._frame(self._state, {
-            "Channel": self.context.channel_index(state.channel),
-            "Level": int(Level.parse(state.level)), "Health": HEALTH.index(state.health),
-            "ActiveCount": min(15, len(state.active)), "HasAlarm": int(last >= 0),
-            "LastSeq": max(last, 0) & 0xFFFF,
-            "DroppedSamples": min(state.dropped_samples, 0xFFFFFFFF)})
+        return self._frame(
+            self._state,
+            {
+                "Channel": self.context.channel_index(state.channel),
+                "Level": int(Level.parse(state.level)),
+                "Health": HEALTH.index(state.health),
+                "ActiveCount": min(15, len(state.active)),
+                "HasAlarm": int(last >= 0),
+                "LastSeq": max(last, 0) & 0xFFFF,
+                "DroppedSamples": min(state.dropped_samples, 0xFFFFFFFF),
+            },
+        )
 
     def _cyclic_frames(self) -> list[can.Message]:
         with self._lock:
             states = list(self._states.values())
-        frames = [self._frame(self._heartbeat, {
-            "Counter": self._counter & 0xFF, "Channels": len(self.context.channels),
-            "WorstLevel": max((level for level, _ in states), default=0),
-            "Uptime": int(time.monotonic() - self._started)})]
+        frames = [
+            self._frame(
+                self._heartbeat,
+                {
+                    "Counter": self._counter & 0xFF,
+                    "Channels": len(self.context.channels),
+                    "WorstLevel": max((level for level, _ in states), default=0),
+                    "Uptime": int(time.monotonic() - self._started),
+                },
+            )
+        ]
         self._counter += 1
         return frames + [frame for _, frame in states]
 

@@ -54,8 +54,9 @@ class JournalError(GearwatchError):
 def _matches(ack: dict, alarm: Alarm) -> bool:
     if ack["id"] is not None:
         return ack["id"] == alarm.id
-    return all(ack[k] is None or ack[k] == getattr(alarm, k) for k in ("channel", "band",
-                                                                        "feature"))
+    return all(
+        ack[k] is None or ack[k] == getattr(alarm, k) for k in ("channel", "band", "feature")
+    )
 
 
 class Journal:
@@ -102,12 +103,15 @@ class Journal:
         lines = data.split(b"\n")
         final = len(lines) - 1 if lines[-1] else len(lines) - 2  # index of the last record
         offset = 0
-        for i, line in enumerate(lines[:final + 1]):
+        for i, line in enumerate(lines[: final + 1]):
             try:
                 record = json.loads(line)
                 if i == 0 and record != {"schema": SCHEMA}:
-                    raise JournalError(f'not a gearwatch journal (the first line is not '
-                                       f'{{"schema": "{SCHEMA}"}})', self.path, 0)
+                    raise JournalError(
+                        f'not a gearwatch journal (the first line is not {{"schema": "{SCHEMA}"}})',
+                        self.path,
+                        0,
+                    )
                 self._apply(record)
             except JournalError:
                 raise
@@ -126,7 +130,7 @@ class Journal:
             self._write({"schema": SCHEMA})
 
     def _apply(self, record: dict) -> None:
-        (kind, body), = record.items()
+        ((kind, body),) = record.items()
         if kind == "alarm":
             self._add(Alarm.from_dict(body))
         elif kind == "delivered":
@@ -178,7 +182,7 @@ class Journal:
     def undelivered(self, output: str) -> list[Alarm]:
         """Alarms ``output`` has not had yet, in journal order."""
         with self._lock:
-            return self._alarms[self._cursor.get(output, 0):]
+            return self._alarms[self._cursor.get(output, 0) :]
 
     def pending(self, output: str) -> int:
         """How many alarms ``output`` has not had yet."""
@@ -194,15 +198,30 @@ class Journal:
                 # not synced: losing it to a power cut only means the alarm is sent again
                 self._write({"delivered": {"output": output, "n": n}}, sync=False)
 
-    def acknowledge(self, *, id: str | None = None, channel: str | None = None,
-                    band: str | None = None, feature: str | None = None, by: str = "") -> int:
+    def acknowledge(
+        self,
+        *,
+        id: str | None = None,
+        channel: str | None = None,
+        band: str | None = None,
+        feature: str | None = None,
+        by: str = "",
+    ) -> int:
         """Record an acknowledgement; return how many latched alarms it releases."""
-        ack = {"id": id, "channel": channel, "band": band, "feature": feature, "by": by,
-               "wall_time": time.time()}
+        ack = {
+            "id": id,
+            "channel": channel,
+            "band": band,
+            "feature": feature,
+            "by": by,
+            "wall_time": time.time(),
+        }
         with self._lock:
-            released = sum(1 for pos, acked in self._latest.values()
-                           if not acked and self._alarms[pos].latched
-                           and _matches(ack, self._alarms[pos]))
+            released = sum(
+                1
+                for pos, acked in self._latest.values()
+                if not acked and self._alarms[pos].latched and _matches(ack, self._alarms[pos])
+            )
             self._write({"ack": ack})
             self._ack(ack)
             return released
@@ -215,8 +234,11 @@ class Journal:
     def latched(self) -> list[Alarm]:
         """The latest alarm of every band feature that is latched and not acknowledged."""
         with self._lock:
-            return [self._alarms[pos] for pos, acked in sorted(self._latest.values())
-                    if self._alarms[pos].latched and not acked]
+            return [
+                self._alarms[pos]
+                for pos, acked in sorted(self._latest.values())
+                if self._alarms[pos].latched and not acked
+            ]
 
     def replay(self) -> Iterator[Alarm]:
         """Every journaled alarm, oldest first (a snapshot: appends do not disturb it)."""

@@ -47,12 +47,20 @@ log = logging.getLogger(__name__)
 
 _JSON = zenoh.Encoding.APPLICATION_JSON
 
-TLS_SPEC = {k: Field((str, type(None)), default=None, doc="PEM file path") for k in (
-    "root_ca_certificate", "listen_private_key", "listen_certificate",
-    "connect_private_key", "connect_certificate")} | {
+TLS_SPEC = {
+    k: Field((str, type(None)), default=None, doc="PEM file path")
+    for k in (
+        "root_ca_certificate",
+        "listen_private_key",
+        "listen_certificate",
+        "connect_private_key",
+        "connect_certificate",
+    )
+} | {
     "enable_mtls": Field((bool, type(None)), default=None, doc="require client certificates"),
-    "verify_name_on_connect": Field((bool, type(None)), default=None,
-                                    doc="check the server name against its certificate"),
+    "verify_name_on_connect": Field(
+        (bool, type(None)), default=None, doc="check the server name against its certificate"
+    ),
 }
 
 
@@ -97,21 +105,31 @@ class ZenohOutput(Output):
 
     kind = "zenoh"
     SPEC = {
-        "mode": Field(str, default="peer", choices=("peer", "client"),
-                      doc="peer needs nothing else running; client needs a router"),
+        "mode": Field(
+            str,
+            default="peer",
+            choices=("peer", "client"),
+            doc="peer needs nothing else running; client needs a router",
+        ),
         "connect": Field(list, default=[], doc="endpoints to reach, e.g. 'tcp/10.0.0.5:7447'"),
-        "listen": Field((list, type(None)), default=None,
-                        doc="endpoints to accept on; default Zenoh's (any interface, any port)"),
+        "listen": Field(
+            (list, type(None)),
+            default=None,
+            doc="endpoints to accept on; default Zenoh's (any interface, any port)",
+        ),
         "multicast_scouting": Field(bool, default=True, doc="find peers by UDP multicast"),
         "tls": Field(dict, default={}, spec=TLS_SPEC, doc="transport/link/tls settings"),
         "user": Field((str, type(None)), default=None, doc="user name for usrpwd auth"),
         "password": Field((str, type(None)), default=None, doc="password for usrpwd auth"),
-        "users_file": Field((str, type(None)), default=None,
-                            doc="file of 'user:password' lines accepted from others"),
-        "config_file": Field((str, type(None)), default=None,
-                             doc="Zenoh JSON5 configuration to start from"),
-        "config": Field(dict, default={},
-                        doc="further Zenoh settings: {\"path/in/config\": value}"),
+        "users_file": Field(
+            (str, type(None)),
+            default=None,
+            doc="file of 'user:password' lines accepted from others",
+        ),
+        "config_file": Field(
+            (str, type(None)), default=None, doc="Zenoh JSON5 configuration to start from"
+        ),
+        "config": Field(dict, default={}, doc='further Zenoh settings: {"path/in/config": value}'),
         "features": Field(bool, default=True, doc="publish band features every hop"),
     }
 
@@ -119,8 +137,12 @@ class ZenohOutput(Output):
         super().__init__(name, context, **options)
         for part in (context.rig, *context.channels):
             if not part or re.search(r"[/*$?#\s]", part):
-                raise ConfigError(f"{part!r} cannot be part of a Zenoh key (no '/', '*', '$', "
-                                  f"'?', '#' or spaces)", self.file, self.key)
+                raise ConfigError(
+                    f"{part!r} cannot be part of a Zenoh key (no '/', '*', '$', "
+                    f"'?', '#' or spaces)",
+                    self.file,
+                    self.key,
+                )
         self.prefix = f"gearwatch/{context.rig}"
         self.session: zenoh.Session | None = None
         self._alarm_pubs: dict[str, zenoh.Publisher] = {}
@@ -135,33 +157,49 @@ class ZenohOutput(Output):
     def config(self) -> zenoh.Config:
         """The Zenoh configuration the options describe."""
         o = self.options
-        settings: list[tuple[str, str, Any]] = [("mode", "mode", o["mode"]),
-                                                ("connect", "connect/endpoints", o["connect"])]
+        settings: list[tuple[str, str, Any]] = [
+            ("mode", "mode", o["mode"]),
+            ("connect", "connect/endpoints", o["connect"]),
+        ]
         if o["listen"] is not None:
             settings.append(("listen", "listen/endpoints", o["listen"]))
-        settings.append(("multicast_scouting", "scouting/multicast/enabled",
-                         o["multicast_scouting"]))
-        settings += [(f"tls.{k}", f"transport/link/tls/{k}", v)
-                     for k, v in o["tls"].items() if v is not None]
-        settings += [(k, f"transport/auth/usrpwd/{path}", o[k]) for k, path in (
-            ("user", "user"), ("password", "password"), ("users_file", "dictionary_file"))
-            if o[k] is not None]
+        settings.append(
+            ("multicast_scouting", "scouting/multicast/enabled", o["multicast_scouting"])
+        )
+        settings += [
+            (f"tls.{k}", f"transport/link/tls/{k}", v) for k, v in o["tls"].items() if v is not None
+        ]
+        settings += [
+            (k, f"transport/auth/usrpwd/{path}", o[k])
+            for k, path in (
+                ("user", "user"),
+                ("password", "password"),
+                ("users_file", "dictionary_file"),
+            )
+            if o[k] is not None
+        ]
         settings += [(f"config.{k}", k, v) for k, v in o["config"].items()]
 
         if o["config_file"] is not None:
             try:
                 cfg = zenoh.Config.from_file(o["config_file"])
             except zenoh.ZError as exc:
-                raise ConfigError(f"not a usable Zenoh configuration: {_short(exc)}", self.file,
-                                  f"{self.key}.config_file") from None
+                raise ConfigError(
+                    f"not a usable Zenoh configuration: {_short(exc)}",
+                    self.file,
+                    f"{self.key}.config_file",
+                ) from None
         else:
             cfg = zenoh.Config()
         for key, path, value in settings:
             try:
                 cfg.insert_json5(path, json.dumps(value))
             except (zenoh.ZError, TypeError) as exc:
-                raise ConfigError(f"Zenoh rejects {value!r} for '{path}': {_short(exc)}",
-                                  self.file, f"{self.key}.{key}") from None
+                raise ConfigError(
+                    f"Zenoh rejects {value!r} for '{path}': {_short(exc)}",
+                    self.file,
+                    f"{self.key}.{key}",
+                ) from None
         return cfg
 
     # -- Output ---------------------------------------------------------------------------
@@ -174,18 +212,20 @@ class ZenohOutput(Output):
         try:
             self.session = zenoh.open(cfg)
         except zenoh.ZError as exc:
-            raise OutputError(f"{self.key}: cannot open the Zenoh session: {_short(exc)}") \
-                from None
+            raise OutputError(f"{self.key}: cannot open the Zenoh session: {_short(exc)}") from None
         s, p = self.session, self.prefix
         try:
             for ch in self.context.channels:
                 # alarms are rare and must not be dropped under load; features may be
                 self._alarm_pubs[ch] = s.declare_publisher(
-                    f"{p}/{ch}/alarm", encoding=_JSON, reliability=zenoh.Reliability.RELIABLE,
+                    f"{p}/{ch}/alarm",
+                    encoding=_JSON,
+                    reliability=zenoh.Reliability.RELIABLE,
                     congestion_control=zenoh.CongestionControl.BLOCK,
-                    priority=zenoh.Priority.INTERACTIVE_HIGH, express=True)
-                self._feature_pubs[ch] = s.declare_publisher(f"{p}/{ch}/features",
-                                                             encoding=_JSON)
+                    priority=zenoh.Priority.INTERACTIVE_HIGH,
+                    express=True,
+                )
+                self._feature_pubs[ch] = s.declare_publisher(f"{p}/{ch}/features", encoding=_JSON)
             self._entities = [
                 s.declare_queryable(f"{p}/status", self._on_status),
                 s.declare_queryable(f"{p}/alarms", self._on_alarms),
@@ -194,8 +234,7 @@ class ZenohOutput(Output):
             ]
         except zenoh.ZError as exc:
             self.close()
-            raise OutputError(f"{self.key}: cannot declare the Zenoh keys: {_short(exc)}") \
-                from None
+            raise OutputError(f"{self.key}: cannot declare the Zenoh keys: {_short(exc)}") from None
         self._opened = time.monotonic()
         return self
 
@@ -208,8 +247,7 @@ class ZenohOutput(Output):
                 return False
             pub.put(_json(_clean(alarm.to_dict())))
         except zenoh.ZError as exc:
-            log.warning("Zenoh output %s: alarm %s not sent: %s", self.name, alarm.id,
-                        _short(exc))
+            log.warning("Zenoh output %s: alarm %s not sent: %s", self.name, alarm.id, _short(exc))
             return False
         return True
 
@@ -219,19 +257,35 @@ class ZenohOutput(Output):
         pub = self._feature_pubs[channel]
         names = [b.name for b in batch.bands]
         for i, t in enumerate(batch.t.tolist()):
-            pub.put(_json({"channel": channel, "t": t, "bands": names,
-                           "peak": _row(batch.peak[i]), "p2p": _row(batch.p2p[i]),
-                           "rms": _row(batch.rms[i])}))
+            pub.put(
+                _json(
+                    {
+                        "channel": channel,
+                        "t": t,
+                        "bands": names,
+                        "peak": _row(batch.peak[i]),
+                        "p2p": _row(batch.p2p[i]),
+                        "rms": _row(batch.rms[i]),
+                    }
+                )
+            )
 
     def publish_state(self, states: Sequence[ChannelState]) -> None:
         self._states = self._states | {s.channel: _clean(s.to_dict()) for s in states}
 
     def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
         table = {}
-        for band, a_row, d_row in zip(band_names(len(alert) - 1), np.asarray(alert).tolist(),
-                                      np.asarray(danger).tolist(), strict=True):
-            limits = {f: _clean([a, d]) for f, a, d in zip(FEATURES, a_row, d_row, strict=True)
-                      if math.isfinite(a) or math.isfinite(d)}
+        for band, a_row, d_row in zip(
+            band_names(len(alert) - 1),
+            np.asarray(alert).tolist(),
+            np.asarray(danger).tolist(),
+            strict=True,
+        ):
+            limits = {
+                f: _clean([a, d])
+                for f, a, d in zip(FEATURES, a_row, d_row, strict=True)
+                if math.isfinite(a) or math.isfinite(d)
+            }
             if limits:
                 table[band] = limits
         self._thresholds = self._thresholds | {channel: table}
@@ -240,9 +294,12 @@ class ZenohOutput(Output):
 
     def status(self) -> dict:
         """What the status queryable replies: the channel states, merged with the daemon's."""
-        reply = {"rig": self.context.rig, "uptime": time.monotonic() - self._opened,
-                 "channels": {ch: dict(st) for ch, st in self._states.items()},
-                 "thresholds": self._thresholds}
+        reply = {
+            "rig": self.context.rig,
+            "uptime": time.monotonic() - self._opened,
+            "channels": {ch: dict(st) for ch, st in self._states.items()},
+            "thresholds": self._thresholds,
+        }
         extra = self.context.status() if self.context.status is not None else {}
         for key, value in extra.items():
             if key == "channels":
@@ -266,8 +323,11 @@ class ZenohOutput(Output):
             if limit is not None and not limit.isdigit():
                 query.reply_err(_json({"error": f"limit must be a whole number, got {limit!r}"}))
                 return
-            history = self.context.history(channel, int(limit) if limit else None) \
-                if self.context.history else []
+            history = (
+                self.context.history(channel, int(limit) if limit else None)
+                if self.context.history
+                else []
+            )
             query.reply(f"{self.prefix}/alarms", _json(_clean([a.to_dict() for a in history])))
         except Exception as exc:
             log.exception("Zenoh alarms query failed")
@@ -281,8 +341,9 @@ class ZenohOutput(Output):
             log.warning("Zenoh output %s: ignored acknowledge request: %s", self.name, exc)
             return
         if self.context.on_ack is None:
-            log.warning("Zenoh output %s: acknowledge request %s but nobody handles it",
-                        self.name, request)
+            log.warning(
+                "Zenoh output %s: acknowledge request %s but nobody handles it", self.name, request
+            )
             return
         try:
             self.context.on_ack(request)
@@ -292,8 +353,7 @@ class ZenohOutput(Output):
     def close(self) -> None:
         if self.session is None:
             return
-        for entity in [*self._entities, *self._alarm_pubs.values(),
-                       *self._feature_pubs.values()]:
+        for entity in [*self._entities, *self._alarm_pubs.values(), *self._feature_pubs.values()]:
             entity.undeclare()
         self._entities, self._alarm_pubs, self._feature_pubs = [], {}, {}
         # closing the session is what lets the interpreter exit with callbacks declared
