@@ -41,7 +41,7 @@ _H, _M, _FIRST, _EMIT = 0, 1, 2, 3
 
 
 class FeatureBatch(NamedTuple):
-    """Features of the windows completed by one push.
+    """Features of the windows completed by one push (``len(batch.t)`` of them).
 
     Attributes
     ----------
@@ -62,9 +62,6 @@ class FeatureBatch(NamedTuple):
     rms: np.ndarray
     bands: tuple[Band, ...]
 
-    def __len__(self) -> int:  # number of windows, not of fields
-        return self.t.shape[0]
-
 
 def hop_samples(fs: float, window: float, hop: float) -> tuple[int, int]:
     """Hop length in input samples and hops per window for ``window`` and ``hop`` seconds.
@@ -83,8 +80,10 @@ def hop_samples(fs: float, window: float, hop: float) -> tuple[int, int]:
             raise ValueError(f"{name} must be a positive number, got {value!r}")
     ratio = window / hop
     if abs(ratio - round(ratio)) > 1e-9 * ratio:
-        raise ValueError(f"window {window:g} s must be a whole multiple of hop {hop:g} s "
-                         f"(window/hop = {ratio:.6g})")
+        raise ValueError(
+            f"window {window:g} s must be a whole multiple of hop {hop:g} s "
+            f"(window/hop = {ratio:.6g})"
+        )
     n_hop = round(hop * fs)
     if n_hop < 1:
         raise ValueError(f"hop {hop:g} s is shorter than one sample at fs = {fs:g} Hz")
@@ -116,9 +115,17 @@ class BandFeatures:
         Input samples left out at the start of each segment, default 0.
     """
 
-    def __init__(self, fs: float, bands: Sequence[Band], window: float, hop: float,
-                 steps: Sequence[int] | None = None, delays: Sequence[int] | None = None,
-                 scales: Sequence[float] | None = None, settle: int = 0):
+    def __init__(
+        self,
+        fs: float,
+        bands: Sequence[Band],
+        window: float,
+        hop: float,
+        steps: Sequence[int] | None = None,
+        delays: Sequence[int] | None = None,
+        scales: Sequence[float] | None = None,
+        settle: int = 0,
+    ):
         self.fs = float(fs)
         self.bands = tuple(bands)
         n = len(self.bands)
@@ -209,15 +216,17 @@ class BandFeatures:
         sig = tuple(np.ascontiguousarray(s, dtype=np.float64) for s in signals)
         for b, s in enumerate(sig):
             if s.ndim != 1:
-                raise ValueError(f"band {self.bands[b].name} signal must be 1-D, "
-                                 f"got shape {s.shape}")
+                raise ValueError(
+                    f"band {self.bands[b].name} signal must be 1-D, got shape {s.shape}"
+                )
         return self._push(sig)
 
     def _push(self, signals: tuple[np.ndarray, ...] | np.ndarray) -> FeatureBatch:
         """`push`, unchecked, for a tuple of C-contiguous 1-D float64 arrays, one per band,
         or a C-contiguous 2-D float64 array with one row per band."""
-        t, f = _advance(signals, self._band, self._grid, self._clock, self._scales, self._agg,
-                        self._cnt)
+        t, f = _advance(
+            signals, self._band, self._grid, self._clock, self._scales, self._agg, self._cnt
+        )
         return FeatureBatch(t, f[0], f[1], f[2], self.bands)
 
     def empty(self) -> FeatureBatch:
@@ -279,8 +288,9 @@ def _consume(x, b, used, bound, band, grid, agg, cnt):
         h = p // hop
         if h != band[b, _HOP]:
             if h - ring >= grid[_EMIT] - grid[_M] + 1:
-                raise ValueError("band streams out of step: push every band's samples of "
-                                 "the same stretch")
+                raise ValueError(
+                    "band streams out of step: push every band's samples of the same stretch"
+                )
             _open_hops(b, h, agg, cnt, band)
         end = min((h + 1) * hop, bound)
         stop = min(n, -(-(end + delay) // step) - base)

@@ -51,7 +51,7 @@ def concat(batches):
 
 def assert_same(got, want):
     t, peak, p2p, rms = want
-    assert len(got) == len(t) > 0
+    assert len(got.t) == len(t) > 0
     np.testing.assert_allclose(got.t, t, rtol=0, atol=1e-12)
     np.testing.assert_allclose(got.peak, peak, rtol=1e-12)
     np.testing.assert_allclose(got.p2p, p2p, rtol=1e-12)
@@ -90,7 +90,7 @@ def test_block_boundaries_on_hop_boundaries_and_hop_equal_window():
     feat = BandFeatures(fs, bands, window=0.5, hop=0.5)
     got = push_in_blocks(feat, sig, [1, 1], list(range(50, 3000, 50)))
     assert_same(got, direct(sig, fs, 0.5, 0.5, [1, 1], [0, 0]))
-    assert len(got) == 3000 // 50
+    assert len(got.t) == 3000 // 50
     np.testing.assert_allclose(got.t, np.arange(1, 61) * 0.5)
 
 
@@ -112,7 +112,9 @@ def test_whole_stream_in_one_push_emits_every_window():
     feat = BandFeatures(fs, band_table(fs, 1)[:1], window=0.02, hop=0.01, delays=[500])
     got = feat.push(sig)
     assert_same(got, direct(sig, fs, 0.02, 0.01, [1], [500]))
-    assert len(got) == (100_000 - 500) // 10 - 1
+    assert len(got.t) == (100_000 - 500) // 10 - 1
+    t, peak, p2p, rms, bands = got  # a plain NamedTuple of five fields
+    assert got._replace(t=t + 5.0).rms is rms
 
 
 def test_scales_multiply_every_feature():
@@ -155,7 +157,7 @@ def test_memory_is_bounded_over_a_long_stream():
     size = feat.state_bytes
     n = 0
     for _ in range(400):
-        n += len(feat.push(sig))
+        n += len(feat.push(sig).t)
     assert feat.state_bytes == size < 2000
     assert n == 400 * 2048 // 50 - 2  # no window lost across 400 pushes
 

@@ -167,7 +167,7 @@ def test_memory_stays_bounded_over_a_long_stream(mode):
     try:
         p.push(x)
         before = tracemalloc.get_traced_memory()[0]
-        n = sum(len(p.push(x)) for _ in range(300))  # 1200 s of stream
+        n = sum(len(p.push(x).t) for _ in range(300))  # 1200 s of stream
         growth = tracemalloc.get_traced_memory()[0] - before
     finally:
         tracemalloc.stop()
