@@ -10,8 +10,12 @@ from monitor.cli import main
 def test_dbc_prints_every_frame(capsys):
     assert main(["dbc"]) == 0
     db = cantools.database.load_string(capsys.readouterr().out, database_format="dbc")
-    assert {m.name for m in db.messages} == {"GW_Alarm", "GW_AlarmThreshold", "GW_State",
-                                             "GW_Heartbeat"}
+    assert {m.name for m in db.messages} == {
+        "GW_Alarm",
+        "GW_AlarmThreshold",
+        "GW_State",
+        "GW_Heartbeat",
+    }
     assert db.get_message_by_name("GW_State").cycle_time == 1000
 
 

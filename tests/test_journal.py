@@ -14,12 +14,27 @@ from monitor.events import Alarm
 from monitor.outputs import Journal, JournalError
 
 
-def alarm(seq: int, channel: str = "vs", level: str = "alert", band: str = "d3",
-          latched: bool = False) -> Alarm:
-    return Alarm(id=f"paper/{channel}/{seq}", rig="paper", channel=channel, seq=seq,
-                 t=0.1 * seq, window=0.2, level=level, previous="normal", band=band,
-                 f_lo=625.0, f_hi=1250.0, feature="rms", value=2.5, threshold=2.0,
-                 source="model", latched=latched)
+def alarm(
+    seq: int, channel: str = "vs", level: str = "alert", band: str = "d3", latched: bool = False
+) -> Alarm:
+    return Alarm(
+        id=f"paper/{channel}/{seq}",
+        rig="paper",
+        channel=channel,
+        seq=seq,
+        t=0.1 * seq,
+        window=0.2,
+        level=level,
+        previous="normal",
+        band=band,
+        f_lo=625.0,
+        f_hi=1250.0,
+        feature="rms",
+        value=2.5,
+        threshold=2.0,
+        source="model",
+        latched=latched,
+    )
 
 
 def test_alarms_survive_reopen_in_order(tmp_path):
@@ -29,8 +44,12 @@ def test_alarms_survive_reopen_in_order(tmp_path):
             assert j.append(alarm(seq))
         j.append(alarm(0, channel="ae"))
     with Journal(path) as j:
-        assert [a.id for a in j.replay()] == ["paper/vs/0", "paper/vs/1", "paper/vs/2",
-                                              "paper/ae/0"]
+        assert [a.id for a in j.replay()] == [
+            "paper/vs/0",
+            "paper/vs/1",
+            "paper/vs/2",
+            "paper/ae/0",
+        ]
         assert j.last_seq("vs") == 2 and j.last_seq("ae") == 0 and j.last_seq("x") == -1
         assert list(j.replay())[1] == alarm(1)
 
@@ -150,8 +169,9 @@ while True:
 
 def test_sigkill_mid_run_loses_no_acknowledged_append(tmp_path):
     path = tmp_path / "j.jsonl"
-    proc = subprocess.Popen([sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True
+    )
     try:
         reported = [int(proc.stdout.readline()) for _ in range(20)]
     finally:
@@ -161,7 +181,7 @@ def test_sigkill_mid_run_loses_no_acknowledged_append(tmp_path):
     with Journal(path) as j:
         seqs = [a.seq for a in j.replay()]
         # every append that returned is there, in order, with nothing after a gap
-        assert seqs[:len(reported)] == reported
+        assert seqs[: len(reported)] == reported
         assert seqs == list(range(len(seqs)))
         assert j.last_seq("vs") == seqs[-1]
         j.append(alarm(seqs[-1] + 1))

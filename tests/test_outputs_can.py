@@ -24,10 +24,24 @@ def channel():
 
 
 def alarm(seq: int, channel: str = "ae", **kw) -> Alarm:
-    fields = dict(id=f"paper/{channel}/{seq}", rig="paper", channel=channel, seq=seq,
-                  t=1.5, window=0.2, level="danger", previous="alert", band="d4",
-                  f_lo=3125.0, f_hi=6250.0, feature="p2p", value=0.75, threshold=0.5,
-                  source="learned", latched=True)
+    fields = dict(
+        id=f"paper/{channel}/{seq}",
+        rig="paper",
+        channel=channel,
+        seq=seq,
+        t=1.5,
+        window=0.2,
+        level="danger",
+        previous="alert",
+        band="d4",
+        f_lo=3125.0,
+        f_hi=6250.0,
+        feature="p2p",
+        value=0.75,
+        threshold=0.5,
+        source="learned",
+        latched=True,
+    )
     return Alarm(**(fields | kw))
 
 
@@ -66,8 +80,18 @@ def test_alarm_frames_decode_with_the_shipped_dbc(channel):
 
 
 def test_sensor_fault_is_channel_wide_with_nan_values(channel):
-    fault = alarm(0, channel="vs", level="sensor_fault", previous="normal", band=None,
-                  feature=None, value=None, threshold=None, source=None, latched=False)
+    fault = alarm(
+        0,
+        channel="vs",
+        level="sensor_fault",
+        previous="normal",
+        band=None,
+        feature=None,
+        value=None,
+        threshold=None,
+        source=None,
+        latched=False,
+    )
     with can.Bus(interface="virtual", channel=channel) as rx, make(channel) as out:
         assert out.publish_alarm(fault)
         (a,) = receive(rx, "GW_Alarm")
@@ -78,14 +102,22 @@ def test_sensor_fault_is_channel_wide_with_nan_values(channel):
 def test_cyclic_state_and_heartbeat_recover_a_missed_alarm(channel, tmp_path):
     # the alarm goes out before the receiver is on the bus; the state frame tells it anyway
     journal = Journal(tmp_path / "alarms.jsonl")
-    outs = Outputs.from_config({"can": {"interface": "virtual", "channel": channel,
-                                        "cycle": 0.05}},
-                               rig="paper", channels=("vs", "ae"), journal=journal)
+    outs = Outputs.from_config(
+        {"can": {"interface": "virtual", "channel": channel, "cycle": 0.05}},
+        rig="paper",
+        channels=("vs", "ae"),
+        journal=journal,
+    )
     with outs:
         outs.publish_alarm(alarm(4))
-        outs.publish_state([ChannelState("ae", t=1.5, level="danger", dropped_samples=3,
-                                         active={"d4.p2p": "danger"}),
-                            ChannelState("vs", t=1.5, level="normal")])
+        outs.publish_state(
+            [
+                ChannelState(
+                    "ae", t=1.5, level="danger", dropped_samples=3, active={"d4.p2p": "danger"}
+                ),
+                ChannelState("vs", t=1.5, level="normal"),
+            ]
+        )
         with can.Bus(interface="virtual", channel=channel) as rx:
             states = receive(rx, "GW_State", n=4)
             (hb,) = receive(rx, "GW_Heartbeat")
@@ -93,18 +125,20 @@ def test_cyclic_state_and_heartbeat_recover_a_missed_alarm(channel, tmp_path):
     ae = next(s for s in states if s["Channel"] == 1)
     vs = next(s for s in states if s["Channel"] == 0)
     assert str(ae["Level"]) == "danger" and str(ae["Health"]) == "ok"
-    assert (ae["HasAlarm"], ae["LastSeq"], ae["ActiveCount"], ae["DroppedSamples"]) == \
-        (1, 4, 1, 3)
+    assert (ae["HasAlarm"], ae["LastSeq"], ae["ActiveCount"], ae["DroppedSamples"]) == (1, 4, 1, 3)
     assert (vs["HasAlarm"], str(vs["Level"])) == (0, "normal")
     assert hb["Channels"] == 2 and str(hb["WorstLevel"]) == "danger"
 
 
 def test_failed_send_is_kept_and_retried_after_the_bus_comes_back(channel, tmp_path):
     journal = Journal(tmp_path / "alarms.jsonl")
-    outs = Outputs.from_config({"can": {"interface": "virtual", "channel": channel,
-                                        "retry_initial": 0.01}},
-                               rig="paper", channels=("vs", "ae"), journal=journal,
-                               retry_initial=0.01)
+    outs = Outputs.from_config(
+        {"can": {"interface": "virtual", "channel": channel, "retry_initial": 0.01}},
+        rig="paper",
+        channels=("vs", "ae"),
+        journal=journal,
+        retry_initial=0.01,
+    )
     with can.Bus(interface="virtual", channel=channel) as rx, outs:
         out = outs.outputs[0]
         assert outs.publish_alarm(alarm(0))
@@ -146,8 +180,11 @@ def test_frames_are_written_to_a_can_log(channel, tmp_path):
     path = tmp_path / "alarms.asc"
     with make(channel, log=str(path)) as out:
         assert out.publish_alarm(alarm(9))
-    frames = [m for m in can.ASCReader(str(path))
-              if m.arbitration_id == database().get_message_by_name("GW_Alarm").frame_id]
+    frames = [
+        m
+        for m in can.ASCReader(str(path))
+        if m.arbitration_id == database().get_message_by_name("GW_Alarm").frame_id
+    ]
     assert database().decode_message(frames[0].arbitration_id, frames[0].data)["Seq"] == 9
 
 
@@ -166,9 +203,14 @@ def test_socketcan_when_vcan_is_present():
 def test_a_failing_bus_does_not_hold_up_the_other_outputs(channel, tmp_path):
     journal = Journal(tmp_path / "alarms.jsonl")
     outs = Outputs.from_config(
-        {"can": {"interface": "virtual", "channel": channel, "retry_initial": 5.0},
-         "recording": {"kind": "rerun", "path": str(tmp_path / "run.rrd")}},
-        rig="paper", channels=("vs", "ae"), journal=journal)
+        {
+            "can": {"interface": "virtual", "channel": channel, "retry_initial": 5.0},
+            "recording": {"kind": "rerun", "path": str(tmp_path / "run.rrd")},
+        },
+        rig="paper",
+        channels=("vs", "ae"),
+        journal=journal,
+    )
     with outs:
         outs.outputs[0].bus.shutdown()
         assert not outs.publish_alarm(alarm(0))

@@ -54,24 +54,45 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
     path = tmp_path / "run.rrd"
     fs = 1000.0
     bands = band_table(fs, 2)
-    out = create_output("rerun", {"path": str(path), "signal_rate": 1000.0,
-                                  "batch_seconds": 10.0}, CTX)
+    out = create_output(
+        "rerun", {"path": str(path), "signal_rate": 1000.0, "batch_seconds": 10.0}, CTX
+    )
     with out:
         samples = np.sin(np.arange(100) / 5.0)
         out.log_signal("vs", 2.0, fs, samples)
-        out.log_bands("vs", [BandSignal(bands[0], 1.997, fs, samples * 0.5),
-                             BandSignal(bands[1], 1.99, fs / 4, samples[::4]),
-                             BandSignal(bands[2], 1.98, fs / 4, samples[::4])])
+        out.log_bands(
+            "vs",
+            [
+                BandSignal(bands[0], 1.997, fs, samples * 0.5),
+                BandSignal(bands[1], 1.99, fs / 4, samples[::4]),
+                BandSignal(bands[2], 1.98, fs / 4, samples[::4]),
+            ],
+        )
         limits = np.full((3, 3), np.nan)
         limits[1, 2] = 0.3
         out.set_thresholds("vs", limits, limits * 2)
         rms = np.array([[0.1, 0.2, 0.3], [0.4, 0.5, 0.6]])
-        out.publish_features("vs", FeatureBatch(t=np.array([2.05, 2.1]), peak=rms * 2,
-                                                p2p=rms * 3, rms=rms, bands=bands))
-        assert out.publish_alarm(Alarm(
-            id="paper/vs/0", rig="paper", channel="vs", seq=0, t=2.1, window=0.1,
-            level="danger", previous="normal", band="d2", feature="rms", value=0.5,
-            threshold=0.3, source="model"))
+        out.publish_features(
+            "vs",
+            FeatureBatch(t=np.array([2.05, 2.1]), peak=rms * 2, p2p=rms * 3, rms=rms, bands=bands),
+        )
+        assert out.publish_alarm(
+            Alarm(
+                id="paper/vs/0",
+                rig="paper",
+                channel="vs",
+                seq=0,
+                t=2.1,
+                window=0.1,
+                level="danger",
+                previous="normal",
+                band="d2",
+                feature="rms",
+                value=0.5,
+                threshold=0.3,
+                source="model",
+            )
+        )
         out.publish_state([ChannelState("vs", t=2.1, level="danger", dropped_samples=0)])
     rec = read_back(path)
 
@@ -107,8 +128,9 @@ def test_fast_signal_is_reduced_to_its_envelope(tmp_path):
     fs = 100_000.0
     x = np.random.default_rng(1).normal(size=10_000)
     x[1234] = 50.0
-    with create_output("rerun", {"path": str(path), "signal_rate": 10_000.0,
-                                 "bands": False}, CTX) as out:
+    with create_output(
+        "rerun", {"path": str(path), "signal_rate": 10_000.0, "bands": False}, CTX
+    ) as out:
         out.log_signal("vs", 0.0, fs, x)
     values = np.array(read_back(path)["/vs/signal"]["Scalars:scalars"]).ravel()
     assert len(values) <= 10_000 * (len(x) / fs) + 2
@@ -143,8 +165,11 @@ def test_grpc_server_binds_loopback_only():
         assert out.url == f"rerun+http://127.0.0.1:{port}/proxy"
         with socket.create_connection(("127.0.0.1", port), timeout=5.0):
             pass
-        listening = {c.laddr.ip for c in psutil.Process().net_connections(kind="inet")
-                     if c.status == psutil.CONN_LISTEN and c.laddr.port == port}
+        listening = {
+            c.laddr.ip
+            for c in psutil.Process().net_connections(kind="inet")
+            if c.status == psutil.CONN_LISTEN and c.laddr.port == port
+        }
     assert listening == {"127.0.0.1"}
 
 

@@ -35,15 +35,38 @@ def peer_config(listen=(), connect=()) -> zenoh.Config:
 
 def zenoh_table(port: int) -> dict:
     """The monitor's side: connect to the test's peer, no multicast, no listening."""
-    return {"connect": [f"tcp/127.0.0.1:{port}"], "listen": [], "multicast_scouting": False,
-            "config": {"connect/retry": {"period_init_ms": 50, "period_max_ms": 200,
-                                        "period_increase_factor": 2}}}
+    return {
+        "connect": [f"tcp/127.0.0.1:{port}"],
+        "listen": [],
+        "multicast_scouting": False,
+        "config": {
+            "connect/retry": {
+                "period_init_ms": 50,
+                "period_max_ms": 200,
+                "period_increase_factor": 2,
+            }
+        },
+    }
 
 
 def alarm(seq: int, channel: str = "vs") -> Alarm:
-    return Alarm(id=f"paper/{channel}/{seq}", rig="paper", channel=channel, seq=seq, t=seq * 0.1,
-                 window=0.2, level="alert", previous="normal", band="d3", f_lo=625.0,
-                 f_hi=1250.0, feature="rms", value=2.5, threshold=2.0, source="model")
+    return Alarm(
+        id=f"paper/{channel}/{seq}",
+        rig="paper",
+        channel=channel,
+        seq=seq,
+        t=seq * 0.1,
+        window=0.2,
+        level="alert",
+        previous="normal",
+        band="d3",
+        f_lo=625.0,
+        f_hi=1250.0,
+        feature="rms",
+        value=2.5,
+        threshold=2.0,
+        source="model",
+    )
 
 
 class Receiver:
@@ -54,7 +77,8 @@ class Receiver:
         self.samples: queue.Queue = queue.Queue()
         self.sub = self.session.declare_subscriber(
             "gearwatch/paper/**",
-            lambda s: self.samples.put((str(s.key_expr), json.loads(s.payload.to_bytes()))))
+            lambda s: self.samples.put((str(s.key_expr), json.loads(s.payload.to_bytes()))),
+        )
 
     def take(self, n: int, key_suffix: str, timeout: float = 10.0) -> list[dict]:
         out, deadline = [], time.monotonic() + timeout
@@ -68,8 +92,11 @@ class Receiver:
         return out
 
     def query(self, selector: str) -> list:
-        return [json.loads(r.ok.payload.to_bytes()) for r in
-                self.session.get(selector, timeout=5.0) if r.ok is not None]
+        return [
+            json.loads(r.ok.payload.to_bytes())
+            for r in self.session.get(selector, timeout=5.0)
+            if r.ok is not None
+        ]
 
     def close(self):
         self.sub.undeclare()
@@ -92,10 +119,16 @@ def test_alarms_features_status_history_ack_and_liveliness(port, tmp_path):
     acks = queue.Queue()
     rx = Receiver(port)
     journal = Journal(tmp_path / "alarms.jsonl")
-    outs = Outputs.from_config({"zenoh": zenoh_table(port)}, rig="paper", channels=("vs", "ae"),
-                               journal=journal, status=lambda: {"dropped_samples": 0,
-                                               "channels": {"vs": {"blocks": 7}}},
-                               on_ack=acks.put, retry_initial=0.02, retry_max=0.2)
+    outs = Outputs.from_config(
+        {"zenoh": zenoh_table(port)},
+        rig="paper",
+        channels=("vs", "ae"),
+        journal=journal,
+        status=lambda: {"dropped_samples": 0, "channels": {"vs": {"blocks": 7}}},
+        on_ack=acks.put,
+        retry_initial=0.02,
+        retry_max=0.2,
+    )
     try:
         with outs:
             zo = outs.outputs[0]
@@ -106,16 +139,18 @@ def test_alarms_features_status_history_ack_and_liveliness(port, tmp_path):
 
             bands = band_table(10_000.0, 2)
             rms = np.array([[1.0, 2.0, np.nan], [1.5, 2.5, 3.5]])
-            batch = FeatureBatch(t=np.array([0.2, 0.3]), peak=rms * 2, p2p=rms * 3, rms=rms,
-                                 bands=bands)
+            batch = FeatureBatch(
+                t=np.array([0.2, 0.3]), peak=rms * 2, p2p=rms * 3, rms=rms, bands=bands
+            )
             outs.publish_features("ae", batch)
             feats = rx.take(2, "/ae/features")
             assert [f["t"] for f in feats] == [0.2, 0.3]
             assert feats[0]["bands"] == ["d1", "d2", "a2"]
             assert feats[0]["rms"] == [1.0, 2.0, None] and feats[1]["p2p"] == [4.5, 7.5, 10.5]
 
-            outs.publish_state([ChannelState("vs", t=0.3, level="alert",
-                                             active={"d3.rms": "alert"})])
+            outs.publish_state(
+                [ChannelState("vs", t=0.3, level="alert", active={"d3.rms": "alert"})]
+            )
             limits = np.full((3, 3), np.nan)
             limits[1, 2] = 2.0
             outs.set_thresholds("vs", limits, limits * 2)
@@ -134,15 +169,23 @@ def test_alarms_features_status_history_ack_and_liveliness(port, tmp_path):
             (last_vs,) = rx.query("gearwatch/paper/alarms?channel=vs;limit=1")
             assert [a["id"] for a in last_vs] == ["paper/vs/1"]
 
-            alive = [str(r.ok.key_expr) for r in
-                     rx.session.liveliness().get("gearwatch/paper/alive", timeout=5.0) if r.ok]
+            alive = [
+                str(r.ok.key_expr)
+                for r in rx.session.liveliness().get("gearwatch/paper/alive", timeout=5.0)
+                if r.ok
+            ]
             assert alive == ["gearwatch/paper/alive"]
 
             rx.session.put("gearwatch/paper/ack", json.dumps({"channel": "vs", "by": "op"}))
             rx.session.put("gearwatch/paper/ack", "not json")  # ignored, logged
             request = acks.get(timeout=5.0)
-            assert request == {"id": None, "channel": "vs", "band": None, "feature": None,
-                               "by": "op"}
+            assert request == {
+                "id": None,
+                "channel": "vs",
+                "band": None,
+                "feature": None,
+                "by": "op",
+            }
             assert zo.session is not None
         assert zo.session is None
     finally:
@@ -152,8 +195,14 @@ def test_alarms_features_status_history_ack_and_liveliness(port, tmp_path):
 
 def test_peer_unreachable_at_start_then_back_every_alarm_once(port, tmp_path):
     journal = Journal(tmp_path / "alarms.jsonl")
-    outs = Outputs.from_config({"zenoh": zenoh_table(port)}, rig="paper", channels=("vs",),
-                               journal=journal, retry_initial=0.02, retry_max=0.2)
+    outs = Outputs.from_config(
+        {"zenoh": zenoh_table(port)},
+        rig="paper",
+        channels=("vs",),
+        journal=journal,
+        retry_initial=0.02,
+        retry_max=0.2,
+    )
     rx = None
     try:
         with outs:
@@ -168,8 +217,9 @@ def test_peer_unreachable_at_start_then_back_every_alarm_once(port, tmp_path):
             assert [a["id"] for a in got] == [f"paper/vs/{i}" for i in range(4)]
             assert rx.take(1, "/vs/alarm", timeout=0.3) == []  # none twice
         # a restart on the same journal sends nothing again
-        outs2 = Outputs.from_config({"zenoh": zenoh_table(port)}, rig="paper",
-                                    channels=("vs",), journal=journal)
+        outs2 = Outputs.from_config(
+            {"zenoh": zenoh_table(port)}, rig="paper", channels=("vs",), journal=journal
+        )
         with outs2:
             assert outs2.pending("zenoh") == 0
             outs2.publish_alarm(alarm(4))
@@ -199,11 +249,16 @@ def test_bad_settings_name_the_key():
 
 def test_tls_and_user_settings_reach_the_zenoh_config():
     ctx = OutputContext(rig="paper", channels=("vs",))
-    out = create_output("zenoh", {"tls": {"root_ca_certificate": "/etc/gw/ca.pem",
-                                          "enable_mtls": True},
-                                  "user": "gearwatch", "password": "s3cret"}, ctx)
+    out = create_output(
+        "zenoh",
+        {
+            "tls": {"root_ca_certificate": "/etc/gw/ca.pem", "enable_mtls": True},
+            "user": "gearwatch",
+            "password": "s3cret",
+        },
+        ctx,
+    )
     cfg = out.config()
-    assert json.loads(cfg.get_json("transport/link/tls/root_ca_certificate")) == \
-        "/etc/gw/ca.pem"
+    assert json.loads(cfg.get_json("transport/link/tls/root_ca_certificate")) == "/etc/gw/ca.pem"
     assert json.loads(cfg.get_json("transport/link/tls/enable_mtls")) is True
     assert json.loads(cfg.get_json("transport/auth/usrpwd/user")) == "gearwatch"
