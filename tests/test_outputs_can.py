@@ -219,3 +219,11 @@ def test_a_failing_bus_does_not_hold_up_the_other_outputs(channel, tmp_path):
     journal.close()
     with Journal(tmp_path / "alarms.jsonl") as reopened:  # kept for the next start
         assert [a.id for a in reopened.undelivered("can")] == ["paper/ae/0"]
+
+
+def test_unwritable_can_log_is_an_error_and_leaves_no_bus_open(channel, tmp_path):
+    (tmp_path / "file").write_text("")
+    out = make(channel, log=str(tmp_path / "file" / "frames.asc"))
+    with pytest.raises(OutputError, match="cannot write CAN log"):
+        out.open()
+    assert out.bus is None

@@ -320,11 +320,10 @@ class CanOutput(Output):
 
     def close(self) -> None:
         self._stop.set()
-        if self._thread is None:
-            return
-        self._thread.join(timeout=self.cycle + 5.0)
-        self._thread = None
-        self._send(self._cyclic_frames())  # the final state of every channel
+        if self._thread is not None:
+            self._thread.join(timeout=self.cycle + 5.0)
+            self._thread = None
+            self._send(self._cyclic_frames())  # the final state of every channel
         with self._lock:
             if self.bus is not None:
                 self.bus.shutdown()
