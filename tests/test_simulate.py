@@ -103,3 +103,14 @@ def test_many_short_calls_do_not_drift():
     stream = Simulator(RIG, rates={"vs": 25_600.0}, transient=0.0)
     n = sum(stream.advance(1 / 25_600)["vs"].size for _ in range(256))
     assert n == 256 and stream.t == pytest.approx(0.01, abs=1e-6)
+
+
+def test_acoustic_emission_sees_the_tip_removal_between_1_5_and_6_khz():
+    peak = {}
+    for name in ("healthy", "tip_2mm"):
+        sim = simulate(RIG, CASES[name], duration=0.6, rates={"ae": 100_000.0}, transient=0.2)
+        batch = ChannelPipeline(100_000.0, levels=9).push(sim.signals["ae"])
+        peak[name] = batch.peak.mean(axis=0)
+    # d4 3125–6250 Hz and d5 1562.5–3125 Hz, the paper's AE bands for this defect
+    assert (peak["tip_2mm"][[3, 4]] > 1.3 * peak["healthy"][[3, 4]]).all()
+    assert peak["healthy"][3] > 10 * RIG.ae_sensor.noise_rms  # well above the noise floor
