@@ -330,14 +330,16 @@ def channel_profile(study: Study, channel: str, noise_margin: float) -> ChannelP
         signature_keys=tuple(f"{b}.{f}" for b, f in keys), signatures=sigs)
 
 
-def build_profile(study: Study, noise_margin: float = 1.1) -> Profile:
+def build_profile(study: Study, noise_margin: float = 1.2) -> Profile:
     """The thresholds profile of a study.
 
     Parameters
     ----------
     noise_margin : float
-        Smallest threshold as a multiple of the healthy level (≥ 1); covers the spread of
-        the baseline the monitor learns on the running rig.
+        Smallest threshold as a multiple of the healthy level (≥ 1). It stands for what the
+        model does not see: the spread of the baseline the monitor learns on a real rig.
+        The default 1.2 leaves out changes of under 20 %, which is what the paper calls
+        "not significant" (its X3 RMS).
     """
     if not noise_margin >= 1.0:
         raise ConfigError(f"noise margin must be >= 1, got {noise_margin!r}",

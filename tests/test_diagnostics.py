@@ -90,7 +90,7 @@ def test_ranking_puts_the_most_sensitive_first():
 
 
 def test_profile_signatures_classify_their_own_case(tmp_path):
-    profile = build_profile(handmade_study())
+    profile = build_profile(handmade_study(), noise_margin=1.1)
     path = tmp_path / "profile.json"
     profile.save(path)
     vs = load_profile(path).channel("vs")
@@ -109,7 +109,7 @@ def test_short_study_gives_a_valid_profile(short_study, tmp_path):
     assert p.provenance.rig_sha256 == short_study.rig_sha256 and len(p.provenance.rig_sha256) == 64
     assert p.cases == ("tip_1mm", "tip_2mm")
     for t in p.channel("vs").thresholds:
-        assert t.alert_ratio >= 1.1 and t.danger_ratio >= t.alert_ratio
+        assert t.alert_ratio >= 1.2 and t.danger_ratio >= t.alert_ratio
 
 
 def test_bad_requests_are_config_errors():

@@ -21,6 +21,7 @@ from monitor.profile import (
     Sensitivity,
     Signature,
     Threshold,
+    builtin_profile,
     from_dict,
     load_profile,
 )
@@ -165,3 +166,15 @@ def test_from_dict_validates_without_a_file():
     d["window"] = 0
     with pytest.raises(ProfileError, match=r"^key 'window': expected a number > 0"):
         from_dict(d)
+
+
+def test_builtin_profile_loads_and_covers_the_paper_channels():
+    p = builtin_profile()
+    vs, ae = p.channel("vs"), p.channel("ae")
+    assert (vs.fs, vs.levels, ae.fs, ae.levels) == (10_000.0, 6, 100_000.0, 9)
+    assert set(p.cases) == {"tip_1mm", "tip_2mm", "crack", "pitting"}
+    assert p.band_signal == "reconstructed" and p.wavelet == "db5"
+    monitored = {(t.band, t.feature) for t in vs.thresholds}
+    assert {("d1", "peak"), ("d2", "peak"), ("d1", "p2p"), ("d2", "p2p")} <= monitored
+    assert vs.classify(vs.ratio_array("tip_2mm")).case == "tip_2mm"
+    assert from_dict(p.to_dict()) == p

@@ -62,8 +62,12 @@ def add_parser(sub) -> None:
 
     q = msub.add_parser("thresholds", help="write the thresholds profile (JSON)")
     study(q)
-    q.add_argument("--noise-margin", type=float, default=1.1,
-                   help="smallest threshold as a multiple of the healthy level (1.1)")
+    q.add_argument(
+        "--noise-margin",
+        type=float,
+        default=1.2,
+        help="smallest threshold as a multiple of the healthy level (1.2)",
+    )
     q.add_argument("--out", type=Path, required=True, help="profile file to write")
     q.set_defaults(func=run_thresholds)
 
@@ -140,19 +144,27 @@ def run_sensitivity(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    t = Table(title=f"{channel.upper()} at {table['fs']:g} Hz, ratio to healthy "
-                    f"({table['aggregate']}, {table['band_signal']} bands)")
+    t = Table(
+        title=f"{channel.upper()} at {table['fs']:g} Hz: healthy level in "
+        f"{table['units']} and ratio to it ({table['aggregate']}, "
+        f"{table['band_signal']} bands)"
+    )
     t.add_column("band")
-    t.add_column("Hz", justify="right")
-    t.add_column(f"healthy X1/X2/X3 ({table['units']})", justify="right")
+    t.add_column("Hz", justify="right", no_wrap=True)
+    t.add_column("X")
+    t.add_column("healthy", justify="right", no_wrap=True)
     for case in table["cases"]:
-        t.add_column(f"{case} X1/X2/X3", justify="right")
+        t.add_column(case, justify="right", no_wrap=True)
     for b in table["bands"]:
-        h = b["healthy"]
-        t.add_row(b["band"], f"{b['f_lo']:g}–{b['f_hi']:g}",
-                  " / ".join(f"{h[f]:.3g}" for f in ("peak", "p2p", "rms")),
-                  *(" / ".join(f"{b['ratios'][c][f]:.2f}" for f in ("peak", "p2p", "rms"))
-                    for c in table["cases"]))
+        for k, f in enumerate(("peak", "p2p", "rms")):
+            t.add_row(
+                b["band"] if k == 0 else "",
+                f"{b['f_lo']:.5g}–{b['f_hi']:.5g}" if k == 0 else "",
+                f,
+                f"{b['healthy'][f]:.3g}",
+                *(f"{b['ratios'][c][f]:.2f}" for c in table["cases"]),
+                end_section=k == 2,
+            )
     Console().print(t)
     return 0
 
