@@ -152,6 +152,7 @@ class BandFeatures:
         self._band[:, _STEP], self._band[:, _DELAY] = steps, delays
         self._grid = np.array([n_hop, m, first, 0], np.int64)
         self._clock = np.array([0.0, self.fs])  # segment start time (s), fs (Hz)
+        self._state = (self._band, self._grid, self._clock, self._scales, self._agg, self._cnt)
         self.reset()
 
     def _per_band(self, name, values, default, dtype) -> np.ndarray:
@@ -189,7 +190,7 @@ class BandFeatures:
     @property
     def state_bytes(self) -> int:
         """Bytes of state held; fixed at construction."""
-        return sum(a.nbytes for a in (self._agg, self._cnt, self._band, self._grid, self._clock))
+        return sum(a.nbytes for a in self._state)
 
     def reset(self, t0: float = 0.0) -> None:
         """Start a new segment whose first input sample is at stream time ``t0`` s.
@@ -224,9 +225,7 @@ class BandFeatures:
     def _push(self, signals: tuple[np.ndarray, ...] | np.ndarray) -> FeatureBatch:
         """`push`, unchecked, for a tuple of C-contiguous 1-D float64 arrays, one per band,
         or a C-contiguous 2-D float64 array with one row per band."""
-        t, f = _advance(
-            signals, self._band, self._grid, self._clock, self._scales, self._agg, self._cnt
-        )
+        t, f = _advance(signals, *self._state)
         return FeatureBatch(t, f[0], f[1], f[2], self.bands)
 
     def empty(self) -> FeatureBatch:

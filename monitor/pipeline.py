@@ -88,8 +88,15 @@ class ChannelPipeline:
     (array([0.4, 0.5]), ['d1', 'd2', 'd3'])
     """
 
-    def __init__(self, fs: float, levels: int = 6, wavelet: str = "db5",
-                 mode: str = "reconstructed", window: float = 0.2, hop: float = 0.1):
+    def __init__(
+        self,
+        fs: float,
+        levels: int = 6,
+        wavelet: str = "db5",
+        mode: str = "reconstructed",
+        window: float = 0.2,
+        hop: float = 0.1,
+    ):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {', '.join(MODES)}, got {mode!r}")
         self.bands = band_table(fs, levels)  # checks fs and levels
@@ -100,7 +107,8 @@ class ChannelPipeline:
             raise ValueError(
                 f"window {window!r} s is too short for {self.levels} levels at fs = {fs:g} Hz: "
                 f"it must hold at least {MIN_COEFFICIENTS} level-{self.levels} coefficients, "
-                f"i.e. window >= {min_window:.6g} s")
+                f"i.e. window >= {min_window:.6g} s"
+            )
         self._dwt = StreamingDWT(wavelet, self.levels)
         taps = pywt.Wavelet(wavelet).dec_len
         steps = np.array([2**j for j in range(1, self.levels + 1)] + [deepest])

@@ -44,9 +44,11 @@ def push_in_blocks(feat, signals, steps, cuts):
 
 
 def concat(batches):
-    return FeatureBatch(np.concatenate([b.t for b in batches]),
-                        *(np.concatenate([getattr(b, f) for b in batches])
-                          for f in ("peak", "p2p", "rms")), batches[0].bands)
+    return FeatureBatch(
+        np.concatenate([b.t for b in batches]),
+        *(np.concatenate([getattr(b, f) for b in batches]) for f in ("peak", "p2p", "rms")),
+        batches[0].bands,
+    )
 
 
 def assert_same(got, want):
@@ -189,16 +191,19 @@ def test_effective_hop_is_whole_samples():
     assert feat.hop == 333 / 3333.0 and feat.window == 3 * 333 / 3333.0
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"window": 0.25, "hop": 0.1}, "whole multiple of hop"),
-    ({"window": -1.0}, "window must be a positive"),
-    ({"hop": 0.0}, "hop must be a positive"),
-    ({"hop": 1e-4, "window": 1e-4}, "shorter than one sample"),
-    ({"steps": [1]}, "one value per band"),
-    ({"steps": [0, 1]}, "steps must be >= 1"),
-    ({"scales": [1.0, -1.0]}, "scales must be > 0"),
-    ({"settle": -3}, "settle must be"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"window": 0.25, "hop": 0.1}, "whole multiple of hop"),
+        ({"window": -1.0}, "window must be a positive"),
+        ({"hop": 0.0}, "hop must be a positive"),
+        ({"hop": 1e-4, "window": 1e-4}, "shorter than one sample"),
+        ({"steps": [1]}, "one value per band"),
+        ({"steps": [0, 1]}, "steps must be >= 1"),
+        ({"scales": [1.0, -1.0]}, "scales must be > 0"),
+        ({"settle": -3}, "settle must be"),
+    ],
+)
 def test_bad_arguments_say_what_is_wrong(kwargs, message):
     args = {"fs": 1000.0, "bands": band_table(1000.0, 1), "window": 0.2, "hop": 0.1, **kwargs}
     with pytest.raises(ValueError, match=message):

@@ -18,7 +18,7 @@ def pushed(p, x, sizes, **kw):
     out, i, k = [], 0, 0
     while i < len(x):
         n = sizes[k % len(sizes)]
-        out.append(p.push(x[i:i + n], **(kw if i == 0 else {})))
+        out.append(p.push(x[i : i + n], **(kw if i == 0 else {})))
         i, k = i + n, k + 1
     return tuple(np.concatenate([getattr(b, f) for b in out]) for f in ("t", "peak", "p2p", "rms"))
 
@@ -37,8 +37,9 @@ def band_alone(x, wavelet, levels, b):
     """Band ``b`` (0 = d1 … levels = aL) synthesised alone by pywt, aligned with ``x``."""
     c = pywt.wavedec(x, wavelet, mode="zero", level=levels)
     keep = 0 if b == levels else levels - b
-    return pywt.waverec([a if i == keep else np.zeros_like(a) for i, a in enumerate(c)],
-                        wavelet, mode="zero")[: len(x)]
+    return pywt.waverec(
+        [a if i == keep else np.zeros_like(a) for i, a in enumerate(c)], wavelet, mode="zero"
+    )[: len(x)]
 
 
 def test_reconstructed_mode_matches_pywt_waverec_per_band():
@@ -67,8 +68,9 @@ def test_coefficients_mode_matches_scaled_pywt_wavedec():
     for b, (cb, step, delay) in enumerate(zip(coeffs, steps, p.delays, strict=True)):
         cb = cb[: len(x) // step] / np.sqrt(step)  # orthonormal: 2^(−j/2) gives band RMS
         pos = np.arange(len(cb)) * step - delay
-        want = window_features(lambda lo, hi, cb=cb, pos=pos: cb[(pos >= lo) & (pos < hi)],
-                               t, 0.2, FS)
+        want = window_features(
+            lambda lo, hi, cb=cb, pos=pos: cb[(pos >= lo) & (pos < hi)], t, 0.2, FS
+        )
         for got, w in zip((peak[:, b], p2p[:, b], rms[:, b]), want, strict=True):
             np.testing.assert_allclose(got, w, rtol=1e-12)
 
@@ -93,8 +95,9 @@ def test_a_sinusoid_gives_about_the_same_peak_and_rms_in_both_modes(j):
     fs, levels = 10_000.0, 6
     f = 0.75 * fs / 2**j  # middle of band dj
     x = 2.0 * np.sin(2 * np.pi * f * np.arange(30_000) / fs)
-    got = {m: ChannelPipeline(fs, levels, mode=m).push(x) for m in ("reconstructed",
-                                                                     "coefficients")}
+    got = {
+        m: ChannelPipeline(fs, levels, mode=m).push(x) for m in ("reconstructed", "coefficients")
+    }
     rec, coef = got["reconstructed"], got["coefficients"]
     assert rec.rms[-1, j - 1] == pytest.approx(coef.rms[-1, j - 1], rel=0.05)
     assert rec.peak[-1, j - 1] == pytest.approx(coef.peak[-1, j - 1], rel=0.25)
@@ -139,19 +142,21 @@ def test_band_signals_are_placed_in_stream_time(mode):
     p = ChannelPipeline(FS, LEVELS, mode=mode)
     parts = []
     for i in range(0, 4096, 1000):
-        p.push(x[i:i + 1000], t0=3.0 + i / FS)
+        p.push(x[i : i + 1000], t0=3.0 + i / FS)
         parts.append(p.band_signals)
     for b, r in enumerate(ref):
         assert r.band == p.bands[b]
         step = 1 if mode == "reconstructed" else min(2 ** (b + 1), 2**LEVELS)
         assert r.fs == FS / step
         assert r.t0 == pytest.approx(3.0 - p.delays[b] / FS)
-        np.testing.assert_allclose(np.concatenate([s[b].samples for s in parts]), r.samples,
-                                   atol=1e-12)
+        np.testing.assert_allclose(
+            np.concatenate([s[b].samples for s in parts]), r.samples, atol=1e-12
+        )
         for s in parts:  # each push's piece starts where the previous one ended
             n_before = round((s[b].t0 - r.t0) * r.fs)
-            np.testing.assert_allclose(s[b].samples[:5], r.samples[n_before:n_before + 5],
-                                       atol=1e-12)
+            np.testing.assert_allclose(
+                s[b].samples[:5], r.samples[n_before : n_before + 5], atol=1e-12
+            )
     if mode == "coefficients":
         c1 = pywt.wavedec(x, "db5", mode="zero", level=LEVELS)[-1][: 4096 // 2]
         np.testing.assert_allclose(ref[0].samples, c1 / np.sqrt(2), atol=1e-12)
@@ -185,16 +190,21 @@ def test_feature_batch_shape_and_bands():
     assert empty.t.shape == (0,) and empty.rms.shape == (0, 7)
 
 
-@pytest.mark.parametrize(("kwargs", "message"), [
-    ({"fs": 0.0}, "fs must be > 0"),
-    ({"levels": 0}, "levels must be"),
-    ({"mode": "wrcoef"}, "mode must be one of"),
-    ({"window": 0.25, "hop": 0.1}, "whole multiple of hop"),
-    ({"hop": -0.1}, "hop must be a positive"),
-    ({"levels": 9, "window": 0.01, "hop": 0.01},
-     rf"at least {MIN_COEFFICIENTS} level-9 coefficients, i.e. window >= 2.048 s"),
-    ({"wavelet": "db99"}, "db99"),
-])
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"fs": 0.0}, "fs must be > 0"),
+        ({"levels": 0}, "levels must be"),
+        ({"mode": "wrcoef"}, "mode must be one of"),
+        ({"window": 0.25, "hop": 0.1}, "whole multiple of hop"),
+        ({"hop": -0.1}, "hop must be a positive"),
+        (
+            {"levels": 9, "window": 0.01, "hop": 0.01},
+            rf"at least {MIN_COEFFICIENTS} level-9 coefficients, i.e. window >= 2.048 s",
+        ),
+        ({"wavelet": "db99"}, "db99"),
+    ],
+)
 def test_bad_arguments_say_what_is_wrong(kwargs, message):
     args = {"fs": FS, "levels": LEVELS, **kwargs}
     with pytest.raises(ValueError, match=message):

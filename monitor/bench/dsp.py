@@ -31,6 +31,7 @@ def _stream(push, reset, blocks):
         reset()
         for b in blocks:
             push(b)
+
     return run
 
 
@@ -51,8 +52,9 @@ def _rates(fn, ref, n, quick) -> tuple[float, float]:
 def _wavedec_waverec(x):
     c = pywt.wavedec(x, WAVELET, mode="zero", level=LEVELS)
     for keep in range(len(c)):
-        pywt.waverec([a if i == keep else np.zeros_like(a) for i, a in enumerate(c)], WAVELET,
-                     mode="zero")
+        pywt.waverec(
+            [a if i == keep else np.zeros_like(a) for i, a in enumerate(c)], WAVELET, mode="zero"
+        )
 
 
 def run(quick: bool = False) -> list[Result]:
@@ -60,8 +62,7 @@ def run(quick: bool = False) -> list[Result]:
     x = np.random.default_rng(0).standard_normal(n)
     ms = 1e-6
     references = {
-        "pywt.wavedec, whole array":
-            lambda: pywt.wavedec(x, WAVELET, mode="zero", level=LEVELS),
+        "pywt.wavedec, whole array": lambda: pywt.wavedec(x, WAVELET, mode="zero", level=LEVELS),
         "pywt.wavedec + waverec per band": lambda: _wavedec_waverec(x),
     }
     dec, rec = references
@@ -69,31 +70,60 @@ def run(quick: bool = False) -> list[Result]:
 
     def figure(name, fn, ref_name, target):
         rate, ref = _rates(fn, references[ref_name], n, quick)
-        results.append(Result(SUITE, name, rate * ms, "MS/s", ref_name, rate / ref, target,
-                              note=f"reference {ref * ms:.4g} MS/s"))
+        results.append(
+            Result(
+                SUITE,
+                name,
+                rate * ms,
+                "MS/s",
+                ref_name,
+                rate / ref,
+                target,
+                note=f"reference {ref * ms:.4g} MS/s",
+            )
+        )
 
     for size in BLOCKS:
-        blocks = [x[i:i + size] for i in range(0, n, size)]
+        blocks = [x[i : i + size] for i in range(0, n, size)]
         at_target = size == TARGET_BLOCK
         dwt = StreamingDWT(WAVELET, LEVELS)
-        figure(f"streaming DWT L={LEVELS}, {size}-sample blocks",
-               _stream(dwt.push, dwt.reset, blocks), dec, 4.0 if at_target else None)
+        figure(
+            f"streaming DWT L={LEVELS}, {size}-sample blocks",
+            _stream(dwt.push, dwt.reset, blocks),
+            dec,
+            4.0 if at_target else None,
+        )
         for mode, ref_name in (("coefficients", dec), ("reconstructed", rec)):
             p = ChannelPipeline(AE_FS, LEVELS, WAVELET, mode)
-            figure(f"pipeline {mode} L={LEVELS}, {size}-sample blocks",
-                   _stream(p.push, p.reset, blocks), ref_name, 3.0 if at_target else None)
+            figure(
+                f"pipeline {mode} L={LEVELS}, {size}-sample blocks",
+                _stream(p.push, p.reset, blocks),
+                ref_name,
+                3.0 if at_target else None,
+            )
 
-    blocks = [x[i:i + TARGET_BLOCK] for i in range(0, n, TARGET_BLOCK)]
+    blocks = [x[i : i + TARGET_BLOCK] for i in range(0, n, TARGET_BLOCK)]
     for label, fs, levels, mode, target in (
-            ("2 MHz AE channel", AE_FS, LEVELS, "coefficients", 50.0),  # < 2 % of one core
-            ("2 MHz AE channel", AE_FS, LEVELS, "reconstructed", 1.0),
-            ("25.6 kHz VS channel", VS_FS, VS_LEVELS, "reconstructed", 1.0)):
+        ("2 MHz AE channel", AE_FS, LEVELS, "coefficients", 50.0),  # < 2 % of one core
+        ("2 MHz AE channel", AE_FS, LEVELS, "reconstructed", 1.0),
+        ("25.6 kHz VS channel", VS_FS, VS_LEVELS, "reconstructed", 1.0),
+    ):
         p = ChannelPipeline(fs, levels, WAVELET, mode)
         fn = _stream(p.push, p.reset, blocks)
-        rate = n / min(best_time(fn, repeat=1, min_time=0.01 if quick else 0.05)
-                       for _ in range(2 if quick else 5))
-        results.append(Result(
-            SUITE, f"{label}, {mode} L={levels}, real-time headroom", 100.0 * fs / rate,
-            "% of a core", f"real time ({fs:g} S/s)", rate / fs, target,
-            note=f"{TARGET_BLOCK}-sample blocks"))
+        rate = n / min(
+            best_time(fn, repeat=1, min_time=0.01 if quick else 0.05)
+            for _ in range(2 if quick else 5)
+        )
+        results.append(
+            Result(
+                SUITE,
+                f"{label}, {mode} L={levels}, real-time headroom",
+                100.0 * fs / rate,
+                "% of a core",
+                f"real time ({fs:g} S/s)",
+                rate / fs,
+                target,
+                note=f"{TARGET_BLOCK}-sample blocks",
+            )
+        )
     return results
