@@ -84,15 +84,11 @@ def _nonfinite_error(x: np.ndarray) -> ValueError:
 def _encode(prog: lifting.Program) -> tuple[np.ndarray, np.ndarray]:
     """The program as (int64, float64) arrays for the kernel; layout in `_analysis`."""
     before, after = prog.support()
-    lo = [0] * prog.n_channels
-    hi = [0] * prog.n_channels
     ints = [prog.n_channels, len(prog.steps), before, after]
     ints += [prog.approx.channel, prog.approx.offset, prog.detail.channel, prog.detail.offset]
     offsets, coefs, start = [], [prog.approx.scale, prog.detail.scale], 0
-    for s in prog.steps:
-        lo[s.target] = max(lo[s.target], lo[s.source] - min(s.offsets))
-        hi[s.target] = max(hi[s.target], hi[s.source] + max(s.offsets))
-        ints += [s.target, s.source, len(s.offsets), start, lo[s.target], hi[s.target]]
+    for s, (lo, hi) in zip(prog.steps, prog.margins(), strict=True):
+        ints += [s.target, s.source, len(s.offsets), start, lo, hi]
         offsets += s.offsets
         coefs += s.coefs
         start += len(s.offsets)

@@ -92,6 +92,21 @@ class Program:
     def filter_length(self) -> int:
         return len(pywt.Wavelet(self.wavelet).dec_lo)
 
+    def margins(self) -> tuple[tuple[int, int], ...]:
+        """Per step, the pairs ``(lo, hi)`` it cannot update at either end of a buffer.
+
+        Run on a buffer of ``size`` pairs, step s updates its target on ``[lo, size − hi)``
+        only: there all it reads has been computed by the steps before it.
+        """
+        lo = [0] * self.n_channels
+        hi = [0] * self.n_channels
+        out = []
+        for s in self.steps:
+            lo[s.target] = max(lo[s.target], lo[s.source] - min(s.offsets))
+            hi[s.target] = max(hi[s.target], hi[s.source] + max(s.offsets))
+            out.append((lo[s.target], hi[s.target]))
+        return tuple(out)
+
     def support(self) -> tuple[int, int]:
         """Pairs ``(before, after)`` around pair n that the program reads to output pair n.
 
@@ -100,9 +115,8 @@ class Program:
         """
         lo = [0] * self.n_channels
         hi = [0] * self.n_channels
-        for s in self.steps:
-            lo[s.target] = max(lo[s.target], lo[s.source] - min(s.offsets))
-            hi[s.target] = max(hi[s.target], hi[s.source] + max(s.offsets))
+        for s, margin in zip(self.steps, self.margins(), strict=True):
+            lo[s.target], hi[s.target] = margin
         before = max(lo[o.channel] - o.offset for o in (self.approx, self.detail))
         after = max(hi[o.channel] + o.offset for o in (self.approx, self.detail))
         return max(before, 0), max(after, 0)
