@@ -88,10 +88,6 @@ class Program:
     max_coefficient: float
     error: float
 
-    @property
-    def filter_length(self) -> int:
-        return len(pywt.Wavelet(self.wavelet).dec_lo)
-
     def margins(self) -> tuple[tuple[int, int], ...]:
         """Per step, the pairs ``(lo, hi)`` it cannot update at either end of a buffer.
 
@@ -324,6 +320,11 @@ def program(wavelet: str = "db5") -> Program:
     ------
     WaveletError
         pywt does not know the name, or the wavelet is not orthogonal.
+
+    Notes
+    -----
+    The search takes milliseconds up to db20 and grows with the filter length (about a
+    minute for db38); the result is cached per name for the life of the process.
     """
     lo, hi = _pywt_filters(wavelet)
     fallback = _filterbank(wavelet, lo, hi)
