@@ -213,7 +213,7 @@ def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup],
         pipe = ChannelPipeline(ch.fs, levels=ch.levels, wavelet="db5", mode=s.mode,
                                window=s.window, hop=s.hop)
         batch = pipe.push(x, t0=sim.t0)
-        if len(batch) == 0:
+        if batch.t.size == 0:
             raise ConfigError(f"{s.duration:g} s of signal gives no whole {s.window:g} s "
                               f"feature window on channel {name}", key="duration")
         values = np.stack([batch.peak, batch.p2p, batch.rms], axis=-1)  # (n, bands, 3)
