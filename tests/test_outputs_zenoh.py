@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import queue
 import socket
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -262,3 +264,16 @@ def test_tls_and_user_settings_reach_the_zenoh_config():
     assert json.loads(cfg.get_json("transport/link/tls/root_ca_certificate")) == "/etc/gw/ca.pem"
     assert json.loads(cfg.get_json("transport/link/tls/enable_mtls")) is True
     assert json.loads(cfg.get_json("transport/auth/usrpwd/user")) == "gearwatch"
+
+
+def test_an_output_left_open_does_not_hang_the_interpreter(port):
+    script = (
+        "from monitor.outputs import OutputContext, create_output\n"
+        "ctx = OutputContext(rig='paper', channels=('vs',))\n"
+        f"create_output('zenoh', {zenoh_table(port)!r}, ctx).open()\n"
+        "print('opened')\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0 and done.stdout == "opened\n"

@@ -29,6 +29,7 @@ import json
 import logging
 import math
 import re
+import threading
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -236,6 +237,10 @@ class ZenohOutput(Output):
             self.close()
             raise OutputError(f"{self.key}: cannot declare the Zenoh keys: {_short(exc)}") from None
         self._opened = time.monotonic()
+        # Zenoh's callback threads are not daemon threads: a session left open (the daemon
+        # died before closing it) would keep the interpreter from exiting. This hook runs
+        # before the interpreter waits for them.
+        threading._register_atexit(self.close)
         return self
 
     def publish_alarm(self, alarm: Alarm) -> bool:
