@@ -79,19 +79,31 @@ def ratio_bars(study: Study, channel: str, out_dir: Path) -> Path:
 
 
 def stiffness_plot(rig_path, cases, out_dir: Path) -> Path:
-    """Mesh stiffness over one revolution of the driving gear, healthy and each case."""
+    """Mesh stiffness over one revolution of the driving gear, healthy and each case, with a
+    close-up of the mesh periods where the defects act."""
     rig = load_rig(rig_path)
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, (full, zoom) = plt.subplots(2, 1, figsize=(9, 7))
+    curves = {}
     for case in (HEALTHY, *cases):
         # 10 µm of roll resolves the shortest contact zone (117 µm at 2 mm tip removal)
         mesh = mesh_stiffness(rig.pair, case_defects(case), step=1e-5)
         keep = mesh.angles <= 2 * np.pi
-        ax.plot(np.degrees(mesh.angles[keep]), mesh.k[keep], lw=0.9, label=case)
-    ax.set_xlabel("rotation of the driving gear (°)")
-    ax.set_ylabel("mesh stiffness (N/m)")
-    ax.set_title(f"Mesh stiffness over a revolution ({rig.name})")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+        curves[case] = np.degrees(mesh.angles[keep]), mesh.k[keep]
+    deg, healthy = curves[HEALTHY]
+    worst = max((np.abs(k - healthy) for _, k in curves.values()), key=np.max)
+    centre, pitch = deg[int(np.argmax(worst))], 360.0 / rig.pair.z1
+    for ax in (full, zoom):
+        for case, (a, k) in curves.items():
+            ax.plot(a, k, lw=2.5 if case == HEALTHY else 1.0, label=case,
+                    color="0.7" if case == HEALTHY else None)
+        ax.set_ylabel("mesh stiffness (N/m)")
+        ax.grid(alpha=0.3)
+    lo = min(max(0.0, centre - 2 * pitch), 360.0 - 4 * pitch)
+    zoom.set_xlim(lo, lo + 4 * pitch)
+    zoom.set_xlabel("rotation of the driving gear (°)")
+    full.set_title(f"Mesh stiffness over a revolution ({rig.name})")
+    zoom.set_title("the mesh periods of the defective tooth")
+    full.legend(fontsize=8, ncol=len(curves))
     return _save(fig, out_dir / "mesh_stiffness.png")
 
 
