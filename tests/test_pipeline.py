@@ -116,6 +116,20 @@ def test_new_segment_restarts_transform_windows_and_time():
     assert after_break.t[0] > 50.2  # the new segment's first window waits for the warm-up
 
 
+@pytest.mark.parametrize("mode", ["reconstructed", "coefficients"])
+def test_the_first_windows_of_a_segment_are_free_of_its_zero_padded_start(mode):
+    x = np.random.default_rng(7).standard_normal(8000)
+    whole = ChannelPipeline(FS, LEVELS, mode=mode, window=0.1, hop=0.05).push(x)
+    late = ChannelPipeline(FS, LEVELS, mode=mode, window=0.1, hop=0.05).push(x[2000:], t0=2.0)
+    # the late start sees zeros where the whole stream saw signal; after the warm-up both
+    # windows hold the same band samples
+    assert late.t[0] > 2.1
+    same = np.isin(whole.t.round(9), late.t.round(9))
+    assert same.sum() == len(late.t)
+    for f in ("peak", "p2p", "rms"):
+        np.testing.assert_allclose(getattr(late, f), getattr(whole, f)[same], rtol=1e-9)
+
+
 def test_a_time_jump_is_a_new_segment_and_reset_keeps_time():
     rng = np.random.default_rng(3)
     a, b = rng.standard_normal(3000), rng.standard_normal(4000)
