@@ -197,3 +197,10 @@ def test_each_record_is_one_line_on_disk_when_append_returns(tmp_path):
     j.close()
     assert json.loads(lines[0]) == {"schema": "gearwatch.journal/1"}
     assert json.loads(lines[1])["alarm"]["id"] == "paper/vs/0"
+
+
+def test_a_journal_dropped_without_close_releases_the_file(tmp_path):
+    path = tmp_path / "j.jsonl"
+    Journal(path).append(alarm(0))  # the owner failed before closing it
+    with Journal(path) as j:
+        assert len(j) == 1

@@ -80,6 +80,7 @@ class Journal:
         self._last_seq: dict[str, int] = {}
         # (channel, band, feature) -> (position of its latest alarm, acknowledged since)
         self._latest: dict[tuple, list] = {}
+        self._fd = -1
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
@@ -93,7 +94,7 @@ class Journal:
                 raise JournalError("in use by another running monitor", self.path) from None
             self._load()
         except BaseException:
-            os.close(self._fd)
+            self.close()
             raise
 
     # -- loading --------------------------------------------------------------------------
@@ -260,6 +261,9 @@ class Journal:
         if self._fd >= 0:
             os.close(self._fd)
             self._fd = -1
+
+    # an owner that failed before closing it must not keep the file locked
+    __del__ = close
 
     def __enter__(self) -> Journal:
         return self
