@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import json
+import time
 
 import numpy as np
 import pytest
 
 from monitor.bands import band_table
+from monitor.baseline import BaselineLearner
 from monitor.detector import Detector, DetectorSettings
 from monitor.errors import ConfigError
 from monitor.events import Alarm
-from monitor.features import BandFeatures, FeatureBatch
+from monitor.features import FeatureBatch
+from monitor.pipeline import ChannelPipeline
 from monitor.profile import from_dict
 from monitor.thresholds import build_thresholds
 
@@ -197,31 +200,49 @@ def test_alarm_ids_continue_from_the_given_sequence(thresholds):
     assert [a.id for _, a in pairs] == ["rig/vs/41", "rig/vs/42"]
 
 
-def _feature_stream(seed: int):
-    """Real windowed features of a noisy d1 band whose amplitude grows halfway through."""
+def _rig_signal(seed: int, fs=1000.0, seconds=8.0):
+    """A 375 Hz tone (band d1) that grows ×1.6 after 4 s, a steady 180 Hz tone (d2), noise."""
     rng = np.random.default_rng(seed)
-    fs, n = 1000.0, 6000
-    gain = np.where(np.arange(n) < n // 2, 0.35, 0.6)
-    signals = [gain * rng.standard_normal(n), 0.35 * rng.standard_normal(n),
-               0.35 * rng.standard_normal(n)]
-    feats = BandFeatures(fs, BANDS, window=0.2, hop=0.1)
-    for start in range(0, n, 250):
-        yield feats.push([s[start:start + 250] for s in signals])
+    t = np.arange(int(fs * seconds)) / fs
+    return (np.where(t < 4.0, 1.0, 1.6) * np.sin(2 * np.pi * 375.0 * t)
+            + np.sin(2 * np.pi * 180.0 * t) + 0.01 * rng.standard_normal(t.size))
 
 
-def _timeline(thresholds, seed):
-    ticks = iter(range(10_000))
-    det = make_detector(thresholds, on_delay=2, off_delay=3, clock=lambda: float(next(ticks)))
-    return [a for b in _feature_stream(seed) for a in det.update("vs", b)]
+def _timeline(profile, seed, clock=time.time):
+    """The real chain: pipeline → baseline learned over 2 s → learned thresholds → detector."""
+    pipeline = ChannelPipeline(1000.0, levels=2, window=0.2, hop=0.1)
+    learner = BaselineLearner("vs", 1000.0, 2, "reconstructed", 0.2, seconds=2.0)
+    det = Detector("rig", DetectorSettings(on_delay=2, off_delay=3), clock=clock)
+    det.add_channel("vs", pipeline.bands, window=0.2)
+    x, alarms = _rig_signal(seed), []
+    for start in range(0, x.size, 250):
+        batch = pipeline.push(x[start:start + 250], t0=start / 1000.0)
+        if det.thresholds("vs") is None and learner.push(batch):
+            det.set_thresholds("vs", build_thresholds(
+                profile, "vs", fs=1000.0, levels=2, mode="reconstructed", window=0.2,
+                baseline=learner.result()))
+        alarms += det.update("vs", batch, "ok", t=start / 1000.0)
+    return alarms
 
 
-def test_same_input_gives_the_same_alarm_timeline(thresholds):
-    first, second = _timeline(thresholds, 7), _timeline(thresholds, 7)
-    assert len(first) >= 2
+def test_same_input_gives_the_same_alarm_timeline(tiny_profile_dict):
+    profile = from_dict(tiny_profile_dict)
+    first, second = _timeline(profile, 7, lambda: 1.0), _timeline(profile, 7, lambda: 2.0)
+    assert {a.wall_time for a in first} != {a.wall_time for a in second}
     strip = [{**a.to_dict(), "wall_time": 0} for a in first]
     assert strip == [{**a.to_dict(), "wall_time": 0} for a in second]
-    assert any(a.t > 3.0 and a.level in ("alert", "danger") for a in first)
     json.dumps([a.to_dict() for a in first], allow_nan=False)  # every alarm is plain JSON
+
+
+def test_a_learned_baseline_catches_the_growth_and_names_the_defect(tiny_profile_dict):
+    alarms = _timeline(from_dict(tiny_profile_dict), 7)
+    assert alarms, "the ×1.6 growth in d1 must raise an alarm"
+    assert all(a.t > 4.0 for a in alarms)  # nothing before the change
+    assert all(a.band == "d1" and a.source == "learned" for a in alarms)
+    assert {(a.previous, a.level) for a in alarms} == {("normal", "alert")}
+    assert all(a.value > a.threshold for a in alarms)
+    assert alarms[0].t < 4.0 + 0.2 + 3 * 0.1  # within a window and the on-delay
+    assert alarms[0].defect["case"] == "crack"  # d1 up alone: the crack signature
 
 
 def test_state_dict_restores_latched_alarms_and_sequence_after_restart(thresholds):

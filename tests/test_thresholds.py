@@ -10,7 +10,7 @@ import pytest
 from monitor.bands import band_table
 from monitor.baseline import Baseline
 from monitor.errors import ConfigError
-from monitor.profile import ProfileError, from_dict, load_profile
+from monitor.profile import ProfileError, builtin_profile, from_dict, load_profile
 from monitor.thresholds import build_thresholds, check_profile
 
 CONFIG = {"fs": 1000.0, "levels": 2, "mode": "reconstructed", "window": 0.2}
@@ -121,3 +121,15 @@ def test_diagnose_ignores_bands_without_a_reference(tiny_profile_dict):
     th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG)
     values = th.reference * np.array([[1.6], [1.0], [1.0]])
     assert th.diagnose(values)["case"] == "crack"
+
+
+def test_the_builtin_profile_arms_both_channels_of_the_paper_rig():
+    profile = builtin_profile()
+    for name, fs, levels in (("vs", 10_000.0, 6), ("ae", 100_000.0, 9)):
+        th = build_thresholds(profile, name, fs=fs, levels=levels, mode=profile.band_signal,
+                              window=profile.window)
+        assert th.alert.shape == (levels + 1, 3)
+        monitored = np.isfinite(th.alert)
+        assert monitored.any() and (th.danger[monitored] >= th.alert[monitored]).all()
+        assert (th.alert[monitored] > th.reference[monitored]).all()  # above healthy
+        assert th.diagnose(th.reference)["distance"] >= 0  # a guess even at healthy levels
