@@ -445,6 +445,14 @@ class BandSynthesis:
     levels : int
         As the `StreamingDWT` whose output is pushed.
 
+    Attributes
+    ----------
+    delays : ndarray of int
+        Per band, input samples: ``(F − 1)(2^j − 1) − 1`` for ``dj`` and ``aL`` (j = L) with
+        F filter taps; db5 at L = 6 gives 8, 26, 62, 134, 278, 566, 566. Each synthesis
+        stage delays by F − 2 samples at its rate, and every stage but the last by one more
+        so that all bands advance together.
+
     Notes
     -----
     For the pipeline, `push_samples` runs analysis and synthesis in one compiled call and
@@ -527,9 +535,14 @@ class BandSynthesis:
                 f"StreamingDWT({dwt.wavelet!r}, {dwt.levels}) does not match "
                 f"BandSynthesis({self.wavelet!r}, {self.levels})"
             )
+        n0 = dwt.n_samples
+        if n0 >> 1 != self._spos[0]:
+            raise ValueError(
+                f"the synthesis has {int(self._spos[0])} level-1 coefficients but the "
+                f"StreamingDWT {n0 >> 1}: reset both together"
+            )
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
-        n0 = dwt.n_samples
         bands = np.empty((self.levels + 1, 2 * (((n0 + len(x)) >> 1) - (n0 >> 1))))
         if not _split(x, out, *dwt._args, bands, *self._args):
             raise _nonfinite_error(x)

@@ -230,6 +230,9 @@ def test_push_samples_is_push_then_synthesis_in_one_call():
         syn_a.push_samples(dwt_a, [1.0, np.nan])
     with pytest.raises(ValueError, match="does not match"):
         syn_a.push_samples(StreamingDWT("db5", 3), x)
+    dwt_a.reset()
+    with pytest.raises(ValueError, match="reset both together"):
+        syn_a.push_samples(dwt_a, x)
 
 
 def test_coefficients_out_of_order_are_rejected():
