@@ -7,7 +7,11 @@ Two sources, as the reference monitoring systems offer:
 - ``"learned"``: a `monitor.baseline.Baseline` learned on the rig times the profile's ratios,
   ``alert = max(median × alert_ratio, median + spread_margin × spread)`` and
   ``danger = max(median × danger_ratio, alert)``, so a feature that scatters widely on the
-  healthy rig is not set closer to its median than its own scatter allows.
+  healthy rig is not set closer to its median than its own scatter allows. The default
+  margin of 8 spreads is what a noise-dominated band needs: on Gaussian noise through the
+  pipeline, windowed peaks and peak-to-peaks cross 6 spreads a few times an hour per feature
+  with an on-delay of two windows, and 8 spreads about once an hour or less; the ×1.2 a
+  model ratio may ask for is well inside such a band's own scatter.
 
 A profile applies only to the configuration it was computed for: a channel whose sampling
 rate, level count, band-signal mode, wavelet (or, for absolute levels, window) differ from the
@@ -124,7 +128,7 @@ def check_profile(profile: Profile, channel: str, *, fs: float, levels: int, mod
 
 def build_thresholds(profile: Profile, channel: str, *, fs: float, levels: int, mode: str,
                      window: float, wavelet: str = "db5", baseline: Baseline | None = None,
-                     spread_margin: float = 3.0, profile_file: str | None = None,
+                     spread_margin: float = 8.0, profile_file: str | None = None,
                      baseline_file: str | None = None) -> Thresholds:
     """Levels for ``channel``: learned from ``baseline`` if given, else the model's absolute.
 

@@ -47,12 +47,15 @@ def test_learned_thresholds_are_the_baseline_times_the_model_ratios(tiny_profile
 
 
 def test_learned_alert_keeps_clear_of_the_healthy_scatter(tiny_profile_dict):
-    # peak scatters by 0.02 around 0.1: ×1.2 would be 0.12, inside 3 spreads (0.16)
-    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG,
-                          baseline=baseline((0.1, 0.2, 0.05), (0.02, 0.002, 0.001)))
+    # peak scatters by 0.02 around 0.1: ×1.2 would be 0.12, inside 8 spreads (0.26)
+    learned = baseline((0.1, 0.2, 0.05), (0.02, 0.002, 0.001))
+    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=learned)
+    assert th.alert[0, 0] == pytest.approx(0.26)
+    assert th.danger[0, 0] == pytest.approx(0.26)  # never below alert
+    assert th.alert[0, 1] == pytest.approx(0.24)  # p2p: 0.2 + 8 × 0.002 < 0.2 × 1.2
+    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=learned,
+                          spread_margin=3.0)
     assert th.alert[0, 0] == pytest.approx(0.16)
-    assert th.danger[0, 0] == pytest.approx(0.16)  # never below alert
-    assert th.alert[0, 1] == pytest.approx(0.24)
 
 
 @pytest.mark.parametrize(("change", "key"), [
