@@ -9,7 +9,8 @@ is O(n) numpy per block.
 - ``flatline``: the standard deviation stays below ``flatline_lsb`` ADC steps (exactly constant
   when the resolution is unknown) for ``flatline_seconds`` — a disconnected sensor.
 - ``clipping``: more than ``clip_fraction`` of a block's samples lie within ``clip_tolerance`` ×
-  range of ±``input_range`` — the signal overdrives the digitiser (the paper's 10-bit problem).
+  range (plus one ADC step) of ±``input_range`` — the signal overdrives the digitiser (the
+  paper's 10-bit problem).
 - ``gap``: a block marked as a new segment starts more than ``max_gap`` seconds (plus one sample
   period) away from where the previous block ended (off with ``detect_gaps=False``).
 
@@ -149,7 +150,8 @@ class ChannelHealth:
             x = x[finite]
 
         if self.input_range is not None and x.size:
-            level = self.input_range * (1.0 - s.clip_tolerance)
+            # One ADC step more: a two's-complement converter tops out at +range − 1 LSB.
+            level = self.input_range * (1.0 - s.clip_tolerance) - (self.lsb or 0.0)
             n_clip = int(np.count_nonzero(np.abs(x) >= level))
             if n_clip > s.clip_fraction * x.size:
                 self._until["clipping"] = t_end + s.recover_seconds

@@ -82,6 +82,14 @@ def test_clipping_at_the_input_range():
     assert health().update(x, 0.0) == "ok"
 
 
+def test_clipping_at_the_top_code_of_a_coarse_converter():
+    lsb = 2 * RANGE / 2**8  # 8 bits: the top code lies 0.8 % below the range
+    h = ChannelHealth(FS, RANGE, lsb)
+    x = np.clip(noise(scale=0.6), -RANGE, RANGE - lsb)
+    x[x < 0] = 0.0  # only the positive rail is hit
+    assert h.update(x, 0.0) == "clipping"
+
+
 def test_no_clipping_test_without_an_input_range():
     assert ChannelHealth(FS).update(np.full(10, 1e9), 0.0) == "ok"
 
