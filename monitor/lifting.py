@@ -18,6 +18,10 @@ The result is a `Program`: in-place steps on numbered channels that `monitor.dwt
 its kernel. A wavelet whose best factorization is still ill-conditioned, or that does not
 reproduce pywt, gets the polyphase filter bank itself as its program (four multiply-add
 steps into two zeroed accumulator channels): same contract, about twice the arithmetic.
+db1–db36 and coif1–coif17 factorize (largest coefficient ≤ 1 up to db29, < 1.5 up to
+db36). db37, db38 and the sym family take the filter bank; pywt's sym filters are
+orthogonal only to ~1e-12 while a lifting factorization is exactly so, which keeps it
+~3e-13 away from pywt.
 """
 
 from __future__ import annotations
