@@ -82,6 +82,8 @@ class Provenance:
         How the windowed values of one run reduce to one level per band feature.
     noise_margin : float
         No threshold lies below ``noise_margin`` × the healthy level.
+    dynamic_range_db : float
+        Bands whose healthy RMS lies further below the signal's RMS are not monitored, dB.
     """
 
     rig: str
@@ -94,6 +96,7 @@ class Provenance:
     dt: float
     aggregate: str
     noise_margin: float
+    dynamic_range_db: float
 
 
 @dataclass(frozen=True)
@@ -354,6 +357,7 @@ _PROVENANCE = {
     "dt": Field(float, minimum=0, exclusive=True, doc="integrator step, s"),
     "aggregate": Field(str),
     "noise_margin": Field(float, minimum=1.0, doc="multiple of the healthy level"),
+    "dynamic_range_db": Field(float, minimum=0, exclusive=True, doc="dB"),
 }
 
 _TOP = {

@@ -12,14 +12,20 @@ Aggregate
 
 Ratios and ranking
     ``ratio = level(case) / level(healthy)``. A band feature's sensitivity score is the mean
-    natural log of its ratios over the defect cases; the ranking lists every band feature by
-    that score, highest first.
+    natural log of its ratios over the defect cases; the ranking lists the band features the
+    acquisition resolves by that score, highest first.
+
+Resolved bands
+    A band whose healthy RMS is more than ``dynamic_range_db`` below the RMS of the whole
+    signal holds nothing a real digitiser shows (the paper's scope has 10 bits, about 60 dB,
+    shared by every band); its ratios may be large in the model (a defect lifting a band of
+    pure sensor noise) but it is neither ranked nor monitored.
 
 Thresholds (ratios to a learned baseline; absolute = healthy level × ratio)
     ``floor = max(noise_margin, largest healthy window / healthy median)``: no threshold lies
-    where the healthy gear itself goes. A band feature is monitored when at least one defect
-    lifts it above the floor. With ``l_min``, ``l_max`` the smallest and largest log-ratio of
-    the defects above the floor,
+    where the healthy gear itself goes. A band feature of a resolved band is monitored when at
+    least one defect lifts it above the floor. With ``l_min``, ``l_max`` the smallest and
+    largest log-ratio of the defects above the floor,
 
     - alert  = ``max(floor, exp(l_min / 2))``: halfway (in log) from healthy to the mildest
       defect the band sees, so that defect is caught, not merely touched;
@@ -65,6 +71,8 @@ from .simulate import simulate
 DEFAULT_CASES = ("tip_1mm", "tip_2mm", "crack", "pitting")
 HEALTHY = "healthy"
 AGGREGATE = "median over windows"
+NOISE_MARGIN = 1.2
+DYNAMIC_RANGE_DB = 40.0
 
 
 @dataclass(frozen=True)
@@ -145,6 +153,8 @@ class CaseRun:
         Channel -> ``(n_bands, 3)`` aggregated X1, X2, X3 in the channel's units.
     spread : dict of str to ndarray
         Channel -> ``(n_bands, 3)`` largest window value / median.
+    signal_rms : dict of str to float
+        Channel -> RMS of the whole analysed signal, in the channel's units.
     signals : dict of str to ndarray
         Channel -> the first ``excerpt`` s of the analysed signal.
     """
@@ -152,6 +162,7 @@ class CaseRun:
     case: str
     levels: dict[str, np.ndarray]
     spread: dict[str, np.ndarray]
+    signal_rms: dict[str, float]
     signals: dict[str, np.ndarray] = field(default_factory=dict)
 
 
@@ -178,10 +189,11 @@ class Study:
         """The ratio table of one channel as plain data (the ``model sensitivity`` JSON)."""
         setup = self.channels[channel]
         healthy = self.levels(channel)
+        seen = resolved(self, channel)
         bands = []
         for i, b in enumerate(setup.bands):
             bands.append({
-                "band": b.name, "f_lo": b.f_lo, "f_hi": b.f_hi,
+                "band": b.name, "f_lo": b.f_lo, "f_hi": b.f_hi, "resolved": bool(seen[i]),
                 "healthy": dict(zip(FEATURES, healthy[i].tolist(), strict=True)),
                 "ratios": {c: dict(zip(FEATURES, self.ratios(channel, c)[i].tolist(),
                                        strict=True)) for c in self.cases},
@@ -207,7 +219,7 @@ def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup],
     sim = simulate(rig, case_defects(case), duration=s.duration,
                    rates={name: ch.fs for name, ch in channels.items()}, seed=s.seed,
                    dt=s.dt, transient=s.transient)
-    levels, spread, signals = {}, {}, {}
+    levels, spread, rms, signals = {}, {}, {}, {}
     for name, ch in channels.items():
         x = np.asarray(sim.signals[name], dtype=float)
         pipe = ChannelPipeline(ch.fs, levels=ch.levels, wavelet="db5", mode=s.mode,
@@ -220,8 +232,9 @@ def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup],
         med = np.median(values, axis=0)
         levels[name] = med
         spread[name] = np.max(values, axis=0) / np.where(med > 0, med, np.inf)
+        rms[name] = float(np.sqrt(np.mean(x**2)))
         signals[name] = x[: int(round(s.excerpt * ch.fs))].copy()
-    return CaseRun(case, levels, spread, signals)
+    return CaseRun(case, levels, spread, rms, signals)
 
 
 def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT_CASES,
@@ -243,6 +256,11 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
         Worker processes; 1 runs in this process.
     progress : callable, optional
         Called with each case name as it finishes.
+
+    Notes
+    -----
+    Workers are spawned, so a script calling this with ``workers > 1`` must do so under
+    ``if __name__ == "__main__":``.
     """
     channels = dict(DEFAULT_CHANNELS if channels is None else channels)
     cases = tuple(dict.fromkeys(c for c in cases if c != HEALTHY))
@@ -274,24 +292,37 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
     return Study(rig.name, rig.digest, channels, cases, settings, {c: runs[c] for c in todo})
 
 
-def ranking(study: Study, channel: str) -> tuple[Sensitivity, ...]:
-    """Every band feature of ``channel``, most sensitive first (mean log-ratio over cases)."""
+def resolved(study: Study, channel: str,
+             dynamic_range_db: float = DYNAMIC_RANGE_DB) -> np.ndarray:
+    """Per band of ``channel``: is its healthy RMS within ``dynamic_range_db`` of the signal's?"""
+    band_rms = study.levels(channel)[:, FEATURES.index("rms")]
+    return band_rms >= study.runs[HEALTHY].signal_rms[channel] * 10 ** (-dynamic_range_db / 20)
+
+
+def ranking(study: Study, channel: str,
+            dynamic_range_db: float = DYNAMIC_RANGE_DB) -> tuple[Sensitivity, ...]:
+    """Band features of the resolved bands, most sensitive first (mean log-ratio over cases)."""
     if not study.cases:
         return ()
     logs = np.mean([np.log(study.ratios(channel, c)) for c in study.cases], axis=0)
     names = band_names(study.channels[channel].levels)
+    seen = resolved(study, channel, dynamic_range_db)
     items = [Sensitivity(b, f, float(logs[i, j]))
-             for i, b in enumerate(names) for j, f in enumerate(FEATURES)]
+             for i, b in enumerate(names) if seen[i] for j, f in enumerate(FEATURES)]
     return tuple(sorted(items, key=lambda s: -s.score))
 
 
-def thresholds(study: Study, channel: str, noise_margin: float) -> tuple[Threshold, ...]:
+def thresholds(study: Study, channel: str, noise_margin: float = NOISE_MARGIN,
+               dynamic_range_db: float = DYNAMIC_RANGE_DB) -> tuple[Threshold, ...]:
     """Alert and danger limits of the monitored band features (rule in the module doc)."""
     healthy = study.levels(channel)
     floor = np.maximum(noise_margin, study.runs[HEALTHY].spread[channel])
     names = band_names(study.channels[channel].levels)
+    shown = resolved(study, channel, dynamic_range_db)
     out = []
     for i, b in enumerate(names):
+        if not shown[i]:
+            continue
         for j, f in enumerate(FEATURES):
             r = np.array([study.ratios(channel, c)[i, j] for c in study.cases])
             seen = np.log(r[r > floor[i, j]])
@@ -311,13 +342,14 @@ def _signature(case: str, keys: Sequence[tuple[int, int]], logs: np.ndarray) -> 
     return Signature(case, info.kind, size, unit, tuple(float(logs[i, j]) for i, j in keys))
 
 
-def channel_profile(study: Study, channel: str, noise_margin: float) -> ChannelProfile:
+def channel_profile(study: Study, channel: str, noise_margin: float = NOISE_MARGIN,
+                    dynamic_range_db: float = DYNAMIC_RANGE_DB) -> ChannelProfile:
     """The profile section of one channel."""
     setup = study.channels[channel]
     names = band_names(setup.levels)
     grid = lambda a: {b: dict(zip(FEATURES, map(float, a[i]), strict=True))  # noqa: E731
                       for i, b in enumerate(names)}
-    th = thresholds(study, channel, noise_margin)
+    th = thresholds(study, channel, noise_margin, dynamic_range_db)
     pos = {(b, f): (i, j) for i, b in enumerate(names) for j, f in enumerate(FEATURES)}
     keys = [(t.band, t.feature) for t in th]
     sigs = tuple(_signature(c, [pos[k] for k in keys], np.log(study.ratios(channel, c)))
@@ -326,11 +358,12 @@ def channel_profile(study: Study, channel: str, noise_margin: float) -> ChannelP
         name=channel, kind=setup.kind, fs=setup.fs, levels=setup.levels, units=setup.units,
         features=FEATURES, healthy=grid(study.levels(channel)),
         ratios={c: grid(study.ratios(channel, c)) for c in study.cases},
-        thresholds=th, ranking=ranking(study, channel),
+        thresholds=th, ranking=ranking(study, channel, dynamic_range_db),
         signature_keys=tuple(f"{b}.{f}" for b, f in keys), signatures=sigs)
 
 
-def build_profile(study: Study, noise_margin: float = 1.2) -> Profile:
+def build_profile(study: Study, noise_margin: float = NOISE_MARGIN,
+                  dynamic_range_db: float = DYNAMIC_RANGE_DB) -> Profile:
     """The thresholds profile of a study.
 
     Parameters
@@ -340,14 +373,21 @@ def build_profile(study: Study, noise_margin: float = 1.2) -> Profile:
         model does not see: the spread of the baseline the monitor learns on a real rig.
         The default 1.2 leaves out changes of under 20 %, which is what the paper calls
         "not significant" (its X3 RMS).
+    dynamic_range_db : float
+        Bands whose healthy RMS lies further below the signal's RMS are left out, dB.
     """
     if not noise_margin >= 1.0:
         raise ConfigError(f"noise margin must be >= 1, got {noise_margin!r}",
                           key="noise_margin")
+    if not dynamic_range_db > 0:
+        raise ConfigError(f"dynamic range must be > 0 dB, got {dynamic_range_db!r}",
+                          key="dynamic_range_db")
     s = study.settings
     prov = Provenance(rig=study.rig, rig_sha256=study.rig_sha256, package_version=__version__,
                       seed=s.seed, date=datetime.now(UTC).isoformat(timespec="seconds"),
                       duration=s.duration, transient=s.transient, dt=s.dt,
-                      aggregate=AGGREGATE, noise_margin=noise_margin)
+                      aggregate=AGGREGATE, noise_margin=noise_margin,
+                      dynamic_range_db=dynamic_range_db)
     return Profile(prov, "db5", s.mode, s.window, s.hop, study.cases,
-                   {name: channel_profile(study, name, noise_margin) for name in study.channels})
+                   {name: channel_profile(study, name, noise_margin, dynamic_range_db)
+                    for name in study.channels})

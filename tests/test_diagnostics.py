@@ -17,6 +17,7 @@ from offline_model.diagnostics import (
     Study,
     build_profile,
     ranking,
+    resolved,
     run_study,
     thresholds,
 )
@@ -41,7 +42,9 @@ def handmade_study() -> Study:
     tip1[0, 0], tip2[0, 0] = 2.0 * 1.44, 2.0 * 1.69  # d1 peak sees both defects
     tip1[1, 1], tip2[1, 1] = 2.0 * 1.05, 2.0 * 1.15  # d2 p2p sees only the larger
     tip1[1, 2], tip2[1, 2] = 2.0 * 1.2, 2.0 * 1.25   # d2 rms rises, but within its spread
-    runs = {c: CaseRun(c, {"vs": lv}, {"vs": spread}, {"vs": np.zeros(10)})
+    healthy[2] = 1e-3  # a2 lies 72 dB below the signal: no digitiser would show it
+    tip1[2], tip2[2] = 5e-3, 8e-3
+    runs = {c: CaseRun(c, {"vs": lv}, {"vs": spread}, {"vs": 4.0}, {"vs": np.zeros(10)})
             for c, lv in ((HEALTHY, healthy), ("tip_1mm", tip1), ("tip_2mm", tip2))}
     return Study("hand rig", "0" * 64, {"vs": ChannelSetup("vs", 10_000.0, 2)},
                  ("tip_1mm", "tip_2mm"), Settings(), runs)
@@ -82,9 +85,18 @@ def test_threshold_rule():
     assert d2.danger_ratio == pytest.approx(1.15)
 
 
+def test_bands_below_the_dynamic_range_are_neither_ranked_nor_monitored():
+    study = handmade_study()
+    assert resolved(study, "vs").tolist() == [True, True, False]
+    assert resolved(study, "vs", dynamic_range_db=80.0).tolist() == [True, True, True]
+    assert {t.band for t in thresholds(study, "vs", 1.1, dynamic_range_db=80.0)} == {
+        "d1", "d2", "a2"}
+    assert study.sensitivity("vs")["bands"][2]["resolved"] is False
+
+
 def test_ranking_puts_the_most_sensitive_first():
     r = ranking(handmade_study(), "vs")
-    assert len(r) == 9
+    assert len(r) == 6  # d1 and d2; a2 is not resolved
     assert (r[0].band, r[0].feature) == ("d1", "peak")
     assert r[0].score == pytest.approx((math.log(1.44) + math.log(1.69)) / 2)
 

@@ -51,7 +51,8 @@ def small_profile() -> Profile:
     )
     prov = Provenance(rig="paper_rig", rig_sha256="0" * 64, package_version="0.1.0", seed=0,
                       date="2026-01-01T00:00:00Z", duration=2.0, transient=0.5, dt=1e-6,
-                      aggregate="median", noise_margin=1.1)
+                      aggregate="median", noise_margin=1.1,
+                      dynamic_range_db=40.0)
     return Profile(prov, "db5", "reconstructed", 0.2, 0.1, CASES, {"vs": vs})
 
 

@@ -16,7 +16,7 @@ def study_with_levels() -> Study:
     runs = {}
     for k, case in enumerate((HEALTHY, "tip_1mm", "tip_2mm")):
         levels = np.abs(rng.normal(1.0, 0.2, (7, 3))) * (1 + 0.3 * k)
-        runs[case] = CaseRun(case, {"vs": levels}, {"vs": np.ones((7, 3))},
+        runs[case] = CaseRun(case, {"vs": levels}, {"vs": np.ones((7, 3))}, {"vs": 2.0},
                              {"vs": rng.normal(0, 1 + k, 1000)})
     return Study("hand rig", "0" * 64, {"vs": ChannelSetup("vs", 10_000.0, 6)},
                  ("tip_1mm", "tip_2mm"), Settings(), runs)

@@ -62,12 +62,11 @@ def add_parser(sub) -> None:
 
     q = msub.add_parser("thresholds", help="write the thresholds profile (JSON)")
     study(q)
-    q.add_argument(
-        "--noise-margin",
-        type=float,
-        default=1.2,
-        help="smallest threshold as a multiple of the healthy level (1.2)",
-    )
+    q.add_argument("--noise-margin", type=float, default=1.2,
+                   help="smallest threshold as a multiple of the healthy level (1.2)")
+    q.add_argument("--dynamic-range", type=float, default=40.0, metavar="DB",
+                   help="leave out bands whose healthy RMS is more than DB below the "
+                        "signal's (40)")
     q.add_argument("--out", type=Path, required=True, help="profile file to write")
     q.set_defaults(func=run_thresholds)
 
@@ -172,7 +171,8 @@ def run_sensitivity(args) -> int:
 def run_thresholds(args) -> int:
     from offline_model.diagnostics import build_profile
 
-    profile = build_profile(_study(args), noise_margin=args.noise_margin)
+    profile = build_profile(_study(args), noise_margin=args.noise_margin,
+                            dynamic_range_db=args.dynamic_range)
     profile.save(args.out)
     for name, ch in profile.channels.items():
         top = ", ".join(f"{s.band}.{s.feature}" for s in ch.ranking[:3])
