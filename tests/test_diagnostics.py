@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from monitor.errors import ConfigError
-from monitor.profile import load_profile
+from monitor.profile import builtin_profile, load_profile
 from offline_model.diagnostics import (
     HEALTHY,
     CaseRun,
@@ -21,6 +21,7 @@ from offline_model.diagnostics import (
     run_study,
     thresholds,
 )
+from offline_model.rig import load_rig
 
 SHORT = Settings(duration=0.5, transient=0.2, window=0.1, hop=0.05)
 VS = {"vs": ChannelSetup("vs", 10_000.0, 6)}
@@ -132,3 +133,9 @@ def test_bad_requests_are_config_errors():
     with pytest.raises(ConfigError, match="no whole 0.5 s feature window"):
         run_study(None, (), VS, Settings(duration=0.1, transient=0.0, window=0.5, hop=0.25),
                   workers=1)
+
+
+def test_builtin_profile_was_computed_from_the_shipped_rig():
+    """Regenerate it with `gearwatch model thresholds --out monitor/data/paper_rig_profile.json`
+    whenever the paper rig file changes."""
+    assert builtin_profile().provenance.rig_sha256 == load_rig().digest
