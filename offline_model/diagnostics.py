@@ -259,8 +259,8 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
 
     Notes
     -----
-    Workers are spawned, so a script calling this with ``workers > 1`` must do so under
-    ``if __name__ == "__main__":``.
+    Workers do not fork the caller, so a script calling this with ``workers > 1`` must do
+    so under ``if __name__ == "__main__":``.
     """
     channels = dict(DEFAULT_CHANNELS if channels is None else channels)
     cases = tuple(dict.fromkeys(c for c in cases if c != HEALTHY))
@@ -279,9 +279,13 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
             if progress:
                 progress(c)
     else:
-        # Spawned workers: a fork would copy the parent's threads (progress display) and
-        # locks in whatever state they happen to be.
-        ctx = multiprocessing.get_context("spawn")
+        # Workers forked from a fork server that has imported this module start at once;
+        # a plain fork would copy the parent's threads (progress display) and their locks.
+        if "forkserver" in multiprocessing.get_all_start_methods():
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload([__name__])
+        else:
+            ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx) as pool:
             futures = {pool.submit(_run_case, rig_path, c, channels, settings): c
                        for c in todo}
