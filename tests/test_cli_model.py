@@ -19,7 +19,7 @@ SHORT = ["--duration", "0.5", "--transient", "0.2", "--window", "0.1", "--hop", 
 
 def test_sensitivity_json_gives_bands_with_healthy_levels_and_ratios():
     out = subprocess.run(
-        [sys.executable, "-m", "monitor", "model", "sensitivity", "--json", "--quiet",
+        [sys.executable, "-m", "monitor", "model", "sensitivity", "--json",
          "--case", "tip_1mm", "--case", "tip_2mm", *SHORT],
         capture_output=True, text=True, timeout=300, check=True)
     table = json.loads(out.stdout)

@@ -111,6 +111,7 @@ def _check_common(args) -> None:
 
 
 def _study(args):
+    from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from offline_model.diagnostics import DEFAULT_CASES, Settings, run_study
@@ -122,7 +123,7 @@ def _study(args):
     cases = tuple(args.case) if args.case else DEFAULT_CASES
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), transient=True,
-                  disable=args.quiet) as bar:
+                  console=Console(stderr=True), disable=args.quiet) as bar:
         task = bar.add_task("simulating cases", total=len(cases) + 1)
         return run_study(args.rig, cases, channels, settings, workers=args.workers,
                          progress=lambda case: bar.update(
