@@ -266,9 +266,12 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
     cases = tuple(dict.fromkeys(c for c in cases if c != HEALTHY))
     for c in cases:
         case_defects(c)
-    if settings.mode not in ("reconstructed", "coefficients"):
-        raise ConfigError(f"band-signal mode must be 'reconstructed' or 'coefficients', got "
-                          f"{settings.mode!r}", key="mode")
+    for name, ch in channels.items():
+        try:  # the pipeline checks mode, window and hop against the channel's levels
+            ChannelPipeline(ch.fs, levels=ch.levels, wavelet="db5", mode=settings.mode,
+                            window=settings.window, hop=settings.hop)
+        except ValueError as exc:
+            raise ConfigError(f"channel {name}: {exc}", key="window") from None
     rig = load_rig(rig_path)
     rig_path = None if rig_path is None else str(rig_path)
     todo = (HEALTHY, *cases)

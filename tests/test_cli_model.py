@@ -69,6 +69,10 @@ def test_simulate_writes_a_recording_the_replay_driver_reads(tmp_path):
         (["thresholds", "--case", "dent", "--out", "p.json"], "unknown defect case 'dent'"),
         (["simulate", "--out", "x.npz", "--duration", "-1"], "--duration"),
         (["simulate", "--out", "x.wav"], "expected a .npz"),
+        (["simulate", "--out", "x.npz", "--seed", "-3"], "--seed"),
+        (["thresholds", "--window", "0.15", "--out", "p.json"], "whole multiple"),
+        (["sensitivity", "--channel", "ae", "--window", "0.01", "--hop", "0.01"],
+         "too short for 9 levels"),
         (["report", "--rig", "no_such_rig.toml", "--out", "r"], "no_such_rig.toml"),
     ],
 )

@@ -108,6 +108,8 @@ def _check_common(args) -> None:
             raise ConfigError(f"must be > 0, got {getattr(args, key)!r}", key=f"--{key}")
     if not args.transient >= 0:
         raise ConfigError(f"must be >= 0, got {args.transient!r}", key="--transient")
+    if args.seed < 0:
+        raise ConfigError(f"must be >= 0, got {args.seed!r}", key="--seed")
 
 
 def _study(args):
