@@ -11,9 +11,10 @@ Arrays returned by a `ChannelProfile` are ``(n_bands, n_features)`` in band orde
 
 Examples
 --------
->>> p = builtin_profile()                                  # doctest: +SKIP
->>> vs = p.channel("vs")                                   # doctest: +SKIP
->>> vs.classify(current / baseline).case                   # doctest: +SKIP
+>>> vs = builtin_profile().channel("vs")
+>>> [(t.band, t.feature) for t in vs.thresholds][:2]
+[('d1', 'peak'), ('d1', 'p2p')]
+>>> vs.classify(vs.ratio_array("tip_2mm")).case      # current / learned baseline, online
 'tip_2mm'
 """
 

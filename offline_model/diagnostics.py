@@ -104,7 +104,7 @@ class ChannelSetup:
 
 UNITS = {"vs": "m/s^2", "ae": "V"}
 
-#: The paper's acquisition: VS at 10 kHz in 6 bands, AE at 100 kHz in 9.
+#: The paper's acquisition: VS at 10 kHz with 6 DWT levels, AE at 100 kHz with 9.
 DEFAULT_CHANNELS: dict[str, ChannelSetup] = {
     "vs": ChannelSetup("vs", 10_000.0, 6),
     "ae": ChannelSetup("ae", 100_000.0, 9),
