@@ -83,3 +83,19 @@ def test_mistakes_are_one_line_errors(tmp_path, monkeypatch, capsys, argv, messa
     err = capsys.readouterr().err
     assert err.startswith("gearwatch: error:") and message in err
     assert err.count("\n") == 1
+
+
+@pytest.mark.parametrize(
+    ("case", "condition", "defect", "size"),
+    [("healthy", "healthy", None, None), ("crack", "defect", "crack", 1e-3),
+     ("pitting", "defect", "pitting", None)],
+)
+def test_simulate_labels_each_case_for_replay_scoring(tmp_path, case, condition, defect, size):
+    path = tmp_path / f"{case}.npz"
+    assert main(["model", "simulate", "--case", case, "--duration", "0.05", "--transient",
+                 "0.05", "--channel", "ae", "--out", str(path)]) == 0
+    with ReplaySource(path) as src:
+        (spec,) = src.channels
+        labels = src.recordings[0].labels
+    assert (spec.name, spec.fs, spec.units) == ("ae", 100_000.0, "V")
+    assert (labels.condition, labels.defect, labels.size) == (condition, defect, size)
