@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -139,3 +141,16 @@ def test_builtin_profile_was_computed_from_the_shipped_rig():
     """Regenerate it with `gearwatch model thresholds --out monitor/data/paper_rig_profile.json`
     whenever the paper rig file changes."""
     assert builtin_profile().provenance.rig_sha256 == load_rig().digest
+
+
+def test_validation_page_quotes_the_builtin_profile():
+    """docs/validation.md's model column is the built-in profile's VS ratios (1 mm / 2 mm)."""
+    page = (Path(__file__).parents[1] / "docs" / "validation.md").read_text()
+    rows = re.findall(r"^\| (X\d) [^|]+\| (d\d) [^|]+\|[^|]+\| ×([\d.]+) / ×([\d.]+) \|", page,
+                      re.MULTILINE)
+    assert len(rows) == 6
+    vs = builtin_profile().channel("vs")
+    feature = {"X1": "peak", "X2": "p2p", "X3": "rms"}
+    for x, band, r1, r2 in rows:
+        assert float(r1) == pytest.approx(vs.ratios["tip_1mm"][band][feature[x]], abs=0.006)
+        assert float(r2) == pytest.approx(vs.ratios["tip_2mm"][band][feature[x]], abs=0.006)
