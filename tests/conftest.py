@@ -42,7 +42,7 @@ def _tiny_profile_dict() -> dict:
         "provenance": {"rig": "tiny", "rig_sha256": "0" * 64, "package_version": "0",
                        "seed": 0, "date": "2026-01-01T00:00:00Z", "duration": 1.0,
                        "transient": 0.1, "dt": 1e-6, "aggregate": "median of windows",
-                       "noise_margin": 1.1},
+                       "noise_margin": 1.1, "dynamic_range_db": 40.0},
         "wavelet": "db5", "band_signal": "reconstructed", "window": 0.2, "hop": 0.1,
         "cases": list(rises),
         "channels": {"vs": {
