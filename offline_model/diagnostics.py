@@ -43,7 +43,7 @@ import math
 import multiprocessing
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -163,7 +163,7 @@ class CaseRun:
     levels: dict[str, np.ndarray]
     spread: dict[str, np.ndarray]
     signal_rms: dict[str, float]
-    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    signals: dict[str, np.ndarray]
 
 
 @dataclass
