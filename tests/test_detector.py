@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -15,8 +16,11 @@ from monitor.errors import ConfigError
 from monitor.events import Alarm
 from monitor.features import FeatureBatch
 from monitor.pipeline import ChannelPipeline
-from monitor.profile import from_dict
+from monitor.profile import builtin_profile, from_dict
 from monitor.thresholds import build_thresholds
+from offline_model.defects import CASES
+from offline_model.rig import load_rig
+from offline_model.simulate import Simulator
 
 BANDS = band_table(1000.0, 2)  # d1, d2, a2
 HEALTHY = np.array([1.0, 2.0, 0.5])  # peak, p2p, rms in every band of the tiny profile
@@ -317,3 +321,37 @@ def test_alarm_json_round_trip(thresholds):
     det = make_detector(thresholds, on_delay=1)
     (_, alarm), = run(det, [1.3])
     assert Alarm.from_dict(json.loads(json.dumps(alarm.to_dict()))) == alarm
+
+
+@pytest.fixture(scope="module")
+def paper_rig():
+    return load_rig()
+
+
+@pytest.mark.parametrize("case", ["healthy", "tip_1mm", "tip_2mm", "crack", "pitting"])
+def test_the_paper_rig_learns_healthy_then_names_the_defect_that_appears(paper_rig, case):
+    """Simulated VS at 10 kHz: 3 s learned healthy, the defect from 3.5 s, built-in profile."""
+    profile = builtin_profile()
+    sim = Simulator(paper_rig, rates={"vs": 10_000.0}, seed=0)
+    sim.advance(0.5)  # start-up transient
+    pipeline = ChannelPipeline(10_000.0, levels=6)
+    learner = BaselineLearner("vs", 10_000.0, 6, "reconstructed", 0.2, seconds=3.0)
+    det = Detector("paper-rig")
+    det.add_channel("vs", pipeline.bands, window=0.2)
+    alarms = []
+    for k in range(60):
+        if k == 35:
+            sim.set_defects(CASES[case])
+        batch = pipeline.push(sim.advance(0.1)["vs"], t0=k * 0.1)
+        if det.thresholds("vs") is None and learner.push(batch):
+            det.set_thresholds("vs", build_thresholds(
+                profile, "vs", fs=10_000.0, levels=6, mode="reconstructed", window=0.2,
+                baseline=learner.result()))
+        alarms += det.update("vs", batch)
+    if case == "healthy":
+        assert alarms == []
+        return
+    assert alarms and all(a.t > 3.5 for a in alarms)
+    assert alarms[0].t < 3.5 + 0.2 + 2 * 0.1 + 1e-9  # a window and the on-delay
+    guesses = Counter(a.defect["case"] for a in alarms if a.defect)
+    assert guesses.most_common(1)[0][0] == case
