@@ -340,7 +340,10 @@ class Profile:
         """Write the profile as JSON (validated first, so a saved profile always loads)."""
         d = self.to_dict()
         from_dict(d, str(path))
-        Path(path).write_text(json.dumps(d, indent=1, allow_nan=False) + "\n")
+        try:
+            Path(path).write_text(json.dumps(d, indent=1, allow_nan=False) + "\n")
+        except OSError as exc:
+            raise ProfileError(f"cannot write: {exc.strerror}", str(path)) from None
 
 
 # -- validation ---------------------------------------------------------------------------

@@ -147,6 +147,12 @@ def test_unreadable_files_are_profile_errors(tmp_path):
         load_profile(bad)
 
 
+def test_save_into_a_missing_folder_is_a_profile_error(tmp_path):
+    with pytest.raises(ProfileError, match="cannot write") as exc:
+        small_profile().save(tmp_path / "no" / "such" / "folder.json")
+    assert exc.value.file.endswith("folder.json")
+
+
 def test_save_refuses_an_invalid_profile(tmp_path):
     p = small_profile()
     broken = Profile(p.provenance, p.wavelet, p.band_signal, window=0.1, hop=0.2,

@@ -157,10 +157,11 @@ def run_sensitivity(args) -> int:
     t.add_column("healthy", justify="right", no_wrap=True)
     for case in table["cases"]:
         t.add_column(case, justify="right", no_wrap=True)
+    t.caption = "* more than 40 dB below the signal: neither ranked nor monitored"
     for b in table["bands"]:
         for k, f in enumerate(("peak", "p2p", "rms")):
             t.add_row(
-                b["band"] if k == 0 else "",
+                (b["band"] + ("" if b["resolved"] else " *")) if k == 0 else "",
                 f"{b['f_lo']:.5g}–{b['f_hi']:.5g}" if k == 0 else "",
                 f,
                 f"{b['healthy'][f]:.3g}",
