@@ -23,7 +23,7 @@ from .features import FeatureBatch
 from .health import ChannelHealth, HealthSettings
 from .pipeline import ChannelPipeline
 from .profile import Profile
-from .thresholds import Thresholds, build_thresholds
+from .thresholds import Thresholds, build_thresholds, check_profile
 
 log = logging.getLogger(__name__)
 
@@ -86,29 +86,29 @@ class ChannelMonitor:
         return build_thresholds(self.profile, self.name, fs=self.spec.fs, levels=s["levels"],
                                 mode=s["band_signal"], window=s["window"], wavelet=s["wavelet"],
                                 baseline=baseline, profile_file=self.profile_file,
-                                baseline_file=baseline_file)
+                                baseline_file=baseline_file,
+                                profile_channel=s["profile_channel"] or None)
 
     def _arm_at_start(self, thresholds: dict) -> None:
+        s = self.settings
         if thresholds["mode"] == "model":
             self.detector.set_thresholds(self.name, self._build())
             return
         stored = Path(thresholds["baseline_file"]) if thresholds["baseline_file"] else None
         path = stored or self.baseline_path
         if path.exists():
-            baseline = load_baseline(path)
-            s = self.settings
-            baseline.require(self.name, self.spec.fs, s["levels"], s["band_signal"],
-                             s["window"], file=str(path))
-            self.detector.set_thresholds(self.name, self._build(baseline, str(path)))
+            self.detector.set_thresholds(self.name, self._build(load_baseline(path), str(path)))
             log.info("%s: baseline loaded from %s", self.name, path)
         elif stored is not None:
             raise ConfigError("baseline file not found", str(stored), "thresholds.baseline_file")
         else:
-            s = self.settings
             self.learner = BaselineLearner(self.name, self.spec.fs, s["levels"],
                                            s["band_signal"], s["window"],
                                            thresholds["baseline_seconds"])
-            self._build()  # check the profile fits the channel now, not when learning ends
+            # the profile must fit the channel now, not only when learning ends
+            check_profile(self.profile, s["profile_channel"] or self.name, fs=self.spec.fs,
+                          levels=s["levels"], mode=s["band_signal"], window=s["window"],
+                          wavelet=s["wavelet"], absolute=False, file=self.profile_file)
 
     @property
     def learning(self) -> bool:

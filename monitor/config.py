@@ -25,6 +25,7 @@ Layout::
 
     [channels.vs]                      # one pipeline per channel the sources deliver
     source = "scope"
+    profile_channel = ""               # the profile's channel, if named otherwise
     levels = 6
     band_signal = "reconstructed"      # or "coefficients" (MHz AE rates)
     window = 0.2                       # s
@@ -76,6 +77,8 @@ SOURCE = {
 }
 CHANNEL = {
     "source": Field(str, doc="name of a [sources.*] table"),
+    "profile_channel": Field(str, default="",
+                             doc="the profile's channel for this one ('' = same name)"),
     "levels": Field(int, default=6, minimum=1, maximum=20),
     "wavelet": Field(str, default="db5"),
     "band_signal": Field(str, default="reconstructed", choices=("reconstructed", "coefficients")),

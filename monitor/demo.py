@@ -141,6 +141,7 @@ def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None 
             with Live(console=console, refresh_per_second=4, transient=False) as live:
                 daemon.run(tick=lambda: live.update(_view(daemon, received)))
                 live.update(_view(daemon, received))
+            console.print()
             # the last alarms travel while the daemon closes
             daemon.stop_event.wait(0.5)
         finally:

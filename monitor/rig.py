@@ -183,12 +183,22 @@ class RigMonitor:
             self.deliver(self.detector.update(channel, empty, health, t=t))
 
     def acknowledge(self, request: dict) -> list[Alarm]:
-        """Release latched levels (Zenoh's ack key); returns the alarms that released them."""
+        """Release latched levels (Zenoh's ack key); returns the alarms that released them.
+
+        ``request`` narrows by ``channel``, ``band`` and ``feature``, or names one alarm by
+        ``id`` (its channel, band and feature are released).
+        """
         with self.lock:
-            self.journal.acknowledge(**{k: request.get(k)
-                                        for k in ("id", "channel", "band", "feature")})
-            alarms = self.detector.acknowledge(request.get("channel"), request.get("band"),
-                                               request.get("feature"))
+            target = {k: request.get(k) for k in ("channel", "band", "feature")}
+            if request.get("id") is not None:
+                named = [a for a in self.journal.history(None, None) if a.id == request["id"]]
+                if not named:
+                    log.warning("acknowledge: no alarm %s", request["id"])
+                    return []
+                a = named[0]
+                target = {"channel": a.channel, "band": a.band, "feature": a.feature}
+            self.journal.acknowledge(id=request.get("id"), by=request.get("by", ""), **target)
+            alarms = self.detector.acknowledge(**target)
             self.deliver(alarms)
             return alarms
 

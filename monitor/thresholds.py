@@ -129,14 +129,15 @@ def check_profile(profile: Profile, channel: str, *, fs: float, levels: int, mod
 def build_thresholds(profile: Profile, channel: str, *, fs: float, levels: int, mode: str,
                      window: float, wavelet: str = "db5", baseline: Baseline | None = None,
                      spread_margin: float = 8.0, profile_file: str | None = None,
-                     baseline_file: str | None = None) -> Thresholds:
+                     baseline_file: str | None = None,
+                     profile_channel: str | None = None) -> Thresholds:
     """Levels for ``channel``: learned from ``baseline`` if given, else the model's absolute.
 
     Parameters
     ----------
     profile : Profile
     channel : str
-        Channel name in the profile and in the daemon config.
+        Channel name in the daemon config (and in the profile, unless `profile_channel`).
     fs, levels, mode, window, wavelet
         The channel's pipeline configuration (Hz, count, band-signal mode, s, name).
     baseline : Baseline, optional
@@ -145,14 +146,18 @@ def build_thresholds(profile: Profile, channel: str, *, fs: float, levels: int, 
         Learned alert levels lie at least this many spreads above the median.
     profile_file, baseline_file : str, optional
         Named in errors.
+    profile_channel : str, optional
+        The profile's channel to take ratios from when its name differs (an AE channel
+        ``ae1`` of a Pocket AE-2 under the profile's ``ae``).
 
     Raises
     ------
     ConfigError
         The profile or baseline does not fit the channel's configuration.
     """
-    ch = check_profile(profile, channel, fs=fs, levels=levels, mode=mode, window=window,
-                  wavelet=wavelet, absolute=baseline is None, file=profile_file)
+    ch = check_profile(profile, profile_channel or channel, fs=fs, levels=levels, mode=mode,
+                       window=window, wavelet=wavelet, absolute=baseline is None,
+                       file=profile_file)
     if baseline is None:
         return Thresholds(channel, ch.bands, "model", _grid(ch, ch.threshold_array("alert")),
                           _grid(ch, ch.threshold_array("danger")), _grid(ch, ch.healthy_array()),

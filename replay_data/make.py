@@ -17,7 +17,7 @@ from drivers.simulated import SimulatedSource
 
 HERE = Path(__file__).resolve().parent
 SECONDS = 8.0
-NOISE = 0.05  # m/s² RMS, a quiet accelerometer channel
+NOISE = 0.01  # m/s² RMS added by the channel, on top of the model's own sensor noise
 
 #: file -> (defect schedule, labels)
 RECORDINGS = {

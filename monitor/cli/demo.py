@@ -26,13 +26,13 @@ def run(args) -> int:
     console = Console()
     steps = ", ".join(f"{case} from {t:g} s" for t, case in SCHEDULE)
     console.print(f"[bold]gearwatch demo[/]: simulated paper rig, {steps}; compiling the model "
-                  "and the DSP kernels on first run …")
+                  "and the DSP kernels on first run …", soft_wrap=True)
     summary = run_demo(Path(args.out), args.duration or DURATION, console)
     console.print(
         f"{summary['band_alarms']} band alarms raised ({summary['alarms']} journal entries); "
         f"a separate Zenoh session received {summary['zenoh_received']}, the CAN bus carried "
         f"{summary['can_alarm_frames']} alarm frames. Likely defect: "
-        f"{', '.join(summary['defect_guesses']) or 'none'}.")
+        f"{', '.join(summary['defect_guesses']) or 'none'}.", soft_wrap=True)
     console.print(f"Recording: [bold]{summary['recording']}[/] — open it with "
-                  f"'gearwatch view {summary['recording']}'.")
+                  f"'gearwatch view {summary['recording']}'.", soft_wrap=True)
     return 0

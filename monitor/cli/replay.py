@@ -54,7 +54,7 @@ def _config(args, state_dir: str):
     from drivers.replay import ReplaySource
     from monitor.config import load_config
     from monitor.profile import builtin_profile, load_profile
-    from monitor.replay import default_config
+    from monitor.validation import default_config
 
     if args.config:
         cfg = load_config(args.config)
@@ -102,7 +102,7 @@ def _print(report) -> None:
 def run(args) -> int:
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
 
-    from monitor.replay import replay
+    from monitor.validation import replay
 
     with tempfile.TemporaryDirectory(prefix="gearwatch-replay-") as tmp:
         cfg = _config(args, args.state_dir or tmp)

@@ -172,11 +172,12 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
     rig.outputs.open()
     try:
         for path in paths:
-            with ReplaySource(path, block_size=block_size,
-                              channels=[c for c in config.channels]) as src:
+            with ReplaySource(path, block_size=block_size) as src:
                 specs = {s.name: s for s in src.channels}
                 end = offset
                 for block in src:
+                    if block.channel not in config.channels:
+                        continue
                     block = dataclasses.replace(block, t0=block.t0 + offset)
                     result = rig.handle(block, specs[block.channel])
                     report.alarms.extend(result.alarms)

@@ -1,0 +1,29 @@
+"""`gearwatch demo` end to end: alarms raised, received on Zenoh and CAN, recording written."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+
+
+def test_demo_raises_alarms_and_writes_a_recording(tmp_path):
+    out = tmp_path / "demo"
+    proc = subprocess.run([sys.executable, "-m", "monitor", "demo", "--out", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    text = proc.stdout
+    raised = int(re.search(r"(\d+) band alarms raised", text).group(1))
+    zenoh = int(re.search(r"Zenoh session received (\d+)", text).group(1))
+    frames = int(re.search(r"carried (\d+) alarm frames", text).group(1))
+    assert raised >= 1
+    journal = (out / "state" / "alarms.jsonl").read_text().count('{"alarm"')
+    assert zenoh == journal and frames == journal
+    assert "tip" in text.rsplit("Likely defect:", 1)[1]
+
+    import rerun as rr
+
+    recording = out / "gearwatch-demo.rrd"
+    assert str(recording) in text
+    paths = {str(c.entity_path) for c in rr.chunk.RrdReader(str(recording)).stream()}
+    assert any("vs" in p for p in paths) and any("ae" in p for p in paths)
