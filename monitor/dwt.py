@@ -388,6 +388,10 @@ class StreamingDWT:
         self._pos = np.zeros(2 * self.levels + 4, dtype=np.int64)
         self._bounds = self._pos[1 : self.levels + 3]
         self._args = (self._pos, self._hist, self._work, self._abuf, self._pi, self._pf)
+        self._flat = np.empty(CHUNK + self.levels + 1)  # `push_flat`'s buffer, grown on demand
+        bounds = self._bounds.view()
+        bounds.flags.writeable = False
+        self._bounds_view = bounds
 
     @property
     def n_samples(self) -> int:
@@ -422,6 +426,43 @@ class StreamingDWT:
         if not _analysis(x, out, *self._args):
             raise _nonfinite_error(x)
         return self._output(out)
+
+    def push_flat(self, x) -> tuple[np.ndarray, np.ndarray]:
+        """Transform the next block into one coefficient buffer reused from push to push.
+
+        The same coefficients as `push`, without a per-block allocation (the buffer only
+        grows, to the longest block seen plus L + 1).
+
+        Parameters
+        ----------
+        x : array_like, 1-D
+            As `push`.
+
+        Returns
+        -------
+        coef : ndarray
+            The new d1 … dL then aL coefficients back to back (float64): level j is
+            ``coef[bounds[j-1]:bounds[j]]``, the approximation ``coef[bounds[L]:bounds[L+1]]``.
+            A view of the buffer: the next `push_flat` overwrites it.
+        bounds : ndarray of int64, shape (L + 2,)
+            Read-only view of the bounds, likewise updated by the next push.
+
+        Raises
+        ------
+        ValueError
+            As `push`.
+        """
+        x = _as_block(x)
+        out = self.flat_buffer(len(x))
+        if not _analysis(x, out, *self._args):
+            raise _nonfinite_error(x)
+        return out[: self._bounds[-1]], self._bounds_view
+
+    def flat_buffer(self, n: int) -> np.ndarray:
+        """The `push_flat` buffer, grown if needed to hold the coefficients of n samples."""
+        if self._flat.shape[0] < n + self.levels + 1:
+            self._flat = np.empty(n + self.levels + 1)
+        return self._flat
 
     def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()

@@ -214,18 +214,28 @@ class BandFeatures:
         """
         if len(signals) != len(self.bands):
             raise ValueError(f"expected {len(self.bands)} band signals, got {len(signals)}")
-        sig = tuple(np.ascontiguousarray(s, dtype=np.float64) for s in signals)
+        sig = [np.asarray(s, dtype=np.float64) for s in signals]
         for b, s in enumerate(sig):
             if s.ndim != 1:
                 raise ValueError(
                     f"band {self.bands[b].name} signal must be 1-D, got shape {s.shape}"
                 )
-        return self._push(sig)
+        bounds = np.cumsum([0] + [len(s) for s in sig], dtype=np.int64)
+        return self.push_flat(np.concatenate(sig), bounds)
 
-    def _push(self, signals: tuple[np.ndarray, ...] | np.ndarray) -> FeatureBatch:
-        """`push`, unchecked, for a tuple of C-contiguous 1-D float64 arrays, one per band,
-        or a C-contiguous 2-D float64 array with one row per band."""
-        t, f = _advance(signals, *self._state)
+    def push_flat(self, samples: np.ndarray, bounds: np.ndarray) -> FeatureBatch:
+        """`push` for band streams held back to back in one array, unchecked.
+
+        Parameters
+        ----------
+        samples : ndarray
+            C-contiguous 1-D float64: band b's new samples are
+            ``samples[bounds[b]:bounds[b+1]]`` (as `monitor.dwt.StreamingDWT.push_flat`
+            gives coefficients, or a C-contiguous 2-D array of equal-length rows raveled).
+        bounds : ndarray of int64, shape (n_bands + 1,)
+            Non-decreasing, within ``samples``.
+        """
+        t, f = _advance(samples, bounds, *self._state)
         return FeatureBatch(t, f[0], f[1], f[2], self.bands)
 
     def empty(self) -> FeatureBatch:
@@ -304,9 +314,10 @@ def _consume(x, b, used, bound, band, grid, agg, cnt):
 
 
 @nb.njit(cache=True)
-def _advance(signals, band, grid, clock, scales, agg, cnt):
-    """Take one push of every band; return the end times and features of the windows it
-    completes, interleaving the bands hop by hop so none outruns the ring."""
+def _advance(samples, bounds, band, grid, clock, scales, agg, cnt):
+    """Take one push of every band (band b: ``samples[bounds[b]:bounds[b+1]]``); return the
+    end times and features of the windows it completes, interleaving the bands hop by hop
+    so none outruns the ring."""
     nbands = band.shape[0]
     ring = cnt.shape[1]
     hop, m = grid[_H], grid[_M]
@@ -314,7 +325,7 @@ def _advance(signals, band, grid, clock, scales, agg, cnt):
     # The windows this push can complete end no later than the slowest band's new end.
     reach = np.int64(2**62)
     for b in range(nbands):
-        end = (band[b, _NEXT] + signals[b].shape[0]) * band[b, _STEP] - band[b, _DELAY]
+        end = (band[b, _NEXT] + bounds[b + 1] - bounds[b]) * band[b, _STEP] - band[b, _DELAY]
         reach = min(reach, end)
     cap = max(np.int64(0), reach // hop - grid[_EMIT])
     t = np.empty(cap)
@@ -322,7 +333,8 @@ def _advance(signals, band, grid, clock, scales, agg, cnt):
     for k in range(cap):
         bound = (grid[_EMIT] + 1) * hop
         for b in range(nbands):  # every band covers the window: bound <= reach
-            used[b] = _consume(signals[b], b, used[b], bound, band, grid, agg, cnt)
+            sig = samples[bounds[b] : bounds[b + 1]]
+            used[b] = _consume(sig, b, used[b], bound, band, grid, agg, cnt)
         last = grid[_EMIT]
         for b in range(nbands):
             _open_hops(b, last, agg, cnt, band)  # hops no sample of a sparse band fell in
@@ -343,6 +355,7 @@ def _advance(signals, band, grid, clock, scales, agg, cnt):
         t[k] = clock[0] + bound / clock[1]
         grid[_EMIT] += 1
     for b in range(nbands):  # the rest runs ahead into the ring, for the next pushes
-        _consume(signals[b], b, used[b], np.int64(2**62), band, grid, agg, cnt)
-        band[b, _NEXT] += signals[b].shape[0]
+        sig = samples[bounds[b] : bounds[b + 1]]
+        _consume(sig, b, used[b], np.int64(2**62), band, grid, agg, cnt)
+        band[b, _NEXT] += sig.shape[0]
     return t, out

@@ -128,9 +128,10 @@ class ChannelPipeline:
         self._features = BandFeatures(self.fs, self.bands, window, hop, settle=settle, **kw)
         self._steps = steps if mode == "coefficients" else np.ones_like(steps)
         self._delays = delays
+        self._rows = np.arange(self.levels + 2, dtype=np.int64)
         self._t, self._n = 0.0, 0  # segment start (s), input samples pushed in the segment
         self._started = False
-        self._last: tuple[np.ndarray, ...] | np.ndarray = ()
+        self._last: tuple[np.ndarray, np.ndarray] | tuple[()] = ()  # (samples, bounds)
 
     @property
     def window(self) -> float:
@@ -181,17 +182,16 @@ class ChannelPipeline:
             t0 = expected
         if new_segment or not self._started or abs(t0 - expected) > 0.5 / self.fs:
             self._restart(t0)
-        # The transform validates x; its outputs are fresh C-contiguous float64 arrays, one
-        # per band (a tuple of coefficient arrays, or the rows of one band-signal array),
-        # so the features take them unchecked.
+        # The transform validates x; the features take its fresh, C-contiguous float64
+        # output unchecked: the coefficients back to back, or one row per band signal.
         if self._synth is None:
-            out = self._dwt.push(x)
-            sig = (*out.details, out.approx)
+            flat, bounds = self._dwt.push_flat(x)
         else:
             sig = self._synth.push_samples(self._dwt, x)[1]
-        self._last = sig
+            flat, bounds = sig.reshape(-1), self._rows * sig.shape[1]
+        self._last = (flat, bounds)
         self._n += len(x)
-        return self._features._push(sig)
+        return self._features.push_flat(flat, bounds)
 
     @property
     def band_signals(self) -> tuple[BandSignal, ...]:
@@ -201,8 +201,10 @@ class ChannelPipeline:
         if len(self._last) == 0:
             return ()
         counts, scales, coefficients = f.counts, f.scales, self.mode == "coefficients"
+        flat, bounds = self._last
         out = []
-        for b, (band, s) in enumerate(zip(self.bands, self._last, strict=True)):
+        for b, band in enumerate(self.bands):
+            s = flat[bounds[b] : bounds[b + 1]]
             step, first = int(self._steps[b]), int(counts[b]) - len(s)
             t0 = f.t0 + (first * step - int(self._delays[b])) / self.fs
             out.append(BandSignal(band, t0, self.fs / step, s * scales[b] if coefficients else s))

@@ -119,6 +119,41 @@ def test_non_finite_sample_raises_and_leaves_the_state_alone(bad):
     assert_matches_pywt(x, details, np.concatenate([first.approx, rest.approx]), "db5", 3)
 
 
+@pytest.mark.parametrize(("wavelet", "levels"), [("db1", 1), ("db5", 4), ("db5", 9), ("db10", 6)])
+def test_push_flat_gives_the_coefficients_of_push_back_to_back(wavelet, levels):
+    rng = np.random.default_rng(levels)
+    x = rng.standard_normal(9000)
+    flat_dwt, dwt = StreamingDWT(wavelet, levels), StreamingDWT(wavelet, levels)
+    blocks = random_blocks(rng, x) + [x[:0], x[:1], x[:5000]]  # the last outgrows the buffer
+    x = np.concatenate(blocks)
+    parts = []
+    for block in blocks:
+        coef, bounds = flat_dwt.push_flat(block)
+        out = dwt.push(block)
+        assert bounds[0] == 0 and bounds[-1] == len(coef)
+        levels_out = [coef[bounds[j] : bounds[j + 1]] for j in range(levels + 1)]
+        for got, want in zip(levels_out, (*out.details, out.approx), strict=True):
+            np.testing.assert_array_equal(got, want)
+        parts.append([c.copy() for c in levels_out])  # the next push reuses the buffer
+    details = [np.concatenate([p[j] for p in parts]) for j in range(levels)]
+    assert_matches_pywt(x, details, np.concatenate([p[-1] for p in parts]), wavelet, levels)
+
+
+def test_push_flat_reuses_one_buffer_and_keeps_its_bounds_read_only():
+    dwt = StreamingDWT("db5", 6)
+    x = np.random.default_rng(7).standard_normal(8192)
+    first, bounds = dwt.push_flat(x[:4096])
+    second, again = dwt.push_flat(x[4096:])
+    assert np.shares_memory(first, second) and again is bounds
+    with pytest.raises(ValueError, match="read-only"):
+        bounds[0] = 1
+    block = x[:100].copy()
+    block[3] = np.nan
+    with pytest.raises(ValueError, match="non-finite.*index 3"):
+        dwt.push_flat(block)
+    assert dwt.n_samples == 8192
+
+
 @pytest.mark.parametrize(
     ("block", "match"),
     [(np.zeros((4, 2)), "1-D"), (np.ones(4) + 1j, "real"), (np.array(["a"]), "real")],

@@ -223,3 +223,20 @@ def test_bad_pushes_say_what_is_wrong():
         feat.push([np.ones(4)])
     with pytest.raises(ValueError, match="d1 signal must be 1-D"):
         feat.push([np.ones((2, 2)), np.ones(4)])
+
+
+def test_push_flat_of_streams_back_to_back_is_push():
+    rng = np.random.default_rng(11)
+    bands = band_table(1000.0, 4)
+    signals, steps = coefficient_like(rng, 6000, 4)
+    kw = dict(steps=steps, delays=[3, 9, 20, 50, 40], scales=[1.0, 0.5, 2.0, 1.0, 3.0], settle=30)
+    by_band = BandFeatures(1000.0, bands, 0.2, 0.05, **kw)
+    flat = BandFeatures(1000.0, bands, 0.2, 0.05, **kw)
+    for lo, hi in [(0, 64), (64, 1000), (1000, 1001), (1001, 6000)]:
+        parts = [s[lo // st : hi // st] for s, st in zip(signals, steps, strict=True)]
+        bounds = np.cumsum([0] + [len(p) for p in parts])
+        want = by_band.push(parts)
+        got = flat.push_flat(np.concatenate(parts), bounds)
+        for field in ("t", "peak", "p2p", "rms"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
+    assert len(want.t) > 10

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import copy
 import tracemalloc
 
 import numpy as np
 import pytest
 import pywt
 
+from monitor.dwt import StreamingDWT
 from monitor.pipeline import MIN_COEFFICIENTS, ChannelPipeline
 
 FS, LEVELS = 1000.0, 3
@@ -73,6 +75,22 @@ def test_coefficients_mode_matches_scaled_pywt_wavedec():
         )
         for got, w in zip((peak[:, b], p2p[:, b], rms[:, b]), want, strict=True):
             np.testing.assert_allclose(got, w, rtol=1e-12)
+
+
+def test_coefficients_mode_is_the_per_level_transform_fed_to_the_features():
+    rng = np.random.default_rng(2)
+    x = rng.standard_normal(20_000)
+    p = ChannelPipeline(FS, LEVELS, mode="coefficients", window=0.2, hop=0.05)
+    features = copy.deepcopy(p._features)  # the same windows, fed from StreamingDWT.push
+    dwt = StreamingDWT("db5", LEVELS)
+    features.reset(0.0)
+    for lo, hi in [(0, 1), (1, 5000), (5000, 5000), (5000, 5333), (5333, 20_000)]:
+        got = p.push(x[lo:hi])
+        out = dwt.push(x[lo:hi])
+        want = features.push((*out.details, out.approx))
+        for field in ("t", "peak", "p2p", "rms"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
+    assert len(want.t) > 100
 
 
 @pytest.mark.parametrize("mode", ["reconstructed", "coefficients"])
