@@ -161,6 +161,11 @@ class Source(abc.ABC):
     #: Registry name of the backend (``"replay"``, ``"mtx1054"`` …).
     kind: str = ""
 
+    #: True when blocks come at the pace of acquisition, so a consumer that falls behind
+    #: loses samples; False for sources read on demand (a file replayed, or a simulation
+    #: run, as fast as possible), which the consumer may make wait.
+    realtime: bool = True
+
     def __init__(self) -> None:
         self._is_open = False
 

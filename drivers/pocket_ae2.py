@@ -59,6 +59,7 @@ class PocketAE2Source(Source):
                                     where=str(path))
         self.path = Path(path)
         self.follow, self.poll, self.idle_timeout = follow, float(poll), float(idle_timeout)
+        self.realtime = follow  # a file AEwin is writing comes at the pace of the test
         self.on_hit, self.read_size = on_hit, int(read_size)
         #: every hit parsed so far
         self.hits: list[Hit] = []

@@ -176,6 +176,7 @@ class ReplaySource(Source):
             raise SourceConfigError(f"fs must be > 0 Hz, got {fs!r}")
         self.path = Path(path)
         self.block_size, self.speed, self.loop, self.fs = block_size, speed, loop, fs
+        self.realtime = speed is not None
         self._wanted = tuple(channels) if channels is not None else None
         try:
             self.recordings: tuple[Recording, ...] = manifest.load(self.path)

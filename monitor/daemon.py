@@ -88,7 +88,7 @@ class Daemon:
                     if self.stop_event.is_set():
                         break
                     if block.channel in self.queues:
-                        self._enqueue(block)
+                        self._enqueue(block, source.realtime)
                     wait = 0.5
                 self._close_source(name)
                 break  # exhausted: a finite recording or simulation
@@ -120,10 +120,23 @@ class Daemon:
             except Exception:
                 log.exception("closing source %s", name)
 
-    def _enqueue(self, block: Block) -> None:
-        """Bounded hand-over: wait up to a second for room, then count the block as dropped."""
+    def _enqueue(self, block: Block, realtime: bool) -> None:
+        """Bounded hand-over to the channel's worker.
+
+        A real-time source cannot wait: after a second without room the block is counted as
+        dropped. An on-demand source (replay, simulation) waits until there is room.
+        """
+        q = self.queues[block.channel]
+        if not realtime:
+            while not self.stop_event.is_set():
+                try:
+                    q.put(block, timeout=0.5)
+                    return
+                except queue.Full:
+                    continue
+            return
         try:
-            self.queues[block.channel].put(block, timeout=1.0)
+            q.put(block, timeout=1.0)
         except queue.Full:
             with self.rig.lock:
                 self.rig.stats[block.channel].dropped_samples += block.samples.size

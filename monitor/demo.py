@@ -24,6 +24,7 @@ from rich.table import Table
 from .config import Config, from_dict
 from .daemon import Daemon
 from .outputs.can import database
+from .outputs.zenoh import peer_config
 
 #: stream time of each case, s
 SCHEDULE = [[0.0, "healthy"], [14.0, "tip_1mm"], [22.0, "tip_2mm"]]
@@ -128,12 +129,7 @@ def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None 
         with received.lock:
             received.zenoh_alarms.append(json.loads(sample.payload.to_bytes()))
 
-    zcfg = zenoh.Config()
-    zcfg.insert_json5("mode", '"peer"')
-    zcfg.insert_json5("scouting/multicast/enabled", "false")
-    zcfg.insert_json5("listen/endpoints", "[]")
-    zcfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    with zenoh.open(zcfg) as session, \
+    with zenoh.open(peer_config(connect=[f"tcp/127.0.0.1:{port}"])) as session, \
             can.Bus(interface="virtual", channel=CAN_CHANNEL) as bus:
         sub = session.declare_subscriber("gearwatch/demo/*/alarm", on_alarm)
         notifier = can.Notifier(bus, [on_frame])

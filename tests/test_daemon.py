@@ -18,22 +18,13 @@ import zenoh
 
 from monitor.config import from_dict, load_config
 from monitor.daemon import Daemon
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from monitor.demo import free_port
+from monitor.outputs.zenoh import peer_config
 
 
 def client(port: int) -> zenoh.Session:
     """A second Zenoh session, connecting to the daemon's loopback endpoint."""
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"peer"')
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("listen/endpoints", "[]")
-    cfg.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    return zenoh.open(cfg)
+    return zenoh.open(peer_config(connect=[f"tcp/127.0.0.1:{port}"]))
 
 
 def rig_toml(state: Path, port: int, latch: bool = False) -> str:

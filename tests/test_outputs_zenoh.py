@@ -18,21 +18,13 @@ from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState
 from monitor.features import FeatureBatch
 from monitor.outputs import Journal, OutputContext, Outputs, create_output
+from monitor.outputs.zenoh import peer_config
 
 
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-def peer_config(listen=(), connect=()) -> zenoh.Config:
-    cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"peer"')
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    return cfg
 
 
 def zenoh_table(port: int) -> dict:

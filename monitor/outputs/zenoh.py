@@ -65,6 +65,20 @@ TLS_SPEC = {
 }
 
 
+def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
+    """A peer that accepts on ``listen`` and reaches ``connect`` only (no multicast scouting).
+
+    What a client of the monitor on the same host opens, e.g.
+    ``zenoh.open(peer_config(connect=["tcp/127.0.0.1:7447"]))``.
+    """
+    cfg = zenoh.Config()
+    cfg.insert_json5("mode", '"peer"')
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    return cfg
+
+
 def _json(obj: Any) -> bytes:
     return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
 
