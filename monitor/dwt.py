@@ -95,7 +95,7 @@ def _encode(prog: lifting.Program) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ints + offsets, dtype=np.int64), np.array(coefs, dtype=np.float64)
 
 
-@njit(cache=True, fastmath={"reassoc"})
+@njit(cache=True, fastmath={"reassoc"}, _nrt=False)
 def _all_finite(x):
     # x − x is 0 for finite x and NaN otherwise; reassociation lets the sum vectorise.
     s = 0.0
@@ -104,7 +104,7 @@ def _all_finite(x):
     return s == 0.0
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True, fastmath={"contract"}, _nrt=False)
 def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     """One level on ``m`` new input samples; returns the number of new coefficient pairs.
 
@@ -126,8 +126,9 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
         o = work[1]
         size = h + npairs + r
         hv = hist[j]
-        e[:h] = hv[:h]
-        o[:h] = hv[h : 2 * h]
+        for i in range(h):
+            e[i] = hv[i]
+            o[i] = hv[h + i]
         en = e[h : h + npairs]
         on = o[h : h + npairs]
         if pend == 1:
@@ -146,8 +147,9 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
         o[h + npairs : size] = 0.0
         for c in range(2, nch):
             work[c, :size] = 0.0
-        hv[:h] = e[npairs : npairs + h]
-        hv[h : 2 * h] = o[npairs : npairs + h]
+        for i in range(h):
+            hv[i] = e[npairs + i]
+            hv[h + i] = o[npairs + i]
         taps0 = 8 + 6 * nsteps
         for s in range(nsteps):
             b = 8 + 6 * s
@@ -185,7 +187,7 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     return npairs
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     """Push block x through all levels, writing the new coefficients into ``out``.
 
@@ -221,7 +223,10 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
         for j in range(1, levels):
             k = _level(abuf[(j - 1) % 2], k, j, hist, work, pi, pf, abuf[j % 2], out, at[j])
             at[j] += k
-        out[at[levels] : at[levels] + k] = abuf[(levels - 1) % 2, :k]
+        dst = out[at[levels] : at[levels] + k]
+        last = abuf[(levels - 1) % 2]
+        for i in range(k):
+            dst[i] = last[i]
         at[levels] += k
     pos[0] = n1
     return True

@@ -33,8 +33,9 @@ from monitor.bands import Band
 _FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
 
 # Per-band integers (columns of ``BandFeatures._band``): samples per band sample, delay in
-# input samples, index of the next band sample in the segment, hop being aggregated.
-_STEP, _DELAY, _NEXT, _HOP = 0, 1, 2, 3
+# input samples, index of the next band sample in the segment, hop being aggregated, samples
+# of the current push taken so far.
+_STEP, _DELAY, _NEXT, _HOP, _USED = 0, 1, 2, 3, 4
 # The hop grid (``BandFeatures._grid``): hop length in input samples, hops per window, first
 # hop kept in a segment, hop ending the next window to emit.
 _H, _M, _FIRST, _EMIT = 0, 1, 2, 3
@@ -148,11 +149,15 @@ class BandFeatures:
         ring = m + 2 + -(-lead // n_hop)
         self._agg = np.empty((3, n, ring))  # max, min, Σx² of each hop
         self._cnt = np.empty((n, ring), np.int64)
-        self._band = np.zeros((n, 4), np.int64)
+        self._band = np.zeros((n, 5), np.int64)
         self._band[:, _STEP], self._band[:, _DELAY] = steps, delays
         self._grid = np.array([n_hop, m, first, 0], np.int64)
         self._clock = np.array([0.0, self.fs])  # segment start time (s), fs (Hz)
         self._state = (self._band, self._grid, self._clock, self._scales, self._agg, self._cnt)
+        # Windows completed by a push are written here first, to spare the kernel returning
+        # fresh arrays (most pushes complete none); grown when a push completes more.
+        self._t, self._out = np.empty(m), np.empty((3, m, n))
+        self._none = self.empty()
         self.reset()
 
     def _per_band(self, name, values, default, dtype) -> np.ndarray:
@@ -235,8 +240,14 @@ class BandFeatures:
         bounds : ndarray of int64, shape (n_bands + 1,)
             Non-decreasing, within ``samples``.
         """
-        t, f = _advance(samples, bounds, *self._state)
-        return FeatureBatch(t, f[0], f[1], f[2], self.bands)
+        k = _advance(samples, bounds, *self._state, self._t, self._out)
+        if k < 0:  # more windows than ever before in one push
+            self._t, self._out = np.empty(-k), np.empty((3, -k, len(self.bands)))
+            k = _advance(samples, bounds, *self._state, self._t, self._out)
+        if k == 0:
+            return self._none
+        f = self._out[:, :k].copy()
+        return FeatureBatch(self._t[:k].copy(), f[0], f[1], f[2], self.bands)
 
     def empty(self) -> FeatureBatch:
         """A batch of no windows."""
@@ -244,7 +255,7 @@ class BandFeatures:
         return FeatureBatch(np.empty(0), e, e.copy(), e.copy(), self.bands)
 
 
-@nb.njit(cache=True, fastmath=_FASTMATH)
+@nb.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
 def _hop_reduce(x, lo, hi):
     """max, min and Σx² of ``x[lo:hi]``; four independent lanes let the loop vectorise."""
     a0 = a1 = a2 = a3 = -np.inf
@@ -265,7 +276,7 @@ def _hop_reduce(x, lo, hi):
     return mx, mn, sq
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _open_hops(b, h, agg, cnt, band):
     """Start empty aggregates for band ``b`` up to hop ``h``."""
     ring = cnt.shape[1]
@@ -278,7 +289,7 @@ def _open_hops(b, h, agg, cnt, band):
     band[b, _HOP] = max(band[b, _HOP], h)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, _nrt=False)
 def _consume(x, b, used, bound, band, grid, agg, cnt):
     """Aggregate band ``b`` samples from local index ``used`` up to input position ``bound``;
     return the new local index."""
@@ -313,28 +324,31 @@ def _consume(x, b, used, bound, band, grid, agg, cnt):
     return used
 
 
-@nb.njit(cache=True)
-def _advance(samples, bounds, band, grid, clock, scales, agg, cnt):
-    """Take one push of every band (band b: ``samples[bounds[b]:bounds[b+1]]``); return the
-    end times and features of the windows it completes, interleaving the bands hop by hop
-    so none outruns the ring."""
+@nb.njit(cache=True, _nrt=False)
+def _advance(samples, bounds, band, grid, clock, scales, agg, cnt, t, out):
+    """Take one push of every band (band b: ``samples[bounds[b]:bounds[b+1]]``); write the
+    end times and features (peak, p2p, rms) of the k windows it completes to ``t[:k]`` and
+    ``out[:, :k]`` and return k, interleaving the bands hop by hop so none outruns the
+    ring. If more than ``len(t)`` windows would complete, return −k, touching nothing."""
     nbands = band.shape[0]
-    ring = cnt.shape[1]
-    hop, m = grid[_H], grid[_M]
-    used = np.zeros(nbands, np.int64)
     # The windows this push can complete end no later than the slowest band's new end.
     reach = np.int64(2**62)
     for b in range(nbands):
         end = (band[b, _NEXT] + bounds[b + 1] - bounds[b]) * band[b, _STEP] - band[b, _DELAY]
         reach = min(reach, end)
-    cap = max(np.int64(0), reach // hop - grid[_EMIT])
-    t = np.empty(cap)
-    out = np.empty((3, cap, nbands))  # peak, p2p, rms
+    cap = max(np.int64(0), reach // grid[_H] - grid[_EMIT])
+    if cap > t.shape[0]:
+        return -cap
+    nbands = band.shape[0]
+    ring = cnt.shape[1]
+    hop, m = grid[_H], grid[_M]
+    for b in range(nbands):
+        band[b, _USED] = 0
     for k in range(cap):
         bound = (grid[_EMIT] + 1) * hop
         for b in range(nbands):  # every band covers the window: bound <= reach
             sig = samples[bounds[b] : bounds[b + 1]]
-            used[b] = _consume(sig, b, used[b], bound, band, grid, agg, cnt)
+            band[b, _USED] = _consume(sig, b, band[b, _USED], bound, band, grid, agg, cnt)
         last = grid[_EMIT]
         for b in range(nbands):
             _open_hops(b, last, agg, cnt, band)  # hops no sample of a sparse band fell in
@@ -356,6 +370,6 @@ def _advance(samples, bounds, band, grid, clock, scales, agg, cnt):
         grid[_EMIT] += 1
     for b in range(nbands):  # the rest runs ahead into the ring, for the next pushes
         sig = samples[bounds[b] : bounds[b + 1]]
-        _consume(sig, b, used[b], np.int64(2**62), band, grid, agg, cnt)
+        _consume(sig, b, band[b, _USED], np.int64(2**62), band, grid, agg, cnt)
         band[b, _NEXT] += sig.shape[0]
-    return t, out
+    return cap
