@@ -12,7 +12,11 @@ zeroed, delayed by a known whole number of samples per band (`BandSynthesis.dela
 
 Both run one compiled call per block for all levels (numba, ``cache=True``) and keep their
 state in arrays allocated once; a long block is processed in chunks of `CHUNK` samples so
-the working set stays in cache.
+the working set stays in cache. `StreamingDWT.push_flat` writes the coefficients into a
+buffer reused from block to block, for callers that consume them at once (the pipeline's
+coefficients mode). The analysis kernels allocate nothing and run without numba's
+reference counting (``_nrt=False``): on every array view it costs atomic operations, which
+at 9 levels per block weighed as much as the arithmetic of the deep levels.
 
 Non-finite samples are rejected (`ValueError`, state untouched): upstream health checks
 flag them, and one NaN would otherwise poison every band for the filter's memory.

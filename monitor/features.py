@@ -28,6 +28,8 @@ import numpy as np
 
 from monitor.bands import Band
 
+# The kernels allocate nothing, so they run without numba's reference counting (``_nrt=False``),
+# which would otherwise cost atomic operations on every array view per call and band.
 # Reassociation lets the per-hop reductions vectorise; NaN and Inf keep their IEEE meaning
 # so a non-finite sample still shows in Σx².
 _FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
@@ -239,6 +241,10 @@ class BandFeatures:
             gives coefficients, or a C-contiguous 2-D array of equal-length rows raveled).
         bounds : ndarray of int64, shape (n_bands + 1,)
             Non-decreasing, within ``samples``.
+
+        Notes
+        -----
+        A push that completes no window returns one shared empty batch.
         """
         k = _advance(samples, bounds, *self._state, self._t, self._out)
         if k < 0:  # more windows than ever before in one push
@@ -339,7 +345,6 @@ def _advance(samples, bounds, band, grid, clock, scales, agg, cnt, t, out):
     cap = max(np.int64(0), reach // grid[_H] - grid[_EMIT])
     if cap > t.shape[0]:
         return -cap
-    nbands = band.shape[0]
     ring = cnt.shape[1]
     hop, m = grid[_H], grid[_M]
     for b in range(nbands):

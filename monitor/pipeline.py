@@ -182,8 +182,9 @@ class ChannelPipeline:
             t0 = expected
         if new_segment or not self._started or abs(t0 - expected) > 0.5 / self.fs:
             self._restart(t0)
-        # The transform validates x; the features take its fresh, C-contiguous float64
-        # output unchecked: the coefficients back to back, or one row per band signal.
+        # The transform validates x; the features take its C-contiguous float64 output
+        # unchecked: the coefficients back to back in the transform's reused buffer, or the
+        # rows of a fresh band-signal array.
         if self._synth is None:
             flat, bounds = self._dwt.push_flat(x)
         else:

@@ -240,3 +240,15 @@ def test_push_flat_of_streams_back_to_back_is_push():
         for field in ("t", "peak", "p2p", "rms"):
             np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
     assert len(want.t) > 10
+
+
+def test_batches_keep_their_values_after_later_pushes():
+    rng = np.random.default_rng(12)
+    feat = BandFeatures(1000.0, band_table(1000.0, 2), 0.1, 0.05)
+    x = [rng.standard_normal(3000) for _ in range(3)]
+    first = feat.push([s[:1000] for s in x])
+    kept = first.rms.copy()
+    later = feat.push([s[1000:] for s in x])  # more windows than any push before
+    assert len(later.t) > len(first.t) > 0
+    np.testing.assert_array_equal(first.rms, kept)
+    assert not np.shares_memory(first.rms, later.rms)
