@@ -14,7 +14,7 @@ Both run one compiled call per block for all levels (numba, ``cache=True``) and 
 state in arrays allocated once; a long block is processed in chunks of `CHUNK` samples so
 the working set stays in cache. `StreamingDWT.push_flat` writes the coefficients into a
 buffer reused from block to block, for callers that consume them at once (the pipeline's
-coefficients mode). The analysis kernels allocate nothing and run without numba's
+coefficients mode). The kernels allocate nothing and run without numba's
 reference counting (``_nrt=False``): on every array view it costs atomic operations, which
 at 9 levels per block weighed as much as the arithmetic of the deep levels.
 
@@ -236,7 +236,7 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     return True
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True, fastmath={"contract"}, _nrt=False)
 def _upsample(src, cnt, hist, ext, dst, filt):
     """dst[:2·cnt] = the 2× upsampling FIR ``filt`` on src[:cnt], full convolution.
 
@@ -244,9 +244,12 @@ def _upsample(src, cnt, hist, ext, dst, filt):
     inputs across calls. Taps go four per pass over the data, to spare loads and stores.
     """
     h = hist.shape[0]
-    ext[:h] = hist
-    ext[h : h + cnt] = src[:cnt]
-    hist[:] = ext[cnt : cnt + h]
+    for i in range(h):
+        ext[i] = hist[i]
+    for i in range(cnt):
+        ext[h + i] = src[i]
+    for i in range(h):
+        hist[i] = ext[cnt + i]
     ntaps = h + 1
     t = 0
     while t < ntaps:
@@ -281,7 +284,7 @@ def _upsample(src, cnt, hist, ext, dst, filt):
             t += 1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _emit(u, cnt, dst, need, slot):
     """Copy u[:2·cnt] into dst[:need] behind a one-sample delay.
 
@@ -293,8 +296,8 @@ def _emit(u, cnt, dst, need, slot):
     if f == 1 and need > 0:
         dst[0] = slot[0]
     m = need - f
-    if m > 0:
-        dst[f:need] = u[:m]
+    for i in range(m):
+        dst[f + i] = u[i]
     if n + f - need == 1:
         if n > max(m, 0):
             slot[0] = u[n - 1]
@@ -303,7 +306,7 @@ def _emit(u, cnt, dst, need, slot):
         slot[1] = 0.0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
     """Single-band signals of a block's coefficients, written to bands[:, :2·n1].
 
@@ -354,7 +357,7 @@ def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
     spos[0] = k1
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _split(x, out, pos, hist, work, abuf, pi, pf, bands, spos, fir, fifo, sig, ext, u, filt):
     """`_analysis` then `_synthesis` of its coefficients: one call per block for both."""
     if not _analysis(x, out, pos, hist, work, abuf, pi, pf):
