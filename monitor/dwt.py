@@ -141,10 +141,12 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             s1 = src[1:]
             for p in range(1, npairs):
                 en[p] = s1[2 * p - 2]
+            for p in range(1, npairs):
                 on[p] = s1[2 * p - 1]
         else:
             for p in range(npairs):
                 en[p] = src[2 * p]
+            for p in range(npairs):
                 on[p] = src[2 * p + 1]
         # Read-ahead of the steps meets zeros: those inputs carry no net weight.
         e[h + npairs : size] = 0.0
@@ -183,8 +185,10 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
         ov = dst_d[d0 : d0 + npairs]
         sa = pf[0]
         sd = pf[1]
+        # One stream per loop: fewer aliasing checks stand in the way of vectorising.
         for p in range(npairs):
             dst_a[p] = sa * av[p]
+        for p in range(npairs):
             ov[p] = sd * dv[p]
     hist[j, 2 * h] = last
     hist[j, 2 * h + 1] = total % 2
