@@ -570,3 +570,47 @@ def builtin_profile() -> Profile:
     except FileNotFoundError:
         raise ProfileError("the built-in profile is not installed", name) from None
     return loads(text, name)
+
+
+def uniform_profile(healthy: Mapping[str, tuple[str, float, int, np.ndarray]], *,
+                    seconds: float, alert_ratio: float, danger_ratio: float, band_signal: str,
+                    window: float, hop: float, wavelet: str = "db5",
+                    date: str = "") -> Profile:
+    """A profile for a rig without a model: the same ratios on every band feature.
+
+    Parameters
+    ----------
+    healthy : mapping
+        Channel name -> ``(kind, fs, levels, levels_array)`` with the measured healthy level
+        of every band feature, ``(levels + 1, 3)`` in band and `FEATURES` order.
+    seconds : float
+        Stream time the healthy levels were measured over, s.
+    alert_ratio, danger_ratio : float
+        Alert and danger as multiples of the healthy level (or of a learned baseline).
+    band_signal, window, hop, wavelet
+        The pipeline configuration the levels were measured with.
+
+    The profile has no defect cases, so alarms name no likely defect.
+    """
+    from . import __version__
+
+    channels = {}
+    for name, (kind, fs, levels, grid) in healthy.items():
+        names = band_names(levels)
+        grid = np.asarray(grid, dtype=float)
+        levels_of = {b: {f: float(grid[i, j]) for j, f in enumerate(FEATURES)}
+                     for i, b in enumerate(names)}
+        thresholds = tuple(Threshold(b, f, alert_ratio, danger_ratio, alert_ratio * v,
+                                     danger_ratio * v)
+                           for b, row in levels_of.items() for f, v in row.items() if v > 0)
+        channels[name] = ChannelProfile(
+            name, kind, float(fs), int(levels), "m/s^2" if kind == "vs" else "V", FEATURES,
+            levels_of, {}, thresholds, tuple(Sensitivity(t.band, t.feature, 0.0)
+                                             for t in thresholds), (), ())
+    # dt: the sample period of the fastest channel, where a model profile gives its step
+    prov = Provenance(rig="uniform", rig_sha256="", package_version=__version__, seed=0,
+                      date=date, duration=float(seconds), transient=0.0,
+                      dt=1.0 / max(fs for _, fs, _, _ in healthy.values()),
+                      aggregate="measured healthy levels", noise_margin=alert_ratio,
+                      dynamic_range_db=300.0)  # every band kept
+    return Profile(prov, wavelet, band_signal, float(window), float(hop), (), channels)

@@ -185,3 +185,20 @@ def test_builtin_profile_loads_and_covers_the_paper_channels():
     assert {("d1", "peak"), ("d2", "peak"), ("d1", "p2p"), ("d2", "p2p")} <= monitored
     assert vs.classify(vs.ratio_array("tip_2mm")).case == "tip_2mm"
     assert from_dict(p.to_dict()) == p
+
+
+def test_uniform_profile_round_trips_and_arms_learned_thresholds(tmp_path):
+    import numpy as np
+
+    from monitor.profile import load_profile, uniform_profile
+    from monitor.thresholds import build_thresholds
+
+    levels = np.arange(1.0, 22.0).reshape(7, 3)
+    p = uniform_profile({"vs": ("vs", 25_600.0, 6, levels)}, seconds=5.0, alert_ratio=1.5,
+                        danger_ratio=2.5, band_signal="coefficients", window=0.2, hop=0.1)
+    p.save(tmp_path / "p.json")
+    ch = load_profile(tmp_path / "p.json").channel("vs")
+    assert np.allclose(ch.threshold_array("alert"), 1.5 * levels)
+    assert ch.signatures == () and ch.classify(np.ones((7, 3))) is None
+    th = build_thresholds(p, "vs", fs=25_600.0, levels=6, mode="coefficients", window=0.2)
+    assert th.source == "model" and np.allclose(th.danger, 2.5 * levels)

@@ -1,7 +1,221 @@
-"""Benchmark suite 'daemon'."""
+"""Benchmark suite 'daemon': the whole monitor at rated load, alarm latency, memory over time.
+
+Rated load is a VS channel at 25.6 kHz and a continuous AE channel at 2 MHz, replayed from
+precomputed recordings paced at real time (10 ms blocks), with every output on (Zenoh peer on
+127.0.0.1, virtual CAN bus, rerun file). Both channels run in ``coefficients`` mode under a
+profile with the same ratios on every band around the healthy levels the pipeline measures on
+the first half (`monitor.profile.uniform_profile`); the recordings turn from noise to noise
+plus impacts half-way, so alarms are raised.
+
+- CPU: process CPU time / wall time while the daemon keeps pace (target ≤ 0.25 of one core),
+  and the dropped-samples counter (target 0).
+- Latency: from the moment the last sample of the window that crossed a threshold was
+  acquired (real-time pacing maps stream time to wall time) to the alarm's arrival at a second
+  Zenoh session, median (target ≤ 20 ms).
+- Memory: resident set growth over one hour of stream time (the two recordings in turn)
+  replayed as fast as possible after a warm-up (target < 5 MB; ``--quick``: five minutes).
+"""
+
+from __future__ import annotations
+
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import zenoh
 
 from monitor.bench import Result
+from monitor.config import from_dict
+from monitor.daemon import Daemon
+from monitor.demo import free_port
+from monitor.events import FEATURES
+from monitor.outputs.zenoh import peer_config
+from monitor.pipeline import ChannelPipeline
+from monitor.profile import uniform_profile
+from monitor.validation import replay
+
+SUITE = "daemon"
+VS_FS, AE_FS = 25_600.0, 2e6
+BLOCK_SECONDS = 0.01
+WARM_UP = 1.5  # stream s before the CPU share is measured: kernels loaded, baseline learned
+
+
+def _recording(folder: Path, name: str, kind: str, fs: float, seconds: float, seed: int) -> Path:
+    """Noise, then noise with a train of decaying impacts (25 Hz) from half-way, as .npy."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * fs)
+    x = rng.standard_normal(n).astype(np.float32)
+    period = int(fs / 25.0)
+    ring = (
+        8.0
+        * np.exp(-np.arange(period // 8) / (period / 64))
+        * np.sin(2 * np.pi * 0.2 * np.arange(period // 8))
+    ).astype(np.float32)
+    for start in range(n // 2, n - ring.size, period):
+        x[start : start + ring.size] += ring
+    path = folder / f"{name}.npy"
+    np.save(path, x)
+    units = "m/s^2" if kind == "vs" else "V"
+    Path(f"{path}.toml").write_text(
+        f'fs = {fs}\n[[channels]]\ncolumn = 0\nname = "{name}"\n'
+        f'kind = "{kind}"\nunits = "{units}"\n'
+    )
+    return path
+
+
+def _healthy_levels(path: Path, fs: float, levels: int) -> np.ndarray:
+    """Median window features of the first (healthy) half of a recording, (levels + 1, 3)."""
+    x = np.load(path, mmap_mode="r")
+    batch = ChannelPipeline(fs, levels, mode="coefficients").push(np.asarray(x[: x.size // 2]))
+    return np.stack([np.median(getattr(batch, f), axis=0) for f in FEATURES], axis=1)
+
+
+def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None) -> dict:
+    block = {"vs": int(VS_FS * BLOCK_SECONDS), "ae": int(AE_FS * BLOCK_SECONDS)}
+    return {
+        "rig": {"name": "bench", "state_dir": str(folder / "state")},
+        "thresholds": {
+            "profile": str(folder / "profile.json"),
+            "mode": "learned",
+            "baseline_seconds": 1.0,
+        },
+        "sources": {
+            n: {
+                "driver": "replay",
+                "options": {"path": str(p), "speed": speed, "block_size": block[n]},
+            }
+            for n, p in (("vs", vs), ("ae", ae))
+        },
+        "channels": {
+            "vs": {"source": "vs", "levels": 6, "band_signal": "coefficients"},
+            "ae": {"source": "ae", "levels": 9, "band_signal": "coefficients"},
+        },
+        "outputs": {
+            "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False},
+            "can": {"interface": "virtual", "channel": "gearwatch-bench"},
+            "rerun": {"path": str(folder / "bench.rrd")},
+        },
+    }
+
+
+def _rated_load(folder: Path, seconds: float) -> list[Result]:
+    vs = _recording(folder, "vs", "vs", VS_FS, seconds, 1)
+    ae = _recording(folder, "ae", "ae", AE_FS, seconds, 2)
+    healthy = {name: (name, fs, levels, _healthy_levels(path, fs, levels))
+               for name, path, fs, levels in (("vs", vs, VS_FS, 6), ("ae", ae, AE_FS, 9))}
+    uniform_profile(healthy, seconds=seconds / 2, alert_ratio=1.5, danger_ratio=2.5,
+                    band_signal="coefficients", window=0.2, hop=0.1).save(folder / "profile.json")
+    port = free_port()
+    daemon = Daemon(from_dict(_config(folder, vs, ae, port, speed=1.0)))
+    first: dict[str, tuple[float, float]] = {}  # channel -> (wall s, stream s) of first block
+    handle = daemon.rig.handle
+
+    steady: list[tuple[float, float]] = []  # process CPU s, wall s: past the warm-up, last
+
+    def timed(block, spec):
+        first.setdefault(block.channel, (time.time(), block.t_end))
+        result = handle(block, spec)
+        if block.t_end >= WARM_UP:  # compiled kernels loaded, baseline learned
+            steady[1:] = [(time.process_time(), time.perf_counter())]
+            steady[:1] = steady[:1] or steady[1:]
+        return result
+
+    daemon.rig.handle = timed
+    arrivals: list[tuple[float, dict]] = []
+    with zenoh.open(peer_config(connect=[f"tcp/127.0.0.1:{port}"])) as session:
+        sub = session.declare_subscriber(
+            "gearwatch/bench/*/alarm",
+            lambda s: arrivals.append((time.time(), json.loads(s.payload.to_bytes()))),
+        )
+        daemon.run()
+        sub.undeclare()
+    (cpu0, wall0), (cpu1, wall1) = steady
+    total = sum(s.samples for s in daemon.rig.stats.values())
+    dropped = sum(s.dropped_samples for s in daemon.rig.stats.values())
+    latencies = []
+    for wall_rx, a in arrivals:
+        if a["band"] is None or a["level"] not in ("alert", "danger") or a["channel"] not in first:
+            continue
+        w0, t0 = first[a["channel"]]
+        latencies.append(wall_rx - (w0 + a["t"] - t0))
+    median = statistics.median(latencies) if latencies else float("nan")
+    share = (cpu1 - cpu0) / (wall1 - wall0)
+    return [
+        Result(
+            SUITE,
+            "rated load CPU: VS 25.6 kHz + AE 2 MHz at real time, all outputs",
+            100 * share,
+            "% of a core",
+            "one core at real time",
+            share,
+            0.25,
+            higher_is_better=False,
+            note=f"process CPU over {wall1 - wall0:.1f} s after a {WARM_UP:g} s warm-up",
+        ),
+        Result(
+            SUITE,
+            "rated load dropped samples",
+            dropped,
+            "samples",
+            "samples acquired",
+            dropped / max(total, 1),
+            0.0,
+            higher_is_better=False,
+        ),
+        Result(
+            SUITE,
+            "alarm latency window end → Zenoh, median",
+            1e3 * median,
+            "ms",
+            "20 ms target",
+            median / 0.020,
+            1.0,
+            higher_is_better=False,
+            note=f"{len(latencies)} alarms",
+        ),
+    ]
+
+
+def _memory(folder: Path, hours: float, seconds: float) -> list[Result]:
+    """RSS growth while replaying ``hours`` of stream time as fast as possible."""
+    vs, ae = folder / "vs.npy", folder / "ae.npy"
+    table = _config(folder, vs, ae, free_port(), speed=None)
+    table["rig"]["state_dir"] = str(folder / "memory-state")
+    table["outputs"] = {"zenoh": {"listen": [], "multicast_scouting": False}}
+    files = [vs, ae] * max(1, round(hours * 3600 / (2 * seconds)))
+    rss: list[tuple[float, float]] = []
+    proc = psutil.Process()
+    replay(
+        files,
+        from_dict(table),
+        progress=lambda f, t: (
+            rss.append((t, proc.memory_info().rss)) if not rss or t - rss[-1][0] > 10 else None
+        ),
+    )
+    warm = next(r for t, r in rss if t >= 0.05 * hours * 3600)
+    growth = (max(r for _, r in rss) - warm) / 2**20
+    return [
+        Result(
+            SUITE,
+            f"resident memory growth over {hours * 60:g} min of replay",
+            growth,
+            "MiB",
+            "5 MiB target",
+            growth / 5.0,
+            1.0,
+            higher_is_better=False,
+        )
+    ]
 
 
 def run(quick: bool = False) -> list[Result]:
-    return []
+    with tempfile.TemporaryDirectory(prefix="gearwatch-bench-") as tmp:
+        folder = Path(tmp)
+        seconds = 5.0 if quick else 15.0
+        results = _rated_load(folder, seconds)
+        results += _memory(folder, 5 / 60 if quick else 1.0, seconds)
+    return results

@@ -13,12 +13,13 @@
 from __future__ import annotations
 
 import struct
+import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
 import MistrasDTA
 import numpy as np
-import psutil
 
 from drivers.formats.aewin import DTAParser
 from drivers.replay import ReplaySource
@@ -78,13 +79,18 @@ def _write_wav(path: Path, n: int, fill, block: int = 1 << 22) -> None:
             np.asarray(fill(i, min(block, n - i)), "<f4").tofile(fh)
 
 
-def _peak_rss(path: Path) -> tuple[float, float]:
-    proc = psutil.Process()
-    before = peak = proc.memory_info().rss
-    for k, _ in enumerate(ReplaySource(path)):
-        if k % 64 == 0:
-            peak = max(peak, proc.memory_info().rss)
-    return before, max(peak, proc.memory_info().rss)
+_PEAK_RSS = ("import resource, sys\n"
+             "from drivers.replay import ReplaySource\n"
+             "for _ in ReplaySource(sys.argv[1]):\n"
+             "    pass\n"
+             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+
+
+def _peak_rss(path: Path) -> float:
+    """Peak resident memory of a fresh process that replays ``path``, bytes."""
+    out = subprocess.run([sys.executable, "-c", _PEAK_RSS, str(path)], capture_output=True,
+                         text=True, check=True, timeout=3600)
+    return float(out.stdout.split()[-1]) * 1024  # ru_maxrss is in KiB on Linux
 
 
 def run(quick: bool = False) -> list[Result]:
@@ -126,12 +132,14 @@ def run(quick: bool = False) -> list[Result]:
         samples = (2**26 if quick else 2**29)  # 256 MB / 2 GB of float32
         rng = np.random.default_rng(1)
         _write_wav(large, samples, lambda i, m: rng.standard_normal(m, dtype=np.float32))
-        before, peak = _peak_rss(large)
+        small = tmp / "small.wav"
+        _write_wav(small, 16384, lambda i, m: np.zeros(m, np.float32))
+        before, peak = _peak_rss(small), _peak_rss(large)
         size = large.stat().st_size
         results.append(Result(
             SUITE, f"peak RSS replaying a {size / 2**30:.2g} GiB WAV", peak / 2**20, "MiB",
             reference="file size", ratio=(peak - before) / size, target=RSS_TARGET,
             higher_is_better=False,
-            note=f"grew {(peak - before) / 2**20:.1f} MiB over {before / 2**20:.0f} MiB; "
-                 "target < 200 MB for 2 GB"))
+            note=f"fresh process; {(peak - before) / 2**20:.1f} MiB more than replaying a "
+                 f"tiny file ({before / 2**20:.0f} MiB); target < 200 MB for 2 GB"))
     return results

@@ -120,7 +120,8 @@ class RerunOutput(Output):
             doc="most points per second logged per signal, Hz (about 25 bytes each in the .rrd)",
         ),
         "batch_seconds": Field(
-            float, default=1.0, minimum=0.0, doc="stream time of features sent together, s"
+            float, default=1.0, minimum=0.0,
+            doc="stream time of signals and features sent together, s",
         ),
     }
 
@@ -140,6 +141,8 @@ class RerunOutput(Output):
         self._bands: dict[str, tuple[str, ...]] = {}
         self._limits: dict[str, tuple[list[str], np.ndarray]] = {}  # channel -> names, values
         self._pending: dict[str, list] = {}
+        # entity path -> decimated (times, values) pieces not yet sent
+        self._series_pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
 
     # -- setup ----------------------------------------------------------------------------
 
@@ -218,11 +221,22 @@ class RerunOutput(Output):
             index, samples = minmax_decimate(samples, factor)
         else:
             index = np.arange(samples.shape[0], dtype=float)
-        if samples.shape[0]:
+        if not samples.shape[0]:
+            return
+        # One send per batch_seconds of stream time, not per block: a 2 MHz channel with its
+        # bands comes in ~100 blocks a second, and each send has a fixed cost.
+        pieces = self._series_pending.setdefault(path, [])
+        pieces.append((t0 + index / fs, samples))
+        if pieces[-1][0][-1] - pieces[0][0][0] >= self.options["batch_seconds"]:
+            self._flush_series(path)
+
+    def _flush_series(self, path: str) -> None:
+        pieces = self._series_pending.pop(path, [])
+        if pieces:
             self.rec.send_columns(
                 path,
-                indexes=[rr.TimeColumn(TIMELINE, duration=t0 + index / fs)],
-                columns=rr.Scalars.columns(scalars=samples),
+                indexes=[rr.TimeColumn(TIMELINE, duration=np.concatenate([p[0] for p in pieces]))],
+                columns=rr.Scalars.columns(scalars=np.concatenate([p[1] for p in pieces])),
             )
 
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
@@ -329,6 +343,8 @@ class RerunOutput(Output):
             return
         for ch in list(self._pending):
             self._flush_features(ch)
+        for path in list(self._series_pending):
+            self._flush_series(path)
         self.rec.flush()
         self.rec.disconnect()
         self.rec = None

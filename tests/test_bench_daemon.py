@@ -1,0 +1,18 @@
+"""`gearwatch bench daemon --quick` runs end to end (figures are checked for shape, not speed)."""
+
+import json
+import subprocess
+import sys
+
+
+def test_bench_daemon_reports_every_figure():
+    proc = subprocess.run([sys.executable, "-m", "monitor", "bench", "daemon", "--quick",
+                           "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    results = {r["name"].split(":")[0]: r for r in json.loads(proc.stdout)}
+    assert set(results) == {"rated load CPU", "rated load dropped samples",
+                            "alarm latency window end → Zenoh, median",
+                            "resident memory growth over 5 min of replay"}
+    assert 0 < results["rated load CPU"]["value"] < 200  # % of a core
+    assert results["alarm latency window end → Zenoh, median"]["value"] > 0  # alarms arrived
+    assert all(r["ratio"] is not None and r["target"] is not None for r in results.values())
