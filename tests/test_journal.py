@@ -9,32 +9,14 @@ import subprocess
 import sys
 
 import pytest
+from alarms import make_alarm
 
-from monitor.events import Alarm
 from monitor.outputs import Journal, JournalError
 
 
-def alarm(
-    seq: int, channel: str = "vs", level: str = "alert", band: str = "d3", latched: bool = False
-) -> Alarm:
-    return Alarm(
-        id=f"paper/{channel}/{seq}",
-        rig="paper",
-        channel=channel,
-        seq=seq,
-        t=0.1 * seq,
-        window=0.2,
-        level=level,
-        previous="normal",
-        band=band,
-        f_lo=625.0,
-        f_hi=1250.0,
-        feature="rms",
-        value=2.5,
-        threshold=2.0,
-        source="model",
-        latched=latched,
-    )
+def alarm(seq: int, channel: str = "vs", level: str = "alert", band: str = "d3",
+          latched: bool = False):
+    return make_alarm(seq, channel, level=level, band=band, latched=latched)
 
 
 def test_alarms_survive_reopen_in_order(tmp_path):

@@ -8,9 +8,10 @@ import time
 
 import can
 import pytest
+from alarms import make_alarm
 
 from monitor.errors import ConfigError
-from monitor.events import Alarm, ChannelState
+from monitor.events import ChannelState
 from monitor.outputs import Journal, OutputContext, OutputError, Outputs, create_output
 from monitor.outputs.can import CanOutput, band_index, database
 
@@ -23,26 +24,10 @@ def channel():
     return f"gw-test-{next(_bus_names)}"
 
 
-def alarm(seq: int, channel: str = "ae", **kw) -> Alarm:
-    fields = dict(
-        id=f"paper/{channel}/{seq}",
-        rig="paper",
-        channel=channel,
-        seq=seq,
-        t=1.5,
-        window=0.2,
-        level="danger",
-        previous="alert",
-        band="d4",
-        f_lo=3125.0,
-        f_hi=6250.0,
-        feature="p2p",
-        value=0.75,
-        threshold=0.5,
-        source="learned",
-        latched=True,
-    )
-    return Alarm(**(fields | kw))
+def alarm(seq: int, channel: str = "ae", **kw):
+    fields = dict(t=1.5, level="danger", previous="alert", band="d4", f_lo=3125.0, f_hi=6250.0,
+                  feature="p2p", value=0.75, threshold=0.5, source="learned", latched=True)
+    return make_alarm(seq, channel, **(fields | kw))
 
 
 def receive(bus: can.BusABC, name: str, n: int = 1, timeout: float = 5.0) -> list[dict]:

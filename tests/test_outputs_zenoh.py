@@ -12,6 +12,7 @@ import time
 import numpy as np
 import pytest
 import zenoh
+from alarms import make_alarm
 
 from monitor.bands import band_table
 from monitor.errors import ConfigError
@@ -43,24 +44,8 @@ def zenoh_table(port: int) -> dict:
     }
 
 
-def alarm(seq: int, channel: str = "vs") -> Alarm:
-    return Alarm(
-        id=f"paper/{channel}/{seq}",
-        rig="paper",
-        channel=channel,
-        seq=seq,
-        t=seq * 0.1,
-        window=0.2,
-        level="alert",
-        previous="normal",
-        band="d3",
-        f_lo=625.0,
-        f_hi=1250.0,
-        feature="rms",
-        value=2.5,
-        threshold=2.0,
-        source="model",
-    )
+def alarm(seq: int, channel: str = "vs"):
+    return make_alarm(seq, channel)
 
 
 class Receiver:
