@@ -6,6 +6,9 @@
   AE 100 kHz.
 - ``vs_solve_ivp``: the integrator against scipy's adaptive ``solve_ivp`` (RK45) on the same
   right-hand side over a short span, as the ratio of wall time per simulated second.
+- ``thresholds``: wall time of the diagnostic algorithm for the paper rig (healthy + 4 defect
+  cases, 2 s each, VS and AE, 2 worker processes) against its 30 s budget, as
+  ``gearwatch model thresholds`` runs it (``--quick``: 0.5 s per case).
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from monitor.bench import Result, best_time
+from offline_model.diagnostics import Settings, build_profile, run_study
 from offline_model.dynamics import GearModel, rhs
 from offline_model.rig import load_rig
 from offline_model.simulate import Simulator
@@ -48,6 +52,11 @@ def run(quick: bool = False) -> list[Result]:
     t_ivp = time.perf_counter() - t0
     ivp_rate = ivp_span / t_ivp
     note = f"RK45 rtol 1e-6, {out.nfev} right-hand sides over {ivp_span * 1e3:g} ms"
+
+    duration = 0.5 if quick else 2.0
+    t0 = time.perf_counter()
+    build_profile(run_study(settings=Settings(duration=duration), workers=2))
+    t_thresholds = time.perf_counter() - t0
     return [
         Result("model", "integrator", model_rate, "simulated s / wall s", "real time",
                model_rate, 2.0, True, "paper rig, dt = 1 µs, one core"),
@@ -55,4 +64,7 @@ def run(quick: bool = False) -> list[Result]:
                None, True, "with sensors and resampling to VS 10 kHz + AE 100 kHz"),
         Result("model", "vs_solve_ivp", model_rate, "simulated s / wall s",
                "scipy solve_ivp RK45 on the same rhs", model_rate / ivp_rate, None, True, note),
+        Result("model", "thresholds", t_thresholds, "s", "30 s budget", t_thresholds / 30.0,
+               1.0, False, f"paper rig, healthy + 4 cases × {duration:g} s, VS and AE, "
+                           "2 workers"),
     ]
