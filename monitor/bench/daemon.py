@@ -136,13 +136,16 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
     (cpu0, wall0), (cpu1, wall1) = steady
     total = sum(s.samples for s in daemon.rig.stats.values())
     dropped = sum(s.dropped_samples for s in daemon.rig.stats.values())
-    latencies = []
+    latencies: dict[str, list[float]] = {"vs": [], "ae": []}
     for wall_rx, a in arrivals:
         if a["band"] is None or a["level"] not in ("alert", "danger") or a["channel"] not in first:
             continue
         w0, t0 = first[a["channel"]]
-        latencies.append(wall_rx - (w0 + a["t"] - t0))
-    median = statistics.median(latencies) if latencies else float("nan")
+        latencies[a["channel"]].append(wall_rx - (w0 + a["t"] - t0))
+    every = latencies["vs"] + latencies["ae"]
+    median = statistics.median(every) if every else float("nan")
+    per_channel = ", ".join(f"{ch} {1e3 * statistics.median(v):.1f} ms" for ch, v in
+                            latencies.items() if v)
     share = (cpu1 - cpu0) / (wall1 - wall0)
     return [
         Result(
@@ -175,7 +178,8 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
             median / 0.020,
             1.0,
             higher_is_better=False,
-            note=f"{len(latencies)} alarms",
+            note=f"{len(every)} alarms; median {per_channel}; a window is complete once its "
+            "deepest band's filter delay has passed (VS, 6 levels at 25.6 kHz: 17.5 ms)",
         ),
     ]
 

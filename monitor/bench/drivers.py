@@ -79,18 +79,21 @@ def _write_wav(path: Path, n: int, fill, block: int = 1 << 22) -> None:
             np.asarray(fill(i, min(block, n - i)), "<f4").tofile(fh)
 
 
-_PEAK_RSS = ("import resource, sys\n"
+# VmHWM is the peak of this process image alone (ru_maxrss would carry the parent's peak
+# over fork and exec).
+_PEAK_RSS = ("import re, sys\n"
              "from drivers.replay import ReplaySource\n"
              "for _ in ReplaySource(sys.argv[1]):\n"
              "    pass\n"
-             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+             "status = open('/proc/self/status').read()\n"
+             "print(re.search(r'VmHWM:\\s*(\\d+) kB', status).group(1))\n")
 
 
 def _peak_rss(path: Path) -> float:
     """Peak resident memory of a fresh process that replays ``path``, bytes."""
     out = subprocess.run([sys.executable, "-c", _PEAK_RSS, str(path)], capture_output=True,
                          text=True, check=True, timeout=3600)
-    return float(out.stdout.split()[-1]) * 1024  # ru_maxrss is in KiB on Linux
+    return float(out.stdout.split()[-1]) * 1024
 
 
 def run(quick: bool = False) -> list[Result]:
