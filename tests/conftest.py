@@ -19,6 +19,21 @@ def shared_data() -> Path:
     return SHARED_DATA
 
 
+@pytest.fixture(scope="session")
+def dta(shared_data) -> Path:
+    """The real AEwin recording: 8 hits, 8 waveforms of 3072 samples at 10 MHz."""
+    return shared_data / "mistras-dta" / "210527-CH1-15.DTA"
+
+
+@pytest.fixture(scope="session")
+def reference(shared_data):
+    """Its reference decode by mistrasdta's read_bin: (hit records, waveform records)."""
+    import numpy as np
+
+    with np.load(shared_data / "mistras-dta" / "210527-CH1-15.npz") as ref:
+        return ref["rec"], ref["wfm"]
+
+
 def _tiny_profile_dict() -> dict:
     """A valid thresholds profile of one channel "vs" at fs = 1 kHz, 2 levels (d1, d2, a2).
 

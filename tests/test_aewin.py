@@ -34,17 +34,6 @@ REF_FIELDS = {
 
 
 @pytest.fixture(scope="module")
-def dta(shared_data):
-    return shared_data / "mistras-dta" / "210527-CH1-15.DTA"
-
-
-@pytest.fixture(scope="module")
-def reference(shared_data):
-    with np.load(shared_data / "mistras-dta" / "210527-CH1-15.npz") as ref:
-        return ref["rec"], ref["wfm"]
-
-
-@pytest.fixture(scope="module")
 def records(dta):
     parser = DTAParser(str(dta))
     out = parser.feed(dta.read_bytes())

@@ -16,17 +16,6 @@ from drivers.pocket_ae2 import PocketAE2Source
 STOP_AT = 773288  # byte offset of the pause message near the end of the real file
 
 
-@pytest.fixture(scope="module")
-def dta(shared_data):
-    return shared_data / "mistras-dta" / "210527-CH1-15.DTA"
-
-
-@pytest.fixture(scope="module")
-def reference(shared_data):
-    with np.load(shared_data / "mistras-dta" / "210527-CH1-15.npz") as ref:
-        return ref["rec"], ref["wfm"]
-
-
 def assert_matches_reference(blocks, hits, reference):
     rec, wfm = reference
     assert len(blocks) == len(wfm) == 8
