@@ -128,3 +128,24 @@ def test_cli_replay_of_a_missing_file_is_one_line(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "monitor", "replay", str(tmp_path / "no.wav")],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and "no.wav" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_cli_replay_publishes_every_alarm_on_zenoh(tmp_path):
+    import zenoh
+
+    from monitor.demo import free_port
+    from monitor.outputs.zenoh import peer_config
+
+    port, out = free_port(), tmp_path / "out.json"
+    received: list[dict] = []
+    with zenoh.open(peer_config(listen=[f"tcp/127.0.0.1:{port}"])) as session:
+        sub = session.declare_subscriber(
+            "gearwatch/replay/*/alarm", lambda s: received.append(json.loads(s.payload.to_bytes())))
+        proc = subprocess.run([sys.executable, "-m", "monitor", "replay", str(MANIFEST),
+                               "--baseline-seconds", "4", "--json", str(out), "--zenoh-connect",
+                               f"tcp/127.0.0.1:{port}"], capture_output=True, text=True,
+                              timeout=600)
+        sub.undeclare()
+    assert proc.returncode == 0, proc.stderr
+    sent = json.loads(out.read_text())["alarms"]
+    assert sent and sorted(a["id"] for a in received) == sorted(a["id"] for a in sent)
