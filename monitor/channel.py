@@ -76,7 +76,8 @@ class ChannelMonitor:
         self.baseline_path = Path(baseline_path)
         self.learner: BaselineLearner | None = None
         self._restart = True  # the next block the pipeline sees starts a segment
-        detector.add_channel(self.name, self.pipeline.bands, settings["window"], seq=seq)
+        detector.add_channel(self.name, self.pipeline.bands, settings["window"], seq=seq,
+                             trailing=self.pipeline.trailing)
         self._arm_at_start(thresholds)
 
     # -- thresholds ---------------------------------------------------------------------------

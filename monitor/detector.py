@@ -14,16 +14,23 @@ detector raises one ``sensor_fault`` alarm whose reason is the health state, fre
 levels (pending delays restart) and evaluates no window until health is ``"ok"`` again, when a
 closing alarm returns the channel to its band level.
 
+Every band of a window is judged as soon as that band has finished it (a batch's lead rows,
+`monitor.features.FeatureBatch.lead`), so an alarm in a high band never waits for the deepest
+band's long filter; each band's window is judged once.
+
 Every level change is one `monitor.events.Alarm`, id ``"<rig>/<channel>/<seq>"`` with ``seq``
 counting on from the start the daemon restores from its journal. The alarm timeline depends
 only on the input (no clock but ``Alarm.wall_time``). Rising alarms name the most likely defect:
-the nearest model signature to the current ratios to the reference level
-(`monitor.thresholds.Thresholds.diagnose`).
+the nearest model signature to the ratios to the reference level
+(`monitor.thresholds.Thresholds.diagnose`) of the alarm's window in the bands already finished
+with it, and of the latest window surely finished in the others
+(`monitor.pipeline.ChannelPipeline.trailing`), so the guess does not depend on block sizes.
 
 Usage (the daemon's loop)::
 
     det = Detector("paper-rig", DetectorSettings(on_delay=2))
-    det.add_channel("vs", pipeline.bands, window=0.2, thresholds=th, seq=journal_next_seq)
+    det.add_channel("vs", pipeline.bands, window=0.2, thresholds=th, seq=journal_next_seq,
+                    trailing=pipeline.trailing)
     det.load_state(saved)                          # latched alarms across a restart
     for block in source:
         health = monitor_health.update(block.samples, block.t0, block.new_segment)
@@ -94,8 +101,15 @@ class _Channel:
     """Level state of one channel; arrays are ``(n_bands, 3)`` as in `monitor.thresholds`."""
 
     def __init__(self, name: str, bands: tuple[Band, ...], window: float,
-                 settings: DetectorSettings, seq: int):
+                 settings: DetectorSettings, seq: int, trailing: np.ndarray | None):
         self.name, self.bands, self.window, self.settings = name, tuple(bands), window, settings
+        n = len(self.bands)
+        self.trailing = np.zeros((n, n), np.int64) if trailing is None else np.asarray(
+            trailing, np.int64)
+        if self.trailing.shape != (n, n) or self.trailing.min(initial=0) < 0:
+            raise ValueError(f"trailing must be ({n}, {n}) whole numbers >= 0, got "
+                             f"{self.trailing.tolist()}")
+        self.recent: list[tuple[float, np.ndarray]] = []  # last windows' values, oldest first
         self.thresholds: Thresholds | None = None
         self.seq = int(seq)
         self.t: float | None = None
@@ -114,6 +128,25 @@ class _Channel:
     @property
     def reported(self) -> np.ndarray:
         return np.maximum(self.level, self.latched)
+
+    def remember(self, t: float, v: np.ndarray, fresh: np.ndarray) -> None:
+        """Keep the newly finished band values of the window ending at ``t``."""
+        for rt, rv in reversed(self.recent):
+            if rt == t:  # a window's end time is computed the same way each time it comes
+                rv[fresh] = v[fresh]
+                return
+        self.recent.append((t, np.where(fresh[:, None], v, np.nan)))
+        del self.recent[: -(self.trailing.max(initial=0) + 3)]
+
+    def signature(self, t: float, b: int) -> np.ndarray:
+        """Values (n_bands, 3) a defect guess for band ``b``'s window ending at ``t`` takes:
+        each band's window ``trailing[b]`` windows back (NaN where not held)."""
+        at = next(i for i in range(len(self.recent) - 1, -1, -1) if self.recent[i][0] == t)
+        out = np.full((len(self.bands), len(FEATURES)), np.nan)
+        for c, back in enumerate(self.trailing[b]):
+            if at - back >= 0:
+                out[c] = self.recent[at - back][1][c]
+        return out
 
     @property
     def band_level(self) -> Level:
@@ -144,7 +177,8 @@ class Detector:
 
     def add_channel(self, name: str, bands: Iterable[Band], window: float,
                     thresholds: Thresholds | None = None, seq: int = 0,
-                    settings: DetectorSettings | None = None) -> None:
+                    settings: DetectorSettings | None = None,
+                    trailing: np.ndarray | None = None) -> None:
         """Watch channel ``name``.
 
         Parameters
@@ -159,10 +193,14 @@ class Detector:
             Sequence number of the channel's next alarm.
         settings : DetectorSettings, optional
             Overrides the detector's default for this channel.
+        trailing : ndarray of int, shape (n_bands, n_bands), optional
+            The pipeline's `monitor.pipeline.ChannelPipeline.trailing`: which earlier window
+            of each band a defect guess takes; default the alarm's own window in every band.
         """
         if name in self._channels:
             raise ConfigError(f"channel {name!r} is already watched", key="channels")
-        ch = _Channel(name, tuple(bands), float(window), settings or self.settings, seq)
+        ch = _Channel(name, tuple(bands), float(window), settings or self.settings, seq,
+                      trailing)
         self._channels[name] = ch
         if thresholds is not None:
             self.set_thresholds(name, thresholds)
@@ -198,7 +236,8 @@ class Detector:
         ----------
         batch : FeatureBatch
             Windows of one push: ``t`` (n,) window ends in s, ``peak``/``p2p``/``rms``
-            (n, n_bands), ``bands``; may hold no window.
+            (n, n_bands), ``bands``; may hold no window. Its lead rows are judged too, and
+            of every row only the ``fresh`` values.
         health : str
             One of `monitor.events.HEALTH` for the block the batch came from.
         t : float, optional
@@ -213,9 +252,9 @@ class Detector:
         ch = self._channel(channel)
         if health not in HEALTH:
             raise ValueError(f"health must be one of {HEALTH}, got {health!r}")
-        times = np.asarray(batch.t, dtype=np.float64)
+        windows = _windows(batch)
         if t is None:
-            t = float(times[0]) if times.size else (ch.t if ch.t is not None else 0.0)
+            t = windows[0][0] if windows else (ch.t if ch.t is not None else 0.0)
         alarms = []
         if health != "ok":
             if ch.fault is None:
@@ -225,26 +264,25 @@ class Detector:
             # Windows around a fault are not evidence either way: pending delays restart.
             ch.on[:] = 0
             ch.off[:] = 0
-            ch.t = float(times[-1]) if times.size else t
+            ch.t = windows[-1][0] if windows else t
             return alarms
         if ch.fault is not None:
             alarms.append(self._alarm(ch, t, ch.band_level, Level.SENSOR_FAULT,
                                       reason=f"sensor ok again after {ch.fault}"))
             ch.fault = None
-        if times.size:
-            ch.t = float(times[-1])
-        if ch.thresholds is None or not times.size:
+        if windows:
+            ch.t = windows[-1][0]
+        if ch.thresholds is None or not windows:
             return alarms
         if tuple(b.name for b in batch.bands) != tuple(b.name for b in ch.bands):
             raise ConfigError(f"feature bands {[b.name for b in batch.bands]} do not fit "
                               f"channel {channel!r}", key=f"channels.{channel}")
-        values = np.stack([np.asarray(getattr(batch, f), dtype=np.float64) for f in FEATURES],
-                          axis=-1)  # (n, n_bands, 3)
-        for i in range(times.size):
-            alarms.extend(self._step(ch, float(times[i]), values[i]))
+        for tw, v, fresh in windows:
+            ch.remember(tw, v, fresh)
+            alarms.extend(self._step(ch, tw, v, fresh))
         return alarms
 
-    def _step(self, ch: _Channel, t: float, v: np.ndarray) -> list[Alarm]:
+    def _step(self, ch: _Channel, t: float, v: np.ndarray, fresh: np.ndarray) -> list[Alarm]:
         th, s = ch.thresholds, ch.settings
         cur = ch.level
         keep = 1.0 - s.hysteresis
@@ -252,9 +290,10 @@ class Detector:
         to_alert = (v >= th.alert) | ((cur >= 1) & (v >= th.alert * keep))
         target = np.where(to_danger, 2, np.where(to_alert, 1, 0)) * ch.enabled
         target = np.where(np.isfinite(v), target, cur)  # a missing value changes nothing
-        up, down = target > cur, target < cur
-        ch.on = np.where(up, ch.on + 1, 0)
-        ch.off = np.where(down, ch.off + 1, 0)
+        judged = fresh[:, None]  # bands judged on this window before are left as they are
+        up, down = judged & (target > cur), judged & (target < cur)
+        ch.on = np.where(judged, np.where(up, ch.on + 1, 0), ch.on)
+        ch.off = np.where(judged, np.where(down, ch.off + 1, 0), ch.off)
         move = (up & (ch.on >= s.on_delay)) | (down & (ch.off >= s.off_delay))
         before = ch.reported
         ch.level = np.where(move, target, cur)
@@ -280,7 +319,8 @@ class Detector:
         if level > previous:
             threshold = float((th.alert if level == Level.ALERT else th.danger)[b, f])
             return self._alarm(ch, t, level, previous, value=value, threshold=threshold,
-                               defect=th.diagnose(v), latched=ch.settings.latch,
+                               defect=th.diagnose(ch.signature(t, b)),
+                               latched=ch.settings.latch,
                                reason=f"{feature} of {band.name} {value:.4g} reached the "
                                       f"{level.label} level {threshold:.4g} ({th.source})",
                                **common)
@@ -393,6 +433,22 @@ class Detector:
             ch.level, ch.latched, ch.on, ch.off = (arrays[k] for k in ("level", "latched", "on",
                                                                           "off"))
             ch.t, ch.fault = c["t"], c["fault"]
+
+
+def _windows(batch) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """``(t, values (n_bands, 3), fresh (n_bands,))`` of every window of a
+    `monitor.features.FeatureBatch`, oldest first: its whole rows, then its lead rows."""
+    out = []
+    for part in (batch, batch.lead):
+        if part is None or len(part.t) == 0:
+            continue
+        values = np.stack([np.asarray(getattr(part, f), dtype=np.float64) for f in FEATURES],
+                          axis=-1)
+        fresh = (np.ones(values.shape[:2], bool) if part.fresh is None
+                 else np.asarray(part.fresh, bool))
+        out.extend(zip(np.asarray(part.t, dtype=np.float64).tolist(), values, fresh,
+                       strict=True))
+    return out
 
 
 def _int_grid(x, shape: tuple[int, int]) -> np.ndarray | None:

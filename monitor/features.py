@@ -12,6 +12,14 @@ input rate and ``2^j`` for level-``j`` coefficients, ``delay_b`` the band's dela
 samples. So all bands of one window describe the same stretch of signal, and a window is
 emitted as soon as every band has covered it.
 
+Bands do not all cover a window at once: a deep band's longer filter places its samples
+further back, so it needs more input past the window's end (17.5 ms for the sixth level of a
+db5 decomposition at 25.6 kHz, against 0.3 ms for the second). What a push lets a band
+finish ahead of the window's slowest band is handed out at once as a *lead* row, so that a
+detector can judge that band without waiting for the others (`FeatureBatch.lead`); the whole
+row follows when its last band is in, with `FeatureBatch.fresh` marking which of its values
+were not in a lead row before.
+
 Segments: `BandFeatures.reset` starts a new segment; the hop grid is anchored at its first
 input sample. The first ``settle`` input samples of a segment (the filters' warm-up on the
 zero-padded start) are left out, so the first window of a segment is the first whole window
@@ -36,8 +44,8 @@ _FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
 
 # Per-band integers (columns of ``BandFeatures._band``): samples per band sample, delay in
 # input samples, index of the next band sample in the segment, hop being aggregated, samples
-# of the current push taken so far.
-_STEP, _DELAY, _NEXT, _HOP, _USED = 0, 1, 2, 3, 4
+# of the current push taken so far, hop ending the band's next window not yet handed out.
+_STEP, _DELAY, _NEXT, _HOP, _USED, _LEAD = 0, 1, 2, 3, 4, 5
 # The hop grid (``BandFeatures._grid``): hop length in input samples, hops per window, first
 # hop kept in a segment, hop ending the next window to emit.
 _H, _M, _FIRST, _EMIT = 0, 1, 2, 3
@@ -57,6 +65,12 @@ class FeatureBatch(NamedTuple):
         a band gives NaN for all three features of that band.
     bands : tuple of Band
         ``d1 … dL, aL``.
+    fresh : ndarray of bool, shape (n, n_bands), optional
+        Which values no earlier batch's `lead` held; None: all of them.
+    lead : FeatureBatch, optional
+        Windows some bands have finished but not all, after the last of ``t``: the
+        finished bands' values, NaN for the others; its ``fresh`` marks the values this push
+        finished. None when there are none.
     """
 
     t: np.ndarray
@@ -64,6 +78,8 @@ class FeatureBatch(NamedTuple):
     p2p: np.ndarray
     rms: np.ndarray
     bands: tuple[Band, ...]
+    fresh: np.ndarray | None = None
+    lead: FeatureBatch | None = None
 
 
 def hop_samples(fs: float, window: float, hop: float) -> tuple[int, int]:
@@ -151,16 +167,23 @@ class BandFeatures:
         ring = m + 2 + -(-lead // n_hop)
         self._agg = np.empty((3, n, ring))  # max, min, Σx² of each hop
         self._cnt = np.empty((n, ring), np.int64)
-        self._band = np.zeros((n, 5), np.int64)
+        self._band = np.zeros((n, 6), np.int64)
         self._band[:, _STEP], self._band[:, _DELAY] = steps, delays
         self._grid = np.array([n_hop, m, first, 0], np.int64)
         self._clock = np.array([0.0, self.fs])  # segment start time (s), fs (Hz)
         self._state = (self._band, self._grid, self._clock, self._scales, self._agg, self._cnt)
         # Windows completed by a push are written here first, to spare the kernel returning
-        # fresh arrays (most pushes complete none); grown when a push completes more.
-        self._t, self._out = np.empty(m), np.empty((3, m, n))
+        # fresh arrays (most pushes complete none); grown when a push completes more. A band
+        # leads the row being completed by at most ``lead`` samples, so by ``ring - m`` rows.
+        self._rows = self._row_buffers(m)
+        self._leads = self._row_buffers(ring - m)
         self._none = self.empty()
         self.reset()
+
+    def _row_buffers(self, rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Window ends, features (3, rows, n_bands) and fresh flags (rows, n_bands)."""
+        n = len(self.bands)
+        return np.empty(rows), np.empty((3, rows, n)), np.empty((rows, n), np.bool_)
 
     def _per_band(self, name, values, default, dtype) -> np.ndarray:
         n = len(self.bands)
@@ -209,6 +232,7 @@ class BandFeatures:
         self._band[:, _NEXT] = 0
         self._band[:, _HOP] = first - 1
         self._grid[_EMIT] = first + self._grid[_M] - 1
+        self._band[:, _LEAD] = self._grid[_EMIT]
 
     def push(self, signals: Sequence[np.ndarray]) -> FeatureBatch:
         """Add the next samples of every band stream; return the windows they complete.
@@ -244,21 +268,28 @@ class BandFeatures:
 
         Notes
         -----
-        A push that completes no window returns one shared empty batch.
+        A push that completes no window, whole or in part, returns one shared empty batch.
         """
-        k = _advance(samples, bounds, *self._state, self._t, self._out)
+        k, r = _advance(samples, bounds, *self._state, *self._rows, *self._leads)
         if k < 0:  # more windows than ever before in one push
-            self._t, self._out = np.empty(-k), np.empty((3, -k, len(self.bands)))
-            k = _advance(samples, bounds, *self._state, self._t, self._out)
-        if k == 0:
+            self._rows = self._row_buffers(-k)
+            k, r = _advance(samples, bounds, *self._state, *self._rows, *self._leads)
+        if k == 0 and r == 0:
             return self._none
-        f = self._out[:, :k].copy()
-        return FeatureBatch(self._t[:k].copy(), f[0], f[1], f[2], self.bands)
+        lead = self._batch(self._leads, r, None) if r else None
+        return self._batch(self._rows, k, lead)
+
+    def _batch(self, rows, k: int, lead: FeatureBatch | None) -> FeatureBatch:
+        t, out, fresh = rows
+        f = out[:, :k].copy()
+        return FeatureBatch(t[:k].copy(), f[0], f[1], f[2], self.bands, fresh[:k].copy(), lead)
 
     def empty(self) -> FeatureBatch:
         """A batch of no windows."""
-        e = np.empty((0, len(self.bands)))
-        return FeatureBatch(np.empty(0), e, e.copy(), e.copy(), self.bands)
+        n = len(self.bands)
+        e = np.empty((0, n))
+        return FeatureBatch(np.empty(0), e, e.copy(), e.copy(), self.bands,
+                            np.empty((0, n), np.bool_))
 
 
 @nb.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
@@ -331,11 +362,37 @@ def _consume(x, b, used, bound, band, grid, agg, cnt):
 
 
 @nb.njit(cache=True, _nrt=False)
-def _advance(samples, bounds, band, grid, clock, scales, agg, cnt, t, out):
-    """Take one push of every band (band b: ``samples[bounds[b]:bounds[b+1]]``); write the
-    end times and features (peak, p2p, rms) of the k windows it completes to ``t[:k]`` and
-    ``out[:, :k]`` and return k, interleaving the bands hop by hop so none outruns the
-    ring. If more than ``len(t)`` windows would complete, return −k, touching nothing."""
+def _window(b, last, m, agg, cnt, band, scales, out, k):
+    """Features of band ``b`` over the ``m`` hops ending with hop ``last``, into
+    ``out[:, k, b]``."""
+    ring = cnt.shape[1]
+    _open_hops(b, last, agg, cnt, band)  # hops no sample of a sparse band fell in
+    mx, mn, sq, c = -np.inf, np.inf, 0.0, 0
+    for hh in range(last - m + 1, last + 1):
+        s = hh % ring
+        mx = max(mx, agg[0, b, s])
+        mn = min(mn, agg[1, b, s])
+        sq += agg[2, b, s]
+        c += cnt[b, s]
+    g = scales[b]
+    if c == 0 or not np.isfinite(sq):
+        out[0, k, b] = out[1, k, b] = out[2, k, b] = np.nan
+    else:
+        out[0, k, b] = max(mx, -mn) * g
+        out[1, k, b] = (mx - mn) * g
+        out[2, k, b] = np.sqrt(sq / c) * g
+
+
+@nb.njit(cache=True, _nrt=False)
+def _advance(samples, bounds, band, grid, clock, scales, agg, cnt, t, out, fresh,
+             lead_t, lead_out, lead_fresh):
+    """Take one push of every band (band b: ``samples[bounds[b]:bounds[b+1]]``).
+
+    Write the end times, features (peak, p2p, rms) and fresh flags of the k windows it
+    completes to ``t[:k]``, ``out[:, :k]``, ``fresh[:k]``, and those of the r windows after
+    them that some bands have finished to ``lead_*[:r]`` (NaN for the unfinished bands);
+    return (k, r). The bands are interleaved hop by hop so none outruns the ring. If more than
+    ``len(t)`` windows would complete, return (−k, 0), touching nothing."""
     nbands = band.shape[0]
     # The windows this push can complete end no later than the slowest band's new end.
     reach = np.int64(2**62)
@@ -344,8 +401,7 @@ def _advance(samples, bounds, band, grid, clock, scales, agg, cnt, t, out):
         reach = min(reach, end)
     cap = max(np.int64(0), reach // grid[_H] - grid[_EMIT])
     if cap > t.shape[0]:
-        return -cap
-    ring = cnt.shape[1]
+        return -cap, 0
     hop, m = grid[_H], grid[_M]
     for b in range(nbands):
         band[b, _USED] = 0
@@ -356,25 +412,30 @@ def _advance(samples, bounds, band, grid, clock, scales, agg, cnt, t, out):
             band[b, _USED] = _consume(sig, b, band[b, _USED], bound, band, grid, agg, cnt)
         last = grid[_EMIT]
         for b in range(nbands):
-            _open_hops(b, last, agg, cnt, band)  # hops no sample of a sparse band fell in
-            mx, mn, sq, c = -np.inf, np.inf, 0.0, 0
-            for hh in range(last - m + 1, last + 1):
-                s = hh % ring
-                mx = max(mx, agg[0, b, s])
-                mn = min(mn, agg[1, b, s])
-                sq += agg[2, b, s]
-                c += cnt[b, s]
-            g = scales[b]
-            if c == 0 or not np.isfinite(sq):
-                out[0, k, b] = out[1, k, b] = out[2, k, b] = np.nan
-            else:
-                out[0, k, b] = max(mx, -mn) * g
-                out[1, k, b] = (mx - mn) * g
-                out[2, k, b] = np.sqrt(sq / c) * g
+            _window(b, last, m, agg, cnt, band, scales, out, k)
+            fresh[k, b] = last >= band[b, _LEAD]
+            band[b, _LEAD] = max(band[b, _LEAD], last + 1)
         t[k] = clock[0] + bound / clock[1]
         grid[_EMIT] += 1
+    r = 0
     for b in range(nbands):  # the rest runs ahead into the ring, for the next pushes
         sig = samples[bounds[b] : bounds[b + 1]]
         _consume(sig, b, band[b, _USED], np.int64(2**62), band, grid, agg, cnt)
         band[b, _NEXT] += sig.shape[0]
-    return cap
+        covered = band[b, _NEXT] * band[b, _STEP] - band[b, _DELAY]
+        if covered // hop > band[b, _LEAD]:  # the band finished a window not handed out yet
+            r = max(r, min(covered // hop - grid[_EMIT], lead_t.shape[0]))
+    for i in range(r):  # the windows after the last complete one, as far as each band goes
+        last = grid[_EMIT] + i
+        lead_t[i] = clock[0] + (last + 1) * hop / clock[1]
+        for b in range(nbands):
+            if (last + 1) * hop <= band[b, _NEXT] * band[b, _STEP] - band[b, _DELAY]:
+                _window(b, last, m, agg, cnt, band, scales, lead_out, i)
+                lead_fresh[i, b] = last >= band[b, _LEAD]
+            else:
+                lead_out[0, i, b] = lead_out[1, i, b] = lead_out[2, i, b] = np.nan
+                lead_fresh[i, b] = False
+        for b in range(nbands):
+            if lead_fresh[i, b]:
+                band[b, _LEAD] = last + 1
+    return cap, r

@@ -26,6 +26,7 @@ filters' warm-up (the longest band filter's support) so the zero-padded start do
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -147,6 +148,49 @@ class ChannelPipeline:
     def delays(self) -> np.ndarray:
         """Delay of each band stream, input samples (band sample i ↔ input i·step − delay)."""
         return self._delays.copy()
+
+    @property
+    def lags(self) -> np.ndarray:
+        """Input samples past a window's end that each band needs before its window is
+        finished, fewest and most over the windows, shape (n_bands, 2).
+
+        Band sample i is out once input sample (i + 1)·step − 1 is in, so the lag is the
+        delay rounded up to the next band sample: 17.5 ms for the a6 band of db5 at
+        25.6 kHz in coefficients mode, 0.3 ms for d2.
+        """
+        ends = self._window_ends()
+        lag = self._finished(ends) - ends[:, None]
+        return np.column_stack([lag.min(axis=0), lag.max(axis=0)])
+
+    @property
+    def trailing(self) -> np.ndarray:
+        """Windows by which each band may trail another, shape (n_bands, n_bands) of int.
+
+        When band a finishes a window, band c has surely finished the one
+        ``trailing[a, c]`` windows before it (0: the same window), whatever the block
+        sizes; a judgment made the moment band a is in can rely on those.
+        """
+        ends, hop = self._window_ends(), round(self.hop * self.fs)
+        at = self._finished(ends)
+        n = len(self.bands)
+        out = np.zeros((n, n), np.int64)
+        for a in range(n):
+            for c in range(n):
+                while np.any(self._finished(ends - out[a, c] * hop)[:, c] > at[:, a]):
+                    out[a, c] += 1
+        return out
+
+    def _window_ends(self) -> np.ndarray:
+        """Window ends (input samples from a segment's start) over one period of the band
+        sample grids: every residue the ends take."""
+        hop, step = round(self.hop * self.fs), int(self._steps.max())
+        return hop * np.arange(1, step // math.gcd(hop, step) + 1, dtype=np.int64)
+
+    def _finished(self, ends: np.ndarray) -> np.ndarray:
+        """Input samples in when each band has finished the windows ending at ``ends``,
+        shape (len(ends), n_bands)."""
+        steps, delays = self._steps, self._delays
+        return -(-(ends[:, None] + delays) // steps) * steps
 
     def reset(self) -> None:
         """Start a new segment at the current stream time (the next sample follows on)."""

@@ -212,34 +212,59 @@ def _rig_signal(seed: int, fs=1000.0, seconds=8.0):
             + np.sin(2 * np.pi * 180.0 * t) + 0.01 * rng.standard_normal(t.size))
 
 
-def _timeline(profile, seed, clock=time.time):
+def _timeline(profile, seed, clock=time.time, block=250, mode="reconstructed"):
     """The real chain: pipeline → baseline learned over 2 s → learned thresholds → detector."""
-    pipeline = ChannelPipeline(1000.0, levels=2, window=0.2, hop=0.1)
-    learner = BaselineLearner("vs", 1000.0, 2, "reconstructed", 0.2, seconds=2.0)
+    pipeline = ChannelPipeline(1000.0, levels=2, mode=mode, window=0.2, hop=0.1)
+    learner = BaselineLearner("vs", 1000.0, 2, mode, 0.2, seconds=2.0)
     det = Detector("rig", DetectorSettings(on_delay=2, off_delay=3), clock=clock)
-    det.add_channel("vs", pipeline.bands, window=0.2)
+    det.add_channel("vs", pipeline.bands, window=0.2, trailing=pipeline.trailing)
     x, alarms = _rig_signal(seed), []
-    for start in range(0, x.size, 250):
-        batch = pipeline.push(x[start:start + 250], t0=start / 1000.0)
+    for start in range(0, x.size, block):
+        batch = pipeline.push(x[start:start + block], t0=start / 1000.0)
         if det.thresholds("vs") is None and learner.push(batch):
             det.set_thresholds("vs", build_thresholds(
-                profile, "vs", fs=1000.0, levels=2, mode="reconstructed", window=0.2,
+                profile, "vs", fs=1000.0, levels=2, mode=mode, window=0.2,
                 baseline=learner.result()))
-        alarms += det.update("vs", batch, "ok", t=start / 1000.0)
+        alarms += [(start + block, a) for a in det.update("vs", batch, "ok", t=start / 1000.0)]
     return alarms
+
+
+def _alarms(pairs):
+    return [a for _, a in pairs]
 
 
 def test_same_input_gives_the_same_alarm_timeline(tiny_profile_dict):
     profile = from_dict(tiny_profile_dict)
-    first, second = _timeline(profile, 7, lambda: 1.0), _timeline(profile, 7, lambda: 2.0)
+    first, second = (_alarms(_timeline(profile, 7, clock)) for clock in (lambda: 1.0,
+                                                                           lambda: 2.0))
     assert {a.wall_time for a in first} != {a.wall_time for a in second}
     strip = [{**a.to_dict(), "wall_time": 0} for a in first]
     assert strip == [{**a.to_dict(), "wall_time": 0} for a in second]
     json.dumps([a.to_dict() for a in first], allow_nan=False)  # every alarm is plain JSON
 
 
+@pytest.mark.parametrize("mode", ["reconstructed", "coefficients"])
+def test_the_alarm_timeline_does_not_depend_on_block_sizes(tiny_profile_dict, mode):
+    profile = from_dict({**tiny_profile_dict, "band_signal": mode})
+    runs = [[{**a.to_dict(), "wall_time": 0}
+             for a in _alarms(_timeline(profile, 7, block=block, mode=mode))]
+            for block in (250, 64, 7)]
+    assert runs[0] and runs[0] == runs[1] == runs[2]
+    assert all(a["defect"] for a in runs[0] if a["level"] != "normal")
+
+
+def test_a_high_band_alarms_without_waiting_for_the_deepest_band(tiny_profile_dict):
+    profile = from_dict({**tiny_profile_dict, "band_signal": "coefficients"})
+    pairs = _timeline(profile, 7, block=5, mode="coefficients")
+    lags = ChannelPipeline(1000.0, levels=2, mode="coefficients").lags
+    assert pairs and all(a.band == "d1" for _, a in pairs)
+    for pushed, a in pairs:  # out with the block that finished d1's window
+        waited = pushed - round(a.t * 1000.0)
+        assert lags[0, 0] <= waited < lags[0, 1] + 5 < lags[-1, 0]
+
+
 def test_a_learned_baseline_catches_the_growth_and_names_the_defect(tiny_profile_dict):
-    alarms = _timeline(from_dict(tiny_profile_dict), 7)
+    alarms = _alarms(_timeline(from_dict(tiny_profile_dict), 7))
     assert alarms, "the ×1.6 growth in d1 must raise an alarm"
     assert all(a.t > 4.0 for a in alarms)  # nothing before the change
     assert all(a.band == "d1" and a.source == "learned" for a in alarms)

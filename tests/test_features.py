@@ -48,6 +48,7 @@ def concat(batches):
         np.concatenate([b.t for b in batches]),
         *(np.concatenate([getattr(b, f) for b in batches]) for f in ("peak", "p2p", "rms")),
         batches[0].bands,
+        np.concatenate([b.fresh for b in batches]),
     )
 
 
@@ -115,8 +116,9 @@ def test_whole_stream_in_one_push_emits_every_window():
     got = feat.push(sig)
     assert_same(got, direct(sig, fs, 0.02, 0.01, [1], [500]))
     assert len(got.t) == (100_000 - 500) // 10 - 1
-    t, peak, p2p, rms, bands = got  # a plain NamedTuple of five fields
+    t, peak, p2p, rms, bands, fresh, lead = got  # a plain NamedTuple
     assert got._replace(t=t + 5.0).rms is rms
+    assert fresh.all() and lead is None  # one band: nothing ever leads
 
 
 def test_scales_multiply_every_feature():
@@ -252,3 +254,51 @@ def test_batches_keep_their_values_after_later_pushes():
     assert len(later.t) > len(first.t) > 0
     np.testing.assert_array_equal(first.rms, kept)
     assert not np.shares_memory(first.rms, later.rms)
+
+
+def _handed_out(feat, signals, steps, cuts):
+    """Push in blocks cut at input samples ``cuts``; return ``{(t, band): (features, cut)}``
+    for every value a batch marked fresh (whole rows and lead rows), the input sample count
+    ``cut`` at which it came, and the whole rows."""
+    handed, rows, prev = {}, [], 0
+    for c in [*cuts, None]:
+        batch = feat.push([s[prev // st:(len(s) if c is None else c // st)]
+                           for s, st in zip(signals, steps, strict=True)])
+        rows.append(batch)
+        for part in (batch, batch.lead):
+            if part is None:
+                continue
+            for k, t in enumerate(part.t):
+                for b in range(len(signals)):
+                    value = (part.peak[k, b], part.p2p[k, b], part.rms[k, b])
+                    if part.fresh[k, b]:
+                        assert (t, b) not in handed, "a value is handed out once"
+                        handed[t, b] = (value, c)
+                    elif not np.isnan(value[0]):  # held before: the same value again
+                        assert handed[t, b][0] == value
+        prev = c
+    return handed, concat(rows)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_each_band_hands_out_each_window_once_as_soon_as_it_covers_it(seed):
+    rng = np.random.default_rng(200 + seed)
+    fs, n = 1000.0, 30_000
+    signals, steps = coefficient_like(rng, n, 4)
+    delays = rng.integers(0, 400, len(steps))
+    feat = BandFeatures(fs, band_table(fs, 4), 0.2, 0.05, steps=steps, delays=delays)
+    cuts = np.sort(rng.choice(np.arange(1, n), 400, replace=False)).tolist()
+    handed, rows = _handed_out(feat, signals, steps, cuts)
+    t, *features = direct(signals, fs, 0.2, 0.05, steps, delays)
+    assert_same(rows, (t, *features))  # whole rows as before
+    assert rows.fresh.sum() < rows.fresh.size  # some values came ahead, in lead rows
+    ends = [*cuts, n]
+    for k, tk in enumerate(t):
+        end = round(tk * fs)  # window end, input samples
+        for b, (st, d) in enumerate(zip(steps, delays, strict=True)):
+            value, cut = handed.pop((tk, b))
+            np.testing.assert_allclose(value, [f[k, b] for f in features], rtol=1e-12)
+            i = ends.index(n if cut is None else cut)
+            assert ends[i] // st * st - d >= end  # this push covered the window ...
+            assert i == 0 or ends[i - 1] // st * st - d < end  # ... the one before did not
+    assert all(tt > t[-1] for tt, _ in handed)  # the rest lead the last whole row

@@ -263,3 +263,47 @@ def test_a_non_finite_block_is_refused_and_the_stream_restarts_after_it():
     fresh = ChannelPipeline(FS, LEVELS).push(b, t0=6.0)
     np.testing.assert_array_equal(resumed.rms, fresh.rms)
     np.testing.assert_array_equal(resumed.t, fresh.t)
+
+
+def _first_fresh(pipe, x, sizes):
+    """``{(t, band): input samples pushed}`` when each band's window first came out."""
+    seen, pos = {}, 0
+    for size in sizes:
+        batch = pipe.push(x[pos:pos + size])
+        pos += size
+        for part in (batch, batch.lead):
+            for k, b in zip(*np.nonzero(part.fresh), strict=True) if part is not None else ():
+                seen[part.t[k], b] = pos
+    return seen
+
+
+@pytest.mark.parametrize("mode", ["coefficients", "reconstructed"])
+def test_every_band_finishes_its_window_within_its_lags(mode):
+    fs = 1000.0
+    pipe = ChannelPipeline(fs, levels=4, mode=mode, window=0.2, hop=0.1)
+    x = np.random.default_rng(5).standard_normal(3000)
+    seen = _first_fresh(pipe, x, [1] * x.size)  # sample by sample: the exact moment
+    lags = pipe.lags
+    assert len(seen) > 5 * len(pipe.bands)
+    for (t, b), n in seen.items():
+        assert lags[b, 0] <= n - round(t * fs) <= lags[b, 1]
+    assert lags[0, 1] < lags[-1, 0]  # d1 is out well before a4
+
+
+@pytest.mark.parametrize("mode", ["coefficients", "reconstructed"])
+def test_trailing_names_windows_already_finished_whatever_the_blocks(mode):
+    fs = 1000.0
+    pipe = ChannelPipeline(fs, levels=4, mode=mode, window=0.2, hop=0.05)
+    rng = np.random.default_rng(6)
+    x = rng.standard_normal(6000)
+    seen = _first_fresh(pipe, x, rng.integers(1, 80, 300))
+    trailing, hop = pipe.trailing, 0.05
+    assert trailing.max() >= 1 and np.all(np.diag(trailing) == 0)
+    for (t, a), n in seen.items():
+        for c in range(len(pipe.bands)):
+            earlier = [k for (tc, bc), k in seen.items()
+                       if bc == c and abs(tc - (t - trailing[a, c] * hop)) < 1e-9]
+            if earlier:
+                assert earlier[0] <= n
+            else:  # only before the first window of the stream
+                assert t - trailing[a, c] * hop < min(tt for tt, _ in seen) + 1e-9
