@@ -5,7 +5,7 @@ precomputed recordings paced at real time (10 ms blocks), with every output on (
 127.0.0.1, virtual CAN bus, rerun file). Both channels run in ``coefficients`` mode under a
 profile with the same ratios on every band around the healthy levels the pipeline measures on
 the first half (`monitor.profile.uniform_profile`); the recordings turn from noise to noise
-plus impacts half-way, so alarms are raised.
+with bursts of impacts half-way, so alarms are raised and cleared again.
 
 - CPU: process CPU time / wall time while the daemon keeps pace (target ≤ 0.25 of one core),
   and the dropped-samples counter (target 0).
@@ -45,7 +45,8 @@ WARM_UP = 1.5  # stream s before the CPU share is measured: kernels loaded, base
 
 
 def _recording(folder: Path, name: str, kind: str, fs: float, seconds: float, seed: int) -> Path:
-    """Noise, then noise with a train of decaying impacts (25 Hz) from half-way, as .npy."""
+    """Noise, then from half-way noise with bursts of decaying impacts (25 Hz), one second
+    on and one off so that alarms rise and clear again, as .npy."""
     rng = np.random.default_rng(seed)
     n = int(seconds * fs)
     x = rng.standard_normal(n).astype(np.float32)
@@ -56,7 +57,8 @@ def _recording(folder: Path, name: str, kind: str, fs: float, seconds: float, se
         * np.sin(2 * np.pi * 0.2 * np.arange(period // 8))
     ).astype(np.float32)
     for start in range(n // 2, n - ring.size, period):
-        x[start : start + ring.size] += ring
+        if (start - n // 2) // int(fs) % 2 == 0:
+            x[start : start + ring.size] += ring
     path = folder / f"{name}.npy"
     np.save(path, x)
     units = "m/s^2" if kind == "vs" else "V"
@@ -111,13 +113,19 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
                     band_signal="coefficients", window=0.2, hop=0.1).save(folder / "profile.json")
     port = free_port()
     daemon = Daemon(from_dict(_config(folder, vs, ae, port, speed=1.0)))
-    first: dict[str, tuple[float, float]] = {}  # channel -> (wall s, stream s) of first block
-    handle = daemon.rig.handle
+    # channel -> (wall s, stream s) of its first block as the source delivered it: the
+    # replay paces every later block from that moment
+    first: dict[str, tuple[float, float]] = {}
+    enqueue, handle = daemon._enqueue, daemon.rig.handle
 
+    def acquired(block, realtime):
+        first.setdefault(block.channel, (time.time(), block.t_end))
+        enqueue(block, realtime)
+
+    daemon._enqueue = acquired
     steady: list[tuple[float, float]] = []  # process CPU s, wall s: past the warm-up, last
 
     def timed(block, spec):
-        first.setdefault(block.channel, (time.time(), block.t_end))
         result = handle(block, spec)
         if block.t_end >= WARM_UP:  # compiled kernels loaded, baseline learned
             steady[1:] = [(time.process_time(), time.perf_counter())]
@@ -178,8 +186,8 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
             median / 0.020,
             1.0,
             higher_is_better=False,
-            note=f"{len(every)} alarms; median {per_channel}; a window is complete once its "
-            "deepest band's filter delay has passed (VS, 6 levels at 25.6 kHz: 17.5 ms)",
+            note=f"{len(every)} alarms; median {per_channel}; each band is judged once its "
+            "filter has seen the window's end (VS a6 17.5 ms, d2 0.3 ms past it)",
         ),
     ]
 

@@ -30,6 +30,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
@@ -53,6 +54,7 @@ _ALERT, _DANGER = (255, 165, 0), (220, 30, 30)
 TIMELINE = "time"
 
 
+@nb.njit(cache=True)
 def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.ndarray]:
     """The minimum and maximum of each group of ``factor`` samples.
 
@@ -65,18 +67,18 @@ def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.nd
         ``min, max`` of every group (the last group may be shorter), interleaved.
     """
     n = samples.shape[0]
-    full = n // factor * factor
-    groups = samples[:full].reshape(-1, factor)
-    lo, hi = groups.min(axis=1), groups.max(axis=1)
-    starts = np.arange(0, full, factor, dtype=float)
-    if full < n:
-        tail = samples[full:]
-        lo, hi = np.append(lo, tail.min()), np.append(hi, tail.max())
-        starts = np.append(starts, float(full))
-    index = np.empty(2 * starts.shape[0])
-    index[0::2], index[1::2] = starts, starts + factor / 2
-    values = np.empty(2 * lo.shape[0], dtype=samples.dtype)
-    values[0::2], values[1::2] = lo, hi
+    groups = -(-n // factor)
+    index = np.empty(2 * groups)
+    values = np.empty(2 * groups, samples.dtype)
+    for g in range(groups):
+        lo = g * factor
+        mn = mx = samples[lo]
+        for i in range(lo + 1, min(n, lo + factor)):
+            v = samples[i]
+            mn = min(mn, v)
+            mx = max(mx, v)
+        index[2 * g], index[2 * g + 1] = lo, lo + factor / 2
+        values[2 * g], values[2 * g + 1] = mn, mx
     return index, values
 
 
