@@ -191,11 +191,10 @@ class RigMonitor:
         with self.lock:
             target = {k: request.get(k) for k in ("channel", "band", "feature")}
             if request.get("id") is not None:
-                named = [a for a in self.journal.history(None, None) if a.id == request["id"]]
-                if not named:
+                a = self.journal.find(request["id"])
+                if a is None:
                     log.warning("acknowledge: no alarm %s", request["id"])
                     return []
-                a = named[0]
                 target = {"channel": a.channel, "band": a.band, "feature": a.feature}
             self.journal.acknowledge(id=request.get("id"), by=request.get("by", ""), **target)
             alarms = self.detector.acknowledge(**target)

@@ -186,3 +186,118 @@ def test_a_journal_dropped_without_close_releases_the_file(tmp_path):
     Journal(path).append(alarm(0))  # the owner failed before closing it
     with Journal(path) as j:
         assert len(j) == 1
+
+
+def alarm_lines(path) -> int:
+    return sum(1 for line in path.read_text().splitlines() if line.startswith('{"alarm"'))
+
+
+def test_memory_and_file_stay_bounded_over_many_alarms(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path, keep=10) as j:
+        j.register("zenoh")
+        for seq in range(500):
+            a = alarm(seq, band=f"d{seq % 3 + 1}")
+            assert j.append(a)
+            j.mark_delivered("zenoh", a)
+            assert len(j) <= 10
+            assert alarm_lines(path) <= 4 * 10 + 3  # past 3 × keep: compacted
+        assert [a.seq for a in j.history()] == list(range(490, 500))
+    with Journal(path, keep=10) as j:
+        assert [a.seq for a in j.history()] == list(range(490, 500))
+        assert j.last_seq("vs") == 499 and j.undelivered("zenoh") == []
+        j.register("zenoh")
+        j.append(alarm(500))
+        assert [a.seq for a in j.undelivered("zenoh")] == [500]
+
+
+def test_compaction_keeps_every_alarm_an_output_has_not_had(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path, keep=5) as j:
+        j.register("zenoh")
+        j.register("can")
+        for seq in range(100):
+            j.append(alarm(seq))
+            j.mark_delivered("zenoh", alarm(seq))  # the CAN bus is down all along
+        assert [a.seq for a in j.undelivered("can")] == list(range(100))
+    with Journal(path, keep=5) as j:
+        j.register("zenoh")
+        j.register("can")
+        assert [a.seq for a in j.undelivered("can")] == list(range(100))
+        assert j.undelivered("zenoh") == []
+        j.mark_delivered("can", alarm(99))  # the bus is back: the backlog went out
+        j.append(alarm(100))
+        assert len(j) == 5 and alarm_lines(path) == 5
+        assert [a.seq for a in j.undelivered("can")] == [100]
+
+
+def test_an_output_taken_out_of_the_configuration_holds_nothing(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path, keep=5) as j:
+        j.register("can")  # never delivers, then leaves the configuration
+        j.append(alarm(0))
+    with Journal(path, keep=5) as j:
+        j.register("zenoh")
+        for seq in range(1, 60):
+            j.append(alarm(seq))
+            j.mark_delivered("zenoh", alarm(seq))
+        assert len(j) == 5 and alarm_lines(path) < 25
+
+
+def test_latched_acknowledged_and_last_seqs_survive_compaction(tmp_path):
+    path = tmp_path / "j.jsonl"
+    with Journal(path, keep=3) as j:
+        j.register("zenoh")
+        early = [alarm(0, band="d1", latched=True), alarm(1, band="d2", latched=True),
+                 alarm(0, channel="ae")]
+        for seq in range(2, 40):
+            if seq == 2:
+                for a in early:
+                    j.append(a)
+                    j.mark_delivered("zenoh", a)
+                assert j.acknowledge(channel="vs", band="d2", by="operator") == 1
+            j.append(alarm(seq))
+            j.mark_delivered("zenoh", alarm(seq))
+        assert alarm_lines(path) < 20
+    with Journal(path, keep=3) as j:
+        assert [a.id for a in j.latched()] == ["paper/vs/0"]
+        assert j.last_seq("ae") == 0 and j.last_seq("vs") == 39
+        assert j.find("paper/vs/1").band == "d2" and j.find("paper/vs/5") is None
+        assert j.acknowledge(id="paper/vs/0", by="operator") == 1
+        assert j.latched() == []
+
+
+COMPACTING_WRITER = """
+import sys
+from monitor.events import Alarm
+from monitor.outputs import Journal
+j = Journal(sys.argv[1], keep=3)
+j.register("zenoh")
+seq = 0
+while True:
+    a = Alarm(id=f"paper/vs/{seq}", rig="paper", channel="vs", seq=seq, t=seq * 0.1,
+              window=0.2, level="alert", previous="normal", reason="x" * 2000)
+    j.append(a)
+    print(seq, flush=True)
+    j.mark_delivered("zenoh", a)
+    seq += 1
+"""
+
+
+def test_sigkill_while_compacting_leaves_a_whole_journal(tmp_path):
+    path = tmp_path / "j.jsonl"
+    (tmp_path / "j.jsonl.compact").write_text("left by an earlier crash")
+    proc = subprocess.Popen(
+        [sys.executable, "-c", COMPACTING_WRITER, str(path)], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        reported = [int(proc.stdout.readline()) for _ in range(300)]  # compacts every ~10
+    finally:
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        proc.stdout.close()
+    with Journal(path, keep=3) as j:
+        seqs = [a.seq for a in j.replay()]
+        assert reported[-1] <= j.last_seq("vs") <= reported[-1] + 1
+        assert seqs == list(range(seqs[0], j.last_seq("vs") + 1)) and len(seqs) >= 3
+        assert all(a.seq >= reported[-1] for a in j.undelivered("zenoh"))

@@ -15,6 +15,13 @@ last line; reopening drops it and truncates the file there, so the next append s
 fresh line. A crash between a send and its ``delivered`` record means that alarm is sent
 again after the restart: receivers drop duplicates by `Alarm.id`.
 
+Memory and file stay bounded however long the monitor runs: the journal holds the last
+``keep`` alarms (the history), every alarm some output has not had yet, and the latest alarm
+of every band feature (latched levels, each channel's last sequence number). Once the file
+has more than three times ``keep`` alarms beyond those, it is rewritten with just them
+(`Journal.compact`): written beside the journal, synced, then renamed over it, so a crash
+leaves either the old file or the new one, whole.
+
 Examples
 --------
 >>> j = Journal("alarms.jsonl")                                 # doctest: +SKIP
@@ -67,18 +74,25 @@ class Journal:
     path : str or Path
         The journal file; created (with its folder) when absent, reloaded when present.
         One `Journal` at a time may hold it (an exclusive lock until `close`).
+    keep : int
+        Alarms kept as history (`history`, `replay`) besides those still to be delivered.
 
     All methods are thread-safe: Zenoh queries read the history from another thread.
     """
 
-    def __init__(self, path: str | Path):
-        self.path = Path(path)
+    def __init__(self, path: str | Path, keep: int = 1000):
+        if isinstance(keep, bool) or not isinstance(keep, int) or keep < 1:
+            raise ValueError(f"keep must be a whole number >= 1, got {keep!r}")
+        self.path, self.keep = Path(path), keep
         self._lock = threading.Lock()
+        # Positions count every alarm of the file from 0; memory holds those from _base on.
         self._alarms: list[Alarm] = []
-        self._index: dict[str, int] = {}
+        self._base = 0
+        self._index: dict[str, int] = {}  # id -> position, of the alarms held
         self._cursor: dict[str, int] = {}
+        self._active: set[str] = set()  # outputs registered since opening
         self._last_seq: dict[str, int] = {}
-        # (channel, band, feature) -> (position of its latest alarm, acknowledged since)
+        # (channel, band, feature) -> [position, its latest alarm, the ack releasing it]
         self._latest: dict[tuple, list] = {}
         self._fd = -1
         try:
@@ -87,15 +101,19 @@ class Journal:
         except OSError as exc:
             raise JournalError(f"cannot open: {exc.strerror}", self.path) from None
         try:
-            try:
-                # two monitors appending to one journal would interleave their alarms
-                fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                raise JournalError("in use by another running monitor", self.path) from None
+            self._lock_file(self._fd)
             self._load()
+            self._tidy()
         except BaseException:
             self.close()
             raise
+
+    def _lock_file(self, fd: int) -> None:
+        try:
+            # two monitors appending to one journal would interleave their alarms
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise JournalError("in use by another running monitor", self.path) from None
 
     # -- loading --------------------------------------------------------------------------
 
@@ -143,17 +161,85 @@ class Journal:
 
     # -- state ----------------------------------------------------------------------------
 
+    @property
+    def _count(self) -> int:
+        """Alarms in the file."""
+        return self._base + len(self._alarms)
+
     def _add(self, alarm: Alarm) -> None:
-        pos = len(self._alarms)
+        pos = self._count
         self._alarms.append(alarm)
         self._index[alarm.id] = pos
         self._last_seq[alarm.channel] = max(self._last_seq.get(alarm.channel, -1), alarm.seq)
-        self._latest[(alarm.channel, alarm.band, alarm.feature)] = [pos, False]
+        self._latest[(alarm.channel, alarm.band, alarm.feature)] = [pos, alarm, None]
 
     def _ack(self, ack: dict) -> None:
         for entry in self._latest.values():
-            if _matches(ack, self._alarms[entry[0]]):
-                entry[1] = True
+            if _matches(ack, entry[1]):
+                entry[2] = ack
+
+    def _cursors(self) -> dict[str, int]:
+        """Cursors that count: of the outputs registered since opening, once there are any
+        (an output taken out of the configuration must not hold alarms forever)."""
+        if not self._active:
+            return dict(self._cursor)
+        return {o: n for o, n in self._cursor.items() if o in self._active}
+
+    def _needed(self) -> int:
+        """Position of the first alarm the history or an output still needs."""
+        delivered = min(self._cursors().values(), default=self._count)
+        return max(0, min(self._count - self.keep, delivered))
+
+    def _tidy(self) -> None:
+        """Let go of the alarms no longer needed in memory; compact the file when due."""
+        drop = self._needed() - self._base
+        if drop > 0:
+            for a in self._alarms[:drop]:
+                del self._index[a.id]
+            del self._alarms[:drop]
+            self._base += drop
+        if self._base > 3 * self.keep:
+            self._compact()
+
+    def _compact(self) -> None:
+        start = self._base
+        older = sorted((e for e in self._latest.values() if e[0] < start), key=lambda e: e[0])
+        moved = {id(e[1]): i for i, e in enumerate(older)}
+        shift = len(older) - start  # new position of a held alarm: old position + shift
+        records = [{"schema": SCHEMA}]
+        records += [{"alarm": e[1].to_dict()} for e in older]
+        records += [{"alarm": a.to_dict()} for a in self._alarms]
+        cursors = {out: n + shift for out, n in self._cursors().items()}
+        records += [{"delivered": {"output": o, "n": n}} for o, n in cursors.items()]
+        # an ack by pattern would also release alarms raised after it: name each alarm
+        records += [{"ack": {**e[2], "id": e[1].id}} for e in self._latest.values()
+                    if e[2] is not None]
+        tmp = self.path.with_name(self.path.name + ".compact")
+        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        try:
+            self._lock_file(fd)
+            data = "".join(json.dumps(r, separators=(",", ":"), allow_nan=True) + "\n"
+                           for r in records)
+            os.write(fd, data.encode())
+            os.fsync(fd)
+            os.replace(tmp, self.path)
+            dir_fd = os.open(self.path.parent, os.O_RDONLY)
+            try:
+                os.fsync(dir_fd)
+            finally:
+                os.close(dir_fd)
+        except BaseException:
+            os.close(fd)
+            raise
+        os.close(self._fd)
+        self._fd = fd
+        self._alarms = [e[1] for e in older] + self._alarms
+        self._base = 0
+        self._index = {a.id: i for i, a in enumerate(self._alarms)}
+        self._cursor = cursors
+        for e in self._latest.values():
+            e[0] = moved[id(e[1])] if e[0] < start else e[0] + shift
+        log.info("%s: compacted to %d alarms", self.path, len(self._alarms))
 
     def _write(self, record: dict, sync: bool = True) -> None:
         line = json.dumps(record, separators=(",", ":"), allow_nan=True) + "\n"
@@ -165,35 +251,41 @@ class Journal:
     # -- public API -----------------------------------------------------------------------
 
     def append(self, alarm: Alarm) -> bool:
-        """Store ``alarm`` durably; False (and nothing written) when its id is already in."""
+        """Store ``alarm`` durably; False (and nothing written) when it is already held."""
         with self._lock:
             if alarm.id in self._index:
                 return False
             self._write({"alarm": alarm.to_dict()})
             self._add(alarm)
+            self._tidy()
             return True
 
     def register(self, output: str) -> None:
         """Give ``output`` a cursor if it has none: a new output starts at the journal's end."""
         with self._lock:
+            self._active.add(output)
             if output not in self._cursor:
-                self._cursor[output] = len(self._alarms)
-                self._write({"delivered": {"output": output, "n": len(self._alarms)}})
+                self._cursor[output] = self._count
+                self._write({"delivered": {"output": output, "n": self._count}})
 
     def undelivered(self, output: str) -> list[Alarm]:
-        """Alarms ``output`` has not had yet, in journal order."""
+        """Alarms ``output`` has not had yet, in journal order (those held, for an output
+        never registered)."""
         with self._lock:
-            return self._alarms[self._cursor.get(output, 0) :]
+            return self._alarms[max(0, self._cursor.get(output, 0) - self._base) :]
 
     def pending(self, output: str) -> int:
         """How many alarms ``output`` has not had yet."""
         with self._lock:
-            return len(self._alarms) - self._cursor.get(output, 0)
+            return self._count - max(self._base, self._cursor.get(output, 0))
 
     def mark_delivered(self, output: str, alarm: Alarm) -> None:
         """Move the cursor of ``output`` past ``alarm`` (and every alarm before it)."""
         with self._lock:
-            n = self._index[alarm.id] + 1
+            pos = self._index.get(alarm.id)
+            if pos is None:  # let go of already: every output had it
+                return
+            n = pos + 1
             if n > self._cursor.get(output, 0):
                 self._cursor[output] = n
                 # not synced: losing it to a power cut only means the alarm is sent again
@@ -220,8 +312,8 @@ class Journal:
         with self._lock:
             released = sum(
                 1
-                for pos, acked in self._latest.values()
-                if not acked and self._alarms[pos].latched and _matches(ack, self._alarms[pos])
+                for _, a, acked in self._latest.values()
+                if acked is None and a.latched and _matches(ack, a)
             )
             self._write({"ack": ack})
             self._ack(ack)
@@ -235,20 +327,25 @@ class Journal:
     def latched(self) -> list[Alarm]:
         """The latest alarm of every band feature that is latched and not acknowledged."""
         with self._lock:
-            return [
-                self._alarms[pos]
-                for pos, acked in sorted(self._latest.values())
-                if self._alarms[pos].latched and not acked
-            ]
+            return [a for _, a, acked in sorted(self._latest.values(), key=lambda e: e[0])
+                    if a.latched and acked is None]
+
+    def find(self, id: str) -> Alarm | None:
+        """The alarm ``id`` among those held and the latest of every band feature."""
+        with self._lock:
+            pos = self._index.get(id)
+            if pos is not None:
+                return self._alarms[pos - self._base]
+            return next((e[1] for e in self._latest.values() if e[1].id == id), None)
 
     def replay(self) -> Iterator[Alarm]:
-        """Every journaled alarm, oldest first (a snapshot: appends do not disturb it)."""
+        """Every alarm held, oldest first (a snapshot: appends do not disturb it)."""
         with self._lock:
             alarms = list(self._alarms)
         return iter(alarms)
 
     def history(self, channel: str | None = None, limit: int | None = None) -> list[Alarm]:
-        """The last ``limit`` alarms (all when None) of ``channel`` (all when None)."""
+        """The last ``limit`` alarms held (all when None) of ``channel`` (all when None)."""
         with self._lock:
             alarms = [a for a in self._alarms if channel is None or a.channel == channel]
         return alarms[-limit:] if limit else alarms
