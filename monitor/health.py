@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from .events import HEALTH
@@ -141,25 +142,22 @@ class ChannelHealth:
                 details["gap"] = f"{jump:+.6g} s jump in stream time at t = {t0:.6g} s"
         self.t = t_end
 
-        finite = np.isfinite(x)
-        n_bad = x.size - int(np.count_nonzero(finite))
+        # One ADC step more: a two's-complement converter tops out at +range − 1 LSB.
+        level = (np.inf if self.input_range is None
+                 else self.input_range * (1.0 - s.clip_tolerance) - (self.lsb or 0.0))
+        n_bad, n_clip, n, mean, m2 = _block_stats(x, level)
         if n_bad:
             self._until["nonfinite"] = t_end + s.recover_seconds
             seen.add("nonfinite")
             details["nonfinite"] = f"{n_bad} of {x.size} samples not finite"
-            x = x[finite]
 
-        if self.input_range is not None and x.size:
-            # One ADC step more: a two's-complement converter tops out at +range − 1 LSB.
-            level = self.input_range * (1.0 - s.clip_tolerance) - (self.lsb or 0.0)
-            n_clip = int(np.count_nonzero(np.abs(x) >= level))
-            if n_clip > s.clip_fraction * x.size:
-                self._until["clipping"] = t_end + s.recover_seconds
-                seen.add("clipping")
-                details["clipping"] = (f"{n_clip} of {x.size} samples at the ±{self.input_range:g} "
-                                       "input range")
+        if n and n_clip > s.clip_fraction * n:
+            self._until["clipping"] = t_end + s.recover_seconds
+            seen.add("clipping")
+            details["clipping"] = (f"{n_clip} of {n} samples at the ±{self.input_range:g} "
+                                   "input range")
 
-        self._judge_flatness(x, t0, t_end)
+        self._judge_flatness(n, mean, m2, t0, t_end)
         if self._flat:
             details["flatline"] = f"signal flat for {self._flat_run:.3g} s"
 
@@ -169,20 +167,21 @@ class ChannelHealth:
         self.detail = details.get(self.state, "")
         return self.state
 
-    def _judge_flatness(self, x: np.ndarray, t0: float, t_end: float) -> None:
+    def _judge_flatness(self, nb: int, xb: float, m2b: float, t0: float,
+                        t_end: float) -> None:
+        """Pool one block's finite samples: ``nb`` of them, mean ``xb``, sum of squared
+        deviations ``m2b``."""
         n, mean, m2 = self._pool
-        if x.size:
-            xb = float(x.mean())
-            m2b = float(np.sum((x - xb) ** 2))
-            if self._lively(m2b / x.size, xb):
+        if nb:
+            if self._lively(m2b / nb, xb):
                 # One lively block is proof enough that the sensor is connected.
                 self._end_flat(t0)
                 return
             # Chan et al. pairwise combination: exact pooled variance without a sample buffer.
-            nt = n + x.size
+            nt = n + nb
             delta = xb - mean
-            mean += delta * x.size / nt
-            m2 += m2b + delta * delta * n * x.size / nt
+            mean += delta * nb / nt
+            m2 += m2b + delta * delta * n * nb / nt
             n = nt
         self._pool = (n, mean, m2)
         self._pool_t += t_end - t0
@@ -208,3 +207,25 @@ class ChannelHealth:
             self._until["flatline"] = t_live + self.settings.recover_seconds
         self._flat, self._flat_run = False, 0.0
         self._pool, self._pool_t = (0, 0.0, 0.0), 0.0
+
+
+@nb.njit(cache=True)
+def _block_stats(x: np.ndarray, level: float) -> tuple[int, int, int, float, float]:
+    """Non-finite samples, finite ones with ``|x| >= level``, finite ones, their mean and
+    sum of squared deviations, in two passes over the block."""
+    n_bad = n_clip = n = 0
+    total = 0.0
+    for v in x:
+        if not np.isfinite(v):
+            n_bad += 1
+            continue
+        n += 1
+        total += v
+        if abs(v) >= level:
+            n_clip += 1
+    mean = total / n if n else 0.0
+    m2 = 0.0
+    for v in x:
+        if np.isfinite(v):
+            m2 += (v - mean) * (v - mean)
+    return n_bad, n_clip, n, mean, m2

@@ -118,6 +118,9 @@ class RigMonitor:
 
     def channel(self, spec: ChannelSpec) -> ChannelMonitor:
         """The monitor of ``spec``'s channel, created (and its state restored) on first use."""
+        mon = self.monitors.get(spec.name)  # every block asks: spared the lock once made
+        if mon is not None:
+            return mon
         with self.lock:
             mon = self.monitors.get(spec.name)
             if mon is not None:

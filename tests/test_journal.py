@@ -219,11 +219,16 @@ def test_compaction_keeps_every_alarm_an_output_has_not_had(tmp_path):
         for seq in range(100):
             j.append(alarm(seq))
             j.mark_delivered("zenoh", alarm(seq))  # the CAN bus is down all along
+        assert len(j) == 5  # memory holds the history; the backlog is read back
         assert [a.seq for a in j.undelivered("can")] == list(range(100))
+        assert [a.seq for a in j.undelivered("can", limit=3)] == [0, 1, 2]
     with Journal(path, keep=5) as j:
         j.register("zenoh")
         j.register("can")
         assert [a.seq for a in j.undelivered("can")] == list(range(100))
+        j.mark_delivered("can", alarm(9))
+        assert [a.seq for a in j.undelivered("can", limit=2)] == [10, 11]
+        assert j.pending("can") == 90
         assert j.undelivered("zenoh") == []
         j.mark_delivered("can", alarm(99))  # the bus is back: the backlog went out
         j.append(alarm(100))
@@ -298,6 +303,7 @@ def test_sigkill_while_compacting_leaves_a_whole_journal(tmp_path):
         proc.stdout.close()
     with Journal(path, keep=3) as j:
         seqs = [a.seq for a in j.replay()]
-        assert reported[-1] <= j.last_seq("vs") <= reported[-1] + 1
-        assert seqs == list(range(seqs[0], j.last_seq("vs") + 1)) and len(seqs) >= 3
-        assert all(a.seq >= reported[-1] for a in j.undelivered("zenoh"))
+        last = j.last_seq("vs")
+        assert last >= reported[-1]  # every append that returned is there ...
+        assert seqs == list(range(last - 2, last + 1))  # ... and the history is whole
+        assert [a.seq for a in j.undelivered("zenoh")] in ([], [last])

@@ -188,3 +188,27 @@ def test_view_accepts_a_recording_the_output_wrote(tmp_path):
     with create_output("rerun", {"path": str(path)}, CTX):
         pass
     assert check_recording(path) == "gearwatch"
+
+
+def test_recordings_rotate_with_stream_time_each_with_its_layout(tmp_path):
+    path = tmp_path / "run.rrd"
+    bands = band_table(1000.0, 2)
+    out = create_output("rerun", {"path": str(path), "rotate": 10.0, "batch_seconds": 0.0}, CTX)
+    limits = np.full((3, 3), np.nan)
+    limits[0, 0] = 1.0
+    with out:
+        out.set_thresholds("vs", limits, limits * 2)
+        for t in np.arange(0.1, 25.0, 0.5):  # 25 s of stream: three recordings
+            ones = np.ones((1, 3))
+            out.publish_features("vs", FeatureBatch(np.array([t]), ones, ones, ones, bands))
+            out.publish_state([ChannelState("vs", t=t, level="normal", dropped_samples=0)])
+    files = [path, tmp_path / "run-1.rrd", tmp_path / "run-2.rrd"]
+    assert sorted(tmp_path.iterdir()) == sorted(files)
+    for k, f in enumerate(files):
+        t = seconds(read_back(f)["/vs/features/d1"]["time"])
+        assert 10 * k <= t.min() and t.max() < 10 * (k + 1)  # its own stretch of stream
+        reader = rr.chunk.RrdReader(f)
+        assert reader.blueprints(), "every recording carries its layout"
+        static = {c.entity_path for c in reader.stream() if c.is_static}
+        assert {"/vs/features/d1", "/vs/features/d1/limits", "/vs/state/level"} <= static
+        assert len(read_back(f)["/vs/features/d1/limits"]["Scalars:scalars"]) == len(t)

@@ -212,6 +212,27 @@ def test_peer_unreachable_at_start_then_back_every_alarm_once(port, tmp_path):
         journal.close()
 
 
+def test_a_backlog_longer_than_the_history_arrives_whole_in_order_once(port, tmp_path):
+    journal = Journal(tmp_path / "alarms.jsonl", keep=4)
+    outs = Outputs.from_config({"zenoh": zenoh_table(port)}, rig="paper", channels=("vs",),
+                               journal=journal, retry_initial=0.02, retry_max=0.2)
+    rx = None
+    try:
+        with outs:
+            for seq in range(30):
+                assert not outs.publish_alarm(alarm(seq))  # nobody there: kept on disk
+            assert outs.pending("zenoh") == 30 and len(journal) == 4  # memory holds 4
+            rx = Receiver(port)
+            assert deliver_all(outs) == 0
+            got = rx.take(30, "/vs/alarm")
+            assert [a["id"] for a in got] == [f"paper/vs/{i}" for i in range(30)]
+            assert rx.take(1, "/vs/alarm", timeout=0.3) == []  # none twice
+    finally:
+        if rx is not None:
+            rx.close()
+        journal.close()
+
+
 def test_bad_settings_name_the_key():
     ctx = OutputContext(rig="paper", channels=("vs",))
     out = create_output("zenoh", {"connect": ["not-an-endpoint"]}, ctx, file="rig.toml")

@@ -12,8 +12,10 @@ with bursts of impacts half-way, so alarms are raised and cleared again.
 - Latency: from the moment the last sample of the window that crossed a threshold was
   acquired (real-time pacing maps stream time to wall time) to the alarm's arrival at a second
   Zenoh session, median (target ≤ 20 ms).
-- Memory: resident set growth over one hour of stream time (the two recordings in turn)
-  replayed as fast as possible after a warm-up (target < 5 MB; ``--quick``: five minutes).
+- Memory: resident set growth of the daemon over one hour of stream time, its sources
+  looping the recordings as fast as it takes them, after a warm-up (target < 5 MB;
+  ``--quick``: five minutes); with Zenoh and CAN, then also with a rerun recording of
+  features, alarms and states rotated every 10 minutes.
 """
 
 from __future__ import annotations
@@ -36,7 +38,6 @@ from monitor.events import FEATURES
 from monitor.outputs.zenoh import peer_config
 from monitor.pipeline import ChannelPipeline
 from monitor.profile import uniform_profile
-from monitor.validation import replay
 
 SUITE = "daemon"
 VS_FS, AE_FS = 25_600.0, 2e6
@@ -192,36 +193,59 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
     ]
 
 
-def _memory(folder: Path, hours: float, seconds: float) -> list[Result]:
-    """RSS growth while replaying ``hours`` of stream time as fast as possible."""
-    vs, ae = folder / "vs.npy", folder / "ae.npy"
-    table = _config(folder, vs, ae, free_port(), speed=None)
-    table["rig"]["state_dir"] = str(folder / "memory-state")
-    table["outputs"] = {"zenoh": {"listen": [], "multicast_scouting": False}}
-    files = [vs, ae] * max(1, round(hours * 3600 / (2 * seconds)))
-    rss: list[tuple[float, float]] = []
-    proc = psutil.Process()
-    replay(
-        files,
-        from_dict(table),
-        progress=lambda f, t: (
-            rss.append((t, proc.memory_info().rss)) if not rss or t - rss[-1][0] > 10 else None
-        ),
-    )
-    warm = next(r for t, r in rss if t >= 0.05 * hours * 3600)
+def _memory(folder: Path, hours: float, rotate: float | None) -> Result:
+    """RSS growth of the daemon over ``hours`` of stream time, its sources looping the
+    recordings as fast as the workers take them; with Zenoh and CAN, and with a rerun
+    recording of features, alarms and states rotated every ``rotate`` s (None: no rerun)."""
+    table = _config(folder, folder / "vs.npy", folder / "ae.npy", free_port(), speed=None)
+    table["rig"]["state_dir"] = str(folder / f"memory-state-{rotate}")
+    for source in table["sources"].values():
+        source["options"]["loop"] = True
+    if rotate is None:
+        del table["outputs"]["rerun"]
+    else:  # an hour of raw and band signals would make gigabytes of recording
+        table["outputs"]["rerun"].update(path=str(folder / f"memory-{rotate:g}.rrd"),
+                                         signals=False, bands=False, rotate=rotate)
+    daemon = Daemon(from_dict(table))
+    proc, end = psutil.Process(), hours * 3600
+    reached: dict[str, float] = {}
+    rss: list[tuple[float, float]] = []  # stream s (slowest channel), bytes
+    handle = daemon.rig.handle
+
+    def sampled(block, spec):
+        result = handle(block, spec)
+        reached[block.channel] = block.t_end
+        t = min(reached.values()) if len(reached) == 2 else 0.0
+        # the channels keep within 5 s of stream time of each other, as live ones would
+        for _ in range(1000):
+            if reached[block.channel] - t <= 5.0 or daemon.stop_event.wait(0.01):
+                break
+            t = min(reached.values()) if len(reached) == 2 else 0.0
+        if not rss or t - rss[-1][0] >= 10:
+            rss.append((t, proc.memory_info().rss))
+        if t >= end:
+            daemon.stop_event.set()
+        return result
+
+    daemon.rig.handle = sampled
+    daemon.run()
+    warm = next(r for t, r in rss if t >= 0.05 * end)
     growth = (max(r for _, r in rss) - warm) / 2**20
-    return [
-        Result(
-            SUITE,
-            f"resident memory growth over {hours * 60:g} min of replay",
-            growth,
-            "MiB",
-            "5 MiB target",
-            growth / 5.0,
-            1.0,
-            higher_is_better=False,
-        )
-    ]
+    raised = sum(daemon.rig.journal.last_seq(c) + 1 for c in ("vs", "ae"))
+    what = "Zenoh + CAN" if rotate is None else f"Zenoh + CAN + rerun rotated every {rotate:g} s"
+    return Result(
+        SUITE,
+        f"resident memory growth over {hours * 60:g} min of daemon run, {what}",
+        growth,
+        "MiB",
+        "5 MiB target",
+        growth / 5.0,
+        1.0,
+        higher_is_better=False,
+        note=f"{raised} alarms raised; rerun logs features, alarms and states; without "
+        "rotation the rerun SDK grows with what one recording logged (rerun-io/rerun#12623)"
+        if rotate is not None else f"{raised} alarms raised, {len(daemon.rig.journal)} held",
+    )
 
 
 def run(quick: bool = False) -> list[Result]:
@@ -229,5 +253,6 @@ def run(quick: bool = False) -> list[Result]:
         folder = Path(tmp)
         seconds = 5.0 if quick else 15.0
         results = _rated_load(folder, seconds)
-        results += _memory(folder, 5 / 60 if quick else 1.0, seconds)
+        hours = 5 / 60 if quick else 1.0
+        results += [_memory(folder, hours, None), _memory(folder, hours, 600.0)]
     return results

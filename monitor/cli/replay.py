@@ -40,7 +40,7 @@ def add_parser(sub) -> None:
 def _outputs(args, base: dict) -> dict:
     outputs = dict(base)
     if args.rrd:
-        outputs["rerun"] = {"path": args.rrd}
+        outputs["rerun"] = {"path": args.rrd, "rotate": 0.0}  # one file, as asked
     if args.zenoh_connect:
         outputs["zenoh"] = {"connect": [args.zenoh_connect], "listen": [],
                             "multicast_scouting": False}

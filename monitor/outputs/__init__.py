@@ -166,26 +166,25 @@ class Outputs:
     def _flush(self, out: Output, now: float) -> bool:
         if now < self._next_try.get(out.name, 0.0):
             return False
-        for alarm in self.journal.undelivered(out.name):
-            try:
-                ok = out.publish_alarm(alarm)
-            except Exception:
-                # not a link problem: this output can never carry it, so it must not block
-                # the alarms behind it
-                log.exception("output %s cannot send alarm %s; skipped", out.name, alarm.id)
-                ok = True
-            if not ok:
-                wait = min(self.retry_max, self._wait.get(out.name, self.retry_initial / 2) * 2)
-                self._wait[out.name] = wait
-                self._next_try[out.name] = now + wait
-                log.debug(
-                    "output %s: alarm %s not delivered, next try in %.2f s",
-                    out.name,
-                    alarm.id,
-                    wait,
-                )
-                return False
-            self.journal.mark_delivered(out.name, alarm)
+        # a long backlog comes back from the journal's file a history's length at a time
+        while batch := self.journal.undelivered(out.name, limit=self.journal.keep):
+            for alarm in batch:
+                try:
+                    ok = out.publish_alarm(alarm)
+                except Exception:
+                    # not a link problem: this output can never carry it, so it must not
+                    # block the alarms behind it
+                    log.exception("output %s cannot send alarm %s; skipped", out.name, alarm.id)
+                    ok = True
+                if not ok:
+                    wait = min(self.retry_max,
+                               self._wait.get(out.name, self.retry_initial / 2) * 2)
+                    self._wait[out.name] = wait
+                    self._next_try[out.name] = now + wait
+                    log.debug("output %s: alarm %s not delivered, next try in %.2f s",
+                              out.name, alarm.id, wait)
+                    return False
+                self.journal.mark_delivered(out.name, alarm)
         self._wait.pop(out.name, None)
         self._next_try.pop(out.name, None)
         return True

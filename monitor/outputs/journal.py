@@ -15,12 +15,13 @@ last line; reopening drops it and truncates the file there, so the next append s
 fresh line. A crash between a send and its ``delivered`` record means that alarm is sent
 again after the restart: receivers drop duplicates by `Alarm.id`.
 
-Memory and file stay bounded however long the monitor runs: the journal holds the last
-``keep`` alarms (the history), every alarm some output has not had yet, and the latest alarm
-of every band feature (latched levels, each channel's last sequence number). Once the file
-has more than three times ``keep`` alarms beyond those, it is rewritten with just them
-(`Journal.compact`): written beside the journal, synced, then renamed over it, so a crash
-leaves either the old file or the new one, whole.
+Memory stays bounded however long the monitor runs: it holds the last ``keep`` alarms (the
+history) and the latest alarm of every band feature (latched levels, each channel's last
+sequence number); an output's backlog beyond them is read back from the file when it is
+sent (8 bytes of memory per alarm owed). The file keeps every alarm some output has not had;
+once it has more than three times ``keep`` alarms beyond those, the history and the latest
+ones, it is rewritten with just them: beside the journal, synced, then renamed over it, so
+a crash leaves either the old file or the new one, whole.
 
 Examples
 --------
@@ -38,6 +39,7 @@ import logging
 import os
 import threading
 import time
+from array import array
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -75,7 +77,7 @@ class Journal:
         The journal file; created (with its folder) when absent, reloaded when present.
         One `Journal` at a time may hold it (an exclusive lock until `close`).
     keep : int
-        Alarms kept as history (`history`, `replay`) besides those still to be delivered.
+        Alarms held in memory as history (`history`, `replay`).
 
     All methods are thread-safe: Zenoh queries read the history from another thread.
     """
@@ -85,10 +87,16 @@ class Journal:
             raise ValueError(f"keep must be a whole number >= 1, got {keep!r}")
         self.path, self.keep = Path(path), keep
         self._lock = threading.Lock()
-        # Positions count every alarm of the file from 0; memory holds those from _base on.
+        # Alarm positions count the file's alarms from 0. Memory holds the alarms from
+        # _base on, and the byte offset in the file of each alarm from _obase on.
         self._alarms: list[Alarm] = []
         self._base = 0
+        self._offsets = array("q")
+        self._obase = 0
+        self._size = 0  # bytes in the file: where the next record goes
         self._index: dict[str, int] = {}  # id -> position, of the alarms held
+        # output -> {id: position} of the backlog last read back for it
+        self._lent: dict[str, dict[str, int]] = {}
         self._cursor: dict[str, int] = {}
         self._active: set[str] = set()  # outputs registered since opening
         self._last_seq: dict[str, int] = {}
@@ -131,7 +139,7 @@ class Journal:
                         self.path,
                         0,
                     )
-                self._apply(record)
+                self._apply(record, offset)
             except JournalError:
                 raise
             except (ValueError, TypeError, KeyError, AttributeError) as exc:
@@ -145,13 +153,14 @@ class Journal:
             if lines[-1]:
                 # the last record is whole but lost its newline: end the line before appending
                 os.write(self._fd, b"\n")
+        self._size = offset
         if offset == 0:
             self._write({"schema": SCHEMA})
 
-    def _apply(self, record: dict) -> None:
+    def _apply(self, record: dict, offset: int) -> None:
         ((kind, body),) = record.items()
         if kind == "alarm":
-            self._add(Alarm.from_dict(body))
+            self._add(Alarm.from_dict(body), offset)
         elif kind == "delivered":
             self._cursor[body["output"]] = int(body["n"])
         elif kind == "ack":
@@ -166,9 +175,10 @@ class Journal:
         """Alarms in the file."""
         return self._base + len(self._alarms)
 
-    def _add(self, alarm: Alarm) -> None:
+    def _add(self, alarm: Alarm, offset: int) -> None:
         pos = self._count
         self._alarms.append(alarm)
+        self._offsets.append(offset)
         self._index[alarm.id] = pos
         self._last_seq[alarm.channel] = max(self._last_seq.get(alarm.channel, -1), alarm.seq)
         self._latest[(alarm.channel, alarm.band, alarm.feature)] = [pos, alarm, None]
@@ -185,42 +195,58 @@ class Journal:
             return dict(self._cursor)
         return {o: n for o, n in self._cursor.items() if o in self._active}
 
-    def _needed(self) -> int:
-        """Position of the first alarm the history or an output still needs."""
-        delivered = min(self._cursors().values(), default=self._count)
-        return max(0, min(self._count - self.keep, delivered))
-
     def _tidy(self) -> None:
-        """Let go of the alarms no longer needed in memory; compact the file when due."""
-        drop = self._needed() - self._base
+        """Let go of what no longer needs memory; compact the file when due."""
+        drop = self._count - self.keep - self._base
         if drop > 0:
             for a in self._alarms[:drop]:
                 del self._index[a.id]
             del self._alarms[:drop]
             self._base += drop
-        if self._base > 3 * self.keep:
-            self._compact()
+        owed = min(self._cursors().values(), default=self._count)
+        drop = owed - self._obase
+        if drop > max(1024, len(self._offsets) // 2):  # seldom: each cut moves the rest
+            del self._offsets[:drop]
+            self._obase += drop
+        if min(owed, self._base) > 3 * self.keep:
+            self._compact(min(owed, self._base))
 
-    def _compact(self) -> None:
-        start = self._base
+    def _read(self, lo: int, hi: int) -> list[Alarm]:
+        """Alarms at positions ``lo`` to ``hi`` − 1 (not held), read back from the file."""
+        start = self._offsets[lo - self._obase]
+        stop = self._offsets[hi - self._obase] if hi < self._count else self._size
+        lines = os.pread(self._fd, stop - start, start).split(b"\n")
+        return [Alarm.from_dict(json.loads(x)["alarm"]) for x in lines if x.startswith(_ALARM)]
+
+    def _compact(self, start: int) -> None:
+        """Rewrite the file with the alarms from position ``start`` on and the latest
+        alarm of every band feature raised before."""
         older = sorted((e for e in self._latest.values() if e[0] < start), key=lambda e: e[0])
-        moved = {id(e[1]): i for i, e in enumerate(older)}
-        shift = len(older) - start  # new position of a held alarm: old position + shift
-        records = [{"schema": SCHEMA}]
-        records += [{"alarm": e[1].to_dict()} for e in older]
-        records += [{"alarm": a.to_dict()} for a in self._alarms]
-        cursors = {out: n + shift for out, n in self._cursors().items()}
-        records += [{"delivered": {"output": o, "n": n}} for o, n in cursors.items()]
+        shift = len(older) - start  # new position of a kept alarm: old position + shift
+        cursors = {out: max(n, start) + shift for out, n in self._cursors().items()}
+        lines = [_line({"schema": SCHEMA})]
+        lines += [_line({"alarm": e[1].to_dict()}) for e in older]
+        if start < self._base:  # a backlog not held: copied from the file as it is
+            first = self._offsets[start - self._obase]
+            last = self._offsets[self._base - self._obase] if self._alarms else self._size
+            lines += [x + b"\n" for x in os.pread(self._fd, last - first, first).split(b"\n")
+                      if x.startswith(_ALARM)]
+        lines += [_line({"alarm": a.to_dict()}) for a in self._alarms]
+        n_alarms = len(lines) - 1
+        lines += [_line({"delivered": {"output": o, "n": n}}) for o, n in cursors.items()]
         # an ack by pattern would also release alarms raised after it: name each alarm
-        records += [{"ack": {**e[2], "id": e[1].id}} for e in self._latest.values()
-                    if e[2] is not None]
+        lines += [_line({"ack": {**e[2], "id": e[1].id}}) for e in self._latest.values()
+                  if e[2] is not None]
+        offsets, at = array("q"), 0
+        for i, x in enumerate(lines):
+            if 1 <= i <= n_alarms:
+                offsets.append(at)
+            at += len(x)
         tmp = self.path.with_name(self.path.name + ".compact")
         fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
         try:
             self._lock_file(fd)
-            data = "".join(json.dumps(r, separators=(",", ":"), allow_nan=True) + "\n"
-                           for r in records)
-            os.write(fd, data.encode())
+            os.write(fd, b"".join(lines))
             os.fsync(fd)
             os.replace(tmp, self.path)
             dir_fd = os.open(self.path.parent, os.O_RDONLY)
@@ -232,21 +258,26 @@ class Journal:
             os.close(fd)
             raise
         os.close(self._fd)
-        self._fd = fd
-        self._alarms = [e[1] for e in older] + self._alarms
-        self._base = 0
-        self._index = {a.id: i for i, a in enumerate(self._alarms)}
+        self._fd, self._size = fd, at
+        self._offsets, self._obase = offsets, 0
+        self._base += shift
+        self._index = {a.id: self._base + i for i, a in enumerate(self._alarms)}
+        self._lent.clear()
         self._cursor = cursors
+        moved = {id(e[1]): i for i, e in enumerate(older)}
         for e in self._latest.values():
             e[0] = moved[id(e[1])] if e[0] < start else e[0] + shift
-        log.info("%s: compacted to %d alarms", self.path, len(self._alarms))
+        log.info("%s: compacted to %d alarms", self.path, n_alarms)
 
-    def _write(self, record: dict, sync: bool = True) -> None:
-        line = json.dumps(record, separators=(",", ":"), allow_nan=True) + "\n"
-        # one write per record: a crash tears at most this line
-        os.write(self._fd, line.encode())
+    def _write(self, record: dict, sync: bool = True) -> int:
+        """Append one record (one ``write``: a crash tears at most this line); return its
+        byte offset."""
+        line = _line(record)
+        os.write(self._fd, line)
+        offset, self._size = self._size, self._size + len(line)
         if sync:
             os.fsync(self._fd)
+        return offset
 
     # -- public API -----------------------------------------------------------------------
 
@@ -255,8 +286,7 @@ class Journal:
         with self._lock:
             if alarm.id in self._index:
                 return False
-            self._write({"alarm": alarm.to_dict()})
-            self._add(alarm)
+            self._add(alarm, self._write({"alarm": alarm.to_dict()}))
             self._tidy()
             return True
 
@@ -268,22 +298,29 @@ class Journal:
                 self._cursor[output] = self._count
                 self._write({"delivered": {"output": output, "n": self._count}})
 
-    def undelivered(self, output: str) -> list[Alarm]:
-        """Alarms ``output`` has not had yet, in journal order (those held, for an output
-        never registered)."""
+    def undelivered(self, output: str, limit: int | None = None) -> list[Alarm]:
+        """The next ``limit`` (all when None) alarms ``output`` has not had yet, in journal
+        order; read back from the file beyond those held. An output never registered has
+        not had those held."""
         with self._lock:
-            return self._alarms[max(0, self._cursor.get(output, 0) - self._base) :]
+            lo = max(self._cursor.get(output, self._base), self._obase)
+            hi = self._count if limit is None else min(self._count, lo + limit)
+            out = []
+            if lo < self._base:
+                out = self._read(lo, min(hi, self._base))
+                self._lent[output] = {a.id: lo + i for i, a in enumerate(out)}
+            return out + self._alarms[max(0, lo - self._base) : max(0, hi - self._base)]
 
     def pending(self, output: str) -> int:
         """How many alarms ``output`` has not had yet."""
         with self._lock:
-            return self._count - max(self._base, self._cursor.get(output, 0))
+            return self._count - max(self._cursor.get(output, self._base), self._obase)
 
     def mark_delivered(self, output: str, alarm: Alarm) -> None:
         """Move the cursor of ``output`` past ``alarm`` (and every alarm before it)."""
         with self._lock:
-            pos = self._index.get(alarm.id)
-            if pos is None:  # let go of already: every output had it
+            pos = self._index.get(alarm.id, self._lent.get(output, {}).get(alarm.id))
+            if pos is None:  # not owed to anyone any more
                 return
             n = pos + 1
             if n > self._cursor.get(output, 0):
@@ -367,3 +404,10 @@ class Journal:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+_ALARM = b'{"alarm":'  # how every alarm record begins
+
+
+def _line(record: dict) -> bytes:
+    return (json.dumps(record, separators=(",", ":"), allow_nan=True) + "\n").encode()

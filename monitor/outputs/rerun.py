@@ -21,6 +21,11 @@ bands are 19 signals: about 1 MB/s of recording at the default 2000 points/s eac
 ``bands = false`` for long runs); features are sent in batches of
 ``batch_seconds`` of stream time. Sinks: an ``.rrd`` file, a spawned viewer and/or a gRPC
 server that a viewer connects to, always bound to 127.0.0.1.
+
+Every ``rotate`` seconds of stream time the recording is closed and a new one starts, in the
+next file (``run.rrd``, then ``run-1.rrd``, ``run-2.rrd`` …), each with its layout: the rerun
+SDK holds on to memory in proportion to what one recording has logged (rerun-io/rerun#12623),
+so a monitor that runs for weeks must not keep one recording open.
 """
 
 from __future__ import annotations
@@ -82,6 +87,17 @@ def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.nd
     return index, values
 
 
+@nb.njit(cache=True)
+def _envelope(samples: np.ndarray, factor: int, t0: float, fs: float):
+    """Stream times (s) and values of a signal starting at ``t0`` at ``fs`` Hz as logged:
+    its min/max envelope over groups of ``factor`` samples when ``factor > 2``, else a copy."""
+    if factor > 2:
+        index, values = minmax_decimate(samples, factor)
+    else:
+        index, values = np.arange(samples.shape[0]) * 1.0, samples.copy()
+    return t0 + index / fs, values
+
+
 class RerunOutput(Output):
     """A rerun recording of everything the monitor sees and decides.
 
@@ -125,6 +141,10 @@ class RerunOutput(Output):
             float, default=1.0, minimum=0.0,
             doc="stream time of signals and features sent together, s",
         ),
+        "rotate": Field(
+            float, default=3600.0, minimum=0.0,
+            doc="stream time per recording, s, then the next file starts; 0: one recording",
+        ),
     }
 
     def __init__(self, name: str, context: OutputContext, **options):
@@ -145,6 +165,8 @@ class RerunOutput(Output):
         self._pending: dict[str, list] = {}
         # entity path -> decimated (times, values) pieces not yet sent
         self._series_pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
+        self._part = 0  # recordings started before the current one
+        self._t_start: float | None = None  # stream time the current recording starts at
 
     # -- setup ----------------------------------------------------------------------------
 
@@ -179,56 +201,86 @@ class RerunOutput(Output):
         if self.rec is not None:
             return self
         o = self.options
-        self.rec = rr.RecordingStream(o["application_id"])
-        sinks = []
-        if o["path"] is not None:
+        if o["spawn"]:
+            self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
             try:
-                Path(o["path"]).parent.mkdir(parents=True, exist_ok=True)
+                rr.spawn(port=o["port"], connect=False)
+            except Exception as exc:  # rerun raises plain exceptions for a missing viewer
+                raise OutputError(f"{self.key}: cannot start the rerun viewer: {exc}") from None
+        if o["serve"]:
+            self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
+        self._part, self._t_start = 0, None
+        self._start(o["path"])
+        if self.url:
+            log.info("rerun output %s: viewers connect to %s", self.name, self.url)
+        return self
+
+    def _start(self, path: str | None) -> None:
+        """Open a recording on every sink (``path`` for the file), with its layout and the
+        series styles already declared."""
+        o = self.options
+        rec = rr.RecordingStream(o["application_id"])
+        sinks = []
+        if path is not None:
+            try:
+                Path(path).parent.mkdir(parents=True, exist_ok=True)
             except OSError as exc:
-                self.rec = None
-                raise OutputError(f"{self.key}: cannot write {o['path']}: {exc.strerror}") from None
-            sinks.append(rr.FileSink(o["path"]))
+                raise OutputError(f"{self.key}: cannot write {path}: {exc.strerror}") from None
+            sinks.append(rr.FileSink(path))
         if o["serve"]:
             sinks.append(
                 rr.GrpcServerSink(
                     bind_ip="127.0.0.1", port=o["port"], server_memory_limit=o["memory_limit"]
                 )
             )
-            self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
         if o["spawn"]:
-            self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
-            try:
-                rr.spawn(port=o["port"], connect=False)
-            except Exception as exc:  # rerun raises plain exceptions for a missing viewer
-                self.rec = None
-                raise OutputError(f"{self.key}: cannot start the rerun viewer: {exc}") from None
             sinks.append(rr.GrpcSink(self.url))
         try:
-            self.rec.set_sinks(*sinks, default_blueprint=self.blueprint())
+            rec.set_sinks(*sinks, default_blueprint=self.blueprint())
         except Exception as exc:
-            self.rec = None
             raise OutputError(f"{self.key}: cannot open the rerun sink: {exc}") from None
+        self.rec = rec
         for ch in self.context.channels:
-            self.rec.log(f"{ch}/state/level", rr.SeriesLines(names="level"), static=True)
-        if self.url:
-            log.info("rerun output %s: viewers connect to %s", self.name, self.url)
-        return self
+            rec.log(f"{ch}/state/level", rr.SeriesLines(names="level"), static=True)
+        for ch, names in self._bands.items():
+            self._log_band_styles(ch, names)
+        for ch, limits in self._limits.items():
+            for band, (labels, _) in limits.items():
+                self._log_limit_style(ch, band, labels)
+
+    def _at(self, t: float) -> None:
+        """Note stream time ``t``; past ``rotate`` s of this recording, start the next."""
+        if self._t_start is None:
+            self._t_start = t
+        elif self.options["rotate"] and t - self._t_start >= self.options["rotate"]:
+            for ch in list(self._pending):
+                self._flush_features(ch)
+            for path in list(self._series_pending):
+                self._flush_series(path)
+            self.rec.flush()
+            self.rec.disconnect()
+            self.rec = None
+            self._part += 1
+            self._t_start = t
+            path = self.options["path"]
+            if path is not None:
+                p = Path(path)
+                path = str(p.with_name(f"{p.stem}-{self._part}{p.suffix}"))
+            self._start(path)
+            log.info("rerun output %s: recording %d%s", self.name, self._part,
+                     f" in {path}" if path else "")
 
     # -- signals --------------------------------------------------------------------------
 
     def _series(self, path: str, t0: float, fs: float, samples: np.ndarray) -> None:
-        samples = np.asarray(samples, dtype=np.float64)
         factor = math.ceil(2.0 * fs / self.options["signal_rate"])
-        if factor > 2:
-            index, samples = minmax_decimate(samples, factor)
-        else:
-            index = np.arange(samples.shape[0], dtype=float)
-        if not samples.shape[0]:
+        times, values = _envelope(np.asarray(samples, dtype=np.float64), factor, t0, fs)
+        if not values.shape[0]:
             return
         # One send per batch_seconds of stream time, not per block: a 2 MHz channel with its
         # bands comes in ~100 blocks a second, and each send has a fixed cost.
         pieces = self._series_pending.setdefault(path, [])
-        pieces.append((t0 + index / fs, samples))
+        pieces.append((times, values))
         if pieces[-1][0][-1] - pieces[0][0][0] >= self.options["batch_seconds"]:
             self._flush_series(path)
 
@@ -243,10 +295,12 @@ class RerunOutput(Output):
 
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
         if self.options["signals"]:
+            self._at(t0)
             self._series(f"{channel}/signal", t0, fs, samples)
 
     def log_bands(self, channel: str, band_signals: Sequence) -> None:
-        if self.options["bands"]:
+        if self.options["bands"] and band_signals:
+            self._at(band_signals[0].t0)
             for b in band_signals:
                 self._series(f"{channel}/bands/{b.band.name}", b.t0, b.fs, b.samples)
 
@@ -256,11 +310,23 @@ class RerunOutput(Output):
         if self._bands.get(channel) == names:
             return
         self._bands[channel] = names
+        self._log_band_styles(channel, names)
+        self.rec.send_blueprint(self.blueprint())
+
+    def _log_band_styles(self, channel: str, names: tuple[str, ...]) -> None:
         for b in names:
             self.rec.log(
                 f"{channel}/features/{b}", rr.SeriesLines(names=list(FEATURES)), static=True
             )
-        self.rec.send_blueprint(self.blueprint())
+
+    def _log_limit_style(self, channel: str, band: str, labels: list[str]) -> None:
+        self.rec.log(
+            f"{channel}/features/{band}/limits",
+            rr.SeriesLines(
+                names=labels, colors=[_ALERT if c.endswith("alert") else _DANGER for c in labels]
+            ),
+            static=True,
+        )
 
     def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
         self._flush_features(channel)
@@ -277,19 +343,13 @@ class RerunOutput(Output):
             if cols:
                 labels = [c for c, _ in cols]
                 limits[band] = (labels, np.array([x for _, x in cols]))
-                self.rec.log(
-                    f"{channel}/features/{band}/limits",
-                    rr.SeriesLines(
-                        names=labels,
-                        colors=[_ALERT if c.endswith("alert") else _DANGER for c in labels],
-                    ),
-                    static=True,
-                )
+                self._log_limit_style(channel, band, labels)
         self._limits[channel] = limits
 
     def publish_features(self, channel: str, batch) -> None:
         if len(batch.t) == 0:
             return
+        self._at(float(batch.t[0]))
         self._declare_bands(channel, tuple(b.name for b in batch.bands))
         pending = self._pending.setdefault(channel, [])
         pending.append(batch)
@@ -322,6 +382,7 @@ class RerunOutput(Output):
     # -- alarms, states -------------------------------------------------------------------
 
     def publish_alarm(self, alarm: Alarm) -> bool:
+        self._at(alarm.t)
         self.rec.set_time(TIMELINE, duration=alarm.t)
         where = f"{alarm.band} {alarm.feature}" if alarm.band else "channel"
         text = f"{alarm.previous} → {alarm.level}: {where}"
@@ -336,6 +397,7 @@ class RerunOutput(Output):
 
     def publish_state(self, states: Sequence[ChannelState]) -> None:
         for s in states:
+            self._at(s.t)
             self.rec.set_time(TIMELINE, duration=s.t)
             self.rec.log(f"{s.channel}/state/level", rr.Scalars(int(Level.parse(s.level))))
             self.rec.log(f"{s.channel}/state/dropped_samples", rr.Scalars(s.dropped_samples))
