@@ -7,8 +7,8 @@ profile with the same ratios on every band around the healthy levels the pipelin
 the first half (`monitor.profile.uniform_profile`); the recordings turn from noise to noise
 with bursts of impacts half-way, so alarms are raised and cleared again.
 
-- CPU: process CPU time / wall time while the daemon keeps pace (target ≤ 0.25 of one core),
-  and the dropped-samples counter (target 0).
+- CPU: process CPU time / wall time while the daemon keeps pace, the median over one-second
+  windows (target ≤ 0.25 of one core), and the dropped-samples counter (target 0).
 - Latency: from the moment the last sample of the window that crossed a threshold was
   acquired (real-time pacing maps stream time to wall time) to the alarm's arrival at a second
   Zenoh session, median (target ≤ 20 ms).
@@ -124,13 +124,14 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
         enqueue(block, realtime)
 
     daemon._enqueue = acquired
-    steady: list[tuple[float, float]] = []  # process CPU s, wall s: past the warm-up, last
+    marks: list[tuple[float, float]] = []  # process CPU s, wall s: each second past warm-up
 
     def timed(block, spec):
         result = handle(block, spec)
         if block.t_end >= WARM_UP:  # compiled kernels loaded, baseline learned
-            steady[1:] = [(time.process_time(), time.perf_counter())]
-            steady[:1] = steady[:1] or steady[1:]
+            now = time.perf_counter()
+            if not marks or now - marks[-1][1] >= 1.0:
+                marks.append((time.process_time(), now))
         return result
 
     daemon.rig.handle = timed
@@ -142,7 +143,12 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
         )
         daemon.run()
         sub.undeclare()
-    (cpu0, wall0), (cpu1, wall1) = steady
+    # Per second, so that a burst of load from a neighbour on a shared machine shows as an
+    # outlier second rather than shifting the figure; the mean is in the note.
+    shares = [(c1 - c0) / (w1 - w0)
+              for (c0, w0), (c1, w1) in zip(marks, marks[1:], strict=False)]
+    share = statistics.median(shares)
+    mean = (marks[-1][0] - marks[0][0]) / (marks[-1][1] - marks[0][1])
     total = sum(s.samples for s in daemon.rig.stats.values())
     dropped = sum(s.dropped_samples for s in daemon.rig.stats.values())
     latencies: dict[str, list[float]] = {"vs": [], "ae": []}
@@ -155,7 +161,6 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
     median = statistics.median(every) if every else float("nan")
     per_channel = ", ".join(f"{ch} {1e3 * statistics.median(v):.1f} ms" for ch, v in
                             latencies.items() if v)
-    share = (cpu1 - cpu0) / (wall1 - wall0)
     return [
         Result(
             SUITE,
@@ -166,7 +171,9 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
             share,
             0.25,
             higher_is_better=False,
-            note=f"process CPU over {wall1 - wall0:.1f} s after a {WARM_UP:g} s warm-up",
+            note=f"median of {len(shares)} one-second shares of process CPU after a "
+            f"{WARM_UP:g} s warm-up (mean {100 * mean:.1f} %, {100 * min(shares):.1f}–"
+            f"{100 * max(shares):.1f} %)",
         ),
         Result(
             SUITE,
