@@ -432,10 +432,8 @@ def _advance(samples, bounds, band, grid, clock, scales, agg, cnt, t, out, fresh
             if (last + 1) * hop <= band[b, _NEXT] * band[b, _STEP] - band[b, _DELAY]:
                 _window(b, last, m, agg, cnt, band, scales, lead_out, i)
                 lead_fresh[i, b] = last >= band[b, _LEAD]
+                band[b, _LEAD] = max(band[b, _LEAD], last + 1)
             else:
                 lead_out[0, i, b] = lead_out[1, i, b] = lead_out[2, i, b] = np.nan
                 lead_fresh[i, b] = False
-        for b in range(nbands):
-            if lead_fresh[i, b]:
-                band[b, _LEAD] = last + 1
     return cap, r

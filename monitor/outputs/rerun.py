@@ -253,13 +253,7 @@ class RerunOutput(Output):
         if self._t_start is None:
             self._t_start = t
         elif self.options["rotate"] and t - self._t_start >= self.options["rotate"]:
-            for ch in list(self._pending):
-                self._flush_features(ch)
-            for path in list(self._series_pending):
-                self._flush_series(path)
-            self.rec.flush()
-            self.rec.disconnect()
-            self.rec = None
+            self._end()
             self._part += 1
             self._t_start = t
             path = self.options["path"]
@@ -403,8 +397,11 @@ class RerunOutput(Output):
             self.rec.log(f"{s.channel}/state/dropped_samples", rr.Scalars(s.dropped_samples))
 
     def close(self) -> None:
-        if self.rec is None:
-            return
+        if self.rec is not None:
+            self._end()
+
+    def _end(self) -> None:
+        """Send everything still batched and close the current recording."""
         for ch in list(self._pending):
             self._flush_features(ch)
         for path in list(self._series_pending):
