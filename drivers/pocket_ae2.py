@@ -24,8 +24,9 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from drivers.formats.aewin import DTAReader, Hit, Setup, StartTime, file_pieces
+
 from .base import Block, ChannelSpec, Source, SourceConfigError
-from .formats.aewin import DTAReader, Hit, Setup, StartTime, file_pieces
 
 
 class PocketAE2Source(Source):

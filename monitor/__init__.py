@@ -1,7 +1,12 @@
-"""gearwatch monitor: the streaming DSP core, the detector, the outputs and the daemon.
+"""gearwatch monitor, in layers that import one way:
 
-The DSP modules (`bands`, `lifting`, `dwt`, `features`, `pipeline`) import nothing else of
-the project, so the offline model and the online monitor compute bands with one piece of code.
+- `monitor.dsp`: the streaming DSP core (bands, lifting, dwt, features, pipeline);
+- `monitor.detection`: profile, baseline, thresholds, health, detector;
+- `monitor.outputs`: the alarm journal, Zenoh, CAN, rerun;
+- `monitor.runtime`: configuration, channel, rig, daemon, replay validation, demo;
+- `monitor.cli` and `monitor.bench`: the command line and the benchmarks.
+
+`errors`, `schema`, `events` and `atomic` are shared by all of them.
 """
 
 __version__ = "0.1.0"

@@ -2,7 +2,7 @@
 
 For each defect case the gear is simulated with the same seed as the healthy gear (so the
 cases differ by the defect alone, not by their noise), and each acquisition channel is cut
-into octave bands and windowed features by `monitor.pipeline.ChannelPipeline`, the code the
+into octave bands and windowed features by `monitor.dsp.pipeline.ChannelPipeline`, the code the
 monitor runs online, in the same band-signal mode.
 
 Aggregate
@@ -34,7 +34,7 @@ Thresholds (ratios to a learned baseline; absolute = healthy level × ratio)
 
 Signatures
     Each defect case's vector of log-ratios over the monitored band features; the monitor
-    names the nearest one when it alarms (`monitor.profile.ChannelProfile.classify`).
+    names the nearest one when it alarms (`monitor.detection.profile.ChannelProfile.classify`).
 """
 
 from __future__ import annotations
@@ -50,11 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from monitor import __version__
-from monitor.bands import Band, band_names, band_table
-from monitor.errors import ConfigError
-from monitor.events import FEATURES
-from monitor.pipeline import ChannelPipeline
-from monitor.profile import (
+from monitor.detection.profile import (
     ChannelProfile,
     Profile,
     Provenance,
@@ -62,6 +58,10 @@ from monitor.profile import (
     Signature,
     Threshold,
 )
+from monitor.dsp.bands import Band, band_names, band_table
+from monitor.dsp.pipeline import ChannelPipeline
+from monitor.errors import ConfigError
+from monitor.events import FEATURES
 
 from .defects import CASES, case_info
 from .rig import load_rig

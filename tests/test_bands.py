@@ -1,6 +1,6 @@
 import pytest
 
-from monitor.bands import band_names, band_table
+from monitor.dsp.bands import band_names, band_table
 
 
 def test_vs_bands_follow_the_paper():

@@ -12,10 +12,10 @@ import time
 import numpy as np
 import pytest
 
-from monitor.bands import band_table
-from monitor.baseline import Baseline, BaselineLearner, load_baseline
+from monitor.detection.baseline import Baseline, BaselineLearner, load_baseline
+from monitor.dsp.bands import band_table
+from monitor.dsp.features import BandFeatures, FeatureBatch
 from monitor.errors import ConfigError
-from monitor.features import BandFeatures, FeatureBatch
 
 BANDS = band_table(1000.0, 2)
 
@@ -114,7 +114,7 @@ def test_saving_again_replaces_the_file(tmp_path):
 _WRITER = """
 import sys
 import numpy as np
-from monitor.baseline import Baseline
+from monitor.detection.baseline import Baseline
 path = sys.argv[1]
 stats = lambda v: {f: np.full(21, v) for f in ("peak", "p2p", "rms")}
 i = 0

@@ -29,7 +29,7 @@ def test_json_logs_are_one_object_per_line():
     assert proc.returncode == 0, proc.stderr
     records = [json.loads(line) for line in proc.stderr.splitlines() if line.startswith("{")]
     assert records and all({"time", "level", "logger", "message"} <= set(r) for r in records)
-    assert any(r["logger"] == "monitor.rig" for r in records)
+    assert any(r["logger"] == "monitor.runtime.rig" for r in records)
 
 
 def test_user_mistakes_are_one_line():

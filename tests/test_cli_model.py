@@ -11,7 +11,7 @@ import pytest
 
 from drivers.replay import ReplaySource
 from monitor.cli import main
-from monitor.profile import load_profile
+from monitor.detection.profile import load_profile
 
 #: short runs: 0.5 s after 0.2 s of start-up, 0.1 s windows
 SHORT = ["--duration", "0.5", "--transient", "0.2", "--window", "0.1", "--hop", "0.05"]

@@ -1,7 +1,7 @@
 import pytest
 
-from monitor.config import from_dict, load_config
 from monitor.errors import ConfigError
+from monitor.runtime.config import from_dict, load_config
 
 MINIMAL = """
 [rig]

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from monitor.config import from_dict, load_config
-from monitor.daemon import Daemon
-from monitor.demo import free_port
 from monitor.outputs.zenoh import peer_config
+from monitor.runtime.config import from_dict, load_config
+from monitor.runtime.daemon import Daemon
+from monitor.runtime.demo import free_port
 
 
 def client(port: int) -> zenoh.Session:
@@ -181,7 +181,7 @@ def test_bad_config_is_one_clear_line(tmp_path):
 
 
 def test_profile_of_another_schema_version_is_refused(tmp_path):
-    from monitor.profile import builtin_profile
+    from monitor.detection.profile import builtin_profile
 
     d = builtin_profile().to_dict()
     d["schema"] = "gearwatch.thresholds/99"

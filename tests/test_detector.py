@@ -9,15 +9,15 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from monitor.bands import band_table
-from monitor.baseline import BaselineLearner
-from monitor.detector import Detector, DetectorSettings
+from monitor.detection.baseline import BaselineLearner
+from monitor.detection.detector import Detector, DetectorSettings
+from monitor.detection.profile import builtin_profile, from_dict
+from monitor.detection.thresholds import build_thresholds
+from monitor.dsp.bands import band_table
+from monitor.dsp.features import FeatureBatch
+from monitor.dsp.pipeline import ChannelPipeline
 from monitor.errors import ConfigError
 from monitor.events import Alarm
-from monitor.features import FeatureBatch
-from monitor.pipeline import ChannelPipeline
-from monitor.profile import builtin_profile, from_dict
-from monitor.thresholds import build_thresholds
 from offline_model.defects import CASES
 from offline_model.rig import load_rig
 from offline_model.simulate import Simulator

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from monitor.detection.profile import builtin_profile, load_profile
 from monitor.errors import ConfigError
-from monitor.profile import builtin_profile, load_profile
 from offline_model.diagnostics import (
     HEALTHY,
     CaseRun,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import pywt
 
-from monitor.dwt import BandSynthesis, StreamingDWT
+from monitor.dsp.dwt import BandSynthesis, StreamingDWT
 
 
 def wavedec_zero(x, wavelet, levels):

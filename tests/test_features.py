@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from monitor.bands import band_table
-from monitor.features import BandFeatures, FeatureBatch, hop_samples
+from monitor.dsp.bands import band_table
+from monitor.dsp.features import BandFeatures, FeatureBatch, hop_samples
 
 
 def direct(signals, fs, window, hop, steps, delays, scales=None, settle=0, t0=0.0):

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from monitor.detection.health import ChannelHealth, HealthSettings
 from monitor.errors import ConfigError
-from monitor.health import ChannelHealth, HealthSettings
 
 FS = 1000.0
 RANGE = 1.0

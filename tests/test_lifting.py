@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import pywt
 
-from monitor import lifting
+from monitor.dsp import lifting
 
 DAUBECHIES = [f"db{k}" for k in range(1, 11)]
 

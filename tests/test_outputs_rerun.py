@@ -11,15 +11,15 @@ import pyarrow as pa
 import pytest
 import rerun as rr
 
-from monitor.bands import band_table
 from monitor.cli import main
 from monitor.cli.view import check_recording
+from monitor.dsp.bands import band_table
+from monitor.dsp.features import FeatureBatch
+from monitor.dsp.pipeline import BandSignal
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState
-from monitor.features import FeatureBatch
 from monitor.outputs import OutputContext, OutputError, create_output
 from monitor.outputs.rerun import minmax_decimate
-from monitor.pipeline import BandSignal
 
 CTX = OutputContext(rig="paper", channels=("vs",))
 

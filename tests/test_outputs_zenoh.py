@@ -14,10 +14,10 @@ import pytest
 import zenoh
 from alarms import make_alarm
 
-from monitor.bands import band_table
+from monitor.dsp.bands import band_table
+from monitor.dsp.features import FeatureBatch
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState
-from monitor.features import FeatureBatch
 from monitor.outputs import Journal, OutputContext, Outputs, create_output
 from monitor.outputs.zenoh import peer_config
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 import pywt
 
-from monitor.dwt import StreamingDWT
-from monitor.pipeline import MIN_COEFFICIENTS, ChannelPipeline
+from monitor.dsp.dwt import StreamingDWT
+from monitor.dsp.pipeline import MIN_COEFFICIENTS, ChannelPipeline
 
 FS, LEVELS = 1000.0, 3
 

@@ -9,10 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from monitor.bands import band_names
-from monitor.errors import ConfigError
-from monitor.events import FEATURES
-from monitor.profile import (
+from monitor.detection.profile import (
     SCHEMA,
     ChannelProfile,
     Profile,
@@ -25,6 +22,9 @@ from monitor.profile import (
     from_dict,
     load_profile,
 )
+from monitor.dsp.bands import band_names
+from monitor.errors import ConfigError
+from monitor.events import FEATURES
 
 LEVELS = 2
 NAMES = band_names(LEVELS)  # d1, d2, a2
@@ -190,8 +190,8 @@ def test_builtin_profile_loads_and_covers_the_paper_channels():
 def test_uniform_profile_round_trips_and_arms_learned_thresholds(tmp_path):
     import numpy as np
 
-    from monitor.profile import load_profile, uniform_profile
-    from monitor.thresholds import build_thresholds
+    from monitor.detection.profile import load_profile, uniform_profile
+    from monitor.detection.thresholds import build_thresholds
 
     levels = np.arange(1.0, 22.0).reshape(7, 3)
     p = uniform_profile({"vs": ("vs", 25_600.0, 6, levels)}, seconds=5.0, alert_ratio=1.5,

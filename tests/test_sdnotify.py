@@ -1,6 +1,6 @@
 import socket
 
-from monitor.sdnotify import notify, watchdog_interval
+from monitor.runtime.sdnotify import notify, watchdog_interval
 
 
 def test_notify_reaches_a_unix_datagram_socket(tmp_path, monkeypatch):

@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
+from monitor.dsp.pipeline import ChannelPipeline
 from monitor.errors import ConfigError
-from monitor.pipeline import ChannelPipeline
 from offline_model.defects import CASES, TipRemoval
 from offline_model.rig import load_rig
 from offline_model.sensors import Accelerometer

@@ -7,11 +7,11 @@ import json
 import numpy as np
 import pytest
 
-from monitor.bands import band_table
-from monitor.baseline import Baseline
+from monitor.detection.baseline import Baseline
+from monitor.detection.profile import ProfileError, builtin_profile, from_dict, load_profile
+from monitor.detection.thresholds import build_thresholds, check_profile
+from monitor.dsp.bands import band_table
 from monitor.errors import ConfigError
-from monitor.profile import ProfileError, builtin_profile, from_dict, load_profile
-from monitor.thresholds import build_thresholds, check_profile
 
 CONFIG = {"fs": 1000.0, "levels": 2, "mode": "reconstructed", "window": 0.2}
 

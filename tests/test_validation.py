@@ -11,10 +11,10 @@ import can
 import numpy as np
 import pytest
 
+from monitor.detection.profile import builtin_profile
 from monitor.events import Alarm
 from monitor.outputs.can import database
-from monitor.profile import builtin_profile
-from monitor.validation import default_config, replay, score
+from monitor.runtime.validation import default_config, replay, score
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
 MANIFEST = REPLAY_DATA / "manifest.toml"
@@ -133,8 +133,8 @@ def test_cli_replay_of_a_missing_file_is_one_line(tmp_path):
 def test_cli_replay_publishes_every_alarm_on_zenoh(tmp_path):
     import zenoh
 
-    from monitor.demo import free_port
     from monitor.outputs.zenoh import peer_config
+    from monitor.runtime.demo import free_port
 
     port, out = free_port(), tmp_path / "out.json"
     received: list[dict] = []

@@ -4,8 +4,8 @@ Rated load is a VS channel at 25.6 kHz and a continuous AE channel at 2 MHz, rep
 precomputed recordings paced at real time (10 ms blocks), with every output on (Zenoh peer on
 127.0.0.1, virtual CAN bus, rerun file). Both channels run in ``coefficients`` mode under a
 profile with the same ratios on every band around the healthy levels the pipeline measures on
-the first half (`monitor.profile.uniform_profile`); the recordings turn from noise to noise
-with bursts of impacts half-way, so alarms are raised and cleared again.
+the first half (`monitor.detection.profile.uniform_profile`); the recordings turn from noise
+to noise with bursts of impacts half-way, so alarms are raised and cleared again.
 
 - CPU: process CPU time / wall time while the daemon keeps pace, the median over one-second
   windows (target ≤ 0.25 of one core), and the dropped-samples counter (target 0).
@@ -31,13 +31,13 @@ import psutil
 import zenoh
 
 from monitor.bench import Result
-from monitor.config import from_dict
-from monitor.daemon import Daemon
-from monitor.demo import free_port
+from monitor.detection.profile import uniform_profile
+from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import FEATURES
 from monitor.outputs.zenoh import peer_config
-from monitor.pipeline import ChannelPipeline
-from monitor.profile import uniform_profile
+from monitor.runtime.config import from_dict
+from monitor.runtime.daemon import Daemon
+from monitor.runtime.demo import free_port
 
 SUITE = "daemon"
 VS_FS, AE_FS = 25_600.0, 2e6

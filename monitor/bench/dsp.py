@@ -16,8 +16,8 @@ import numpy as np
 import pywt
 
 from monitor.bench import Result, best_time
-from monitor.dwt import StreamingDWT
-from monitor.pipeline import ChannelPipeline
+from monitor.dsp.dwt import StreamingDWT
+from monitor.dsp.pipeline import ChannelPipeline
 
 SUITE = "dsp"
 WAVELET, LEVELS = "db5", 9

@@ -21,7 +21,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     from rich.console import Console
 
-    from monitor.demo import DURATION, SCHEDULE, run_demo
+    from monitor.runtime.demo import DURATION, SCHEDULE, run_demo
 
     console = Console()
     steps = ", ".join(f"{case} from {t:g} s" for t, case in SCHEDULE)

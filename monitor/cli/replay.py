@@ -52,9 +52,9 @@ def _outputs(args, base: dict) -> dict:
 
 def _config(args, state_dir: str):
     from drivers.replay import ReplaySource
-    from monitor.config import load_config
-    from monitor.profile import builtin_profile, load_profile
-    from monitor.validation import default_config
+    from monitor.detection.profile import builtin_profile, load_profile
+    from monitor.runtime.config import load_config
+    from monitor.runtime.validation import default_config
 
     if args.config:
         cfg = load_config(args.config)
@@ -102,7 +102,7 @@ def _print(report) -> None:
 def run(args) -> int:
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
 
-    from monitor.validation import replay
+    from monitor.runtime.validation import replay
 
     with tempfile.TemporaryDirectory(prefix="gearwatch-replay-") as tmp:
         cfg = _config(args, args.state_dir or tmp)

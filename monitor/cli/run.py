@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 
-from monitor.config import load_config
+from monitor.runtime.config import load_config
 
 
 def add_parser(sub) -> None:
@@ -18,7 +18,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from monitor.daemon import Daemon
+    from monitor.runtime.daemon import Daemon
 
     if not args.verbose:
         logging.getLogger().setLevel(logging.INFO)

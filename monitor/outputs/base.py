@@ -150,7 +150,7 @@ class Output(abc.ABC):
         """Send one alarm; True once it is delivered, False to have it sent again later."""
 
     def publish_features(self, channel: str, batch) -> None:  # noqa: B027 (no-op default)
-        """Send the band features of one push (a ``monitor.features.FeatureBatch``)."""
+        """Send the band features of one push (a ``monitor.dsp.features.FeatureBatch``)."""
 
     def publish_state(self, states: Sequence[ChannelState]) -> None:  # noqa: B027 (no-op default)
         """Send the current state of every channel."""
@@ -167,7 +167,7 @@ class Output(abc.ABC):
     def log_bands(self, channel: str, band_signals: Sequence) -> None:  # noqa: B027 (no-op default)
         """Record the new band samples of one push, ``d1 … dL, aL``.
 
-        Each is a ``monitor.pipeline.BandSignal``: ``band``, ``t0`` (stream time of its
+        Each is a ``monitor.dsp.pipeline.BandSignal``: ``band``, ``t0`` (stream time of its
         first sample, s), ``fs`` (its rate, Hz) and ``samples`` (reconstructed band signal
         or scaled coefficients).
         """

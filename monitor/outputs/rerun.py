@@ -40,7 +40,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from monitor.bands import band_names
+from monitor.dsp.bands import band_names
 from monitor.errors import ConfigError
 from monitor.events import FEATURES, Alarm, ChannelState, Level
 from monitor.schema import Field

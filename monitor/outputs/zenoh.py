@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from monitor.bands import band_names
+from monitor.dsp.bands import band_names
 from monitor.errors import ConfigError
 from monitor.events import FEATURES, Alarm, ChannelState
 from monitor.schema import Field, check

@@ -1,6 +1,6 @@
 """Replay validation: the monitor's own pipeline over recordings, scored against their labels.
 
-`replay` runs every recording through a `monitor.rig.RigMonitor` as fast as possible, one
+`replay` runs every recording through a `monitor.runtime.rig.RigMonitor` as fast as possible, one
 block after the other (deterministic: the same files give the same alarm timeline), and
 scores the alarms against the labels of the recordings' sidecars or manifest
 (`drivers.manifest`): a defect recording is *detected* when an alert or danger alarm rises at
@@ -24,11 +24,11 @@ from typing import Any
 
 from drivers.manifest import Labels
 from drivers.replay import ReplaySource
+from monitor.detection.profile import Profile
+from monitor.events import Alarm, Level
+from monitor.outputs import Outputs
 
 from .config import Config, from_dict
-from .events import Alarm, Level
-from .outputs import Outputs
-from .profile import Profile
 from .rig import RigMonitor
 
 

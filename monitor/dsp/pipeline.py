@@ -5,7 +5,7 @@
 Two band-signal modes:
 
 ``"reconstructed"`` (default, the paper's)
-    Each band is synthesised back to the input rate on its own (`monitor.dwt.BandSynthesis`,
+    Each band is synthesised back to the input rate on its own (`monitor.dsp.dwt.BandSynthesis`,
     as MATLAB's ``wrcoef``), so features are in the input's units and comparable with the
     raw signal's.
 ``"coefficients"``
@@ -32,9 +32,9 @@ from typing import NamedTuple
 import numpy as np
 import pywt
 
-from monitor.bands import Band, band_table
-from monitor.dwt import BandSynthesis, StreamingDWT
-from monitor.features import BandFeatures, FeatureBatch
+from monitor.dsp.bands import Band, band_table
+from monitor.dsp.dwt import BandSynthesis, StreamingDWT
+from monitor.dsp.features import BandFeatures, FeatureBatch
 
 MODES = ("reconstructed", "coefficients")
 
@@ -210,7 +210,7 @@ class ChannelPipeline:
         ----------
         x : array_like, 1-D
             Samples, in the channel's units (float32 or float64). A block with a
-            non-finite sample is refused with a ValueError (`monitor.dwt`) and changes
+            non-finite sample is refused with a ValueError (`monitor.dsp.dwt`) and changes
             nothing but a segment start it asked for; a next block pushed with its
             ``t0`` then lies past a gap and starts a new segment.
         t0 : float, optional

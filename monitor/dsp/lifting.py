@@ -14,7 +14,7 @@ step makes P diagonal or anti-diagonal, which is the final scaling. Each divisio
 valid quotients; all are tried (branch and bound) and the factorization whose largest
 coefficient is smallest is kept, because large coefficients cancel and lose accuracy.
 
-The result is a `Program`: in-place steps on numbered channels that `monitor.dwt` runs as
+The result is a `Program`: in-place steps on numbered channels that `monitor.dsp.dwt` runs as
 its kernel. A wavelet whose best factorization is still ill-conditioned, or that does not
 reproduce pywt, gets the polyphase filter bank itself as its program (four multiply-add
 steps into two zeroed accumulator channels): same contract, about twice the arithmetic.

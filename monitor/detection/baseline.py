@@ -13,8 +13,8 @@ band-signal mode, window length): `Baseline.require` refuses any other with a `C
 Examples
 --------
 >>> import numpy as np
->>> from monitor.features import FeatureBatch
->>> from monitor.bands import band_table
+>>> from monitor.dsp.features import FeatureBatch
+>>> from monitor.dsp.bands import band_table
 >>> learner = BaselineLearner("vs", fs=1000.0, levels=1, mode="reconstructed",
 ...                           window=0.2, seconds=1.0)
 >>> ones = np.ones((11, 2))
@@ -32,11 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import atomic
-from .bands import band_names, band_table
-from .errors import ConfigError
-from .events import FEATURES
-from .schema import Field, check
+from monitor import atomic
+from monitor.dsp.bands import band_names, band_table
+from monitor.errors import ConfigError
+from monitor.events import FEATURES
+from monitor.schema import Field, check
 
 SCHEMA = "gearwatch.baseline/1"
 
@@ -101,7 +101,7 @@ class Baseline:
 
     @property
     def bands(self):
-        """The `monitor.bands.Band` s of this configuration, in order."""
+        """The `monitor.dsp.bands.Band` s of this configuration, in order."""
         return band_table(self.fs, self.levels)
 
     def require(self, channel: str, fs: float, levels: int, mode: str, window: float,
@@ -197,7 +197,7 @@ class BaselineLearner:
         self.done = False
 
     def push(self, batch) -> bool:
-        """Add a `monitor.features.FeatureBatch`; return True once learning is complete.
+        """Add a `monitor.dsp.features.FeatureBatch`; return True once learning is complete.
 
         Windows after the one that completes learning are ignored.
         """

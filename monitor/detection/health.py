@@ -33,8 +33,8 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from .events import HEALTH
-from .schema import Field, check
+from monitor.events import HEALTH
+from monitor.schema import Field, check
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""The monitor daemon: a `monitor.rig.RigMonitor` fed by threads.
+"""The monitor daemon: a `monitor.runtime.rig.RigMonitor` fed by threads.
 
 One reader thread per source opens it, retries with backoff after a failure (its channels
 raise ``source_error`` meanwhile; the other sources run on) and hands blocks to each
@@ -17,10 +17,10 @@ import time
 from collections.abc import Callable
 
 from drivers import Block, Source, SourceConfigError, SourceError, source_class
+from monitor.errors import ConfigError
+from monitor.outputs import Outputs
 
 from .config import Config
-from .errors import ConfigError
-from .outputs import Outputs
 from .rig import RigMonitor
 from .sdnotify import notify, watchdog_interval
 

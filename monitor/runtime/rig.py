@@ -1,7 +1,7 @@
 """`RigMonitor`: every channel of a rig, the shared detector, the alarm journal and outputs.
 
 It is the synchronous core: `RigMonitor.handle` runs one `drivers.Block` through its channel's
-`monitor.channel.ChannelMonitor` and sends what came out. The daemon calls it from one
+`monitor.runtime.channel.ChannelMonitor` and sends what came out. The daemon calls it from one
 worker thread per channel; `gearwatch replay` calls it in a plain loop, so that replaying a
 recording is the same computation as monitoring the rig. Everything shared is touched under
 `lock`.
@@ -23,17 +23,17 @@ from pathlib import Path
 import numpy as np
 
 from drivers import Block, ChannelSpec
+from monitor import atomic
+from monitor.detection.detector import Detector, DetectorSettings
+from monitor.detection.health import HealthSettings
+from monitor.detection.profile import Profile, builtin_profile, load_profile
+from monitor.dsp.features import FeatureBatch
+from monitor.errors import ConfigError
+from monitor.events import Alarm, ChannelState
+from monitor.outputs import Journal, Outputs
 
-from . import atomic
 from .channel import ChannelMonitor, ChannelResult
 from .config import Config
-from .detector import Detector, DetectorSettings
-from .errors import ConfigError
-from .events import Alarm, ChannelState
-from .features import FeatureBatch
-from .health import HealthSettings
-from .outputs import Journal, Outputs
-from .profile import Profile, builtin_profile, load_profile
 
 log = logging.getLogger(__name__)
 

@@ -9,22 +9,22 @@ reference monitoring systems:
 - **latching** (optional): a raised level is held, even once the value is back to normal,
   until `Detector.acknowledge` releases it.
 
-Channel health (`monitor.health`) gates it all: when a channel's health is not ``"ok"`` the
-detector raises one ``sensor_fault`` alarm whose reason is the health state, freezes the band
-levels (pending delays restart) and evaluates no window until health is ``"ok"`` again, when a
-closing alarm returns the channel to its band level.
+Channel health (`monitor.detection.health`) gates it all: when a channel's health is not
+``"ok"`` the detector raises one ``sensor_fault`` alarm whose reason is the health state,
+freezes the band levels (pending delays restart) and evaluates no window until health is
+``"ok"`` again, when a closing alarm returns the channel to its band level.
 
 Every band of a window is judged as soon as that band has finished it (a batch's lead rows,
-`monitor.features.FeatureBatch.lead`), so an alarm in a high band never waits for the deepest
+`monitor.dsp.features.FeatureBatch.lead`), so an alarm in a high band never waits for the deepest
 band's long filter; each band's window is judged once.
 
 Every level change is one `monitor.events.Alarm`, id ``"<rig>/<channel>/<seq>"`` with ``seq``
 counting on from the start the daemon restores from its journal. The alarm timeline depends
 only on the input (no clock but ``Alarm.wall_time``). Rising alarms name the most likely defect:
 the nearest model signature to the ratios to the reference level
-(`monitor.thresholds.Thresholds.diagnose`) of the alarm's window in the bands already finished
-with it, and of the latest window surely finished in the others
-(`monitor.pipeline.ChannelPipeline.trailing`), so the guess does not depend on block sizes.
+(`monitor.detection.thresholds.Thresholds.diagnose`) of the alarm's window in the bands
+already finished with it, and of the latest window surely finished in the others
+(`monitor.dsp.pipeline.ChannelPipeline.trailing`), so the guess does not depend on block sizes.
 
 Usage (the daemon's loop)::
 
@@ -51,10 +51,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bands import Band
-from .errors import ConfigError
-from .events import FEATURES, HEALTH, Alarm, ChannelState, Level
-from .schema import Field, check
+from monitor.dsp.bands import Band
+from monitor.errors import ConfigError
+from monitor.events import FEATURES, HEALTH, Alarm, ChannelState, Level
+from monitor.schema import Field, check
+
 from .thresholds import Thresholds
 
 STATE_SCHEMA = "gearwatch.detector/1"
@@ -98,7 +99,7 @@ class DetectorSettings:
 
 
 class _Channel:
-    """Level state of one channel; arrays are ``(n_bands, 3)`` as in `monitor.thresholds`."""
+    """Level state of one channel; arrays ``(n_bands, 3)`` as in `monitor.detection.thresholds`."""
 
     def __init__(self, name: str, bands: tuple[Band, ...], window: float,
                  settings: DetectorSettings, seq: int, trailing: np.ndarray | None):
@@ -194,7 +195,7 @@ class Detector:
         settings : DetectorSettings, optional
             Overrides the detector's default for this channel.
         trailing : ndarray of int, shape (n_bands, n_bands), optional
-            The pipeline's `monitor.pipeline.ChannelPipeline.trailing`: which earlier window
+            The pipeline's `monitor.dsp.pipeline.ChannelPipeline.trailing`: which earlier window
             of each band a defect guess takes; default the alarm's own window in every band.
         """
         if name in self._channels:
@@ -230,7 +231,7 @@ class Detector:
 
     def update(self, channel: str, batch, health: str = "ok",
                t: float | None = None) -> list[Alarm]:
-        """Evaluate one `monitor.features.FeatureBatch` of ``channel`` under ``health``.
+        """Evaluate one `monitor.dsp.features.FeatureBatch` of ``channel`` under ``health``.
 
         Parameters
         ----------
@@ -437,7 +438,7 @@ class Detector:
 
 def _windows(batch) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """``(t, values (n_bands, 3), fresh (n_bands,))`` of every window of a
-    `monitor.features.FeatureBatch`, oldest first: its whole rows, then its lead rows."""
+    `monitor.dsp.features.FeatureBatch`, oldest first: its whole rows, then its lead rows."""
     out = []
     for part in (batch, batch.lead):
         if part is None or len(part.t) == 0:

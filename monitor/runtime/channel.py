@@ -14,16 +14,15 @@ from pathlib import Path
 import numpy as np
 
 from drivers import Block, ChannelSpec
-
-from .baseline import BaselineLearner, load_baseline
-from .detector import Detector
-from .errors import ConfigError
-from .events import Alarm
-from .features import FeatureBatch
-from .health import ChannelHealth, HealthSettings
-from .pipeline import ChannelPipeline
-from .profile import Profile
-from .thresholds import Thresholds, build_thresholds, check_profile
+from monitor.detection.baseline import BaselineLearner, load_baseline
+from monitor.detection.detector import Detector
+from monitor.detection.health import ChannelHealth, HealthSettings
+from monitor.detection.profile import Profile
+from monitor.detection.thresholds import Thresholds, build_thresholds, check_profile
+from monitor.dsp.features import FeatureBatch
+from monitor.dsp.pipeline import ChannelPipeline
+from monitor.errors import ConfigError
+from monitor.events import Alarm
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +45,7 @@ class ChannelMonitor:
     spec : ChannelSpec
         The channel as its source describes it (fs, range, ADC resolution).
     settings : dict
-        The channel's validated ``[channels.<name>]`` table (`monitor.config.CHANNEL`).
+        The channel's validated ``[channels.<name>]`` table (`monitor.runtime.config.CHANNEL`).
     detector : Detector
         Shared by the rig's channels; this monitor adds its channel.
     profile : Profile

@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numba as nb
 import numpy as np
 
-from monitor.bands import Band
+from monitor.dsp.bands import Band
 
 # The kernels allocate nothing, so they run without numba's reference counting (``_nrt=False``),
 # which would otherwise cost atomic operations on every array view per call and band.
@@ -261,7 +261,7 @@ class BandFeatures:
         ----------
         samples : ndarray
             C-contiguous 1-D float64: band b's new samples are
-            ``samples[bounds[b]:bounds[b+1]]`` (as `monitor.dwt.StreamingDWT.push_flat`
+            ``samples[bounds[b]:bounds[b+1]]`` (as `monitor.dsp.dwt.StreamingDWT.push_flat`
             gives coefficients, or a C-contiguous 2-D array of equal-length rows raveled).
         bounds : ndarray of int64, shape (n_bands + 1,)
             Non-decreasing, within ``samples``.

@@ -21,10 +21,11 @@ from rich.console import Console, Group
 from rich.live import Live
 from rich.table import Table
 
+from monitor.outputs.can import database
+from monitor.outputs.zenoh import peer_config
+
 from .config import Config, from_dict
 from .daemon import Daemon
-from .outputs.can import database
-from .outputs.zenoh import peer_config
 
 #: stream time of each case, s
 SCHEDULE = [[0.0, "healthy"], [14.0, "tip_1mm"], [22.0, "tip_2mm"]]

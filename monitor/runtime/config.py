@@ -31,7 +31,7 @@ Layout::
     window = 0.2                       # s
     hop = 0.1                          # s
 
-    [health]                           # sensor checks, see monitor.health.SETTINGS_SPEC
+    [health]                           # sensor checks, see monitor.detection.health.SETTINGS_SPEC
     flatline_seconds = 2.0
 
     [outputs.zenoh]  ...               # see monitor.outputs for each kind's keys
@@ -47,10 +47,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import ConfigError
-from .events import FEATURES
-from .health import SETTINGS_SPEC as HEALTH
-from .schema import Field, check, load_toml
+from monitor.detection.health import SETTINGS_SPEC as HEALTH
+from monitor.errors import ConfigError
+from monitor.events import FEATURES
+from monitor.schema import Field, check, load_toml
 
 RIG = {
     "name": Field(str, doc="rig name, used in Zenoh keys and alarm ids"),

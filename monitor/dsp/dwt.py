@@ -30,7 +30,7 @@ import numpy as np
 import pywt
 from numba import njit
 
-from monitor import lifting
+from monitor.dsp import lifting
 
 #: Input samples per internal chunk (a power of two).
 CHUNK = 4096
@@ -376,7 +376,7 @@ class StreamingDWT:
     Parameters
     ----------
     wavelet : str
-        An orthogonal pywt wavelet; its lifting program comes from `monitor.lifting`.
+        An orthogonal pywt wavelet; its lifting program comes from `monitor.dsp.lifting`.
     levels : int
         Decomposition depth L ≥ 1.
 

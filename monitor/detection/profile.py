@@ -30,10 +30,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from .bands import Band, band_names, band_table
-from .errors import ConfigError
-from .events import FEATURES
-from .schema import Field, check
+from monitor.dsp.bands import Band, band_names, band_table
+from monitor.errors import ConfigError
+from monitor.events import FEATURES
+from monitor.schema import Field, check
 
 SCHEMA = "gearwatch.thresholds/1"
 BAND_SIGNALS = ("reconstructed", "coefficients")
@@ -592,7 +592,7 @@ def uniform_profile(healthy: Mapping[str, tuple[str, float, int, np.ndarray]], *
 
     The profile has no defect cases, so alarms name no likely defect.
     """
-    from . import __version__
+    from monitor import __version__
 
     channels = {}
     for name, (kind, fs, levels, grid) in healthy.items():

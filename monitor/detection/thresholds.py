@@ -4,7 +4,8 @@ Two sources, as the reference monitoring systems offer:
 
 - ``"model"``: the profile's absolute levels (the offline model's healthy level times its
   defect ratios), usable before the rig has ever run healthy;
-- ``"learned"``: a `monitor.baseline.Baseline` learned on the rig times the profile's ratios,
+- ``"learned"``: a `monitor.detection.baseline.Baseline` learned on the rig times the
+  profile's ratios,
   ``alert = max(median × alert_ratio, median + spread_margin × spread)`` and
   ``danger = max(median × danger_ratio, alert)``, so a feature that scatters widely on the
   healthy rig is not set closer to its median than its own scatter allows. The default
@@ -18,12 +19,12 @@ rate, level count, band-signal mode, wavelet (or, for absolute levels, window) d
 profile's is refused with a `ConfigError` naming the profile key, because the bands or the
 feature scale would not mean the same thing.
 
-Arrays are ``(n_bands, 3)``: bands in `monitor.bands` order, features in
+Arrays are ``(n_bands, 3)``: bands in `monitor.dsp.bands` order, features in
 `monitor.events.FEATURES` order; NaN marks a band feature the profile does not monitor.
 
 Examples
 --------
->>> from monitor.profile import builtin_profile
+>>> from monitor.detection.profile import builtin_profile
 >>> th = build_thresholds(builtin_profile(), "vs", fs=10_000, levels=6,
 ...                       mode="reconstructed", window=0.2)       # doctest: +SKIP
 >>> th.source, th.alert.shape                                     # doctest: +SKIP
@@ -36,10 +37,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bands import Band
+from monitor.dsp.bands import Band
+from monitor.errors import ConfigError
+from monitor.events import FEATURES
+
 from .baseline import Baseline
-from .errors import ConfigError
-from .events import FEATURES
 from .profile import ChannelProfile, Profile, ProfileError
 
 SOURCES = ("model", "learned")

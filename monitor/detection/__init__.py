@@ -1,0 +1,1 @@
+"""Detection: thresholds profiles, learned baselines, levels, sensor health and the detector."""
