@@ -36,6 +36,23 @@ FEATURES = ("peak", "p2p", "rms")
 HEALTH = ("ok", "nonfinite", "flatline", "clipping", "gap", "source_error")
 """Channel health states; anything but ``"ok"`` is a sensor fault."""
 
+MODES = ("armed", "learning", "waiting", "transient")
+"""What a channel's detector does with its windows now: ``armed`` judges them against the
+levels of the current operating bin; ``learning`` learns that bin's baseline from them;
+``waiting`` holds them (the bin is not learned and learning waits for a command); ``transient``
+holds them while the operating point moves (a speed ramp, a load step)."""
+
+DIRECTIONS = ("rise", "fall")
+"""Which way a band feature left its baseline."""
+
+TESTS = ("window", "cusum")
+"""What raised a band alarm: one window beyond a limit, or the sequential test (CUSUM) that
+accumulates a small persistent shift over many windows."""
+
+SOURCES = ("model", "learned", "baseline")
+"""Where a channel's levels come from: the model's absolute levels, a learned baseline times the
+model's ratios, or the learned baseline alone with statistical limits (no model)."""
+
 
 @dataclass(frozen=True)
 class Alarm:
@@ -63,7 +80,8 @@ class Alarm:
     value, threshold : float or None
         The feature value and the threshold it crossed, in the band signal's units.
     source : str or None
-        ``"learned"`` (baseline × model ratio) or ``"model"`` (absolute from the profile).
+        One of `SOURCES`: ``"learned"`` (baseline × model ratio), ``"model"`` (absolute from
+        the profile) or ``"baseline"`` (statistical limits around the learned baseline).
     defect : dict or None
         Most likely defect by nearest model signature: ``{"case", "type", "size", "distance"}``.
     reason : str
@@ -72,6 +90,19 @@ class Alarm:
         True while the level is held until acknowledged.
     wall_time : float
         Unix time the alarm was raised, s.
+    direction : str or None
+        One of `DIRECTIONS`: the way the feature moved (for a clearing alarm, the way it had
+        moved); None for sensor faults.
+    test : str or None
+        One of `TESTS`: what raised (or held) the level.
+    ratio : float or None
+        ``value`` over the baseline (reference) level of the feature.
+    speed_rpm, load : float or None
+        Operating point of the window (shaft speed, load in the rig's load units); None when
+        unknown.
+    bin : str or None
+        Label of the operating bin whose baseline the window was judged against
+        (``"1413 rpm"``, ``"1413 rpm, 1.3 N·m"``); None when the rig is not binned.
     """
 
     id: str
@@ -93,6 +124,12 @@ class Alarm:
     reason: str = ""
     latched: bool = False
     wall_time: float = 0.0
+    direction: str | None = None
+    test: str | None = None
+    ratio: float | None = None
+    speed_rpm: float | None = None
+    load: float | None = None
+    bin: str | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -100,6 +137,41 @@ class Alarm:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Alarm:
         return cls(**d)
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """The rig's operating state at stream time `t`: shaft speed and load.
+
+    Attributes
+    ----------
+    t : float
+        Stream time the estimate stands for, s.
+    speed_rpm : float or None
+        Speed of the driving shaft, rpm; None when unknown.
+    load : float or None
+        Load in `load_units` (torque, motor current or a fraction); None when unknown.
+    load_units : str
+        Units of `load` (``"N·m"``, ``"A"``, ``""``).
+    speed_source : str
+        How the speed was obtained: ``"tacho"`` (pulses of a tachometer channel), ``"mesh"``
+        (the mesh line tracked in the vibration), ``"config"`` (fixed) or ``"none"``.
+    steady : bool
+        False while the operating point moves faster than its bins allow (a ramp, a step).
+    bin : str
+        Label of the operating bin it falls in (``""`` when the rig is not binned).
+    """
+
+    t: float
+    speed_rpm: float | None = None
+    load: float | None = None
+    load_units: str = ""
+    speed_source: str = "none"
+    steady: bool = True
+    bin: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
 
 
 @dataclass(frozen=True)
@@ -119,6 +191,14 @@ class ChannelState:
         Samples lost between the source and the pipeline since start; must stay 0.
     active : dict
         ``{"<band>.<feature>": level}`` for every band feature not normal.
+    mode : str
+        One of `MODES`: armed, learning, waiting or transient.
+    bin : str
+        Label of the operating bin the channel is in (``""`` when not binned).
+    progress : float
+        Fraction of the current bin's baseline learned, 0 … 1 (1 once armed).
+    lag : float
+        How far the channel's processing lags behind the acquisition clock, s.
     """
 
     channel: str
@@ -127,6 +207,18 @@ class ChannelState:
     health: str = "ok"
     dropped_samples: int = 0
     active: dict[str, str] = field(default_factory=dict)
+    mode: str = "armed"
+    bin: str = ""
+    progress: float = 1.0
+    lag: float = 0.0
+
+    @property
+    def summary(self) -> str:
+        """One line for a person: ``"learning at 1100 rpm (40 %)"``, ``"armed at 1487 rpm"``."""
+        where = f" at {self.bin}" if self.bin else ""
+        if self.mode == "learning":
+            return f"learning{where} ({self.progress:.0%})"
+        return f"{self.mode}{where}"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

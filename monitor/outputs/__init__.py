@@ -25,7 +25,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from monitor.errors import ConfigError
-from monitor.events import Alarm, ChannelState
+from monitor.events import Alarm, ChannelState, OperatingPoint
 
 from .base import ACK_SPEC, BUILTIN, Output, OutputContext, OutputError, create_output
 from .journal import Journal, JournalError
@@ -206,6 +206,10 @@ class Outputs:
     def publish_state(self, states: Sequence[ChannelState]) -> None:
         for out in self.outputs:
             self._guard(out, "publish_state", states)
+
+    def publish_operating(self, point: OperatingPoint) -> None:
+        for out in self.outputs:
+            self._guard(out, "publish_operating", point)
 
     def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
         for out in self.outputs:

@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from monitor.errors import ConfigError, GearwatchError
-from monitor.events import Alarm, ChannelState
+from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.schema import Field, check
 
 #: kind -> "module:Class", imported on first use so an unused peer library costs nothing.
@@ -154,6 +154,9 @@ class Output(abc.ABC):
 
     def publish_state(self, states: Sequence[ChannelState]) -> None:  # noqa: B027 (no-op default)
         """Send the current state of every channel."""
+
+    def publish_operating(self, point: OperatingPoint) -> None:  # noqa: B027 (no-op default)
+        """Send the rig's operating point (speed, load, bin), at most once per hop."""
 
     def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:  # noqa: B027 (no-op default)
         """Record the limits now in force: ``(n_bands, 3)`` arrays, NaN where unmonitored.
