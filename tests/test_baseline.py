@@ -1,4 +1,5 @@
-"""Learning the healthy baseline, and storing it so that it survives a restart and a SIGKILL."""
+"""Learning the healthy baseline per operating bin, and storing it so that it survives a
+restart and a SIGKILL."""
 
 from __future__ import annotations
 
@@ -12,17 +13,20 @@ import time
 import numpy as np
 import pytest
 
-from monitor.detection.baseline import Baseline, BaselineLearner, load_baseline
+from monitor.detection.baseline import BaselineLearner, BaselineSet, load_baselines
+from monitor.detection.operating import Bins
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import BandFeatures, FeatureBatch
 from monitor.errors import ConfigError
 
 BANDS = band_table(1000.0, 2)
+GRID = Bins(nominal_rpm=1487.0).to_dict()
+PEAK, P2P, RMS = 0, 1, 2
 
 
-def learner(seconds=1.0) -> BaselineLearner:
+def learner(seconds=1.0, key=(None, None), label="any") -> BaselineLearner:
     return BaselineLearner("vs", fs=1000.0, levels=2, mode="reconstructed", window=0.2,
-                           seconds=seconds)
+                           hop=0.1, seconds=seconds, key=key, label=label)
 
 
 def windows(t, peak) -> FeatureBatch:
@@ -38,25 +42,37 @@ def test_learning_ends_after_the_given_stream_time_and_ignores_later_windows():
     ln = learner(seconds=1.0)
     t = 0.2 + 0.1 * np.arange(20)
     assert not ln.push(windows(t[:6], 1.0))
-    assert ln.progress == pytest.approx(0.5)
+    assert ln.progress == pytest.approx(6 / 11)
     assert ln.push(windows(t[6:], 1.0))  # the window at t = 1.2 completes it
     b = ln.result()
     assert (b.n_windows, b.t_start, b.t_end) == (11, 0.2, pytest.approx(1.2))
-    assert b.seconds == pytest.approx(1.0)
+    assert b.seconds == pytest.approx(1.1) and b.n_independent == pytest.approx(5.5)
     assert ln.push(windows([5.0], 100.0))  # ignored once done
     assert ln.result().n_windows == 11
 
 
-def test_median_and_spread_shrug_off_an_outlier():
-    ln = learner(seconds=1.0)
-    rng = np.random.default_rng(1)
-    peaks = 1.0 + 0.01 * rng.standard_normal(11)
-    peaks[4] = 50.0  # one knock on the rig
-    ln.push(windows(0.2 + 0.1 * np.arange(11), peaks))
+def test_a_bin_learns_across_visits():
+    """Windows need not be contiguous: the rig passes through a bin now and then."""
+    ln = learner(seconds=0.5, key=(-3, None), label="1264 rpm")
+    for start in (0.2, 30.0, 95.5):
+        ln.push(windows(start + 0.1 * np.arange(2), 1.0))
     b = ln.result()
-    assert b.median["peak"][0] == pytest.approx(1.0, abs=0.02)
-    assert 0.002 < b.spread["peak"][0] < 0.03
-    assert b.median["p2p"].tolist() == [2.0, 2.0, 2.0] and b.spread["rms"].tolist() == [0] * 3
+    assert ln.done and b.n_windows == 6 and (b.key, b.label) == ((-3, None), "1264 rpm")
+
+
+def test_median_spread_and_tails_are_in_log_space_and_shrug_off_an_outlier():
+    ln = learner(seconds=20.0)
+    rng = np.random.default_rng(1)
+    peaks = np.exp(0.05 * rng.standard_normal(201))
+    peaks[4] = 50.0  # one knock on the rig
+    ln.push(windows(0.2 + 0.1 * np.arange(201), peaks))
+    b = ln.result()
+    assert b.median[0, PEAK] == pytest.approx(1.0, abs=0.01)
+    assert b.spread[0, PEAK] == pytest.approx(0.05, rel=0.2)  # the log's scatter, robustly
+    assert b.excess_down[0, PEAK] == pytest.approx(0.6 * 0.05, rel=0.3)  # a normal tail …
+    assert b.excess_up[0, PEAK] > b.excess_down[0, PEAK]  # … and the one the knock lengthens
+    assert b.median[:, P2P].tolist() == [2.0, 2.0, 2.0]
+    assert b.spread[:, RMS].tolist() == [0.0] * 3
 
 
 def test_learns_from_real_windowed_features():
@@ -69,7 +85,7 @@ def test_learns_from_real_windowed_features():
             break
     b = ln.result()
     assert ln.done and b.n_windows == 21
-    assert b.median["rms"] == pytest.approx(np.ones(3), abs=0.15)  # unit-variance noise
+    assert b.median[:, RMS] == pytest.approx(np.ones(3), abs=0.15)  # unit-variance noise
 
 
 def test_bands_that_do_not_match_are_refused():
@@ -82,45 +98,68 @@ def test_bands_that_do_not_match_are_refused():
         learner().result()
 
 
-def _learned() -> Baseline:
-    ln = learner(seconds=0.3)
-    ln.push(windows([0.2, 0.3, 0.4, 0.5], [1.0, 1.1, 0.9, 1.0]))
-    return ln.result()
+def _set(*bins) -> BaselineSet:
+    s = BaselineSet("vs", 1000.0, 2, "reconstructed", 0.2, 0.1, GRID)
+    for key, label, peak in bins:
+        ln = learner(seconds=0.3, key=key, label=label)
+        ln.push(windows([0.2, 0.3, 0.4, 0.5], [peak, 1.1 * peak, 0.9 * peak, peak]))
+        s.add(ln.result())
+    return s
 
 
-def test_save_and_load_round_trip(tmp_path):
-    b = _learned()
-    path = tmp_path / "vs.baseline.json"
-    b.save(path)
-    back = load_baseline(path)
-    assert back.to_dict() == b.to_dict()
-    assert json.loads(path.read_text())["schema"] == "gearwatch.baseline/1"
-    assert [p.name for p in tmp_path.iterdir()] == ["vs.baseline.json"]  # no temp file left
-    back.require("vs", 1000.0, 2, "reconstructed", 0.2)
+def test_save_and_load_round_trip_of_several_bins(tmp_path):
+    s = _set(((0, None), "1487 rpm", 1.0), ((-5, None), "1115 rpm", 0.4))
+    path = tmp_path / "baseline-vs.json"
+    s.save(path)
+    back = load_baselines(path)
+    assert back.to_dict() == s.to_dict()
+    assert json.loads(path.read_text())["schema"] == "gearwatch.baseline/2"
+    assert [p.name for p in tmp_path.iterdir()] == ["baseline-vs.json"]  # no temp file left
+    assert back.get((-5, None)).median[0, PEAK] == pytest.approx(0.4)
+    back.require("vs", 1000.0, 2, "reconstructed", 0.2, GRID)
     with pytest.raises(ConfigError, match="mode") as err:
-        back.require("vs", 1000.0, 2, "coefficients", 0.2, file=str(path))
+        back.require("vs", 1000.0, 2, "coefficients", 0.2, GRID, file=str(path))
     assert err.value.file == str(path)
+    other = Bins(nominal_rpm=1487.0, speed_bin=0.1).to_dict()
+    with pytest.raises(ConfigError, match="learn them again"):
+        back.require("vs", 1000.0, 2, "reconstructed", 0.2, other)
 
 
-def test_saving_again_replaces_the_file(tmp_path):
+def test_forgetting_bins(tmp_path):
+    s = _set(((0, None), "1487 rpm", 1.0), ((1, None), "1561 rpm", 1.2))
+    assert s.forget((1, None)) == 1 and s.forget((1, None)) == 0 and len(s) == 1
+    assert s.forget() == 1 and len(s) == 0
+
+
+def test_a_single_bin_file_of_the_first_schema_loads_as_the_nominal_bin(tmp_path):
+    old = {"schema": "gearwatch.baseline/1", "channel": "vs", "fs": 1000.0, "levels": 2,
+           "mode": "reconstructed", "window": 0.2, "seconds": 10.0, "n_windows": 100,
+           "t_start": 0.2, "t_end": 10.2,
+           "bands": [{"band": b.name, "f_lo": b.f_lo, "f_hi": b.f_hi,
+                      **{f: {"median": 2.0, "spread": 0.1} for f in ("peak", "p2p", "rms")}}
+                     for b in BANDS]}
     path = tmp_path / "b.json"
-    _learned().save(path)
-    ln = learner(seconds=0.1)
-    ln.push(windows([0.2, 0.3], 3.0))
-    ln.result().save(path)
-    assert load_baseline(path).median["peak"][0] == 3.0
+    path.write_text(json.dumps(old))
+    s = load_baselines(path, GRID, hop=0.1)
+    (b,) = s.baselines.values()
+    assert b.key == (0, None)  # learned where the rig ran: at its nominal speed
+    assert b.spread[0, PEAK] == pytest.approx(0.05)  # a linear spread, as a relative one
+    assert b.excess_up[0, PEAK] == pytest.approx(0.6012 * 0.05)
 
 
 _WRITER = """
 import sys
 import numpy as np
-from monitor.detection.baseline import Baseline
+from monitor.detection.baseline import Baseline, BaselineSet
+from monitor.detection.operating import Bins
 path = sys.argv[1]
-stats = lambda v: {f: np.full(21, v) for f in ("peak", "p2p", "rms")}
+s = BaselineSet("ae", 2e6, 20, "coefficients", 0.2, 0.1, Bins().to_dict())
 i = 0
 while True:
-    Baseline("ae", 2e6, 20, "coefficients", 0.2, 10.0, 100, 0.2, 10.2,
-             stats(float(i)), stats(0.0)).save(path)
+    v = np.full((21, 3), float(i))
+    s.add(Baseline("ae", 2e6, 20, "coefficients", 0.2, 0.1, 10.0, 100, 0.2, 10.2, v,
+                   0 * v, 0 * v, 0 * v))
+    s.save(path)
     if i == 0:
         print("saved", flush=True)
     i += 1
@@ -138,9 +177,9 @@ def test_a_baseline_survives_sigkill_during_saving(tmp_path):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
         proc.stdout.close()
-    b = load_baseline(path)  # complete and valid: the last finished save
-    assert b.channel == "ae" and b.median["peak"][0] >= 0
-    assert b.median["peak"].tolist() == [b.median["peak"][0]] * 21
+    (b,) = load_baselines(path).baselines.values()  # complete and valid: the last save
+    assert b.channel == "ae" and b.median[0, 0] >= 0
+    assert b.median[:, 0].tolist() == [b.median[0, 0]] * 21
 
 
 @pytest.mark.parametrize(("text", "message"), [
@@ -151,30 +190,30 @@ def test_a_broken_file_is_a_clear_error(tmp_path, text, message):
     path = tmp_path / "b.json"
     path.write_text(text)
     with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
-        load_baseline(path)
+        load_baselines(path)
 
 
 def test_invalid_content_names_the_key(tmp_path):
-    d = _learned().to_dict()
-    d["bands"][1]["peak"]["median"] = -1.0
+    d = _set(((0, None), "1487 rpm", 1.0)).to_dict()
+    d["bins"][0]["bands"][1]["peak"]["median"] = -1.0
     path = tmp_path / "b.json"
     path.write_text(json.dumps(d))
     with pytest.raises(ConfigError) as err:
-        load_baseline(path)
-    assert err.value.key == "bands[1].peak.median" and err.value.file == str(path)
-    d = _learned().to_dict()
-    d["bands"] = d["bands"][:2]
+        load_baselines(path)
+    assert err.value.key == "bins[0].bands[1].peak.median" and err.value.file == str(path)
+    d = _set(((0, None), "1487 rpm", 1.0)).to_dict()
+    d["bins"][0]["bands"] = d["bins"][0]["bands"][:2]
     path.write_text(json.dumps(d))
     with pytest.raises(ConfigError, match="expected bands d1, d2, a2"):
-        load_baseline(path)
+        load_baselines(path)
     with pytest.raises(ConfigError, match="not found"):
-        load_baseline(tmp_path / "missing.json")
+        load_baselines(tmp_path / "missing.json")
 
 
 def test_windows_with_non_finite_features_are_left_out():
     ln = learner(seconds=0.3)
     ln.push(windows([0.2, 0.3, 0.4, 0.5], [1.0, np.nan, 3.0, 2.0]))
-    assert ln.result().median["peak"][0] == 2.0
+    assert ln.result().median[0, PEAK] == pytest.approx(2.0)
     ln = learner(seconds=0.1)
     ln.push(windows([0.2, 0.3], np.nan))
     with pytest.raises(ConfigError, match="no finite peak window in band d1"):

@@ -141,8 +141,10 @@ def test_sigkill_then_restart_restores_baseline_latches_and_journal(tmp_path):
         session.close()
     before = (state / "alarms.jsonl").read_bytes()
     assert (state / "baseline-vs.json").exists()
-    saved = json.loads((state / "detector.json").read_text())
-    assert np.array(saved["channels"]["vs"]["latched"]).max() > 0
+    # the journal is the truth for latches: it holds the latched alarm, whatever the cache
+    latched = [json.loads(line)["alarm"] for line in before.splitlines()
+               if b'"alarm"' in line]
+    assert any(a["latched"] and a["level"] in ("alert", "danger") for a in latched)
 
     # the restart learns nothing again and keeps the latched levels and every journal entry
     restarted = start(config)
@@ -165,7 +167,7 @@ def test_sigkill_then_restart_restores_baseline_latches_and_journal(tmp_path):
         restarted.send_signal(signal.SIGTERM)
         out, _ = restarted.communicate(timeout=30)
     assert restarted.returncode == 0, out
-    assert "baseline loaded" in out
+    assert "learned baselines loaded" in out
 
 
 def test_bad_config_is_one_clear_line(tmp_path):

@@ -1,4 +1,5 @@
-"""The detector: levels with hysteresis, delays, latching, sensor faults, and restart state."""
+"""The detector: levels with hysteresis, delays, latching, sensor faults, falls, the CUSUM,
+contexts (operating bins) and restart state."""
 
 from __future__ import annotations
 
@@ -10,14 +11,14 @@ import numpy as np
 import pytest
 
 from monitor.detection.baseline import BaselineLearner
-from monitor.detection.detector import Detector, DetectorSettings
+from monitor.detection.detector import Context, Detector, DetectorSettings
 from monitor.detection.profile import builtin_profile, from_dict
-from monitor.detection.thresholds import build_thresholds
+from monitor.detection.thresholds import LimitSettings, build_thresholds
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.errors import ConfigError
-from monitor.events import Alarm
+from monitor.events import Alarm, OperatingPoint
 from offline_model.defects import CASES
 from offline_model.rig import load_rig
 from offline_model.simulate import Simulator
@@ -26,16 +27,21 @@ BANDS = band_table(1000.0, 2)  # d1, d2, a2
 HEALTHY = np.array([1.0, 2.0, 0.5])  # peak, p2p, rms in every band of the tiny profile
 
 
+def model_thresholds(profile_dict, **limits):
+    return build_thresholds(from_dict(profile_dict), "vs", fs=1000.0, levels=2,
+                            mode="reconstructed", window=0.2, hop=0.1,
+                            settings=LimitSettings(**limits))
+
+
 @pytest.fixture
 def thresholds(tiny_profile_dict):
     """Model thresholds of the tiny profile: d1/d2 peak alert 1.2, danger 1.5."""
-    return build_thresholds(from_dict(tiny_profile_dict), "vs", fs=1000.0, levels=2,
-                            mode="reconstructed", window=0.2)
+    return model_thresholds(tiny_profile_dict)
 
 
 def make_detector(thresholds, seq=0, clock=lambda: 1234.5, **settings) -> Detector:
     det = Detector("rig", DetectorSettings(**settings), clock=clock)
-    det.add_channel("vs", BANDS, window=0.2, thresholds=thresholds, seq=seq)
+    det.add_channel("vs", BANDS, window=0.2, hop=0.1, thresholds=thresholds, seq=seq)
     return det
 
 
@@ -74,8 +80,10 @@ def test_alert_and_danger_carry_band_limits_threshold_and_source(thresholds):
     assert (danger.level, danger.previous, danger.threshold) == ("danger", "alert", 1.5)
 
 
-def test_hysteresis_holds_the_level_until_below_threshold_times_one_minus_h(thresholds):
-    det = make_detector(thresholds, on_delay=1, off_delay=1, hysteresis=0.1)
+def test_hysteresis_holds_the_level_until_below_threshold_times_one_minus_h(
+        tiny_profile_dict):
+    det = make_detector(model_thresholds(tiny_profile_dict, hysteresis=0.1), on_delay=1,
+                        off_delay=1)
     # alert at 1.2; clears only below 1.2 × 0.9 = 1.08
     pairs = run(det, [1.25, 1.15, 1.10, 1.09, 1.07, 1.19, 1.21])
     assert levels(pairs) == [(0, "alert"), (4, "normal"), (6, "alert")]
@@ -88,8 +96,9 @@ def test_on_delay_needs_consecutive_windows_above(thresholds):
     assert levels(pairs) == [(5, "alert")]
 
 
-def test_off_delay_needs_consecutive_windows_below(thresholds):
-    det = make_detector(thresholds, on_delay=1, off_delay=3, hysteresis=0.0)
+def test_off_delay_needs_consecutive_windows_below(tiny_profile_dict):
+    det = make_detector(model_thresholds(tiny_profile_dict, hysteresis=0.0), on_delay=1,
+                        off_delay=3)
     pairs = run(det, [1.3, 1.0, 1.0, 1.3, 1.0, 1.0, 1.0])
     assert levels(pairs) == [(0, "alert"), (6, "normal")]
 
@@ -167,8 +176,8 @@ def test_a_fault_on_an_empty_batch_is_stamped_with_the_block_time(thresholds):
     assert alarm.t == 12.5 and alarm.level == "sensor_fault"
 
 
-def test_only_configured_features_and_monitored_bands_alarm(thresholds):
-    det = make_detector(thresholds, on_delay=1, features=("p2p",))
+def test_only_configured_features_and_monitored_bands_alarm(tiny_profile_dict):
+    det = make_detector(model_thresholds(tiny_profile_dict, features=("p2p",)), on_delay=1)
     assert run(det, [5.0]) == []  # peak is not a configured feature
     b = batch(1.0)
     b.p2p[:, 2] = 100.0  # a2 is not monitored by the profile
@@ -215,15 +224,15 @@ def _rig_signal(seed: int, fs=1000.0, seconds=8.0):
 def _timeline(profile, seed, clock=time.time, block=250, mode="reconstructed"):
     """The real chain: pipeline → baseline learned over 2 s → learned thresholds → detector."""
     pipeline = ChannelPipeline(1000.0, levels=2, mode=mode, window=0.2, hop=0.1)
-    learner = BaselineLearner("vs", 1000.0, 2, mode, 0.2, seconds=2.0)
+    learner = BaselineLearner("vs", 1000.0, 2, mode, 0.2, 0.1, seconds=2.0)
     det = Detector("rig", DetectorSettings(on_delay=2, off_delay=3), clock=clock)
-    det.add_channel("vs", pipeline.bands, window=0.2, trailing=pipeline.trailing)
+    det.add_channel("vs", pipeline.bands, window=0.2, hop=0.1, trailing=pipeline.trailing)
     x, alarms = _rig_signal(seed), []
     for start in range(0, x.size, block):
         batch = pipeline.push(x[start:start + block], t0=start / 1000.0)
         if det.thresholds("vs") is None and learner.push(batch):
             det.set_thresholds("vs", build_thresholds(
-                profile, "vs", fs=1000.0, levels=2, mode=mode, window=0.2,
+                profile, "vs", fs=1000.0, levels=2, mode=mode, window=0.2, hop=0.1,
                 baseline=learner.result()))
         alarms += [(start + block, a) for a in det.update("vs", batch, "ok", t=start / 1000.0)]
     return alarms
@@ -269,7 +278,8 @@ def test_a_learned_baseline_catches_the_growth_and_names_the_defect(tiny_profile
     assert all(a.t > 4.0 for a in alarms)  # nothing before the change
     assert all(a.band == "d1" and a.source == "learned" for a in alarms)
     assert {(a.previous, a.level) for a in alarms} == {("normal", "alert")}
-    assert all(a.value > a.threshold for a in alarms)
+    assert all(a.value > a.threshold and a.direction == "rise" for a in alarms)
+    assert 1.3 < alarms[0].ratio < 1.65  # the first window may straddle the change
     assert alarms[0].t < 4.0 + 0.2 + 3 * 0.1  # within a window and the on-delay
     assert alarms[0].defect["case"] == "crack"  # d1 up alone: the crack signature
 
@@ -296,7 +306,7 @@ def test_load_state_refuses_malformed_or_foreign_state(thresholds):
         det.load_state(bad, "state.json")
     assert err.value.file == "state.json" and err.value.key == "channels.vs.latched"
     bad["channels"]["vs"]["latched"] = [[0, 0]]
-    with pytest.raises(ConfigError, match="rows"):
+    with pytest.raises(ConfigError, match="3 × 3 whole numbers"):
         det.load_state(bad)
     with pytest.raises(ConfigError, match="schema"):
         det.load_state({**good, "schema": "gearwatch.detector/0"})
@@ -315,7 +325,7 @@ def test_restored_state_of_other_bands_keeps_only_the_sequence(thresholds):
 
 def test_learning_channel_watches_health_only_until_armed(thresholds):
     det = Detector("rig", DetectorSettings(on_delay=1))
-    det.add_channel("vs", BANDS, window=0.2)
+    det.add_channel("vs", BANDS, window=0.2, hop=0.1)
     assert det.thresholds("vs") is None
     assert det.update("vs", batch(5.0)) == []
     assert det.update("vs", batch(5.0), "flatline")[0].level == "sensor_fault"
@@ -327,14 +337,14 @@ def test_settings_and_inputs_are_checked(thresholds):
     with pytest.raises(ConfigError, match="detector.on_delay"):
         DetectorSettings(on_delay=0)
     with pytest.raises(ConfigError, match="detector.features"):
-        DetectorSettings(features=("kurtosis",))
+        LimitSettings(features=("kurtosis",))
     with pytest.raises(ConfigError, match="detector.hysteresis"):
-        DetectorSettings(hysteresis=1.0)
+        LimitSettings(hysteresis=1.0)
     det = make_detector(thresholds)
     with pytest.raises(ConfigError, match="no channel 'ae'"):
         det.update("ae", batch(1.0))
     with pytest.raises(ConfigError, match="already"):
-        det.add_channel("vs", BANDS, 0.2)
+        det.add_channel("vs", BANDS, 0.2, 0.1)
     with pytest.raises(ConfigError, match="do not fit"):
         det.update("vs", FeatureBatch(np.array([0.1]), *(np.ones((1, 4)),) * 3,
                                       band_table(1000.0, 3)))
@@ -360,9 +370,9 @@ def test_the_paper_rig_learns_healthy_then_names_the_defect_that_appears(paper_r
     sim = Simulator(paper_rig, rates={"vs": 10_000.0}, seed=0)
     sim.advance(0.5)  # start-up transient
     pipeline = ChannelPipeline(10_000.0, levels=6)
-    learner = BaselineLearner("vs", 10_000.0, 6, "reconstructed", 0.2, seconds=3.0)
+    learner = BaselineLearner("vs", 10_000.0, 6, "reconstructed", 0.2, 0.1, seconds=3.0)
     det = Detector("paper-rig")
-    det.add_channel("vs", pipeline.bands, window=0.2)
+    det.add_channel("vs", pipeline.bands, window=0.2, hop=0.1)
     alarms = []
     for k in range(60):
         if k == 35:
@@ -371,7 +381,7 @@ def test_the_paper_rig_learns_healthy_then_names_the_defect_that_appears(paper_r
         if det.thresholds("vs") is None and learner.push(batch):
             det.set_thresholds("vs", build_thresholds(
                 profile, "vs", fs=10_000.0, levels=6, mode="reconstructed", window=0.2,
-                baseline=learner.result()))
+                hop=0.1, baseline=learner.result()))
         alarms += det.update("vs", batch)
     if case == "healthy":
         assert alarms == []
@@ -380,3 +390,122 @@ def test_the_paper_rig_learns_healthy_then_names_the_defect_that_appears(paper_r
     assert alarms[0].t < 3.5 + 0.2 + 2 * 0.1 + 1e-9  # a window and the on-delay
     guesses = Counter(a.defect["case"] for a in alarms if a.defect)
     assert guesses.most_common(1)[0][0] == case
+
+
+# -- falls, the CUSUM, recent spread, contexts ------------------------------------------------
+
+
+def learned(tiny_profile_dict, spread=0.02, n_windows=200, profile=True, **limits):
+    """Limits of a baseline at the healthy levels of `batch`, with the given log spread."""
+    from monitor.detection.baseline import Baseline
+
+    shape = (3, 3)
+    b = Baseline("vs", 1000.0, 2, "reconstructed", 0.2, 0.1, n_windows * 0.1, n_windows, 0.2,
+                 0.2 + n_windows * 0.1, np.tile(HEALTHY, (3, 1)), np.full(shape, spread),
+                 np.full(shape, 0.6 * spread), np.full(shape, 0.6 * spread))
+    return build_thresholds(from_dict(tiny_profile_dict) if profile else None, "vs",
+                            fs=1000.0, levels=2, mode="reconstructed", window=0.2, hop=0.1,
+                            baseline=b, settings=LimitSettings(**limits))
+
+
+def test_a_fall_is_an_alarm_of_its_own_named_as_a_fall(tiny_profile_dict):
+    th = learned(tiny_profile_dict, profile=False, cusum=False)
+    det = make_detector(th, on_delay=2, off_delay=2)
+    pairs = run(det, [1.0, 0.4, 0.4, 0.4, 1.0, 1.0])
+    assert [(i, a.previous, a.level, a.direction) for i, a in pairs] == [
+        (2, "normal", "danger", "fall"), (5, "danger", "normal", "fall")]
+    alarm = pairs[0][1]
+    assert alarm.source == "baseline" and alarm.ratio == pytest.approx(0.4)
+    assert "peak of d1 0.4 fell to ×0.4 of baseline, past the danger level 0.5" in alarm.reason
+    assert alarm.defect is None  # no model: no defect to name
+
+
+def test_a_dead_band_is_no_fall(tiny_profile_dict):
+    det = Detector("rig", DetectorSettings(on_delay=1))
+    det.add_channel("vs", BANDS, window=0.2, hop=0.1,
+                    thresholds=learned(tiny_profile_dict, profile=False), floor=1e-3)
+    assert run(det, [0.0, 0.0, 1e-4, 1e-4]) == []  # at the converter's noise: not measured
+    assert [a.direction for _, a in run(det, [0.3, 0.3])] == ["fall"]
+
+
+def test_the_cusum_catches_a_small_shift_the_window_limits_miss(tiny_profile_dict):
+    th = learned(tiny_profile_dict, profile=False, false_alarms_per_hour=0.1)
+    assert th.alert[0, 0] > 1.15  # a window alone would need more than +15 %
+    det = make_detector(th, on_delay=2, off_delay=3)
+    rng = np.random.default_rng(3)
+    healthy = np.exp(0.02 * rng.standard_normal(600))
+    assert run(det, healthy) == []  # a minute of healthy windows
+    shifted = 1.15 * np.exp(0.02 * rng.standard_normal(100))
+    pairs = run(det, shifted)
+    (i, alarm), = pairs
+    assert (alarm.level, alarm.test, alarm.direction) == ("alert", "cusum", "rise")
+    assert i * 0.1 < 2.0  # within 2 s of the shift
+    assert "has held ×1.1" in alarm.reason and "sustained rise (CUSUM)" in alarm.reason
+    back = run(det, np.exp(0.02 * rng.standard_normal(300)))
+    assert [(a.previous, a.level, a.test) for _, a in back] == [("alert", "normal", "cusum")]
+
+
+def test_a_feature_hovering_at_a_limit_changes_level_at_most_once_a_minute(tiny_profile_dict):
+    """Stationary windows, correlated as overlapping windows are, their median at different
+    places around the alert limit: the level hardly moves once raised."""
+    th = learned(tiny_profile_dict, profile=False, cusum=False)
+    limit = th.alert[0, 0]
+    rng = np.random.default_rng(5)
+    minutes = 20
+    for offset in (-1.0, -0.5, 0.0, 0.5, 1.0):  # spreads of the windows from the limit
+        for scatter in (0.02, 0.1):  # as learned, and five times more (a defect's)
+            e = rng.standard_normal(minutes * 600 + 1)
+            z = (e[1:] + e[:-1]) / np.sqrt(2)  # neighbours share half a window
+            values = limit * np.exp(scatter * (offset + z))
+            det = make_detector(th, on_delay=2, off_delay=3)
+            changes = run(det, values)
+            assert len(changes) <= minutes, (offset, scatter, len(changes))
+
+
+def test_windows_are_judged_in_their_context_only(tiny_profile_dict):
+    th = learned(tiny_profile_dict, profile=False, cusum=False)
+    det = Detector("rig", DetectorSettings(on_delay=1, off_delay=1))
+    det.add_channel("vs", BANDS, window=0.2, hop=0.1)
+    point = OperatingPoint(0.0, 1100.0, None, bin="1115 rpm")
+    modes = iter(["learning", "transient", "armed"])
+
+    def context(t):
+        mode = next(modes)
+        return Context(th if mode == "armed" else None, mode, point, 0.5)
+
+    alarms = []
+    for i in range(3):
+        alarms += det.update("vs", batch(0.3, t0=0.1 * (i + 1)), context=context)
+        state = det.channel_state("vs")
+        assert state.mode == ("learning", "transient", "armed")[i] and state.bin == "1115 rpm"
+    (alarm,) = alarms  # only the armed window is judged
+    assert (alarm.bin, alarm.speed_rpm, alarm.direction) == ("1115 rpm", 1100.0, "fall")
+    assert det.channel_state("vs").summary == "armed at 1115 rpm"
+
+
+def test_new_limits_restart_the_delays_and_a_cusum_alert_holds_across_them(
+        tiny_profile_dict):
+    th = learned(tiny_profile_dict, profile=False)
+    det = make_detector(th, on_delay=2, off_delay=2)
+    rng = np.random.default_rng(8)
+    run(det, 1.2 * np.exp(0.02 * rng.standard_normal(50)))
+    assert det.channel_state("vs").active == {"d1.peak": "alert"}
+    other = learned(tiny_profile_dict, profile=False)  # another bin's limits, the same values
+    alarms = []
+    for i in range(5):
+        alarms += det.update("vs", batch(1.2, t0=10.0 + 0.1 * i),
+                             context=lambda t: Context(other))
+    assert alarms == [] and det.channel_state("vs").active == {"d1.peak": "alert"}
+
+
+def test_latches_come_back_from_the_journal_whatever_the_saved_state(thresholds):
+    det = make_detector(thresholds, on_delay=1, off_delay=1, latch=True)
+    (_, raised), = run(det, [1.3])
+    stale = make_detector(thresholds, latch=True).state_dict()  # saved before the alarm
+    again = make_detector(thresholds, latch=True)
+    again.load_state(stale)
+    again.restore_latches("vs", [raised])
+    assert again.channel_state("vs").active == {"d1.peak": "alert"}
+    (ack,) = again.acknowledge()
+    assert (ack.previous, ack.level, ack.direction, ack.test) == ("alert", "normal", "rise",
+                                                                  "window")

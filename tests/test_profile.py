@@ -200,5 +200,8 @@ def test_uniform_profile_round_trips_and_arms_learned_thresholds(tmp_path):
     ch = load_profile(tmp_path / "p.json").channel("vs")
     assert np.allclose(ch.threshold_array("alert"), 1.5 * levels)
     assert ch.signatures == () and ch.classify(np.ones((7, 3))) is None
-    th = build_thresholds(p, "vs", fs=25_600.0, levels=6, mode="coefficients", window=0.2)
-    assert th.source == "model" and np.allclose(th.danger, 2.5 * levels)
+    th = build_thresholds(p, "vs", fs=25_600.0, levels=6, mode="coefficients", window=0.2,
+                          hop=0.1)
+    # armed: the alarm features (peak, p2p by default)
+    assert th.source == "model" and np.allclose(th.danger[:, :2], 2.5 * levels[:, :2])
+    assert np.isnan(th.danger[:, 2]).all()

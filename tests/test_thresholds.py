@@ -9,21 +9,23 @@ import pytest
 
 from monitor.detection.baseline import Baseline
 from monitor.detection.profile import ProfileError, builtin_profile, from_dict, load_profile
-from monitor.detection.thresholds import build_thresholds, check_profile
+from monitor.detection.thresholds import LimitSettings, build_thresholds, check_profile
 from monitor.dsp.bands import band_table
 from monitor.errors import ConfigError
 
-CONFIG = {"fs": 1000.0, "levels": 2, "mode": "reconstructed", "window": 0.2}
+CONFIG = {"fs": 1000.0, "levels": 2, "mode": "reconstructed", "window": 0.2, "hop": 0.1}
+PEAK, P2P, RMS = 0, 1, 2
 
 
-def baseline(median, spread, **changes) -> Baseline:
-    """A baseline of the tiny profile's configuration with the same levels in every band."""
+def baseline(median, spread, n_windows=200, **changes) -> Baseline:
+    """A baseline of the tiny profile's configuration with the same levels in every band:
+    ``median`` and log ``spread`` per feature (peak, p2p, rms), normal tails."""
+    median = np.tile(np.asarray(median, dtype=float), (3, 1))
+    spread = np.tile(np.asarray(spread, dtype=float), (3, 1))
     fields = {"channel": "vs", "fs": 1000.0, "levels": 2, "mode": "reconstructed",
-              "window": 0.2, "seconds": 10.0, "n_windows": 100, "t_start": 0.2, "t_end": 10.2,
-              "median": {f: np.full(3, m) for f, m in zip(("peak", "p2p", "rms"), median,
-                                                          strict=True)},
-              "spread": {f: np.full(3, s) for f, s in zip(("peak", "p2p", "rms"), spread,
-                                                          strict=True)}}
+              "window": 0.2, "hop": 0.1, "seconds": n_windows * 0.1, "n_windows": n_windows,
+              "t_start": 0.2, "t_end": 0.2 + n_windows * 0.1, "median": median,
+              "spread": spread, "excess_up": 0.6012 * spread, "excess_down": 0.6012 * spread}
     return Baseline(**{**fields, **changes})
 
 
@@ -35,27 +37,66 @@ def test_model_thresholds_are_the_profiles_absolute_levels(tiny_profile_dict):
                                           [np.nan] * 3])
     np.testing.assert_allclose(th.danger[0], [1.5, 3.0, np.nan])
     np.testing.assert_allclose(th.reference, np.tile([1.0, 2.0, 0.5], (3, 1)))
+    assert np.isnan(th.alert_low).all() and np.isnan(th.h_up).all()  # no scatter: no falls
 
 
 def test_learned_thresholds_are_the_baseline_times_the_model_ratios(tiny_profile_dict):
     th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG,
-                          baseline=baseline((0.1, 0.2, 0.05), (0.001, 0.002, 0.001)))
+                          baseline=baseline((0.1, 0.2, 0.05), (0.001, 0.001, 0.001)))
     assert th.source == "learned"
     np.testing.assert_allclose(th.alert[0], [0.12, 0.24, np.nan])
     np.testing.assert_allclose(th.danger[1], [0.15, 0.30, np.nan])
     np.testing.assert_allclose(th.reference[2], [0.1, 0.2, 0.05])
+    # the profile's monitored band features also watch falls, and run the CUSUM
+    armed = np.isfinite(th.alert)
+    assert (np.isfinite(th.alert_low) == armed).all() and (th.alert_low[armed] < 0.2).all()
+    assert (np.isfinite(th.scale_up) == armed).all()
 
 
 def test_learned_alert_keeps_clear_of_the_healthy_scatter(tiny_profile_dict):
-    # peak scatters by 0.02 around 0.1: ×1.2 would be 0.12, inside 8 spreads (0.26)
-    learned = baseline((0.1, 0.2, 0.05), (0.02, 0.002, 0.001))
-    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=learned)
-    assert th.alert[0, 0] == pytest.approx(0.26)
-    assert th.danger[0, 0] == pytest.approx(0.26)  # never below alert
-    assert th.alert[0, 1] == pytest.approx(0.24)  # p2p: 0.2 + 8 × 0.002 < 0.2 × 1.2
-    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=learned,
-                          spread_margin=3.0)
-    assert th.alert[0, 0] == pytest.approx(0.16)
+    # peak scatters by 20 % (log) around 0.1: ×1.2 would be inside its own scatter
+    wide = baseline((0.1, 0.2, 0.05), (0.2, 0.001, 0.001))
+    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=wide)
+    assert th.alert[0, PEAK] > 0.1 * np.exp(5 * 0.2)
+    assert th.danger[0, PEAK] == th.alert[0, PEAK]  # never below alert
+    assert th.alert[0, P2P] == pytest.approx(0.24)  # p2p: the model's ratio is the higher
+    fewer = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=wide,
+                             settings=LimitSettings(false_alarms_per_hour=100.0))
+    assert fewer.alert[0, PEAK] < th.alert[0, PEAK]  # more false alarms allowed: closer
+
+
+def test_statistical_limits_widen_for_a_short_baseline_and_a_heavy_tail(tiny_profile_dict):
+    profile = from_dict(tiny_profile_dict)
+    long, short = (build_thresholds(profile, "vs", **CONFIG,
+                                    baseline=baseline((1, 1, 1), (0.2, 0.2, 0.2), n))
+                   for n in (2000, 40))
+    assert short.alert[0, PEAK] > long.alert[0, PEAK]
+    assert short.h_up[0, PEAK] < long.h_up[0, PEAK] or short.k_up[0, PEAK] > long.k_up[0, PEAK]
+    heavy = baseline((1, 1, 1), (0.2, 0.2, 0.2), 2000, excess_up=np.full((3, 3), 0.5))
+    th = build_thresholds(profile, "vs", **CONFIG, baseline=heavy)
+    assert th.alert[0, PEAK] > long.alert[0, PEAK]  # the upper tail only …
+    assert th.alert_low[0, PEAK] == long.alert_low[0, PEAK]  # … not the lower one
+    assert th.scale_up[0, PEAK] > long.scale_up[0, PEAK]
+
+
+def test_the_baseline_source_arms_every_band_feature_both_ways_without_a_model():
+    th = build_thresholds(None, "vs", **CONFIG, baseline=baseline((1, 2, 0.5), (0.1,) * 3),
+                          settings=LimitSettings(features=("peak", "p2p", "rms"),
+                                                 danger_ratio=2.0))
+    assert th.source == "baseline" and th.profile is None and th.armed.all()
+    assert (th.alert > th.reference).all() and (th.alert_low < th.reference).all()
+    assert (th.danger >= 2.0 * th.reference - 1e-12).all()
+    assert (th.danger_low <= th.reference / 2.0 + 1e-12).all()
+    assert th.diagnose(th.reference) is None  # no model, no defect names
+    with pytest.raises(ConfigError, match="must learn one first"):
+        build_thresholds(None, "vs", **CONFIG)
+
+
+def test_a_dead_band_is_not_armed():
+    b = baseline((1, 2, 0.5), (0.1,) * 3)
+    b.median[2] = 0.0  # a2 holds nothing
+    th = build_thresholds(None, "vs", **CONFIG, baseline=b)
+    assert not th.armed[2].any() and th.armed[:2, :2].all()
 
 
 @pytest.mark.parametrize(("change", "key"), [
@@ -75,13 +116,13 @@ def test_a_profile_for_another_configuration_is_refused(tiny_profile_dict, chang
 
 def test_learned_levels_do_not_depend_on_the_profiles_window(tiny_profile_dict):
     th = build_thresholds(from_dict(tiny_profile_dict), "vs", **{**CONFIG, "window": 0.5},
-                          baseline=baseline((1, 1, 1), (0, 0, 0), window=0.5))
+                          baseline=baseline((1, 1, 1), (0.01,) * 3, window=0.5))
     assert th.source == "learned"
 
 
 def test_a_profile_can_be_checked_before_learning_starts(tiny_profile_dict):
     profile = from_dict(tiny_profile_dict)
-    other_window = {**CONFIG, "window": 0.5}
+    other_window = {**{k: v for k, v in CONFIG.items() if k != "hop"}, "window": 0.5}
     assert check_profile(profile, "vs", **other_window, absolute=False).name == "vs"
     with pytest.raises(ConfigError, match="feature window"):
         check_profile(profile, "vs", **other_window)
@@ -90,7 +131,7 @@ def test_a_profile_can_be_checked_before_learning_starts(tiny_profile_dict):
 def test_a_baseline_of_another_configuration_is_refused(tiny_profile_dict):
     with pytest.raises(ConfigError) as err:
         build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG,
-                         baseline=baseline((1, 1, 1), (0, 0, 0), window=0.4),
+                         baseline=baseline((1, 1, 1), (0.01,) * 3, window=0.4),
                          baseline_file="vs.baseline.json")
     assert err.value.file == "vs.baseline.json" and err.value.key == "window"
 
@@ -130,7 +171,7 @@ def test_the_builtin_profile_arms_both_channels_of_the_paper_rig():
     profile = builtin_profile()
     for name, fs, levels in (("vs", 10_000.0, 6), ("ae", 100_000.0, 9)):
         th = build_thresholds(profile, name, fs=fs, levels=levels, mode=profile.band_signal,
-                              window=profile.window)
+                              window=profile.window, hop=profile.hop)
         assert th.alert.shape == (levels + 1, 3)
         monitored = np.isfinite(th.alert)
         assert monitored.any() and (th.danger[monitored] >= th.alert[monitored]).all()

@@ -1,14 +1,26 @@
-"""The healthy baseline of every band feature of a channel: learned on the rig, or loaded.
+"""The healthy baseline of every band feature of a channel, per operating bin: learned on the
+rig, stored, loaded.
 
-A `BaselineLearner` collects the feature windows of the first ``seconds`` of stream time of a
-healthy channel and reduces them to robust statistics per band and feature: the median and the
-spread (1.4826 × median absolute deviation, the standard deviation for Gaussian data). The
-result, a `Baseline`, is stored as JSON (schema ``"gearwatch.baseline/1"``) and written
-atomically — temporary file, fsync, rename, fsync of the folder — so that a restart, even after
-a SIGKILL, finds either the old file or the new one, never half of one.
+A `BaselineLearner` collects the feature windows a healthy channel spends in one operating bin
+(`monitor.detection.operating`) until they add up to ``seconds`` of stream time, and reduces
+them to robust statistics per band and feature, in log space where a defect's ratio is a
+shift (`monitor.detection.limits`):
+
+- ``median``: the median feature value (the reference every ratio is taken to);
+- ``spread``: 1.4826 × the median absolute deviation of ``ln(value)`` (the relative scatter;
+  the standard deviation of the log for log-normal data);
+- ``excess_up`` / ``excess_down``: the mean distance of ``ln(value)`` beyond its upper / lower
+  quartile, which measures how heavy each tail is.
+
+A `BaselineSet` holds one `Baseline` per learned bin of a channel and is stored as one JSON
+file (schema ``"gearwatch.baseline/2"``), written atomically — temporary file, fsync, rename,
+fsync of the folder — so that a restart, even after a SIGKILL, finds either the old file or
+the new one. A file of the single-bin schema ``"gearwatch.baseline/1"`` still loads, as the
+nominal bin, with tails assumed normal.
 
 A baseline only applies to the configuration it was learned with (sampling rate, levels,
-band-signal mode, window length): `Baseline.require` refuses any other with a `ConfigError`.
+band-signal mode, window, and the bins' grid): `BaselineSet.require` refuses any other with a
+`ConfigError`.
 
 Examples
 --------
@@ -16,17 +28,18 @@ Examples
 >>> from monitor.dsp.features import FeatureBatch
 >>> from monitor.dsp.bands import band_table
 >>> learner = BaselineLearner("vs", fs=1000.0, levels=1, mode="reconstructed",
-...                           window=0.2, seconds=1.0)
+...                           window=0.2, hop=0.1, seconds=1.0)
 >>> ones = np.ones((11, 2))
 >>> learner.push(FeatureBatch(np.arange(11) * 0.1, ones, 2 * ones, ones, band_table(1000.0, 1)))
 True
->>> learner.result().median["p2p"].tolist()
+>>> learner.result().median[:, 1].tolist()       # p2p of d1 and a1
 [2.0, 2.0]
 """
 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -38,35 +51,60 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES
 from monitor.schema import Field, check
 
-SCHEMA = "gearwatch.baseline/1"
+from .limits import NORMAL_EXCESS
+from .operating import Key
+
+SCHEMA = "gearwatch.baseline/2"
+SCHEMA_V1 = "gearwatch.baseline/1"
 
 #: MAD → standard deviation for normally distributed data.
 _MAD_TO_STD = 1.482602218505602
 
-_STAT = {"median": Field(float, minimum=0, doc="median over the learning windows"),
-         "spread": Field(float, minimum=0, doc="1.4826 × median absolute deviation")}
+_NUM = {"type": float, "minimum": 0, "maximum": 1e300}
+_STAT = {"median": Field(**_NUM, doc="median over the learning windows"),
+         "spread": Field(**_NUM, doc="1.4826 × MAD of ln(value)"),
+         "excess_up": Field(**_NUM, doc="mean excess of ln(value) beyond its upper quartile"),
+         "excess_down": Field(**_NUM,
+                              doc="mean excess of ln(value) beyond its lower quartile")}
 _BAND = {"band": Field(str, doc="band name, d1 … aL"),
-         "f_lo": Field(float, minimum=0, doc="lower band limit, Hz"),
-         "f_hi": Field(float, minimum=0, doc="upper band limit, Hz"),
+         "f_lo": Field(float, minimum=0, maximum=1e12, doc="lower band limit, Hz"),
+         "f_hi": Field(float, minimum=0, maximum=1e12, doc="upper band limit, Hz"),
          **{f: Field(dict, spec=_STAT) for f in FEATURES}}
+_BIN = {
+    "speed_index": Field((int, type(None)), default=None, doc="speed bin from nominal"),
+    "load_index": Field((int, type(None)), default=None, doc="load bin from nominal"),
+    "label": Field(str, default="any", doc="bin label"),
+    "seconds": Field(float, minimum=0, maximum=1e12, doc="stream time learned over, s"),
+    "n_windows": Field(int, minimum=1, doc="feature windows learned from"),
+    "t_start": Field(float, minimum=-1e15, maximum=1e15, doc="first window's end, s"),
+    "t_end": Field(float, minimum=-1e15, maximum=1e15, doc="last window's end, s"),
+    "bands": Field(list, spec=_BAND, doc="one entry per band, d1 … dL, aL"),
+}
+_GRID = {"nominal_rpm": Field((float, type(None)), default=None, minimum=0, maximum=1e6),
+         "speed_bin": Field(float, minimum=0, maximum=1),
+         "nominal_load": Field((float, type(None)), default=None, minimum=0, maximum=1e12),
+         "load_bin": Field(float, minimum=0, maximum=10),
+         "load_units": Field(str)}
 _FILE = {
     "schema": Field(str, choices=(SCHEMA,), doc="baseline file schema"),
     "channel": Field(str, doc="channel name"),
-    "fs": Field(float, minimum=0, exclusive=True, doc="sampling rate, Hz"),
-    "levels": Field(int, minimum=1, doc="decomposition levels"),
+    "fs": Field(float, minimum=0, exclusive=True, maximum=1e12, doc="sampling rate, Hz"),
+    "levels": Field(int, minimum=1, maximum=30, doc="decomposition levels"),
     "mode": Field(str, choices=("reconstructed", "coefficients"), doc="band-signal mode"),
-    "window": Field(float, minimum=0, exclusive=True, doc="feature window, s"),
-    "seconds": Field(float, minimum=0, doc="stream time learned over, s"),
-    "n_windows": Field(int, minimum=1, doc="feature windows learned from"),
-    "t_start": Field(float, doc="stream time of the first window's end, s"),
-    "t_end": Field(float, doc="stream time of the last window's end, s"),
-    "bands": Field(list, spec=_BAND, doc="one entry per band, d1 … dL, aL"),
+    "window": Field(float, minimum=0, exclusive=True, maximum=1e6, doc="feature window, s"),
+    "hop": Field(float, minimum=0, exclusive=True, maximum=1e6, doc="feature hop, s"),
+    "grid": Field(dict, spec=_GRID, doc="the operating bins the baselines belong to"),
+    "bins": Field(list, spec=_BIN, doc="one entry per learned operating bin"),
 }
+_FILE_V1 = {**{k: _FILE[k] for k in ("channel", "fs", "levels", "mode", "window")},
+            "schema": Field(str, choices=(SCHEMA_V1,)),
+            **{k: _BIN[k] for k in ("seconds", "n_windows", "t_start", "t_end")},
+            "bands": Field(list, doc="one entry per band, d1 … dL, aL")}
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class Baseline:
-    """Robust healthy levels of one channel's band features.
+    """Robust healthy levels of one channel's band features in one operating bin.
 
     Attributes
     ----------
@@ -75,16 +113,20 @@ class Baseline:
         Sampling rate, Hz.
     levels : int
     mode : {"reconstructed", "coefficients"}
-        Band-signal mode of the pipeline the features came from.
-    window : float
-        Feature window, s.
+    window, hop : float
+        Feature window and hop, s.
     seconds : float
-        Stream time spanned by the learning windows, s.
+        Stream time the learning windows cover, s.
     n_windows : int
     t_start, t_end : float
         Stream time of the first and last learning window's end, s.
-    median, spread : dict of str to ndarray, shape (n_bands,)
-        Per feature (`monitor.events.FEATURES`), in band order, in the band signal's units.
+    median, spread, excess_up, excess_down : ndarray, shape (n_bands, 3)
+        Band order, `monitor.events.FEATURES` order (module docstring); the median in the
+        band signal's units, the others in natural-log units.
+    key : (int or None, int or None)
+        The operating bin (`monitor.detection.operating.Key`).
+    label : str
+        The bin's label.
     """
 
     channel: str
@@ -92,21 +134,90 @@ class Baseline:
     levels: int
     mode: str
     window: float
+    hop: float
     seconds: float
     n_windows: int
     t_start: float
     t_end: float
-    median: dict[str, np.ndarray] = field(repr=False)
-    spread: dict[str, np.ndarray] = field(repr=False)
+    median: np.ndarray = field(repr=False)
+    spread: np.ndarray = field(repr=False)
+    excess_up: np.ndarray = field(repr=False)
+    excess_down: np.ndarray = field(repr=False)
+    key: Key = (None, None)
+    label: str = "any"
 
     @property
     def bands(self):
         """The `monitor.dsp.bands.Band` s of this configuration, in order."""
         return band_table(self.fs, self.levels)
 
+    @property
+    def n_independent(self) -> float:
+        """Windows that share no sample: overlapping windows count as a fraction of one."""
+        return self.n_windows * min(1.0, self.hop / self.window)
+
+    def _bin_dict(self) -> dict:
+        bands = []
+        for i, band in enumerate(self.bands):
+            entry = {"band": band.name, "f_lo": band.f_lo, "f_hi": band.f_hi}
+            for j, f in enumerate(FEATURES):
+                entry[f] = {k: float(getattr(self, k)[i, j])
+                            for k in ("median", "spread", "excess_up", "excess_down")}
+            bands.append(entry)
+        return {"speed_index": self.key[0], "load_index": self.key[1], "label": self.label,
+                "seconds": self.seconds, "n_windows": self.n_windows,
+                "t_start": self.t_start, "t_end": self.t_end, "bands": bands}
+
+
+def _stats_of(bands: list, levels: int, file: str | None, key: str) -> dict[str, np.ndarray]:
+    names = band_names(levels)
+    got = tuple(b["band"] if isinstance(b, dict) else repr(b) for b in bands)
+    if got != names:
+        raise ConfigError(f"expected bands {', '.join(names)} for {levels} levels, got "
+                          f"{', '.join(map(str, got))}", file, key)
+    return {k: np.array([[b[f][k] for f in FEATURES] for b in bands])
+            for k in ("median", "spread", "excess_up", "excess_down")}
+
+
+class BaselineSet:
+    """The learned baselines of one channel, one per operating bin, stored in one file.
+
+    Parameters
+    ----------
+    channel : str
+    fs, levels, mode, window, hop
+        The pipeline configuration the baselines belong to.
+    grid : dict
+        The operating bins' grid (`monitor.detection.operating.Bins.to_dict`).
+    """
+
+    def __init__(self, channel: str, fs: float, levels: int, mode: str, window: float,
+                 hop: float, grid: dict):
+        self.channel, self.fs, self.levels, self.mode = channel, float(fs), int(levels), mode
+        self.window, self.hop, self.grid = float(window), float(hop), dict(grid)
+        self.baselines: dict[Key, Baseline] = {}
+
+    def __len__(self) -> int:
+        return len(self.baselines)
+
+    def get(self, key: Key) -> Baseline | None:
+        return self.baselines.get(key)
+
+    def add(self, baseline: Baseline) -> None:
+        """Keep ``baseline`` as its bin's (replacing an older one)."""
+        self.baselines[baseline.key] = baseline
+
+    def forget(self, key: Key | None = None) -> int:
+        """Drop the baseline of bin ``key`` (every bin when None); return how many went."""
+        if key is None:
+            n = len(self.baselines)
+            self.baselines.clear()
+            return n
+        return int(self.baselines.pop(key, None) is not None)
+
     def require(self, channel: str, fs: float, levels: int, mode: str, window: float,
-                file: str | None = None) -> None:
-        """Raise `ConfigError` unless this baseline was learned with this configuration."""
+                grid: dict, file: str | None = None) -> None:
+        """Raise `ConfigError` unless these baselines were learned with this configuration."""
         wanted = {"channel": channel, "fs": float(fs), "levels": int(levels), "mode": mode,
                   "window": float(window)}
         for key, value in wanted.items():
@@ -115,43 +226,83 @@ class Baseline:
             if not same:
                 raise ConfigError(f"baseline was learned with {key} = {mine!r}, but the channel "
                                   f"is configured with {value!r}; learn it again", file, key)
+        if self.baselines and self.grid != grid:
+            raise ConfigError(f"baselines were learned in operating bins {self.grid}, but the "
+                              f"configuration gives {grid}; learn them again (delete the file)",
+                              file, "grid")
 
     def to_dict(self) -> dict:
-        bands = []
-        for i, band in enumerate(self.bands):
-            entry = {"band": band.name, "f_lo": band.f_lo, "f_hi": band.f_hi}
-            for f in FEATURES:
-                entry[f] = {"median": float(self.median[f][i]), "spread": float(self.spread[f][i])}
-            bands.append(entry)
         return {"schema": SCHEMA, "channel": self.channel, "fs": self.fs, "levels": self.levels,
-                "mode": self.mode, "window": self.window, "seconds": self.seconds,
-                "n_windows": self.n_windows, "t_start": self.t_start, "t_end": self.t_end,
-                "bands": bands}
+                "mode": self.mode, "window": self.window, "hop": self.hop, "grid": self.grid,
+                "bins": [b._bin_dict() for b in self.baselines.values()]}
 
     @classmethod
-    def from_dict(cls, d: dict, file: str | None = None) -> Baseline:
-        """Validate and build; errors name ``file`` and the key."""
-        if isinstance(d, dict) and "schema" in d and d["schema"] != SCHEMA:
+    def from_dict(cls, d: dict, file: str | None = None, grid: dict | None = None,
+                  hop: float | None = None) -> BaselineSet:
+        """Validate and build; errors name ``file`` and the key.
+
+        ``grid`` and ``hop`` are what a single-bin ``/1`` file, which has neither, is taken
+        to belong to (its baseline becomes the nominal bin's).
+        """
+        if not isinstance(d, dict):
+            raise ConfigError(f"expected a JSON object, got {type(d).__name__}", file)
+        if d.get("schema") == SCHEMA_V1:
+            return cls._from_v1(d, file, grid or {}, hop)
+        if "schema" in d and d["schema"] != SCHEMA:
             raise ConfigError(f"baseline schema {d['schema']!r} is not supported; "
                               f"expected {SCHEMA!r}", file, "schema")
         d = check(d, _FILE, file)
+        out = cls(d["channel"], d["fs"], d["levels"], d["mode"], d["window"], d["hop"],
+                  d["grid"])
+        for i, b in enumerate(d["bins"]):
+            k = f"bins[{i}]"
+            if not isinstance(b, dict):
+                raise ConfigError(f"expected a table, got {b!r}", file, k)
+            stats = _stats_of(b["bands"], d["levels"], file, f"{k}.bands")
+            key = (b["speed_index"], b["load_index"])
+            if key in out.baselines:
+                raise ConfigError(f"bin {b['label']!r} is learned twice", file, k)
+            out.add(Baseline(d["channel"], d["fs"], d["levels"], d["mode"], d["window"],
+                             d["hop"], b["seconds"], b["n_windows"], b["t_start"], b["t_end"],
+                             **stats, key=key, label=b["label"]))
+        return out
+
+    @classmethod
+    def _from_v1(cls, d: dict, file: str | None, grid: dict, hop: float | None) -> BaselineSet:
+        d = check(d, _FILE_V1, file)
+        stat = {"median": Field(**_NUM), "spread": Field(**_NUM)}
+        band_spec = {**{k: _BAND[k] for k in ("band", "f_lo", "f_hi")},
+                     **{f: Field(dict, spec=stat) for f in FEATURES}}
+        bands = [check(b, band_spec, file, f"bands[{i}]") if isinstance(b, dict) else b
+                 for i, b in enumerate(d["bands"])]
         names = band_names(d["levels"])
-        got = tuple(b["band"] if isinstance(b, dict) else repr(b) for b in d["bands"])
-        if got != names or not all(isinstance(b, dict) for b in d["bands"]):
+        got = tuple(b["band"] if isinstance(b, dict) else repr(b) for b in bands)
+        if got != names:
             raise ConfigError(f"expected bands {', '.join(names)} for {d['levels']} levels, "
                               f"got {', '.join(map(str, got))}", file, "bands")
-        stats = {s: {f: np.array([b[f][s] for b in d["bands"]]) for f in FEATURES}
-                 for s in ("median", "spread")}
-        return cls(d["channel"], d["fs"], d["levels"], d["mode"], d["window"], d["seconds"],
-                   d["n_windows"], d["t_start"], d["t_end"], **stats)
+        median = np.array([[b[f]["median"] for f in FEATURES] for b in bands])
+        linear = np.array([[b[f]["spread"] for f in FEATURES] for b in bands])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            spread = np.where(median > 0, linear / median, 0.0)
+        hop = d["window"] if hop is None else hop
+        key = (0 if grid.get("nominal_rpm") else None, 0 if grid.get("nominal_load") else None)
+        out = cls(d["channel"], d["fs"], d["levels"], d["mode"], d["window"], hop, grid)
+        out.add(Baseline(d["channel"], d["fs"], d["levels"], d["mode"], d["window"], hop,
+                         d["seconds"], d["n_windows"], d["t_start"], d["t_end"], median, spread,
+                         NORMAL_EXCESS * spread, NORMAL_EXCESS * spread, key=key))
+        return out
 
     def save(self, path: str | Path) -> None:
         """Write atomically: a crash at any point leaves the previous file or this one."""
         atomic.write_text(path, json.dumps(self.to_dict(), indent=1, allow_nan=False))
 
 
-def load_baseline(path: str | Path) -> Baseline:
-    """Read a baseline file; a missing, unreadable or invalid file is a `ConfigError`."""
+def load_baselines(path: str | Path, grid: dict | None = None,
+                   hop: float | None = None) -> BaselineSet:
+    """Read a baseline file; a missing, unreadable or invalid file is a `ConfigError`.
+
+    ``grid`` and ``hop`` place the baseline of a single-bin ``/1`` file.
+    """
     path = Path(path)
     try:
         d = json.loads(path.read_text(encoding="utf-8"))
@@ -162,7 +313,7 @@ def load_baseline(path: str | Path) -> Baseline:
     except json.JSONDecodeError as exc:
         raise ConfigError(f"not valid JSON at line {exc.lineno} column {exc.colno} "
                           f"(byte {exc.pos}): {exc.msg}", str(path)) from None
-    return Baseline.from_dict(d, str(path))
+    return BaselineSet.from_dict(d, str(path), grid, hop)
 
 
 class BaselineLearner:
@@ -175,70 +326,97 @@ class BaselineLearner:
         Sampling rate, Hz.
     levels : int
     mode : {"reconstructed", "coefficients"}
-    window : float
-        Feature window of the pipeline, s.
+    window, hop : float
+        Feature window and hop of the pipeline, s.
     seconds : float
-        Stream time to learn over, s: learning ends with the first window whose end lies
-        ``seconds`` or more after the first window's end.
+        Stream time to learn over, s: learning ends with the window that brings the windows
+        taken to ``seconds / hop + 1`` (a contiguous stretch of ``seconds``; windows need not
+        be contiguous: a bin the rig passes through now and then learns across visits).
+    key, label
+        The operating bin learned.
 
     Feed it only windows of a healthy channel (the caller holds back sensor faults). Memory is
     one row per window: 3 × n_bands floats per hop.
     """
 
     def __init__(self, channel: str, fs: float, levels: int, mode: str, window: float,
-                 seconds: float):
-        if not seconds > 0:
+                 hop: float, seconds: float, key: Key = (None, None), label: str = "any"):
+        if not (math.isfinite(seconds) and seconds > 0):
             raise ConfigError(f"baseline learning time must be > 0 s, got {seconds!r}")
         self.channel, self.fs, self.levels = channel, float(fs), int(levels)
-        self.mode, self.window, self.seconds = mode, float(window), float(seconds)
+        self.mode, self.window, self.hop = mode, float(window), float(hop)
+        self.seconds, self.key, self.label = float(seconds), key, label
         self.names = band_names(self.levels)
-        self._rows: list[np.ndarray] = []  # (3, k, n_bands) per push
+        self.needed = round(self.seconds / self.hop) + 1
+        self._rows: list[np.ndarray] = []  # (k, n_bands, 3) per push
         self._t: list[np.ndarray] = []
-        self.done = False
+        self._n = 0
+
+    @property
+    def done(self) -> bool:
+        return self._n >= self.needed
 
     def push(self, batch) -> bool:
-        """Add a `monitor.dsp.features.FeatureBatch`; return True once learning is complete.
-
-        Windows after the one that completes learning are ignored.
-        """
-        if self.done or len(batch.t) == 0:
-            return self.done
+        """Add a `monitor.dsp.features.FeatureBatch`'s whole rows; True once complete."""
         got = tuple(b.name for b in batch.bands)
         if got != self.names:
             raise ConfigError(f"feature bands {', '.join(got)} do not match the baseline's "
                               f"{', '.join(self.names)}", key=f"channels.{self.channel}")
-        t = np.asarray(batch.t, dtype=np.float64)
-        t_first = self._t[0][0] if self._t else t[0]
-        over = np.flatnonzero(t - t_first >= self.seconds)
-        k = over[0] + 1 if over.size else t.size
-        self._t.append(t[:k])
-        self._rows.append(np.stack([np.asarray(getattr(batch, f))[:k] for f in FEATURES]))
-        self.done = bool(over.size)
+        values = np.stack([np.asarray(getattr(batch, f), dtype=np.float64) for f in FEATURES],
+                          axis=-1)
+        return self.push_rows(np.asarray(batch.t, dtype=np.float64), values)
+
+    def push_rows(self, t: np.ndarray, values: np.ndarray) -> bool:
+        """Add windows ending at ``t`` (k,) with values (k, n_bands, 3); True once complete.
+
+        Windows after the one that completes learning are ignored.
+        """
+        k = min(len(t), self.needed - self._n)
+        if k <= 0:
+            return self.done
+        self._t.append(np.asarray(t[:k], dtype=np.float64))
+        self._rows.append(np.asarray(values[:k], dtype=np.float64))
+        self._n += k
         return self.done
 
     @property
     def progress(self) -> float:
-        """Fraction of the learning time covered, 0 … 1."""
-        if not self._t:
-            return 0.0
-        return min(1.0, (self._t[-1][-1] - self._t[0][0]) / self.seconds)
+        """Fraction of the learning done, 0 … 1."""
+        return min(1.0, self._n / self.needed)
 
     def result(self) -> Baseline:
         """The learned baseline (call once `done`; earlier gives the windows seen so far)."""
         if not self._t:
             raise ConfigError(f"no feature windows of channel {self.channel!r} to learn a "
                               "baseline from")
-        x = np.concatenate(self._rows, axis=1)  # (3, n_windows, n_bands)
+        x = np.concatenate(self._rows)  # (n_windows, n_bands, 3)
         t = np.concatenate(self._t)
-        # A window holding a non-finite sample gives NaN features; it is left out.
-        ok = np.isfinite(x).any(axis=1)
+        # A window holding a non-finite sample gives NaN features; it is left out. So is a
+        # value of 0 (a dead band), whose log is not finite.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            y = np.where(x > 0, np.log(x), np.nan)
+        ok = np.isfinite(x).any(axis=0)
         if not ok.all():
-            f, b = np.argwhere(~ok)[0]
+            b, f = np.argwhere(~ok)[0]
             raise ConfigError(f"no finite {FEATURES[f]} window in band {self.names[b]} of "
                               f"channel {self.channel!r} to learn a baseline from")
-        med = np.nanmedian(x, axis=1)
-        spread = _MAD_TO_STD * np.nanmedian(np.abs(x - med[:, None, :]), axis=1)
-        return Baseline(self.channel, self.fs, self.levels, self.mode, self.window,
-                        float(t[-1] - t[0]), int(t.size), float(t[0]), float(t[-1]),
-                        median=dict(zip(FEATURES, med, strict=True)),
-                        spread=dict(zip(FEATURES, spread, strict=True)))
+        dead = ~np.isfinite(y).any(axis=0)
+        y[:, dead] = 0.0
+        med = np.nanmedian(y, axis=0)
+        dev = y - med
+        spread = _MAD_TO_STD * np.nanmedian(np.abs(dev), axis=0)
+        q_hi, q_lo = np.nanquantile(dev, 0.75, axis=0), np.nanquantile(dev, 0.25, axis=0)
+        with np.errstate(invalid="ignore"):
+            up, down = _mean_excess(dev - q_hi), _mean_excess(q_lo - dev)
+        median = np.where(dead, 0.0, np.exp(med))
+        return Baseline(self.channel, self.fs, self.levels, self.mode, self.window, self.hop,
+                        float(t.size * self.hop), int(t.size), float(t.min()), float(t.max()),
+                        median, np.where(dead, 0.0, spread), np.where(dead, 0.0, up),
+                        np.where(dead, 0.0, down), key=self.key, label=self.label)
+
+
+def _mean_excess(excess: np.ndarray) -> np.ndarray:
+    """Mean of the positive values along the first axis (0 where there are none)."""
+    over = np.where(excess > 0, excess, 0.0)
+    count = (excess > 0).sum(axis=0)
+    return np.divide(over.sum(axis=0), count, out=np.zeros(over.shape[1:]), where=count > 0)

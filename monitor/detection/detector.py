@@ -1,13 +1,28 @@
 """The alarm detector: normal / alert / danger per channel, band and feature, and sensor faults.
 
-For every band feature of a channel the detector keeps a level with the behaviour of the
-reference monitoring systems:
+Every band feature of a channel is watched by up to four tests, each with its own state, and
+its level is the highest of them:
 
-- **hysteresis**: a level is held until the value falls below its threshold × (1 − h);
-- **on-delay / off-delay**: a level rises only after ``on_delay`` consecutive windows above
-  its threshold, and falls only after ``off_delay`` consecutive windows below its clear level;
-- **latching** (optional): a raised level is held, even once the value is back to normal,
-  until `Detector.acknowledge` releases it.
+- **rise** and **fall**: one window beyond a limit (`monitor.detection.thresholds`), with
+  - *on-delay / off-delay*: a level rises only after ``on_delay`` consecutive windows beyond
+    its limit, and falls only after ``off_delay`` consecutive windows back past its clear level;
+  - *hysteresis*: the clear level lies back from the limit by the feature's own spread
+    (`Thresholds.clear`), or by the spread it shows now where that is wider (the standard
+    deviation of its log over the last `RECENT` windows that share no sample: not a robust
+    measure on purpose, since a new state's scatter must widen the clearance before it is
+    the majority of the windows), so a feature hovering at a limit does not chatter,
+    however much a defect makes it scatter or wander;
+- **CUSUM** rise and fall (`monitor.detection.sequential`): the evidence of a small shift
+  that lasts, over windows that share no sample; it raises ``alert``.
+
+**Latching** (optional) holds a raised level, even once the value is back to normal, until
+`Detector.acknowledge` releases it.
+
+Every window is judged in its **context** (`Context`): the limits of the operating bin it
+falls in, or none while the channel learns that bin, waits for a command to learn it, or the
+operating point moves (`monitor.events.MODES`). A window not judged changes no level; a new
+set of limits (another bin, a new baseline) restarts the pending delays and the CUSUM's
+evidence, and levels are judged on against the new limits.
 
 Channel health (`monitor.detection.health`) gates it all: when a channel's health is not
 ``"ok"`` the detector raises one ``sensor_fault`` alarm whose reason is the health state,
@@ -15,13 +30,14 @@ freezes the band levels (pending delays restart) and evaluates no window until h
 ``"ok"`` again, when a closing alarm returns the channel to its band level.
 
 Every band of a window is judged as soon as that band has finished it (a batch's lead rows,
-`monitor.dsp.features.FeatureBatch.lead`), so an alarm in a high band never waits for the deepest
-band's long filter; each band's window is judged once.
+`monitor.dsp.features.FeatureBatch.lead`), so an alarm in a high band never waits for the
+deepest band's long filter; each band's window is judged once.
 
 Every level change is one `monitor.events.Alarm`, id ``"<rig>/<channel>/<seq>"`` with ``seq``
 counting on from the start the daemon restores from its journal. The alarm timeline depends
-only on the input (no clock but ``Alarm.wall_time``). Rising alarms name the most likely defect:
-the nearest model signature to the ratios to the reference level
+only on the input (no clock but ``Alarm.wall_time``). Rising alarms say which way the feature
+moved and by what ratio of its baseline, and with a profile name the most likely defect: the
+nearest model signature to the ratios to the reference level
 (`monitor.detection.thresholds.Thresholds.diagnose`) of the alarm's window in the bands
 already finished with it, and of the latest window surely finished in the others
 (`monitor.dsp.pipeline.ChannelPipeline.trailing`), so the guess does not depend on block sizes.
@@ -29,8 +45,9 @@ already finished with it, and of the latest window surely finished in the others
 Usage (the daemon's loop)::
 
     det = Detector("paper-rig", DetectorSettings(on_delay=2))
-    det.add_channel("vs", pipeline.bands, window=0.2, thresholds=th, seq=journal_next_seq,
+    det.add_channel("vs", pipeline.bands, window=0.2, hop=0.1, seq=journal_next_seq,
                     trailing=pipeline.trailing)
+    det.set_thresholds("vs", th)                   # or a context per window, see update
     det.load_state(saved)                          # latched alarms across a restart
     for block in source:
         health = monitor_health.update(block.samples, block.t0, block.new_segment)
@@ -38,27 +55,36 @@ Usage (the daemon's loop)::
         for alarm in det.update("vs", batch, health, t=block.t0):
             publish(alarm)
     det.acknowledge("vs")                          # returns the releasing alarms
-
-In learned mode the channel is added with ``thresholds=None`` (health is still watched) and
-`Detector.set_thresholds` arms it once the baseline is learned.
 """
 
 from __future__ import annotations
 
+import math
 import time
+import warnings
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from monitor.dsp.bands import Band
 from monitor.errors import ConfigError
-from monitor.events import FEATURES, HEALTH, Alarm, ChannelState, Level
+from monitor.events import FEATURES, HEALTH, MODES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field, check
 
+from .sequential import Cusum
 from .thresholds import Thresholds
 
-STATE_SCHEMA = "gearwatch.detector/1"
+STATE_SCHEMA = "gearwatch.detector/2"
+
+#: Independent windows the spread a feature shows now is measured over.
+RECENT = 32
+
+# the tests of a band feature, in the order of the state arrays' first axis
+RISE, FALL, CUSUM_RISE, CUSUM_FALL = range(4)
+_DIRECTION = ("rise", "fall", "rise", "fall")
+_TEST = ("window", "window", "cusum", "cusum")
 
 
 @dataclass(frozen=True)
@@ -67,30 +93,17 @@ class DetectorSettings:
 
     Attributes
     ----------
-    features : tuple of str
-        Features that raise alarms (the paper found RMS the least telling on VS).
-    hysteresis : float
-        A level clears below threshold × (1 − hysteresis), 0 ≤ h < 1.
     on_delay, off_delay : int
         Consecutive windows (hops) needed to raise, and to lower, a level; ≥ 1.
     latch : bool
         Hold raised levels until acknowledged.
     """
 
-    features: tuple[str, ...] = ("peak", "p2p")
-    hysteresis: float = 0.05
     on_delay: int = 2
     off_delay: int = 3
     latch: bool = False
 
     def __post_init__(self):
-        object.__setattr__(self, "features", tuple(self.features))
-        if not self.features or any(f not in FEATURES for f in self.features):
-            raise ConfigError(f"expected a non-empty list of {', '.join(FEATURES)}, got "
-                              f"{list(self.features)!r}", key="detector.features")
-        if not 0.0 <= self.hysteresis < 1.0:
-            raise ConfigError(f"expected a number in [0, 1), got {self.hysteresis!r}",
-                              key="detector.hysteresis")
         for k in ("on_delay", "off_delay"):
             v = getattr(self, k)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -98,12 +111,36 @@ class DetectorSettings:
                                   key=f"detector.{k}")
 
 
-class _Channel:
-    """Level state of one channel; arrays ``(n_bands, 3)`` as in `monitor.detection.thresholds`."""
+class Context(NamedTuple):
+    """How one window of a channel is to be treated.
 
-    def __init__(self, name: str, bands: tuple[Band, ...], window: float,
-                 settings: DetectorSettings, seq: int, trailing: np.ndarray | None):
+    Attributes
+    ----------
+    thresholds : Thresholds or None
+        The limits to judge it by; None: it is not judged.
+    mode : str
+        One of `monitor.events.MODES`.
+    point : OperatingPoint or None
+        The operating point of the window.
+    progress : float
+        Fraction of the bin's baseline learned (1 when armed).
+    """
+
+    thresholds: Thresholds | None
+    mode: str = "armed"
+    point: OperatingPoint | None = None
+    progress: float = 1.0
+
+
+class _Channel:
+    """Level state of one channel; arrays are ``(4, n_bands, 3)``: tests × band features."""
+
+    def __init__(self, name: str, bands: tuple[Band, ...], window: float, hop: float,
+                 settings: DetectorSettings, seq: int, trailing: np.ndarray | None,
+                 floor: float):
         self.name, self.bands, self.window, self.settings = name, tuple(bands), window, settings
+        self.hop, self.floor = hop, floor
+        self.hops_per_window = max(1, round(window / hop))
         n = len(self.bands)
         self.trailing = np.zeros((n, n), np.int64) if trailing is None else np.asarray(
             trailing, np.int64)
@@ -111,24 +148,40 @@ class _Channel:
             raise ValueError(f"trailing must be ({n}, {n}) whole numbers >= 0, got "
                              f"{self.trailing.tolist()}")
         self.recent: list[tuple[float, np.ndarray]] = []  # last windows' values, oldest first
-        self.thresholds: Thresholds | None = None
+        self.history = np.full((RECENT, n, len(FEATURES)), np.nan)  # log values, a ring
+        self.spread = np.zeros((n, len(FEATURES)))  # the spread the features show now
+        self._next = 0  # ring position of the next independent window
+        self.thresholds: Thresholds | None = None  # the limits in force
+        self.fixed: Thresholds | None = None  # set_thresholds: the context without a callable
+        self.cusum: Cusum | None = None
+        self.saved_cusum: dict | None = None  # restored evidence, for its bin's limits
+        self.context = Context(None, "learning", None, 0.0)
         self.seq = int(seq)
         self.t: float | None = None
         self.fault: str | None = None
-        self.enabled = np.zeros((len(self.bands), len(FEATURES)), dtype=bool)
-        self.enabled[:, [FEATURES.index(f) for f in settings.features]] = True
         self.reset_levels()
 
     def reset_levels(self) -> None:
-        shape = (len(self.bands), len(FEATURES))
+        shape = (4, len(self.bands), len(FEATURES))
         self.level = np.zeros(shape, dtype=np.int64)
-        self.latched = np.zeros(shape, dtype=np.int64)
         self.on = np.zeros(shape, dtype=np.int64)
         self.off = np.zeros(shape, dtype=np.int64)
+        self.latched = np.zeros(shape[1:], dtype=np.int64)
+        self.latched_test = np.zeros(shape[1:], dtype=np.int64)  # which test a latch held
+
+    @property
+    def live(self) -> np.ndarray:
+        return self.level.max(axis=0)
 
     @property
     def reported(self) -> np.ndarray:
-        return np.maximum(self.level, self.latched)
+        return np.maximum(self.live, self.latched)
+
+    def cause(self) -> np.ndarray:
+        """Which test holds each band feature's reported level (a latch: the one it held)."""
+        live = self.live
+        test = np.argmax(self.level == live[None], axis=0)  # window tests before the CUSUM
+        return np.where(self.latched > live, self.latched_test, test)
 
     def remember(self, t: float, v: np.ndarray, fresh: np.ndarray) -> None:
         """Keep the newly finished band values of the window ending at ``t``."""
@@ -149,9 +202,52 @@ class _Channel:
                 out[c] = self.recent[at - back][1][c]
         return out
 
+    def follow(self, y: np.ndarray) -> None:
+        """Take the log values of an independent window into the spread they show now."""
+        self.history[self._next % RECENT] = y
+        self._next += 1
+        if self._next >= 4:
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # a feature with no value yet
+                self.spread = np.nan_to_num(np.nanstd(self.history, axis=0))
+
     @property
     def band_level(self) -> Level:
         return Level(int(self.reported.max(initial=0)))
+
+    def arm(self, th: Thresholds | None) -> None:
+        """Judge from now on by ``th``: pending delays and the CUSUM's evidence restart.
+
+        A CUSUM side that was signalling starts its new evidence at its decision interval, so
+        its level holds until the new limits' windows say otherwise (no clear-and-raise again
+        each time the operating bin changes under a shift that persists).
+        """
+        if th is self.thresholds:
+            return
+        self.thresholds = th
+        self.on[:] = 0
+        self.off[:] = 0
+        self.cusum = None
+        if th is not None and (np.isfinite(th.h_up).any() or np.isfinite(th.h_down).any()):
+            self.cusum = Cusum((th.k_up, th.k_down),
+                               (np.where(np.isfinite(th.scale_up), th.h_up, np.nan),
+                                np.where(np.isfinite(th.scale_down), th.h_down, np.nan)))
+            saved = self.saved_cusum
+            self.saved_cusum = None
+            if saved is not None and saved.get("bin") == _bin_label(th):
+                self.cusum.load_state(saved)
+            else:
+                self.cusum.hold(self.level[CUSUM_RISE] > 0, self.level[CUSUM_FALL] > 0)
+        # the CUSUM's levels belong to its evidence: without it they are gone
+        if self.cusum is None:
+            self.level[CUSUM_RISE:] = 0
+        else:
+            self.level[CUSUM_RISE] = self.cusum.signal[0]
+            self.level[CUSUM_FALL] = self.cusum.signal[1]
+
+
+def _bin_label(th: Thresholds) -> str:
+    return th.bin.label if th.bin is not None else ""
 
 
 class Detector:
@@ -176,32 +272,35 @@ class Detector:
     def channels(self) -> tuple[str, ...]:
         return tuple(self._channels)
 
-    def add_channel(self, name: str, bands: Iterable[Band], window: float,
+    def add_channel(self, name: str, bands: Iterable[Band], window: float, hop: float,
                     thresholds: Thresholds | None = None, seq: int = 0,
                     settings: DetectorSettings | None = None,
-                    trailing: np.ndarray | None = None) -> None:
+                    trailing: np.ndarray | None = None, floor: float = 0.0) -> None:
         """Watch channel ``name``.
 
         Parameters
         ----------
         bands : iterable of Band
             The pipeline's bands, in order.
-        window : float
-            Feature window length, s (carried by every alarm).
+        window, hop : float
+            Feature window length and hop, s (the window is carried by every alarm).
         thresholds : Thresholds, optional
-            None until a baseline is learned: only health is watched.
+            The limits of every window (`set_thresholds`); else each `update` gives them.
         seq : int
             Sequence number of the channel's next alarm.
         settings : DetectorSettings, optional
             Overrides the detector's default for this channel.
         trailing : ndarray of int, shape (n_bands, n_bands), optional
-            The pipeline's `monitor.dsp.pipeline.ChannelPipeline.trailing`: which earlier window
-            of each band a defect guess takes; default the alarm's own window in every band.
+            The pipeline's `monitor.dsp.pipeline.ChannelPipeline.trailing`: which earlier
+            window of each band a defect guess takes; default the alarm's own window.
+        floor : float
+            Feature values at or below it (half an ADC step: nothing measured) are no
+            evidence of a fall: a sensor that goes dead is the health check's to report.
         """
         if name in self._channels:
             raise ConfigError(f"channel {name!r} is already watched", key="channels")
-        ch = _Channel(name, tuple(bands), float(window), settings or self.settings, seq,
-                      trailing)
+        ch = _Channel(name, tuple(bands), float(window), float(hop), settings or self.settings,
+                      seq, trailing, float(floor))
         self._channels[name] = ch
         if thresholds is not None:
             self.set_thresholds(name, thresholds)
@@ -214,23 +313,24 @@ class Detector:
                               f"{', '.join(self._channels) or 'none'}", key="channels") from None
 
     def set_thresholds(self, channel: str, thresholds: Thresholds) -> None:
-        """Arm (or re-arm) a channel with new levels; its band levels restart at normal."""
+        """Judge every window of a channel by ``thresholds`` (an `update` without context)."""
         ch = self._channel(channel)
         if tuple(b.name for b in thresholds.bands) != tuple(b.name for b in ch.bands):
             raise ConfigError(f"thresholds for bands {[b.name for b in thresholds.bands]} do "
                               f"not fit channel {channel!r} with bands "
                               f"{[b.name for b in ch.bands]}", key=f"channels.{channel}")
-        ch.thresholds = thresholds
-        ch.reset_levels()
+        ch.fixed = thresholds
+        ch.arm(thresholds)
+        ch.context = Context(thresholds)
 
     def thresholds(self, channel: str) -> Thresholds | None:
-        """The levels a channel is armed with (None while learning)."""
+        """The limits the channel's latest window was judged by (None: none yet)."""
         return self._channel(channel).thresholds
 
     # -- evaluation ---------------------------------------------------------------------------
 
-    def update(self, channel: str, batch, health: str = "ok",
-               t: float | None = None) -> list[Alarm]:
+    def update(self, channel: str, batch, health: str = "ok", t: float | None = None,
+               context: Callable[[float], Context] | None = None) -> list[Alarm]:
         """Evaluate one `monitor.dsp.features.FeatureBatch` of ``channel`` under ``health``.
 
         Parameters
@@ -244,6 +344,9 @@ class Detector:
         t : float, optional
             Stream time of the block, s; stamps sensor-fault alarms (default: the batch's
             first window end, else the last time seen).
+        context : callable, optional
+            ``context(t_end) -> Context`` for each window; default the limits of
+            `set_thresholds` (no window is judged before they are set).
 
         Returns
         -------
@@ -271,66 +374,134 @@ class Detector:
             alarms.append(self._alarm(ch, t, ch.band_level, Level.SENSOR_FAULT,
                                       reason=f"sensor ok again after {ch.fault}"))
             ch.fault = None
-        if windows:
-            ch.t = windows[-1][0]
-        if ch.thresholds is None or not windows:
+        if not windows:
             return alarms
+        ch.t = windows[-1][0]
         if tuple(b.name for b in batch.bands) != tuple(b.name for b in ch.bands):
             raise ConfigError(f"feature bands {[b.name for b in batch.bands]} do not fit "
                               f"channel {channel!r}", key=f"channels.{channel}")
         for tw, v, fresh in windows:
+            ctx = context(tw) if context is not None else Context(
+                ch.fixed, "armed" if ch.fixed is not None else "learning", None,
+                1.0 if ch.fixed is not None else 0.0)
+            if ctx.mode not in MODES:
+                raise ValueError(f"mode must be one of {MODES}, got {ctx.mode!r}")
+            ch.context = ctx
             ch.remember(tw, v, fresh)
-            alarms.extend(self._step(ch, tw, v, fresh))
+            if ctx.thresholds is None:
+                continue
+            before, cause_before = ch.reported, ch.cause()
+            ch.arm(ctx.thresholds)
+            alarms.extend(self._step(ch, tw, v, fresh, ctx.point, before, cause_before))
         return alarms
 
-    def _step(self, ch: _Channel, t: float, v: np.ndarray, fresh: np.ndarray) -> list[Alarm]:
+    def _step(self, ch: _Channel, t: float, v: np.ndarray, fresh: np.ndarray,
+              point: OperatingPoint | None, before: np.ndarray,
+              cause_before: np.ndarray) -> list[Alarm]:
         th, s = ch.thresholds, ch.settings
-        cur = ch.level
-        keep = 1.0 - s.hysteresis
-        to_danger = (v >= th.danger) | ((cur == 2) & (v >= th.danger * keep))
-        to_alert = (v >= th.alert) | ((cur >= 1) & (v >= th.alert * keep))
-        target = np.where(to_danger, 2, np.where(to_alert, 1, 0)) * ch.enabled
-        target = np.where(np.isfinite(v), target, cur)  # a missing value changes nothing
-        judged = fresh[:, None]  # bands judged on this window before are left as they are
-        up, down = judged & (target > cur), judged & (target < cur)
-        ch.on = np.where(judged, np.where(up, ch.on + 1, 0), ch.on)
-        ch.off = np.where(judged, np.where(down, ch.off + 1, 0), ch.off)
-        move = (up & (ch.on >= s.on_delay)) | (down & (ch.off >= s.off_delay))
-        before = ch.reported
-        ch.level = np.where(move, target, cur)
-        ch.on[move] = 0
-        ch.off[move] = 0
+        judged = fresh[:, None] & np.isfinite(v)  # a missing value changes nothing
+        measured = judged & (v > ch.floor)
+        lv = ch.level
+        independent = round(t / ch.hop) % ch.hops_per_window == 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            y = np.where(judged & (v > 0), np.log(v), np.nan)
+        if independent:
+            ch.follow(y)
+        c = np.minimum(th.clear, np.exp(-th.spreads * ch.spread))
+        with np.errstate(invalid="ignore"):
+            up = np.where(
+                (v >= th.danger) | ((lv[RISE] == 2) & (v >= th.danger * c)), 2,
+                np.where((v >= th.alert) | ((lv[RISE] >= 1) & (v >= th.alert * c)), 1, 0))
+            down = np.where(
+                (v <= th.danger_low) | ((lv[FALL] == 2) & (v <= th.danger_low / c)), 2,
+                np.where((v <= th.alert_low) | ((lv[FALL] >= 1) & (v <= th.alert_low / c)),
+                         1, 0))
+        for test, target, seen in ((RISE, up, judged), (FALL, down, measured)):
+            cur = lv[test]
+            rise, fall = seen & (target > cur), seen & (target < cur)
+            ch.on[test] = np.where(seen, np.where(rise, ch.on[test] + 1, 0), ch.on[test])
+            ch.off[test] = np.where(seen, np.where(fall, ch.off[test] + 1, 0), ch.off[test])
+            move = (rise & (ch.on[test] >= s.on_delay)) | (fall & (ch.off[test] >= s.off_delay))
+            lv[test] = np.where(move, target, cur)
+            ch.on[test][move] = 0
+            ch.off[test][move] = 0
+        if ch.cusum is not None and independent:
+            d = y - np.log(th.reference)
+            sig_up, sig_down = ch.cusum.update(d / th.scale_up,
+                                               np.where(measured, d, np.nan) / th.scale_down,
+                                               judged, t)
+            lv[CUSUM_RISE], lv[CUSUM_FALL] = sig_up, sig_down
         if s.latch:
-            ch.latched = np.maximum(ch.latched, ch.level)
+            raised = ch.live > ch.latched
+            ch.latched_test = np.where(raised, ch.cause(), ch.latched_test)
+            ch.latched = np.maximum(ch.latched, ch.live)
         after = ch.reported
+        cause_after = ch.cause()
         alarms = []
         for b, f in zip(*np.nonzero(after != before), strict=True):
-            alarms.append(self._band_alarm(ch, t, int(b), int(f), v, Level(int(after[b, f])),
-                                           Level(int(before[b, f]))))
+            b, f = int(b), int(f)
+            rising = after[b, f] > before[b, f]
+            test = int(cause_after[b, f] if rising else cause_before[b, f])
+            alarms.append(self._band_alarm(ch, t, b, f, v, Level(int(after[b, f])),
+                                           Level(int(before[b, f])), test, point))
         return alarms
 
     def _band_alarm(self, ch: _Channel, t: float, b: int, f: int, v: np.ndarray | None,
-                    level: Level, previous: Level) -> Alarm:
+                    level: Level, previous: Level, test: int,
+                    point: OperatingPoint | None) -> Alarm:
         """The alarm of one band feature's change; ``v`` None means an acknowledgement."""
         th, band, feature = ch.thresholds, ch.bands[b], FEATURES[f]
-        common = {"band": band, "feature": feature, "source": th.source}
+        direction = _DIRECTION[test]
+        common = {"band": band, "feature": feature, "source": th.source, "direction": direction,
+                  "test": _TEST[test], "bin": point.bin or None if point else None,
+                  "speed_rpm": point.speed_rpm if point else None,
+                  "load": point.load if point else None}
+        what = "baseline" if th.source != "model" else "the model's healthy level"
         if v is None:
             return self._alarm(ch, t, level, previous, reason="acknowledged", **common)
         value = float(v[b, f])
+        ref = float(th.reference[b, f])
+        ratio = value / ref if ref > 0 else None
+        times = f"×{ratio:.3g} of {what}" if ratio is not None else "a level"
+        name = f"{feature} of {band.name}"
         if level > previous:
-            threshold = float((th.alert if level == Level.ALERT else th.danger)[b, f])
-            return self._alarm(ch, t, level, previous, value=value, threshold=threshold,
-                               defect=th.diagnose(ch.signature(t, b)),
-                               latched=ch.settings.latch,
-                               reason=f"{feature} of {band.name} {value:.4g} reached the "
-                                      f"{level.label} level {threshold:.4g} ({th.source})",
-                               **common)
-        # What the value fell below is the clear level of the level above the new one.
-        upper = th.danger if level == Level.ALERT else th.alert
-        threshold = float(upper[b, f] * (1.0 - ch.settings.hysteresis))
+            defect = th.diagnose(ch.signature(t, b))
+            if test in (CUSUM_RISE, CUSUM_FALL):
+                side = test - CUSUM_RISE
+                scale = (th.scale_up if side == 0 else th.scale_down)[b, f]
+                mean = float(np.exp(ch.cusum.run_mean(side)[b, f] * scale))
+                since = float(ch.cusum.since[side][b, f])
+                k = (th.k_up if side == 0 else th.k_down)[b, f]
+                threshold = ref * math.exp((k if side == 0 else -k) * scale)
+                span = f" over {t - since + ch.window:.1f} s" if math.isfinite(since) else ""
+                reason = (f"{name} has held ×{mean:.3g} of {what}{span}: a sustained "
+                          f"{direction} (CUSUM)")
+            else:
+                limits = ((th.alert, th.danger) if direction == "rise"
+                          else (th.alert_low, th.danger_low))
+                threshold = float(limits[level == Level.DANGER][b, f])
+                verb = "rose to" if direction == "rise" else "fell to"
+                reason = (f"{name} {value:.4g} {verb} {times}, past the {level.label} level "
+                          f"{threshold:.4g} ({th.source})")
+            return self._alarm(ch, t, level, previous, value=value, threshold=float(threshold),
+                               ratio=ratio, defect=defect, latched=ch.settings.latch,
+                               reason=reason, **common)
+        if test in (CUSUM_RISE, CUSUM_FALL):
+            threshold = ref
+            reason = f"{name} {value:.4g} ({times}): the sustained {direction} is over"
+        else:
+            # what the value came back past is the clear level of the level above the new one
+            clear = float(th.clear[b, f])
+            if direction == "rise":
+                upper = th.danger if level == Level.ALERT else th.alert
+                threshold = float(upper[b, f] * clear)
+                reason = f"{name} {value:.4g} ({times}) fell below {threshold:.4g}"
+            else:
+                lower = th.danger_low if level == Level.ALERT else th.alert_low
+                threshold = float(lower[b, f] / clear)
+                reason = f"{name} {value:.4g} ({times}) rose above {threshold:.4g}"
         return self._alarm(ch, t, level, previous, value=value, threshold=threshold,
-                           reason=f"{feature} of {band.name} {value:.4g} fell below "
-                                  f"{threshold:.4g}", **common)
+                           ratio=ratio, reason=reason, **common)
 
     def _alarm(self, ch: _Channel, t: float, level: Level, previous: Level, *, reason: str,
                band: Band | None = None, **fields) -> Alarm:
@@ -361,35 +532,46 @@ class Detector:
             if band is not None and not rows:
                 raise ConfigError(f"channel {name!r} has no band {band!r}; its bands are "
                                   f"{', '.join(b.name for b in ch.bands)}")
-            mask = np.zeros(ch.level.shape, dtype=bool)
+            mask = np.zeros(ch.latched.shape, dtype=bool)
             mask[np.ix_(rows, [FEATURES.index(feature)] if feature else range(len(FEATURES)))] = 1
-            before = ch.reported
+            before, cause = ch.reported, ch.cause()
             ch.latched[mask] = 0
             after = ch.reported
             if ch.thresholds is None:
                 continue
             for b, f in zip(*np.nonzero(after != before), strict=True):
                 alarms.append(self._band_alarm(ch, ch.t or 0.0, int(b), int(f), None,
-                                               Level(int(after[b, f])), Level(int(before[b, f]))))
+                                               Level(int(after[b, f])), Level(int(before[b, f])),
+                                               int(cause[b, f]), ch.context.point))
         return alarms
 
-    def channel_state(self, channel: str, dropped_samples: int = 0) -> ChannelState:
-        """The channel's worst level, health and every band feature that is not normal."""
+    def channel_state(self, channel: str, dropped_samples: int = 0,
+                      lag: float = 0.0) -> ChannelState:
+        """The channel's worst level, health, mode, bin and every band feature not normal."""
         ch = self._channel(channel)
         rep = ch.reported
         active = {f"{ch.bands[b].name}.{FEATURES[f]}": Level(int(rep[b, f])).label
                   for b, f in zip(*np.nonzero(rep), strict=True)}
         level = Level.SENSOR_FAULT if ch.fault else ch.band_level
+        ctx = ch.context
         return ChannelState(channel, ch.t if ch.t is not None else 0.0, level.label,
-                            ch.fault or "ok", int(dropped_samples), active)
+                            ch.fault or "ok", int(dropped_samples), active, ctx.mode,
+                            ctx.point.bin if ctx.point is not None else "", float(ctx.progress),
+                            float(lag))
 
     def state_dict(self) -> dict:
-        """Everything needed to resume after a restart: levels, latches, delays, seq, faults."""
-        return {"schema": STATE_SCHEMA, "rig": self.rig, "channels": {
-            name: {"bands": [b.name for b in ch.bands], "seq": ch.seq, "t": ch.t,
-                   "fault": ch.fault, "level": ch.level.tolist(), "latched": ch.latched.tolist(),
-                   "on": ch.on.tolist(), "off": ch.off.tolist()}
-            for name, ch in self._channels.items()}}
+        """Everything needed to resume after a restart: levels, latches, delays, seq, faults,
+        and the CUSUM's evidence with the bin it belongs to."""
+        channels = {}
+        for name, ch in self._channels.items():
+            d = {"bands": [b.name for b in ch.bands], "seq": ch.seq, "t": ch.t,
+                 "fault": ch.fault, "level": ch.level.tolist(), "latched": ch.latched.tolist(),
+                 "latched_test": ch.latched_test.tolist(), "on": ch.on.tolist(),
+                 "off": ch.off.tolist(), "cusum": None}
+            if ch.cusum is not None:
+                d["cusum"] = {**ch.cusum.state_dict(), "bin": _bin_label(ch.thresholds)}
+            channels[name] = d
+        return {"schema": STATE_SCHEMA, "rig": self.rig, "channels": channels}
 
     def load_state(self, d: dict, file: str | None = None) -> None:
         """Resume from `state_dict` output.
@@ -422,18 +604,41 @@ class Detector:
             if c["bands"] != [b.name for b in ch.bands]:
                 continue
             arrays = {}
-            for k in ("level", "latched", "on", "off"):
-                a = _int_grid(c[k], ch.level.shape)
+            for k, shape, hi in (("level", ch.level.shape, 2), ("latched", ch.latched.shape, 2),
+                                 ("latched_test", ch.latched.shape, 3),
+                                 ("on", ch.on.shape, np.iinfo(np.int64).max),
+                                 ("off", ch.off.shape, np.iinfo(np.int64).max)):
+                a = _int_grid(c[k], shape)
                 if a is None:
-                    raise ConfigError(f"expected {ch.level.shape[0]} rows of "
-                                      f"{ch.level.shape[1]} whole numbers", file, f"{key}.{k}")
-                lo, hi = (0, 2) if k in ("level", "latched") else (0, np.iinfo(np.int64).max)
-                if a.min() < lo or a.max() > hi:
-                    raise ConfigError(f"expected values in [{lo}, {hi}]", file, f"{key}.{k}")
+                    raise ConfigError(f"expected {' × '.join(map(str, shape))} whole numbers",
+                                      file, f"{key}.{k}")
+                if a.min() < 0 or a.max() > hi:
+                    raise ConfigError(f"expected values in [0, {hi}]", file, f"{key}.{k}")
                 arrays[k] = a
-            ch.level, ch.latched, ch.on, ch.off = (arrays[k] for k in ("level", "latched", "on",
-                                                                          "off"))
+            ch.level, ch.latched, ch.latched_test, ch.on, ch.off = (
+                arrays[k] for k in ("level", "latched", "latched_test", "on", "off"))
+            ch.level[CUSUM_RISE:] = np.minimum(ch.level[CUSUM_RISE:], 1)
             ch.t, ch.fault = c["t"], c["fault"]
+            ch.saved_cusum = c["cusum"] if isinstance(c["cusum"], dict) else None
+            armed, ch.thresholds = ch.thresholds, None
+            if armed is not None:
+                ch.arm(armed)  # takes up the restored evidence if it is of this bin
+
+
+    def restore_latches(self, channel: str, latched: Iterable[Alarm]) -> None:
+        """Hold exactly the latched levels of ``latched`` (the journal's latest latched and
+        unacknowledged alarm of every band feature): the journal is written before any
+        other state, so it, not a saved state, says what is latched after a crash."""
+        ch = self._channel(channel)
+        names = [b.name for b in ch.bands]
+        ch.latched[:] = 0
+        for a in latched:
+            if a.channel != channel or a.band not in names or a.feature not in FEATURES:
+                continue
+            b, f = names.index(a.band), FEATURES.index(a.feature)
+            ch.latched[b, f] = max(ch.latched[b, f], min(int(Level.parse(a.level)), 2))
+            test = (CUSUM_RISE if a.test == "cusum" else RISE) + (a.direction == "fall")
+            ch.latched_test[b, f] = test
 
 
 def _windows(batch) -> list[tuple[float, np.ndarray, np.ndarray]]:
@@ -452,17 +657,24 @@ def _windows(batch) -> list[tuple[float, np.ndarray, np.ndarray]]:
     return out
 
 
-def _int_grid(x, shape: tuple[int, int]) -> np.ndarray | None:
-    """``x`` as an int64 array if it is a list of ``shape[0]`` lists of ``shape[1]`` ints."""
-    ok = (isinstance(x, list) and len(x) == shape[0]
-          and all(isinstance(r, list) and len(r) == shape[1] for r in x)
-          and all(isinstance(v, int) and not isinstance(v, bool) for r in x for v in r))
-    return np.array(x, dtype=np.int64) if ok else None
+def _int_grid(x, shape: tuple[int, ...]) -> np.ndarray | None:
+    """``x`` as an int64 array if it is nested lists of whole numbers of ``shape``."""
+    try:
+        a = np.array(x, dtype=object)
+    except (ValueError, TypeError):
+        return None
+    if a.shape != tuple(shape):
+        return None
+    flat = a.reshape(-1).tolist()
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in flat):
+        return None
+    return np.array(flat, dtype=np.int64).reshape(shape)
 
 
 _STATE = {"schema": Field(str), "rig": Field(str), "channels": Field(dict)}
 _CHANNEL_STATE = {
     "bands": Field(list), "seq": Field(int, minimum=0),
     "t": Field((float, type(None))), "fault": Field((str, type(None))),
-    "level": Field(list), "latched": Field(list), "on": Field(list), "off": Field(list),
+    "level": Field(list), "latched": Field(list), "latched_test": Field(list),
+    "on": Field(list), "off": Field(list), "cusum": Field((dict, type(None)), default=None),
 }

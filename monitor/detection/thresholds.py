@@ -1,18 +1,25 @@
-"""Alert and danger levels of every band feature of a channel, from a thresholds profile.
+"""The limits the detector applies to one channel in one operating bin.
 
-Two sources, as the reference monitoring systems offer:
+Three sources (`monitor.events.SOURCES`):
 
 - ``"model"``: the profile's absolute levels (the offline model's healthy level times its
-  defect ratios), usable before the rig has ever run healthy;
+  defect ratios), usable before the rig has ever run healthy; rises only, no CUSUM (the model
+  knows no scatter);
 - ``"learned"``: a `monitor.detection.baseline.Baseline` learned on the rig times the
-  profile's ratios,
-  ``alert = max(median × alert_ratio, median + spread_margin × spread)`` and
-  ``danger = max(median × danger_ratio, alert)``, so a feature that scatters widely on the
-  healthy rig is not set closer to its median than its own scatter allows. The default
-  margin of 8 spreads is what a noise-dominated band needs: on Gaussian noise through the
-  pipeline, windowed peaks and peak-to-peaks cross 6 spreads a few times an hour per feature
-  with an on-delay of two windows, and 8 spreads about once an hour or less; the ×1.2 a
-  model ratio may ask for is well inside such a band's own scatter.
+  profile's ratios, ``alert = max(median × alert_ratio, statistical limit)``, so a feature that
+  scatters widely on the healthy rig is never set closer to its median than its own scatter
+  allows; only the band features the profile monitors are armed, and falls and the CUSUM
+  watch them too;
+- ``"baseline"``: no model at all. Every band feature of every band is armed from the
+  learned baseline alone: statistical limits both ways (`monitor.detection.limits`), danger
+  at ``danger_ratio`` × (or ÷) the median, and the CUSUM.
+
+The statistical limits and the CUSUM follow one setting, the channel's false alarms per hour
+(`LimitSettings`). A raised level clears only once the value is back past its limit by
+``hysteresis_spreads`` of the feature's spread — its learned (uncertainty-widened) spread, or
+the spread it shows now (`spreads`: a defect often scatters more than the healthy gear did,
+and the detector measures that online) — or by the fraction ``hysteresis``, whichever is
+more, so a feature that hovers at a limit does not chatter.
 
 A profile applies only to the configuration it was computed for: a channel whose sampling
 rate, level count, band-signal mode, wavelet (or, for absolute levels, window) differ from the
@@ -20,65 +27,148 @@ profile's is refused with a `ConfigError` naming the profile key, because the ba
 feature scale would not mean the same thing.
 
 Arrays are ``(n_bands, 3)``: bands in `monitor.dsp.bands` order, features in
-`monitor.events.FEATURES` order; NaN marks a band feature the profile does not monitor.
+`monitor.events.FEATURES` order; NaN marks a band feature that is not armed.
 
 Examples
 --------
 >>> from monitor.detection.profile import builtin_profile
 >>> th = build_thresholds(builtin_profile(), "vs", fs=10_000, levels=6,
-...                       mode="reconstructed", window=0.2)       # doctest: +SKIP
->>> th.source, th.alert.shape                                     # doctest: +SKIP
+...                       mode="reconstructed", window=0.2, hop=0.1)  # doctest: +SKIP
+>>> th.source, th.alert.shape                                        # doctest: +SKIP
 ('model', (7, 3))
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from monitor.dsp.bands import Band
+from monitor.dsp.bands import Band, band_table
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
 
+from . import limits
 from .baseline import Baseline
+from .operating import Bin
 from .profile import ChannelProfile, Profile, ProfileError
 
-SOURCES = ("model", "learned")
+
+@dataclass(frozen=True)
+class LimitSettings:
+    """How limits are set from a baseline; the ``[detector]`` and ``[thresholds]`` tables of
+    the daemon configuration map onto it.
+
+    Attributes
+    ----------
+    features : tuple of str
+        Features armed (the paper found RMS the least telling on VS).
+    false_alarms_per_hour : float
+        False alarms a healthy channel may raise per hour, over all its armed band features
+        and tests.
+    min_shift : float
+        Smallest persistent change, as a ratio − 1, the CUSUM is tuned for (besides one
+        spread of the feature).
+    cusum : bool
+        Run the sequential test beside the window limits.
+    hysteresis : float
+        Least clearance, as a fraction of the limit, 0 ≤ h < 1.
+    hysteresis_spreads : float
+        Least clearance in spreads of the feature.
+    danger_ratio : float
+        ``"baseline"`` source: danger at this multiple (and fraction) of the median; and the
+        fraction of the median a fall reaches danger at for the ``"learned"`` source.
+    """
+
+    features: tuple[str, ...] = ("peak", "p2p")
+    false_alarms_per_hour: float = 0.1
+    min_shift: float = 0.05
+    cusum: bool = True
+    hysteresis: float = 0.05
+    hysteresis_spreads: float = 4.0
+    danger_ratio: float = 2.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "features", tuple(self.features))
+        if not self.features or any(f not in FEATURES for f in self.features):
+            raise ConfigError(f"expected a non-empty list of {', '.join(FEATURES)}, got "
+                              f"{list(self.features)!r}", key="detector.features")
+        checks = (("false_alarms_per_hour", 0.0, math.inf, "detector"),
+                  ("min_shift", 0.0, 10.0, "detector"), ("hysteresis", 0.0, 1.0, "detector"),
+                  ("hysteresis_spreads", -1e-300, 100.0, "detector"),
+                  ("danger_ratio", 1.0, 1e6, "thresholds"))
+        for name, lo, hi, table in checks:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo < v < hi
+                    or name == "hysteresis" and v == 0.0):
+                raise ConfigError(f"expected a number in ({lo:g}, {hi:g}), got {v!r}",
+                                  key=f"{table}.{name}")
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
 class Thresholds:
-    """The levels the detector applies to one channel.
+    """The limits of one channel in one operating bin.
 
     Attributes
     ----------
     channel : str
     bands : tuple of Band
-    source : {"model", "learned"}
-    alert, danger : ndarray, shape (n_bands, 3)
-        Levels in the band signal's units; NaN where not monitored.
-    reference : ndarray, shape (n_bands, 3)
-        The healthy level ratios are taken to: the learned median or the model's healthy level.
-    profile : ChannelProfile
+    source : {"model", "learned", "baseline"}
+    reference : ndarray
+        The healthy level ratios are taken to: the learned median or the model's level.
+    alert, danger : ndarray
+        Upper limits in the band signal's units; NaN where rises are not watched.
+    alert_low, danger_low : ndarray
+        Lower limits; NaN where falls are not watched.
+    clear : ndarray
+        A raised level clears below its limit × ``clear`` (a fall: above limit / ``clear``).
+    spreads : float
+        Clearance in the spreads a feature shows now: the detector narrows ``clear`` to
+        ``exp(−spreads × recent spread)`` where that is lower.
+    scale_up, scale_down : ndarray
+        Log spreads the CUSUM of each direction divides by; NaN where it does not run.
+    k_up, k_down, h_up, h_down : ndarray
+        CUSUM reference and decision interval, spreads.
+    profile : ChannelProfile or None
         The profile channel whose signatures name the likely defect.
+    bin : Bin or None
+        The operating bin these limits belong to.
     """
 
     channel: str
     bands: tuple[Band, ...]
     source: str
+    reference: np.ndarray = field(repr=False)
     alert: np.ndarray = field(repr=False)
     danger: np.ndarray = field(repr=False)
-    reference: np.ndarray = field(repr=False)
-    profile: ChannelProfile = field(repr=False)
+    alert_low: np.ndarray = field(repr=False)
+    danger_low: np.ndarray = field(repr=False)
+    clear: np.ndarray = field(repr=False)
+    spreads: float
+    scale_up: np.ndarray = field(repr=False)
+    scale_down: np.ndarray = field(repr=False)
+    k_up: np.ndarray = field(repr=False)
+    k_down: np.ndarray = field(repr=False)
+    h_up: np.ndarray = field(repr=False)
+    h_down: np.ndarray = field(repr=False)
+    profile: ChannelProfile | None = field(default=None, repr=False)
+    bin: Bin | None = None
+
+    @property
+    def armed(self) -> np.ndarray:
+        """Band features watched one way or the other, ``(n_bands, 3)`` bool."""
+        return np.isfinite(self.alert) | np.isfinite(self.alert_low)
 
     def diagnose(self, values: np.ndarray) -> dict | None:
         """Most likely defect for one window's feature values ``(n_bands, 3)``.
 
         Returns ``{"case", "type", "size", "unit", "distance"}`` of the nearest model
         signature (size in ``unit``: ``"m"``, or ``""`` for a fraction; distance in log-ratio
-        space), or None when the profile has no signatures.
+        space), or None without a profile or signatures.
         """
+        if self.profile is None:
+            return None
         with np.errstate(divide="ignore", invalid="ignore"):
             ratios = np.asarray(values, dtype=float) / self.reference
         cols = [FEATURES.index(f) for f in self.profile.features]
@@ -97,6 +187,12 @@ def _grid(ch: ChannelProfile, array: np.ndarray) -> np.ndarray:
     for j, f in enumerate(ch.features):
         out[:, FEATURES.index(f)] = array[:, j]
     return out
+
+
+def _feature_mask(n_bands: int, features) -> np.ndarray:
+    mask = np.zeros((n_bands, len(FEATURES)), dtype=bool)
+    mask[:, [FEATURES.index(f) for f in features]] = True
+    return mask
 
 
 def check_profile(profile: Profile, channel: str, *, fs: float, levels: int, mode: str,
@@ -124,50 +220,126 @@ def check_profile(profile: Profile, channel: str, *, fs: float, levels: int, mod
         if not same:
             raise ConfigError(f"the profile's {what} is {theirs!r} but channel {channel!r} is "
                               f"configured with {ours!r}; compute a profile for this "
-                              "configuration (gearwatch model thresholds)", file, k)
+                              "configuration (gearwatch model thresholds), or use the "
+                              "model-free profile 'baseline'", file, k)
     return ch
 
 
-def build_thresholds(profile: Profile, channel: str, *, fs: float, levels: int, mode: str,
-                     window: float, wavelet: str = "db5", baseline: Baseline | None = None,
-                     spread_margin: float = 8.0, profile_file: str | None = None,
-                     baseline_file: str | None = None,
-                     profile_channel: str | None = None) -> Thresholds:
-    """Levels for ``channel``: learned from ``baseline`` if given, else the model's absolute.
+def _require(baseline: Baseline, channel: str, fs: float, levels: int, mode: str,
+             window: float, file: str | None) -> None:
+    wanted = {"channel": channel, "fs": float(fs), "levels": int(levels), "mode": mode,
+              "window": float(window)}
+    for key, value in wanted.items():
+        mine = getattr(baseline, key)
+        same = np.isclose(mine, value, rtol=1e-9) if isinstance(value, float) else mine == value
+        if not same:
+            raise ConfigError(f"baseline was learned with {key} = {mine!r}, but the channel is "
+                              f"configured with {value!r}; learn it again", file, key)
+
+
+def _statistical(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
+                 hop: float) -> dict[str, np.ndarray]:
+    """Window limits (log distances), clearance and CUSUM parameters of a baseline."""
+    n_ind = baseline.n_independent
+    rate = limits.per_test_rate(settings.false_alarms_per_hour, int(armed.sum()))
+    p = rate * hop / 3600.0  # per window: one window per hop
+    up = limits.window_limit(p, baseline.spread, baseline.excess_up, n_ind)
+    down = limits.window_limit(p, baseline.spread, baseline.excess_down, n_ind)
+    spread = np.maximum(baseline.spread, limits.MIN_SPREAD) * limits.uncertainty(n_ind)
+    clear = np.minimum(1.0 - settings.hysteresis, np.exp(-settings.hysteresis_spreads * spread))
+    out = {"up": up, "down": down, "clear": clear}
+    nan = np.full(armed.shape, np.nan)
+    if not settings.cusum:
+        return {**out, **dict.fromkeys(("scale_up", "scale_down", "k_up", "k_down", "h_up",
+                                        "h_down"), nan)}
+    # one CUSUM sample per window length: windows that share no sample
+    samples_per_hour = 3600.0 / baseline.window
+    arl = samples_per_hour / rate
+    for d, excess in (("up", baseline.excess_up), ("down", baseline.excess_down)):
+        scale = limits.cusum_scale(baseline.spread, excess, n_ind)
+        k = limits.cusum_reference(scale, settings.min_shift, n_ind)
+        h = np.vectorize(lambda kk: limits.cusum_threshold(arl, kk))(k)
+        out[f"scale_{d}"] = np.where(armed, scale, np.nan)
+        out[f"k_{d}"], out[f"h_{d}"] = k, h
+    return out
+
+
+def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels: int,
+                     mode: str, window: float, hop: float, wavelet: str = "db5",
+                     baseline: Baseline | None = None,
+                     settings: LimitSettings = LimitSettings(),
+                     profile_file: str | None = None, baseline_file: str | None = None,
+                     profile_channel: str | None = None, bin: Bin | None = None) -> Thresholds:
+    """Limits for ``channel``: learned from ``baseline`` if given, else the model's absolute.
 
     Parameters
     ----------
-    profile : Profile
+    profile : Profile or None
+        None: the model-free ``"baseline"`` source (needs ``baseline``).
     channel : str
         Channel name in the daemon config (and in the profile, unless `profile_channel`).
-    fs, levels, mode, window, wavelet
-        The channel's pipeline configuration (Hz, count, band-signal mode, s, name).
+    fs, levels, mode, window, hop, wavelet
+        The channel's pipeline configuration (Hz, count, band-signal mode, s, s, name).
     baseline : Baseline, optional
-        Learned healthy levels; selects the ``"learned"`` source.
-    spread_margin : float
-        Learned alert levels lie at least this many spreads above the median.
+        Learned healthy levels of the bin; selects the ``"learned"`` source with a profile.
+    settings : LimitSettings
     profile_file, baseline_file : str, optional
         Named in errors.
     profile_channel : str, optional
         The profile's channel to take ratios from when its name differs (an AE channel
         ``ae1`` of a Pocket AE-2 under the profile's ``ae``).
+    bin : Bin, optional
+        The operating bin of the baseline.
 
     Raises
     ------
     ConfigError
         The profile or baseline does not fit the channel's configuration.
     """
-    ch = check_profile(profile, profile_channel or channel, fs=fs, levels=levels, mode=mode,
-                       window=window, wavelet=wavelet, absolute=baseline is None,
-                       file=profile_file)
-    if baseline is None:
-        return Thresholds(channel, ch.bands, "model", _grid(ch, ch.threshold_array("alert")),
-                          _grid(ch, ch.threshold_array("danger")), _grid(ch, ch.healthy_array()),
-                          ch)
-    baseline.require(channel, fs, levels, mode, window, baseline_file)
-    median = np.stack([baseline.median[f] for f in FEATURES], axis=1)
-    spread = np.stack([baseline.spread[f] for f in FEATURES], axis=1)
-    alert = np.maximum(median * _grid(ch, ch.threshold_array("alert_ratio")),
-                       median + spread_margin * spread)
-    danger = np.maximum(median * _grid(ch, ch.threshold_array("danger_ratio")), alert)
-    return Thresholds(channel, ch.bands, "learned", alert, danger, median, ch)
+    bands = band_table(fs, levels)
+    n = len(bands)
+    nan = np.full((n, len(FEATURES)), np.nan)
+    mask = _feature_mask(n, settings.features)
+    if profile is None:
+        if baseline is None:
+            raise ConfigError(f"channel {channel!r} has no profile and no baseline: it must "
+                              "learn one first", key=f"channels.{channel}")
+        ch = None
+        _require(baseline, channel, fs, levels, mode, window, baseline_file)
+        armed = mask & (baseline.median > 0)
+    else:
+        ch = check_profile(profile, profile_channel or channel, fs=fs, levels=levels,
+                           mode=mode, window=window, wavelet=wavelet,
+                           absolute=baseline is None, file=profile_file)
+        monitored = np.isfinite(_grid(ch, ch.threshold_array("alert")))
+        if baseline is None:
+            alert = np.where(mask & monitored, _grid(ch, ch.threshold_array("alert")), np.nan)
+            danger = np.where(mask & monitored, _grid(ch, ch.threshold_array("danger")), np.nan)
+            return Thresholds(channel, bands, "model", _grid(ch, ch.healthy_array()), alert,
+                              danger, nan, nan, np.full(nan.shape, 1.0 - settings.hysteresis),
+                              settings.hysteresis_spreads, nan, nan, nan, nan, nan, nan, ch,
+                              bin)
+        _require(baseline, channel, fs, levels, mode, window, baseline_file)
+        armed = mask & monitored & (baseline.median > 0)
+    m = baseline.median
+    stat = _statistical(baseline, armed, settings, hop)
+    with np.errstate(over="ignore"):
+        high, low = m * np.exp(stat["up"]), m * np.exp(-stat["down"])
+    if ch is None:
+        source = "baseline"
+        alert = high
+        danger = np.maximum(alert, m * settings.danger_ratio)
+    else:
+        source = "learned"
+        alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio")), high)
+        danger = np.maximum(m * _grid(ch, ch.threshold_array("danger_ratio")), alert)
+    danger_low = np.minimum(low, m / settings.danger_ratio)
+
+    def armed_only(a):
+        return np.where(armed, a, np.nan)
+
+    return Thresholds(channel, bands, source, m, armed_only(alert), armed_only(danger),
+                      armed_only(low), armed_only(danger_low), stat["clear"],
+                      settings.hysteresis_spreads,
+                      stat["scale_up"], stat["scale_down"], stat["k_up"], stat["k_down"],
+                      stat["h_up"], stat["h_down"], ch, bin)

@@ -1,8 +1,14 @@
-"""One channel's chain: health → pipeline → baseline or thresholds → detector.
+"""One channel's chain: health → pipeline → operating bin → baseline or limits → detector.
 
 `ChannelMonitor` is what both the daemon (one per channel, in its worker thread) and
 `gearwatch replay` (synchronously) run on every `drivers.Block`, so live monitoring and
 validation on recordings are the same computation.
+
+Every whole window is placed in its operating bin (`monitor.detection.operating`). A bin with
+a learned baseline judges its windows against that baseline's limits; a bin without one learns
+it from them (``learn = "auto"``) or holds them until told to learn (``learn = "command"``,
+`ChannelMonitor.learn`); a window whose operating point moves is neither judged nor learned
+from. With absolute (``model``) levels every bin is armed from the start.
 """
 
 from __future__ import annotations
@@ -14,15 +20,16 @@ from pathlib import Path
 import numpy as np
 
 from drivers import Block, ChannelSpec
-from monitor.detection.baseline import BaselineLearner, load_baseline
-from monitor.detection.detector import Detector
+from monitor.detection.baseline import BaselineLearner, BaselineSet, load_baselines
+from monitor.detection.detector import Context, Detector
 from monitor.detection.health import ChannelHealth, HealthSettings
+from monitor.detection.operating import Bin, Key, OperatingState
 from monitor.detection.profile import Profile
-from monitor.detection.thresholds import Thresholds, build_thresholds, check_profile
+from monitor.detection.thresholds import LimitSettings, Thresholds, build_thresholds, check_profile
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.errors import ConfigError
-from monitor.events import Alarm
+from monitor.events import FEATURES, Alarm, OperatingPoint
 
 log = logging.getLogger(__name__)
 
@@ -34,11 +41,12 @@ class ChannelResult:
     batch: FeatureBatch
     alarms: list[Alarm] = field(default_factory=list)
     health: str = "ok"
-    armed: Thresholds | None = None  # set on the block that armed the detector
+    armed: Thresholds | None = None  # set on the block whose windows changed the limits
+    points: list[OperatingPoint] = field(default_factory=list)  # speed estimates it gave
 
 
 class ChannelMonitor:
-    """Runs one channel's blocks through health, pipeline and detector.
+    """Runs one channel's blocks through health, pipeline, operating bins and detector.
 
     Parameters
     ----------
@@ -48,21 +56,31 @@ class ChannelMonitor:
         The channel's validated ``[channels.<name>]`` table (`monitor.runtime.config.CHANNEL`).
     detector : Detector
         Shared by the rig's channels; this monitor adds its channel.
-    profile : Profile
+    profile : Profile or None
+        None: the model-free ``baseline`` profile.
     thresholds : dict
         The validated ``[thresholds]`` table.
+    limits : LimitSettings
+    operating : OperatingState
+        The rig's operating point (shared by its channels).
     baseline_path : Path
-        Where the learned baseline of this channel is stored (and read on restart).
+        Where the learned baselines of this channel are stored (and read on restart).
     seq : int
         Sequence number of the channel's next alarm (the journal's last + 1).
     health : HealthSettings, optional
     profile_file : str, optional
         Named in errors about the profile.
+    learn : {"auto", "command"}
+        Learn a bin not yet learned on its own, or only when told to.
+    speed : bool
+        This channel's samples feed the operating state's speed tracker.
     """
 
-    def __init__(self, spec: ChannelSpec, settings: dict, detector: Detector, profile: Profile,
-                 thresholds: dict, baseline_path: Path, seq: int = 0,
-                 health: HealthSettings | None = None, profile_file: str | None = None):
+    def __init__(self, spec: ChannelSpec, settings: dict, detector: Detector,
+                 profile: Profile | None, thresholds: dict, limits: LimitSettings,
+                 operating: OperatingState, baseline_path: Path, seq: int = 0,
+                 health: HealthSettings | None = None, profile_file: str | None = None,
+                 learn: str = "auto", speed: bool = False):
         self.spec, self.settings, self.detector = spec, settings, detector
         self.name = spec.name
         self.pipeline = ChannelPipeline(spec.fs, levels=settings["levels"],
@@ -71,54 +89,169 @@ class ChannelMonitor:
                                         hop=settings["hop"])
         self.health = ChannelHealth(spec.fs, spec.input_range, spec.lsb,
                                     health or HealthSettings())
-        self.profile, self.profile_file = profile, profile_file
+        self.profile, self.profile_file, self.limits = profile, profile_file, limits
+        self.operating, self.learn_mode, self.speed = operating, learn, speed
+        self.model = thresholds["mode"] == "model"
+        self.seconds = thresholds["baseline_seconds"]
         self.baseline_path = Path(baseline_path)
-        self.learner: BaselineLearner | None = None
         self._restart = True  # the next block the pipeline sees starts a segment
-        detector.add_channel(self.name, self.pipeline.bands, settings["window"], seq=seq,
-                             trailing=self.pipeline.trailing)
-        self._arm_at_start(thresholds)
+        self._cache: dict[Key, Thresholds] = {}
+        self._learners: dict[Key, BaselineLearner] = {}
+        self._allowed: set[Key] = set()  # bins told to learn (learn = "command")
+        self._armed: Thresholds | None = None  # limits last handed to the outputs
+        if self.model and profile is None:
+            raise ConfigError("absolute levels need a model: mode = 'model' does not go with "
+                              "profile = 'baseline'", key="thresholds.mode")
+        detector.add_channel(self.name, self.pipeline.bands, settings["window"],
+                             settings["hop"], seq=seq, trailing=self.pipeline.trailing,
+                             floor=0.5 * spec.lsb if spec.lsb else 0.0)
+        self.baselines = self._load_baselines(thresholds)
 
-    # -- thresholds ---------------------------------------------------------------------------
+    # -- baselines and limits -----------------------------------------------------------------
 
-    def _build(self, baseline=None, baseline_file=None) -> Thresholds:
+    def _config(self) -> dict:
         s = self.settings
-        return build_thresholds(self.profile, self.name, fs=self.spec.fs, levels=s["levels"],
-                                mode=s["band_signal"], window=s["window"], wavelet=s["wavelet"],
-                                baseline=baseline, profile_file=self.profile_file,
-                                baseline_file=baseline_file,
-                                profile_channel=s["profile_channel"] or None)
+        return {"fs": self.spec.fs, "levels": s["levels"], "mode": s["band_signal"],
+                "window": s["window"]}
 
-    def _arm_at_start(self, thresholds: dict) -> None:
-        s = self.settings
-        if thresholds["mode"] == "model":
-            self.detector.set_thresholds(self.name, self._build())
-            return
+    def _load_baselines(self, thresholds: dict) -> BaselineSet:
+        s, grid = self.settings, self.operating.bins.to_dict()
+        if self.profile is not None:
+            # the profile must fit the channel now, not only when learning ends
+            check_profile(self.profile, s["profile_channel"] or self.name, **self._config(),
+                          wavelet=s["wavelet"], absolute=self.model, file=self.profile_file)
+        empty = BaselineSet(self.name, self.spec.fs, s["levels"], s["band_signal"],
+                            s["window"], s["hop"], grid)
+        if self.model:
+            return empty
         stored = Path(thresholds["baseline_file"]) if thresholds["baseline_file"] else None
         path = stored or self.baseline_path
-        if path.exists():
-            self.detector.set_thresholds(self.name, self._build(load_baseline(path), str(path)))
-            log.info("%s: baseline loaded from %s", self.name, path)
-        elif stored is not None:
-            raise ConfigError("baseline file not found", str(stored), "thresholds.baseline_file")
-        else:
-            self.learner = BaselineLearner(self.name, self.spec.fs, s["levels"],
-                                           s["band_signal"], s["window"],
-                                           thresholds["baseline_seconds"])
-            # the profile must fit the channel now, not only when learning ends
-            check_profile(self.profile, s["profile_channel"] or self.name, fs=self.spec.fs,
-                          levels=s["levels"], mode=s["band_signal"], window=s["window"],
-                          wavelet=s["wavelet"], absolute=False, file=self.profile_file)
+        if not path.exists():
+            if stored is not None:
+                raise ConfigError("baseline file not found", str(stored),
+                                  "thresholds.baseline_file")
+            return empty
+        found = load_baselines(path, grid, s["hop"])
+        found.require(self.name, **self._config(), grid=grid, file=str(path))
+        log.info("%s: learned baselines loaded from %s (bins: %s)", self.name, path,
+                 ", ".join(b.label for b in found.baselines.values()) or "none")
+        return found
+
+    def thresholds_for(self, b: Bin) -> Thresholds | None:
+        """The limits of bin ``b``: from its baseline, or the model's; None if not learned."""
+        th = self._cache.get(b.key)
+        if th is not None:
+            return th
+        baseline = self.baselines.get(b.key)
+        if baseline is None and not self.model:
+            return None
+        s = self.settings
+        th = build_thresholds(self.profile, self.name, **self._config(), hop=s["hop"],
+                              wavelet=s["wavelet"], baseline=baseline, settings=self.limits,
+                              profile_file=self.profile_file,
+                              baseline_file=str(self.baseline_path),
+                              profile_channel=s["profile_channel"] or None, bin=b)
+        self._cache[b.key] = th
+        return th
 
     @property
     def learning(self) -> bool:
-        return self.learner is not None
+        """True while no bin of this channel is armed."""
+        return not self.model and len(self.baselines) == 0
+
+    def _may_learn(self, key: Key) -> bool:
+        return self.learn_mode == "auto" or key in self._allowed
+
+    def learn(self, label: str | None = None) -> str | None:
+        """Learn bin ``label`` (default: the bin the rig is in now) from its next windows,
+        replacing a baseline it has; returns the bin's label, None when there is no bin now.
+        """
+        b = self._bin(label)
+        if b is None:
+            return None
+        self._allowed.add(b.key)
+        self._learners.pop(b.key, None)
+        if self.baselines.forget(b.key):
+            self._cache.pop(b.key, None)
+            self.baselines.save(self.baseline_path)
+        log.info("%s: learning %s on command", self.name, b.label)
+        return b.label
+
+    def forget(self, label: str | None = None) -> int:
+        """Drop the baseline of bin ``label`` (every bin when None); returns how many."""
+        key = None if label is None else self._bin(label).key
+        n = self.baselines.forget(key)
+        self._cache.clear() if key is None else self._cache.pop(key, None)
+        if n:
+            self.baselines.save(self.baseline_path)
+            log.info("%s: forgot the baseline of %s", self.name, label or "every bin")
+        return n
+
+    def _bin(self, label: str | None) -> Bin | None:
+        if label is None:
+            point = self.operating.latest
+            regime = self.operating.regime(point.t if point else 0.0)
+            return regime.bin
+        known = [self.operating.bins.bin(k)
+                 for k in {*self.baselines.baselines, *self._learners, *self._allowed}]
+        for b in known:
+            if b.label == label:
+                return b
+        raise ConfigError(f"channel {self.name!r} has no bin {label!r}; its bins are "
+                          f"{', '.join(sorted(b.label for b in known)) or 'none'}", key="bin")
+
+    def _learn(self, batch: FeatureBatch) -> dict[Key, float]:
+        """Feed the whole rows of ``batch`` to the learners of their bins; return the bins
+        that finished, with the stream time of the window that finished them."""
+        done = {}
+        if self.model or len(batch.t) == 0:
+            return done
+        values = np.stack([np.asarray(getattr(batch, f), dtype=np.float64) for f in FEATURES],
+                          axis=-1)
+        s = self.settings
+        for i, t in enumerate(np.asarray(batch.t, dtype=np.float64).tolist()):
+            b = self.operating.regime(t).bin
+            if b is None or b.key in self.baselines.baselines or not self._may_learn(b.key):
+                continue
+            ln = self._learners.get(b.key)
+            if ln is None:
+                ln = self._learners[b.key] = BaselineLearner(
+                    self.name, self.spec.fs, s["levels"], s["band_signal"], s["window"],
+                    s["hop"], self.seconds, key=b.key, label=b.label)
+            if ln.push_rows(np.array([t]), values[i:i + 1]):
+                baseline = ln.result()
+                del self._learners[b.key]
+                self._allowed.discard(b.key)
+                self.baselines.add(baseline)
+                self._cache.pop(b.key, None)
+                self.baselines.save(self.baseline_path)
+                done[b.key] = t
+                log.info("%s: baseline of %s learned over %.1f s, saved to %s", self.name,
+                         b.label, baseline.seconds, self.baseline_path)
+        return done
+
+    def _context(self, just_learned: dict[Key, float]):
+        def context(t: float) -> Context:
+            regime = self.operating.regime(t)
+            b = regime.bin
+            if b is None:
+                return Context(None, "transient", regime.point, 0.0)
+            th = self.thresholds_for(b)
+            if th is not None and t > just_learned.get(b.key, -np.inf):
+                return Context(th, "armed", regime.point, 1.0)
+            ln = self._learners.get(b.key)
+            if th is not None or ln is not None or self._may_learn(b.key):
+                return Context(None, "learning", regime.point,
+                               1.0 if th is not None else ln.progress if ln else 0.0)
+            return Context(None, "waiting", regime.point, 0.0)
+        return context
 
     # -- blocks -------------------------------------------------------------------------------
 
     def process(self, block: Block) -> ChannelResult:
         """Judge, transform and evaluate one block of this channel."""
         health = self.health.update(block.samples, block.t0, block.new_segment)
+        points = self.operating.feed(block.samples, block.t0) if self.speed else []
         if block.n_nonfinite:
             # Nothing is invented for the lost samples: the pipeline skips the block and
             # starts a new segment at the next clean one.
@@ -128,15 +261,11 @@ class ChannelMonitor:
             batch = self.pipeline.push(block.samples, block.t0,
                                        new_segment=block.new_segment or self._restart)
             self._restart = False
-        result = ChannelResult(batch, health=health)
-        if self.learner is not None and health == "ok" and len(batch.t):
-            if self.learner.push(batch):
-                baseline = self.learner.result()
-                baseline.save(self.baseline_path)
-                self.learner = None
-                result.armed = self._build(baseline, str(self.baseline_path))
-                self.detector.set_thresholds(self.name, result.armed)
-                log.info("%s: baseline learned over %.1f s, saved to %s", self.name,
-                         baseline.seconds, self.baseline_path)
-        result.alarms = self.detector.update(self.name, batch, health, t=block.t0)
+        result = ChannelResult(batch, health=health, points=points)
+        learned = self._learn(batch) if health == "ok" else {}
+        result.alarms = self.detector.update(self.name, batch, health, t=block.t0,
+                                             context=self._context(learned))
+        armed = self.detector.thresholds(self.name)
+        if armed is not None and armed is not self._armed:
+            self._armed = result.armed = armed
         return result

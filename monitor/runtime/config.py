@@ -7,17 +7,26 @@ Layout::
     state_dir = "/var/lib/gearwatch"   # journal, learned baseline, detector state
 
     [thresholds]
-    profile = "builtin"                # or a path to a profile JSON (gearwatch model thresholds)
+    profile = "builtin"                # a profile JSON (gearwatch model thresholds), or
+                                       # "baseline": no model, every band from the baseline
     mode = "learned"                   # "learned": baseline × model ratios; "model": absolute
-    baseline_seconds = 10.0            # stream time spent learning the healthy baseline
-    baseline_file = ""                 # stored baseline to load ("" = in state_dir)
+    baseline_seconds = 10.0            # stream time spent learning each operating bin
+    baseline_file = ""                 # stored baselines to load ("" = in state_dir)
+    danger_ratio = 2.0                 # profile "baseline": danger at × (and ÷) this
 
     [detector]
     features = ["peak", "p2p"]         # band features that raise alarms
-    hysteresis = 0.05                  # clear below threshold × (1 − hysteresis)
-    on_delay = 2                       # windows above a level before it is raised
-    off_delay = 3                      # windows below before it is cleared
+    false_alarms_per_hour = 0.1        # of a healthy channel, all tests together
+    min_shift = 0.05                   # smallest lasting change the CUSUM is tuned for
+    cusum = true                       # sequential test for small persistent shifts
+    hysteresis = 0.05                  # clear at least this fraction back from a limit …
+    hysteresis_spreads = 4.0           # … and at least this many of the feature's spreads
+    on_delay = 2                       # windows beyond a limit before a level is raised
+    off_delay = 3                      # windows back before it is cleared
     latch = false                      # hold alert/danger until acknowledged
+
+    [operating]                        # speed and load bins, see monitor.detection.operating
+    speed = "auto"                     # "tacho", "mesh", "none"
 
     [sources.scope]                    # one acquisition source; any name
     driver = "mtx1054"                 # drivers.open_source kind
@@ -48,6 +57,7 @@ from pathlib import Path
 from typing import Any
 
 from monitor.detection.health import SETTINGS_SPEC as HEALTH
+from monitor.detection.operating import SPEC as OPERATING
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
 from monitor.schema import Field, check, load_toml
@@ -58,15 +68,25 @@ RIG = {
                        doc="folder for the journal, baseline and detector state"),
 }
 THRESHOLDS = {
-    "profile": Field(str, default="builtin", doc="'builtin' or a thresholds profile JSON path"),
+    "profile": Field(str, default="builtin",
+                     doc="'builtin', 'baseline' (no model) or a thresholds profile JSON path"),
     "mode": Field(str, default="learned", choices=("learned", "model")),
-    "baseline_seconds": Field(float, default=10.0, minimum=0, exclusive=True,
-                              doc="stream time to learn the healthy baseline, s"),
+    "baseline_seconds": Field(float, default=10.0, minimum=0, exclusive=True, maximum=1e6,
+                              doc="stream time to learn each operating bin's baseline, s"),
     "baseline_file": Field(str, default="", doc="stored baseline JSON; '' = in state_dir"),
+    "danger_ratio": Field(float, default=2.0, minimum=1, exclusive=True, maximum=1e6,
+                          doc="profile 'baseline': danger at × and ÷ this of the baseline"),
 }
 DETECTOR = {
     "features": Field(list, default=["peak", "p2p"], doc="features that raise alarms"),
+    "false_alarms_per_hour": Field(float, default=0.1, minimum=0, exclusive=True,
+                                   maximum=3600, doc="of a healthy channel, all tests"),
+    "min_shift": Field(float, default=0.05, minimum=0, exclusive=True, maximum=10,
+                       doc="smallest lasting change the CUSUM is tuned for, ratio − 1"),
+    "cusum": Field(bool, default=True, doc="sequential test for small persistent shifts"),
     "hysteresis": Field(float, default=0.05, minimum=0, maximum=0.9),
+    "hysteresis_spreads": Field(float, default=4.0, minimum=0, maximum=100,
+                                doc="least clearance in spreads of the feature"),
     "on_delay": Field(int, default=2, minimum=1, maximum=1000, doc="windows"),
     "off_delay": Field(int, default=3, minimum=1, maximum=1000, doc="windows"),
     "latch": Field(bool, default=False),
@@ -94,6 +114,7 @@ TOP = {
     "sources": Field(dict),
     "channels": Field(dict),
     "health": Field(dict, default={}, spec=HEALTH),
+    "operating": Field(dict, default={}, spec=OPERATING),
     "outputs": Field(dict, default={}),
 }
 
@@ -109,6 +130,7 @@ class Config:
     sources: dict[str, dict[str, Any]]
     channels: dict[str, dict[str, Any]]
     health: dict[str, Any]
+    operating: dict[str, Any]
     outputs: dict[str, dict[str, Any]]
 
     @property
@@ -144,8 +166,13 @@ def from_dict(table: dict, file: str | None = None) -> Config:
     for kind, t in top["outputs"].items():
         if not isinstance(t, dict):
             raise ConfigError(f"expected a table, got {t!r}", file, f"outputs.{kind}")
+    op = top["operating"]
+    if op["load_channel"] in channels:
+        raise ConfigError(f"the load channel {op['load_channel']!r} has a [channels] table; a "
+                          "load channel is read for its mean, not monitored", file,
+                          "operating.load_channel")
     return Config(file, top["rig"], top["thresholds"], top["detector"], sources, channels,
-                  top["health"], top["outputs"])
+                  top["health"], op, top["outputs"])
 
 
 def load_config(path: str | Path) -> Config:

@@ -84,11 +84,14 @@ class Daemon:
                     rig.channel(specs[c])
                 with rig.lock:
                     rig.source_errors.pop(name, None)
+                feeds = {c: specs[c] for c in rig.operating_channels if c in specs}
                 for block in source:
                     if self.stop_event.is_set():
                         break
                     if block.channel in self.queues:
                         self._enqueue(block, source.realtime)
+                    elif block.channel in feeds:  # cheap: a tachometer's edges, a mean
+                        rig.handle_operating(block, feeds[block.channel])
                     wait = 0.5
                 self._close_source(name)
                 break  # exhausted: a finite recording or simulation

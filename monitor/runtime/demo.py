@@ -76,18 +76,15 @@ def _view(daemon: Daemon, received: Received) -> Group:
     rig = daemon.rig
     states = {s.channel: s for s in rig.channel_states()}
     table = Table(title=f"gearwatch demo — rig {rig.rig!r}", expand=True)
-    for col in ("channel", "stream t [s]", "state", "health", "thresholds", "active alarms"):
+    for col in ("channel", "stream t [s]", "state", "health", "detector", "active alarms"):
         table.add_column(col)
     for name, st in rig.stats.items():
-        mon = rig.monitors.get(name)
         s = states.get(name)
-        if mon is None or s is None:
+        if s is None:
             table.add_row(name, "-", "starting", "-", "-", "")
             continue
-        if mon.learning:
-            armed = f"learning {mon.learner.progress:.0%}"
-        else:
-            armed = rig.detector.thresholds(name).source
+        th = rig.detector.thresholds(name)
+        armed = s.summary + (f" ({th.source})" if s.mode == "armed" and th else "")
         colour = {"normal": "green", "alert": "yellow", "danger": "red"}.get(s.level, "magenta")
         active = ", ".join(f"{k} {v}" for k, v in sorted(s.active.items())) or "—"
         table.add_row(name, f"{st.t:7.2f}", f"[{colour}]{s.level}[/]", s.health, armed, active)

@@ -6,9 +6,17 @@ worker thread per channel; `gearwatch replay` calls it in a plain loop, so that 
 recording is the same computation as monitoring the rig. Everything shared is touched under
 `lock`.
 
+The rig's operating point (`monitor.detection.operating`) is shared by its channels: a
+vibration channel's worker feeds it with the speed tracked in its mesh line, or a tachometer's
+and a load channel's blocks feed it directly (`RigMonitor.handle_operating`); every new point
+goes to the outputs.
+
 State that survives a restart, in ``state_dir``: the alarm journal (``alarms.jsonl``), the
-learned baselines (``baseline-<channel>.json``) and the detector's levels and latches
-(``detector.json``).
+learned baselines per operating bin (``baseline-<channel>.json``) and the detector's levels,
+delays and CUSUM evidence (``detector.json``). The journal is written before anything else
+(an alarm is journaled before it is sent, and before the detector's state is saved), so it is
+the truth: latched levels and each channel's alarm sequence are restored from it, and
+``detector.json`` is a cache a crash may leave a step behind.
 """
 
 from __future__ import annotations
@@ -26,10 +34,13 @@ from drivers import Block, ChannelSpec
 from monitor import atomic
 from monitor.detection.detector import Detector, DetectorSettings
 from monitor.detection.health import HealthSettings
+from monitor.detection.operating import OperatingState, operating_state
 from monitor.detection.profile import Profile, builtin_profile, load_profile
+from monitor.detection.thresholds import LimitSettings
 from monitor.dsp.features import FeatureBatch
+from monitor.dsp.speed import MeshSpeed, TachoSpeed
 from monitor.errors import ConfigError
-from monitor.events import Alarm, ChannelState
+from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.outputs import Journal, Outputs
 
 from .channel import ChannelMonitor, ChannelResult
@@ -38,9 +49,12 @@ from .config import Config
 log = logging.getLogger(__name__)
 
 
-def load_rig_profile(config: Config) -> tuple[Profile, str | None]:
-    """The thresholds profile a configuration names, and its file (None for the built-in)."""
+def load_rig_profile(config: Config) -> tuple[Profile | None, str | None]:
+    """The thresholds profile a configuration names, and its file (None for the built-in);
+    no profile for ``"baseline"`` (model-free)."""
     name = config.thresholds["profile"]
+    if name == "baseline":
+        return None, None
     if name == "builtin":
         return builtin_profile(), None
     path = Path(name)
@@ -82,8 +96,13 @@ class RigMonitor:
         self.health = HealthSettings.from_table(config.health, config.file, "health")
         d = config.detector
         self.detector = Detector(self.rig, DetectorSettings(
-            features=tuple(d["features"]), hysteresis=d["hysteresis"], on_delay=d["on_delay"],
-            off_delay=d["off_delay"], latch=d["latch"]))
+            on_delay=d["on_delay"], off_delay=d["off_delay"], latch=d["latch"]))
+        self.limits = LimitSettings(
+            features=tuple(d["features"]), false_alarms_per_hour=d["false_alarms_per_hour"],
+            min_shift=d["min_shift"], cusum=d["cusum"], hysteresis=d["hysteresis"],
+            hysteresis_spreads=d["hysteresis_spreads"],
+            danger_ratio=config.thresholds["danger_ratio"])
+        self.speed_channel, self.operating = self._operating_state()
         self.journal = Journal(self.state_dir / "alarms.jsonl")
         self.outputs = outputs or Outputs.from_config(
             config.outputs, rig=self.rig, channels=list(config.channels), journal=self.journal,
@@ -94,6 +113,59 @@ class RigMonitor:
         self.source_errors: dict[str, str] = {}
         self.started = time.time()
         self._saved_state = self._load_detector_state()
+
+    # -- operating state ----------------------------------------------------------------------
+
+    def _operating_state(self) -> tuple[str, OperatingState]:
+        """The speed channel's name ("" for none) and the rig's operating state."""
+        op, channels = self.config.operating, self.config.channels
+        operation = getattr(self.profile, "operation", None)
+        name = op["speed_channel"]
+        if not name and op["speed"] in ("auto", "mesh"):
+            kinds = {c: self._profile_kind(c) for c in channels}
+            name = next((c for c, k in kinds.items() if k == "vs"), next(iter(channels)))
+        kind = ("vs" if name in channels else "tacho") if name else None
+        state = operating_state(
+            op, teeth=operation.teeth[0] if operation else None,
+            nominal_rpm=operation.speed_rpm if operation else None,
+            nominal_load=operation.load_torque if operation else None, speed_kind=kind,
+            file=self.config.file)
+        return (name if state.speed_source != "none" else ""), state
+
+    def _profile_kind(self, channel: str) -> str | None:
+        if self.profile is None:
+            return None
+        name = self.config.channels[channel]["profile_channel"] or channel
+        ch = self.profile.channels.get(name)
+        return ch.kind if ch is not None else None
+
+    @property
+    def operating_channels(self) -> tuple[str, ...]:
+        """Source channels that feed the operating state only (a tachometer, a load)."""
+        return tuple(c for c in (self.speed_channel, self.config.operating["load_channel"])
+                     if c and c not in self.config.channels)
+
+    def handle_operating(self, block: Block, spec: ChannelSpec) -> list[OperatingPoint]:
+        """Feed a tachometer's or a load channel's block to the operating state."""
+        with self.lock:
+            op = self.operating
+            if block.channel == self.speed_channel:
+                if op.tracker is None:
+                    ppr = (self.config.operating["pulses_per_rev"]
+                           or getattr(spec, "pulses_per_rev", None) or 1)
+                    op.tracker = TachoSpeed(spec.fs, ppr, hop=self._hop)
+                points = op.feed(block.samples, block.t0)
+            else:
+                finite = block.samples[np.isfinite(block.samples)]
+                points = (op.add_load(0.5 * (block.t0 + block.t_end), float(finite.mean()))
+                          if finite.size else [])
+            if points:
+                self.outputs.publish_operating(points[-1])
+            return points
+
+    @property
+    def _hop(self) -> float:
+        return min(ch["hop"] for ch in self.config.channels.values())
 
     # -- persistent state ---------------------------------------------------------------------
 
@@ -128,19 +200,28 @@ class RigMonitor:
             if spec.name not in self.config.channels:
                 raise ConfigError(f"no [channels.{spec.name}] table for the source's channel "
                                   f"{spec.name!r}", self.config.file, "channels")
-            mon = ChannelMonitor(spec, self.config.channels[spec.name], self.detector,
-                                 self.profile, self.config.thresholds,
+            table = self.config.channels[spec.name]
+            speed = spec.name == self.speed_channel
+            if speed and self.operating.speed_source == "mesh":
+                op, operation = self.config.operating, getattr(self.profile, "operation", None)
+                self.operating.tracker = MeshSpeed(
+                    spec.fs, op["teeth"] or operation.teeth[0],
+                    op["nominal_rpm"] or operation.speed_rpm, tuple(op["search"]),
+                    hop=table["hop"])
+            mon = ChannelMonitor(spec, table, self.detector, self.profile,
+                                 self.config.thresholds, self.limits, self.operating,
                                  self.state_dir / f"baseline-{spec.name}.json",
                                  seq=self.journal.last_seq(spec.name) + 1, health=self.health,
-                                 profile_file=self.profile_file)
+                                 profile_file=self.profile_file,
+                                 learn=self.config.operating["learn"], speed=speed)
             if self._saved_state is not None:
                 self.detector.load_state(self._saved_state, str(self.detector_state_path))
-            armed = self.detector.thresholds(spec.name)
-            if armed is not None:
-                self.outputs.set_thresholds(spec.name, armed.alert, armed.danger)
+            self.detector.restore_latches(spec.name, self.journal.latched())
             self.monitors[spec.name] = mon
             log.info("%s: %s channel at %g Hz, %s", spec.name, spec.kind, spec.fs,
-                     "learning the baseline" if mon.learning else f"armed ({armed.source})")
+                     "learning its baseline" if mon.learning else
+                     "absolute levels of the model" if mon.model else
+                     f"baselines of {len(mon.baselines)} operating bins")
             return mon
 
     def handle(self, block: Block, spec: ChannelSpec) -> ChannelResult:
@@ -155,6 +236,8 @@ class RigMonitor:
             st.last_block = time.monotonic()
             st.stalled = False
             self.deliver(result.alarms)
+            if result.points:
+                self.outputs.publish_operating(result.points[-1])
             if result.armed is not None:
                 self.outputs.set_thresholds(block.channel, result.armed.alert,
                                             result.armed.danger)
@@ -204,13 +287,38 @@ class RigMonitor:
             self.deliver(alarms)
             return alarms
 
+    def learn(self, request: dict) -> list[str]:
+        """Learn or forget operating bins on command; returns what was done, one line each.
+
+        ``request``: ``channel`` (None: every channel), ``bin`` (a bin label; None: the bin the
+        rig is in now, or with ``forget`` every bin) and ``forget`` (drop baselines instead).
+        """
+        with self.lock:
+            names = [request["channel"]] if request.get("channel") else list(self.monitors)
+            done = []
+            for name in names:
+                mon = self.monitors.get(name)
+                if mon is None:
+                    raise ConfigError(f"no channel {name!r}; channels are "
+                                      f"{', '.join(self.monitors) or 'none'}", key="channel")
+                if request.get("forget"):
+                    n = mon.forget(request.get("bin"))
+                    done.append(f"{name}: forgot {n} bin{'s' * (n != 1)}")
+                else:
+                    label = mon.learn(request.get("bin"))
+                    done.append(f"{name}: learning {label}" if label else
+                                f"{name}: no steady operating bin to learn now")
+            return done
+
     # -- reporting ----------------------------------------------------------------------------
 
     def status(self) -> dict:
         """Daemon-wide figures (the Zenoh status queryable)."""
         with self.lock:
+            point = self.operating.latest
             return {"rig": self.rig, "uptime": time.time() - self.started,
                     "dropped_samples": sum(s.dropped_samples for s in self.stats.values()),
+                    "operating": point.to_dict() if point is not None else None,
                     "source_errors": dict(self.source_errors),
                     "channels": {name: {"blocks": s.blocks, "samples": s.samples,
                                         "dropped_samples": s.dropped_samples, "t": s.t,

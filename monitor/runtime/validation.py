@@ -25,7 +25,7 @@ from typing import Any
 from drivers.manifest import Labels
 from drivers.replay import ReplaySource
 from monitor.detection.profile import Profile
-from monitor.events import Alarm, Level
+from monitor.events import Alarm, Level, OperatingPoint
 from monitor.outputs import Outputs
 
 from .config import Config, from_dict
@@ -76,6 +76,7 @@ class ReplayReport:
 
     alarms: list[Alarm] = field(default_factory=list)
     recordings: list[RecordingScore] = field(default_factory=list)
+    operating: list[OperatingPoint] = field(default_factory=list)
 
     @property
     def summary(self) -> dict[str, Any]:
@@ -98,6 +99,7 @@ class ReplayReport:
     def to_dict(self) -> dict[str, Any]:
         return {"alarms": [a.to_dict() for a in self.alarms],
                 "recordings": [r.to_dict() for r in self.recordings],
+                "operating": [p.to_dict() for p in self.operating],
                 "summary": self.summary}
 
 
@@ -176,11 +178,17 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
                 specs = {s.name: s for s in src.channels}
                 end = offset
                 for block in src:
-                    if block.channel not in config.channels:
+                    feeds = block.channel in rig.operating_channels
+                    if block.channel not in config.channels and not feeds:
                         continue
                     block = dataclasses.replace(block, t0=block.t0 + offset)
+                    if feeds:
+                        report.operating.extend(rig.handle_operating(block,
+                                                                     specs[block.channel]))
+                        continue
                     result = rig.handle(block, specs[block.channel])
                     report.alarms.extend(result.alarms)
+                    report.operating.extend(result.points)
                     end = max(end, block.t_end)
                     if progress is not None:
                         progress(str(path), block.t_end)

@@ -1,0 +1,131 @@
+"""Statistical limits: from a false-alarm rate to window limits and CUSUM thresholds.
+
+Band features are judged in log space, ``y = ln(value)``, where a defect's ratio is a shift
+and a rise and a fall of the same ratio are the same distance. A learned baseline gives per
+band feature the median ``m`` and the spread ``s`` (1.4826 × MAD) of ``y`` over its windows,
+and for each tail the mean excess of ``y`` beyond its quartile.
+
+One setting, the channel's false alarms per hour, is shared by every test: each of the
+channel's ``n`` armed band features has two directions and two tests (a window beyond its
+limit, and the CUSUM), so each test gets ``rate / (4 n)`` per hour.
+
+Window limit
+    ``m ± k s`` with ``k`` the larger of a normal quantile and an exponential tail fitted to
+    the learned windows beyond their quartile: exact for exponentially-tailed features (the
+    peak of noise is Gumbel-distributed, its tail exponential), conservative for normal ones.
+    Both widen with the baseline's uncertainty (fewer independent windows, wider limits).
+CUSUM
+    The sequential test of `monitor.detection.sequential`, on ``z = (y − m) / s'`` clipped
+    to ±4 (so one outlier cannot raise it), with ``s'`` the spread widened for the baseline's
+    uncertainty and its tail. Its reference ``k`` is half the smallest shift of interest
+    (one spread, or ``min_shift``, whichever is larger) plus the uncertainty of the learned
+    median; its decision interval ``h`` makes the in-control average run length, by
+    Siegmund's approximation, one false alarm per its share of the rate.
+
+Checked by simulation (tests and docs/validation.md): normal, Gumbel and Laplace features with
+baselines of 50 and more independent windows stay below the setting.
+
+Examples
+--------
+>>> h = cusum_threshold(arl=1e6, k=0.5)
+>>> round(h, 1), round(cusum_arl(h, k=0.5, shift=0.0))
+(12.0, 1000000)
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+from scipy.special import ndtri
+
+#: Tests per armed band feature: two directions × (window limit, CUSUM).
+TESTS_PER_FEATURE = 4
+#: Windows beyond this many spreads feed the CUSUM as if they were at it.
+CLIP = 4.0
+#: Mean excess of a standard normal beyond its upper quartile, in spreads.
+NORMAL_EXCESS = 0.6012
+#: Normal quartile, in spreads.
+QUARTILE = 0.6745
+#: Floor of a log spread: below 0.5 % a feature's scatter is its rounding.
+MIN_SPREAD = 0.005
+
+
+def per_test_rate(false_alarms_per_hour: float, features: int) -> float:
+    """False alarms per hour allowed to each test of a channel with ``features`` armed."""
+    if not (math.isfinite(false_alarms_per_hour) and false_alarms_per_hour > 0):
+        raise ValueError(f"false_alarms_per_hour must be > 0, got {false_alarms_per_hour!r}")
+    return false_alarms_per_hour / (TESTS_PER_FEATURE * max(1, features))
+
+
+def uncertainty(n_independent: float) -> float:
+    """Factor that widens a spread learned from ``n_independent`` windows (≈ 2 standard
+    errors of the MAD estimate, whose relative error is 1.16 / √n for normal data)."""
+    return 1.0 + 2.3 / math.sqrt(max(n_independent, 1.0))
+
+
+def window_limit(p: np.ndarray | float, spread, excess, n_independent: float):
+    """Distance from the median, log units, beyond which a window has probability ``p``.
+
+    Parameters
+    ----------
+    p : float
+        Per-window probability (test rate / windows per hour).
+    spread : array_like
+        Log spread of the feature.
+    excess : array_like
+        Mean excess of the learned windows beyond their quartile in this direction, log
+        units (≥ 0).
+    n_independent : float
+        Independent windows the baseline was learned from.
+    """
+    spread = np.maximum(np.asarray(spread, dtype=float), MIN_SPREAD)
+    n_tail = max(n_independent / 4.0, 1.0)
+    tail = np.asarray(excess, dtype=float) * (1.0 + 2.0 / math.sqrt(n_tail))
+    normal = float(ndtri(1.0 - p)) * spread * uncertainty(n_independent)
+    exponential = QUARTILE * spread + math.log(0.25 / p) * tail
+    return np.maximum(normal, exponential)
+
+
+def cusum_scale(spread, excess, n_independent: float) -> np.ndarray:
+    """The spread a CUSUM divides by: learned, widened for its uncertainty and for a tail
+    heavier than a normal one."""
+    spread = np.maximum(np.asarray(spread, dtype=float), MIN_SPREAD)
+    n_tail = max(n_independent / 4.0, 1.0)
+    tail = np.asarray(excess, dtype=float) * (1.0 + 2.0 / math.sqrt(n_tail))
+    heavy = np.maximum(1.0, tail / (NORMAL_EXCESS * spread))
+    return spread * uncertainty(n_independent) * heavy
+
+
+def cusum_reference(scale, min_shift: float, n_independent: float) -> np.ndarray:
+    """CUSUM reference ``k`` in spreads: half the smallest shift of interest (one spread or
+    ``min_shift`` as a ratio, the larger) plus two standard errors of the learned median."""
+    shift = math.log1p(min_shift) / np.asarray(scale, dtype=float)
+    return 0.5 * np.maximum(1.0, shift) + 2.0 * 1.2533 / math.sqrt(max(n_independent, 1.0))
+
+
+def cusum_arl(h, k, shift=0.0):
+    """Average run length of a one-sided CUSUM (Siegmund's approximation), samples.
+
+    ``h`` decision interval and ``k`` reference in spreads; ``shift`` of the mean, spreads.
+    """
+    d = shift - k
+    b = h + 1.166
+    if abs(d) < 1e-9:
+        return b * b
+    if -2.0 * d * b > 700.0:  # beyond any run a rig lives to see
+        return math.inf
+    return (math.exp(-2.0 * d * b) + 2.0 * d * b - 1.0) / (2.0 * d * d)
+
+
+def cusum_threshold(arl: float, k: float) -> float:
+    """Decision interval ``h`` (spreads) giving an in-control run length of ``arl`` samples."""
+    if not arl > 1:
+        raise ValueError(f"arl must be > 1 sample, got {arl!r}")
+    if cusum_arl(0.0, k) >= arl:
+        return 0.0
+    hi = 1.0
+    while cusum_arl(hi, k) < arl:
+        hi *= 2.0
+    return float(brentq(lambda h: cusum_arl(h, k) - arl, 0.0, hi, xtol=1e-6))

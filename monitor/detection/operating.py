@@ -1,0 +1,392 @@
+"""The rig's operating state: shaft speed and load over stream time, and their bins.
+
+A gear's band features depend on where it runs: at 0.74 × speed the mesh harmonics lie in
+other bands, and a heavier load lifts every mesh line. So every window is judged against the
+baseline of its **operating bin**, a cell of a speed × load grid, and only while the operating
+point is **steady** (it moved less than half a bin over the last ``settle`` seconds): during a
+ramp or a load step nothing is judged, and nothing is learned.
+
+Where the speed comes from (``[operating] speed``):
+
+- ``"tacho"``: the pulses of a tachometer channel (`monitor.dsp.speed.TachoSpeed`);
+- ``"mesh"``: the mesh line of a vibration channel, tracked near teeth × the nominal speed
+  (`monitor.dsp.speed.MeshSpeed`); teeth and nominal speed come from the config, or from the
+  profile (the built-in one knows the paper rig's 30 teeth and 1487 rpm);
+- ``"none"``: no speed, one speed bin;
+- ``"auto"`` (default): ``"tacho"`` if the speed channel is a tachometer, else ``"mesh"`` if
+  teeth and nominal speed are known, else ``"none"``.
+
+The load is the mean of a load channel (torque, motor current) over each block, or a constant
+from the config, or unknown (one load bin).
+
+Bins are ``speed_bin`` of the nominal speed wide (default 5 %) and ``load_bin`` of the nominal
+load; a point stays in its bin until it is three quarters of a bin width from its centre, so a
+speed that hovers on a bin edge does not flip between two bins. Below ``min_speed`` × nominal
+the rig counts as stopped, which is never steady.
+
+Examples
+--------
+>>> bins = Bins(nominal_rpm=1487.0, speed_bin=0.05)
+>>> bins.bin(bins.key(1100.0, None)).label
+'1115 rpm'
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from monitor.dsp.speed import MeshSpeed, SpeedEstimate, TachoSpeed
+from monitor.errors import ConfigError
+from monitor.events import OperatingPoint
+from monitor.schema import Field
+
+SPEED_SOURCES = ("auto", "tacho", "mesh", "none")
+LEARN = ("auto", "command")
+
+#: The ``[operating]`` table of the daemon configuration.
+SPEC = {
+    "speed": Field(str, default="auto", choices=SPEED_SOURCES,
+                   doc="where the shaft speed comes from"),
+    "speed_channel": Field(str, default="",
+                           doc="tachometer or vibration channel of the speed ('' = the first "
+                               "tachometer, else the first vs channel)"),
+    "pulses_per_rev": Field(int, default=0, minimum=0, maximum=10_000,
+                            doc="tachometer pulses per revolution (0 = the channel's, else 1)"),
+    "teeth": Field(int, default=0, minimum=0, maximum=10_000,
+                   doc="teeth of the gear on the measured shaft (0 = the profile's)"),
+    "nominal_rpm": Field(float, default=0.0, minimum=0, maximum=1e6,
+                         doc="nominal shaft speed, rpm (0 = the profile's)"),
+    "search": Field(list, default=[0.6, 1.15],
+                    doc="mesh tracking: speeds searched, fractions of nominal (lo, hi)"),
+    "min_speed": Field(float, default=0.3, minimum=0, maximum=1,
+                       doc="below this fraction of nominal the rig is stopped"),
+    "load_channel": Field(str, default="", doc="channel of the load (torque, current)"),
+    "load": Field(float, default=None, minimum=-1e12, maximum=1e12,
+                  doc="constant load when no channel measures it, in load_units"),
+    "nominal_load": Field(float, default=0.0, minimum=0, maximum=1e12,
+                          doc="nominal load, load_units (0 = the profile's load torque)"),
+    "load_units": Field(str, default="N·m", doc="units of the load"),
+    "speed_bin": Field(float, default=0.05, minimum=0, maximum=1,
+                       doc="speed bin width, fraction of nominal (0 = no speed bins)"),
+    "load_bin": Field(float, default=0.1, minimum=0, maximum=10,
+                      doc="load bin width, fraction of nominal load (0 = no load bins)"),
+    "settle": Field(float, default=1.0, minimum=0.1, maximum=600,
+                    doc="the operating point must hold within half a bin this long, s"),
+    "learn": Field(str, default="auto", choices=LEARN,
+                   doc="learn a bin not yet learned on its own, or on command only"),
+}
+
+#: A bin: (speed index, load index); None where that axis is not binned.
+Key = tuple[int | None, int | None]
+
+
+@dataclass(frozen=True)
+class Bin:
+    """One cell of the operating grid.
+
+    Attributes
+    ----------
+    key : (int or None, int or None)
+        Speed and load index from the nominal point (0, 0).
+    speed_rpm, load : float or None
+        Its centre; None where that axis is not binned.
+    label : str
+        ``"1413 rpm, 1.3 N·m"``; ``"any"`` for the single bin of an unbinned rig.
+    """
+
+    key: Key
+    speed_rpm: float | None
+    load: float | None
+    label: str
+
+
+class Bins:
+    """The grid of operating bins.
+
+    Parameters
+    ----------
+    nominal_rpm : float or None
+        Nominal speed, rpm; None: no speed bins.
+    speed_bin : float
+        Width of a speed bin, fraction of nominal; 0: no speed bins.
+    nominal_load : float or None
+        Nominal load; None: no load bins.
+    load_bin : float
+        Width of a load bin, fraction of the nominal load; 0: no load bins.
+    load_units : str
+    """
+
+    def __init__(self, nominal_rpm: float | None = None, speed_bin: float = 0.05,
+                 nominal_load: float | None = None, load_bin: float = 0.1,
+                 load_units: str = "N·m"):
+        self.nominal_rpm = nominal_rpm if nominal_rpm and speed_bin > 0 else None
+        self.speed_bin = speed_bin if self.nominal_rpm else 0.0
+        self.nominal_load = nominal_load if nominal_load and load_bin > 0 else None
+        self.load_bin = load_bin if self.nominal_load else 0.0
+        self.load_units = load_units
+
+    @property
+    def binned(self) -> bool:
+        return self.nominal_rpm is not None or self.nominal_load is not None
+
+    def to_dict(self) -> dict:
+        """What a learned bin depends on (stored with the baselines)."""
+        return {"nominal_rpm": self.nominal_rpm, "speed_bin": self.speed_bin,
+                "nominal_load": self.nominal_load, "load_bin": self.load_bin,
+                "load_units": self.load_units}
+
+    @staticmethod
+    def _index(value, nominal, width, current: int | None) -> int | None:
+        if nominal is None or value is None or not math.isfinite(value):
+            return None
+        u = (value / nominal - 1.0) / width
+        if current is not None and abs(u - current) <= 0.75:
+            return current
+        return round(u)
+
+    def key(self, speed_rpm: float | None, load: float | None,
+            current: Key | None = None) -> Key:
+        """The bin of an operating point; ``current`` (the point's last bin) is kept while
+        the point stays within three quarters of a width of its centre."""
+        cs, cl = current if current is not None else (None, None)
+        return (self._index(speed_rpm, self.nominal_rpm, self.speed_bin, cs),
+                self._index(load, self.nominal_load, self.load_bin, cl))
+
+    def bin(self, key: Key) -> Bin:
+        """The bin of ``key``, with its centre and label."""
+        i, j = key
+        speed = None if i is None else self.nominal_rpm * (1.0 + i * self.speed_bin)
+        load = None if j is None else self.nominal_load * (1.0 + j * self.load_bin)
+        parts = ([f"{speed:.0f} rpm"] if speed is not None else []) + (
+            [f"{load:.3g} {self.load_units}".rstrip()] if load is not None else [])
+        return Bin(key, speed, load, ", ".join(parts) or "any")
+
+    def half_widths(self) -> tuple[float, float]:
+        """Half a bin in rpm and in load units (inf where not binned)."""
+        return (0.5 * self.speed_bin * self.nominal_rpm if self.nominal_rpm else math.inf,
+                0.5 * self.load_bin * self.nominal_load if self.nominal_load else math.inf)
+
+
+@dataclass(frozen=True)
+class Regime:
+    """How a window is to be treated: the bin it falls in, or why it falls in none.
+
+    Attributes
+    ----------
+    point : OperatingPoint
+    bin : Bin or None
+        None while the operating point is not steady (or unknown where bins need it).
+    """
+
+    point: OperatingPoint
+    bin: Bin | None
+
+
+class OperatingState:
+    """The rig's operating point over stream time, from its speed and load estimates.
+
+    Parameters
+    ----------
+    bins : Bins
+    speed_source : {"tacho", "mesh", "none"}
+    settle : float
+        The point is steady when it moved less than half a bin over this long, s.
+    min_speed : float
+        Below this fraction of nominal the rig is stopped (never steady).
+    load : float, optional
+        A constant load (no load channel).
+    measured_load : bool
+        A load channel feeds `add_load`.
+    history : float
+        Stream time of estimates kept, s.
+
+    Use `add_speed` / `add_load` with estimates (or `feed` with samples once `tracker`
+    is set), and `regime` to place a window.
+    """
+
+    def __init__(self, bins: Bins, speed_source: str = "none", settle: float = 1.0,
+                 min_speed: float = 0.3, load: float | None = None,
+                 measured_load: bool = False, history: float = 30.0):
+        self.bins, self.speed_source, self.settle = bins, speed_source, settle
+        self.min_speed, self.constant_load = min_speed, load
+        #: nothing measures the operating point: every window falls in one bin
+        self.fixed = speed_source == "none" and not measured_load
+        self.tracker: TachoSpeed | MeshSpeed | None = None
+        self._history = history
+        self._speed: deque[tuple[float, float]] = deque()  # (t, rpm)
+        self._load: deque[tuple[float, float]] = deque()  # (t, load)
+        self._points: deque[OperatingPoint] = deque()
+        self._keys: deque[Key] = deque()
+        self._key: Key | None = None
+
+    # -- estimates in -------------------------------------------------------------------------
+
+    def feed(self, samples: np.ndarray, t0: float) -> list[OperatingPoint]:
+        """Samples of the speed channel through `tracker`; returns the new points."""
+        if self.tracker is None:
+            return []
+        return self.add_speed(self.tracker.push(samples, t0))
+
+    def add_speed(self, est: SpeedEstimate) -> list[OperatingPoint]:
+        """Speed estimates in time order; returns the operating point at each."""
+        out = []
+        for t, rpm in zip(est.t.tolist(), est.rpm.tolist(), strict=True):
+            self._speed.append((t, rpm))
+            out.append(self._add_point(t))
+        self._trim()
+        return out
+
+    def add_load(self, t: float, load: float) -> list[OperatingPoint]:
+        """One load estimate (the mean of a block of the load channel) at stream time ``t``.
+
+        With no speed source the load paces the operating points; otherwise the next speed
+        estimate takes it up.
+        """
+        self._load.append((float(t), float(load)))
+        if self.speed_source != "none":
+            return []
+        point = self._add_point(float(t))
+        self._trim()
+        return [point]
+
+    def _trim(self) -> None:
+        if not self._points:
+            return
+        old = self._points[-1].t - self._history
+        for q in (self._speed, self._load):
+            while len(q) > 2 and q[0][0] < old:
+                q.popleft()
+        while len(self._points) > 2 and self._points[0].t < old:
+            self._points.popleft()
+            self._keys.popleft()
+
+    def _current_load(self, t: float) -> float | None:
+        if self.constant_load is not None:
+            return self.constant_load
+        if not self._load:
+            return None
+        i = bisect.bisect_right([p[0] for p in self._load], t)
+        return self._load[max(i - 1, 0)][1]
+
+    def _add_point(self, t: float) -> OperatingPoint:
+        speed = self._speed[-1][1] if self._speed else None
+        speed = None if speed is None or not math.isfinite(speed) else speed
+        load = self._current_load(t)
+        running = not (self.speed_source != "none" and (
+            speed is None or (self.bins.nominal_rpm and
+                              speed < self.min_speed * self.bins.nominal_rpm)))
+        key = self.bins.key(speed, load, self._key) if running else None
+        if key is not None:
+            self._key = key
+        steady = running and self._steady(t, key)
+        b = self.bins.bin(key) if key is not None else None
+        point = OperatingPoint(t, speed, load, self.bins.load_units if load is not None else "",
+                               self.speed_source if speed is not None else "none", steady,
+                               b.label if b is not None and self.bins.binned else "")
+        self._points.append(point)
+        self._keys.append(key)
+        return point
+
+    def _steady(self, t: float, key: Key) -> bool:
+        """Speed and load moved less than half a bin, and the bin held, over ``settle``."""
+        hs, hl = self.bins.half_widths()
+        since = t - self.settle
+        speeds = [v for s, v in self._speed if s >= since]
+        loads = [v for s, v in self._load if s >= since]
+        if self.speed_source != "none" and (
+                len(speeds) < 2 or not all(math.isfinite(v) for v in speeds)):
+            return False
+        if speeds and max(speeds) - min(speeds) > hs:
+            return False
+        if loads and max(loads) - min(loads) > hl:
+            return False
+        # every point of the span in this bin, and the span covered
+        covered = False
+        for p, k in zip(reversed(self._points), reversed(self._keys), strict=True):
+            if p.t < since:
+                covered = True
+                break
+            if k != key:
+                return False
+        return covered or self.speed_source == "none"
+
+    # -- windows out --------------------------------------------------------------------------
+
+    @property
+    def latest(self) -> OperatingPoint | None:
+        return self._points[-1] if self._points else None
+
+    def regime(self, t: float) -> Regime:
+        """Where the window ending at stream time ``t`` falls: the latest point at or before
+        ``t`` (the first one while none is that old), in its bin if steady."""
+        if self.fixed:
+            key = self.bins.key(None, self.constant_load)
+            b = self.bins.bin(key)
+            units = self.bins.load_units if self.constant_load is not None else ""
+            return Regime(OperatingPoint(t, None, self.constant_load, units, "none", True,
+                                         b.label if self.bins.binned else ""), b)
+        if not self._points:
+            return Regime(OperatingPoint(t, steady=False), None)
+        i = max(bisect.bisect_right([p.t for p in self._points], t) - 1, 0)
+        point, key = self._points[i], self._keys[i]
+        if not point.steady or key is None:
+            return Regime(point, None)
+        return Regime(point, self.bins.bin(key))
+
+
+def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None,
+                    nominal_load: float | None, speed_kind: str | None,
+                    file: str | None = None) -> OperatingState:
+    """The `OperatingState` of a validated ``[operating]`` table.
+
+    Parameters
+    ----------
+    table : dict
+        The table, checked against `SPEC`.
+    teeth, nominal_rpm, nominal_load
+        What the profile knows of the rig (None where it does not); the table's non-zero
+        values take precedence.
+    speed_kind : str or None
+        Kind of the speed channel (``"tacho"``, ``"vs"``, …), None when there is none.
+    """
+    teeth = table["teeth"] or teeth
+    nominal_rpm = table["nominal_rpm"] or nominal_rpm
+    nominal_load = table["nominal_load"] or nominal_load
+    source = table["speed"]
+    if source == "auto":
+        source = ("tacho" if speed_kind == "tacho" else
+                  "mesh" if speed_kind in ("vs", "ae") and teeth and nominal_rpm else "none")
+    if source != "none" and not nominal_rpm:
+        raise ConfigError("a speed needs the nominal speed its bins are relative to: give "
+                          "nominal_rpm (the profile has none)", file, "operating.nominal_rpm")
+    if source == "mesh" and not teeth:
+        raise ConfigError("mesh tracking needs the tooth count: give teeth (the profile has "
+                          "none)", file, "operating.teeth")
+    if source != "none" and speed_kind is None:
+        raise ConfigError(f"speed = {source!r} needs a speed channel: name it in "
+                          "speed_channel", file, "operating.speed_channel")
+    if source == "tacho" and speed_kind != "tacho":
+        raise ConfigError(f"speed = 'tacho' needs a tachometer channel, not a {speed_kind} "
+                          "channel", file, "operating.speed_channel")
+    if source == "mesh" and speed_kind not in ("vs", "ae"):
+        raise ConfigError(f"mesh tracking needs a vibration channel, not a {speed_kind} "
+                          "channel", file, "operating.speed_channel")
+    search = table["search"]
+    if (len(search) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                    for v in search)
+            or not 0 < search[0] < search[1] < 2 * search[0]):
+        raise ConfigError(f"expected [lo, hi] with 0 < lo < hi < 2 lo, got {search!r}", file,
+                          "operating.search")
+    has_load = bool(table["load_channel"]) or table["load"] is not None
+    bins = Bins(nominal_rpm if source != "none" else None, table["speed_bin"],
+                nominal_load if has_load else None, table["load_bin"], table["load_units"])
+    if has_load and table["load_bin"] > 0 and not nominal_load:
+        raise ConfigError("load bins need the nominal load they are relative to: give "
+                          "nominal_load, or load_bin = 0", file, "operating.nominal_load")
+    return OperatingState(bins, source, table["settle"], table["min_speed"], table["load"],
+                          measured_load=bool(table["load_channel"]))

@@ -1,0 +1,316 @@
+"""Shaft speed, streamed: from a tachometer's pulses, or from the mesh line of a vibration.
+
+Both estimators carry their state between pushes (as ``scipy.signal.lfilter(..., zi=)``
+does), so blocks of any size give the same estimates, and both report one estimate per *hop*
+of stream time, at the same hop grid as the band features.
+
+`TachoSpeed`
+    A Schmitt trigger around the middle of the signal's recent range turns the pulse train
+    into rising-edge times (interpolated between samples); the speed is the pulse rate over
+    the last ``span`` seconds. With no pulse for a while the estimate falls as the elapsed
+    time allows (a stopping shaft), to 0 after ``timeout``.
+`MeshSpeed`
+    A gear of ``z`` teeth on a shaft at f Hz excites the mesh frequency z·f and its
+    harmonics. Every hop the last ``span`` seconds are Hann-windowed and transformed; the
+    shaft frequency is the candidate, within ``search`` × the nominal speed, whose first
+    harmonics of z·f carry the largest mean log-magnitude (a harmonic product spectrum), refined
+    by a parabola through the best three candidates. The search range spans less than an
+    octave, so a harmonic of one candidate cannot be taken for another; a line that stands
+    out of the search range's median by less than ``min_prominence`` (natural log units) is
+    no line, and the estimate is NaN (a stopped rig, a disconnected sensor). A fast channel is
+    first averaged down to about four times the highest harmonic searched, so the cost does
+    not grow with its rate.
+
+Examples
+--------
+>>> import numpy as np
+>>> fs, f = 10_000.0, 24.0                       # 1440 rpm, 30 teeth: mesh at 720 Hz
+>>> t = np.arange(int(2 * fs)) / fs
+>>> x = np.sin(2 * np.pi * 30 * f * t) + 0.3 * np.sin(2 * np.pi * 60 * f * t)
+>>> est = MeshSpeed(fs, teeth=30, nominal_rpm=1487.0).push(x)
+>>> abs(float(est.rpm[-1]) - 1440.0) < 2.0     # within 0.15 %
+True
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from scipy import fft
+
+
+class SpeedEstimate(NamedTuple):
+    """Speeds of the hops a push completed.
+
+    Attributes
+    ----------
+    t : ndarray
+        Stream time each estimate stands for, s.
+    rpm : ndarray
+        Shaft speed, rpm; NaN where none can be told.
+    """
+
+    t: np.ndarray
+    rpm: np.ndarray
+
+
+def _check(fs: float, hop: float, span: float) -> int:
+    for name, v in (("fs", fs), ("hop", hop), ("span", span)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+    n_hop = round(hop * fs)
+    if n_hop < 1:
+        raise ValueError(f"hop {hop:g} s is shorter than one sample at {fs:g} Hz")
+    return n_hop
+
+
+class _Hops:
+    """The hop grid of a stream: which hop ends a block of samples crosses."""
+
+    def __init__(self, fs: float, hop: float):
+        self.fs, self.n_hop = fs, round(hop * fs)
+        self.t0: float | None = None  # stream time of the first sample
+        self.n = 0  # samples seen
+
+    def push(self, n: int, t0: float | None) -> tuple[int, np.ndarray]:
+        """Samples before this block, and the indices (from the stream start) of the last
+        sample of each hop the block completes."""
+        if self.t0 is None:
+            self.t0 = 0.0 if t0 is None else float(t0)
+        before = self.n
+        self.n += n
+        first = (before // self.n_hop + 1) * self.n_hop
+        return before, np.arange(first, self.n + 1, self.n_hop) - 1
+
+    def time(self, index) -> np.ndarray:
+        return self.t0 + (np.asarray(index, dtype=np.float64) + 1) / self.fs
+
+
+class TachoSpeed:
+    """Shaft speed from a tachometer pulse train (one or more pulses per revolution).
+
+    Parameters
+    ----------
+    fs : float
+        Sampling rate of the tachometer channel, Hz.
+    pulses_per_rev : int
+        Pulses per revolution of the measured shaft.
+    hop : float
+        Reporting interval, s.
+    span : float
+        The speed is the pulse rate over this much stream time before each hop end, s.
+    timeout : float
+        With no pulse for this long the shaft counts as stopped (0 rpm), s.
+    min_swing : float
+        Least peak-to-peak of a pulse, in the signal's units: a smaller range is noise.
+    """
+
+    def __init__(self, fs: float, pulses_per_rev: int = 1, hop: float = 0.1, span: float = 0.5,
+                 timeout: float = 2.0, min_swing: float = 0.5):
+        _check(fs, hop, span)
+        if isinstance(pulses_per_rev, bool) or not isinstance(pulses_per_rev, int) \
+                or pulses_per_rev < 1:
+            raise ValueError(f"pulses_per_rev must be a whole number >= 1, got "
+                             f"{pulses_per_rev!r}")
+        for name, v in (("timeout", timeout), ("min_swing", min_swing)):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        self.fs, self.pulses_per_rev, self.span, self.timeout = fs, pulses_per_rev, span, timeout
+        self.min_swing = min_swing
+        self._hops = _Hops(fs, hop)
+        self._edges = np.empty(0)  # stream times of the recent rising edges
+        self._state = -1  # trigger state after the last sample: 1 high, 0 low, -1 unknown
+        self._last = math.nan  # last sample, for interpolating an edge across blocks
+        self._ranges: list[tuple[float, float, float]] = []  # (t end, min, max) per block
+        self._period = math.nan  # last pulse period, s
+
+    def push(self, x, t0: float | None = None) -> SpeedEstimate:
+        """Add samples (any units: volts of the pulse train); return the hops' speeds."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 1:
+            raise ValueError(f"samples must be 1-D, got shape {x.shape}")
+        before, ends = self._hops.push(x.size, t0)
+        if x.size == 0:
+            return SpeedEstimate(np.empty(0), np.empty(0))
+        t_first = self._hops.t0 + before / self.fs
+        t_last = t_first + (x.size - 1) / self.fs
+        finite = x[np.isfinite(x)]
+        if finite.size:
+            # the trigger level follows the signal's range over the last timeout, which
+            # spans many pulses: a block shorter than a pulse does not move it
+            self._ranges.append((t_last, float(finite.min()), float(finite.max())))
+            self._ranges = [r for r in self._ranges if r[0] >= t_last - self.timeout]
+        edges = self._rising_edges(x, t_first)
+        self._edges = np.concatenate([self._edges, edges])
+        if self._edges.size >= 2:
+            self._period = float(self._edges[-1] - self._edges[-2])
+        t_end = self._hops.time(ends)
+        rpm = np.array([self._speed_at(t) for t in t_end])
+        if self._edges.size > 2:
+            keep = self._edges >= t_last - max(self.timeout, self.span)
+            keep[-2:] = True  # the last period, for a shaft that stopped
+            self._edges = self._edges[keep]
+        return SpeedEstimate(t_end, rpm)
+
+    def _rising_edges(self, x: np.ndarray, t_first: float) -> np.ndarray:
+        if not self._ranges:
+            return np.empty(0)
+        lo = min(r[1] for r in self._ranges)
+        hi = max(r[2] for r in self._ranges)
+        if not hi - lo >= self.min_swing:
+            return np.empty(0)
+        mid, band = 0.5 * (hi + lo), 0.1 * (hi - lo)
+        state = np.full(x.size, np.nan)
+        state[x > mid + band] = 1.0
+        state[x < mid - band] = 0.0
+        # carry the trigger state through the samples inside the hysteresis band
+        known = np.flatnonzero(~np.isnan(state))
+        filled = np.full(x.size, float(self._state) if self._state >= 0 else np.nan)
+        if known.size:
+            idx = np.maximum.accumulate(np.where(~np.isnan(state), np.arange(x.size), -1))
+            has = idx >= 0
+            filled[has] = state[idx[has]]
+        prev = np.concatenate([[float(self._state) if self._state >= 0 else np.nan],
+                               filled[:-1]])
+        rise = np.flatnonzero((prev == 0.0) & (filled == 1.0))
+        if filled.size and not np.isnan(filled[-1]):
+            self._state = int(filled[-1])
+        # the crossing of the middle level, interpolated between the two samples around it
+        before = np.concatenate([[self._last], x])[rise]  # sample before each rise
+        after = x[rise]
+        frac = np.where(after != before, (mid - before) / (after - before), 0.0)
+        frac = np.clip(np.nan_to_num(frac, nan=1.0), 0.0, 1.0)
+        self._last = float(x[-1])
+        return t_first + (rise - 1 + frac) / self.fs
+
+    def _speed_at(self, t: float) -> float:
+        edges = self._edges[self._edges <= t]
+        if edges.size == 0:
+            return math.nan if math.isnan(self._period) else 0.0
+        since = t - edges[-1]
+        if since > self.timeout:
+            return 0.0
+        recent = edges[edges > t - self.span]
+        if recent.size >= 2:
+            period = (recent[-1] - recent[0]) / (recent.size - 1)
+        elif edges.size >= 2:
+            period = edges[-1] - edges[-2]
+        else:
+            return math.nan
+        # a pulse well overdue: the shaft is at most as fast as the time since the last allows
+        if since > 1.5 * period:
+            period = since
+        return 60.0 / (period * self.pulses_per_rev)
+
+
+class MeshSpeed:
+    """Shaft speed from the mesh line of a vibration signal.
+
+    Parameters
+    ----------
+    fs : float
+        Sampling rate of the vibration channel, Hz.
+    teeth : int
+        Teeth of the gear on the shaft whose speed is wanted.
+    nominal_rpm : float
+        Nominal shaft speed, rpm; the search range is relative to it.
+    search : (float, float)
+        Speeds searched, as fractions of the nominal; less than an octave apart.
+    hop : float
+        Reporting interval, s.
+    span : float
+        Stream time analysed per estimate, s; the estimate stands for its middle.
+    harmonics : int
+        Mesh harmonics summed (those below 0.45 fs are used).
+    min_prominence : float
+        Least mean log-magnitude of the line above the search range's median.
+    """
+
+    def __init__(self, fs: float, teeth: int, nominal_rpm: float,
+                 search: tuple[float, float] = (0.6, 1.15), hop: float = 0.1,
+                 span: float = 0.5, harmonics: int = 3, min_prominence: float = 1.5):
+        _check(fs, hop, span)
+        if isinstance(teeth, bool) or not isinstance(teeth, int) or teeth < 1:
+            raise ValueError(f"teeth must be a whole number >= 1, got {teeth!r}")
+        if not (math.isfinite(nominal_rpm) and nominal_rpm > 0):
+            raise ValueError(f"nominal_rpm must be a positive number, got {nominal_rpm!r}")
+        lo, hi = (float(s) for s in search)
+        if not (0 < lo < hi < 2 * lo):
+            raise ValueError(f"search must be (lo, hi) with 0 < lo < hi < 2 lo, got {search!r}")
+        f_mesh_hi = teeth * nominal_rpm / 60.0 * hi
+        if f_mesh_hi >= 0.45 * fs:
+            raise ValueError(f"the mesh line up to {f_mesh_hi:.0f} Hz lies above 0.45 of the "
+                             f"sampling rate {fs:g} Hz")
+        self.fs, self.teeth, self.nominal_rpm = fs, teeth, nominal_rpm
+        self.search, self.min_prominence = (lo, hi), min_prominence
+        self.harmonics = max(1, min(harmonics, int(0.45 * fs // f_mesh_hi)))
+        # samples averaged into one: the analysis rate stays ≥ 4× the top harmonic
+        self.step = max(1, int(fs // (4.0 * self.harmonics * f_mesh_hi)))
+        rate = fs / self.step
+        self.n = max(16, round(span * rate))
+        self.nfft = 1 << (self.n - 1).bit_length()
+        self._hops = _Hops(fs, hop)
+        self._window = np.hanning(self.n)
+        self._buffer = np.zeros(self.n)
+        self._filled = 0
+        self._partial = np.empty(0)  # samples not yet averaged into one
+        # candidate shaft frequencies: half an FFT bin of the first harmonic apart
+        f0 = nominal_rpm / 60.0
+        spacing = 0.5 * rate / self.nfft / teeth
+        self._candidates = np.arange(lo * f0, hi * f0 + spacing, spacing)
+        self._freqs = fft.rfftfreq(self.nfft, 1.0 / rate)
+
+    def push(self, x, t0: float | None = None) -> SpeedEstimate:
+        """Add samples; return the speed of every hop the block completes."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 1:
+            raise ValueError(f"samples must be 1-D, got shape {x.shape}")
+        before, ends = self._hops.push(x.size, t0)
+        rpm = np.empty(ends.size)
+        start = before
+        for i, end in enumerate(ends):
+            self._append(x[start - before: end + 1 - before])
+            start = end + 1
+            rpm[i] = self._estimate() if self._filled >= self.n else math.nan
+        self._append(x[start - before:])
+        t = self._hops.time(ends) - 0.5 * self.n * self.step / self.fs
+        return SpeedEstimate(t, rpm)
+
+    def _append(self, x: np.ndarray) -> None:
+        if self.step > 1:
+            x = np.concatenate([self._partial, x])
+            whole = x.size // self.step * self.step
+            self._partial = x[whole:]
+            x = x[:whole].reshape(-1, self.step).mean(axis=1)
+        k = x.size
+        if k == 0:
+            return
+        if k >= self.n:
+            self._buffer[:] = x[-self.n:]
+        else:
+            self._buffer[:-k] = self._buffer[k:]
+            self._buffer[-k:] = x
+        self._filled = min(self.n, self._filled + k)
+
+    def _estimate(self) -> float:
+        seg = self._buffer
+        if not np.all(np.isfinite(seg)):
+            return math.nan
+        spec = np.abs(fft.rfft((seg - seg.mean()) * self._window, self.nfft))
+        level = np.log(spec + 1e-12 * (spec.max() + 1e-300))
+        score = np.zeros(self._candidates.size)
+        for h in range(1, self.harmonics + 1):
+            score += np.interp(h * self.teeth * self._candidates, self._freqs, level)
+        score /= self.harmonics
+        best = int(np.argmax(score))
+        if score[best] - np.median(score) < self.min_prominence:
+            return math.nan
+        f = self._candidates[best]
+        if 0 < best < score.size - 1:
+            a, b, c = score[best - 1], score[best], score[best + 1]
+            denom = a - 2 * b + c
+            if denom < 0:
+                f += 0.5 * (a - c) / denom * (self._candidates[1] - self._candidates[0])
+        return 60.0 * f

@@ -1,0 +1,100 @@
+"""The rig's operating state: bins, steadiness, and how a configuration sets it up."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from monitor.detection.operating import SPEC, Bins, OperatingState, operating_state
+from monitor.dsp.speed import SpeedEstimate
+from monitor.errors import ConfigError
+from monitor.schema import check
+
+
+def speeds(t, rpm) -> SpeedEstimate:
+    return SpeedEstimate(np.asarray(t, dtype=float), np.asarray(rpm, dtype=float))
+
+
+def test_bins_are_a_grid_around_the_nominal_point():
+    bins = Bins(nominal_rpm=1487.0, speed_bin=0.05, nominal_load=1.26, load_bin=0.1)
+    assert bins.key(1487.0, 1.26) == (0, 0)
+    assert bins.key(1100.0, 1.5) == (-5, 2)
+    b = bins.bin((-5, 2))
+    assert (b.speed_rpm, b.load, b.label) == (pytest.approx(1115.25), pytest.approx(1.512),
+                                              "1115 rpm, 1.51 N·m")
+    assert Bins().bin(Bins().key(None, None)).label == "any" and not Bins().binned
+
+
+def test_a_speed_on_a_bin_edge_keeps_its_bin():
+    bins = Bins(nominal_rpm=1000.0, speed_bin=0.05)  # bins 50 rpm wide
+    assert bins.key(1026.0, None) == (1, None)  # nearest centre: 1050
+    assert bins.key(1024.0, None, current=(1, None)) == (1, None)  # held …
+    assert bins.key(1012.0, None, current=(1, None)) == (0, None)  # … until well past
+
+
+def test_a_steady_speed_is_steady_and_a_ramp_is_not():
+    state = OperatingState(Bins(nominal_rpm=1487.0), "tacho", settle=1.0)
+    t = 0.1 * np.arange(1, 31)
+    rpm = np.where(t < 2.0, 1487.0, 1487.0 - 150.0 * (t - 2.0))  # ramps from 2 s on
+    points = state.add_speed(speeds(t, rpm))
+    assert [p.steady for p in points[:9]] == [False] * 9  # not yet a second of estimates
+    assert all(p.steady for p in points[10:20]) and points[15].bin == "1487 rpm"
+    assert not any(p.steady for p in points[23:])  # moved more than half a bin
+    regime = state.regime(1.55)
+    assert regime.bin is not None and regime.point.t == pytest.approx(1.5)
+    assert state.regime(2.95).bin is None  # during the ramp: no bin
+
+
+def test_a_stopped_rig_and_an_unknown_speed_are_never_steady():
+    state = OperatingState(Bins(nominal_rpm=1487.0), "mesh", settle=0.5, min_speed=0.3)
+    points = state.add_speed(speeds(0.1 * np.arange(1, 21), [300.0] * 10 + [np.nan] * 10))
+    assert not any(p.steady for p in points)
+    assert points[5].speed_rpm == 300.0 and points[-1].speed_rpm is None
+    assert points[-1].speed_source == "none"
+
+
+def test_a_rig_without_speed_or_load_is_one_steady_bin():
+    state = OperatingState(Bins(), "none")
+    regime = state.regime(12.0)
+    assert state.fixed and regime.bin.label == "any" and regime.point.steady
+    assert regime.point.bin == ""  # not binned: no label to show
+
+
+def test_a_load_channel_bins_the_load_and_paces_the_points_without_a_speed():
+    state = OperatingState(Bins(nominal_load=10.0, load_bin=0.1), "none", settle=0.5,
+                           measured_load=True)
+    points = [state.add_load(0.1 * i, 10.0 if i < 20 else 12.0)[0] for i in range(1, 40)]
+    assert points[10].steady and points[10].bin == "10 N·m"
+    assert not points[20].steady  # a load step of two bins
+    assert points[-1].steady and points[-1].bin == "12 N·m" and points[-1].load == 12.0
+
+
+def table(**kw) -> dict:
+    return check(kw, SPEC, "rig.toml", "operating")
+
+
+def test_the_speed_source_follows_what_the_rig_has():
+    known = {"teeth": 30, "nominal_rpm": 1487.0, "nominal_load": None}
+    assert operating_state(table(), **known, speed_kind="vs").speed_source == "mesh"
+    assert operating_state(table(), **known, speed_kind="tacho").speed_source == "tacho"
+    none = operating_state(table(), teeth=None, nominal_rpm=None, nominal_load=None,
+                           speed_kind="vs")
+    assert none.speed_source == "none" and none.fixed
+    const = operating_state(table(load=1.5, nominal_load=1.26), **known, speed_kind="vs")
+    assert const.constant_load == 1.5 and const.bins.nominal_load == 1.26
+
+
+@pytest.mark.parametrize(("kw", "known", "kind", "key", "message"), [
+    ({"speed": "mesh"}, {"teeth": None}, "vs", "operating.teeth", "tooth count"),
+    ({"speed": "tacho"}, {"nominal_rpm": None}, "tacho", "operating.nominal_rpm", "nominal"),
+    ({"speed": "tacho"}, {}, "vs", "operating.speed_channel", "tachometer channel"),
+    ({"speed": "mesh"}, {}, "tacho", "operating.speed_channel", "vibration channel"),
+    ({"speed": "mesh"}, {}, None, "operating.speed_channel", "needs a speed channel"),
+    ({"load_channel": "torque"}, {}, "vs", "operating.nominal_load", "nominal load"),
+    ({"search": [0.5, 1.2]}, {}, "vs", "operating.search", "0 < lo < hi < 2 lo"),
+])
+def test_a_setup_that_cannot_work_is_refused_with_its_key(kw, known, kind, key, message):
+    known = {"teeth": 30, "nominal_rpm": 1487.0, "nominal_load": None, **known}
+    with pytest.raises(ConfigError, match=message) as err:
+        operating_state(table(**kw), **known, speed_kind=kind, file="rig.toml")
+    assert (err.value.file, err.value.key) == ("rig.toml", key)
