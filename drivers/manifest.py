@@ -52,6 +52,8 @@ from pathlib import Path
 from monitor.errors import ConfigError
 from monitor.schema import Field, check, load_toml
 
+from .formats import MAX_FS, MIN_FS
+
 CONDITIONS = ("healthy", "defect")
 DEFECTS = ("tip", "crack", "pitting")
 
@@ -76,7 +78,7 @@ CHANNEL_SPEC = {
 }
 
 RECORDING_SPEC = {
-    "fs": Field(float, default=None, minimum=0, exclusive=True, doc="sampling rate, Hz"),
+    "fs": Field(float, default=None, minimum=MIN_FS, maximum=MAX_FS, doc="sampling rate, Hz"),
     "labels": Field(dict, default=None, spec=LABEL_SPEC),
     "channels": Field(list, default=None, spec=CHANNEL_SPEC),
 }
@@ -156,6 +158,8 @@ def _labels(table: dict | None, file: str, key: str) -> Labels | None:
 def _channels(items: list | None, file: str, key: str) -> tuple[ChannelMap, ...] | None:
     if items is None:
         return None
+    if not items:
+        raise ConfigError("expected at least one channel (leave the key out for all)", file, key)
     out = []
     for i, item in enumerate(items):
         if not isinstance(item, dict):
@@ -176,6 +180,18 @@ def _recording(table: dict, path: Path, file: str, prefix: str = "") -> Recordin
                      _channels(table["channels"], file, join("channels")))
 
 
+def _exists(path: Path, file: str, key: str | None) -> bool:
+    """Whether ``path`` exists; a name the system refuses (too long, a NUL) is an error."""
+    try:
+        path.stat()
+    except (FileNotFoundError, NotADirectoryError):
+        return False
+    except (OSError, ValueError) as exc:  # ValueError: an embedded NUL byte
+        raise ConfigError(f"cannot use path {str(path)[:100]!r}: "
+                          f"{getattr(exc, 'strerror', None) or exc}", file, key) from None
+    return True
+
+
 def sidecar_path(path: str | Path) -> Path:
     """Where the sidecar of recording ``path`` lives: ``<file>.toml`` beside it."""
     path = Path(path)
@@ -186,7 +202,7 @@ def load_sidecar(path: str | Path) -> Recording:
     """The recording ``path`` with its sidecar applied (or bare if it has none)."""
     path = Path(path)
     side = sidecar_path(path)
-    if not side.is_file():
+    if not _exists(side, str(side), None):
         return Recording(path)
     table = check(load_toml(side), RECORDING_SPEC, str(side))
     return _recording(table, path, str(side))
@@ -205,7 +221,7 @@ def load_manifest(path: str | Path) -> tuple[Recording, ...]:
         given = {k: item.get(k) for k in RECORDING_SPEC}
         merged = {k: table[k] if given[k] is None else given[k] for k in RECORDING_SPEC}
         rec_path = (path.parent / item["file"])
-        if not rec_path.is_file():
+        if not _exists(rec_path, file, f"{key}.file"):
             raise ConfigError(f"recording {str(rec_path)!r} not found", file, f"{key}.file")
         out.append(_recording(merged, rec_path, file, key))
     if not out:

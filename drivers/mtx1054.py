@@ -34,6 +34,7 @@ never before the end of the previous frame.
 
 from __future__ import annotations
 
+import math
 import re
 import string
 import time
@@ -57,6 +58,7 @@ from .base import (
     SourceError,
     SourceFormatError,
 )
+from .formats import MAX_FS
 from .scpi import Transport, open_transport
 
 #: AS-065 accelerometer: 100 mV/g, in V per m/s².
@@ -64,6 +66,15 @@ AS065_SENSITIVITY = 0.1 / G
 
 #: Most errors drained from the instrument's queue at once (a queue that never empties is broken).
 MAX_QUEUED_ERRORS = 32
+
+#: Largest DIF volts per count: no scope input spans more than ±1000 V per count.
+MAX_VOLTS_PER_COUNT = 1e3
+
+#: Largest DIF offset, counts (a 32-bit count).
+MAX_OFFSET_COUNTS = 2.0**32
+
+#: A waveform block may hold at most this many times the configured record length.
+_BLOCK_SLACK = 4
 
 _ERROR_REPLY = re.compile(r'^\s*([+-]?\d+)\s*,\s*"?(.*?)"?\s*$')
 
@@ -212,16 +223,20 @@ def load_commands(path: str | Path | None = None) -> CommandTable:
 
 
 _OPTIONS = {
-    "fs": Field(float, minimum=0, exclusive=True, doc="sampling rate, Hz"),
-    "record_length": Field(int, minimum=16, doc="samples per frame"),
+    "resource": Field(str, doc="tcp://host:port or a VISA resource name"),
+    "commands": Field((str, Path, type(None)), doc="command table file"),
+    "fs": Field(float, minimum=0, exclusive=True, maximum=MAX_FS, doc="sampling rate, Hz"),
+    "record_length": Field(int, minimum=16, maximum=1 << 26, doc="samples per frame"),
     "input_range": Field(float, minimum=0, exclusive=True, doc="full scale, ± m/s²"),
     "frames": Field((int, type(None)), minimum=0, doc="frames to acquire, None = endless"),
-    "timeout": Field(float, minimum=0, exclusive=True, doc="reply timeout, s"),
+    "timeout": Field(float, minimum=0, exclusive=True, maximum=3600.0, doc="reply timeout, s"),
     "transport": Field(str, choices=("auto", "socket", "visa")),
     "backend": Field(str, doc="pyvisa backend"),
-    "retries": Field(int, minimum=0, doc="reconnect attempts after a lost link"),
-    "backoff": Field(float, minimum=0, doc="first reconnect delay, s (doubles each attempt)"),
-    "backoff_max": Field(float, minimum=0, doc="longest reconnect delay, s"),
+    "retries": Field(int, minimum=0, maximum=1_000_000,
+                     doc="reconnect attempts after a lost link"),
+    "backoff": Field(float, minimum=0, maximum=3600.0,
+                     doc="first reconnect delay, s (doubles each attempt)"),
+    "backoff_max": Field(float, minimum=0, maximum=3600.0, doc="longest reconnect delay, s"),
 }
 
 
@@ -274,7 +289,8 @@ class MTX1054Source(Source):
         super().__init__()
         where = f"mtx1054 {resource}"
         try:
-            opts = check(dict(fs=fs, record_length=record_length, input_range=input_range,
+            opts = check(dict(resource=resource, commands=commands, fs=fs,
+                              record_length=record_length, input_range=input_range,
                               frames=frames, timeout=timeout, transport=transport,
                               backend=backend, retries=retries, backoff=backoff,
                               backoff_max=backoff_max), _OPTIONS)
@@ -287,7 +303,10 @@ class MTX1054Source(Source):
         self.backend = opts["backend"]
         self.retries, self.backoff = opts["retries"], opts["backoff"]
         self.backoff_max = opts["backoff_max"]
-        self.table = load_commands(commands)
+        try:
+            self.table = load_commands(commands)
+        except ConfigError as exc:
+            raise SourceConfigError(f"option commands: {exc}", where=where) from None
         self._inputs = self._channel_map(channels, where)
         self._sens = self._sensitivities(sensitivity, where)
         bits = self.table.model["adc_bits"]
@@ -329,7 +348,7 @@ class MTX1054Source(Source):
                                     f"{sorted(self._inputs)}, got {sorted(per)}", where=where)
         out = {}
         for name, s in per.items():
-            if isinstance(s, bool) or not isinstance(s, (int, float)) or not s > 0:
+            if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 < s < math.inf:
                 raise SourceConfigError(f"option sensitivity: {name!r} -> {s!r}; expected "
                                         f"V per m/s² > 0", where=where)
             out[name] = float(s)
@@ -452,7 +471,8 @@ class MTX1054Source(Source):
         t = self.table
         link.write(cmd)
         header = link.read_until(b"#", t.max_header_bytes).decode("ascii", errors="replace")
-        data = link.read_block()
+        # A frame far longer than the one configured is a corrupt length, not a waveform.
+        data = link.read_block(limit=_BLOCK_SLACK * self.record_length * t.dtype.itemsize)
         link.read_line()  # the rest of the DIF reply after the block, up to its terminator
         # The whole reply is read before it is judged, so the error queue can be asked.
         values = {}
@@ -469,6 +489,15 @@ class MTX1054Source(Source):
             self._bad_reply(link, cmd, f"block of {len(data)} bytes is not a whole number of "
                                        f"{t.dtype.itemsize}-byte counts")
         counts = np.frombuffer(data, dtype=t.dtype)
+        if counts.size == 0:
+            self._bad_reply(link, cmd, "the block holds no counts")
+        vpc, offset = values["volts_per_count"], values.get("offset_counts", 0.0)
+        if not 0 < vpc <= MAX_VOLTS_PER_COUNT:
+            self._bad_reply(link, cmd, f"DIF volts per count {vpc:g} is not in "
+                                       f"(0, {MAX_VOLTS_PER_COUNT:g}] V")
+        if not abs(offset) <= MAX_OFFSET_COUNTS:
+            self._bad_reply(link, cmd, f"DIF offset {offset:g} counts is beyond "
+                                       f"±{MAX_OFFSET_COUNTS:g}")
         if "sample_count" in values and values["sample_count"] != counts.size:
             self._bad_reply(link, cmd, f"DIF header announces {values['sample_count']:g} samples,"
                                        f" the block holds {counts.size}")
@@ -478,8 +507,7 @@ class MTX1054Source(Source):
                 f"instrument samples at {1.0 / dt if dt > 0 else 0.0:g} Hz, not the configured "
                 f"fs={self.fs:g} Hz (reply to {cmd!r}); choose an fs its timebase offers",
                 where=self.resource)
-        volts = (counts.astype(np.float64) - values.get("offset_counts", 0.0)) \
-            * values["volts_per_count"]
+        volts = (counts.astype(np.float64) - offset) * vpc
         return 1.0 / dt, volts / self._sens[name]
 
     def _bad_reply(self, link: Transport, cmd: str, what: str):

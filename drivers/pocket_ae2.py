@@ -25,8 +25,18 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from drivers.formats.aewin import DTAReader, Hit, Setup, StartTime, file_pieces
+from monitor.errors import ConfigError
+from monitor.schema import Field, check
 
 from .base import Block, ChannelSpec, Source, SourceConfigError
+
+_OPTIONS = {
+    "path": Field((str, Path), doc="the DTA file"),
+    "follow": Field(bool),
+    "poll": Field(float, minimum=0, exclusive=True, maximum=60.0, doc="s"),
+    "idle_timeout": Field(float, minimum=0, exclusive=True, maximum=30 * 86400.0, doc="s"),
+    "read_size": Field(int, minimum=1, maximum=1 << 30, doc="bytes"),
+}
 
 
 class PocketAE2Source(Source):
@@ -55,9 +65,15 @@ class PocketAE2Source(Source):
                  idle_timeout: float = 10.0, on_hit: Callable[[Hit], None] | None = None,
                  read_size: int = 1 << 20):
         super().__init__()
-        if not (poll > 0 and idle_timeout > 0 and read_size > 0):
-            raise SourceConfigError("poll, idle_timeout and read_size must be > 0",
-                                    where=str(path))
+        try:
+            check(dict(path=path, follow=follow, poll=poll, idle_timeout=idle_timeout,
+                       read_size=read_size), _OPTIONS)
+        except ConfigError as exc:
+            raise SourceConfigError(f"option {exc.key}: {exc.message}",
+                                    where=f"pocket_ae2 {path}") from None
+        if on_hit is not None and not callable(on_hit):
+            raise SourceConfigError(f"option on_hit: expected a function, got {on_hit!r:.80}",
+                                    where=f"pocket_ae2 {path}")
         self.path = Path(path)
         self.follow, self.poll, self.idle_timeout = follow, float(poll), float(idle_timeout)
         self.realtime = follow  # a file AEwin is writing comes at the pace of the test

@@ -31,11 +31,22 @@ from pathlib import Path
 import numpy as np
 
 from monitor.errors import ConfigError
+from monitor.schema import Field, check
 
 from . import manifest
-from .base import Block, ChannelSpec, Source, SourceConfigError
-from .formats import Reader, open_reader
+from .base import Block, ChannelSpec, Source, SourceConfigError, SourceFormatError
+from .formats import MAX_FS, MIN_FS, Reader, open_reader
 from .manifest import ChannelMap, Labels, Recording
+
+_OPTIONS = {
+    "path": Field((str, Path), doc="a recording or a manifest"),
+    "block_size": Field(int, minimum=1, maximum=1 << 24, doc="samples per Block"),
+    "speed": Field((float, type(None)), minimum=0, exclusive=True,
+                   doc="× real time; None as fast as possible"),
+    "loop": Field(bool),
+    "channels": Field((list, tuple, type(None)), doc="names of the channels to replay"),
+    "fs": Field((float, type(None)), minimum=MIN_FS, maximum=MAX_FS, doc="Hz"),
+}
 
 
 @dataclass
@@ -168,14 +179,21 @@ class ReplaySource(Source):
                  loop: bool = False, channels: Sequence[str] | None = None,
                  fs: float | None = None):
         super().__init__()
-        if not (isinstance(block_size, int) and block_size > 0):
-            raise SourceConfigError(f"block_size must be a whole number > 0, got {block_size!r}")
-        if speed is not None and not (np.isfinite(speed) and speed > 0):
-            raise SourceConfigError(f"speed must be None or > 0, got {speed!r}")
-        if fs is not None and not (np.isfinite(fs) and fs > 0):
-            raise SourceConfigError(f"fs must be > 0 Hz, got {fs!r}")
+        try:
+            check(dict(path=path, block_size=block_size, speed=speed, loop=loop,
+                       channels=channels, fs=fs), _OPTIONS)
+        except ConfigError as exc:
+            raise SourceConfigError(f"option {exc.key}: {exc.message}", where=f"replay {path}"
+                                    ) from None
+        if not str(path):
+            raise SourceConfigError("option path: expected a file, got ''", where="replay")
+        if channels is not None and not all(isinstance(c, str) for c in channels):
+            raise SourceConfigError(f"option channels: expected a list of names, got "
+                                    f"{channels!r:.80}", where=f"replay {path}")
         self.path = Path(path)
-        self.block_size, self.speed, self.loop, self.fs = block_size, speed, loop, fs
+        self.block_size, self.loop = block_size, loop
+        self.speed = None if speed is None else float(speed)
+        self.fs = None if fs is None else float(fs)
         self.realtime = speed is not None
         self._wanted = tuple(channels) if channels is not None else None
         try:
@@ -239,7 +257,7 @@ class ReplaySource(Source):
                 started: set[int] = set()
                 span = Span(rec, base)
                 self.timeline.append(span)
-                end = base
+                end, samples = base, 0
                 self._reader = self._open_reader(rec)
                 try:
                     for chunk in self._reader.chunks(self.block_size):
@@ -253,12 +271,16 @@ class ReplaySource(Source):
                         block = Block(name, base + chunk.t0, route.spec.fs, x, seq[name],
                                       chunk.new_segment or chunk.column not in started)
                         started.add(chunk.column)
+                        samples += x.size
                         seq[name] += 1
                         end = max(end, block.t_end)
                         pacer.wait(block.t_end)
                         yield block
                 finally:
                     self._close()
+                if samples == 0:
+                    raise SourceFormatError("no samples in the replayed channels",
+                                            str(rec.path))
                 span.t_end = base = end
                 produced = produced or bool(started)
             if not (self.loop and produced):

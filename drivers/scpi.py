@@ -59,10 +59,11 @@ class Transport(abc.ABC):
         """Read bytes up to and without ``marker``; more than ``limit`` bytes is an error."""
         return self._read_until(marker, limit, None)
 
-    def read_block(self) -> bytes:
+    def read_block(self, limit: int = 1 << 28) -> bytes:
         """Read one IEEE 488.2 definite-length block ``#<n><len><data>`` after its ``#``.
 
-        The ``#`` itself must already have been consumed (see `read_until`).
+        The ``#`` itself must already have been consumed (see `read_until`). A block that
+        announces more than ``limit`` bytes is refused before any of its data is read.
         """
         n = self.read_exact(1)
         if not n.isdigit() or n == b"0":
@@ -74,6 +75,10 @@ class Transport(abc.ABC):
             raise SourceFormatError(
                 f"reply to {self.command!r}: block length field {digits!r} is not a number",
                 where=self.resource)
+        if int(digits) > limit:
+            raise SourceFormatError(
+                f"reply to {self.command!r} announces a block of {int(digits)} bytes, more "
+                f"than the {limit} expected at most", where=self.resource)
         return self.read_exact(int(digits))
 
     def _read_until(self, marker: bytes, limit: int, timeout: float | None) -> bytes:

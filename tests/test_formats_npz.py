@@ -44,12 +44,37 @@ def test_npz_entries_are_channels_and_fs_is_read(tmp_path, save):
     np.testing.assert_array_equal(again[0], vs)
 
 
-def test_truncated_npy_is_reported(tmp_path):
+def test_truncated_npy_is_reported_on_opening(tmp_path):
     path = tmp_path / "cut.npy"
     np.save(path, np.zeros(1000))
     path.write_bytes(path.read_bytes()[:-8])
-    with open_reader(path, fs=1.0) as r, pytest.raises(SourceFormatError, match="truncated"):
-        list(r.chunks(400))
+    with pytest.raises(SourceFormatError, match="truncated: shape .* claims 8000 data bytes"):
+        open_reader(path, fs=1.0)
+
+
+def test_a_shape_the_file_cannot_hold_fails_before_allocating(tmp_path):
+    path = tmp_path / "huge.npy"
+    np.save(path, np.zeros((2, 100)))  # then claim (2, 10**8): 1.6 GB in a 1.7 kB file
+    path.write_bytes(path.read_bytes().replace(b"(2, 100)", b"(2, 100000000)", 1))
+    with pytest.raises(SourceFormatError, match=r"huge.npy at byte .*claims 1600000000"):
+        open_reader(path, fs=1.0)
+
+
+@pytest.mark.parametrize("shape", [(0,), (5, 0)])
+def test_an_array_of_no_samples_is_an_error(tmp_path, shape):
+    np.save(tmp_path / "empty.npy", np.zeros(shape))
+    with pytest.raises(SourceFormatError, match="no samples"):
+        open_reader(tmp_path / "empty.npy", fs=1.0)
+
+
+def test_a_corrupt_npz_member_names_the_member(tmp_path):
+    path = tmp_path / "rig.npz"
+    np.savez(path, vs=np.arange(1000.0), fs=np.float64(1e4))
+    data = bytearray(path.read_bytes())
+    data[len(data) // 3] ^= 0x10  # inside vs.npy's data: its CRC no longer matches
+    path.write_bytes(bytes(data))
+    with open_reader(path) as r, pytest.raises(SourceFormatError, match=r"rig.npz\[vs.npy\]"):
+        list(r.chunks(4096))
 
 
 def test_missing_sample_rate_and_bad_arrays_are_errors(tmp_path):

@@ -236,7 +236,9 @@ def test_sampling_rate_the_instrument_did_not_take(scope, tmp_path):
 
 
 @pytest.mark.parametrize("options, message", [
-    (dict(fs=-1.0), r"option fs: expected a number > 0"),
+    (dict(fs=-1.0), r"option fs: expected a number in \(0, 1e\+09\)"),
+    (dict(fs=float("inf")), r"option fs: expected a finite number"),
+    (dict(commands="gone.toml"), r"option commands: gone.toml: file not found"),
     (dict(channels={"vs": 5}), r"'vs' -> 5; expected a name and an input 1..4"),
     (dict(channels={"a": 1, "b": 1}), r"an input is used twice"),
     (dict(channels={"vs": 1}, sensitivity={"other": 0.01}), r"one value for each of \['vs'\]"),

@@ -3,12 +3,18 @@
 A `Reader` lists the file's channels as `Column` s and yields `Chunk` s of raw file values,
 one column at a time, in file order and in bounded memory (a file larger than memory is
 read in pieces). Converting values to physical units is the job of `drivers.replay`.
+
+A reader checks what it reads: a size its header claims is compared with the file's size
+before anything is allocated, a sampling rate must lie in [`MIN_FS`, `MAX_FS`], a start time
+be finite, and a file of no samples or of more than `MAX_CHANNELS` channels is refused. Every
+failure is a `SourceFormatError` naming the file (and the byte offset or line).
 """
 
 from __future__ import annotations
 
 import abc
 import importlib
+import stat
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -16,6 +22,16 @@ from pathlib import Path
 import numpy as np
 
 from drivers.base import SourceConfigError, SourceFormatError
+
+#: Sampling rates a recording may have, Hz: below one sample in 1000 s or above 1 GS/s a
+#: header field is corrupt, not a rate (the AEwin recording samples at 10 MHz).
+MIN_FS, MAX_FS = 1e-3, 1e9
+
+#: Most channels one file may hold: more is a corrupt header, not a rig.
+MAX_CHANNELS = 1024
+
+#: Largest magnitude of a file time, s (about 300 years).
+MAX_TIME = 1e10
 
 #: file suffix (lower case) -> module of this package holding its `Reader`
 SUFFIXES: dict[str, str] = {
@@ -126,10 +142,29 @@ def resolve_fs(file_fs: float | None, given: float | None, where: str,
                 "no sample rate in the file; give fs (Hz) in its sidecar <file>.toml or as "
                 "an option", where, offset)
         return float(given)
+    if not MIN_FS <= file_fs <= MAX_FS:  # also NaN
+        raise SourceFormatError(f"sample rate {file_fs:g} Hz is not a rate (expected "
+                                f"{MIN_FS:g} to {MAX_FS:g} Hz)", where, offset)
     if given is not None and abs(given - file_fs) > 1e-9 * file_fs:
         raise SourceConfigError(f"the file says fs = {file_fs:g} Hz but fs = {given:g} Hz "
                                 "was given", where)
     return float(file_fs)
+
+
+def check_time(t: float, where: str, offset: int | None = None) -> float:
+    """``t`` (a file time, s) as a float; non-finite or beyond ±`MAX_TIME` is an error."""
+    t = float(t)
+    if not abs(t) <= MAX_TIME:
+        raise SourceFormatError(f"time {t:g} s is not a time (expected at most {MAX_TIME:g} s "
+                                "in magnitude)", where, offset)
+    return t
+
+
+def check_channels(n: int, where: str, offset: int | None = None) -> int:
+    """``n`` channels, between 1 and `MAX_CHANNELS`; else an error."""
+    if not 1 <= n <= MAX_CHANNELS:
+        raise SourceFormatError(f"{n} channels; expected 1 to {MAX_CHANNELS}", where, offset)
+    return n
 
 
 def open_reader(path: str | Path, fs: float | None = None, **options) -> Reader:
@@ -148,7 +183,14 @@ def open_reader(path: str | Path, fs: float | None = None, **options) -> Reader:
     if module is None:
         raise SourceConfigError(f"unknown recording format {path.suffix!r}; known: "
                                 f"{', '.join(sorted(SUFFIXES))}", str(path))
-    if not path.is_file():
-        raise SourceConfigError("file not found", str(path))
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise SourceConfigError("file not found", str(path)) from None
+    except OSError as exc:
+        raise SourceConfigError(f"cannot open: {exc.strerror}", str(path)) from None
+    if not stat.S_ISREG(mode):
+        raise SourceConfigError("is a folder, not a file" if stat.S_ISDIR(mode) else
+                                "is not a regular file", str(path))
     reader_cls = importlib.import_module(f"{__name__}.{module}").READER
     return reader_cls(path, fs=fs, **options)

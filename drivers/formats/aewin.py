@@ -350,6 +350,10 @@ class DTAParser:
                 self._fail(f"impossible length {lsub} of the hardware sub-message at byte "
                            f"{self.offset + i}", offset)
             sid = buf[i + 2]
+            need = {5: 1, 6: 1, 23: 2, 173: 1}.get(sid, 0)  # body bytes the sub-id reads
+            if sub_end - j < need:
+                self._fail(f"hardware sub-message {sid} of {lsub - 1} body bytes at byte "
+                           f"{self.offset + i}, expected at least {need}", offset)
             if sid in (5, 6) and j + 1 + buf[j] > sub_end:
                 self._fail(f"feature list of {buf[j]} ids overruns its sub-message at byte "
                            f"{self.offset + i}", offset)

@@ -20,15 +20,31 @@ import itertools
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
 from drivers.base import SourceFormatError
 
-from . import Chunk, Column, Reader, resolve_fs
+from . import MAX_TIME, Chunk, Column, Reader, check_channels, check_time, resolve_fs
 
 TIME_NAMES = ("t", "time", "time_s")
+
+#: Longest line read, characters: a row of `MAX_CHANNELS` numbers fits many times over.
+MAX_LINE = 1 << 20
 _FS_COMMENT = re.compile(r"#\s*(fs|sample_rate|sampling_rate)\s*[=:]\s*(\S+)", re.IGNORECASE)
+
+
+def _lines(fh: TextIO, where: str, first: int = 1) -> Iterator[str]:
+    """The lines of ``fh``, numbered from ``first``; a line over `MAX_LINE` is an error."""
+    for n in itertools.count(first):
+        line = fh.readline(MAX_LINE + 1)
+        if not line:
+            return
+        if len(line) > MAX_LINE:
+            raise SourceFormatError(f"line longer than {MAX_LINE} characters",
+                                    f"{where}, line {n}")
+        yield line
 
 
 def _is_number(cell: str) -> bool:
@@ -59,7 +75,8 @@ class CsvReader(Reader):
         where = str(self.path)
         file_fs, names, self._skip = None, None, 0
         with open(self.path, encoding="utf-8", errors="replace") as fh:
-            for line in fh:
+            lines = _lines(fh, where)
+            for line in lines:
                 text = line.strip()
                 if text and not text.startswith("#"):
                     break
@@ -74,11 +91,15 @@ class CsvReader(Reader):
             else:
                 raise SourceFormatError("no data rows", f"{where}, line {self._skip + 1}")
             cells = [c.strip() for c in text.split(delimiter)]
+            check_channels(len(cells), f"{where}, line {self._skip + 1}")
             if all(_is_number(c) for c in cells):
-                head = [line, *itertools.islice(fh, 999)]
+                head = [line, *itertools.islice(lines, 999)]
             else:
                 names, self._skip = cells, self._skip + 1
-                head = list(itertools.islice(fh, 1000))
+                head = list(itertools.islice(lines, 1000))
+        if not any(h.strip() and not h.lstrip().startswith("#") for h in head):
+            raise SourceFormatError("no samples: no data rows after the header",
+                                    f"{where}, line {self._skip + 1}")
         names = names or [f"ch{k}" for k in range(len(cells))]
         self._ncols = len(names)
         wanted = [time_column.lower()] if time_column else list(TIME_NAMES)
@@ -122,7 +143,7 @@ class CsvReader(Reader):
         cols = [k for k in range(self._ncols) if k != self._tcol]
         done, t_next, line_no = 0, None, self._skip + 1
         with open(self.path, encoding="utf-8", errors="replace") as fh:
-            lines = itertools.islice(fh, self._skip, None)
+            lines = itertools.islice(_lines(fh, str(self.path)), self._skip, None)
             while rows := list(itertools.islice(lines, block_size)):
                 values = self._parse(rows, line_no)
                 line_no += len(rows)
@@ -134,6 +155,12 @@ class CsvReader(Reader):
                     t = done / fs + np.arange(n) / fs
                 else:
                     t = values[:, self._tcol]
+                    bad = np.flatnonzero(~(np.abs(t) <= MAX_TIME))
+                    if bad.size:
+                        data = [i for i, r in enumerate(rows)
+                                if r.strip() and not r.lstrip().startswith("#")]
+                        check_time(t[bad[0]],
+                                   f"{self.path}, line {line_no - len(rows) + data[bad[0]]}")
                     expected = np.concatenate(([t[0] if t_next is None else t_next],
                                                t[:-1] + 1 / fs))
                     gaps = set(np.flatnonzero(np.abs(t - expected) > 0.5 / fs).tolist())

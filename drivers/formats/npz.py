@@ -8,7 +8,11 @@ sampling rate in Hz. Compressed (``savez_compressed``) and plain archives both s
 
 from __future__ import annotations
 
+import io
+import math
+import tokenize
 import zipfile
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import IO
@@ -17,23 +21,59 @@ import numpy as np
 
 from drivers.base import SourceFormatError
 
-from . import Chunk, Column, Reader, resolve_fs
+from . import Chunk, Column, Reader, check_channels, resolve_fs
+
+#: What reading a corrupt member of a zip archive raises (CRC, deflate stream, truncation).
+_ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError)
 
 
-def _header(fh: IO[bytes], where: str) -> tuple[tuple[int, ...], np.dtype]:
-    """Read an .npy header; leave ``fh`` at the first data byte."""
+#: Longest .npy header read, bytes (numpy's own limit on a header it parses safely).
+_MAX_HEADER = 10_000
+
+_HEADER_ERRORS = (ValueError, SyntaxError, TypeError, RecursionError, tokenize.TokenError)
+
+
+def _header(fh: IO[bytes], size: int, where: str) -> tuple[tuple[int, ...], np.dtype]:
+    """Read and check an .npy header of an array of ``size`` bytes in all.
+
+    Leaves ``fh`` at the first data byte. The header's length is checked before it is read,
+    and the data size its shape and dtype claim against ``size``, so no claim allocates.
+    """
+    magic = fh.read(8)
+    if len(magic) < 8 or magic[:6] != b"\x93NUMPY":
+        raise SourceFormatError("not a .npy array (no \\x93NUMPY magic)", where, 0)
+    version = (magic[6], magic[7])
+    width = 2 if version == (1, 0) else 4
+    if version not in ((1, 0), (2, 0), (3, 0)):
+        raise SourceFormatError(f".npy format version {version[0]}.{version[1]} is not "
+                                "1.0, 2.0 or 3.0", where, 6)
+    raw = fh.read(width)
+    length = int.from_bytes(raw, "little")
+    start = 8 + width + length  # first data byte
+    if len(raw) < width or length > _MAX_HEADER or start > size:
+        raise SourceFormatError(f"header of {length} bytes in an array of {size} bytes "
+                                f"(at most {_MAX_HEADER})", where, 8)
+    # numpy parses the header; version 3.0 differs from 2.0 only in allowing UTF-8 names
+    read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+            else np.lib.format.read_array_header_2_0)
     try:
-        version = np.lib.format.read_magic(fh)
-        read = (np.lib.format.read_array_header_1_0 if version == (1, 0)
-                else np.lib.format.read_array_header_2_0)
-        shape, fortran, dtype = read(fh)
-    except (ValueError, OSError, EOFError) as exc:
-        raise SourceFormatError(f"not a valid .npy array: {exc}", where, 0) from None
-    if dtype.hasobject or dtype.kind not in "biuf":
-        raise SourceFormatError(f"array of dtype {dtype} is not numeric samples", where, 0)
+        shape, fortran, dtype = read(io.BytesIO(raw + fh.read(length)),
+                                     max_header_size=_MAX_HEADER)
+    except _HEADER_ERRORS as exc:
+        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise SourceFormatError(f"not a valid .npy header: {first[:200]}", where, 8) from None
+    if dtype.hasobject or dtype.kind not in "biuf" or dtype.fields is not None:
+        raise SourceFormatError(f"array of dtype {dtype} is not numeric samples", where, 8)
     if len(shape) > 2 or (fortran and len(shape) == 2 and shape[1] > 1):
         raise SourceFormatError(f"array of shape {shape}{' in Fortran order' * fortran}; "
-                                "expected (n,) or C-ordered (n, channels)", where, 0)
+                                "expected (n,) or C-ordered (n, channels)", where, 8)
+    if any(n < 0 for n in shape):
+        raise SourceFormatError(f"array of negative shape {shape}", where, 8)
+    claimed = math.prod(shape) * dtype.itemsize
+    if claimed != size - start:
+        what = "truncated" if claimed > size - start else "corrupt"
+        raise SourceFormatError(f"{what}: shape {shape} of {dtype} claims {claimed} data "
+                                f"bytes, the array holds {size - start}", where, start)
     return shape, dtype
 
 
@@ -52,7 +92,11 @@ class _Array:
         if n <= 0:
             return None
         count = n * self.width
-        data = self.fh.read(count * self.dtype.itemsize)
+        try:
+            data = self.fh.read(count * self.dtype.itemsize)
+        except _ZIP_ERRORS as exc:
+            raise SourceFormatError(f"corrupt data after {self.done} rows: {exc}",
+                                    self.where) from None
         if len(data) != count * self.dtype.itemsize:
             raise SourceFormatError(f"truncated: array ends after {self.done} of {self.rows} "
                                     "rows", self.where)
@@ -70,32 +114,49 @@ class NpzReader(Reader):
         self._open_arrays()  # validate now, so a bad file fails on open
 
     def _open_arrays(self) -> None:
-        where = str(self.path)
         self.close()
+        try:
+            self._read_headers()
+        except BaseException:
+            self.close()
+            raise
+
+    def _read_headers(self) -> None:
+        where = str(self.path)
         arrays: list[tuple[str, _Array]] = []
+        self._arrays = arrays  # closed in close(), also when a later header is bad
         file_fs = None
         if self.path.suffix.lower() == ".npy":
-            fh = open(self.path, "rb")  # closed in close()
-            shape, dtype = _header(fh, where)
+            fh = open(self.path, "rb")
+            try:
+                shape, dtype = _header(fh, self.path.stat().st_size, where)
+            except BaseException:
+                fh.close()
+                raise
             arrays.append(("", _Array(fh, shape, dtype, where)))
         else:
             try:
                 self._zip = zipfile.ZipFile(self.path)
-                members = [m for m in self._zip.namelist() if m.endswith(".npy")]
-            except (zipfile.BadZipFile, OSError) as exc:
+                members = [m for m in self._zip.infolist() if m.filename.endswith(".npy")]
+                for m in members:
+                    name = f"{where}[{m.filename}]"
+                    fh = self._zip.open(m)
+                    shape, dtype = _header(fh, m.file_size, name)
+                    if m.filename == "fs.npy" and shape == ():
+                        file_fs = float(np.frombuffer(fh.read(dtype.itemsize), dtype)[0])
+                        fh.close()
+                    elif shape != ():
+                        arrays.append((m.filename[:-4], _Array(fh, shape, dtype, name)))
+            except (*_ZIP_ERRORS, zipfile.LargeZipFile, NotImplementedError,
+                    RuntimeError) as exc:  # unsupported compression, encrypted member
                 raise SourceFormatError(f"not a valid .npz archive: {exc}", where) from None
-            for m in members:
-                fh = self._zip.open(m)
-                shape, dtype = _header(fh, f"{where}[{m}]")
-                if m == "fs.npy" and shape == ():
-                    file_fs = float(np.frombuffer(fh.read(dtype.itemsize), dtype)[0])
-                    fh.close()
-                elif shape != ():
-                    arrays.append((m[:-4], _Array(fh, shape, dtype, f"{where}[{m}]")))
         if not arrays:
             raise SourceFormatError("no sample arrays in the file", where)
+        for _, a in arrays:
+            if a.rows == 0 or a.width == 0:
+                raise SourceFormatError("no samples (an array of 0 rows or columns)", a.where)
+        check_channels(sum(a.width for _, a in arrays), where)
         rate = resolve_fs(file_fs, self._fs_given, where)
-        self._arrays = arrays
         names = []
         for key, a in arrays:
             if not key:

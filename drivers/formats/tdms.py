@@ -17,7 +17,17 @@ from nptdms import TdmsFile
 
 from drivers.base import SourceFormatError
 
-from . import Chunk, Column, Reader, rate_from_interval, resolve_fs
+from . import Chunk, Column, Reader, check_channels, check_time, rate_from_interval, resolve_fs
+
+
+def _number(channel, key: str, default, where: str):
+    """Numeric property ``key`` of a channel (``default`` when absent)."""
+    value = channel.properties.get(key, default)
+    try:
+        return None if value is None else float(value)
+    except (TypeError, ValueError):
+        raise SourceFormatError(f"property {key} = {value!r:.40} is not a number",
+                                where) from None
 
 
 class TdmsReader(Reader):
@@ -35,15 +45,17 @@ class TdmsReader(Reader):
         if not chans:
             self._file.close()
             raise SourceFormatError("no numeric channels in the file", where)
+        check_channels(len(chans), where)
         counts = Counter(c.name for c in chans)
         self._chans, self._t0, columns = chans, [], []
         for c in chans:
             name = c.name if counts[c.name] == 1 else f"{c.group_name}/{c.name}"
-            inc = c.properties.get("wf_increment")
-            file_fs = rate_from_interval(float(inc)) if inc else None
-            rate = resolve_fs(file_fs, fs, f"{where}[{name}]")
+            at = f"{where}[{name}]"
+            inc = _number(c, "wf_increment", None, at)
+            file_fs = rate_from_interval(inc) if inc else None
+            rate = resolve_fs(file_fs, fs, at)
             columns.append(Column(name, rate, c.properties.get("unit_string") or None))
-            self._t0.append(float(c.properties.get("wf_start_offset", 0.0)))
+            self._t0.append(check_time(_number(c, "wf_start_offset", 0.0, at), at))
         self.columns = tuple(columns)
 
     def chunks(self, block_size: int) -> Iterator[Chunk]:

@@ -9,6 +9,7 @@ whole file once to index its datasets, and each dataset whole to decode it.
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,7 +19,7 @@ import pyuff
 
 from drivers.base import SourceFormatError
 
-from . import Chunk, Column, Reader, rate_from_interval, resolve_fs
+from . import Chunk, Column, Reader, check_channels, check_time, rate_from_interval, resolve_fs
 
 _NO_NAME = ("", "NONE")
 
@@ -37,6 +38,7 @@ class UffReader(Reader):
         self._sets = [i for i, t in enumerate(types) if int(t) == 58]
         if not self._sets:
             raise SourceFormatError("no type-58 (function) datasets in the file", where)
+        check_channels(len(self._sets), where)
         meta = []
         for i in self._sets:  # one dataset in memory at a time
             d = self._read(i)
@@ -46,8 +48,12 @@ class UffReader(Reader):
             if np.iscomplexobj(d["data"]):
                 raise SourceFormatError("complex ordinate data is not a time signal",
                                         f"{where}[dataset {i}]")
+            at = f"{where}[dataset {i}]"
             inc = float(d.get("abscissa_inc") or 0)
-            meta.append((str(d.get("id1", "")).strip(), inc, float(d.get("abscissa_min", 0.0)),
+            if inc and not 0 < inc < math.inf:
+                raise SourceFormatError(f"abscissa_inc {inc:g} s is not a sample interval", at)
+            meta.append((str(d.get("id1", "")).strip(), inc,
+                         check_time(d.get("abscissa_min", 0.0), at),
                          str(d.get("ordinate_axis_units_lab", "")).strip()))
         counts = Counter(m[0] for m in meta)
         columns = []

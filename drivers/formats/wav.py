@@ -15,7 +15,7 @@ import numpy as np
 
 from drivers.base import SourceFormatError
 
-from . import Chunk, Column, Reader, resolve_fs
+from . import Chunk, Column, Reader, check_channels, resolve_fs
 
 _PCM, _FLOAT, _EXTENSIBLE = 1, 3, 0xFFFE
 _DTYPES = {(_PCM, 16): "<i2", (_PCM, 32): "<i4", (_FLOAT, 32): "<f4", (_FLOAT, 64): "<f8"}
@@ -40,8 +40,12 @@ class WavReader(Reader):
                 if len(ck) < 8:
                     raise SourceFormatError("no data chunk", where, pos)
                 cid, n = ck[:4], struct.unpack("<I", ck[4:])[0]
+                if cid != b"data" and pos + 8 + n > size:
+                    raise SourceFormatError(f"truncated: chunk {cid!r} claims {n} bytes, the "
+                                            f"file ends {size - pos - 8} bytes after its "
+                                            "header", where, pos)
                 if cid == b"fmt ":
-                    fmt = self._fmt(fh.read(n), pos + 8, where)
+                    fmt, fmt_at = self._fmt(fh.read(n), pos + 8, where), pos + 8
                 elif cid == b"data":
                     if fmt is None:
                         raise SourceFormatError("data chunk before the fmt chunk", where, pos)
@@ -56,8 +60,10 @@ class WavReader(Reader):
             raise SourceFormatError(f"data chunk of {n} bytes is not a whole number of "
                                     f"{align}-byte frames", where, pos)
         self._frames = n // align
+        if self._frames == 0:
+            raise SourceFormatError("no samples: the data chunk is empty", where, pos)
         self._dtype = _DTYPES.get((tag, bits))
-        rate = resolve_fs(float(rate), fs, where)
+        rate = resolve_fs(float(rate), fs, where, fmt_at + 4)
         scale = 1.0 if tag == _FLOAT else 2.0 ** -(bits - 1)
         self.columns = tuple(Column(f"ch{k}", rate, scale=scale) for k in range(channels))
 
@@ -77,6 +83,7 @@ class WavReader(Reader):
             raise SourceFormatError(f"inconsistent fmt chunk: {channels} channels, {rate} Hz, "
                                     f"{align}-byte frames of {bits}-bit samples", where,
                                     offset)
+        check_channels(channels, where, offset + 2)
         return tag, channels, rate, align, bits
 
     def chunks(self, block_size: int) -> Iterator[Chunk]:

@@ -36,7 +36,7 @@ from monitor import atomic
 from monitor.dsp.bands import band_names, band_table
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
-from monitor.schema import Field, check
+from monitor.schema import Field, check, load_json
 
 SCHEMA = "gearwatch.baseline/1"
 
@@ -53,7 +53,7 @@ _FILE = {
     "schema": Field(str, choices=(SCHEMA,), doc="baseline file schema"),
     "channel": Field(str, doc="channel name"),
     "fs": Field(float, minimum=0, exclusive=True, doc="sampling rate, Hz"),
-    "levels": Field(int, minimum=1, doc="decomposition levels"),
+    "levels": Field(int, minimum=1, maximum=30, doc="decomposition levels"),
     "mode": Field(str, choices=("reconstructed", "coefficients"), doc="band-signal mode"),
     "window": Field(float, minimum=0, exclusive=True, doc="feature window, s"),
     "seconds": Field(float, minimum=0, doc="stream time learned over, s"),
@@ -152,17 +152,7 @@ class Baseline:
 
 def load_baseline(path: str | Path) -> Baseline:
     """Read a baseline file; a missing, unreadable or invalid file is a `ConfigError`."""
-    path = Path(path)
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError("baseline file not found", str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read baseline file: {exc}", str(path)) from None
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"not valid JSON at line {exc.lineno} column {exc.colno} "
-                          f"(byte {exc.pos}): {exc.msg}", str(path)) from None
-    return Baseline.from_dict(d, str(path))
+    return Baseline.from_dict(load_json(path), str(path))
 
 
 class BaselineLearner:

@@ -33,7 +33,7 @@ import numpy as np
 from monitor.dsp.bands import Band, band_names, band_table
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
-from monitor.schema import Field, check
+from monitor.schema import Field, check, load_json, parse_json
 
 SCHEMA = "gearwatch.thresholds/1"
 BAND_SIGNALS = ("reconstructed", "coefficients")
@@ -542,24 +542,12 @@ def from_dict(d: dict, file: str | None = None) -> Profile:
 
 def loads(text: str, file: str | None = None) -> Profile:
     """Parse a profile from JSON text."""
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ProfileError(f"not valid JSON at line {exc.lineno} column {exc.colno} "
-                           f"(byte {exc.pos}): {exc.msg}", file) from None
-    return from_dict(d, file)
+    return from_dict(_wrap(parse_json, text, file), file)
 
 
 def load_profile(path: str | Path) -> Profile:
     """Read and validate the thresholds profile at ``path``."""
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ProfileError("file not found", str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ProfileError(f"cannot read: {exc}", str(path)) from None
-    return loads(text, str(path))
+    return from_dict(_wrap(load_json, path), str(path))
 
 
 def builtin_profile() -> Profile:

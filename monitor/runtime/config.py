@@ -43,9 +43,12 @@ Every error names the file, the key and what was expected.
 
 from __future__ import annotations
 
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import pywt
 
 from monitor.detection.health import SETTINGS_SPEC as HEALTH
 from monitor.errors import ConfigError
@@ -61,6 +64,7 @@ THRESHOLDS = {
     "profile": Field(str, default="builtin", doc="'builtin' or a thresholds profile JSON path"),
     "mode": Field(str, default="learned", choices=("learned", "model")),
     "baseline_seconds": Field(float, default=10.0, minimum=0, exclusive=True,
+                              maximum=30 * 86400.0,
                               doc="stream time to learn the healthy baseline, s"),
     "baseline_file": Field(str, default="", doc="stored baseline JSON; '' = in state_dir"),
 }
@@ -80,10 +84,10 @@ CHANNEL = {
     "profile_channel": Field(str, default="",
                              doc="the profile's channel for this one ('' = same name)"),
     "levels": Field(int, default=6, minimum=1, maximum=20),
-    "wavelet": Field(str, default="db5"),
+    "wavelet": Field(str, default="db5", doc="an orthogonal pywt wavelet"),
     "band_signal": Field(str, default="reconstructed", choices=("reconstructed", "coefficients")),
-    "window": Field(float, default=0.2, minimum=0, exclusive=True, doc="s"),
-    "hop": Field(float, default=0.1, minimum=0, exclusive=True, doc="s"),
+    "window": Field(float, default=0.2, minimum=1e-6, maximum=3600.0, doc="s"),
+    "hop": Field(float, default=0.1, minimum=1e-6, maximum=3600.0, doc="s"),
     "queue_blocks": Field(int, default=64, minimum=1, maximum=100_000,
                           doc="bounded queue between source and pipeline, blocks"),
 }
@@ -96,6 +100,32 @@ TOP = {
     "health": Field(dict, default={}, spec=HEALTH),
     "outputs": Field(dict, default={}),
 }
+
+
+def _check_wavelet(name: str, file: str | None, key: str) -> None:
+    """The streaming DWT needs a discrete orthogonal wavelet that pywt knows."""
+    if name not in pywt.wavelist(kind="discrete"):
+        raise ConfigError(f"unknown wavelet {name!r}; expected a discrete pywt wavelet such as "
+                          "'db5' (pywt.wavelist(kind='discrete'))", file, key)
+    if not pywt.Wavelet(name).orthogonal:
+        raise ConfigError(f"wavelet {name!r} is not orthogonal; expected one such as 'db5'",
+                          file, key)
+
+
+def _check_folder(path: Path, file: str | None, key: str) -> None:
+    """``path`` is a folder, or one can be made there: no part of it is a file."""
+    for p in (path, *path.parents):
+        try:
+            mode = p.stat().st_mode
+        except FileNotFoundError:
+            continue
+        except OSError as exc:
+            raise ConfigError(f"{str(path)!r} cannot be a folder: {exc.strerror}", file,
+                              key) from None
+        if not stat.S_ISDIR(mode):
+            raise ConfigError(f"{str(path)!r} cannot be a folder: {str(p)!r} is a file", file,
+                              key)
+        return
 
 
 @dataclass(frozen=True)
@@ -134,8 +164,9 @@ def from_dict(table: dict, file: str | None = None) -> Config:
         if ch["source"] not in sources:
             raise ConfigError(f"no source named {ch['source']!r}; sources are "
                               f"{', '.join(sources)}", file, f"channels.{name}.source")
+        _check_wavelet(ch["wavelet"], file, f"channels.{name}.wavelet")
         ratio = ch["window"] / ch["hop"]
-        if abs(ratio - round(ratio)) > 1e-9:
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-9:
             raise ConfigError(f"window {ch['window']} s must be a whole multiple of hop "
                               f"{ch['hop']} s", file, f"channels.{name}.window")
         channels[name] = ch
@@ -144,8 +175,10 @@ def from_dict(table: dict, file: str | None = None) -> Config:
     for kind, t in top["outputs"].items():
         if not isinstance(t, dict):
             raise ConfigError(f"expected a table, got {t!r}", file, f"outputs.{kind}")
-    return Config(file, top["rig"], top["thresholds"], top["detector"], sources, channels,
-                  top["health"], top["outputs"])
+    cfg = Config(file, top["rig"], top["thresholds"], top["detector"], sources, channels,
+                 top["health"], top["outputs"])
+    _check_folder(cfg.state_dir, file, "rig.state_dir")
+    return cfg
 
 
 def load_config(path: str | Path) -> Config:
