@@ -1,10 +1,11 @@
 """Runs fuzz cases in a child process under a memory limit, one JSON line per case.
 
-Run as ``python tests/fuzz_worker.py``: reads ``{"id", "action", "path"}`` lines on stdin and
-answers each with ``{"id", "status", "type", "message", "rss_mb"}`` on stdout, where status
-is ``"ok"`` (the input was accepted), ``"error"`` (a `GearwatchError`) or ``"crash"`` (any
-other exception). ``rss_mb`` is the case's peak resident memory above what the process held
-before it (the kernel's high-water mark, reset before every case). The address space is
+Run as ``python tests/fuzz_worker.py``: reads ``{"id", "action", "path"}`` lines on stdin
+and answers each on stdout with ``{"id", "status", "type", "message", "rss_mb",
+"peak_mb"}``. The status is ``"ok"`` (the input was accepted), ``"error"`` (a
+`GearwatchError`) or ``"crash"`` (any other exception). ``peak_mb`` is the process's peak
+resident memory during the case (the kernel's high-water mark, reset before every case),
+``rss_mb`` that peak less what the process held before the case. The address space is
 limited (`LIMIT_BYTES` above the start), so a reader that tries to allocate gigabytes gets a
 `MemoryError` instead of taking the machine down. `run` starts the worker, feeds it cases and
 kills it when one takes longer than its time cap, then goes on in a new worker.
@@ -137,7 +138,9 @@ def serve() -> None:
             answer.update(status="error", type=type(exc).__name__, message=str(exc))
         except BaseException as exc:  # noqa: BLE001 - what the corpus is looking for
             answer.update(status="crash", type=type(exc).__name__, message=str(exc)[:300])
-        answer["rss_mb"] = (_status_kb("VmHWM") - before) / 1024 if measured else None
+        peak = _status_kb("VmHWM")
+        answer["rss_mb"] = (peak - before) / 1024 if measured else None
+        answer["peak_mb"] = peak / 1024 if measured else None
         out.write(json.dumps(answer) + "\n")
         out.flush()
 

@@ -53,7 +53,7 @@ def _outputs(args, base: dict) -> dict:
 def _config(args, state_dir: str):
     from drivers.replay import ReplaySource
     from monitor.detection.profile import builtin_profile, load_profile
-    from monitor.runtime.config import load_config
+    from monitor.runtime.config import from_dict, load_config
     from monitor.runtime.validation import default_config
 
     if args.config:
@@ -64,9 +64,11 @@ def _config(args, state_dir: str):
         if args.baseline_seconds:
             thresholds.update(mode="learned", baseline_seconds=args.baseline_seconds,
                               baseline_file="")
-        return dataclasses.replace(cfg, thresholds=thresholds,
-                                   rig={**cfg.rig, "state_dir": str(Path(state_dir).resolve())},
-                                   outputs=_outputs(args, cfg.outputs))
+        # validated again: the command line's state dir and baseline are user input too
+        return from_dict({"rig": {**cfg.rig, "state_dir": str(Path(state_dir).resolve())},
+                          "thresholds": thresholds, "detector": cfg.detector,
+                          "sources": cfg.sources, "channels": cfg.channels, "health": cfg.health,
+                          "outputs": _outputs(args, cfg.outputs)}, cfg.file)
     profile = load_profile(args.profile) if args.profile else builtin_profile()
     with ReplaySource(args.files[0]) as src:
         names = [s.name for s in src.channels if s.name in profile.channels]
