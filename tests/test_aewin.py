@@ -210,3 +210,14 @@ def test_gain_change_during_the_test_rescales_later_waveforms(dta):
     assert setup.gains[3] == 20.0 and parser.setup is setup
     assert first.samples[0] == pytest.approx(5.0)  # half of the 10 V full scale at 0 dB
     assert second.samples[0] == pytest.approx(0.5)  # the same counts at 20 dB gain
+
+
+@pytest.mark.parametrize("sid, need", [(5, 1), (6, 1), (23, 2), (173, 1)])
+def test_a_hardware_sub_message_too_short_for_its_id_is_an_error(sid, need):
+    # id 42, second id byte 0, 2-byte version, then one sub-message of its id alone
+    msg = struct.pack("<HBBHHB", 7, 42, 0, 0x0401, 1, sid)
+    parser = DTAParser("short.DTA")
+    with pytest.raises(SourceFormatError, match=f"short.DTA at byte 0: hardware sub-message "
+                                                f"{sid} of 0 body bytes at byte 6, expected "
+                                                f"at least {need}"):
+        parser.feed(msg)

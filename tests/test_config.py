@@ -55,3 +55,25 @@ def test_errors_name_the_key(table, key):
         from_dict(table, "rig.toml")
     assert info.value.key == key
     assert str(info.value).startswith("rig.toml: key '")
+
+
+@pytest.mark.parametrize("channel, key, words", [
+    ({"wavelet": "db99"}, "channels.vs.wavelet", "unknown wavelet"),
+    ({"wavelet": "bior2.2"}, "channels.vs.wavelet", "not orthogonal"),
+    ({"window": 1e-9, "hop": 1e-9}, "channels.vs.window", "in [1e-06, 3600]"),
+    ({"window": float("inf")}, "channels.vs.window", "finite"),
+    ({"window": 0.2, "hop": 0.4}, "channels.vs.window", "whole multiple"),
+])
+def test_channel_settings_are_checked_on_load(channel, key, words):
+    with pytest.raises(ConfigError) as info:
+        from_dict(_table(channels={"vs": {"source": "sim", **channel}}), "rig.toml")
+    assert info.value.key == key and words in str(info.value)
+
+
+def test_a_state_dir_that_is_a_file_is_refused_on_load(tmp_path):
+    (tmp_path / "state").write_text("not a folder")
+    for state_dir in ("state", "state/below"):
+        with pytest.raises(ConfigError, match=r"cannot be a folder: '.*state' is a file") as info:
+            from_dict(_table(rig={"name": "r", "state_dir": state_dir}),
+                      str(tmp_path / "rig.toml"))
+        assert info.value.key == "rig.state_dir"

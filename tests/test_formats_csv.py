@@ -78,3 +78,25 @@ def test_missing_sample_rate_names_the_file(tmp_path):
     with pytest.raises(SourceFormatError, match="no sample rate") as err:
         open_reader(path)
     assert str(path) in str(err.value) and "line 1" in str(err.value)
+
+
+@pytest.mark.parametrize("text, words", [
+    ("# fs = 10000\nt,vs\n", "line 3: no samples"),
+    ("# fs = 1e300\nvs\n1\n", r"sample rate 1e\+300 Hz is not a rate"),
+    ("t,vs\n0,1\n1e-300,1\n2e-300,1\n", "is not a rate"),
+    ("# fs = 10\n" + "1," * 2000 + "1\n", "line 2: 2001 channels; expected 1 to 1024"),
+    ("# fs = 10\nvs\n" + "1" * 1_100_000 + "\n", "line 3: line longer than 1048576"),
+])
+def test_hostile_files_are_refused_on_opening(tmp_path, text, words):
+    path = tmp_path / "x.csv"
+    path.write_text(text)
+    with pytest.raises(SourceFormatError, match=words) as err:
+        open_reader(path)
+    assert str(path) in str(err.value)
+
+
+def test_a_time_that_is_not_finite_names_its_line(tmp_path):
+    path = tmp_path / "x.csv"
+    path.write_text("t,vs\n" + "".join(f"{k / 10},1\n" for k in range(10)) + "inf,1\n")
+    with open_reader(path) as r, pytest.raises(SourceFormatError, match="line 12: time inf"):
+        list(r.chunks(100))

@@ -50,3 +50,18 @@ def test_missing_rate_and_corrupt_file_are_errors(tmp_path):
     bad.write_bytes(b"TDSm" + bytes(40))
     with pytest.raises(SourceFormatError, match="not a valid TDMS file"):
         open_reader(bad, fs=1.0)
+
+
+@pytest.mark.parametrize("props, words", [
+    ({"wf_increment": 1e-300}, "sample rate 1e\\+300 Hz is not a rate"),
+    ({"wf_increment": float("nan")}, "sample rate nan Hz is not a rate"),
+    ({"wf_increment": 1e-4, "wf_start_offset": float("nan")}, "time nan s is not a time"),
+    ({"wf_increment": "fast"}, "property wf_increment = 'fast' is not a number"),
+])
+def test_absurd_waveform_properties_are_errors(tmp_path, props, words):
+    path = tmp_path / "bad.tdms"
+    with TdmsWriter(path) as w:
+        w.write_segment([ChannelObject("g", "x", np.zeros(4), properties=props)])
+    with pytest.raises(SourceFormatError, match=words) as err:
+        open_reader(path)
+    assert "bad.tdms[x]" in str(err.value)

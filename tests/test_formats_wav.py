@@ -98,3 +98,26 @@ def test_conflicting_sample_rate_is_an_error(tmp_path):
     scipy.io.wavfile.write(path, 10000, np.zeros(10, np.float32))
     with pytest.raises(SourceConfigError, match="10000 Hz"):
         open_reader(path, fs=20000.0)
+
+
+def test_a_chunk_claiming_more_than_the_file_fails_before_reading(tmp_path):
+    path = tmp_path / "big.wav"
+    scipy.io.wavfile.write(path, 8000, np.zeros(100, np.int16))
+    data = bytearray(path.read_bytes())
+    data[16:20] = (0xFFFFFFF0).to_bytes(4, "little")  # fmt chunk of 4 GiB
+    path.write_bytes(bytes(data))
+    with pytest.raises(SourceFormatError, match=r"big.wav at byte 12: truncated: chunk b'fmt '"):
+        open_reader(path)
+
+
+def test_no_frames_and_absurd_rates_are_errors(tmp_path):
+    scipy.io.wavfile.write(tmp_path / "empty.wav", 8000, np.zeros(0, np.int16))
+    with pytest.raises(SourceFormatError, match="no samples"):
+        open_reader(tmp_path / "empty.wav")
+    path = tmp_path / "fast.wav"
+    scipy.io.wavfile.write(path, 8000, np.zeros(10, np.int16))
+    data = bytearray(path.read_bytes())
+    data[24:28] = (0xFFFFFFFF).to_bytes(4, "little")
+    path.write_bytes(bytes(data))
+    with pytest.raises(SourceFormatError, match=r"fast.wav at byte 24: sample rate 4.29497e\+09"):
+        open_reader(path)

@@ -222,6 +222,20 @@ def test_reply_that_is_no_waveform_reports_error_queue(scope):
     assert text.endswith("instrument error queue: -230 'Data corrupt or stale'")
 
 
+@pytest.mark.parametrize("edit, words", [
+    (lambda r: r.replace(b"#41000", b"#9999999999", 1), "announces a block of 999999999 bytes"),
+    (lambda r: r.replace(b"(DIMension=Y (SCALe ", b"(DIMension=Y (SCALe 1e400 X", 1),
+     "volts per count inf"),
+    (lambda r: r.replace(b"OFFSet 0", b"OFFSet 1e300", 1), r"DIF offset 1e\+300 counts"),
+])
+def test_a_reply_with_absurd_sizes_or_scales_is_refused(scope, edit, words):
+    with MTX1054Source(scope.resource, frames=1, **FAST) as src:
+        scope.fetch_reply = edit(scope.waveform_reply(1))
+        with pytest.raises(SourceFormatError, match=words) as err:
+            list(src)
+    assert str(err.value).startswith(scope.resource)
+
+
 def test_sampling_rate_the_instrument_did_not_take(scope, tmp_path):
     # Without a record-length command the instrument keeps its 1000 points: a 2000-sample
     # timebase then samples at 5 kHz, which must not pass for 10 kHz.

@@ -91,3 +91,14 @@ def test_follow_of_a_file_cut_mid_message_reports_the_truncation(dta, tmp_path):
 def test_missing_file_is_a_clear_error(tmp_path):
     with pytest.raises(SourceConfigError, match="file not found"):
         PocketAE2Source(tmp_path / "none.DTA").open()
+
+
+@pytest.mark.parametrize("options, words", [
+    (dict(follow="yes"), "option follow: expected true or false"),
+    (dict(poll=float("inf")), "option poll: expected a finite number"),
+    (dict(read_size=10**15), "option read_size: expected a whole number in"),
+    (dict(on_hit=3), "option on_hit: expected a function"),
+])
+def test_options_are_type_checked(tmp_path, options, words):
+    with pytest.raises(SourceConfigError, match=words):
+        PocketAE2Source(tmp_path / "run.DTA", **options)

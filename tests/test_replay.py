@@ -12,7 +12,7 @@ import scipy.io.wavfile
 from nptdms import ChannelObject, TdmsWriter
 
 from drivers import G, open_source
-from drivers.base import SourceConfigError
+from drivers.base import SourceConfigError, SourceFormatError
 from drivers.manifest import sidecar_path
 from drivers.replay import ReplaySource
 
@@ -160,3 +160,22 @@ def test_bad_options_and_unknown_format_are_clear(tmp_path):
     bad.write_text("recordings = 3\n")
     with pytest.raises(SourceConfigError, match="m.toml: key 'recordings'"):
         ReplaySource(bad)
+
+
+@pytest.mark.parametrize("options, words", [
+    (dict(loop="yes"), "option loop: expected true or false"),
+    (dict(speed="fast"), "option speed: expected a number or none"),
+    (dict(block_size=1.5), "option block_size: expected a whole number"),
+    (dict(fs=float("inf")), "option fs: expected a finite number"),
+    (dict(channels="vs"), "option channels: expected a list"),
+])
+def test_options_are_type_checked(tmp_path, options, words):
+    np.save(tmp_path / "x.npy", np.zeros(10))
+    with pytest.raises(SourceConfigError, match=words):
+        ReplaySource(tmp_path / "x.npy", **options)
+
+
+def test_a_recording_of_no_samples_is_an_error_not_an_empty_replay(tmp_path):
+    (tmp_path / "e.csv").write_text("# fs = 1000\nvs\n")
+    with pytest.raises(SourceFormatError, match=r"e.csv, line 3: no samples"):
+        list(ReplaySource(tmp_path / "e.csv"))

@@ -117,6 +117,19 @@ def test_malformed_block(scope, reply, message):
         link.close()
 
 
+def test_a_block_longer_than_the_limit_is_refused_before_its_data(scope):
+    scope.fetch_reply = b"#9100000000" + b"\0" * 400 + b"\n"  # claims 100 MB, sends 400 B
+    link = open_transport(scope.resource, timeout=1.0)
+    try:
+        link.write("TRAC? INT1")
+        link.read_until(b"#", 16)
+        with pytest.raises(SourceFormatError, match="announces a block of 100000000 bytes, "
+                                                    "more than the 4000 expected at most"):
+            link.read_block(limit=4000)
+    finally:
+        link.close()
+
+
 def test_header_without_block_marker(scope):
     scope.fetch_reply = b"(DIF " + b"x" * 200 + b"\n"
     link = open_transport(scope.resource, timeout=1.0)

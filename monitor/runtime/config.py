@@ -117,7 +117,7 @@ def _check_folder(path: Path, file: str | None, key: str) -> None:
     for p in (path, *path.parents):
         try:
             mode = p.stat().st_mode
-        except FileNotFoundError:
+        except (FileNotFoundError, NotADirectoryError):  # a parent is missing or a file
             continue
         except OSError as exc:
             raise ConfigError(f"{str(path)!r} cannot be a folder: {exc.strerror}", file,
