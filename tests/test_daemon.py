@@ -196,14 +196,19 @@ def test_profile_of_another_schema_version_is_refused(tmp_path):
 
 # -- faults in one source leave the others running ---------------------------------------
 
-def ae_recording(tmp_path: Path, truncate: bool) -> Path:
-    """An AE channel at 100 kHz as .npy with a sidecar; optionally cut short mid-data."""
-    path = tmp_path / "ae.npy"
+def ae_recording(tmp_path: Path, corrupt: bool) -> Path:
+    """An AE channel at 100 kHz as .npz with a sidecar; optionally corrupt mid-data.
+
+    A flipped bit in the data passes the header checks made on opening and fails the
+    archive's CRC once the array has been read: the source fails while running.
+    """
+    path = tmp_path / "ae.npz"
     rng = np.random.default_rng(0)
-    np.save(path, (1e-3 * rng.standard_normal(400_000)).astype(np.float32))
-    if truncate:
-        with path.open("r+b") as fh:
-            fh.truncate(path.stat().st_size // 2)
+    np.savez(path, ae=(1e-3 * rng.standard_normal(400_000)).astype(np.float32))
+    if corrupt:
+        data = bytearray(path.read_bytes())
+        data[len(data) // 2] ^= 0x01
+        path.write_bytes(bytes(data))
     Path(f"{path}.toml").write_text('fs = 100000.0\n[[channels]]\ncolumn = 0\nname = "ae"\n'
                                     'kind = "ae"\nunits = "V"\n')
     return path
@@ -231,9 +236,9 @@ def run_in_thread(daemon: Daemon) -> threading.Thread:
 @pytest.mark.parametrize("case", ["raises", "stalls"])
 def test_a_failing_source_faults_its_channel_only(tmp_path, case):
     if case == "raises":
-        options = {"path": str(ae_recording(tmp_path, truncate=True)), "block_size": 4096}
+        options = {"path": str(ae_recording(tmp_path, corrupt=True)), "block_size": 4096}
     else:  # a feed that delivers one block, then next to nothing
-        options = {"path": str(ae_recording(tmp_path, truncate=False)), "block_size": 4096,
+        options = {"path": str(ae_recording(tmp_path, corrupt=False)), "block_size": 4096,
                    "speed": 1e-4}
     daemon = Daemon(from_dict(two_source_config(tmp_path, options)), stall_seconds=1.0)
     thread = run_in_thread(daemon)
@@ -248,7 +253,7 @@ def test_a_failing_source_faults_its_channel_only(tmp_path, case):
         assert not any(a.channel == "vs" and a.level == "sensor_fault"
                        for a in journal.history(None, None))
         if case == "raises":
-            assert "ae.npy" in daemon.rig.source_errors["rec"]
+            assert "ae.npz" in daemon.rig.source_errors["rec"]
     finally:
         daemon.stop_event.set()
         thread.join(timeout=30)
