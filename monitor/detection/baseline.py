@@ -49,7 +49,7 @@ from monitor import atomic
 from monitor.dsp.bands import band_names, band_table
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
-from monitor.schema import Field, check
+from monitor.schema import Field, check, load_json
 
 from .limits import NORMAL_EXCESS
 from .operating import Key
@@ -60,11 +60,12 @@ SCHEMA_V1 = "gearwatch.baseline/1"
 #: MAD → standard deviation for normally distributed data.
 _MAD_TO_STD = 1.482602218505602
 
-_NUM = {"type": float, "minimum": 0, "maximum": 1e300}
+_NUM = {"type": float, "minimum": 0, "maximum": 1e12}
+_LOG = {"type": float, "minimum": 0, "maximum": 50.0}  # natural-log units: e^50 is no scatter
 _STAT = {"median": Field(**_NUM, doc="median over the learning windows"),
-         "spread": Field(**_NUM, doc="1.4826 × MAD of ln(value)"),
-         "excess_up": Field(**_NUM, doc="mean excess of ln(value) beyond its upper quartile"),
-         "excess_down": Field(**_NUM,
+         "spread": Field(**_LOG, doc="1.4826 × MAD of ln(value)"),
+         "excess_up": Field(**_LOG, doc="mean excess of ln(value) beyond its upper quartile"),
+         "excess_down": Field(**_LOG,
                               doc="mean excess of ln(value) beyond its lower quartile")}
 _BAND = {"band": Field(str, doc="band name, d1 … aL"),
          "f_lo": Field(float, minimum=0, maximum=1e12, doc="lower band limit, Hz"),
@@ -270,7 +271,7 @@ class BaselineSet:
     @classmethod
     def _from_v1(cls, d: dict, file: str | None, grid: dict, hop: float | None) -> BaselineSet:
         d = check(d, _FILE_V1, file)
-        stat = {"median": Field(**_NUM), "spread": Field(**_NUM)}
+        stat = {"median": Field(**_NUM), "spread": Field(**_NUM)}  # a linear spread
         band_spec = {**{k: _BAND[k] for k in ("band", "f_lo", "f_hi")},
                      **{f: Field(dict, spec=stat) for f in FEATURES}}
         bands = [check(b, band_spec, file, f"bands[{i}]") if isinstance(b, dict) else b
@@ -303,17 +304,7 @@ def load_baselines(path: str | Path, grid: dict | None = None,
 
     ``grid`` and ``hop`` place the baseline of a single-bin ``/1`` file.
     """
-    path = Path(path)
-    try:
-        d = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError("baseline file not found", str(path)) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read baseline file: {exc}", str(path)) from None
-    except json.JSONDecodeError as exc:
-        raise ConfigError(f"not valid JSON at line {exc.lineno} column {exc.colno} "
-                          f"(byte {exc.pos}): {exc.msg}", str(path)) from None
-    return BaselineSet.from_dict(d, str(path), grid, hop)
+    return BaselineSet.from_dict(load_json(path), str(path), grid, hop)
 
 
 class BaselineLearner:
