@@ -36,6 +36,40 @@ def test_alarms_survive_reopen_in_order(tmp_path):
         assert list(j.replay())[1] == alarm(1)
 
 
+def test_history_since_a_seq_is_what_a_receiver_missed(tmp_path):
+    with Journal(tmp_path / "j.jsonl", keep=6) as j:
+        for seq in range(5):
+            j.append(alarm(seq))
+            j.append(alarm(seq, channel="ae"))
+        # memory holds the last 6: vs 2 … 4 and ae 2 … 4
+        assert [a.id for a in j.history("vs", since=2)] == ["paper/vs/3", "paper/vs/4"]
+        assert [a.seq for a in j.history("ae", since=-1)] == [2, 3, 4]  # a gap: 0, 1 are gone
+        assert [a.id for a in j.history(since=3)] == ["paper/vs/4", "paper/ae/4"]
+        assert [a.seq for a in j.history("vs", since=1, limit=2)] == [2, 3]  # pages forward
+        assert [a.seq for a in j.history("vs", limit=2)] == [3, 4]  # without since: the last
+        assert j.history("vs", since=4) == []
+
+
+def test_journal_and_its_compaction_are_owner_only(tmp_path):
+    path = tmp_path / "j.jsonl"
+    left = tmp_path / "j.jsonl.compact"  # an earlier crash left one, world-readable
+    left.write_text("")
+    os.chmod(left, 0o644)
+    with Journal(path, keep=2) as j:
+        assert os.stat(path).st_mode & 0o777 == 0o600
+        j.register("zenoh")
+        for seq in range(20):
+            j.append(alarm(seq))
+            j.mark_delivered("zenoh", alarm(seq))
+            if alarm_lines(path) < seq + 1:  # the first compaction: renamed over the journal
+                break
+        assert seq < 19 and not left.exists()
+        assert os.stat(path).st_mode & 0o777 == 0o600
+    os.chmod(path, 0o644)  # as journals were made before
+    with Journal(path, keep=2):
+        assert os.stat(path).st_mode & 0o777 == 0o600
+
+
 def test_duplicate_id_is_not_stored_twice(tmp_path):
     with Journal(tmp_path / "j.jsonl") as j:
         assert j.append(alarm(0))

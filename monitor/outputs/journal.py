@@ -10,10 +10,14 @@ acknowledgements are ``fsync``'d before the call returns:
   (None fields match anything).
 
 Each output has a delivery cursor: alarms reach an output in journal order, and the ones past
-its cursor are sent when the link is back. A crash (SIGKILL mid-write) leaves at most a torn
-last line; reopening drops it and truncates the file there, so the next append starts on a
-fresh line. A crash between a send and its ``delivered`` record means that alarm is sent
-again after the restart: receivers drop duplicates by `Alarm.id`.
+its cursor are sent when the link is back. The cursor is the output's, not a receiver's: a
+Zenoh put reaches whoever listens at that moment, and a receiver that was away catches up
+from the history (`Journal.history` with ``since``).
+
+A crash (SIGKILL mid-write) leaves at most a torn last line; reopening drops it and truncates
+the file there, so the next append starts on a fresh line. A crash between a send and its
+``delivered`` record means that alarm is sent again after the restart: receivers drop
+duplicates by `Alarm.id`.
 
 Memory stays bounded however long the monitor runs: it holds the last ``keep`` alarms (the
 history) and the latest alarm of every band feature (latched levels, each channel's last
@@ -21,7 +25,8 @@ sequence number); an output's backlog beyond them is read back from the file whe
 sent (8 bytes of memory per alarm owed). The file keeps every alarm some output has not had;
 once it has more than three times ``keep`` alarms beyond those, the history and the latest
 ones, it is rewritten with just them: beside the journal, synced, then renamed over it, so
-a crash leaves either the old file or the new one, whole.
+a crash leaves either the old file or the new one, whole. The file is readable by its owner
+alone (0600): it tells what the rig does and who acknowledged what.
 
 Examples
 --------
@@ -47,6 +52,8 @@ from monitor.errors import GearwatchError
 from monitor.events import Alarm
 
 SCHEMA = "gearwatch.journal/1"
+MODE = 0o600
+"""Permissions of the journal and of its compaction file."""
 
 log = logging.getLogger(__name__)
 
@@ -105,7 +112,8 @@ class Journal:
         self._fd = -1
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, 0o644)
+            self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_APPEND, MODE)
+            os.fchmod(self._fd, MODE)  # a journal made before it was 0600 becomes so too
         except OSError as exc:
             raise JournalError(f"cannot open: {exc.strerror}", self.path) from None
         try:
@@ -243,8 +251,9 @@ class Journal:
                 offsets.append(at)
             at += len(x)
         tmp = self.path.with_name(self.path.name + ".compact")
-        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_APPEND, 0o644)
+        fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_TRUNC | os.O_APPEND, MODE)
         try:
+            os.fchmod(fd, MODE)  # one a crash left behind keeps its mode through O_CREAT
             self._lock_file(fd)
             os.write(fd, b"".join(lines))
             os.fsync(fd)
@@ -381,11 +390,22 @@ class Journal:
             alarms = list(self._alarms)
         return iter(alarms)
 
-    def history(self, channel: str | None = None, limit: int | None = None) -> list[Alarm]:
-        """The last ``limit`` alarms held (all when None) of ``channel`` (all when None)."""
+    def history(
+        self, channel: str | None = None, limit: int | None = None, since: int | None = None
+    ) -> list[Alarm]:
+        """Alarms held, oldest first, of ``channel`` (all when None).
+
+        Without ``since``, the last ``limit`` (all when None). With ``since``, those whose seq
+        is greater (seqs count per channel: what a receiver that last saw seq ``since`` of the
+        channel missed), the first ``limit`` of them, so a receiver pages forward. Only the
+        last ``keep`` alarms are held: a receiver away longer finds its next seq missing.
+        """
         with self._lock:
-            alarms = [a for a in self._alarms if channel is None or a.channel == channel]
-        return alarms[-limit:] if limit else alarms
+            alarms = [a for a in self._alarms if (channel is None or a.channel == channel)
+                      and (since is None or a.seq > since)]
+        if not limit:
+            return alarms
+        return alarms[:limit] if since is not None else alarms[-limit:]
 
     def __len__(self) -> int:
         return len(self._alarms)
