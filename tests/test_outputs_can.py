@@ -11,9 +11,9 @@ import pytest
 from alarms import make_alarm
 
 from monitor.errors import ConfigError
-from monitor.events import ChannelState
+from monitor.events import ChannelState, OperatingPoint
 from monitor.outputs import Journal, OutputContext, OutputError, Outputs, create_output
-from monitor.outputs.can import CanOutput, band_index, database
+from monitor.outputs.can import NOT_BINNED, CanOutput, band_index, database
 
 _bus_names = itertools.count()
 
@@ -26,7 +26,8 @@ def channel():
 
 def alarm(seq: int, channel: str = "ae", **kw):
     fields = dict(t=1.5, level="danger", previous="alert", band="d4", f_lo=3125.0, f_hi=6250.0,
-                  feature="p2p", value=0.75, threshold=0.5, source="learned", latched=True)
+                  feature="p2p", value=0.75, threshold=0.5, source="learned", latched=True,
+                  direction="rise", test="window", ratio=1.5)
     return make_alarm(seq, channel, **(fields | kw))
 
 
@@ -62,6 +63,18 @@ def test_alarm_frames_decode_with_the_shipped_dbc(channel):
     assert a["Value"] == pytest.approx(0.75)
     assert (lim["Channel"], lim["Seq"], str(lim["Source"])) == (1, a["Seq"], "learned")
     assert lim["Threshold"] == pytest.approx(0.5)
+    assert (str(lim["Direction"]), str(lim["Test"])) == ("rise", "window")
+
+
+def test_a_fall_found_by_the_sequential_test_on_a_baseline_limit(channel):
+    fall = alarm(3, level="alert", previous="normal", value=0.2, threshold=0.3,
+                 source="baseline", direction="fall", test="cusum", ratio=0.6)
+    with can.Bus(interface="virtual", channel=channel) as rx, make(channel) as out:
+        assert out.publish_alarm(fall)
+        (lim,) = receive(rx, "GW_AlarmThreshold")
+    assert (str(lim["Source"]), str(lim["Direction"]), str(lim["Test"])) == (
+        "baseline", "fall", "cusum")
+    assert lim["Threshold"] == pytest.approx(0.3)
 
 
 def test_sensor_fault_is_channel_wide_with_nan_values(channel):
@@ -76,12 +89,17 @@ def test_sensor_fault_is_channel_wide_with_nan_values(channel):
         threshold=None,
         source=None,
         latched=False,
+        direction=None,
+        test=None,
+        ratio=None,
     )
     with can.Bus(interface="virtual", channel=channel) as rx, make(channel) as out:
         assert out.publish_alarm(fault)
         (a,) = receive(rx, "GW_Alarm")
+        (lim,) = receive(rx, "GW_AlarmThreshold")
     assert (a["Channel"], a["Band"], str(a["Feature"])) == (0, 15, "none")
     assert str(a["Level"]) == "sensor_fault" and math.isnan(a["Value"])
+    assert (str(lim["Source"]), str(lim["Direction"]), str(lim["Test"])) == ("none",) * 3
 
 
 def test_cyclic_state_and_heartbeat_recover_a_missed_alarm(channel, tmp_path):
@@ -100,7 +118,8 @@ def test_cyclic_state_and_heartbeat_recover_a_missed_alarm(channel, tmp_path):
                 ChannelState(
                     "ae", t=1.5, level="danger", dropped_samples=3, active={"d4.p2p": "danger"}
                 ),
-                ChannelState("vs", t=1.5, level="normal"),
+                ChannelState("vs", t=1.5, level="normal", mode="learning", bin="1487 rpm",
+                             progress=0.4),
             ]
         )
         with can.Bus(interface="virtual", channel=channel) as rx:
@@ -112,7 +131,55 @@ def test_cyclic_state_and_heartbeat_recover_a_missed_alarm(channel, tmp_path):
     assert str(ae["Level"]) == "danger" and str(ae["Health"]) == "ok"
     assert (ae["HasAlarm"], ae["LastSeq"], ae["ActiveCount"], ae["DroppedSamples"]) == (1, 4, 1, 3)
     assert (vs["HasAlarm"], str(vs["Level"])) == (0, "normal")
+    assert (str(ae["Mode"]), str(vs["Mode"])) == ("armed", "learning")
     assert hb["Channels"] == 2 and str(hb["WorstLevel"]) == "danger"
+
+
+def test_every_mode_reaches_the_state_frame(channel):
+    with can.Bus(interface="virtual", channel=channel) as rx, make(channel, cycle=0.05) as out:
+        for mode in ("armed", "learning", "waiting", "transient"):
+            out.publish_state([ChannelState("vs", t=1.0, level="normal", mode=mode)])
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline:  # the frame of the mode before may be under way
+                (state,) = receive(rx, "GW_State")
+                if str(state["Mode"]) == mode:
+                    break
+            assert str(state["Mode"]) == mode
+
+
+def test_operating_point_frames_with_bins_numbered_as_met(channel):
+    points = [
+        OperatingPoint(t=0.1, speed_rpm=1487.3, load=12.5, load_units="N·m",
+                       speed_source="tacho", steady=True, bin="1487 rpm"),
+        OperatingPoint(t=0.2, speed_rpm=1102.0, load=8.0, speed_source="mesh", steady=False,
+                       bin="1100 rpm"),
+        OperatingPoint(t=0.3, speed_rpm=1490.0, load=12.4, speed_source="tacho",
+                       bin="1487 rpm"),
+        OperatingPoint(t=0.4),  # nothing known, not binned
+        OperatingPoint(t=0.5, speed_rpm=99_999.0, speed_source="config"),  # beyond the range
+    ]
+    with can.Bus(interface="virtual", channel=channel) as rx, make(channel) as out:
+        for p in points:
+            out.publish_operating(p)
+        frames = receive(rx, "GW_Operating", n=len(points))
+    first, second, again, unknown, fast = frames
+    assert first["SpeedRpm"] == pytest.approx(1487.25) and first["Load"] == pytest.approx(12.5)
+    assert (first["SpeedKnown"], first["Steady"], str(first["SpeedSource"]), first["Bin"]) == (
+        1, 1, "tacho", 0)
+    assert (second["Steady"], str(second["SpeedSource"]), second["Bin"]) == (0, "mesh", 1)
+    assert again["Bin"] == 0 and again["SpeedRpm"] == pytest.approx(1490.0)
+    assert (unknown["SpeedKnown"], unknown["Bin"], str(unknown["SpeedSource"])) == (
+        0, NOT_BINNED, "none")
+    assert math.isnan(unknown["Load"])
+    assert fast["SpeedRpm"] == pytest.approx(16383.75) and fast["SpeedKnown"] == 1
+
+
+def test_a_late_receiver_gets_the_operating_point_every_cycle(channel):
+    with make(channel, cycle=0.05) as out:
+        out.publish_operating(OperatingPoint(t=3.0, speed_rpm=1487.0, load=0.5, bin="1487 rpm"))
+        with can.Bus(interface="virtual", channel=channel) as rx:
+            late = receive(rx, "GW_Operating", n=2)
+    assert [f["SpeedRpm"] for f in late] == [1487.0, 1487.0]
 
 
 def test_failed_send_is_kept_and_retried_after_the_bus_comes_back(channel, tmp_path):
@@ -150,8 +217,13 @@ def test_unopenable_bus_does_not_stop_the_monitor():
 
 
 def test_unknown_interface_and_bad_option_are_errors(channel):
-    with pytest.raises(OutputError, match="interface 'nonesuch' is not available"):
-        make(channel, interface="nonesuch").open()
+    with pytest.raises(ConfigError, match=r"key 'outputs.can.interface': expected a python-can "
+                                          r"interface, one of .*virtual, got 'nonesuch'"):
+        make(channel, interface="nonesuch")
+    with pytest.raises(ConfigError, match=r"key 'outputs.can.log': expected a file python-can "
+                                          r"writes \(.asc, .blf"):
+        make(channel, log="frames.xyz")
+    assert make(channel, log="frames.ASC.gz").options["log"] == "frames.ASC.gz"
     with pytest.raises(ConfigError, match="key 'outputs.can.cycle'"):
         make(channel, cycle=-1.0)
     with pytest.raises(ConfigError, match="key 'outputs.can.bitrat'"):

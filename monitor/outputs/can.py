@@ -1,10 +1,14 @@
-"""CAN output: alarm frames, a cyclic state frame per channel and a heartbeat (python-can).
+"""CAN output: alarm frames, the operating point, a cyclic state frame per channel and a
+heartbeat (python-can).
 
 The frames are described by ``gearwatch.dbc`` shipped in this package (`dbc_text`,
 `database`; ``gearwatch dbc`` prints it). An alarm goes out as ``GW_Alarm`` (value) followed
-by ``GW_AlarmThreshold`` (limit) with the same Channel and Seq. ``GW_State`` of every
-channel and ``GW_Heartbeat`` are sent every cycle by a background thread, so a receiver that
-missed an alarm frame still sees the channel's current level and its last alarm seq.
+by ``GW_AlarmThreshold`` (limit, its source, the way the feature moved and the test that
+judged it) with the same Channel and Seq. ``GW_Operating`` (speed, load, steady, speed source,
+bin) goes out with every operating point. ``GW_State`` of every channel (level, health, mode),
+the latest ``GW_Operating`` and ``GW_Heartbeat`` are sent every cycle by a background thread,
+so a receiver that missed a frame still sees the channel's current level and its last alarm
+seq.
 
 Any python-can interface works (socketcan, pcan, kvaser, vector, virtual …). A bus error
 never stops the monitor: the bus is shut down and reopened with exponential backoff, and
@@ -22,12 +26,14 @@ import time
 from collections.abc import Sequence
 from functools import cache
 from importlib import resources
+from pathlib import Path
 
 import can
 import cantools
+from can.io.logger import MESSAGE_WRITERS
 
 from monitor.errors import ConfigError
-from monitor.events import HEALTH, Alarm, ChannelState, Level
+from monitor.events import HEALTH, MODES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field
 
 from .base import Output, OutputContext, OutputError
@@ -35,9 +41,14 @@ from .base import Output, OutputContext, OutputError
 log = logging.getLogger(__name__)
 
 _FEATURE = {"peak": 0, "p2p": 1, "rms": 2, None: 3}
-_SOURCE = {"model": 0, "learned": 1, None: 3}
+_SOURCE = {"model": 0, "learned": 1, "baseline": 2, None: 3}
+_DIRECTION = {"rise": 0, "fall": 1, None: 3}
+_TEST = {"window": 0, "cusum": 1, None: 3}
+_SPEED_SOURCE = {"none": 0, "config": 1, "tacho": 2, "mesh": 3}
 CHANNEL_WIDE = 15
 """``Band`` of an alarm that concerns the whole channel (a sensor fault)."""
+NOT_BINNED = 255
+"""``Bin`` of an operating point outside any bin (a rig without bins)."""
 
 # what python-can raises for a bus that is absent, down or closed
 _BUS_ERRORS = (can.CanError, OSError)
@@ -130,10 +141,22 @@ class CanOutput(Output):
                 self.file,
                 self.key,
             )
+        if options["interface"] not in can.VALID_INTERFACES:
+            raise ConfigError(
+                f"expected a python-can interface, one of {', '.join(sorted(can.VALID_INTERFACES))}"
+                f", got {options['interface']!r}", self.file, f"{self.key}.interface")
+        if options["log"] is not None:
+            suffixes = [x.lower() for x in Path(options["log"]).suffixes]
+            suffix = suffixes[-2] if suffixes[-1:] == [".gz"] else "".join(suffixes[-1:])
+            if suffix not in MESSAGE_WRITERS:
+                raise ConfigError(
+                    f"expected a file python-can writes ({', '.join(MESSAGE_WRITERS)}, "
+                    f"optionally .gz), got {options['log']!r}", self.file, f"{self.key}.log")
         db = database()
         self._alarm = db.get_message_by_name("GW_Alarm")
         self._limit = db.get_message_by_name("GW_AlarmThreshold")
         self._state = db.get_message_by_name("GW_State")
+        self._operating = db.get_message_by_name("GW_Operating")
         self._heartbeat = db.get_message_by_name("GW_Heartbeat")
         self.cycle = options["cycle"] or self._state.cycle_time / 1000.0
         self.bus: can.BusABC | None = None
@@ -142,6 +165,8 @@ class CanOutput(Output):
         self._thread: threading.Thread | None = None
         self._logger = None
         self._states: dict[str, tuple[int, can.Message]] = {}  # channel -> (level, frame)
+        self._operating_frame: can.Message | None = None
+        self._bins: dict[str, int] = {}  # bin label -> index, in the order met
         self._wait = options["retry_initial"]
         self._reopen_at = 0.0
         self._started = 0.0
@@ -269,6 +294,8 @@ class CanOutput(Output):
                     {
                         "Channel": ch,
                         "Source": _SOURCE[alarm.source],
+                        "Direction": _DIRECTION[alarm.direction],
+                        "Test": _TEST[alarm.test],
                         "Seq": seq,
                         "Threshold": _float(alarm.threshold),
                     },
@@ -289,6 +316,7 @@ class CanOutput(Output):
             {
                 "Channel": self.context.channel_index(state.channel),
                 "Level": int(Level.parse(state.level)),
+                "Mode": MODES.index(state.mode),
                 "Health": HEALTH.index(state.health),
                 "ActiveCount": min(15, len(state.active)),
                 "HasAlarm": int(last >= 0),
@@ -297,9 +325,39 @@ class CanOutput(Output):
             },
         )
 
+    def bin_index(self, label: str) -> int:
+        """Index of the operating bin ``label`` in the order met (`NOT_BINNED` for ``""``)."""
+        if not label:
+            return NOT_BINNED
+        if label not in self._bins:
+            if len(self._bins) == NOT_BINNED:
+                raise OutputError(f"CAN frames number at most {NOT_BINNED} operating bins")
+            self._bins[label] = len(self._bins)
+        return self._bins[label]
+
+    def publish_operating(self, point: OperatingPoint) -> None:
+        speed = _float(point.speed_rpm)
+        known = math.isfinite(speed)
+        top = self._operating.get_signal_by_name("SpeedRpm").maximum
+        frame = self._frame(
+            self._operating,
+            {
+                "SpeedRpm": min(max(speed, 0.0), top) if known else 0.0,  # saturates
+                "Load": _float(point.load),
+                "SpeedKnown": int(known),
+                "Steady": int(point.steady),
+                "SpeedSource": _SPEED_SOURCE[point.speed_source],
+                "Bin": self.bin_index(point.bin),
+            },
+        )
+        with self._lock:
+            self._operating_frame = frame
+        self._send([frame])
+
     def _cyclic_frames(self) -> list[can.Message]:
         with self._lock:
             states = list(self._states.values())
+            operating = [self._operating_frame] if self._operating_frame is not None else []
         frames = [
             self._frame(
                 self._heartbeat,
@@ -312,7 +370,7 @@ class CanOutput(Output):
             )
         ]
         self._counter += 1
-        return frames + [frame for _, frame in states]
+        return frames + operating + [frame for _, frame in states]
 
     def _cyclic(self) -> None:
         while not self._stop.wait(self.cycle):
