@@ -13,7 +13,7 @@ def add_parser(sub) -> None:
         "dbc",
         help="print the DBC file of the CAN frames",
         description="Print the DBC file describing gearwatch's CAN frames "
-        "(alarm, alarm threshold, channel state, heartbeat).",
+        "(alarm, alarm threshold, channel state, operating point, heartbeat).",
     )
     p.add_argument(
         "-o",
