@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import shutil
 import socket
+import subprocess
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import psutil
@@ -17,11 +21,17 @@ from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.pipeline import BandSignal
 from monitor.errors import ConfigError
-from monitor.events import Alarm, ChannelState
+from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.outputs import OutputContext, OutputError, create_output
 from monitor.outputs.rerun import minmax_decimate
 
 CTX = OutputContext(rig="paper", channels=("vs",))
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def read_back(path) -> dict[str, dict[str, list]]:
@@ -117,10 +127,133 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
     assert rec["/vs/alarms"]["TextLog:text"] == [["normal → danger: d2 rms 0.5 vs 0.3 (model)"]]
     assert rec["/vs/alarms"]["TextLog:level"] == [["ERROR"]]
     assert rec["/vs/state/level"]["Scalars:scalars"] == [[2.0]]
+    assert rec["/vs/state/progress"]["Scalars:scalars"] == [[1.0]]
+    assert rec["/vs/state/mode"]["TextLog:text"] == [["armed"]]
 
     reader = rr.chunk.RrdReader(path)
     assert reader.recordings()[0].application_id == "gearwatch"
     assert reader.blueprints(), "the recording carries its layout"
+
+
+def test_operating_point_modes_and_alarm_direction_read_back(tmp_path):
+    path = tmp_path / "run.rrd"
+    points = [
+        OperatingPoint(t=1.0, speed_rpm=1100.0, load=0.8, load_units="N·m",
+                       speed_source="tacho", steady=True, bin="1100 rpm"),
+        OperatingPoint(t=1.1, speed_rpm=1102.0, load=0.8, speed_source="tacho", bin="1100 rpm"),
+        OperatingPoint(t=1.2, speed_rpm=1300.0, speed_source="tacho", steady=False,
+                       bin="1100 rpm"),  # a ramp: load unknown
+        OperatingPoint(t=1.3, speed_rpm=1487.0, load=1.2, speed_source="tacho",
+                       bin="1487 rpm"),
+    ]
+    states = [
+        ChannelState("vs", t=1.0, level="normal", mode="learning", bin="1100 rpm", progress=0.2),
+        ChannelState("vs", t=1.1, level="normal", mode="learning", bin="1100 rpm", progress=0.6),
+        ChannelState("vs", t=1.2, level="normal", mode="transient", bin="1100 rpm"),
+        ChannelState("vs", t=1.3, level="normal", mode="waiting", bin="1487 rpm", progress=0.0),
+    ]
+    fall = Alarm(id="paper/vs/3", rig="paper", channel="vs", seq=3, t=1.3, window=0.2,
+                 level="alert", previous="normal", band="d3", feature="p2p", value=0.5,
+                 threshold=0.6, source="baseline", direction="fall", test="cusum", ratio=0.62,
+                 speed_rpm=1487.0, load=1.2, bin="1487 rpm")
+    with create_output("rerun", {"path": str(path)}, CTX) as out:
+        for point, state in zip(points, states, strict=True):
+            out.publish_operating(point)
+            out.publish_state([state])
+        out.publish_alarm(fall)
+    rec = read_back(path)
+
+    speed = rec["/operating/speed_rpm"]
+    assert np.allclose(seconds(speed["time"]), [1.0, 1.1, 1.2, 1.3])
+    assert speed["Scalars:scalars"] == [[1100.0], [1102.0], [1300.0], [1487.0]]
+    load = rec["/operating/load"]
+    assert np.allclose(seconds(load["time"]), [1.0, 1.1, 1.3])  # unknown during the ramp
+    assert load["Scalars:scalars"] == [[0.8], [0.8], [1.2]]
+    assert rec["/operating/bin"]["TextLog:text"] == [  # each change, once
+        ["1100 rpm, steady, speed from tacho"],
+        ["1100 rpm, moving, speed from tacho"],
+        ["1487 rpm, steady, speed from tacho"],
+    ]
+    mode = rec["/vs/state/mode"]
+    assert mode["TextLog:text"] == [
+        ["learning at 1100 rpm (20%)"], ["transient at 1100 rpm"], ["waiting at 1487 rpm"]]
+    assert np.allclose(seconds(mode["time"]), [1.0, 1.2, 1.3])
+    assert rec["/vs/state/progress"]["Scalars:scalars"] == [[0.2], [0.6], [1.0], [0.0]]
+    assert rec["/vs/alarms"]["TextLog:text"] == [
+        ["normal → alert: d3 p2p fall 0.5 vs 0.6 (baseline, cusum, ×0.62 at 1487 rpm)"]]
+    assert rr.chunk.RrdReader(path).blueprints()
+
+
+def test_memory_limit_is_checked_on_load():
+    for good in ("1GiB", "500 MB", "1.5GB", "25%"):
+        create_output("rerun", {"serve": True, "memory_limit": good}, CTX)
+    for bad in ("lots", "500mb", "100", "150%"):
+        with pytest.raises(ConfigError, match=r"rig.toml: key 'outputs.rerun.memory_limit': "
+                                              r"expected data the gRPC server keeps"):
+            create_output("rerun", {"serve": True, "memory_limit": bad}, CTX, file="rig.toml")
+    with pytest.raises(ConfigError, match=r"key 'outputs.rerun.memory_limit': expected a string"):
+        create_output("rerun", {"serve": True, "memory_limit": 1000}, CTX)
+
+
+def test_spawn_without_a_display_fails_in_one_line(monkeypatch, caplog):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    port = free_port()
+    out = create_output("rerun", {"spawn": True, "port": port}, CTX)
+    with pytest.raises(OutputError) as err:
+        out.open()
+    message = str(err.value)
+    assert "\n" not in message
+    assert message.startswith("outputs.rerun: cannot spawn the rerun viewer: no display")
+    assert f"serve = true' and connect a viewer to rerun+http://127.0.0.1:{port}/proxy" in message
+    out.close()
+    assert not [r for r in caplog.records if r.levelname in ("ERROR", "CRITICAL")]
+    assert not viewers(port), "no viewer was left behind"
+
+
+def viewers(port: int) -> list[psutil.Process]:
+    """The rerun viewer processes started for ``port``."""
+    return [p for p in psutil.process_iter(["cmdline"])
+            if p.info["cmdline"] and f"--port={port}" in p.info["cmdline"]]
+
+
+@pytest.fixture
+def display(monkeypatch):
+    """A virtual X display (Xvfb) with a software Vulkan driver, as DISPLAY."""
+    if shutil.which("Xvfb") is None or not list(Path("/usr/share/vulkan/icd.d").glob("lvp_*")):
+        pytest.skip("needs Xvfb and Mesa's software Vulkan driver (apt: xvfb mesa-vulkan-drivers)")
+    read, write = os.pipe()
+    xvfb = subprocess.Popen(["Xvfb", "-displayfd", str(write), "-nolisten", "tcp"],
+                            pass_fds=[write], stderr=subprocess.DEVNULL)
+    os.close(write)
+    try:
+        with os.fdopen(read) as fh:
+            number = fh.readline().strip()  # Xvfb writes it once it is ready
+        assert number, "Xvfb did not start"
+        monkeypatch.setenv("DISPLAY", f":{number}")
+        monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+        yield f":{number}"
+    finally:
+        xvfb.terminate()
+        xvfb.wait(timeout=10)
+
+
+def test_spawned_viewer_listens_on_loopback_only(display, tmp_path, capfd):
+    port = free_port()
+    out = create_output("rerun", {"spawn": True, "port": port}, CTX)
+    try:
+        with out:
+            assert out.url == f"rerun+http://127.0.0.1:{port}/proxy"
+            assert out.publish_alarm(Alarm(id="paper/vs/0", rig="paper", channel="vs", seq=0,
+                                           t=0.1, window=0.2, level="alert", previous="normal"))
+            listening = {c.laddr.ip for p in viewers(port) for c in p.net_connections("inet")
+                         if c.status == psutil.CONN_LISTEN}
+            capfd.readouterr()
+        assert listening == {"127.0.0.1"}
+        assert "ERROR" not in capfd.readouterr().err  # closing says nothing alarming
+    finally:
+        for p in viewers(port):  # the viewer outlives the monitor, as a person's window would
+            p.kill()
 
 
 def test_fast_signal_is_reduced_to_its_envelope(tmp_path):

@@ -8,19 +8,29 @@ Entity paths, for each channel ``<ch>``, all on the timeline ``time`` (stream ti
 - ``<ch>/features/<band>/limits`` — the alert and danger limits of the monitored features
   of that band (``"<feature> alert"``, ``"<feature> danger"``), once thresholds are set;
 - ``<ch>/alarms`` — every alarm as a text log entry (WARN alert, ERROR danger, CRITICAL
-  sensor fault, INFO back to normal);
-- ``<ch>/state/level`` (0 normal … 3 sensor fault) and ``<ch>/state/dropped_samples``.
+  sensor fault, INFO back to normal), with the way the feature moved, the test that judged it,
+  its ratio to the baseline and the operating bin;
+- ``<ch>/state/level`` (0 normal … 3 sensor fault), ``<ch>/state/dropped_samples`` and
+  ``<ch>/state/progress`` (fraction of the bin's baseline learned);
+- ``<ch>/state/mode`` — the channel's mode and bin as text (``"learning at 1100 rpm (0 %)"``),
+  each time they change;
+- ``operating/speed_rpm`` and ``operating/load`` — the rig's operating point;
+- ``operating/bin`` — its bin, whether it is steady and where the speed comes from, as text,
+  each time they change.
 
-A blueprint lays out one tab per channel: signal, bands, a grid with one plot per band's
-features and limits, and the state beside the alarm log. It is sent again when a channel's
-bands become known.
+A blueprint lays out one tab per channel (signal, bands, a grid with one plot per band's
+features and limits, the state beside the alarm log and the mode) and one for the operating
+point. It is sent again when a channel's bands become known.
 
 Signals faster than ``signal_rate`` are reduced to the minimum and maximum of each group of
 samples, so peaks stay visible at a bounded cost (the paper's VS and AE channels with their
 bands are 19 signals: about 1 MB/s of recording at the default 2000 points/s each; set
 ``bands = false`` for long runs); features are sent in batches of
 ``batch_seconds`` of stream time. Sinks: an ``.rrd`` file, a spawned viewer and/or a gRPC
-server that a viewer connects to, always bound to 127.0.0.1.
+server that a viewer connects to, always bound to 127.0.0.1. The native viewer needs a display
+(``DISPLAY`` or ``WAYLAND_DISPLAY``); without one ``spawn`` refuses to start, and ``serve``
+lets a viewer elsewhere connect (``rerun --connect rerun+http://127.0.0.1:<port>/proxy``, over
+an SSH tunnel from another host).
 
 Every ``rotate`` seconds of stream time the recording is closed and a new one starts, in the
 next file (``run.rrd``, then ``run-1.rrd``, ``run-2.rrd`` …), each with its layout: the rerun
@@ -32,6 +42,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -42,7 +54,7 @@ import rerun.blueprint as rrb
 
 from monitor.dsp.bands import band_names
 from monitor.errors import ConfigError
-from monitor.events import FEATURES, Alarm, ChannelState, Level
+from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field
 
 from .base import Output, OutputContext, OutputError
@@ -57,6 +69,10 @@ _TEXT_LEVEL = {
 }
 _ALERT, _DANGER = (255, 165, 0), (220, 30, 30)
 TIMELINE = "time"
+#: What rerun accepts as a memory limit: bytes with a unit, or a share of the system's memory.
+_MEMORY_LIMIT = re.compile(
+    r"\s*(\d+(\.\d+)?\s*(B|kB|KiB|MB|MiB|GB|GiB|TB|TiB)|(?P<percent>\d+(\.\d+)?)%)\s*"
+)
 
 
 @nb.njit(cache=True)
@@ -126,7 +142,10 @@ class RerunOutput(Output):
             doc="port of the spawned viewer or of the gRPC server",
         ),
         "memory_limit": Field(
-            str, default="1GiB", doc="data the gRPC server keeps for late viewers"
+            str,
+            default="1GiB",
+            doc="data the gRPC server keeps for late viewers: bytes with a unit (B, kB, KiB, "
+            "MB, MiB, GB, GiB, TB, TiB) or a share of the memory ('25%')",
         ),
         "application_id": Field(str, default="gearwatch", doc="rerun application id"),
         "signals": Field(bool, default=True, doc="log the raw signals"),
@@ -158,6 +177,13 @@ class RerunOutput(Output):
             raise ConfigError(
                 "'spawn' and 'serve' both use 'port'; choose one", self.file, self.key
             )
+        limit = _MEMORY_LIMIT.fullmatch(o["memory_limit"])
+        if limit is None or (limit["percent"] and float(limit["percent"]) > 100):
+            raise ConfigError(
+                f"expected {self.SPEC['memory_limit'].doc}, got {o['memory_limit']!r}",
+                self.file, f"{self.key}.memory_limit")
+        if not o["application_id"]:
+            raise ConfigError("expected a name, got ''", self.file, f"{self.key}.application_id")
         self.rec: rr.RecordingStream | None = None
         self.url: str | None = None
         self._bands: dict[str, tuple[str, ...]] = {}
@@ -167,6 +193,8 @@ class RerunOutput(Output):
         self._series_pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         self._part = 0  # recordings started before the current one
         self._t_start: float | None = None  # stream time the current recording starts at
+        self._modes: dict[str, tuple[str, str]] = {}  # channel -> (mode, bin) last logged
+        self._operating: tuple | None = None  # (bin, steady, speed source) last logged
 
     # -- setup ----------------------------------------------------------------------------
 
@@ -192,9 +220,18 @@ class RerunOutput(Output):
                 rrb.Horizontal(
                     rrb.TimeSeriesView(origin=f"/{ch}/state", name=f"{ch} state"),
                     rrb.TextLogView(origin=f"/{ch}/alarms", name=f"{ch} alarms"),
+                    rrb.TextLogView(origin=f"/{ch}/state/mode", name=f"{ch} mode"),
                 )
             )
             tabs.append(rrb.Vertical(*views, name=ch))
+        tabs.append(
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/operating/speed_rpm", name="speed, rpm"),
+                rrb.TimeSeriesView(origin="/operating/load", name="load"),
+                rrb.TextLogView(origin="/operating/bin", name="operating bin"),
+                name="operating",
+            )
+        )
         return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
 
     def open(self) -> RerunOutput:
@@ -202,11 +239,7 @@ class RerunOutput(Output):
             return self
         o = self.options
         if o["spawn"]:
-            self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
-            try:
-                rr.spawn(port=o["port"], connect=False)
-            except Exception as exc:  # rerun raises plain exceptions for a missing viewer
-                raise OutputError(f"{self.key}: cannot start the rerun viewer: {exc}") from None
+            self._spawn()
         if o["serve"]:
             self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
         self._part, self._t_start = 0, None
@@ -214,6 +247,26 @@ class RerunOutput(Output):
         if self.url:
             log.info("rerun output %s: viewers connect to %s", self.name, self.url)
         return self
+
+    def _spawn(self) -> None:
+        """Start a native viewer whose gRPC server listens on 127.0.0.1 (rerun's default is
+        every interface), or raise `OutputError` with one line saying why it cannot."""
+        port = self.options["port"]
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise OutputError(
+                f"{self.key}: cannot spawn the rerun viewer: no display (DISPLAY and "
+                f"WAYLAND_DISPLAY are unset); set 'serve = true' and connect a viewer to "
+                f"rerun+http://127.0.0.1:{port}/proxy, or write a 'path'"
+            )
+        try:
+            rr.Viewer.spawn(port=port, server_memory_limit=self.options["memory_limit"],
+                            detach_process=True, extra_args=["--bind", "127.0.0.1"])
+        except Exception as exc:  # rerun raises plain exceptions for a viewer that fails
+            raise OutputError(
+                f"{self.key}: the rerun viewer did not start on 127.0.0.1:{port} ({exc}; its "
+                f"own messages say why)"
+            ) from None
+        self.url = f"rerun+http://127.0.0.1:{port}/proxy"
 
     def _start(self, path: str | None) -> None:
         """Open a recording on every sink (``path`` for the file), with its layout and the
@@ -242,6 +295,12 @@ class RerunOutput(Output):
         self.rec = rec
         for ch in self.context.channels:
             rec.log(f"{ch}/state/level", rr.SeriesLines(names="level"), static=True)
+            rec.log(f"{ch}/state/progress", rr.SeriesLines(names="learned"), static=True)
+        rec.log("operating/speed_rpm", rr.SeriesLines(names="speed, rpm"), static=True)
+        rec.log("operating/load", rr.SeriesLines(names="load"), static=True)
+        # a new recording starts without text: repeat the current mode and bin in it
+        self._modes.clear()
+        self._operating = None
         for ch, names in self._bands.items():
             self._log_band_styles(ch, names)
         for ch, limits in self._limits.items():
@@ -378,15 +437,8 @@ class RerunOutput(Output):
     def publish_alarm(self, alarm: Alarm) -> bool:
         self._at(alarm.t)
         self.rec.set_time(TIMELINE, duration=alarm.t)
-        where = f"{alarm.band} {alarm.feature}" if alarm.band else "channel"
-        text = f"{alarm.previous} → {alarm.level}: {where}"
-        if alarm.value is not None and alarm.threshold is not None:
-            text += f" {alarm.value:.4g} vs {alarm.threshold:.4g} ({alarm.source})"
-        if alarm.reason:
-            text += f" — {alarm.reason}"
-        if alarm.defect:
-            text += f" [likely {alarm.defect.get('case')}]"
-        self.rec.log(f"{alarm.channel}/alarms", rr.TextLog(text, level=_TEXT_LEVEL[alarm.level]))
+        self.rec.log(f"{alarm.channel}/alarms",
+                     rr.TextLog(alarm_text(alarm), level=_TEXT_LEVEL[alarm.level]))
         return True
 
     def publish_state(self, states: Sequence[ChannelState]) -> None:
@@ -395,6 +447,24 @@ class RerunOutput(Output):
             self.rec.set_time(TIMELINE, duration=s.t)
             self.rec.log(f"{s.channel}/state/level", rr.Scalars(int(Level.parse(s.level))))
             self.rec.log(f"{s.channel}/state/dropped_samples", rr.Scalars(s.dropped_samples))
+            self.rec.log(f"{s.channel}/state/progress", rr.Scalars(s.progress))
+            if self._modes.get(s.channel) != (s.mode, s.bin):
+                self._modes[s.channel] = (s.mode, s.bin)
+                self.rec.log(f"{s.channel}/state/mode", rr.TextLog(s.summary))
+
+    def publish_operating(self, point: OperatingPoint) -> None:
+        self._at(point.t)
+        self.rec.set_time(TIMELINE, duration=point.t)
+        if point.speed_rpm is not None:
+            self.rec.log("operating/speed_rpm", rr.Scalars(point.speed_rpm))
+        if point.load is not None:
+            self.rec.log("operating/load", rr.Scalars(point.load))
+        now = (point.bin, point.steady, point.speed_source)
+        if self._operating != now:
+            self._operating = now
+            self.rec.log("operating/bin", rr.TextLog(
+                f"{point.bin or 'not binned'}, {'steady' if point.steady else 'moving'}, "
+                f"speed from {point.speed_source}"))
 
     def close(self) -> None:
         if self.rec is not None:
@@ -409,3 +479,24 @@ class RerunOutput(Output):
         self.rec.flush()
         self.rec.disconnect()
         self.rec = None
+
+
+def alarm_text(alarm: Alarm) -> str:
+    """One line for the alarm log: ``"normal → alert: d3 rms rise 2.5 vs 2 (learned, window,
+    ×1.25 at 1487 rpm)"``."""
+    where = f"{alarm.band} {alarm.feature}" if alarm.band else "channel"
+    text = f"{alarm.previous} → {alarm.level}: {where}"
+    if alarm.direction:
+        text += f" {alarm.direction}"
+    if alarm.value is not None and alarm.threshold is not None:
+        how = [alarm.source, alarm.test]
+        if alarm.ratio is not None:
+            how.append(f"×{alarm.ratio:.3g}" + (f" at {alarm.bin}" if alarm.bin else ""))
+        elif alarm.bin:
+            how.append(f"at {alarm.bin}")
+        text += f" {alarm.value:.4g} vs {alarm.threshold:.4g} ({', '.join(filter(None, how))})"
+    if alarm.reason:
+        text += f" — {alarm.reason}"
+    if alarm.defect:
+        text += f" [likely {alarm.defect.get('case')}]"
+    return text
