@@ -53,9 +53,11 @@ class OutputContext:
         ``status() -> dict`` of daemon-wide figures (uptime, dropped samples, source errors)
         merged into the Zenoh status reply.
     history : callable, optional
-        ``history(channel, limit) -> list[Alarm]``, oldest first; ``channel`` None means all.
+        ``history(channel=None, limit=None, since=None) -> list[Alarm]``, oldest first (see
+        `monitor.outputs.Journal.history`).
     on_ack : callable, optional
-        ``on_ack(request)`` with a validated acknowledge request (see `ACK_SPEC`).
+        ``on_ack(request)`` with a validated acknowledge request (the fields of `ACK_SPEC`)
+        and ``"by"``, the identity of the operator as the output established it.
     last_seq : callable, optional
         ``last_seq(channel) -> int``: seq of the channel's latest alarm, -1 when none.
     """
@@ -63,7 +65,7 @@ class OutputContext:
     rig: str
     channels: tuple[str, ...]
     status: Callable[[], dict] | None = None
-    history: Callable[[str | None, int | None], list[Alarm]] | None = None
+    history: Callable[..., list[Alarm]] | None = None
     on_ack: Callable[[dict], None] | None = None
     last_seq: Callable[[str], int] | None = None
 
@@ -78,6 +80,7 @@ class OutputContext:
 
 
 #: An acknowledge request: every field narrows what is acknowledged; none means everything.
+#: Who acknowledged is not among them: the output that received it tells (`OutputContext.on_ack`).
 ACK_SPEC = {
     "id": Field((str, type(None)), default=None, doc="one alarm id"),
     "channel": Field((str, type(None)), default=None, doc="channel name"),
@@ -85,7 +88,6 @@ ACK_SPEC = {
     "feature": Field(
         (str, type(None)), default=None, choices=("peak", "p2p", "rms", None), doc="band feature"
     ),
-    "by": Field(str, default="", doc="who acknowledged"),
 }
 
 

@@ -1,30 +1,43 @@
-"""Zenoh output: alarms, features, status and alarm history on an embedded Zenoh peer.
+"""Zenoh output: alarms, features, the operating point, status and alarm history on Zenoh.
 
 Keys, with ``<rig>`` the rig name:
 
 - ``gearwatch/<rig>/<channel>/alarm`` — each `Alarm` as JSON (`Alarm.to_dict`);
 - ``gearwatch/<rig>/<channel>/features`` — every hop: ``{"channel", "t", "bands", "peak",
   "p2p", "rms"}`` (``t`` in s of stream time, values in the band signal's units);
-- ``gearwatch/<rig>/status`` — queryable: ``{"rig", "uptime", "channels": {name: state},
-  "thresholds": {name: {band: {feature: [alert, danger]}}}, ...}`` plus the daemon's figures;
-- ``gearwatch/<rig>/alarms`` — queryable: the journal's alarm history, oldest first; selector
-  parameters ``channel`` and ``limit`` narrow it (``gearwatch/paper/alarms?limit=10``);
-- ``gearwatch/<rig>/ack`` — subscriber: a JSON acknowledge request (`ACK_SPEC`, ``{}`` for
-  everything) handed to the daemon;
+- ``gearwatch/<rig>/operating`` — the rig's `OperatingPoint` as JSON, at most once per hop;
+- ``gearwatch/<rig>/status`` — queryable: ``{"rig", "uptime", "operating", "channels": {name:
+  state}, "thresholds": {name: {band: {feature: [alert, danger]}}}, ...}`` plus the daemon's
+  figures;
+- ``gearwatch/<rig>/alarms`` — queryable: the journal's alarm history, oldest first. Selector
+  parameters, separated by ``;`` as in every Zenoh selector: ``channel``; ``since`` (alarms
+  whose seq is greater: what a receiver missed); ``limit`` (the last N, or with ``since`` the
+  first N, to page forward). ``gearwatch/paper/alarms?channel=vs;since=41``;
+- ``gearwatch/<rig>/ack/<operator>`` — subscriber: a JSON acknowledge request (`ACK_SPEC`,
+  ``{}`` for everything) by ``<operator>``, handed to the daemon with ``by = <operator>``;
 - ``gearwatch/<rig>/alive`` — liveliness token while the monitor runs.
 
-By default the session is a peer that needs nothing else running; ``connect`` adds routers or
-peers to reach, ``listen`` the endpoints to accept on. TLS and user/password settings, a
-Zenoh configuration file and any other Zenoh setting are passed through, the latter as
-``[outputs.zenoh.config]`` entries ``"path/in/zenoh/config" = value``.
+By default the session is a peer on ``tcp/127.0.0.1:7447`` without multicast scouting: only
+processes on this host reach it. ``connect`` adds routers or peers to reach, ``listen`` other
+endpoints to accept on; TLS, user/password logins, a Zenoh configuration file and any other
+Zenoh setting are passed through, the latter as ``[outputs.zenoh.config]`` entries
+``"path/in/zenoh/config" = value``.
 
-An alarm counts as delivered only when some subscriber matches its key: with nobody
-listening `ZenohOutput.publish_alarm` returns False and the journal sends it again later.
+A Zenoh sample carries no sender identity, so an acknowledgement names its operator in its key,
+and with ``operators`` set the session's access control (`access_control`) makes that name
+authenticated: every peer allowed to connect may subscribe and query, and only operator X may
+put, on ``…/ack/X`` alone. Zenoh matches the subject by the login's user name (``users_file``)
+or the certificate's common name (``tls.enable_mtls``), and a put by its key.
+
+An alarm counts as delivered when some subscriber matches its key: with nobody listening
+`ZenohOutput.publish_alarm` returns False and the journal sends it again later. A put reaches
+whoever listens at that moment; a receiver that was away fetches what it missed with ``since``.
 Non-finite numbers are sent as JSON ``null``.
 """
 
 from __future__ import annotations
 
+import ipaddress
 import json
 import logging
 import math
@@ -32,6 +45,7 @@ import re
 import threading
 import time
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,7 +53,7 @@ import zenoh
 
 from monitor.dsp.bands import band_names
 from monitor.errors import ConfigError
-from monitor.events import FEATURES, Alarm, ChannelState
+from monitor.events import FEATURES, Alarm, ChannelState, OperatingPoint
 from monitor.schema import Field, check
 
 from .base import ACK_SPEC, Output, OutputContext, OutputError
@@ -47,6 +61,8 @@ from .base import ACK_SPEC, Output, OutputContext, OutputError
 log = logging.getLogger(__name__)
 
 _JSON = zenoh.Encoding.APPLICATION_JSON
+_NOT_IN_A_KEY = re.compile(r"[/*$?#\s]")
+_NOT_AN_OPERATOR = re.compile(r"[/*$?#:\s]")  # ':' ends the user name in a users_file line
 
 TLS_SPEC = {
     k: Field((str, type(None)), default=None, doc="PEM file path")
@@ -58,11 +74,27 @@ TLS_SPEC = {
         "connect_certificate",
     )
 } | {
-    "enable_mtls": Field((bool, type(None)), default=None, doc="require client certificates"),
+    "enable_mtls": Field(
+        (bool, type(None)), default=None, doc="require (and present) client certificates"
+    ),
     "verify_name_on_connect": Field(
         (bool, type(None)), default=None, doc="check the server name against its certificate"
     ),
 }
+
+#: What an authenticated peer may send the monitor: subscriptions and queries, no data.
+_CONSUME = ["declare_subscriber", "query", "declare_liveliness_subscriber", "liveliness_query"]
+_EVERY_MESSAGE = [
+    "put",
+    "delete",
+    "declare_subscriber",
+    "declare_queryable",
+    "query",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+]
 
 
 def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
@@ -77,6 +109,64 @@ def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zeno
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
     return cfg
+
+
+def access_control(
+    prefix: str, operators: Sequence[str], *, usernames: bool, cert_common_names: bool
+) -> dict:
+    """The Zenoh ``access_control`` section that lets only ``operators`` acknowledge.
+
+    Zenoh's rule: an explicit allow of any subject the peer matches lets a message through,
+    default deny stops the rest. Every peer (the empty subject matches all) may declare
+    subscribers and send queries, and receives whatever the monitor sends; operator X, matched
+    by user name and/or certificate common name, may also put on ``<prefix>/ack/X``. Nothing
+    else enters: no put, no delete, no queryable, no reply.
+
+    Parameters
+    ----------
+    prefix : str
+        ``"gearwatch/<rig>"``.
+    operators : sequence of str
+        Operator names: login user names or certificate common names.
+    usernames, cert_common_names : bool
+        Match operators by the user name of their login, by their certificate, or both (either
+        then suffices).
+    """
+    rules = [
+        {"id": "consume", "permission": "allow", "flows": ["ingress"], "messages": _CONSUME,
+         "key_exprs": ["**"]},
+        {"id": "receive", "permission": "allow", "flows": ["egress"], "messages": _EVERY_MESSAGE,
+         "key_exprs": ["**"]},
+    ]
+    subjects: list[dict] = [{"id": "anyone"}]
+    policies = [{"rules": ["consume", "receive"], "subjects": ["anyone"]}]
+    for op in operators:
+        rules.append({"id": f"ack {op}", "permission": "allow", "flows": ["ingress"],
+                      "messages": ["put"], "key_exprs": [f"{prefix}/ack/{op}"]})
+        ids = []
+        if usernames:
+            subjects.append({"id": f"user {op}", "usernames": [op]})
+            ids.append(f"user {op}")
+        if cert_common_names:
+            subjects.append({"id": f"certificate {op}", "cert_common_names": [op]})
+            ids.append(f"certificate {op}")
+        policies.append({"rules": [f"ack {op}"], "subjects": ids})
+    return {"enabled": True, "default_permission": "deny", "rules": rules,
+            "subjects": subjects, "policies": policies}
+
+
+def beyond_loopback(endpoint: str) -> bool:
+    """Whether a Zenoh endpoint (``"tcp/127.0.0.1:7447"``) reaches past this host."""
+    proto, _, address = endpoint.partition("/")
+    if proto.startswith("unixsock") or proto == "unixpipe":
+        return False
+    host = address.split("#")[0].rsplit(":", 1)[0].strip("[]")
+    if host == "localhost":
+        return False
+    try:
+        return not ipaddress.ip_address(host).is_loopback
+    except ValueError:  # a host name: assume it leaves the host
+        return True
 
 
 def _json(obj: Any) -> bytes:
@@ -115,7 +205,7 @@ class ZenohOutput(Output):
         ``context.status``, ``context.history`` and ``context.on_ack`` feed the status and
         alarms queryables and the ack subscriber.
     **options
-        See `SPEC`.
+        See `SPEC`. Relative file paths are relative to the configuration file.
     """
 
     kind = "zenoh"
@@ -126,20 +216,25 @@ class ZenohOutput(Output):
             choices=("peer", "client"),
             doc="peer needs nothing else running; client needs a router",
         ),
-        "connect": Field(list, default=[], doc="endpoints to reach, e.g. 'tcp/10.0.0.5:7447'"),
+        "connect": Field(list, default=[], doc="endpoints to reach, e.g. 'tls/10.0.0.5:7447'"),
         "listen": Field(
-            (list, type(None)),
-            default=None,
-            doc="endpoints to accept on; default Zenoh's (any interface, any port)",
+            list,
+            default=["tcp/127.0.0.1:7447"],
+            doc="endpoints to accept on; beyond loopback use tls/ with a login",
         ),
-        "multicast_scouting": Field(bool, default=True, doc="find peers by UDP multicast"),
+        "multicast_scouting": Field(bool, default=False, doc="find peers by UDP multicast"),
         "tls": Field(dict, default={}, spec=TLS_SPEC, doc="transport/link/tls settings"),
-        "user": Field((str, type(None)), default=None, doc="user name for usrpwd auth"),
-        "password": Field((str, type(None)), default=None, doc="password for usrpwd auth"),
+        "user": Field((str, type(None)), default=None, doc="own login toward routers and peers"),
+        "password": Field((str, type(None)), default=None, doc="password of 'user'"),
         "users_file": Field(
             (str, type(None)),
             default=None,
-            doc="file of 'user:password' lines accepted from others",
+            doc="file of 'user:password' lines: the logins accepted from others",
+        ),
+        "operators": Field(
+            list,
+            default=[],
+            doc="user names or certificate common names allowed to acknowledge (needs a login)",
         ),
         "config_file": Field(
             (str, type(None)), default=None, doc="Zenoh JSON5 configuration to start from"
@@ -151,53 +246,78 @@ class ZenohOutput(Output):
     def __init__(self, name: str, context: OutputContext, **options):
         super().__init__(name, context, **options)
         for part in (context.rig, *context.channels):
-            if not part or re.search(r"[/*$?#\s]", part):
+            if not part or _NOT_IN_A_KEY.search(part):
                 raise ConfigError(
                     f"{part!r} cannot be part of a Zenoh key (no '/', '*', '$', "
                     f"'?', '#' or spaces)",
                     self.file,
                     self.key,
                 )
+        o = self.options
+        for key in ("connect", "listen", "operators"):
+            for i, v in enumerate(o[key]):
+                if not isinstance(v, str) or not v:
+                    raise ConfigError(f"expected a string, got {v!r}", self.file,
+                                      f"{self.key}.{key}[{i}]")
+        for i, op in enumerate(o["operators"]):
+            if _NOT_AN_OPERATOR.search(op):
+                raise ConfigError(
+                    f"{op!r} cannot name an operator (it ends the key gearwatch/<rig>/ack/<name>: "
+                    f"no '/', '*', '$', '?', '#', ':' or spaces)",
+                    self.file, f"{self.key}.operators[{i}]")
         self.prefix = f"gearwatch/{context.rig}"
         self.session: zenoh.Session | None = None
         self._alarm_pubs: dict[str, zenoh.Publisher] = {}
         self._feature_pubs: dict[str, zenoh.Publisher] = {}
+        self._operating_pub: zenoh.Publisher | None = None
         self._entities: list = []
         self._states: dict[str, dict] = {}
         self._thresholds: dict[str, dict] = {}
+        self._operating: dict | None = None
         self._opened = 0.0
+        self.config()  # every mistake reported on load, not at the first open
 
     # -- configuration --------------------------------------------------------------------
+
+    def _file(self, key: str, value: str) -> str:
+        """``value`` as an existing file, relative to the configuration file's folder."""
+        path = Path(value).expanduser()
+        if not path.is_absolute() and self.file:
+            path = Path(self.file).parent / path
+        if not path.is_file():
+            raise ConfigError(f"no such file: {str(path)!r}", self.file, f"{self.key}.{key}")
+        return str(path)
+
+    @property
+    def login(self) -> bool:
+        """Whether peers must authenticate: logins from ``users_file`` or client certificates."""
+        return self.options["users_file"] is not None or bool(self.options["tls"]["enable_mtls"])
 
     def config(self) -> zenoh.Config:
         """The Zenoh configuration the options describe."""
         o = self.options
+        tls = {k: (self._file(f"tls.{k}", v) if isinstance(v, str) else v)
+               for k, v in o["tls"].items() if v is not None}
         settings: list[tuple[str, str, Any]] = [
             ("mode", "mode", o["mode"]),
             ("connect", "connect/endpoints", o["connect"]),
+            ("listen", "listen/endpoints", o["listen"]),
+            ("multicast_scouting", "scouting/multicast/enabled", o["multicast_scouting"]),
         ]
-        if o["listen"] is not None:
-            settings.append(("listen", "listen/endpoints", o["listen"]))
-        settings.append(
-            ("multicast_scouting", "scouting/multicast/enabled", o["multicast_scouting"])
-        )
-        settings += [
-            (f"tls.{k}", f"transport/link/tls/{k}", v) for k, v in o["tls"].items() if v is not None
-        ]
-        settings += [
-            (k, f"transport/auth/usrpwd/{path}", o[k])
-            for k, path in (
-                ("user", "user"),
-                ("password", "password"),
-                ("users_file", "dictionary_file"),
-            )
-            if o[k] is not None
-        ]
+        settings += [(f"tls.{k}", f"transport/link/tls/{k}", v) for k, v in tls.items()]
+        settings += [(k, f"transport/auth/usrpwd/{k}", o[k]) for k in ("user", "password")
+                     if o[k] is not None]
+        if o["users_file"] is not None:
+            settings.append(("users_file", "transport/auth/usrpwd/dictionary_file",
+                             self._file("users_file", o["users_file"])))
+        if o["operators"]:
+            settings.append(("operators", "access_control", self._access_control()))
         settings += [(f"config.{k}", k, v) for k, v in o["config"].items()]
 
         if o["config_file"] is not None:
+            path = self._file("config_file", o["config_file"])
             try:
-                cfg = zenoh.Config.from_file(o["config_file"])
+                cfg = zenoh.Config.from_file(path)
             except zenoh.ZError as exc:
                 raise ConfigError(
                     f"not a usable Zenoh configuration: {_short(exc)}",
@@ -217,15 +337,50 @@ class ZenohOutput(Output):
                 ) from None
         return cfg
 
+    def _access_control(self) -> dict:
+        o, key = self.options, f"{self.key}.operators"
+        if not self.login:
+            raise ConfigError(
+                "operators must prove who they are: set 'users_file' (their logins) or "
+                "'tls.enable_mtls' (their certificates, common name = operator)",
+                self.file, key)
+        if o["mode"] == "client":
+            raise ConfigError(
+                "in client mode the router sees the operators, this session only the router: "
+                "put the access control on the router (see the README) and leave operators unset",
+                self.file, key)
+        if any(k.split("/")[0] == "access_control" for k in o["config"]):
+            raise ConfigError("operators make the access_control section; give one or the other",
+                              self.file, key)
+        return access_control(self.prefix, o["operators"], usernames=o["users_file"] is not None,
+                              cert_common_names=bool(o["tls"]["enable_mtls"]))
+
+    def exposure(self) -> list[str]:
+        """What an endpoint beyond loopback leaves open, one phrase each (empty when nothing)."""
+        o = self.options
+        remote = [e for e in o["listen"] + o["connect"] if beyond_loopback(e)]
+        if not remote:
+            return []
+        found = []
+        plain = [e for e in remote if e.split("/")[0] not in ("tls", "quic")]
+        if plain:
+            found.append(f"{', '.join(plain)} without TLS (alarms and logins travel in clear)")
+        if any(beyond_loopback(e) for e in o["listen"]) and not self.login:
+            found.append("no login: any host that reaches it reads status and history")
+        if not o["operators"] and o["mode"] == "peer":
+            found.append("no operators: any peer that reaches it may acknowledge alarms")
+        return found
+
     # -- Output ---------------------------------------------------------------------------
 
     def open(self) -> ZenohOutput:
         """Open the session and declare every key."""
         if self.session is not None:
             return self
-        cfg = self.config()
+        for issue in self.exposure():
+            log.warning("Zenoh output %s: %s", self.name, issue)
         try:
-            self.session = zenoh.open(cfg)
+            self.session = zenoh.open(self.config())
         except zenoh.ZError as exc:
             raise OutputError(f"{self.key}: cannot open the Zenoh session: {_short(exc)}") from None
         s, p = self.session, self.prefix
@@ -241,10 +396,11 @@ class ZenohOutput(Output):
                     express=True,
                 )
                 self._feature_pubs[ch] = s.declare_publisher(f"{p}/{ch}/features", encoding=_JSON)
+            self._operating_pub = s.declare_publisher(f"{p}/operating", encoding=_JSON)
             self._entities = [
                 s.declare_queryable(f"{p}/status", self._on_status),
                 s.declare_queryable(f"{p}/alarms", self._on_alarms),
-                s.declare_subscriber(f"{p}/ack", self._on_ack),
+                s.declare_subscriber(f"{p}/ack/*", self._on_ack),
                 s.liveliness().declare_token(f"{p}/alive"),
             ]
         except zenoh.ZError as exc:
@@ -289,6 +445,10 @@ class ZenohOutput(Output):
                 )
             )
 
+    def publish_operating(self, point: OperatingPoint) -> None:
+        self._operating = _clean(point.to_dict())
+        self._operating_pub.put(_json(self._operating))
+
     def publish_state(self, states: Sequence[ChannelState]) -> None:
         self._states = self._states | {s.channel: _clean(s.to_dict()) for s in states}
 
@@ -316,6 +476,7 @@ class ZenohOutput(Output):
         reply = {
             "rig": self.context.rig,
             "uptime": time.monotonic() - self._opened,
+            "operating": self._operating,
             "channels": {ch: dict(st) for ch, st in self._states.items()},
             "thresholds": self._thresholds,
         }
@@ -335,30 +496,55 @@ class ZenohOutput(Output):
             log.exception("Zenoh status query failed")
             query.reply_err(_json({"error": str(exc)}))
 
+    def history_request(self, parameters: dict[str, str]) -> dict:
+        """The journal's history arguments from selector parameters; ValueError when wrong."""
+        unknown = sorted(set(parameters) - {"channel", "since", "limit"})
+        if unknown:
+            raise ValueError(f"unknown parameter {unknown[0]!r}: the parameters are channel, "
+                             f"since and limit, separated by ';'")
+        channel = parameters.get("channel")
+        if channel is not None and channel not in self.context.channels:
+            raise ValueError(f"unknown channel {channel!r}; channels are "
+                             f"{', '.join(self.context.channels)} (parameters are separated "
+                             f"by ';')")
+        since, limit = parameters.get("since"), parameters.get("limit")
+        if since is not None and not re.fullmatch(r"-?\d+", since):
+            raise ValueError(f"since must be an alarm seq (a whole number), got {since!r}")
+        if limit is not None and not limit.isdigit():
+            raise ValueError(f"limit must be a whole number, got {limit!r}")
+        return {"channel": channel, "since": None if since is None else int(since),
+                "limit": int(limit) if limit else None}
+
     def _on_alarms(self, query: zenoh.Query) -> None:
         try:
-            params = query.parameters
-            channel, limit = params.get("channel"), params.get("limit")
-            if limit is not None and not limit.isdigit():
-                query.reply_err(_json({"error": f"limit must be a whole number, got {limit!r}"}))
+            try:
+                request = self.history_request(dict(query.parameters))
+            except ValueError as exc:
+                query.reply_err(_json({"error": str(exc)}))
                 return
-            history = (
-                self.context.history(channel, int(limit) if limit else None)
-                if self.context.history
-                else []
-            )
+            history = self.context.history(**request) if self.context.history else []
             query.reply(f"{self.prefix}/alarms", _json(_clean([a.to_dict() for a in history])))
         except Exception as exc:
             log.exception("Zenoh alarms query failed")
             query.reply_err(_json({"error": str(exc)}))
 
     def _on_ack(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        operator = key.rpartition("/")[2]
+        # a put on a wildcard (ack/*) reaches this subscriber too: it names nobody
+        if _NOT_AN_OPERATOR.search(operator) or (
+            self.options["operators"] and operator not in self.options["operators"]
+        ):
+            log.warning("Zenoh output %s: ignored acknowledge request on %s: not an operator",
+                        self.name, key)
+            return
         try:
             text = sample.payload.to_bytes().decode() or "{}"
-            request = check(json.loads(text), ACK_SPEC, file=str(sample.key_expr))
+            request = check(json.loads(text), ACK_SPEC, file=key)
         except (ValueError, ConfigError) as exc:
             log.warning("Zenoh output %s: ignored acknowledge request: %s", self.name, exc)
             return
+        request["by"] = operator
         if self.context.on_ack is None:
             log.warning(
                 "Zenoh output %s: acknowledge request %s but nobody handles it", self.name, request
@@ -372,9 +558,12 @@ class ZenohOutput(Output):
     def close(self) -> None:
         if self.session is None:
             return
-        for entity in [*self._entities, *self._alarm_pubs.values(), *self._feature_pubs.values()]:
-            entity.undeclare()
+        pubs = [*self._alarm_pubs.values(), *self._feature_pubs.values(), self._operating_pub]
+        for entity in [*self._entities, *pubs]:
+            if entity is not None:
+                entity.undeclare()
         self._entities, self._alarm_pubs, self._feature_pubs = [], {}, {}
+        self._operating_pub = None
         # closing the session is what lets the interpreter exit with callbacks declared
         self.session.close()
         self.session = None
