@@ -28,7 +28,7 @@ from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.outputs import Journal, OutputContext, Outputs, create_output
 from monitor.outputs.zenoh import beyond_loopback, peer_config
-from monitor.runtime.config import from_dict
+from monitor.runtime.config import from_dict, load_config
 from monitor.runtime.rig import RigMonitor
 
 
@@ -584,6 +584,27 @@ def test_without_operators_a_login_may_acknowledge_in_its_own_key(tmp_path, pki,
         assert [a["by"] for a in journaled_acks(rig)] == ["viewer"]
     finally:
         rig.close()
+
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def test_the_examples_listen_beyond_loopback_only_with_tls_a_login_and_operators(tmp_path, pki):
+    (tmp_path / "tls").mkdir()
+    for name, stem in (("ca", "ca"), ("monitor", "rig")):  # the files the example names
+        for src, suffix in zip(pki[name], (".key", ".pem"), strict=True):
+            (tmp_path / "tls" / f"{stem}{suffix}").write_bytes(Path(src).read_bytes())
+    (tmp_path / "zenoh-users.txt").write_text("alice:a\nbob:b\n")
+    for example in ("paper-rig.toml", "simulated-rig.toml"):
+        (tmp_path / example).write_text((EXAMPLES / example).read_text())
+        config = load_config(tmp_path / example)
+        out = create_output("zenoh", config.outputs["zenoh"],
+                            OutputContext(rig=config.rig["name"], channels=tuple(config.channels)),
+                            file=str(tmp_path / example))
+        assert out.exposure() == [], example
+    assert not any(map(beyond_loopback, out.options["listen"]))  # the simulated rig
+    paper = load_config(tmp_path / "paper-rig.toml").outputs["zenoh"]
+    assert paper["listen"] == ["tls/0.0.0.0:7447"] and paper["operators"] == ["alice", "bob"]
 
 
 def test_operators_by_certificate_common_name(tmp_path, pki):
