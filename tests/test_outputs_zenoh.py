@@ -564,6 +564,10 @@ def test_only_a_logged_in_operator_acknowledges_and_is_journaled(tmp_path, pki, 
         assert put_acks(client_config(port, pki, user="alice-impostor"), everyone) == (0, 0)
         # logged in, reads the status, may not acknowledge, not even in alice's name
         assert put_acks(client_config(port, pki, user="viewer"), everyone) == (1, 1)
+        # a put from inside the monitor's process passes no access control: the name is
+        # checked again on arrival
+        rig.outputs.outputs[0].session.put("gearwatch/paper/ack/viewer", "{}")
+        time.sleep(0.3)
         assert journaled_acks(rig) == [] and [a.id for a in rig.journal.latched()] == [
             "paper/vs/0"]
         assert put_acks(client_config(port, pki, user="alice"), ["alice"]) == (1, 1)
