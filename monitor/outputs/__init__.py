@@ -27,12 +27,21 @@ import numpy as np
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
 
-from .base import ACK_SPEC, BUILTIN, Output, OutputContext, OutputError, create_output
+from .base import (
+    ACK_SPEC,
+    BUILTIN,
+    LEARN_SPEC,
+    Output,
+    OutputContext,
+    OutputError,
+    create_output,
+)
 from .journal import Journal, JournalError
 
 __all__ = [
     "ACK_SPEC",
     "BUILTIN",
+    "LEARN_SPEC",
     "Journal",
     "JournalError",
     "Output",
@@ -84,6 +93,7 @@ class Outputs:
         journal: Journal,
         status: Callable[[], dict] | None = None,
         on_ack: Callable[[dict], None] | None = None,
+        on_learn: Callable[[dict], list[str]] | None = None,
         file: str | None = None,
         prefix: str = "outputs",
         **retry: float,
@@ -91,7 +101,8 @@ class Outputs:
         """Build every output of the ``[outputs]`` table (``{name: options}``).
 
         The alarm history (Zenoh) and the last seq per channel (CAN state frames) come from
-        ``journal``; ``status`` and ``on_ack`` are passed on through `OutputContext`.
+        ``journal``; ``status``, ``on_ack`` and ``on_learn`` are passed on through
+        `OutputContext`.
         """
         if not isinstance(table, dict):
             raise ConfigError(f"expected a table of outputs, got {table!r}", file, prefix)
@@ -101,6 +112,7 @@ class Outputs:
             status=status,
             history=journal.history,
             on_ack=on_ack,
+            on_learn=on_learn,
             last_seq=journal.last_seq,
         )
         return cls(

@@ -58,6 +58,9 @@ class OutputContext:
     on_ack : callable, optional
         ``on_ack(request)`` with a validated acknowledge request (the fields of `ACK_SPEC`)
         and ``"by"``, the identity of the operator as the output established it.
+    on_learn : callable, optional
+        ``on_learn(request) -> list[str]`` with a validated learn request (`LEARN_SPEC`) and
+        ``"by"``; returns what was done, one line each.
     last_seq : callable, optional
         ``last_seq(channel) -> int``: seq of the channel's latest alarm, -1 when none.
     """
@@ -67,6 +70,7 @@ class OutputContext:
     status: Callable[[], dict] | None = None
     history: Callable[..., list[Alarm]] | None = None
     on_ack: Callable[[dict], None] | None = None
+    on_learn: Callable[[dict], list[str]] | None = None
     last_seq: Callable[[str], int] | None = None
 
     def channel_index(self, channel: str) -> int:
@@ -88,6 +92,16 @@ ACK_SPEC = {
     "feature": Field(
         (str, type(None)), default=None, choices=("peak", "p2p", "rms", None), doc="band feature"
     ),
+}
+
+
+#: A learn request: learn an operating bin's baseline from its next windows (the bin the rig is
+#: in now unless ``bin`` names one), or with ``forget`` drop learned baselines (every bin unless
+#: ``bin`` names one) so they are learned again.
+LEARN_SPEC = {
+    "channel": Field((str, type(None)), default=None, doc="channel name (None: every one)"),
+    "bin": Field((str, type(None)), default=None, doc="bin label, e.g. '1115 rpm'"),
+    "forget": Field(bool, default=False, doc="drop the baselines instead of learning"),
 }
 
 

@@ -15,6 +15,9 @@ Keys, with ``<rig>`` the rig name:
   first N, to page forward). ``gearwatch/paper/alarms?channel=vs;since=41``;
 - ``gearwatch/<rig>/ack/<operator>`` — subscriber: a JSON acknowledge request (`ACK_SPEC`,
   ``{}`` for everything) by ``<operator>``, handed to the daemon with ``by = <operator>``;
+- ``gearwatch/<rig>/learn/<operator>`` — subscriber: a JSON learn request (`LEARN_SPEC`:
+  ``{"channel": "vs"}`` learns the bin the rig is in now, ``{"forget": true}`` drops every
+  learned baseline) by ``<operator>``;
 - ``gearwatch/<rig>/alive`` — liveliness token while the monitor runs.
 
 By default the session is a peer on ``tcp/127.0.0.1:7447`` without multicast scouting: only
@@ -23,11 +26,12 @@ endpoints to accept on; TLS, user/password logins, a Zenoh configuration file an
 Zenoh setting are passed through, the latter as ``[outputs.zenoh.config]`` entries
 ``"path/in/zenoh/config" = value``.
 
-A Zenoh sample carries no sender identity, so an acknowledgement names its operator in its key,
-and with ``operators`` set the session's access control (`access_control`) makes that name
-authenticated: every peer allowed to connect may subscribe and query, and only operator X may
-put, on ``…/ack/X`` alone. Zenoh matches the subject by the login's user name (``users_file``)
-or the certificate's common name (``tls.enable_mtls``), and a put by its key.
+A Zenoh sample carries no sender identity, so a command (acknowledge, learn) names its operator
+in its key, and with ``operators`` set the session's access control (`access_control`) makes
+that name authenticated: every peer allowed to connect may subscribe and query, and only
+operator X may put, on ``…/ack/X`` and ``…/learn/X`` alone. Zenoh matches the subject by the
+login's user name (``users_file``) or the certificate's common name (``tls.enable_mtls``), and
+a put by its key.
 
 An alarm counts as delivered when some subscriber matches its key: with nobody listening
 `ZenohOutput.publish_alarm` returns False and the journal sends it again later. A put reaches
@@ -56,12 +60,14 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES, Alarm, ChannelState, OperatingPoint
 from monitor.schema import Field, check
 
-from .base import ACK_SPEC, Output, OutputContext, OutputError
+from .base import ACK_SPEC, LEARN_SPEC, Output, OutputContext, OutputError
 
 log = logging.getLogger(__name__)
 
 _JSON = zenoh.Encoding.APPLICATION_JSON
 _NOT_IN_A_KEY = re.compile(r"[/*$?#\s]")
+#: Commands an operator may give, each on ``gearwatch/<rig>/<command>/<operator>``.
+COMMANDS = ("ack", "learn")
 _NOT_AN_OPERATOR = re.compile(r"[/*$?#:\s]")  # ':' ends the user name in a users_file line
 
 TLS_SPEC = {
@@ -114,12 +120,13 @@ def peer_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zeno
 def access_control(
     prefix: str, operators: Sequence[str], *, usernames: bool, cert_common_names: bool
 ) -> dict:
-    """The Zenoh ``access_control`` section that lets only ``operators`` acknowledge.
+    """The Zenoh ``access_control`` section that lets only ``operators`` give commands.
 
     Zenoh's rule: an explicit allow of any subject the peer matches lets a message through,
     default deny stops the rest. Every peer (the empty subject matches all) may declare
     subscribers and send queries, and receives whatever the monitor sends; operator X, matched
-    by user name and/or certificate common name, may also put on ``<prefix>/ack/X``. Nothing
+    by user name and/or certificate common name, may also put on ``<prefix>/ack/X`` and
+    ``<prefix>/learn/X``. Nothing
     else enters: no put, no delete, no queryable, no reply.
 
     Parameters
@@ -141,8 +148,9 @@ def access_control(
     subjects: list[dict] = [{"id": "anyone"}]
     policies = [{"rules": ["consume", "receive"], "subjects": ["anyone"]}]
     for op in operators:
-        rules.append({"id": f"ack {op}", "permission": "allow", "flows": ["ingress"],
-                      "messages": ["put"], "key_exprs": [f"{prefix}/ack/{op}"]})
+        rules.append({"id": f"commands {op}", "permission": "allow", "flows": ["ingress"],
+                      "messages": ["put"],
+                      "key_exprs": [f"{prefix}/{c}/{op}" for c in COMMANDS]})
         ids = []
         if usernames:
             subjects.append({"id": f"user {op}", "usernames": [op]})
@@ -150,7 +158,7 @@ def access_control(
         if cert_common_names:
             subjects.append({"id": f"certificate {op}", "cert_common_names": [op]})
             ids.append(f"certificate {op}")
-        policies.append({"rules": [f"ack {op}"], "subjects": ids})
+        policies.append({"rules": [f"commands {op}"], "subjects": ids})
     return {"enabled": True, "default_permission": "deny", "rules": rules,
             "subjects": subjects, "policies": policies}
 
@@ -401,6 +409,7 @@ class ZenohOutput(Output):
                 s.declare_queryable(f"{p}/status", self._on_status),
                 s.declare_queryable(f"{p}/alarms", self._on_alarms),
                 s.declare_subscriber(f"{p}/ack/*", self._on_ack),
+                s.declare_subscriber(f"{p}/learn/*", self._on_learn),
                 s.liveliness().declare_token(f"{p}/alive"),
             ]
         except zenoh.ZError as exc:
@@ -528,23 +537,30 @@ class ZenohOutput(Output):
             log.exception("Zenoh alarms query failed")
             query.reply_err(_json({"error": str(exc)}))
 
-    def _on_ack(self, sample: zenoh.Sample) -> None:
+    def _command(self, sample: zenoh.Sample, what: str, spec: dict) -> dict | None:
+        """The validated request of a command put, with ``by`` its operator; None (and a
+        warning) when it names no operator or is not a valid request."""
         key = str(sample.key_expr)
         operator = key.rpartition("/")[2]
         # a put on a wildcard (ack/*) reaches this subscriber too: it names nobody
         if _NOT_AN_OPERATOR.search(operator) or (
             self.options["operators"] and operator not in self.options["operators"]
         ):
-            log.warning("Zenoh output %s: ignored acknowledge request on %s: not an operator",
-                        self.name, key)
-            return
+            log.warning("Zenoh output %s: ignored %s request on %s: not an operator",
+                        self.name, what, key)
+            return None
         try:
             text = sample.payload.to_bytes().decode() or "{}"
-            request = check(json.loads(text), ACK_SPEC, file=key)
+            request = check(json.loads(text), spec, file=key)
         except (ValueError, ConfigError) as exc:
-            log.warning("Zenoh output %s: ignored acknowledge request: %s", self.name, exc)
+            log.warning("Zenoh output %s: ignored %s request: %s", self.name, what, exc)
+            return None
+        return {**request, "by": operator}
+
+    def _on_ack(self, sample: zenoh.Sample) -> None:
+        request = self._command(sample, "acknowledge", ACK_SPEC)
+        if request is None:
             return
-        request["by"] = operator
         if self.context.on_ack is None:
             log.warning(
                 "Zenoh output %s: acknowledge request %s but nobody handles it", self.name, request
@@ -554,6 +570,23 @@ class ZenohOutput(Output):
             self.context.on_ack(request)
         except Exception:
             log.exception("acknowledge handler failed on %s", request)
+
+    def _on_learn(self, sample: zenoh.Sample) -> None:
+        request = self._command(sample, "learn", LEARN_SPEC)
+        if request is None:
+            return
+        if self.context.on_learn is None:
+            log.warning("Zenoh output %s: learn request %s but nobody handles it", self.name,
+                        request)
+            return
+        try:
+            for line in self.context.on_learn(request):
+                log.info("learn request by %s: %s", request["by"], line)
+        except ConfigError as exc:  # a bin or channel the monitor does not have
+            log.warning("Zenoh output %s: learn request by %s: %s", self.name, request["by"],
+                        exc)
+        except Exception:
+            log.exception("learn handler failed on %s", request)
 
     def close(self) -> None:
         if self.session is None:

@@ -106,7 +106,8 @@ class RigMonitor:
         self.journal = Journal(self.state_dir / "alarms.jsonl")
         self.outputs = outputs or Outputs.from_config(
             config.outputs, rig=self.rig, channels=list(config.channels), journal=self.journal,
-            status=self.status, on_ack=self.acknowledge, file=config.file)
+            status=self.status, on_ack=self.acknowledge, on_learn=self.learn,
+            file=config.file)
         self.lock = threading.RLock()
         self.monitors: dict[str, ChannelMonitor] = {}
         self.stats = {name: ChannelStats() for name in config.channels}
