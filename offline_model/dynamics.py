@@ -22,7 +22,10 @@ housings sit on a linear spring and damper, their motion measured from rest unde
 weight; their accelerations are the sensor signals.
 
 The motor follows its Kloss curve or a PI speed controller; input and output shafts are
-torsional springs with damping; the load machine is an inertia with a constant torque.
+torsional springs with damping; the load machine is an inertia with a torque. The speed
+controller's reference and the load torque are parameters that may ramp linearly at a given
+rate inside a run (`GearModel.set_speed_reference`, `GearModel.set_load_torque`), so a test
+rig changing its operating point is followed without a restart.
 
 Integration is the explicit leapfrog (velocity Verlet) at a fixed step, compiled with numba.
 """
@@ -49,11 +52,14 @@ INTEGRAL = 2 * N_DOF
 (P_RB1, P_RB2, P_A0, P_ERR, P_D0, P_CM, P_JM, P_J1, P_J2, P_JL, P_M1, P_M2, P_K1, P_C1,
  P_K2, P_C2, P_KB, P_DB, P_AB, P_VMIN, P_MH, P_KH, P_CH, P_KIND, P_SYNC, P_TK, P_SK,
  P_WREF, P_KP, P_KI, P_TL, P_G, P_STEP, P_NTAB, P_IJM, P_IJ1, P_IJ2, P_IJL, P_IM1, P_IM2,
- P_IMH, P_ISTEP) = range(42)
-N_PARAM = 42
+ P_IMH, P_ISTEP, P_DWREF, P_DTL) = range(44)
+N_PARAM = 44
 
 # mesh record columns
 MESH_COLUMNS = ("force", "te", "deflection", "stiffness", "contact", "speed")
+# rows of the per-step record: housing accelerations (m/s²), the output shaft's torque
+# (N·m, positive when it drives the load), gear 1's angle (rad, whole turns unwound)
+STEP_ROWS = ("acc1", "acc2", "torque", "angle")
 
 
 @njit(cache=True)
@@ -203,7 +209,7 @@ def _update_impacts(y, p, vin, touching):
 
 @njit(cache=True)
 def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase,
-              acc1, acc2, mesh):
+              steps, mesh):
     """Advance state ``y`` by ``n_steps`` leapfrog steps of ``dt`` seconds, in place.
 
     Kick–drift–kick (velocity Verlet): half a step of acceleration, a full step of position,
@@ -211,8 +217,9 @@ def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase
     the half-step velocity, a relative error of order ζ ω dt (≈ 1e-3 here). ``a`` holds the
     last right-hand side and is carried between calls, so the result does not depend on how
     a run is chunked. One right-hand side per step, symplectic for the undamped system.
+    The speed reference and the load torque in ``p`` move by their rates every step.
 
-    Writes the housing accelerations at the start of every step into ``acc1``/``acc2`` and,
+    Writes the `STEP_ROWS` at the start of every step into ``steps`` (rows × n_steps) and,
     every ``mesh_every`` steps (first after ``phase`` steps), a row of `MESH_COLUMNS` into
     ``mesh``. Returns (rows written, steps to the next row).
     """
@@ -220,8 +227,11 @@ def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase
     h = 0.5 * dt
     rows = 0
     for s in range(n_steps):
-        acc1[s] = a[v + Z1]
-        acc2[s] = a[v + Z2]
+        steps[0, s] = a[v + Z1]
+        steps[1, s] = a[v + Z2]
+        steps[2, s] = -(p[P_K2] * (y[PHI_2] - y[PHI_L])
+                        + p[P_C2] * (y[v + PHI_2] - y[v + PHI_L]))
+        steps[3, s] = y[PHI_1]
         if phase == 0:
             f, delta, dtil, k, _, _, side = mesh_state(y, p, ktab)
             mesh[rows, 0] = f
@@ -237,6 +247,8 @@ def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase
             y[v + i] += h * a[v + i]
         for i in range(N_DOF):
             y[i] += dt * y[v + i]
+        p[P_WREF] += dt * p[P_DWREF]
+        p[P_TL] += dt * p[P_DTL]
         y[INTEGRAL] += dt * (p[P_WREF] - y[v + PHI_M])
         rhs(y, p, ktab, vin, a)
         for i in range(N_DOF):
@@ -382,14 +394,36 @@ class GearModel:
             y[INTEGRAL] = torque_in / p[P_KI]
         return y
 
+    @property
+    def speed_reference(self) -> float:
+        """Speed the speed controller holds gear 1's motor at now, rad/s."""
+        return float(self.p[P_WREF])
+
+    @property
+    def load_torque(self) -> float:
+        """Torque of the load machine now, N·m."""
+        return float(self.p[P_TL])
+
+    def set_speed_reference(self, speed: float, rate: float = 0.0) -> None:
+        """Hold the motor at ``speed`` (rad/s) from the next step on, the reference then moving
+        at ``rate`` (rad/s²) until set again; only ``kind = "speed_control"`` follows it."""
+        self.p[P_WREF], self.p[P_DWREF] = speed, rate
+
+    def set_load_torque(self, torque: float, rate: float = 0.0) -> None:
+        """Load the output with ``torque`` (N·m) from the next step on, then moving at
+        ``rate`` (N·m/s) until set again."""
+        self.p[P_TL], self.p[P_DTL] = torque, rate
+
     def advance(self, n_steps: int, dt: float, mesh_every: int = 10,
-                phase: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+                phase: int = 0) -> tuple[np.ndarray, np.ndarray, int]:
         """Integrate ``n_steps`` steps of ``dt`` s.
 
         Returns
         -------
-        acc1, acc2 : ndarray
-            Vertical acceleration of the housings of gear 1 and gear 2 at every step, m/s².
+        steps : ndarray, shape (len(STEP_ROWS), n_steps)
+            At every step: vertical acceleration of the housings of gear 1 and gear 2 (m/s²),
+            torque in the output shaft (N·m) and gear 1's angle (rad, whole turns unwound
+            between calls).
         mesh : ndarray, shape (rows, len(MESH_COLUMNS))
             Mesh force N, transmission error δ m, deflection δ̃ m, stiffness N/m, contact
             (pairs touching, negative on the back flank), gear-1 speed rad/s, every
@@ -397,13 +431,13 @@ class GearModel:
         phase : int
             Steps to the next mesh row, for the following call.
         """
-        acc1, acc2 = np.empty(n_steps), np.empty(n_steps)
+        steps = np.empty((len(STEP_ROWS), n_steps))
         mesh = np.empty((n_steps // mesh_every + 1, len(MESH_COLUMNS)))
         rows, phase = integrate(self.y, self.a, self.vin, self.touching, self.p, self._ktab,
-                                self._ctab, dt, n_steps, mesh_every, phase, acc1, acc2, mesh)
+                                self._ctab, dt, n_steps, mesh_every, phase, steps, mesh)
         self.t += n_steps * dt
         self._unwind()
-        return acc1, acc2, mesh[:rows], phase
+        return steps, mesh[:rows], phase
 
     def _unwind(self) -> None:
         # Subtract whole roll periods from the angles so they stay small in long runs; the

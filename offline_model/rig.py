@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from numba import njit
@@ -26,7 +26,7 @@ from monitor.errors import ConfigError
 from monitor.schema import Field, check, load_toml
 
 from .geometry import GearPair
-from .sensors import Accelerometer, AESensor
+from .sensors import Accelerometer, AESensor, TorqueFlange
 
 PAPER_RIG = Path(__file__).with_name("rigs") / "paper.toml"
 
@@ -67,6 +67,12 @@ SPEC = {
         "load_torque_Nm": Field(float, default=None, minimum=0.0,
                                 doc="load torque on the driven shaft, N·m; absent: the "
                                     "torque at which the motor curve runs at speed_rpm"),
+        "grid_speed_rpm": Field(list, default=[],
+                                doc="speeds of the driving gear the thresholds are also "
+                                    "computed at, rpm, increasing"),
+        "grid_load_torque_Nm": Field(list, default=[],
+                                     doc="load torques the thresholds are also computed at, "
+                                         "N·m, increasing"),
     }),
     "gears": Field(dict, spec={
         "mass1_kg": _pos("mass carried by the centre of gear 1, kg"),
@@ -123,6 +129,8 @@ SPEC = {
                                         doc="AE sensor peak sensitivity, dB ref 1 V/(m/s)"),
         "ae_f_hp_hz": _pos("AE preamplifier AC-coupling corner, Hz", default=10.0),
         "ae_noise_rms": _nonneg("AE channel noise, V RMS", default=0.0),
+        "torque_f_hi_hz": _pos("torque flange bandwidth (−3 dB), Hz", default=1000.0),
+        "torque_noise_rms": _nonneg("torque flange noise, N·m RMS", default=0.0),
     }),
 }
 
@@ -132,8 +140,9 @@ class Rig:
     """A rig in SI units (m, kg, s, N, rad).
 
     Attributes are named after the TOML keys without unit suffixes; `pair` is the gear
-    geometry, `accelerometer` and `ae_sensor` the sensors, `source` the file it came from and
-    `digest` the SHA-256 of that file.
+    geometry, `accelerometer`, `ae_sensor` and `torque_sensor` the sensors, `source` the file
+    it came from and `digest` the SHA-256 of that file. `grid_speed_rpm` and
+    `grid_load_torque` are the operating grid of the thresholds (empty when not given).
     """
 
     name: str
@@ -170,6 +179,9 @@ class Rig:
     load_inertia: float
     accelerometer: Accelerometer
     ae_sensor: AESensor
+    torque_sensor: TorqueFlange
+    grid_speed_rpm: tuple[float, ...]
+    grid_load_torque: tuple[float, ...]
 
     @property
     def speed(self) -> float:
@@ -185,6 +197,13 @@ class Rig:
         """Kloss-curve torque of the motor at shaft speed ``omega`` (rad/s), N·m."""
         return kloss_torque(omega, self.sync_speed, self.breakdown_torque, self.breakdown_slip)
 
+    def driven_at(self, speed_rpm: float, load_torque: float) -> Rig:
+        """This rig on a speed-controlled drive, running at ``speed_rpm`` (gear 1) under
+        ``load_torque`` (N·m): a test rig that changes its speed runs a speed-controlled
+        motor (the rig's controller gains), whatever its `motor_kind`."""
+        return replace(self, motor_kind="speed_control", speed_rpm=float(speed_rpm),
+                       load_torque=float(load_torque))
+
 
 @njit(cache=True)
 def kloss_torque(omega: float, sync: float, t_k: float, s_k: float) -> float:
@@ -193,6 +212,21 @@ def kloss_torque(omega: float, sync: float, t_k: float, s_k: float) -> float:
     if s == 0.0:
         return 0.0
     return 2.0 * t_k / (s / s_k + s_k / s)
+
+
+def _axis(values: list, file: str, key: str, limit: float | None = None) -> tuple[float, ...]:
+    """A grid axis: increasing numbers > 0 (and below ``limit``)."""
+    out = []
+    for i, v in enumerate(values):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                math.isfinite(v) and v > 0 and (limit is None or v < limit)):
+            bound = "" if limit is None else f" and < {limit:g}"
+            raise RigError(f"expected a number > 0{bound}, got {v!r}", file, f"{key}[{i}]")
+        if out and not v > out[-1]:
+            raise RigError(f"expected increasing values, got {v!r} after {out[-1]!r}", file,
+                           f"{key}[{i}]")
+        out.append(float(v))
+    return tuple(out)
 
 
 def _rig_from(table: dict, file: str, digest: str) -> Rig:
@@ -245,6 +279,10 @@ def _rig_from(table: dict, file: str, digest: str) -> Rig:
         ae_sensor=AESensor(se["ae_resonance_hz"], se["ae_q"],
                            10 ** (se["ae_peak_sensitivity_db"] / 20.0), se["ae_f_hp_hz"],
                            se["ae_noise_rms"]),
+        torque_sensor=TorqueFlange(se["torque_f_hi_hz"], se["torque_noise_rms"]),
+        grid_speed_rpm=_axis(op["grid_speed_rpm"], file, "operation.grid_speed_rpm"),
+        grid_load_torque=_axis(op["grid_load_torque_Nm"], file, "operation.grid_load_torque_Nm",
+                               mo["breakdown_torque_Nm"]),
     )
 
 

@@ -1,13 +1,14 @@
-"""The rig's sensors as transfer functions applied to the model's high-rate housing response.
+"""The rig's sensors as transfer functions applied to the model's high-rate response.
 
 `Accelerometer` is the AS-065 (100 mV/g, 1–15 000 Hz at ±3 dB): an AC-coupling first-order
 high-pass and a second-order Butterworth roll-off, calibrated so the output reads m/s² in its
 pass band. `AESensor` is the R15a resonant AE sensor: below its resonance (~75 kHz) a
 piezoelectric disc on a seismic backing is an accelerometer, at resonance its velocity
 sensitivity peaks (R15a datasheet: 69 dB ref 1 V/(m/s)), above it falls off; its output is
-volts. Both are discretised at the integrator's rate by the bilinear transform, pre-warped at
-the characteristic frequency, and run as stateful `SosStream` filters so a stream of chunks
-equals one long run.
+volts. `TorqueFlange` measures the output shaft's torque, N·m, through its bandwidth. All are
+discretised at the integrator's rate by the bilinear transform, pre-warped at the
+characteristic frequency, and run as stateful `SosStream` filters so a stream of chunks equals
+one long run.
 """
 
 from __future__ import annotations
@@ -100,6 +101,29 @@ class AESensor:
         b, a = self._analog(wr)
         whp = 2 * math.pi * self.f_hp
         return b[0] / (s**2 + a[1] * s + a[2]) * s / (s + whp)
+
+
+@dataclass(frozen=True)
+class TorqueFlange:
+    """A strain-gauge torque flange in the output shaft; output in N·m.
+
+    Its signal conditioning is a second-order Butterworth low-pass at the rated bandwidth
+    (the torsional vibration at the mesh frequency is partly seen, as on a real flange).
+
+    Parameters
+    ----------
+    f_hi : float
+        −3 dB bandwidth, Hz.
+    noise_rms : float
+        White noise added at the output rate, N·m RMS.
+    """
+
+    f_hi: float = 1000.0
+    noise_rms: float = 0.0
+
+    def sos(self, fs: float) -> np.ndarray:
+        """Second-order sections of the flange at sampling rate ``fs`` (Hz)."""
+        return signal.butter(2, self.f_hi, "lowpass", fs=fs, output="sos")
 
 
 class SosStream:

@@ -2,15 +2,22 @@
 the sensors, anti-aliased and resampled to any output rate, streamed in chunks.
 
 Channels: ``"vs"`` the AS-065 accelerometer on gear 1's bearing housing (vertical, m/s²),
-``"vs2"`` the same on gear 2's housing, ``"ae"`` the R15a AE sensor on gear 1's housing (V).
+``"vs2"`` the same on gear 2's housing, ``"ae"`` the R15a AE sensor on gear 1's housing (V),
+``"tacho"`` a TTL pulse train of gear 1 (0/5 V, `pulses_per_rev` per turn) and ``"torque"``
+the output shaft's torque as a torque flange measures it (N·m).
 
-Each channel's high-rate housing acceleration runs through its sensor and an 8th-order
-elliptic anti-alias filter (pass band to 0.45 of the output rate, 80 dB stop band), both as
-stateful filters, and is then read at the output instants k/fs by linear interpolation
-(exact decimation when the step divides the output period; otherwise the interpolation
-error is below 1 % at the top of the band since the model runs ≥ 10× faster). Sensor noise
-comes from a generator seeded per channel, so a run is the same for a given seed however it
-is chunked.
+Each analogue channel's high-rate input runs through its sensor and an 8th-order elliptic
+anti-alias filter (pass band to 0.45 of the output rate, 80 dB stop band), both as stateful
+filters, and is then read at the output instants k/fs by linear interpolation (exact
+decimation when the step divides the output period; otherwise the interpolation error is
+below 1 % at the top of the band since the model runs ≥ 10× faster). Sensor noise comes from
+a generator seeded per channel, so a run is the same for a given seed however it is chunked.
+The tacho reads gear 1's angle at the output instants: high over the first half of every
+pulse period, as an encoder disc or a reflective mark with a 50 % duty cycle gives.
+
+The operating point may change while the rig runs (`Simulator.set_operation`): the speed
+controller's reference and the load torque move linearly to new values, inside the
+integrator, so a ramp is smooth and the motion carries on.
 
 Examples
 --------
@@ -29,17 +36,36 @@ from scipy import signal
 
 from monitor.errors import ConfigError
 
-from .dynamics import MESH_COLUMNS, GearModel
+from .dynamics import MESH_COLUMNS, STEP_ROWS, GearModel
 from .rig import Rig
 from .sensors import SosStream
-from .stiffness import mesh_stiffness
+from .stiffness import MeshStiffness, mesh_stiffness
 
 DEFAULT_RATES = {"vs": 10_000.0, "ae": 100_000.0}
-CHANNELS = ("vs", "vs2", "ae")
+CHANNELS = ("vs", "vs2", "ae", "tacho", "torque")
+#: the row of the integrator's per-step record each channel reads
+_ROW = {"vs": "acc1", "vs2": "acc2", "ae": "acc1", "tacho": "angle", "torque": "torque"}
 #: largest step: at 1 µs the 2 mm tip-removal's double-contact sliver (21 µs) takes 21 steps
 MAX_STEP = 1e-6
-_STEPS_PER_ZONE = 10
+STEPS_PER_ZONE = 10
 _CHUNK = 0.02  # s of model time per integrator call: bounds memory in long runs
+TTL_HIGH = 5.0  # V
+
+
+def check_step(rig: Rig, stiffness: MeshStiffness, dt: float, speed_rpm: float) -> None:
+    """Refuse a step ``dt`` (s) that crosses the shortest contact zone of ``stiffness`` in
+    fewer than `STEPS_PER_ZONE` steps when gear 1 turns at ``speed_rpm``.
+
+    Raises
+    ------
+    ConfigError
+        On key ``dt``.
+    """
+    zone = stiffness.shortest_zone() / (rig.pair.rb1 * speed_rpm * math.pi / 30.0)
+    if dt > zone / STEPS_PER_ZONE:
+        raise ConfigError(f"step {dt:g} s would cross the shortest contact zone "
+                          f"({zone * 1e6:.1f} µs at {speed_rpm:g} rpm) in fewer than "
+                          f"{STEPS_PER_ZONE} steps", key="dt")
 
 
 @dataclass
@@ -49,7 +75,8 @@ class Simulation:
     Attributes
     ----------
     signals : dict
-        Channel name → samples (m/s² for "vs"/"vs2", V for "ae").
+        Channel name → samples (m/s² for "vs"/"vs2", V for "ae" and "tacho", N·m for
+        "torque").
     fs : dict
         Channel name → sampling rate, Hz.
     t0 : float
@@ -70,26 +97,26 @@ class Simulation:
     mesh_fs: float
 
 
-class _Channel:
-    """One output channel: sensor and anti-alias filters, resampling, noise."""
+def _dc_gain(sos: np.ndarray) -> float:
+    """Gain at 0 Hz of second-order sections."""
+    return float(np.prod(sos[:, :3].sum(axis=1) / sos[:, 3:].sum(axis=1)))
 
-    def __init__(self, sensor, rate: float, fs_in: float, rng: np.random.Generator):
-        aa = signal.ellip(8, 0.1, 80.0, 0.45 * rate, fs=fs_in, output="sos")
-        self.filter = SosStream(np.vstack([sensor.sos(fs_in), aa]))
+
+class _Sampler:
+    """Reads a high-rate input at the output instants k/fs (linear interpolation)."""
+
+    def __init__(self, rate: float, fs_in: float):
         self.ratio = fs_in / rate
-        self.noise = sensor.noise_rms
-        self.rng = rng
         self.k = 0  # next output sample
-        self.prev = 0.0  # last filtered input sample of the previous chunk
+        self.prev = 0.0  # last input sample of the previous chunk
 
-    def push(self, x: np.ndarray, i0: int, emit: bool) -> np.ndarray:
-        """Filter input samples ``i0 …`` and return the output samples they complete."""
-        y = self.filter.push(x)
+    def sample(self, y: np.ndarray, i0: int, emit: bool) -> np.ndarray:
+        """The output samples that input samples ``i0 …`` (``y``) complete."""
         z = np.concatenate([[self.prev], y])
         self.prev = y[-1]
         if not emit:
             return np.empty(0)
-        last = i0 + x.size - 1
+        last = i0 + y.size - 1
         k_end = math.floor(last / self.ratio + 1e-9) + 1
         pos = np.arange(self.k, k_end) * self.ratio
         self.k = k_end
@@ -97,10 +124,44 @@ class _Channel:
         w = np.clip(pos - j, 0.0, None)
         at = j - i0 + 1  # index into z
         nxt = np.minimum(at + 1, z.size - 1)
-        out = z[at] + w * (z[nxt] - z[at])
-        if self.noise:
+        return z[at] + w * (z[nxt] - z[at])
+
+
+class _Channel(_Sampler):
+    """An analogue channel: sensor and anti-alias filters, resampling, noise."""
+
+    def __init__(self, sensor, rate: float, fs_in: float, rng: np.random.Generator):
+        super().__init__(rate, fs_in)
+        aa = signal.ellip(8, 0.1, 80.0, 0.45 * rate, fs=fs_in, output="sos")
+        sos = sensor.sos(fs_in)
+        if _dc_gain(sos) > 0.5:
+            # A static measurand (torque) is calibrated at DC, where the even-order elliptic
+            # filter's pass-band ripple would read it 1.2 % low.
+            aa[0, :3] /= _dc_gain(aa)
+        self.filter = SosStream(np.vstack([sos, aa]))
+        self.noise = sensor.noise_rms
+        self.rng = rng
+
+    def push(self, x: np.ndarray, i0: int, emit: bool) -> np.ndarray:
+        """Filter input samples ``i0 …`` and return the output samples they complete."""
+        out = self.sample(self.filter.push(x), i0, emit)
+        if self.noise and out.size:
             out = out + self.noise * self.rng.standard_normal(out.size)
         return out
+
+
+class _Tacho(_Sampler):
+    """Gear 1's pulse train from its angle: `TTL_HIGH` over the first half of each pulse."""
+
+    def __init__(self, rate: float, fs_in: float, pulses_per_rev: int):
+        super().__init__(rate, fs_in)
+        self.pulses = pulses_per_rev
+
+    def push(self, x: np.ndarray, i0: int, emit: bool) -> np.ndarray:
+        # the model unwinds whole turns between chunks: bring the last angle onto this turn
+        self.prev += 2 * math.pi * round((x[0] - self.prev) / (2 * math.pi))
+        angle = self.sample(x, i0, emit)
+        return np.where(np.mod(angle * self.pulses / (2 * math.pi), 1.0) < 0.5, TTL_HIGH, 0.0)
 
 
 class Simulator:
@@ -120,6 +181,8 @@ class Simulator:
         Model time run and discarded before the first output sample, s.
     mesh_rate : float
         Rate of the point-sampled mesh record, Hz.
+    pulses_per_rev : int
+        Pulses per turn of gear 1 on the ``"tacho"`` channel.
 
     Attributes
     ----------
@@ -130,7 +193,8 @@ class Simulator:
     """
 
     def __init__(self, rig: Rig, defects=(), rates: dict | None = None, seed: int = 0,
-                 dt: float = 1e-6, transient: float = 0.5, mesh_rate: float = 100_000.0):
+                 dt: float = 1e-6, transient: float = 0.5, mesh_rate: float = 100_000.0,
+                 pulses_per_rev: int = 1):
         rates = dict(DEFAULT_RATES if rates is None else rates)
         if not 0 < dt <= MAX_STEP:
             raise ConfigError(f"expected a step in (0, {MAX_STEP:g}] s, got {dt!r}", key="dt")
@@ -147,16 +211,25 @@ class Simulator:
                               key="mesh_rate")
         if not transient >= 0:
             raise ConfigError(f"expected a transient >= 0 s, got {transient!r}", key="transient")
+        if isinstance(pulses_per_rev, bool) or not (isinstance(pulses_per_rev, int)
+                                                    and pulses_per_rev >= 1):
+            raise ConfigError(f"expected a whole number >= 1, got {pulses_per_rev!r}",
+                              key="pulses_per_rev")
         self.rig, self.dt, self.rates, self.seed = rig, dt, rates, seed
         self.defects = tuple(defects)
         self.model = GearModel(rig, self.defects)
+        # per quantity of the operating point: (steps left of its ramp, its target)
+        self._ramps = {"speed": (0, self.model.speed_reference),
+                       "load": (0, self.model.load_torque)}
         self._check_step()
         self.mesh_every = max(1, round(fs_in / mesh_rate))
         self.mesh_fs = fs_in / self.mesh_every
-        sensors = {"vs": rig.accelerometer, "vs2": rig.accelerometer, "ae": rig.ae_sensor}
+        sensors = {"vs": rig.accelerometer, "vs2": rig.accelerometer, "ae": rig.ae_sensor,
+                   "torque": rig.torque_sensor}
         self._channels = {
-            name: _Channel(sensors[name], rate, fs_in,
-                           np.random.default_rng([seed, CHANNELS.index(name)]))
+            name: _Tacho(rate, fs_in, pulses_per_rev) if name == "tacho" else
+            _Channel(sensors[name], rate, fs_in,
+                     np.random.default_rng([seed, CHANNELS.index(name)]))
             for name, rate in rates.items()}
         self._step = 0  # input samples since the end of the transient
         self._phase = 0
@@ -175,33 +248,97 @@ class Simulator:
         """Channel → output rate, Hz."""
         return dict(self.rates)
 
+    @property
+    def operation(self) -> tuple[float, float]:
+        """The operating point asked for now: speed reference of gear 1 (rpm; the rig's
+        speed on a Kloss motor) and load torque (N·m), on their ramp if one is running."""
+        return self.model.speed_reference * 30.0 / math.pi, self.model.load_torque
+
+    def _top_speed(self) -> float:
+        """Highest speed reference until the operating point changes again, rpm."""
+        left, target = self._ramps["speed"]
+        w = self.model.speed_reference
+        return (max(w, target) if left else w) * 30.0 / math.pi
+
     def _check_step(self) -> None:
-        zone = self.model.stiffness.shortest_zone() / (self.rig.pair.rb1 * self.rig.speed)
-        if self.dt > zone / _STEPS_PER_ZONE:
-            raise ConfigError(f"step {self.dt:g} s would cross the shortest contact zone "
-                              f"({zone * 1e6:.1f} µs) in fewer than {_STEPS_PER_ZONE} steps",
-                              key="dt")
+        check_step(self.rig, self.model.stiffness, self.dt, self._top_speed())
 
     def set_defects(self, defects) -> None:
         """Change the gear's defects from the next step on; the motion carries on."""
+        stiffness = mesh_stiffness(self.rig.pair, defects)
+        check_step(self.rig, stiffness, self.dt, self._top_speed())
         self.defects = tuple(defects)
-        self.model.set_stiffness(mesh_stiffness(self.rig.pair, self.defects))
-        self._check_step()
+        self.model.set_stiffness(stiffness)
+
+    def set_operation(self, speed_rpm: float | None = None, load_torque: float | None = None,
+                      ramp: float = 0.0) -> None:
+        """Move the operating point from the next step on, linearly over ``ramp`` s (0: at
+        once): gear 1's speed reference to ``speed_rpm`` and the load machine's torque to
+        ``load_torque`` (N·m). Each quantity ramps on its own: None leaves it as it is (on
+        its ramp, if one runs), and a new target starts from wherever its ramp has got to.
+        The motion carries on; the speed controller follows the reference.
+
+        Raises
+        ------
+        ConfigError
+            A speed for a rig without speed control (``motor.kind = "kloss"``: see
+            `offline_model.rig.Rig.driven_at`), a value out of range, or a step too coarse
+            for the shortest contact zone at the highest speed of the ramp.
+        """
+        r = self.rig
+        if speed_rpm is not None:
+            if r.motor_kind != "speed_control":
+                raise ConfigError("a mains-fed induction motor (motor.kind = 'kloss') cannot "
+                                  "change speed; run the rig on its speed-controlled drive",
+                                  key="speed_rpm")
+            if not (math.isfinite(speed_rpm) and speed_rpm > 0):
+                raise ConfigError(f"expected a speed > 0 rpm, got {speed_rpm!r}",
+                                  key="speed_rpm")
+            top = max(self.model.speed_reference * 30.0 / math.pi, speed_rpm)
+            check_step(r, self.model.stiffness, self.dt, top)
+        if load_torque is not None and not (math.isfinite(load_torque)
+                                            and 0 <= load_torque < r.breakdown_torque):
+            raise ConfigError(f"expected a load torque in [0, {r.breakdown_torque:g}) N·m "
+                              f"(the motor's breakdown torque), got {load_torque!r}",
+                              key="load_torque")
+        if not (math.isfinite(ramp) and ramp >= 0):
+            raise ConfigError(f"expected a ramp >= 0 s, got {ramp!r}", key="ramp")
+        n = round(ramp / self.dt)
+        if speed_rpm is not None:
+            self._ramp_to("speed", speed_rpm * math.pi / 30.0, n)
+        if load_torque is not None:
+            self._ramp_to("load", float(load_torque), n)
+
+    def _ramp_to(self, quantity: str, target: float, n_steps: int) -> None:
+        model = self.model
+        now, move = ((model.speed_reference, model.set_speed_reference) if quantity == "speed"
+                     else (model.load_torque, model.set_load_torque))
+        self._ramps[quantity] = (n_steps, target)
+        if n_steps:
+            move(now, (target - now) / (n_steps * self.dt))
+        else:
+            move(target)
 
     def _run(self, n_steps: int, emit: bool) -> dict:
         out = {name: [] for name in self._channels}
+        row = {name: STEP_ROWS.index(_ROW[name]) for name in self._channels}
         mesh_rows, mesh_t = [], []
         chunk = max(1, round(_CHUNK / self.dt))
         done = 0
         while done < n_steps:
-            n = min(chunk, n_steps - done)
+            # a ramp ends on a chunk's last step, exactly at its target
+            n = min(chunk, n_steps - done, *(left for left, _ in self._ramps.values() if left))
             first_row = self._phase
-            acc1, acc2, mesh, self._phase = self.model.advance(n, self.dt, self.mesh_every,
-                                                               self._phase)
+            steps, mesh, self._phase = self.model.advance(n, self.dt, self.mesh_every,
+                                                          self._phase)
+            for quantity, (left, target) in self._ramps.items():
+                if left == n:  # the ramp is over: at its target, still
+                    self._ramp_to(quantity, target, 0)
+                elif left:
+                    self._ramps[quantity] = (left - n, target)
             i0 = self._step
             for name, ch in self._channels.items():
-                x = acc2 if name == "vs2" else acc1
-                out[name].append(ch.push(x, i0, emit))
+                out[name].append(ch.push(steps[row[name]], i0, emit))
             if emit:
                 mesh_rows.append(mesh)
                 mesh_t.append((i0 + first_row + np.arange(len(mesh)) * self.mesh_every)

@@ -16,6 +16,7 @@ from offline_model.dynamics import (
     Q2,
     Q3,
     Q4,
+    STEP_ROWS,
     Z1,
     GearModel,
     mesh_state,
@@ -31,7 +32,7 @@ def running():
     """The paper rig after 50 ms, then 100 ms of mesh record at 100 kHz."""
     model = GearModel(RIG)
     model.advance(50_000, DT)
-    _, _, mesh, _ = model.advance(100_000, DT, mesh_every=10)
+    _, mesh, _ = model.advance(100_000, DT, mesh_every=10)
     return model, mesh
 
 
@@ -61,7 +62,7 @@ def test_a_heavier_load_slows_the_induction_motor_and_not_the_speed_controlled_d
         rig = dataclasses.replace(RIG, motor_kind=kind, load_torque=4.0)
         model = GearModel(rig)
         model.advance(150_000, DT)
-        _, _, mesh, _ = model.advance(50_000, DT, mesh_every=10)
+        _, mesh, _ = model.advance(50_000, DT, mesh_every=10)
         speeds[kind] = mesh[:, 5].mean() * 30 / math.pi
     slip_speed = 1500 * (1 - 4.0 / RIG.load_torque * (1 - 1487 / 1500))
     assert speeds["kloss"] == pytest.approx(slip_speed, rel=2e-3)  # linear Kloss region
@@ -127,5 +128,35 @@ def test_the_induction_motor_pulls_the_train_back_to_speed():
     y[N_DOF:N_DOF + 4] *= 0.95  # every rotation 5 % slow
     model.set_state(y)
     model.advance(100_000, DT)  # the Kloss slope settles it in ≈ 8 ms
-    _, _, mesh, _ = model.advance(20_000, DT, mesh_every=10)
+    _, mesh, _ = model.advance(20_000, DT, mesh_every=10)
     assert mesh[:, 5].mean() * 30 / math.pi == pytest.approx(1487.0, rel=5e-4)
+
+
+def test_every_step_records_the_housings_the_output_torque_and_the_angle(running):
+    model, _ = running
+    steps, _, _ = model.advance(20_000, DT)
+    record = dict(zip(STEP_ROWS, steps, strict=True))
+    assert steps.shape == (4, 20_000)
+    # the shaft to the load carries the load torque on average
+    assert record["torque"].mean() == pytest.approx(RIG.load_torque, rel=0.01)
+    # gear 1 turns at the rig's speed, one step at a time
+    assert np.diff(record["angle"]).mean() == pytest.approx(RIG.speed * DT, rel=1e-3)
+    assert np.std(record["acc1"]) > 0.01 and np.std(record["acc2"]) > 0.01
+
+
+def test_the_speed_controller_follows_a_ramping_reference_and_the_load_its_torque():
+    rig = RIG.driven_at(1487.0, RIG.load_torque)
+    model = GearModel(rig)
+    model.advance(50_000, DT)
+    w0, w1 = rig.speed, 1100 * math.pi / 30
+    model.set_speed_reference(w0, (w1 - w0) / 0.2)  # 387 rpm down in 0.2 s
+    model.set_load_torque(2.0)
+    model.advance(200_000, DT)
+    assert model.speed_reference == pytest.approx(w1, rel=1e-9)
+    model.set_speed_reference(w1)  # and hold it
+    model.advance(150_000, DT)
+    steps, mesh, _ = model.advance(50_000, DT, mesh_every=10)
+    assert mesh[:, 5].mean() * 30 / math.pi == pytest.approx(1100.0, rel=1e-3)
+    assert model.load_torque == 2.0
+    assert steps[STEP_ROWS.index("torque")].mean() == pytest.approx(2.0, rel=0.01)
+    assert mesh[:, 0].mean() == pytest.approx(2.0 / RIG.pair.rb2, rel=0.01)

@@ -57,6 +57,15 @@ def test_an_explicit_load_torque_is_kept(tmp_path):
     ("speed_rpm = 1487.0", "speed_rpm = 1487.0\nload_torque_Nm = 40.0",
      "operation.load_torque_Nm"),
     ("[housing]\n", "[housing]\nmass_kg = 1.0\n", None),
+    ("grid_speed_rpm = [1041.0, 1264.0, 1487.0]", "grid_speed_rpm = [1041.0, 900.0]",
+     "operation.grid_speed_rpm[1]"),
+    ("grid_speed_rpm = [1041.0, 1264.0, 1487.0]", "grid_speed_rpm = [1041.0, \"fast\"]",
+     "operation.grid_speed_rpm[1]"),
+    ("grid_load_torque_Nm = [1.01, 1.26, 1.51]", "grid_load_torque_Nm = [-1.0, 1.26]",
+     "operation.grid_load_torque_Nm[0]"),
+    ("grid_load_torque_Nm = [1.01, 1.26, 1.51]", "grid_load_torque_Nm = [1.0, 20.0]",
+     "operation.grid_load_torque_Nm[1]"),  # past the motor's breakdown torque
+    ("torque_f_hi_hz = 1000.0", "torque_f_hi_hz = 0.0", "sensors.torque_f_hi_hz"),
 ])
 def test_bad_values_are_refused_naming_file_and_key(tmp_path, old, new, key):
     path = write(tmp_path, edited(old, new))
@@ -93,3 +102,25 @@ def test_a_table_validates_like_a_file():
     table["geometry"]["z2"] = 7
     with pytest.raises(RigError, match="geometry.z2"):
         rig_from_table(table, "mine")
+
+
+def test_paper_rig_names_its_operating_grid_and_torque_flange():
+    rig = load_rig()
+    assert rig.grid_speed_rpm == (1041.0, 1264.0, 1487.0)  # 0.70, 0.85, 1.00 × nominal
+    assert [round(t / rig.load_torque, 1) for t in rig.grid_load_torque] == [0.8, 1.0, 1.2]
+    assert (rig.torque_sensor.f_hi, rig.torque_sensor.noise_rms) == (1000.0, 5e-3)
+
+
+def test_a_rig_without_a_grid_has_empty_axes(tmp_path):
+    text = edited("grid_speed_rpm = [1041.0, 1264.0, 1487.0]\n", "")
+    text = text.replace("grid_load_torque_Nm = [1.01, 1.26, 1.51]\n", "")
+    rig = load_rig(write(tmp_path, text))
+    assert rig.grid_speed_rpm == () and rig.grid_load_torque == ()
+
+
+def test_driven_at_runs_the_rig_on_its_speed_controlled_drive():
+    rig = load_rig()
+    driven = rig.driven_at(1100, 1.5)
+    assert (driven.motor_kind, driven.speed_rpm, driven.load_torque) == ("speed_control",
+                                                                        1100.0, 1.5)
+    assert driven.speed_gain == rig.speed_gain and rig.motor_kind == "kloss"

@@ -114,3 +114,74 @@ def test_acoustic_emission_sees_the_tip_removal_between_1_5_and_6_khz():
     # d4 3125–6250 Hz and d5 1562.5–3125 Hz, the paper's AE bands for this defect
     assert (peak["tip_2mm"][[3, 4]] > 1.3 * peak["healthy"][[3, 4]]).all()
     assert peak["healthy"][3] > 10 * RIG.ae_sensor.noise_rms  # well above the noise floor
+
+
+def rising_edges(tacho: np.ndarray) -> np.ndarray:
+    """Sample indices where a TTL pulse train goes high."""
+    return np.flatnonzero((tacho[1:] > 2.5) & (tacho[:-1] <= 2.5)) + 1
+
+
+def test_tacho_pulses_at_the_shaft_speed_and_torque_reads_the_load():
+    sim = Simulator(RIG, rates={"tacho": 20_000.0, "torque": 10_000.0}, transient=0.1,
+                    pulses_per_rev=4)
+    out = sim.advance(0.5)
+    tacho, torque = out["tacho"], out["torque"]
+    assert set(np.unique(tacho)) == {0.0, 5.0}
+    assert tacho.mean() == pytest.approx(2.5, rel=0.02)  # high half of every pulse
+    period = np.diff(rising_edges(tacho)).mean() / 20_000.0
+    assert 60.0 / (4 * period) == pytest.approx(RIG.speed_rpm, rel=1e-3)
+    assert torque.mean() == pytest.approx(RIG.load_torque, rel=2e-3)
+    assert torque.std() == pytest.approx(RIG.torque_sensor.noise_rms, rel=0.3)
+
+
+def test_operation_ramps_the_speed_and_steps_the_load_without_a_restart():
+    rig = RIG.driven_at(1487.0, RIG.load_torque)
+    sim = Simulator(rig, rates={"tacho": 10_000.0, "torque": 10_000.0}, transient=0.1)
+    sim.advance(0.1)
+    sim.set_operation(speed_rpm=1100.0, ramp=0.5)
+    sim.advance(0.25)
+    assert sim.operation[0] == pytest.approx((1487 + 1100) / 2, rel=1e-6)  # half way
+    sim.set_operation(load_torque=1.5)  # a load step in the middle of the speed ramp
+    sim.advance(0.25)
+    assert sim.operation == (pytest.approx(1100.0, rel=1e-12), 1.5)  # at the target exactly
+    out = sim.advance(0.4)
+    edges = rising_edges(out["tacho"])
+    assert 60.0 / (np.diff(edges[-4:]).mean() / 10_000.0) == pytest.approx(1100.0, rel=3e-3)
+    assert out["torque"][-2000:].mean() == pytest.approx(1.5, rel=0.01)
+
+
+def test_a_run_through_operating_changes_is_the_same_however_it_is_chunked():
+    def run(pieces):
+        sim = Simulator(RIG.driven_at(1487.0, 1.2), rates={"vs": 10_000.0}, transient=0.0,
+                        seed=2)
+        sim.set_operation(speed_rpm=1300.0, load_torque=1.4, ramp=0.03)
+        return np.concatenate([sim.advance(d)["vs"] for d in pieces])
+
+    assert run([0.0117, 0.0301, 0.0082]) == pytest.approx(run([0.05]), rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("rig, kwargs, key", [
+    (RIG, {"speed_rpm": 1200.0}, "speed_rpm"),  # a mains-fed induction motor
+    (RIG.driven_at(1487.0, 1.26), {"speed_rpm": -5.0}, "speed_rpm"),
+    (RIG.driven_at(1487.0, 1.26), {"load_torque": 40.0}, "load_torque"),  # stalls
+    (RIG.driven_at(1487.0, 1.26), {"speed_rpm": 1300.0, "ramp": -1.0}, "ramp"),
+])
+def test_bad_operating_changes_are_refused(rig, kwargs, key):
+    sim = Simulator(rig, rates={"vs": 10_000.0}, transient=0.0)
+    with pytest.raises(ConfigError) as err:
+        sim.set_operation(**kwargs)
+    assert err.value.key == key
+    assert sim.operation == (pytest.approx(rig.speed_rpm), pytest.approx(rig.load_torque))
+
+
+def test_the_step_is_checked_against_the_contact_sliver_at_the_highest_speed():
+    sim = Simulator(RIG.driven_at(1487.0, 1.26), CASES["tip_2mm"], rates={"vs": 10_000.0},
+                    transient=0.0)
+    # 21 µs of double contact at 1487 rpm is 9 µs at 3500 rpm: fewer than 10 steps of 1 µs
+    with pytest.raises(ConfigError, match=r"\(9.1 µs at 3500 rpm\) in fewer than 10 steps") as err:
+        sim.set_operation(speed_rpm=3500.0, ramp=1.0)
+    assert err.value.key == "dt"
+    fast = Simulator(RIG.driven_at(1487.0, 1.26), rates={"vs": 10_000.0}, transient=0.0)
+    fast.set_operation(speed_rpm=3500.0, ramp=1.0)
+    with pytest.raises(ConfigError, match="at 3500 rpm"):
+        fast.set_defects(CASES["tip_2mm"])  # the ramp's top speed counts already
