@@ -17,6 +17,8 @@ import numpy as np
 from monitor.errors import GearwatchError
 
 G = 9.80665  # standard gravity, m/s² per g
+#: what a channel measures: vibration, acoustic emission, a tacho pulse train, the load
+CHANNEL_KINDS = ("vs", "ae", "tacho", "load")
 
 
 class SourceError(GearwatchError):
@@ -68,12 +70,14 @@ class ChannelSpec:
     ----------
     name : str
         Channel name, unique within a source (e.g. ``"vs"``, ``"ae"``).
-    kind : {"vs", "ae"}
-        Vibro-acoustic (accelerometer) or acoustic emission.
+    kind : {"vs", "ae", "tacho", "load"}
+        Vibro-acoustic (accelerometer), acoustic emission, a tachometer's pulse train or the
+        load (a torque flange's torque).
     fs : float
         Sampling rate, Hz.
     units : str
-        Units of `Block.samples` (``"m/s^2"`` for VS, ``"V"`` for AE).
+        Units of `Block.samples` (``"m/s^2"`` for VS, ``"V"`` for AE and tacho, ``"N.m"``
+        for a torque).
     sensitivity : float or None
         Sensor sensitivity in V per unit of the measurand (V/(m/s²) for an accelerometer;
         AS-065: 0.1 V/g = 0.0102 V/(m/s²)); None when samples are already in volts.
@@ -81,20 +85,33 @@ class ChannelSpec:
         Full-scale input of the digitiser, ± in `units`; samples at ±range are clipped.
     adc_bits : int or None
         Resolution of the digitiser (the paper's 10-bit problem).
+    pulses_per_rev : int or None
+        Pulses per shaft revolution of a tacho channel (None: not a tacho, or not known).
     """
 
     name: str
-    kind: Literal["vs", "ae"]
+    kind: Literal["vs", "ae", "tacho", "load"]
     fs: float
     units: str
     sensitivity: float | None = None
     input_range: float | None = None
     adc_bits: int | None = None
+    pulses_per_rev: int | None = None
 
     def __post_init__(self):
-        if self.kind not in ("vs", "ae"):
-            raise SourceConfigError(f"channel kind must be 'vs' or 'ae', got {self.kind!r}",
+        if self.kind not in CHANNEL_KINDS:
+            raise SourceConfigError(f"channel kind must be one of "
+                                    f"{', '.join(map(repr, CHANNEL_KINDS))}, got {self.kind!r}",
                                     where=f"channel {self.name!r}")
+        if self.pulses_per_rev is not None:
+            if self.kind != "tacho":
+                raise SourceConfigError("pulses_per_rev belongs to a tacho channel, not to "
+                                        f"kind {self.kind!r}", where=f"channel {self.name!r}")
+            if isinstance(self.pulses_per_rev, bool) or not (
+                    isinstance(self.pulses_per_rev, int) and self.pulses_per_rev >= 1):
+                raise SourceConfigError(f"pulses_per_rev must be a whole number >= 1, got "
+                                        f"{self.pulses_per_rev!r}",
+                                        where=f"channel {self.name!r}")
         if not (np.isfinite(self.fs) and self.fs > 0):
             raise SourceConfigError(f"sampling rate must be > 0 Hz, got {self.fs!r}",
                                     where=f"channel {self.name!r}")

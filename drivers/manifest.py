@@ -14,12 +14,14 @@ A recording rarely says everything the monitor needs. A TOML **sidecar** beside 
     [[channels]]              # when given, exactly these channels are replayed
     column = "ch0"            # the file's channel name, or its position from 0
     name = "vs"               # name of the channel in Blocks
-    kind = "vs"               # "vs" (vibration) or "ae" (acoustic emission)
+    kind = "vs"               # "vs" (vibration), "ae" (acoustic emission), "tacho" (pulse
+                              # train) or "load" (torque)
     units = "m/s^2"           # units of the samples after conversion
     scale = 10.0              # file value -> volts (a PCM WAV's full scale is 1.0)
     sensitivity = 0.0102      # V per unit; volts are divided by it (AS-065: 0.1 V/g)
     input_range = 490.0       # ± full scale of the digitiser, in units (optional)
     adc_bits = 10             # digitiser resolution (optional)
+    pulses_per_rev = 1        # a tacho's pulses per shaft revolution (tacho only)
 
 A sample becomes ``value × scale / sensitivity`` (without a sensitivity, ``value × scale``
 in the file's units or volts).
@@ -52,6 +54,8 @@ from pathlib import Path
 from monitor.errors import ConfigError
 from monitor.schema import Field, check, load_toml
 
+from .base import CHANNEL_KINDS
+
 CONDITIONS = ("healthy", "defect")
 DEFECTS = ("tip", "crack", "pitting")
 
@@ -65,7 +69,7 @@ LABEL_SPEC = {
 CHANNEL_SPEC = {
     "column": Field((str, int), default=None, doc="channel name or position in the file"),
     "name": Field(str, default=None, doc="channel name in Blocks"),
-    "kind": Field(str, default=None, choices=("vs", "ae")),
+    "kind": Field(str, default=None, choices=CHANNEL_KINDS),
     "units": Field(str, default=None, doc="units after conversion"),
     "scale": Field(float, default=1.0, doc="file value -> volts"),
     "sensitivity": Field(float, default=None, minimum=0, exclusive=True,
@@ -73,6 +77,8 @@ CHANNEL_SPEC = {
     "input_range": Field(float, default=None, minimum=0, exclusive=True,
                          doc="± full scale in units"),
     "adc_bits": Field(int, default=None, minimum=1, maximum=32),
+    "pulses_per_rev": Field(int, default=None, minimum=1,
+                            doc="pulses per shaft revolution of a tacho channel"),
 }
 
 RECORDING_SPEC = {
@@ -125,6 +131,7 @@ class ChannelMap:
     sensitivity: float | None = None
     input_range: float | None = None
     adc_bits: int | None = None
+    pulses_per_rev: int | None = None
 
 
 @dataclass(frozen=True)
@@ -162,6 +169,9 @@ def _channels(items: list | None, file: str, key: str) -> tuple[ChannelMap, ...]
             raise ConfigError(f"expected a table, got {item!r}", file, f"{key}[{i}]")
         if not (math.isfinite(item["scale"]) and item["scale"] != 0):
             raise ConfigError("expected a finite non-zero number", file, f"{key}[{i}].scale")
+        if item["pulses_per_rev"] is not None and item["kind"] != "tacho":
+            raise ConfigError("only a tacho channel (kind = \"tacho\") has pulses per "
+                              "revolution", file, f"{key}[{i}].pulses_per_rev")
         out.append(ChannelMap(**item))
     names = [c.name or str(c.column) for c in out]
     dup = next((n for n in names if names.count(n) > 1), None)

@@ -120,7 +120,7 @@ def _routes(rec: Recording, reader: Reader) -> list[_Route]:
         else:
             units = m.units or col.units or "V"
         spec = ChannelSpec(m.name or col.name, kind, col.fs, units, m.sensitivity,
-                           m.input_range, m.adc_bits)
+                           m.input_range, m.adc_bits, m.pulses_per_rev)
         out.append(_Route(k, spec, col.scale * m.scale / (m.sensitivity or 1.0)))
     return out
 

@@ -82,6 +82,10 @@ def test_defect_without_onset_is_present_from_the_start(tmp_path):
     ('[[channels]]\nname = "vs"\nkind = "xx"\n', "channels[0].kind", "one of"),
     ('[[channels]]\nname = "vs"\n[[channels]]\nname = "vs"\n', "channels", "listed twice"),
     ("[[channels]]\nscale = 0.0\n", "channels[0].scale", "non-zero"),
+    ('[[channels]]\nname = "vs"\nkind = "vs"\npulses_per_rev = 1\n',
+     "channels[0].pulses_per_rev", "only a tacho channel"),
+    ('[[channels]]\nname = "t"\nkind = "tacho"\npulses_per_rev = 0\n',
+     "channels[0].pulses_per_rev", ">= 1"),
 ])
 def test_bad_sidecar_names_file_and_key(tmp_path, text, key, what):
     (tmp_path / "r.wav").write_bytes(b"")
@@ -98,3 +102,15 @@ def test_manifest_with_a_missing_recording_names_it(tmp_path):
     with pytest.raises(ConfigError, match="gone.wav") as err:
         load(path)
     assert err.value.key == "recordings[0].file"
+
+
+def test_tacho_and_load_channels(tmp_path):
+    (tmp_path / "op.npz").write_bytes(b"")
+    sidecar_path(tmp_path / "op.npz").write_text(
+        'fs = 10000.0\n'
+        '[[channels]]\ncolumn = "tacho"\nname = "tacho"\nkind = "tacho"\nunits = "V"\n'
+        'pulses_per_rev = 60\n'
+        '[[channels]]\ncolumn = "torque"\nname = "torque"\nkind = "load"\nunits = "N.m"\n')
+    tacho, torque = load_sidecar(tmp_path / "op.npz").channels
+    assert (tacho.kind, tacho.pulses_per_rev) == ("tacho", 60)
+    assert (torque.kind, torque.units, torque.pulses_per_rev) == ("load", "N.m", None)

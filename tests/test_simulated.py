@@ -145,6 +145,55 @@ def test_registry_and_rig_file():
         src.close()
 
 
+def rpm_from_tacho(tacho: np.ndarray, fs: float, pulses: int = 1) -> np.ndarray:
+    """Shaft speed between successive rising edges of a tacho, rpm."""
+    edges = np.flatnonzero((tacho[1:] > 2.5) & (tacho[:-1] <= 2.5)) + 1
+    return 60.0 * fs / (pulses * np.diff(edges))
+
+
+def test_tacho_and_torque_channels_describe_themselves():
+    src = SimulatedSource(channels={"vs": {}, "tacho": {"pulses_per_rev": 2}, "torque": {}})
+    vs, tacho, torque = src.channels
+    assert (tacho.kind, tacho.units, tacho.fs, tacho.pulses_per_rev) == ("tacho", "V", 10_000.0,
+                                                                         2)
+    assert (torque.kind, torque.units, torque.pulses_per_rev) == ("load", "N.m", None)
+    assert vs.pulses_per_rev is None
+
+
+def test_operation_schedule_moves_speed_and_load_as_tacho_and_torque_show():
+    # a ramp from 1487 to 1200 rpm over 0.2 s from 0.1 s, a load step at 0.5 s
+    got = _run(duration=0.8, block=0.05, transient=0.2,
+               channels={"tacho": {"pulses_per_rev": 4}, "torque": {}},
+               operation=[{"at": 0, "speed_rpm": 1487, "load_torque_Nm": 1.0},
+                          {"at": 0.1, "speed_rpm": 1200, "ramp": 0.2},
+                          {"at": 0.5, "load_torque_Nm": 1.5}])
+    rpm = rpm_from_tacho(got["tacho"], 10_000.0, pulses=4)
+    edges = np.cumsum(10_000.0 * 60.0 / (4 * rpm))  # samples, roughly where each speed is
+    assert rpm[edges < 900].mean() == pytest.approx(1487.0, rel=5e-3)
+    assert rpm[edges > 4000].mean() == pytest.approx(1200.0, rel=5e-3)
+    torque = got["torque"]
+    assert torque[4000:4900].mean() == pytest.approx(1.0, rel=0.01)
+    assert torque[7000:].mean() == pytest.approx(1.5, rel=0.01)
+
+
+def test_a_run_starts_at_the_first_operating_point_when_it_is_at_zero_and_steady():
+    tacho = {"tacho": {"pulses_per_rev": 8}}
+    steady = _run(channels=tacho, operation=[{"at": 0, "speed_rpm": 1300, "load_torque_Nm": 2}])
+    ramped = _run(channels=tacho, operation=[{"at": 0, "speed_rpm": 1300, "ramp": 1.0}])
+    plain = _run(channels=tacho)
+    assert rpm_from_tacho(steady["tacho"], 10_000.0, 8).mean() == pytest.approx(1300, rel=0.01)
+    for got in (ramped, plain):  # from the rig file's point (the ramp has hardly begun)
+        assert rpm_from_tacho(got["tacho"], 10_000.0, 8).mean() == pytest.approx(1487, rel=0.01)
+    assert SimulatedSource().operation == ()
+
+
+def test_a_scheduled_defect_too_sharp_for_the_top_speed_is_refused_at_open():
+    src = SimulatedSource(schedule=[(0.0, "healthy"), (1.0, "tip_2mm")],
+                          operation=[{"at": 0.5, "speed_rpm": 3500, "ramp": 0.5}], **SHORT)
+    with pytest.raises(SourceConfigError, match=r"option dt: .*at 3500 rpm"):
+        src.open()
+
+
 @pytest.mark.parametrize("options, message", [
     (dict(schedule="tip_3mm"), r"schedule\[0\]: unknown case 'tip_3mm'; known cases are"),
     (dict(schedule=[(0, "healthy"), (5, "tip_1mm"), (5, "tip_2mm")]),
@@ -161,6 +210,19 @@ def test_registry_and_rig_file():
     (dict(duration=-1.0), r"option duration: expected"),
     (dict(realtime="yes"), r"option realtime: expected true or false"),
     (dict(rig="no_such_rig.toml"), r"rig: no_such_rig.toml: file not found"),
+    (dict(operation={"at": 0, "speed_rpm": 1000}), r"option operation: expected a list"),
+    (dict(operation=[{"speed_rpm": 1000}]), r"option operation\[0\].at: missing"),
+    (dict(operation=[{"at": 1.0}]), r"option operation\[0\]: give speed_rpm, load_torque_Nm"),
+    (dict(operation=[{"at": 1.0, "speed_rpm": 0}]), r"operation\[0\].speed_rpm: expected"),
+    (dict(operation=[{"at": 1.0, "load_torque_Nm": 1, "rpm": 9}]),
+     r"operation\[0\].rpm: unknown key"),
+    (dict(operation=[{"at": 2.0, "speed_rpm": 1000}, {"at": 2.0, "load_torque_Nm": 1.0}]),
+     r"operation\[1\].at: must come after the previous entry's 2 s"),
+    (dict(operation=[{"at": 0.0, "load_torque_Nm": 30.0}]),
+     r"operation\[0\].load_torque_Nm: 30 N·m stalls the motor"),
+    (dict(operation=[{"at": float("inf"), "speed_rpm": 1000}]),
+     r"operation\[0\].at: expected a finite number"),
+    (dict(channels={"tacho": {"pulses_per_rev": 0}}), r"channels.tacho.pulses_per_rev"),
 ])
 def test_bad_options(options, message):
     with pytest.raises(SourceConfigError, match=message) as err:
