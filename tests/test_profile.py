@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 
@@ -12,6 +13,9 @@ import pytest
 from monitor.detection.profile import (
     SCHEMA,
     ChannelProfile,
+    OperatingGrid,
+    OperatingPoint,
+    Operation,
     Profile,
     ProfileError,
     Provenance,
@@ -102,7 +106,7 @@ def test_classifier_picks_the_nearest_signature():
 def test_wrong_schema_version_is_refused(tmp_path, saved):
     d = json.loads(saved.read_text())
     d["schema"] = "gearwatch.thresholds/0"
-    with pytest.raises(ProfileError, match="key 'schema'.*gearwatch.thresholds/1") as exc:
+    with pytest.raises(ProfileError, match="key 'schema'.*gearwatch.thresholds/2") as exc:
         load_profile(write(tmp_path, d))
     assert isinstance(exc.value, ConfigError)
     assert exc.value.file.endswith("edited.json")
@@ -202,3 +206,131 @@ def test_uniform_profile_round_trips_and_arms_learned_thresholds(tmp_path):
     assert ch.signatures == () and ch.classify(np.ones((7, 3))) is None
     th = build_thresholds(p, "vs", fs=25_600.0, levels=6, mode="coefficients", window=0.2)
     assert th.source == "model" and np.allclose(th.danger, 2.5 * levels)
+
+
+def test_a_schema_1_profile_reads_as_before(tiny_profile_dict):
+    assert tiny_profile_dict["schema"] == "gearwatch.thresholds/1"
+    p = from_dict(tiny_profile_dict)
+    assert p.operation is None and p.channel("vs").grid is None
+    assert p.to_dict()["schema"] == SCHEMA == "gearwatch.thresholds/2"
+    assert from_dict(p.to_dict()) == p
+
+
+SPEEDS, LOADS = (1000.0, 1500.0), (1.0, 2.0)
+
+
+def _point(speed: float, load: float) -> OperatingPoint:
+    """Ratios linear in speed and load (so bilinear interpolation is exact); d1 peak
+    monitored everywhere, its alert rising with speed; d2 p2p monitored at 1500 rpm only."""
+    r1 = 1.0 + 0.0004 * speed + 0.1 * load
+    healthy = {b: {"peak": 3.0 * speed / 1000, "p2p": 6.0, "rms": 1.0} for b in NAMES}
+    ratios = {"tip_1mm": {b: {"peak": r1, "p2p": 1.1, "rms": 1.0} for b in NAMES},
+              "tip_2mm": {b: {"peak": r1 + 0.5, "p2p": 1.5, "rms": 1.0} for b in NAMES}}
+    alert = 1.2 + 0.0004 * (speed - 1000)
+    th = [Threshold("d1", "peak", alert, 2 * alert, alert * 3.0 * speed / 1000,
+                    2 * alert * 3.0 * speed / 1000)]
+    if speed == 1500.0:
+        th.append(Threshold("d2", "p2p", 1.05, 1.3, 6.3, 7.8))
+    return OperatingPoint(speed, load, healthy, ratios, tuple(th))
+
+
+def grid_profile(speeds=SPEEDS, loads=LOADS) -> Profile:
+    """`small_profile` with its nominal point (1500 rpm, 1.5 N·m) and a grid around it."""
+    p = small_profile()
+    nominal = Operation(30, 40, 1500.0, 1.5)
+    points = tuple(_point(s, t) for s in speeds or (nominal.speed_rpm,)
+                   for t in loads or (nominal.load_torque,))
+    vs = dataclasses.replace(p.channel("vs"), grid=OperatingGrid(
+        speeds, loads, points, (nominal.speed_rpm, nominal.load_torque)))
+    return dataclasses.replace(p, channels={"vs": vs}, operation=nominal)
+
+
+def test_operation_and_grid_round_trip(tmp_path):
+    p = grid_profile()
+    p.save(tmp_path / "grid.json")
+    assert load_profile(tmp_path / "grid.json") == p
+    assert p.operation.mesh_frequency() == 750.0 and p.operation.mesh_frequency(1000) == 500.0
+
+
+def test_arrays_interpolate_bilinearly_over_the_grid_and_clamp_at_its_edges():
+    vs = grid_profile().channel("vs")
+    ratio = lambda *at: vs.ratio_array("tip_1mm", *at)[0, 0]  # noqa: E731
+    assert ratio(1250.0, 1.5) == pytest.approx(1.0 + 0.5 + 0.15)
+    assert ratio(1100.0, 1.2) == pytest.approx(1.0 + 0.44 + 0.12)
+    assert ratio(2000.0, 3.0) == pytest.approx(ratio(1500.0, 2.0))  # clamped
+    assert ratio(500.0, None) == pytest.approx(1.0 + 0.4 + 0.15)  # load: the nominal 1.5
+    assert vs.ratio_array("tip_1mm")[0, 0] == 1.2  # no operating point: the nominal tables
+    assert vs.healthy_array(1250.0, 1.0)[0, 0] == pytest.approx(3.75)
+    assert vs.threshold_array("alert_ratio", 1250.0, 1.0)[0, 0] == pytest.approx(1.3)
+    assert vs.threshold_array("danger", 1500.0, 1.0)[0, 0] == pytest.approx(2 * 1.4 * 4.5)
+    d2_p2p = lambda s: vs.threshold_array("alert_ratio", s, 1.0)[1, 1]  # noqa: E731
+    assert d2_p2p(1500.0) == 1.05
+    assert math.isnan(d2_p2p(1400.0))  # a point it comes from does not monitor it
+    assert math.isnan(vs.threshold_array("alert_ratio", 1250.0, 1.0)[2, 0])
+
+
+def test_a_grid_of_one_axis_interpolates_linearly_along_it():
+    vs = grid_profile(loads=()).channel("vs")
+    assert len(vs.grid.points) == 2
+    assert vs.ratio_array("tip_1mm", 1250.0, 99.0)[0, 0] == pytest.approx(1.0 + 0.5 + 0.15)
+    by_load = grid_profile(speeds=(), loads=LOADS).channel("vs")
+    assert by_load.ratio_array("tip_1mm", 900.0, 1.25)[0, 0] == pytest.approx(1.725)
+
+
+def test_classifier_uses_the_signatures_of_the_operating_point():
+    vs = grid_profile().channel("vs")
+    for case in ("tip_1mm", "tip_2mm"):
+        for at in ((1000.0, 1.0), (1250.0, 1.7), (1500.0, 2.0)):
+            d = vs.classify(vs.ratio_array(case, *at), *at)
+            assert d.case == case and d.distance == pytest.approx(0.0, abs=1e-12)
+    # 1.62 in d1 is the 1 mm tip removal at 1000 rpm but nearer the 2 mm one nominally
+    observed = {"d1.peak": 1.62, "d2.peak": 1.62}
+    assert vs.classify(observed).case == "tip_2mm"
+    assert vs.classify({"d1.peak": 1.62}, 1000.0, 1.5).case == "tip_1mm"
+    # at 1500 rpm d2 p2p is monitored there too, so the observation must cover it
+    with pytest.raises(KeyError, match="d2.p2p"):
+        vs.classify({"d1.peak": 1.62}, 1500.0, 1.5)
+    with pytest.raises(ValueError, match="finite"):
+        vs.ratio_array("tip_1mm", math.nan, 1.0)
+
+
+def _edited_grid(edit) -> dict:
+    d = grid_profile().to_dict()
+    edit(d)
+    return d
+
+
+@pytest.mark.parametrize(("edit", "key"), [
+    (lambda d: d.pop("operation"), "channels.vs.grid"),
+    (lambda d: d["operation"].update(z1=0), "operation.z1"),
+    (lambda d: d["channels"]["vs"]["grid"]["points"].pop(), "channels.vs.grid.points"),
+    (lambda d: d["channels"]["vs"]["grid"].update(speed_rpm=[1500.0, 1000.0]),
+     "channels.vs.grid.speed_rpm[1]"),
+    (lambda d: d["channels"]["vs"]["grid"].update(speed_rpm=[], load_torque_Nm=[]),
+     "channels.vs.grid.speed_rpm"),
+    (lambda d: d["channels"]["vs"]["grid"]["points"][1].update(load_torque_Nm=1.5),
+     "channels.vs.grid.points[1].load_torque_Nm"),
+    (lambda d: d["channels"]["vs"]["grid"]["points"][2]["ratios"].pop("tip_2mm"),
+     "channels.vs.grid.points[2].ratios.tip_2mm"),
+    (lambda d: d["channels"]["vs"]["grid"]["points"][3]["thresholds"][0].update(band="d9"),
+     "channels.vs.grid.points[3].thresholds[0].band"),
+    (lambda d: d.update(schema="gearwatch.thresholds/1"), "operation"),
+])
+def test_a_bad_grid_names_its_key(edit, key):
+    with pytest.raises(ProfileError) as exc:
+        from_dict(_edited_grid(edit), "grid.json")
+    assert exc.value.key == key and exc.value.file == "grid.json"
+
+
+def test_builtin_profile_holds_the_paper_rigs_operating_grid():
+    p = builtin_profile()
+    assert (p.operation.z1, p.operation.z2, p.operation.speed_rpm) == (30, 30, 1487.0)
+    assert p.operation.mesh_frequency() == pytest.approx(743.5)
+    for name in ("vs", "ae"):
+        ch = p.channel(name)
+        assert ch.grid.speed_rpm == (1041.0, 1264.0, 1487.0)
+        assert ch.grid.load_torque == (1.01, 1.26, 1.51)
+        for pt in ch.grid.points:
+            at = (pt.speed_rpm, pt.load_torque)
+            for case in p.cases:
+                assert ch.classify(ch.ratio_array(case, *at), *at).case == case

@@ -103,7 +103,7 @@ def test_a_channel_missing_from_the_profile_is_refused(tiny_profile_dict):
 
 def test_a_profile_from_another_schema_version_is_refused(tiny_profile_dict, tmp_path):
     path = tmp_path / "profile.json"
-    path.write_text(json.dumps({**tiny_profile_dict, "schema": "gearwatch.thresholds/2"}))
+    path.write_text(json.dumps({**tiny_profile_dict, "schema": "gearwatch.thresholds/3"}))
     with pytest.raises(ProfileError) as err:
         load_profile(path)
     assert err.value.file == str(path) and err.value.key == "schema"

@@ -1,10 +1,17 @@
-"""The thresholds profile (schema ``gearwatch.thresholds/1``): what the monitor knows of a rig.
+"""The thresholds profile (schema ``gearwatch.thresholds/2``): what the monitor knows of a rig.
 
 The offline diagnostic algorithm writes it; the detector reads it. Per acquisition channel
 it holds the octave bands, the model's healthy feature levels, the ratio of each feature to
 healthy under each simulated defect, the sensitive-band ranking, the alert and danger
 thresholds (as ratios to a baseline learned on the rig and as absolute values from the model)
 and one signature per defect for telling defect types apart online.
+
+All of that is for the rig's nominal operating point. A profile may also say what that point
+is (`Profile.operation`: teeth, speed, load) and hold, per channel, an `OperatingGrid`: the
+same healthy levels, ratios and thresholds at other speeds and loads, which the arrays and
+the classifier interpolate at the operating point they are given (bilinear over speed and
+load, linear over a grid of one of them, clamped at its edges). Schema ``/1`` profiles (no
+operating point, no grid) are read as before.
 
 Arrays returned by a `ChannelProfile` are ``(n_bands, n_features)`` in band order
 (``d1 … dL, aL``) and the profile's feature order (``peak, p2p, rms``).
@@ -20,6 +27,7 @@ Examples
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 from collections.abc import Mapping
@@ -35,7 +43,9 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES
 from monitor.schema import Field, check
 
-SCHEMA = "gearwatch.thresholds/1"
+SCHEMA = "gearwatch.thresholds/2"
+#: every schema this module reads; /1 has no operation and no grids
+SCHEMAS = ("gearwatch.thresholds/1", SCHEMA)
 BAND_SIGNALS = ("reconstructed", "coefficients")
 KINDS = ("vs", "ae")
 THRESHOLD_KEYS = ("alert_ratio", "danger_ratio", "alert", "danger")
@@ -85,6 +95,9 @@ class Provenance:
         No threshold lies below ``noise_margin`` × the healthy level.
     dynamic_range_db : float
         Bands whose healthy RMS lies further below the signal's RMS are not monitored, dB.
+    grid_duration : float or None
+        Simulated time analysed per case at each point of the channels' operating grids, s
+        (None without grids).
     """
 
     rig: str
@@ -98,6 +111,7 @@ class Provenance:
     aggregate: str
     noise_margin: float
     dynamic_range_db: float
+    grid_duration: float | None = None
 
 
 @dataclass(frozen=True)
@@ -169,8 +183,124 @@ class Diagnosis(NamedTuple):
 
 
 @dataclass(frozen=True)
+class Operation:
+    """The rig's nominal operating point, the one a profile's top-level tables are for.
+
+    Attributes
+    ----------
+    z1, z2 : int
+        Teeth of the driving and of the driven gear.
+    speed_rpm : float
+        Nominal speed of the driving gear, rpm.
+    load_torque : float
+        Nominal load torque on the driven shaft, N·m.
+    """
+
+    z1: int
+    z2: int
+    speed_rpm: float
+    load_torque: float
+
+    def mesh_frequency(self, speed_rpm: float | None = None) -> float:
+        """Mesh frequency at ``speed_rpm`` of the driving gear (default nominal), Hz."""
+        return self.z1 * (self.speed_rpm if speed_rpm is None else speed_rpm) / 60.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"z1": self.z1, "z2": self.z2, "speed_rpm": self.speed_rpm,
+                "load_torque_Nm": self.load_torque}
+
+
+@dataclass(frozen=True)
+class OperatingPoint:
+    """The model's response at one operating point of a grid.
+
+    Attributes
+    ----------
+    speed_rpm : float
+        Speed of the driving gear, rpm.
+    load_torque : float
+        Load torque on the driven shaft, N·m.
+    healthy : dict
+        ``{band: {feature: level}}`` of the healthy gear there.
+    ratios : dict
+        ``{case: {band: {feature: defective / healthy}}}`` there.
+    thresholds : tuple of Threshold
+        The band features monitored there, with their limits.
+    """
+
+    speed_rpm: float
+    load_torque: float
+    healthy: dict[str, dict[str, float]]
+    ratios: dict[str, dict[str, dict[str, float]]]
+    thresholds: tuple[Threshold, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"speed_rpm": self.speed_rpm, "load_torque_Nm": self.load_torque,
+                "healthy": self.healthy, "ratios": self.ratios,
+                "thresholds": [vars(t) for t in self.thresholds]}
+
+
+def _bracket(axis: tuple[float, ...], x: float) -> list[tuple[int, float]]:
+    """Indices of the axis values around ``x`` with their linear weights, clamped at the
+    ends; an empty or one-value axis is one weight of 1."""
+    if len(axis) <= 1 or x <= axis[0]:
+        return [(0, 1.0)]
+    if x >= axis[-1]:
+        return [(len(axis) - 1, 1.0)]
+    i = bisect.bisect_right(axis, x) - 1
+    t = (x - axis[i]) / (axis[i + 1] - axis[i])
+    return [(i, 1.0 - t), (i + 1, t)]
+
+
+@dataclass(frozen=True)
+class OperatingGrid:
+    """A channel's operating points on a rectangular grid of speed and load.
+
+    Attributes
+    ----------
+    speed_rpm : tuple of float
+        Speeds of the driving gear, rpm, increasing; () when only the load varies.
+    load_torque : tuple of float
+        Load torques, N·m, increasing; () when only the speed varies.
+    points : tuple of OperatingPoint
+        One per (speed, load), speed-major: every load at the first speed, then the next.
+    nominal : tuple of float
+        The profile's nominal (speed rpm, load N·m) (`Profile.operation`), where a
+        coordinate that is not given is taken.
+    """
+
+    speed_rpm: tuple[float, ...]
+    load_torque: tuple[float, ...]
+    points: tuple[OperatingPoint, ...]
+    nominal: tuple[float, float]
+
+    def weights(self, speed_rpm: float | None = None,
+                load: float | None = None) -> list[tuple[float, OperatingPoint]]:
+        """The points around (``speed_rpm``, ``load`` N·m) with their bilinear weights,
+        clamped at the grid's edges (points of zero weight left out)."""
+        speed = self.nominal[0] if speed_rpm is None else float(speed_rpm)
+        torque = self.nominal[1] if load is None else float(load)
+        if not (math.isfinite(speed) and math.isfinite(torque)):
+            raise ValueError(f"operating point must be finite, got {speed_rpm!r} rpm, "
+                             f"{load!r} N·m")
+        width = max(len(self.load_torque), 1)
+        return [(wi * wj, self.points[i * width + j])
+                for i, wi in _bracket(self.speed_rpm, speed)
+                for j, wj in _bracket(self.load_torque, torque) if wi * wj > 0]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"speed_rpm": list(self.speed_rpm), "load_torque_Nm": list(self.load_torque),
+                "points": [pt.to_dict() for pt in self.points]}
+
+
+@dataclass(frozen=True)
 class ChannelProfile:
     """Everything the profile says of one acquisition channel.
+
+    The array and classifier methods take an optional operating point (``speed_rpm`` of the
+    driving gear, ``load`` torque on the driven shaft in N·m): with a `grid` they interpolate
+    its points there (a coordinate not given is the nominal one); with neither coordinate, or
+    without a grid, they give the nominal tables.
 
     Attributes
     ----------
@@ -194,6 +324,8 @@ class ChannelProfile:
     signature_keys : tuple of str
         ``"<band>.<feature>"`` order of every signature vector.
     signatures : tuple of Signature
+    grid : OperatingGrid or None
+        The same tables at other operating points.
     """
 
     name: str
@@ -208,6 +340,7 @@ class ChannelProfile:
     ranking: tuple[Sensitivity, ...]
     signature_keys: tuple[str, ...]
     signatures: tuple[Signature, ...]
+    grid: OperatingGrid | None = None
 
     @property
     def bands(self) -> tuple[Band, ...]:
@@ -217,68 +350,106 @@ class ChannelProfile:
         names = band_names(self.levels)
         return np.array([[value(b, f) for f in self.features] for b in names], dtype=float)
 
-    def healthy_array(self) -> np.ndarray:
-        """Healthy levels, ``(n_bands, n_features)``, in `units`."""
-        return self._grid(lambda b, f: self.healthy[b][f])
+    def _keys(self) -> list[str]:
+        """``"band.feature"`` of every array element, in row-major order."""
+        return [f"{b}.{f}" for b in band_names(self.levels) for f in self.features]
 
-    def ratio_array(self, case: str) -> np.ndarray:
+    def _mix(self, array_of, speed_rpm: float | None, load: float | None) -> np.ndarray:
+        """``array_of(tables)`` of the nominal tables, or interpolated over the grid."""
+        if self.grid is None or (speed_rpm is None and load is None):
+            return array_of(self)
+        return sum(w * array_of(pt) for w, pt in self.grid.weights(speed_rpm, load))
+
+    def healthy_array(self, speed_rpm: float | None = None,
+                      load: float | None = None) -> np.ndarray:
+        """Healthy levels, ``(n_bands, n_features)``, in `units`."""
+        return self._mix(lambda t: self._grid(lambda b, f: t.healthy[b][f]), speed_rpm, load)
+
+    def ratio_array(self, case: str, speed_rpm: float | None = None,
+                    load: float | None = None) -> np.ndarray:
         """Ratios to healthy of ``case``, ``(n_bands, n_features)``."""
         if case not in self.ratios:
             raise KeyError(f"no defect case {case!r}; the profile has {', '.join(self.ratios)}")
-        return self._grid(lambda b, f: self.ratios[case][b][f])
+        return self._mix(lambda t: self._grid(lambda b, f: t.ratios[case][b][f]), speed_rpm,
+                         load)
 
-    def threshold_array(self, which: str) -> np.ndarray:
-        """One of `THRESHOLD_KEYS` as ``(n_bands, n_features)``; NaN where not monitored."""
+    def threshold_array(self, which: str, speed_rpm: float | None = None,
+                        load: float | None = None) -> np.ndarray:
+        """One of `THRESHOLD_KEYS` as ``(n_bands, n_features)``; NaN where not monitored
+        (at an operating point: where a grid point it is interpolated from does not monitor
+        it)."""
         if which not in THRESHOLD_KEYS:
             raise KeyError(f"threshold kind must be one of {THRESHOLD_KEYS}, got {which!r}")
-        by_key = {(t.band, t.feature): getattr(t, which) for t in self.thresholds}
-        return self._grid(lambda b, f: by_key.get((b, f), math.nan))
+
+        def array(t) -> np.ndarray:
+            by_key = {(th.band, th.feature): getattr(th, which) for th in t.thresholds}
+            return self._grid(lambda b, f: by_key.get((b, f), math.nan))
+
+        return self._mix(array, speed_rpm, load)
+
+    def _vector(self, ratios: Mapping[str, float] | np.ndarray, keys) -> np.ndarray:
+        if isinstance(ratios, Mapping):
+            missing = [k for k in keys if k not in ratios]
+            if missing:
+                raise KeyError(f"ratios lack {', '.join(missing)}")
+            r = np.array([ratios[k] for k in keys], dtype=float)
+        else:
+            grid = np.asarray(ratios, dtype=float)
+            shape = (self.levels + 1, len(self.features))
+            if grid.shape != shape:
+                raise ValueError(f"ratios must have shape {shape}, got {grid.shape}")
+            at = {k: i for i, k in enumerate(self._keys())}
+            r = grid.ravel()[[at[k] for k in keys]]
+        return np.log(np.maximum(r, 1e-12))
 
     def signature_vector(self, ratios: Mapping[str, float] | np.ndarray) -> np.ndarray:
         """Log-ratios over `signature_keys` from ``{"band.feature": ratio}`` or an array.
 
         Non-positive ratios are floored at 1e-12 so a dead band still gives a finite distance.
         """
-        if isinstance(ratios, Mapping):
-            missing = [k for k in self.signature_keys if k not in ratios]
-            if missing:
-                raise KeyError(f"ratios lack {', '.join(missing)}")
-            r = np.array([ratios[k] for k in self.signature_keys], dtype=float)
-        else:
-            grid = np.asarray(ratios, dtype=float)
-            shape = (self.levels + 1, len(self.features))
-            if grid.shape != shape:
-                raise ValueError(f"ratios must have shape {shape}, got {grid.shape}")
-            names = band_names(self.levels)
-            pos = {f"{b}.{f}": (i, j) for i, b in enumerate(names)
-                   for j, f in enumerate(self.features)}
-            r = np.array([grid[pos[k]] for k in self.signature_keys])
-        return np.log(np.maximum(r, 1e-12))
+        return self._vector(ratios, self.signature_keys)
 
-    def classify(self, ratios: Mapping[str, float] | np.ndarray) -> Diagnosis | None:
+    def classify(self, ratios: Mapping[str, float] | np.ndarray, speed_rpm: float | None = None,
+                 load: float | None = None) -> Diagnosis | None:
         """Nearest defect signature (Euclidean, in log-ratio space) to the observed ratios.
+
+        At an operating point of the grid the signatures are those of that point: each
+        case's log-ratios (`ratio_array` there) over the band features monitored there.
 
         Parameters
         ----------
         ratios : mapping or ndarray
             Current feature values divided by the learned baseline, either
-            ``{"band.feature": ratio}`` covering `signature_keys` or ``(n_bands, n_features)``.
+            ``{"band.feature": ratio}`` covering the signature's band features or
+            ``(n_bands, n_features)``.
+        speed_rpm, load : float, optional
+            Operating point: speed of the driving gear, rpm; load torque, N·m.
 
         Returns
         -------
         Diagnosis or None
-            None when the profile holds no signatures.
+            None when the profile holds no signatures (or, at an operating point, monitors
+            nothing there).
         """
         if not self.signatures:
             return None
-        v = self.signature_vector(ratios)
-        dist = [float(np.linalg.norm(v - np.asarray(s.vector))) for s in self.signatures]
+        if self.grid is None or (speed_rpm is None and load is None):
+            keys, vectors = self.signature_keys, [np.asarray(s.vector) for s in self.signatures]
+        else:
+            seen = ~np.isnan(self.threshold_array("alert_ratio", speed_rpm, load)).ravel()
+            keys = [k for k, m in zip(self._keys(), seen, strict=True) if m]
+            if not keys:
+                return None
+            vectors = [self._vector(self.ratio_array(s.case, speed_rpm, load), keys)
+                       for s in self.signatures]
+        v = self._vector(ratios, keys)
+        dist = [float(np.linalg.norm(v - sv)) for sv in vectors]
         best = int(np.argmin(dist))
         s = self.signatures[best]
         return Diagnosis(s.case, s.type, s.size, dist[best])
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d = {
             "kind": self.kind, "fs": self.fs, "levels": self.levels, "units": self.units,
             "bands": [{"band": b.name, "f_lo": b.f_lo, "f_hi": b.f_hi} for b in self.bands],
             "features": list(self.features),
@@ -289,6 +460,9 @@ class ChannelProfile:
             "signature_keys": list(self.signature_keys),
             "signatures": [{**vars(s), "vector": list(s.vector)} for s in self.signatures],
         }
+        if self.grid is not None:
+            d["grid"] = self.grid.to_dict()
+        return d
 
 
 @dataclass(frozen=True)
@@ -307,6 +481,8 @@ class Profile:
     cases : tuple of str
         Defect cases simulated, in the order of every ``ratios`` table.
     channels : dict of str to ChannelProfile
+    operation : Operation or None
+        The rig's nominal operating point (None when the profile does not say).
     """
 
     provenance: Provenance
@@ -316,6 +492,7 @@ class Profile:
     hop: float
     cases: tuple[str, ...]
     channels: dict[str, ChannelProfile]
+    operation: Operation | None = None
 
     def channel(self, name: str) -> ChannelProfile:
         """The channel called ``name``; `ProfileError` if the profile has none."""
@@ -325,7 +502,7 @@ class Profile:
         return self.channels[name]
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        d = {
             "schema": SCHEMA,
             "provenance": vars(self.provenance),
             "wavelet": self.wavelet,
@@ -335,6 +512,9 @@ class Profile:
             "cases": list(self.cases),
             "channels": {name: ch.to_dict() for name, ch in self.channels.items()},
         }
+        if self.operation is not None:
+            d["operation"] = self.operation.to_dict()
+        return d
 
     def save(self, path: str | Path) -> None:
         """Write the profile as JSON (validated first, so a saved profile always loads)."""
@@ -362,10 +542,21 @@ _PROVENANCE = {
     "aggregate": Field(str),
     "noise_margin": Field(float, minimum=1.0, doc="multiple of the healthy level"),
     "dynamic_range_db": Field(float, minimum=0, exclusive=True, doc="dB"),
+    "grid_duration": Field((float, type(None)), default=None, minimum=0, exclusive=True,
+                           doc="s per case at each grid point"),
+}
+
+_OPERATION = {
+    "z1": Field(int, minimum=1, doc="teeth of the driving gear"),
+    "z2": Field(int, minimum=1, doc="teeth of the driven gear"),
+    "speed_rpm": Field(float, minimum=0, exclusive=True, maximum=1e300,
+                       doc="nominal speed of the driving gear, rpm"),
+    "load_torque_Nm": Field(float, minimum=0, maximum=1e300,
+                            doc="nominal load torque on the driven shaft, N·m"),
 }
 
 _TOP = {
-    "schema": Field(str, doc=f"must be {SCHEMA!r}"),
+    "schema": Field(str, doc=f"one of {', '.join(map(repr, SCHEMAS))}"),
     "provenance": Field(dict, spec=_PROVENANCE),
     "wavelet": Field(str),
     "band_signal": Field(str, choices=BAND_SIGNALS),
@@ -373,6 +564,7 @@ _TOP = {
     "hop": Field(float, minimum=0, exclusive=True, doc="s"),
     "cases": Field(list, doc="defect case names"),
     "channels": Field(dict),
+    "operation": Field(dict, default=None, spec=_OPERATION),
 }
 
 _CHANNEL = {
@@ -388,6 +580,21 @@ _CHANNEL = {
     "ranking": Field(list),
     "signature_keys": Field(list),
     "signatures": Field(list),
+    "grid": Field(dict, default=None),
+}
+
+_GRID = {
+    "speed_rpm": Field(list, doc="speeds of the driving gear, rpm, increasing"),
+    "load_torque_Nm": Field(list, doc="load torques, N·m, increasing"),
+    "points": Field(list, doc="one per (speed, load), speed-major"),
+}
+
+_POINT = {
+    "speed_rpm": Field(float, minimum=0, exclusive=True, maximum=1e300, doc="rpm"),
+    "load_torque_Nm": Field(float, minimum=0, maximum=1e300, doc="N·m"),
+    "healthy": Field(dict),
+    "ratios": Field(dict),
+    "thresholds": Field(list),
 }
 
 
@@ -424,7 +631,8 @@ def _grid(table: dict, names, features, file, key) -> dict[str, dict[str, float]
     return check(table, spec, file, key)
 
 
-def _channel(name: str, d: dict, cases: tuple[str, ...], file: str | None) -> ChannelProfile:
+def _channel(name: str, d: dict, cases: tuple[str, ...], operation: Operation | None,
+             file: str | None) -> ChannelProfile:
     key = f"channels.{name}"
     c = check(d, _CHANNEL, file, key)
     fs, levels = c["fs"], c["levels"]
@@ -452,30 +660,7 @@ def _channel(name: str, d: dict, cases: tuple[str, ...], file: str | None) -> Ch
                            file, f"{key}.features")
     keys = {f"{b}.{f}" for b in names for f in features}
 
-    healthy = _grid(c["healthy"], names, features, file, f"{key}.healthy")
-    ratio_spec = {case: Field(dict) for case in cases}
-    ratios = check(c["ratios"], ratio_spec, file, f"{key}.ratios")
-    ratios = {case: _grid(t, names, features, file, f"{key}.ratios.{case}")
-              for case, t in ratios.items()}
-
-    pos = {"type": float, "minimum": 0.0, "exclusive": True}
-    th_spec = {"band": Field(str), "feature": Field(str),
-               "alert_ratio": Field(float, minimum=1.0), "danger_ratio": Field(float, minimum=1.0),
-               "alert": Field(**pos), "danger": Field(**pos)}
-    thresholds = []
-    for i, t in enumerate(_items(c["thresholds"], th_spec, file, f"{key}.thresholds")):
-        k = f"{key}.thresholds[{i}]"
-        _one_of(t["band"], names, file, f"{k}.band")
-        _one_of(t["feature"], features, file, f"{k}.feature")
-        if t["danger_ratio"] < t["alert_ratio"]:
-            raise ProfileError(f"danger_ratio must be >= alert_ratio ({t['alert_ratio']:g})",
-                               file, f"{k}.danger_ratio")
-        if t["danger"] < t["alert"]:
-            raise ProfileError(f"danger must be >= alert ({t['alert']:g})", file, f"{k}.danger")
-        thresholds.append(Threshold(**t))
-    if len({(t.band, t.feature) for t in thresholds}) != len(thresholds):
-        raise ProfileError("a band feature has more than one threshold", file,
-                           f"{key}.thresholds")
+    healthy, ratios, thresholds = _tables(c, names, features, cases, file, key)
 
     ranking = []
     for i, r in enumerate(_items(c["ranking"], {"band": Field(str), "feature": Field(str),
@@ -502,17 +687,104 @@ def _channel(name: str, d: dict, cases: tuple[str, ...], file: str | None) -> Ch
         signatures.append(Signature(s["case"], s["type"], s["size"], s["unit"],
                                     tuple(float(x) for x in vec)))
 
+    grid = None
+    if c["grid"] is not None:
+        if operation is None:
+            raise ProfileError("a grid of operating points needs the profile's 'operation' "
+                               "(its nominal point)", file, f"{key}.grid")
+        grid = _operating_grid(c["grid"], names, features, cases, operation, file,
+                               f"{key}.grid")
     return ChannelProfile(name, c["kind"], fs, levels, c["units"], features, healthy, ratios,
-                          tuple(thresholds), tuple(ranking), sig_keys, tuple(signatures))
+                          thresholds, tuple(ranking), sig_keys, tuple(signatures), grid)
+
+
+def _tables(c: dict, names, features, cases, file: str | None, key: str):
+    """The healthy levels, ratios and thresholds of one operating point."""
+    healthy = _grid(c["healthy"], names, features, file, f"{key}.healthy")
+    ratio_spec = {case: Field(dict) for case in cases}
+    ratios = check(c["ratios"], ratio_spec, file, f"{key}.ratios")
+    ratios = {case: _grid(t, names, features, file, f"{key}.ratios.{case}")
+              for case, t in ratios.items()}
+
+    pos = {"type": float, "minimum": 0.0, "exclusive": True}
+    th_spec = {"band": Field(str), "feature": Field(str),
+               "alert_ratio": Field(float, minimum=1.0), "danger_ratio": Field(float, minimum=1.0),
+               "alert": Field(**pos), "danger": Field(**pos)}
+    thresholds = []
+    for i, t in enumerate(_items(c["thresholds"], th_spec, file, f"{key}.thresholds")):
+        k = f"{key}.thresholds[{i}]"
+        _one_of(t["band"], names, file, f"{k}.band")
+        _one_of(t["feature"], features, file, f"{k}.feature")
+        if t["danger_ratio"] < t["alert_ratio"]:
+            raise ProfileError(f"danger_ratio must be >= alert_ratio ({t['alert_ratio']:g})",
+                               file, f"{k}.danger_ratio")
+        if t["danger"] < t["alert"]:
+            raise ProfileError(f"danger must be >= alert ({t['alert']:g})", file, f"{k}.danger")
+        thresholds.append(Threshold(**t))
+    if len({(t.band, t.feature) for t in thresholds}) != len(thresholds):
+        raise ProfileError("a band feature has more than one threshold", file,
+                           f"{key}.thresholds")
+    return healthy, ratios, tuple(thresholds)
+
+
+def _axis(values: list, file: str | None, key: str) -> tuple[float, ...]:
+    out = []
+    for i, v in enumerate(values):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+                math.isfinite(v) and v >= 0) or (out and not v > out[-1]):
+            raise ProfileError(f"expected increasing finite numbers >= 0, got {v!r}", file,
+                               f"{key}[{i}]")
+        out.append(float(v))
+    return tuple(out)
+
+
+def _operating_grid(d: dict, names, features, cases, operation: Operation,
+                    file: str | None, key: str) -> OperatingGrid:
+    g = check(d, _GRID, file, key)
+    speeds = _axis(g["speed_rpm"], file, f"{key}.speed_rpm")
+    loads = _axis(g["load_torque_Nm"], file, f"{key}.load_torque_Nm")
+    if not (speeds or loads):
+        raise ProfileError("expected speeds, loads or both", file, f"{key}.speed_rpm")
+    width = max(len(loads), 1)
+    n = max(len(speeds), 1) * width
+    if len(g["points"]) != n:
+        raise ProfileError(f"expected {n} points (one per speed and load), got "
+                           f"{len(g['points'])}", file, f"{key}.points")
+    points = []
+    for i, pt in enumerate(_items(g["points"], _POINT, file, f"{key}.points")):
+        k = f"{key}.points[{i}]"
+        for axis, index, coord in ((speeds, i // width, "speed_rpm"),
+                                   (loads, i % width, "load_torque_Nm")):
+            if axis and not math.isclose(pt[coord], axis[index], rel_tol=1e-9):
+                raise ProfileError(f"expected {axis[index]:g} (the grid's {coord} of this "
+                                   f"point), got {pt[coord]!r}", file, f"{k}.{coord}")
+        points.append(OperatingPoint(pt["speed_rpm"], pt["load_torque_Nm"],
+                                     *_tables(pt, names, features, cases, file, k)))
+    return OperatingGrid(speeds, loads, tuple(points),
+                         (operation.speed_rpm, operation.load_torque))
 
 
 def _from_dict(d: dict, file: str | None) -> Profile:
     if not isinstance(d, dict):
         raise ProfileError(f"expected a JSON object, got {type(d).__name__}", file)
-    if d.get("schema") != SCHEMA:
-        raise ProfileError(f"expected schema {SCHEMA!r}, got {d.get('schema')!r}", file,
-                           "schema")
+    schema = d.get("schema")
+    if schema not in SCHEMAS:
+        raise ProfileError(f"expected schema {SCHEMA!r} (or the older {SCHEMAS[0]!r}), got "
+                           f"{schema!r}", file, "schema")
+    if schema != SCHEMA:
+        prov = d.get("provenance")
+        newer = ["operation"] * ("operation" in d) + [
+            "provenance.grid_duration"] * (isinstance(prov, dict) and "grid_duration" in prov) + [
+            f"channels.{n}.grid" for n, ch in (d.get("channels") or {}).items()
+            if isinstance(ch, dict) and "grid" in ch]
+        if newer:
+            raise ProfileError(f"needs schema {SCHEMA!r}, the file says {schema!r}", file,
+                               newer[0])
     top = check(d, _TOP, file)
+    operation = None
+    if top["operation"] is not None:
+        o = top["operation"]
+        operation = Operation(o["z1"], o["z2"], o["speed_rpm"], o["load_torque_Nm"])
     if top["hop"] > top["window"]:
         raise ProfileError(f"hop must not exceed window ({top['window']:g} s)", file, "hop")
     cases = top["cases"]
@@ -523,10 +795,10 @@ def _from_dict(d: dict, file: str | None) -> Profile:
         raise ProfileError("case names must not repeat", file, "cases")
     if not top["channels"]:
         raise ProfileError("expected at least one channel", file, "channels")
-    channels = {name: _channel(name, ch, tuple(cases), file)
+    channels = {name: _channel(name, ch, tuple(cases), operation, file)
                 for name, ch in top["channels"].items()}
     return Profile(Provenance(**top["provenance"]), top["wavelet"], top["band_signal"],
-                   top["window"], top["hop"], tuple(cases), channels)
+                   top["window"], top["hop"], tuple(cases), channels, operation)
 
 
 def from_dict(d: dict, file: str | None = None) -> Profile:
