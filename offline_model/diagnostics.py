@@ -35,6 +35,13 @@ Thresholds (ratios to a learned baseline; absolute = healthy level × ratio)
 Signatures
     Each defect case's vector of log-ratios over the monitored band features; the monitor
     names the nearest one when it alarms (`monitor.detection.profile.ChannelProfile.classify`).
+
+Operating grid
+    When the rig file names one (``[operation] grid_speed_rpm``, ``grid_load_torque_Nm``),
+    the healthy gear and every case are also simulated at each (speed, load) of the grid, on
+    the rig's speed-controlled drive (a rig that changes speed runs one), with the same
+    settings and seed; each point gets its own ratios and thresholds by the rules above,
+    from its own healthy run. The nominal tables stay those of the rig as its file runs it.
 """
 
 from __future__ import annotations
@@ -52,6 +59,9 @@ import numpy as np
 from monitor import __version__
 from monitor.detection.profile import (
     ChannelProfile,
+    OperatingGrid,
+    OperatingPoint,
+    Operation,
     Profile,
     Provenance,
     Sensitivity,
@@ -64,8 +74,9 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES
 
 from .defects import CASES, case_info
-from .rig import load_rig
-from .simulate import simulate
+from .rig import Rig, load_rig
+from .simulate import check_step, simulate
+from .stiffness import mesh_stiffness
 
 #: The defect cases of the paper's study plus a crack and pitting.
 DEFAULT_CASES = ("tip_1mm", "tip_2mm", "crack", "pitting")
@@ -119,6 +130,9 @@ class Settings:
     ----------
     duration : float
         Analysed simulated time per case, s.
+    grid_duration : float
+        Analysed simulated time per case at each point of the operating grid, s: shorter,
+        so the grid costs about as much again as the nominal study, not nine times as much.
     transient : float
         Start-up time simulated and discarded first, s.
     seed : int
@@ -133,6 +147,7 @@ class Settings:
     """
 
     duration: float = 2.0
+    grid_duration: float = 1.0
     transient: float = 0.5
     seed: int = 0
     dt: float = 1e-6
@@ -168,7 +183,15 @@ class CaseRun:
 
 @dataclass
 class Study:
-    """The healthy run and every defect run of one rig, ready to become a profile."""
+    """The healthy run and every defect run of one rig, ready to become a profile.
+
+    Attributes
+    ----------
+    operation : Operation
+        The operating point of `runs`: teeth, speed of gear 1 (rpm) and load torque (N·m).
+    grid : StudyGrid or None
+        The same study at the rig's other operating points.
+    """
 
     rig: str
     rig_sha256: str
@@ -176,6 +199,8 @@ class Study:
     cases: tuple[str, ...]
     settings: Settings
     runs: dict[str, CaseRun]
+    operation: Operation | None = None
+    grid: StudyGrid | None = None
 
     def levels(self, channel: str, case: str = HEALTHY) -> np.ndarray:
         """``(n_bands, 3)`` X1, X2, X3 of ``case`` on ``channel``."""
@@ -205,6 +230,32 @@ class Study:
                 "ranking": [vars(s) for s in ranking(self, channel)]}
 
 
+@dataclass
+class StudyGrid:
+    """A study at every operating point of a rig's grid.
+
+    Attributes
+    ----------
+    speed_rpm, load_torque : tuple of float
+        The grid's speeds of gear 1 (rpm) and load torques (N·m); () for an axis the rig
+        file does not vary (it stays at the nominal value).
+    points : tuple of Study
+        One per (speed, load), speed-major, each with its `Study.operation`.
+    """
+
+    speed_rpm: tuple[float, ...]
+    load_torque: tuple[float, ...]
+    points: tuple[Study, ...]
+
+
+def grid_points(rig: Rig) -> tuple[tuple[float, float], ...]:
+    """The (speed rpm, load N·m) of the rig's operating grid, speed-major; () without one."""
+    if not (rig.grid_speed_rpm or rig.grid_load_torque):
+        return ()
+    return tuple((s, t) for s in rig.grid_speed_rpm or (rig.speed_rpm,)
+                 for t in rig.grid_load_torque or (rig.load_torque,))
+
+
 def case_defects(case: str) -> tuple:
     """The defects of a case name of `offline_model.defects.CASES`."""
     if case not in CASES:
@@ -213,10 +264,13 @@ def case_defects(case: str) -> tuple:
     return CASES[case]
 
 
-def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup],
-              s: Settings) -> CaseRun:
+def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup], s: Settings,
+              point: tuple[float, float] | None = None) -> CaseRun:
     rig = load_rig(rig_path)
-    sim = simulate(rig, case_defects(case), duration=s.duration,
+    if point is not None:
+        rig = rig.driven_at(*point)
+    duration = s.duration if point is None else s.grid_duration
+    sim = simulate(rig, case_defects(case), duration=duration,
                    rates={name: ch.fs for name, ch in channels.items()}, seed=s.seed,
                    dt=s.dt, transient=s.transient)
     levels, spread, rms, signals = {}, {}, {}, {}
@@ -226,7 +280,7 @@ def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup],
                                window=s.window, hop=s.hop)
         batch = pipe.push(x, t0=sim.t0)
         if batch.t.size == 0:
-            raise ConfigError(f"{s.duration:g} s of signal gives no whole {s.window:g} s "
+            raise ConfigError(f"{duration:g} s of signal gives no whole {s.window:g} s "
                               f"feature window on channel {name}", key="duration")
         values = np.stack([batch.peak, batch.p2p, batch.rms], axis=-1)  # (n, bands, 3)
         med = np.median(values, axis=0)
@@ -240,7 +294,8 @@ def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup],
 def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT_CASES,
               channels: Mapping[str, ChannelSetup] | None = None,
               settings: Settings = Settings(), workers: int = 2,
-              progress: Callable[[str], None] | None = None) -> Study:
+              progress: Callable[[str, int, int], None] | None = None,
+              grid: bool = True) -> Study:
     """Simulate the healthy gear and every case, in parallel processes.
 
     Parameters
@@ -255,7 +310,10 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
     workers : int
         Worker processes; 1 runs in this process.
     progress : callable, optional
-        Called with each case name as it finishes.
+        Called as ``progress(what, done, total)`` when a run finishes (``what`` names its
+        case and operating point).
+    grid : bool
+        Also run the rig's operating grid, if its file names one.
 
     Notes
     -----
@@ -275,12 +333,24 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
     rig = load_rig(rig_path)
     rig_path = None if rig_path is None else str(rig_path)
     todo = (HEALTHY, *cases)
-    runs: dict[str, CaseRun] = {}
+    points = grid_points(rig) if grid else ()
+    # every case at the highest speed it will run, before any worker starts
+    top = max([rig.speed_rpm, *(s for s, _ in points)])
+    for c in todo:
+        check_step(rig, mesh_stiffness(rig.pair, case_defects(c)), settings.dt, top)
+    tasks = [(None, c) for c in todo] + [(pt, c) for pt in points for c in todo]
+    runs: dict[tuple, CaseRun] = {}
+
+    def done(task) -> None:
+        if progress:
+            pt, c = task
+            where = "nominal" if pt is None else f"{pt[0]:g} rpm, {pt[1]:g} N·m"
+            progress(f"{c} ({where})", len(runs), len(tasks))
+
     if workers <= 1:
-        for c in todo:
-            runs[c] = _run_case(rig_path, c, channels, settings)
-            if progress:
-                progress(c)
+        for task in tasks:
+            runs[task] = _run_case(rig_path, task[1], channels, settings, task[0])
+            done(task)
     else:
         # Workers forked from a fork server that has imported this module start at once;
         # a plain fork would copy the parent's threads (progress display) and their locks.
@@ -289,14 +359,24 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
             ctx.set_forkserver_preload([__name__])
         else:
             ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx) as pool:
-            futures = {pool.submit(_run_case, rig_path, c, channels, settings): c
-                       for c in todo}
+        with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=ctx) as pool:
+            futures = {pool.submit(_run_case, rig_path, c, channels, settings, pt): (pt, c)
+                       for pt, c in tasks}
             for fut in as_completed(futures):
                 runs[futures[fut]] = fut.result()
-                if progress:
-                    progress(futures[fut])
-    return Study(rig.name, rig.digest, channels, cases, settings, {c: runs[c] for c in todo})
+                done(futures[fut])
+
+    def study(pt, speed: float, load: float) -> Study:
+        return Study(rig.name, rig.digest, channels, cases, settings,
+                     {c: runs[pt, c] for c in todo},
+                     Operation(rig.pair.z1, rig.pair.z2, speed, load))
+
+    nominal = study(None, rig.speed_rpm, rig.load_torque)
+    if points:
+        speeds = rig.grid_speed_rpm
+        loads = rig.grid_load_torque
+        nominal.grid = StudyGrid(speeds, loads, tuple(study(pt, *pt) for pt in points))
+    return nominal
 
 
 def resolved(study: Study, channel: str,
@@ -351,22 +431,32 @@ def _signature(case: str, keys: Sequence[tuple[int, int]], logs: np.ndarray) -> 
 
 def channel_profile(study: Study, channel: str, noise_margin: float = NOISE_MARGIN,
                     dynamic_range_db: float = DYNAMIC_RANGE_DB) -> ChannelProfile:
-    """The profile section of one channel."""
+    """The profile section of one channel, with its operating grid if the study has one."""
     setup = study.channels[channel]
     names = band_names(setup.levels)
-    grid = lambda a: {b: dict(zip(FEATURES, map(float, a[i]), strict=True))  # noqa: E731
-                      for i, b in enumerate(names)}
+    table = lambda a: {b: dict(zip(FEATURES, map(float, a[i]), strict=True))  # noqa: E731
+                       for i, b in enumerate(names)}
     th = thresholds(study, channel, noise_margin, dynamic_range_db)
     pos = {(b, f): (i, j) for i, b in enumerate(names) for j, f in enumerate(FEATURES)}
     keys = [(t.band, t.feature) for t in th]
     sigs = tuple(_signature(c, [pos[k] for k in keys], np.log(study.ratios(channel, c)))
                  for c in study.cases) if keys else ()
+    grid = None
+    if study.grid is not None:
+        points = tuple(
+            OperatingPoint(pt.operation.speed_rpm, pt.operation.load_torque,
+                           table(pt.levels(channel)),
+                           {c: table(pt.ratios(channel, c)) for c in pt.cases},
+                           thresholds(pt, channel, noise_margin, dynamic_range_db))
+            for pt in study.grid.points)
+        grid = OperatingGrid(study.grid.speed_rpm, study.grid.load_torque, points,
+                             (study.operation.speed_rpm, study.operation.load_torque))
     return ChannelProfile(
         name=channel, kind=setup.kind, fs=setup.fs, levels=setup.levels, units=setup.units,
-        features=FEATURES, healthy=grid(study.levels(channel)),
-        ratios={c: grid(study.ratios(channel, c)) for c in study.cases},
+        features=FEATURES, healthy=table(study.levels(channel)),
+        ratios={c: table(study.ratios(channel, c)) for c in study.cases},
         thresholds=th, ranking=ranking(study, channel, dynamic_range_db),
-        signature_keys=tuple(f"{b}.{f}" for b, f in keys), signatures=sigs)
+        signature_keys=tuple(f"{b}.{f}" for b, f in keys), signatures=sigs, grid=grid)
 
 
 def build_profile(study: Study, noise_margin: float = NOISE_MARGIN,
@@ -393,8 +483,9 @@ def build_profile(study: Study, noise_margin: float = NOISE_MARGIN,
     prov = Provenance(rig=study.rig, rig_sha256=study.rig_sha256, package_version=__version__,
                       seed=s.seed, date=datetime.now(UTC).isoformat(timespec="seconds"),
                       duration=s.duration, transient=s.transient, dt=s.dt,
+                      grid_duration=None if study.grid is None else s.grid_duration,
                       aggregate=AGGREGATE, noise_margin=noise_margin,
                       dynamic_range_db=dynamic_range_db)
     return Profile(prov, "db5", s.mode, s.window, s.hop, study.cases,
                    {name: channel_profile(study, name, noise_margin, dynamic_range_db)
-                    for name in study.channels})
+                    for name in study.channels}, study.operation)

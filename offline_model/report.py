@@ -1,5 +1,6 @@
 """Plots of a diagnostic study: band features per case (the paper's Figs. 6, 7 and 14), the
-mesh stiffness over a revolution, and the simulated signals.
+mesh stiffness over a revolution, the simulated signals, and how the ratios move over the
+rig's operating grid.
 
 Every function writes PNG files with matplotlib's Agg backend (no display needed) and returns
 their paths.
@@ -18,7 +19,7 @@ import numpy as np  # noqa: E402
 
 from monitor.events import FEATURES  # noqa: E402
 
-from .diagnostics import HEALTHY, Study, case_defects  # noqa: E402
+from .diagnostics import HEALTHY, Study, case_defects, resolved, thresholds  # noqa: E402
 from .rig import load_rig  # noqa: E402
 from .stiffness import mesh_stiffness  # noqa: E402
 
@@ -124,6 +125,67 @@ def signal_plot(study: Study, channel: str, out_dir: Path) -> Path:
     return _save(fig, out_dir / f"{channel}_signal.png")
 
 
+def grid_plot(study: Study, channel: str, out_dir: Path, feature: str = "peak") -> Path:
+    """How the ratios to healthy move over the operating grid, one panel per defect case:
+    each resolved band's ratio against speed at the middle load, the spread over the loads
+    shaded and hollow markers where that point does not monitor it; below, the mesh
+    harmonics against speed with the band edges they cross (dotted: where they cross)."""
+    grid, setup = study.grid, study.channels[channel]
+    j = FEATURES.index(feature)
+    speeds = sorted({pt.operation.speed_rpm for pt in grid.points})
+    loads = sorted({pt.operation.load_torque for pt in grid.points})
+    mid = loads[len(loads) // 2]
+    at = {(pt.operation.speed_rpm, pt.operation.load_torque): pt for pt in grid.points}
+    shown = [i for i in range(len(setup.bands)) if resolved(study, channel)[i]]
+    fig, axes = plt.subplots(len(study.cases) + 1, 1, figsize=(9, 2.2 * len(study.cases) + 3),
+                             sharex=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, case in zip(axes, study.cases, strict=False):
+        for k, i in enumerate(shown):
+            band, c = setup.bands[i], colours[k % len(colours)]
+            r = np.array([[at[s, t].ratios(channel, case)[i, j] for t in loads] for s in speeds])
+            line = r[:, loads.index(mid)]
+            ax.fill_between(speeds, r.min(axis=1), r.max(axis=1), color=c, alpha=0.15)
+            ax.plot(speeds, line, color=c, label=f"{band.name} {band.f_lo:g}–{band.f_hi:g} Hz")
+            watched = [(band.name, feature) in {(th.band, th.feature)
+                                                for th in thresholds(at[s, mid], channel)}
+                       for s in speeds]
+            for s, y, w in zip(speeds, line, watched, strict=True):
+                ax.plot(s, y, "o", color=c, mfc=c if w else "white")
+        ax.axhline(1.0, color="k", lw=0.8)
+        ax.set_ylabel(f"{case}\n{LABELS[feature]} / healthy", fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[0].set_title(f"{channel.upper()}: ratio to healthy over the operating grid "
+                      f"(load {min(loads):g}–{max(loads):g} N·m shaded, line at {mid:g} N·m; "
+                      "hollow: not monitored)", fontsize=9)
+    axes[0].legend(fontsize=7, ncol=2)
+    ax = axes[-1]
+    op = study.operation
+    n = np.linspace(min(speeds), max(speeds), 50)
+    for k, style in zip(range(1, 5), ("-", "--", "-.", ":"), strict=True):
+        ax.plot(n, k * op.z1 * n / 60.0, "k", ls=style, lw=1.2, label=f"{k} × mesh")
+    lo, hi = 0.5 * op.z1 * min(speeds) / 60.0, 4.5 * op.z1 * max(speeds) / 60.0
+    for b in setup.bands[:-1]:
+        if lo < b.f_lo < hi:
+            ax.axhline(b.f_lo, color="0.5", lw=0.8, ls="--")
+            ax.text(min(speeds), b.f_lo * 1.03, f" {b.name} from {b.f_lo:g} Hz", fontsize=7,
+                    ha="left", va="bottom", color="0.4")
+    # speeds at which a mesh harmonic crosses a band edge
+    crossings = {round(b.f_lo * 60.0 / (k * op.z1), 1) for b in setup.bands[:-1]
+                 for k in range(1, 5) if min(speeds) < b.f_lo * 60.0 / (k * op.z1) < max(speeds)}
+    for x in sorted(crossings):
+        for a in axes:
+            a.axvline(x, color="tab:red", lw=0.8, ls=":")
+        ax.text(x, hi / 1.25, f" {x:g} rpm", fontsize=7, color="tab:red", va="top")
+    ax.set_yscale("log")
+    ax.set_ylim(lo, hi)
+    ax.set_ylabel("frequency (Hz)")
+    ax.set_xlabel("speed of the driving gear (rpm)")
+    ax.legend(fontsize=7, ncol=4, loc="lower right")
+    ax.grid(alpha=0.3)
+    return _save(fig, out_dir / f"{channel}_grid.png")
+
+
 def write_report(study: Study, out_dir: str | Path, rig_path=None) -> list[Path]:
     """Every plot of ``study`` into ``out_dir`` (created); the rig drives the stiffness plot."""
     out = Path(out_dir)
@@ -133,4 +195,6 @@ def write_report(study: Study, out_dir: str | Path, rig_path=None) -> list[Path]
         paths += feature_bars(study, ch, out)
         paths.append(ratio_bars(study, ch, out))
         paths.append(signal_plot(study, ch, out))
+        if study.grid is not None and study.cases:
+            paths.append(grid_plot(study, ch, out))
     return paths

@@ -13,8 +13,10 @@ from drivers.replay import ReplaySource
 from monitor.cli import main
 from monitor.detection.profile import load_profile
 
-#: short runs: 0.5 s after 0.2 s of start-up, 0.1 s windows
-SHORT = ["--duration", "0.5", "--transient", "0.2", "--window", "0.1", "--hop", "0.05"]
+#: short runs: 0.5 s after 0.2 s of start-up (at the nominal point and every grid point),
+#: 0.1 s windows
+SHORT = ["--duration", "0.5", "--grid-duration", "0.5", "--transient", "0.2", "--window", "0.1",
+         "--hop", "0.05"]
 
 
 def test_sensitivity_json_gives_bands_with_healthy_levels_and_ratios():
@@ -42,7 +44,11 @@ def test_thresholds_writes_a_profile_the_monitor_loads(tmp_path, capsys):
     profile = load_profile(out)
     assert list(profile.channels) == ["vs"] and profile.cases == ("tip_2mm",)
     assert profile.provenance.duration == 0.5 and profile.window == 0.1
-    assert "wrote" in capsys.readouterr().out
+    assert profile.provenance.grid_duration == 0.5 and profile.operation.speed_rpm == 1487.0
+    assert len(profile.channel("vs").grid.points) == 9  # the paper rig's operating grid
+    printed = capsys.readouterr().out
+    assert "vs: 9 operating points (1041–1487 rpm, 1.01–1.51 N·m)" in printed
+    assert "wrote" in printed
 
 
 def test_simulate_writes_a_recording_the_replay_driver_reads(tmp_path):
@@ -71,6 +77,7 @@ def test_simulate_writes_a_recording_the_replay_driver_reads(tmp_path):
         (["simulate", "--out", "x.wav"], "expected a .npz"),
         (["simulate", "--out", "x.npz", "--seed", "-3"], "--seed"),
         (["thresholds", "--window", "0.15", "--out", "p.json"], "whole multiple"),
+        (["thresholds", "--grid-duration", "0", "--out", "p.json"], "--grid-duration"),
         (["sensitivity", "--channel", "ae", "--window", "0.01", "--hop", "0.01"],
          "too short for 9 levels"),
         (["report", "--rig", "no_such_rig.toml", "--out", "r"], "no_such_rig.toml"),

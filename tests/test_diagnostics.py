@@ -18,21 +18,38 @@ from offline_model.diagnostics import (
     Settings,
     Study,
     build_profile,
+    grid_points,
     ranking,
     resolved,
     run_study,
     thresholds,
 )
-from offline_model.rig import load_rig
+from offline_model.rig import PAPER_RIG, load_rig
 
-SHORT = Settings(duration=0.5, transient=0.2, window=0.1, hop=0.05)
+SHORT = Settings(duration=0.5, grid_duration=0.5, transient=0.2, window=0.1, hop=0.05)
 VS = {"vs": ChannelSetup("vs", 10_000.0, 6)}
 
 
 @pytest.fixture(scope="module")
 def short_study() -> Study:
-    """The paper's rig, healthy and both tip removals, 0.5 s each, VS only."""
-    return run_study(None, ("tip_1mm", "tip_2mm"), VS, SHORT, workers=1)
+    """The paper's rig at its nominal point, healthy and both tip removals, 0.5 s each, VS."""
+    return run_study(None, ("tip_1mm", "tip_2mm"), VS, SHORT, workers=1, grid=False)
+
+
+@pytest.fixture(scope="module")
+def speed_grid_study(tmp_path_factory) -> Study:
+    """The paper's rig with a grid of two speeds and no load axis, healthy and 1 mm tip."""
+    text = PAPER_RIG.read_text(encoding="utf-8")
+    text = text.replace("grid_speed_rpm = [1041.0, 1264.0, 1487.0]",
+                        "grid_speed_rpm = [1041.0, 1487.0]")
+    text = text.replace("grid_load_torque_Nm = [1.01, 1.26, 1.51]\n", "")
+    rig = tmp_path_factory.mktemp("rig") / "two_speeds.toml"
+    rig.write_text(text, encoding="utf-8")
+    done = []
+    study = run_study(rig, ("tip_1mm",), VS, SHORT, workers=1,
+                      progress=lambda what, n, total: done.append((what, n, total)))
+    study.progress = done
+    return study
 
 
 def handmade_study() -> Study:
@@ -154,3 +171,39 @@ def test_validation_page_quotes_the_builtin_profile():
     for x, band, r1, r2 in rows:
         assert float(r1) == pytest.approx(vs.ratios["tip_1mm"][band][feature[x]], abs=0.006)
         assert float(r2) == pytest.approx(vs.ratios["tip_2mm"][band][feature[x]], abs=0.006)
+
+
+def test_the_grid_runs_every_case_at_every_operating_point(speed_grid_study):
+    study = speed_grid_study
+    assert study.progress[-1][1:] == (6, 6)  # healthy and tip_1mm, nominal and 2 points
+    assert {what for what, *_ in study.progress} >= {"healthy (nominal)",
+                                                      "tip_1mm (1041 rpm, 1.26292 N·m)"}
+    grid = study.grid
+    assert (grid.speed_rpm, grid.load_torque) == ((1041.0, 1487.0), ())
+    slow, fast = grid.points
+    assert (slow.operation.speed_rpm, fast.operation.speed_rpm) == (1041.0, 1487.0)
+    assert slow.operation.load_torque == study.operation.load_torque  # the nominal load
+    # at 0.7 × the mesh line (520 Hz) lies below d3 (625–1250 Hz)
+    assert slow.levels("vs")[2, 0] < 0.6 * fast.levels("vs")[2, 0]
+
+
+def test_the_profile_carries_each_points_own_ratios_and_thresholds(speed_grid_study, tmp_path):
+    study = speed_grid_study
+    build_profile(study).save(tmp_path / "p.json")
+    p = load_profile(tmp_path / "p.json")
+    assert p.operation.speed_rpm == 1487.0 and p.provenance.grid_duration == 0.5
+    vs = p.channel("vs")
+    slow = study.grid.points[0]
+    assert vs.ratio_array("tip_1mm", 1041.0) == pytest.approx(slow.ratios("vs", "tip_1mm"))
+    assert vs.ratio_array("tip_1mm", 800.0) == pytest.approx(slow.ratios("vs", "tip_1mm"))
+    assert vs.healthy_array(1041.0) == pytest.approx(slow.levels("vs"))
+    at_slow = {(t.band, t.feature): t for t in thresholds(slow, "vs")}
+    assert {(t.band, t.feature) for t in vs.grid.points[0].thresholds} == set(at_slow)
+    assert vs.ratio_array("tip_1mm") == pytest.approx(study.ratios("vs", "tip_1mm"))
+
+
+def test_grid_points_of_the_paper_rig_are_its_speeds_times_its_loads():
+    rig = load_rig()
+    points = grid_points(rig)
+    assert len(points) == 9 and points[0] == (1041.0, 1.01) and points[-1] == (1487.0, 1.51)
+    assert grid_points(rig.driven_at(1000.0, 1.0)) == points

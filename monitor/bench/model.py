@@ -6,9 +6,10 @@
   AE 100 kHz.
 - ``vs_solve_ivp``: the integrator against scipy's adaptive ``solve_ivp`` (RK45) on the same
   right-hand side over a short span, as the ratio of wall time per simulated second.
-- ``thresholds``: wall time of the diagnostic algorithm for the paper rig (healthy + 4 defect
-  cases, 2 s each, VS and AE, 2 worker processes) against its 30 s budget, as
-  ``gearwatch model thresholds`` runs it (``--quick``: 0.5 s per case).
+- ``thresholds``: wall time of the diagnostic algorithm for the paper rig against its 30 s
+  budget, as ``gearwatch model thresholds`` runs it: healthy + 4 defect cases, 2 s each at
+  the nominal point and 1 s each at the 9 points of the rig's operating grid, VS and AE,
+  2 worker processes (``--quick``: 0.5 s per case everywhere).
 """
 
 from __future__ import annotations
@@ -53,10 +54,12 @@ def run(quick: bool = False) -> list[Result]:
     ivp_rate = ivp_span / t_ivp
     note = f"RK45 rtol 1e-6, {out.nfev} right-hand sides over {ivp_span * 1e3:g} ms"
 
-    duration = 0.5 if quick else 2.0
+    settings = Settings(duration=0.5, grid_duration=0.5) if quick else Settings()
     t0 = time.perf_counter()
-    build_profile(run_study(settings=Settings(duration=duration), workers=2))
+    study = run_study(settings=settings, workers=2)
+    build_profile(study)
     t_thresholds = time.perf_counter() - t0
+    points = len(study.grid.points) if study.grid else 0
     return [
         Result("model", "integrator", model_rate, "simulated s / wall s", "real time",
                model_rate, 2.0, True, "paper rig, dt = 1 µs, one core"),
@@ -65,6 +68,7 @@ def run(quick: bool = False) -> list[Result]:
         Result("model", "vs_solve_ivp", model_rate, "simulated s / wall s",
                "scipy solve_ivp RK45 on the same rhs", model_rate / ivp_rate, None, True, note),
         Result("model", "thresholds", t_thresholds, "s", "30 s budget", t_thresholds / 30.0,
-               1.0, False, f"paper rig, healthy + 4 cases × {duration:g} s, VS and AE, "
-                           "2 workers"),
+               1.0, False, f"paper rig, healthy + 4 cases × {settings.duration:g} s nominal "
+                           f"and × {settings.grid_duration:g} s at {points} grid points, "
+                           "VS and AE, 2 workers"),
     ]

@@ -43,6 +43,9 @@ def add_parser(sub) -> None:
                        default="reconstructed", help="band signals (default reconstructed)")
         q.add_argument("--window", type=float, default=0.2, help="feature window, s (0.2)")
         q.add_argument("--hop", type=float, default=0.1, help="feature hop, s (0.1)")
+        q.add_argument("--grid-duration", type=float, default=1.0,
+                       help="simulated seconds per case at each point of the rig's "
+                            "operating grid (default 1)")
         q.add_argument("--workers", type=int, default=2, help="worker processes (2)")
         q.add_argument("--quiet", action="store_true", help="no progress display")
 
@@ -112,31 +115,36 @@ def _check_common(args) -> None:
         raise ConfigError(f"must be >= 0, got {args.seed!r}", key="--seed")
 
 
-def _study(args):
+def _study(args, grid: bool = True):
+    """Run the study the options ask for; ``grid``: also over the rig's operating grid."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
     from offline_model.diagnostics import DEFAULT_CASES, Settings, run_study
 
     _check_common(args)
+    if not args.grid_duration > 0:
+        raise ConfigError(f"must be > 0, got {args.grid_duration!r}", key="--grid-duration")
     channels = parse_channels(args.channel)
-    settings = Settings(duration=args.duration, transient=args.transient, seed=args.seed,
-                        dt=args.dt, window=args.window, hop=args.hop, mode=args.mode)
+    settings = Settings(duration=args.duration, grid_duration=args.grid_duration,
+                        transient=args.transient, seed=args.seed, dt=args.dt,
+                        window=args.window, hop=args.hop, mode=args.mode)
     cases = tuple(args.case) if args.case else DEFAULT_CASES
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), transient=True,
                   console=Console(stderr=True), disable=args.quiet) as bar:
-        task = bar.add_task("simulating cases", total=len(cases) + 1)
+        task = bar.add_task("simulating cases", total=None)
         return run_study(args.rig, cases, channels, settings, workers=args.workers,
-                         progress=lambda case: bar.update(
-                             task, advance=1, description=f"done: {case}"))
+                         progress=lambda what, done, total: bar.update(
+                             task, completed=done, total=total, description=f"done: {what}"),
+                         grid=grid)
 
 
 def run_sensitivity(args) -> int:
     args.channel = args.channel or ["vs"]
     if len(args.channel) > 1:
         raise ConfigError("sensitivity takes one channel (vs or ae)", key="--channel")
-    study = _study(args)
+    study = _study(args, grid=False)
     (channel,) = study.channels
     table = study.sensitivity(channel)
     if args.json:
@@ -181,6 +189,10 @@ def run_thresholds(args) -> int:
     for name, ch in profile.channels.items():
         top = ", ".join(f"{s.band}.{s.feature}" for s in ch.ranking[:3])
         print(f"{name}: {len(ch.thresholds)} band features monitored; most sensitive: {top}")
+        if ch.grid is not None:
+            axes = [f"{min(a):g}–{max(a):g} {unit}" for a, unit in
+                    ((ch.grid.speed_rpm, "rpm"), (ch.grid.load_torque, "N·m")) if a]
+            print(f"{name}: {len(ch.grid.points)} operating points ({', '.join(axes)})")
     print(f"wrote {args.out}")
     return 0
 
