@@ -131,8 +131,9 @@ class Settings:
     duration : float
         Analysed simulated time per case, s.
     grid_duration : float
-        Analysed simulated time per case at each point of the operating grid, s: shorter,
-        so the grid costs about as much again as the nominal study, not nine times as much.
+        Analysed simulated time per case at each point of the operating grid, s: shorter
+        than ``duration``, so that the grid's many runs keep the thresholds run within its
+        budget (`monitor.bench.model`).
     transient : float
         Start-up time simulated and discarded first, s.
     seed : int

@@ -250,6 +250,9 @@ def test_operation_and_grid_round_trip(tmp_path):
     p.save(tmp_path / "grid.json")
     assert load_profile(tmp_path / "grid.json") == p
     assert p.operation.mesh_frequency() == 750.0 and p.operation.mesh_frequency(1000) == 500.0
+    with pytest.raises(ProfileError, match="not the profile's operation") as exc:
+        dataclasses.replace(p, operation=Operation(30, 40, 1400.0, 1.5))
+    assert exc.value.key == "channels.vs.grid"
 
 
 def test_arrays_interpolate_bilinearly_over_the_grid_and_clamp_at_its_edges():

@@ -494,6 +494,14 @@ class Profile:
     channels: dict[str, ChannelProfile]
     operation: Operation | None = None
 
+    def __post_init__(self):
+        nominal = None if self.operation is None else (self.operation.speed_rpm,
+                                                       self.operation.load_torque)
+        for name, ch in self.channels.items():
+            if ch.grid is not None and ch.grid.nominal != nominal:
+                raise ProfileError(f"the grid's nominal point {ch.grid.nominal} is not the "
+                                   f"profile's operation {nominal}", key=f"channels.{name}.grid")
+
     def channel(self, name: str) -> ChannelProfile:
         """The channel called ``name``; `ProfileError` if the profile has none."""
         if name not in self.channels:
