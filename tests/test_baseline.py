@@ -69,8 +69,9 @@ def test_median_spread_and_tails_are_in_log_space_and_shrug_off_an_outlier():
     b = ln.result()
     assert b.median[0, PEAK] == pytest.approx(1.0, abs=0.01)
     assert b.spread[0, PEAK] == pytest.approx(0.05, rel=0.2)  # the log's scatter, robustly
-    assert b.excess_down[0, PEAK] == pytest.approx(0.6 * 0.05, rel=0.3)  # a normal tail …
-    assert b.excess_up[0, PEAK] > b.excess_down[0, PEAK]  # … and the one the knock lengthens
+    # both tails normal: the knock does not lengthen the upper one
+    assert b.tail_down[0, PEAK] == pytest.approx(0.6865 * 0.05, rel=0.3)
+    assert b.tail_up[0, PEAK] == pytest.approx(0.6865 * 0.05, rel=0.3)
     assert b.median[:, P2P].tolist() == [2.0, 2.0, 2.0]
     assert b.spread[:, RMS].tolist() == [0.0] * 3
 
@@ -144,7 +145,7 @@ def test_a_single_bin_file_of_the_first_schema_loads_as_the_nominal_bin(tmp_path
     (b,) = s.baselines.values()
     assert b.key == (0, None)  # learned where the rig ran: at its nominal speed
     assert b.spread[0, PEAK] == pytest.approx(0.05)  # a linear spread, as a relative one
-    assert b.excess_up[0, PEAK] == pytest.approx(0.6012 * 0.05)
+    assert b.tail_up[0, PEAK] == pytest.approx(0.6865 * 0.05)
 
 
 _WRITER = """

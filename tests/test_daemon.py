@@ -44,7 +44,7 @@ latch = {str(latch).lower()}
 driver = "simulated"
 
 [sources.sim.options]
-schedule = [[0.0, "healthy"], [2.5, "tip_2mm"]]
+schedule = [[0.0, "healthy"], [4.0, "tip_2mm"]]
 duration = 600.0
 channels = {{ vs = {{ noise = 0.05 }} }}
 

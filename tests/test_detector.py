@@ -402,7 +402,7 @@ def learned(tiny_profile_dict, spread=0.02, n_windows=200, profile=True, **limit
     shape = (3, 3)
     b = Baseline("vs", 1000.0, 2, "reconstructed", 0.2, 0.1, n_windows * 0.1, n_windows, 0.2,
                  0.2 + n_windows * 0.1, np.tile(HEALTHY, (3, 1)), np.full(shape, spread),
-                 np.full(shape, 0.6 * spread), np.full(shape, 0.6 * spread))
+                 np.full(shape, 0.6865 * spread), np.full(shape, 0.6865 * spread))
     return build_thresholds(from_dict(tiny_profile_dict) if profile else None, "vs",
                             fs=1000.0, levels=2, mode="reconstructed", window=0.2, hop=0.1,
                             baseline=b, settings=LimitSettings(**limits))

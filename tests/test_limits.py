@@ -38,7 +38,7 @@ def learn(y: np.ndarray):
         assert ln.push_rows(0.1 * np.arange(row.size), values)
         b = ln.result()
         assert b.n_windows == row.size
-        stats.append((np.log(b.median[0, 0]), b.spread[0, 0], b.excess_up[0, 0]))
+        stats.append((np.log(b.median[0, 0]), b.spread[0, 0], b.tail_up[0, 0]))
         assert b.bands == bands
     return [np.array(s) for s in zip(*stats, strict=True)]
 

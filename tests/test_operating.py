@@ -37,8 +37,9 @@ def test_a_steady_speed_is_steady_and_a_ramp_is_not():
     t = 0.1 * np.arange(1, 31)
     rpm = np.where(t < 2.0, 1487.0, 1487.0 - 150.0 * (t - 2.0))  # ramps from 2 s on
     points = state.add_speed(speeds(t, rpm))
-    assert [p.steady for p in points[:9]] == [False] * 9  # not yet a second of estimates
-    assert all(p.steady for p in points[10:20]) and points[15].bin == "1487 rpm"
+    # a young stream is steady from its third estimate (the rig was running already)
+    assert [p.steady for p in points[:3]] == [False, False, True]
+    assert all(p.steady for p in points[2:20]) and points[15].bin == "1487 rpm"
     assert not any(p.steady for p in points[23:])  # moved more than half a bin
     regime = state.regime(1.55)
     assert regime.bin is not None and regime.point.t == pytest.approx(1.5)

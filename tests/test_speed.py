@@ -35,7 +35,8 @@ def push_in_blocks(est, x, fs, sizes):
 def test_a_steady_shaft_is_read_to_a_fraction_of_an_rpm():
     fs = 10_000.0
     out = TachoSpeed(fs).push(pulses(np.full(int(5 * fs), 1487.0)), 0.0)
-    assert out.t.tolist() == pytest.approx(0.1 * np.arange(1, 51))  # one per hop
+    assert out.t.tolist() == pytest.approx(0.1 * np.arange(1, 51))  # one per hop, from the
+    # first: two pulses (a period) come within its 0.1 s
     assert np.abs(out.rpm[5:] - 1487.0).max() < 0.5
 
 
@@ -64,18 +65,18 @@ def test_a_ramp_is_followed_and_a_stopping_shaft_falls_to_zero():
     assert after[-1] == 0.0  # and stopped after the timeout
 
 
-def test_noise_without_pulses_tells_no_speed():
-    noise = 0.05 * np.random.default_rng(1).standard_normal(20_000)
-    assert np.isnan(TachoSpeed(10_000.0).push(noise, 0.0).rpm).all()
+def test_noise_without_pulses_tells_no_speed_then_a_stopped_shaft():
+    noise = 0.05 * np.random.default_rng(1).standard_normal(30_000)
+    out = TachoSpeed(10_000.0, timeout=2.0).push(noise, 0.0)
+    assert out.t.min() > 2.0 and (out.rpm == 0.0).all()  # nothing to tell, then no pulse
 
 
 def test_the_mesh_line_of_the_model_gives_its_nominal_speed():
     x = np.load(REPLAY_DATA / "healthy.npz")["vs"].astype(np.float64)
     out = MeshSpeed(10_000.0, teeth=30, nominal_rpm=1487.0).push(x, 0.0)
-    assert np.isnan(out.rpm[:4]).all()  # the first half second fills the analysis span
-    assert np.abs(out.rpm[5:] - 1487.0).max() < 1.0
-    # each estimate stands for the middle of the half second it analysed
-    assert out.t[5] == pytest.approx(0.6 - 0.25)
+    assert np.abs(out.rpm - 1487.0).max() < 1.0
+    # from the first whole half second on, each estimate stands for its middle
+    assert out.t[0] == pytest.approx(0.5 - 0.25) and len(out.t) == 76
 
 
 def test_the_mesh_line_is_tracked_through_a_speed_ramp_in_blocks_of_any_size():
@@ -86,9 +87,8 @@ def test_the_mesh_line_is_tracked_through_a_speed_ramp_in_blocks_of_any_size():
     rng = np.random.default_rng(2)
     x = np.sin(phase) + 0.4 * np.sin(2 * phase + 1.0) + 0.5 * rng.standard_normal(t.size)
     times, est = push_in_blocks(MeshSpeed(fs, teeth, 1487.0), x, fs, [1000, 17, 4096])
-    ok = ~np.isnan(est)
-    assert ok[5:].all()
-    assert np.abs(est[ok] - np.interp(times[ok], t, rpm)).max() < 6.0  # within 0.5 %
+    assert not np.isnan(est).any()
+    assert np.abs(est - np.interp(times, t, rpm)).max() < 6.0  # within 0.5 %
 
 
 def test_a_fast_channel_is_averaged_down_and_still_finds_the_line():

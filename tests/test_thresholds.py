@@ -25,7 +25,7 @@ def baseline(median, spread, n_windows=200, **changes) -> Baseline:
     fields = {"channel": "vs", "fs": 1000.0, "levels": 2, "mode": "reconstructed",
               "window": 0.2, "hop": 0.1, "seconds": n_windows * 0.1, "n_windows": n_windows,
               "t_start": 0.2, "t_end": 0.2 + n_windows * 0.1, "median": median,
-              "spread": spread, "excess_up": 0.6012 * spread, "excess_down": 0.6012 * spread}
+              "spread": spread, "tail_up": 0.6865 * spread, "tail_down": 0.6865 * spread}
     return Baseline(**{**fields, **changes})
 
 
@@ -54,26 +54,33 @@ def test_learned_thresholds_are_the_baseline_times_the_model_ratios(tiny_profile
 
 
 def test_learned_alert_keeps_clear_of_the_healthy_scatter(tiny_profile_dict):
-    # peak scatters by 20 % (log) around 0.1: ×1.2 would be inside its own scatter
-    wide = baseline((0.1, 0.2, 0.05), (0.2, 0.001, 0.001))
-    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=wide)
-    assert th.alert[0, PEAK] > 0.1 * np.exp(5 * 0.2)
-    assert th.danger[0, PEAK] == th.alert[0, PEAK]  # never below alert
+    profile = from_dict(tiny_profile_dict)  # d1 peak: alert ×1.2, danger ×1.5
+    # peak scatters by 1.5 % (log) around 0.1: ×1.2 would be inside its own scatter's reach
+    some = baseline((0.1, 0.2, 0.05), (0.015, 0.001, 0.001))
+    th = build_thresholds(profile, "vs", **CONFIG, baseline=some)
+    assert 0.12 < th.alert[0, PEAK] < 0.15 and th.danger[0, PEAK] == pytest.approx(0.15)
     assert th.alert[0, P2P] == pytest.approx(0.24)  # p2p: the model's ratio is the higher
-    fewer = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=wide,
+    fewer = build_thresholds(profile, "vs", **CONFIG, baseline=some,
                              settings=LimitSettings(false_alarms_per_hour=100.0))
     assert fewer.alert[0, PEAK] < th.alert[0, PEAK]  # more false alarms allowed: closer
+    assert not th.capped.any()
 
 
-def test_statistical_limits_widen_for_a_short_baseline_and_a_heavy_tail(tiny_profile_dict):
-    profile = from_dict(tiny_profile_dict)
-    long, short = (build_thresholds(profile, "vs", **CONFIG,
+def test_a_scatter_wider_than_the_model_danger_is_held_there_and_said(tiny_profile_dict):
+    wide = baseline((0.1, 0.2, 0.05), (0.2, 0.001, 0.001))  # 20 %: past ×1.5
+    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=wide)
+    assert th.alert[0, PEAK] == th.danger[0, PEAK] == pytest.approx(0.15)
+    assert th.capped[:2, PEAK].all() and not th.capped[:, P2P].any()
+
+
+def test_statistical_limits_widen_for_a_short_baseline_and_a_heavy_tail():
+    long, short = (build_thresholds(None, "vs", **CONFIG,
                                     baseline=baseline((1, 1, 1), (0.2, 0.2, 0.2), n))
                    for n in (2000, 40))
     assert short.alert[0, PEAK] > long.alert[0, PEAK]
-    assert short.h_up[0, PEAK] < long.h_up[0, PEAK] or short.k_up[0, PEAK] > long.k_up[0, PEAK]
-    heavy = baseline((1, 1, 1), (0.2, 0.2, 0.2), 2000, excess_up=np.full((3, 3), 0.5))
-    th = build_thresholds(profile, "vs", **CONFIG, baseline=heavy)
+    assert short.k_up[0, PEAK] > long.k_up[0, PEAK]
+    heavy = baseline((1, 1, 1), (0.2, 0.2, 0.2), 2000, tail_up=np.full((3, 3), 0.5))
+    th = build_thresholds(None, "vs", **CONFIG, baseline=heavy)
     assert th.alert[0, PEAK] > long.alert[0, PEAK]  # the upper tail only …
     assert th.alert_low[0, PEAK] == long.alert_low[0, PEAK]  # … not the lower one
     assert th.scale_up[0, PEAK] > long.scale_up[0, PEAK]

@@ -11,6 +11,7 @@ import can
 import numpy as np
 import pytest
 
+from drivers import ChannelSpec
 from monitor.detection.profile import builtin_profile
 from monitor.events import Alarm
 from monitor.outputs.can import database
@@ -18,6 +19,7 @@ from monitor.runtime.validation import default_config, replay, score
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
 MANIFEST = REPLAY_DATA / "manifest.toml"
+VS = [ChannelSpec("vs", "vs", 10_000.0, "m/s^2")]
 
 
 def alarm(t: float, level: str = "alert", previous: str = "normal", band: str = "d2") -> Alarm:
@@ -41,7 +43,7 @@ def test_score_counts_detection_delay_and_false_alarms():
 
 @pytest.fixture(scope="module")
 def shipped_report(tmp_path_factory):
-    cfg = default_config("builtin", ["vs"], builtin_profile(), baseline_seconds=4.0,
+    cfg = default_config("builtin", VS, builtin_profile(), baseline_seconds=4.0,
                          state_dir=str(tmp_path_factory.mktemp("state")))
     return replay([MANIFEST], cfg)
 
@@ -62,7 +64,7 @@ def test_shipped_recordings_are_scored(shipped_report):
 
 
 def test_replay_is_deterministic(shipped_report, tmp_path):
-    cfg = default_config("builtin", ["vs"], builtin_profile(), baseline_seconds=4.0,
+    cfg = default_config("builtin", VS, builtin_profile(), baseline_seconds=4.0,
                          state_dir=str(tmp_path))
     again = replay([MANIFEST], cfg)
     timeline = [(a.t, a.band, a.feature, a.level, a.value) for a in again.alarms]
@@ -86,7 +88,7 @@ def faulty_recording(tmp_path: Path) -> Path:
 
 
 def test_nonfinite_flat_and_clipped_signals_raise_sensor_faults(tmp_path):
-    cfg = default_config("builtin", ["vs"], builtin_profile(), baseline_seconds=2.0,
+    cfg = default_config("builtin", VS, builtin_profile(), baseline_seconds=2.0,
                          state_dir=str(tmp_path / "state"))
     report = replay([faulty_recording(tmp_path)], cfg, block_size=1000)
     faults = [(round(a.t, 1), a.reason) for a in report.alarms if a.level == "sensor_fault"]

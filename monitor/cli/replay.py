@@ -22,7 +22,9 @@ def add_parser(sub) -> None:
     p.add_argument("--config", metavar="FILE",
                    help="rig configuration: channels, thresholds, detector, outputs")
     p.add_argument("--profile", metavar="FILE",
-                   help="thresholds profile JSON (default: the config's, else the built-in)")
+                   help="thresholds profile JSON, or 'baseline' for no model: every band of "
+                        "every channel from the learned baseline (default: the config's, else "
+                        "the built-in)")
     p.add_argument("--baseline-seconds", type=float, metavar="S",
                    help="learn the healthy baseline over the first S s (default without "
                         "--config: the profile's absolute levels)")
@@ -60,7 +62,8 @@ def _config(args, state_dir: str):
         cfg = load_config(args.config)
         thresholds = dict(cfg.thresholds)
         if args.profile:
-            thresholds["profile"] = str(Path(args.profile).resolve())
+            thresholds["profile"] = (args.profile if args.profile == "baseline"
+                                     else str(Path(args.profile).resolve()))
         if args.baseline_seconds:
             thresholds.update(mode="learned", baseline_seconds=args.baseline_seconds,
                               baseline_file="")
@@ -68,15 +71,20 @@ def _config(args, state_dir: str):
         return from_dict({"rig": {**cfg.rig, "state_dir": str(Path(state_dir).resolve())},
                           "thresholds": thresholds, "detector": cfg.detector,
                           "sources": cfg.sources, "channels": cfg.channels, "health": cfg.health,
-                          "outputs": _outputs(args, cfg.outputs)}, cfg.file)
-    profile = load_profile(args.profile) if args.profile else builtin_profile()
+                          "operating": cfg.operating, "outputs": _outputs(args, cfg.outputs)},
+                         cfg.file)
+    if args.profile == "baseline":
+        name, profile = "baseline", None
+    elif args.profile:
+        name, profile = str(Path(args.profile).resolve()), load_profile(args.profile)
+    else:
+        name, profile = "builtin", builtin_profile()
     with ReplaySource(args.files[0]) as src:
-        names = [s.name for s in src.channels if s.name in profile.channels]
-    if not names:
-        raise ConfigError(f"none of the recording's channels is in the profile (it has "
-                          f"{', '.join(profile.channels)}); name them in a sidecar", args.files[0])
-    cfg = default_config(str(Path(args.profile).resolve()) if args.profile else "builtin",
-                         names, profile, args.baseline_seconds, state_dir)
+        specs = src.channels
+    try:
+        cfg = default_config(name, specs, profile, args.baseline_seconds, state_dir)
+    except ConfigError as exc:
+        raise ConfigError(exc.message, args.files[0], exc.key) from None
     return dataclasses.replace(cfg, outputs=_outputs(args, {}))
 
 

@@ -9,8 +9,10 @@ shift (`monitor.detection.limits`):
 - ``median``: the median feature value (the reference every ratio is taken to);
 - ``spread``: 1.4826 × the median absolute deviation of ``ln(value)`` (the relative scatter;
   the standard deviation of the log for log-normal data);
-- ``excess_up`` / ``excess_down``: the mean distance of ``ln(value)`` beyond its upper / lower
-  quartile, which measures how heavy each tail is.
+- ``tail_up`` / ``tail_down``: the median distance of ``ln(value)`` beyond its upper / lower
+  quartile over ln 2, the scale of an exponential tail, which measures how heavy each tail is
+  (a median, so that the few windows of a defect that began as learning ended do not inflate
+  it).
 
 A `BaselineSet` holds one `Baseline` per learned bin of a channel and is stored as one JSON
 file (schema ``"gearwatch.baseline/2"``), written atomically — temporary file, fsync, rename,
@@ -40,6 +42,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -51,7 +54,7 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES
 from monitor.schema import Field, check, load_json
 
-from .limits import NORMAL_EXCESS
+from .limits import NORMAL_TAIL
 from .operating import Key
 
 SCHEMA = "gearwatch.baseline/2"
@@ -64,9 +67,8 @@ _NUM = {"type": float, "minimum": 0, "maximum": 1e12}
 _LOG = {"type": float, "minimum": 0, "maximum": 50.0}  # natural-log units: e^50 is no scatter
 _STAT = {"median": Field(**_NUM, doc="median over the learning windows"),
          "spread": Field(**_LOG, doc="1.4826 × MAD of ln(value)"),
-         "excess_up": Field(**_LOG, doc="mean excess of ln(value) beyond its upper quartile"),
-         "excess_down": Field(**_LOG,
-                              doc="mean excess of ln(value) beyond its lower quartile")}
+         "tail_up": Field(**_LOG, doc="scale of the tail of ln(value) above its quartile"),
+         "tail_down": Field(**_LOG, doc="scale of the tail of ln(value) below its quartile")}
 _BAND = {"band": Field(str, doc="band name, d1 … aL"),
          "f_lo": Field(float, minimum=0, maximum=1e12, doc="lower band limit, Hz"),
          "f_hi": Field(float, minimum=0, maximum=1e12, doc="upper band limit, Hz"),
@@ -121,7 +123,7 @@ class Baseline:
     n_windows : int
     t_start, t_end : float
         Stream time of the first and last learning window's end, s.
-    median, spread, excess_up, excess_down : ndarray, shape (n_bands, 3)
+    median, spread, tail_up, tail_down : ndarray, shape (n_bands, 3)
         Band order, `monitor.events.FEATURES` order (module docstring); the median in the
         band signal's units, the others in natural-log units.
     key : (int or None, int or None)
@@ -142,8 +144,8 @@ class Baseline:
     t_end: float
     median: np.ndarray = field(repr=False)
     spread: np.ndarray = field(repr=False)
-    excess_up: np.ndarray = field(repr=False)
-    excess_down: np.ndarray = field(repr=False)
+    tail_up: np.ndarray = field(repr=False)
+    tail_down: np.ndarray = field(repr=False)
     key: Key = (None, None)
     label: str = "any"
 
@@ -163,7 +165,7 @@ class Baseline:
             entry = {"band": band.name, "f_lo": band.f_lo, "f_hi": band.f_hi}
             for j, f in enumerate(FEATURES):
                 entry[f] = {k: float(getattr(self, k)[i, j])
-                            for k in ("median", "spread", "excess_up", "excess_down")}
+                            for k in ("median", "spread", "tail_up", "tail_down")}
             bands.append(entry)
         return {"speed_index": self.key[0], "load_index": self.key[1], "label": self.label,
                 "seconds": self.seconds, "n_windows": self.n_windows,
@@ -177,7 +179,7 @@ def _stats_of(bands: list, levels: int, file: str | None, key: str) -> dict[str,
         raise ConfigError(f"expected bands {', '.join(names)} for {levels} levels, got "
                           f"{', '.join(map(str, got))}", file, key)
     return {k: np.array([[b[f][k] for f in FEATURES] for b in bands])
-            for k in ("median", "spread", "excess_up", "excess_down")}
+            for k in ("median", "spread", "tail_up", "tail_down")}
 
 
 class BaselineSet:
@@ -290,7 +292,7 @@ class BaselineSet:
         out = cls(d["channel"], d["fs"], d["levels"], d["mode"], d["window"], hop, grid)
         out.add(Baseline(d["channel"], d["fs"], d["levels"], d["mode"], d["window"], hop,
                          d["seconds"], d["n_windows"], d["t_start"], d["t_end"], median, spread,
-                         NORMAL_EXCESS * spread, NORMAL_EXCESS * spread, key=key))
+                         NORMAL_TAIL * spread, NORMAL_TAIL * spread, key=key))
         return out
 
     def save(self, path: str | Path) -> None:
@@ -398,7 +400,7 @@ class BaselineLearner:
         spread = _MAD_TO_STD * np.nanmedian(np.abs(dev), axis=0)
         q_hi, q_lo = np.nanquantile(dev, 0.75, axis=0), np.nanquantile(dev, 0.25, axis=0)
         with np.errstate(invalid="ignore"):
-            up, down = _mean_excess(dev - q_hi), _mean_excess(q_lo - dev)
+            up, down = _tail_scale(dev - q_hi), _tail_scale(q_lo - dev)
         median = np.where(dead, 0.0, np.exp(med))
         return Baseline(self.channel, self.fs, self.levels, self.mode, self.window, self.hop,
                         float(t.size * self.hop), int(t.size), float(t.min()), float(t.max()),
@@ -406,8 +408,10 @@ class BaselineLearner:
                         np.where(dead, 0.0, down), key=self.key, label=self.label)
 
 
-def _mean_excess(excess: np.ndarray) -> np.ndarray:
-    """Mean of the positive values along the first axis (0 where there are none)."""
-    over = np.where(excess > 0, excess, 0.0)
-    count = (excess > 0).sum(axis=0)
-    return np.divide(over.sum(axis=0), count, out=np.zeros(over.shape[1:]), where=count > 0)
+def _tail_scale(excess: np.ndarray) -> np.ndarray:
+    """Median of the positive values along the first axis over ln 2 (0 where there are none):
+    the scale of an exponential tail."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a band feature without a tail
+        median = np.nanmedian(np.where(excess > 0, excess, np.nan), axis=0)
+    return np.nan_to_num(median) / math.log(2.0)

@@ -3,7 +3,9 @@
 Band features are judged in log space, ``y = ln(value)``, where a defect's ratio is a shift
 and a rise and a fall of the same ratio are the same distance. A learned baseline gives per
 band feature the median ``m`` and the spread ``s`` (1.4826 × MAD) of ``y`` over its windows,
-and for each tail the mean excess of ``y`` beyond its quartile.
+and for each tail its exponential scale: the median distance of ``y`` beyond its quartile, over
+ln 2 (a median, so that a few windows of a defect that began as learning ended do not
+inflate it).
 
 One setting, the channel's false alarms per hour, is shared by every test: each of the
 channel's ``n`` armed band features has two directions and two tests (a window beyond its
@@ -44,8 +46,8 @@ from scipy.special import ndtri
 TESTS_PER_FEATURE = 4
 #: Windows beyond this many spreads feed the CUSUM as if they were at it.
 CLIP = 4.0
-#: Mean excess of a standard normal beyond its upper quartile, in spreads.
-NORMAL_EXCESS = 0.6012
+#: Tail scale (median excess beyond the quartile / ln 2) of a standard normal, in spreads.
+NORMAL_TAIL = 0.6865
 #: Normal quartile, in spreads.
 QUARTILE = 0.6745
 #: Floor of a log spread: below 0.5 % a feature's scatter is its rounding.
@@ -65,7 +67,15 @@ def uncertainty(n_independent: float) -> float:
     return 1.0 + 2.3 / math.sqrt(max(n_independent, 1.0))
 
 
-def window_limit(p: np.ndarray | float, spread, excess, n_independent: float):
+def _widened(tail, n_independent: float) -> np.ndarray:
+    """A tail scale widened for its uncertainty: it comes from the quarter of the windows
+    beyond the quartile (counted as four at least: below that the widening would say more
+    of the count than of the tail)."""
+    n_tail = max(n_independent / 4.0, 4.0)
+    return np.asarray(tail, dtype=float) * (1.0 + 2.0 / math.sqrt(n_tail))
+
+
+def window_limit(p: np.ndarray | float, spread, tail, n_independent: float):
     """Distance from the median, log units, beyond which a window has probability ``p``.
 
     Parameters
@@ -74,27 +84,24 @@ def window_limit(p: np.ndarray | float, spread, excess, n_independent: float):
         Per-window probability (test rate / windows per hour).
     spread : array_like
         Log spread of the feature.
-    excess : array_like
-        Mean excess of the learned windows beyond their quartile in this direction, log
-        units (≥ 0).
+    tail : array_like
+        Tail scale of the learned windows in this direction, log units (≥ 0).
     n_independent : float
         Independent windows the baseline was learned from.
     """
     spread = np.maximum(np.asarray(spread, dtype=float), MIN_SPREAD)
-    n_tail = max(n_independent / 4.0, 1.0)
-    tail = np.asarray(excess, dtype=float) * (1.0 + 2.0 / math.sqrt(n_tail))
+    tail = _widened(tail, n_independent)
     normal = float(ndtri(1.0 - p)) * spread * uncertainty(n_independent)
     exponential = QUARTILE * spread + math.log(0.25 / p) * tail
     return np.maximum(normal, exponential)
 
 
-def cusum_scale(spread, excess, n_independent: float) -> np.ndarray:
+def cusum_scale(spread, tail, n_independent: float) -> np.ndarray:
     """The spread a CUSUM divides by: learned, widened for its uncertainty and for a tail
     heavier than a normal one."""
     spread = np.maximum(np.asarray(spread, dtype=float), MIN_SPREAD)
-    n_tail = max(n_independent / 4.0, 1.0)
-    tail = np.asarray(excess, dtype=float) * (1.0 + 2.0 / math.sqrt(n_tail))
-    heavy = np.maximum(1.0, tail / (NORMAL_EXCESS * spread))
+    tail = _widened(tail, n_independent)
+    heavy = np.maximum(1.0, tail / (NORMAL_TAIL * spread))
     return spread * uncertainty(n_independent) * heavy
 
 

@@ -204,6 +204,8 @@ class OperatingState:
         A load channel feeds `add_load`.
     history : float
         Stream time of estimates kept, s.
+    hop : float
+        Interval of the load estimates, s (the channels' hop).
 
     Use `add_speed` / `add_load` with estimates (or `feed` with samples once `tracker`
     is set), and `regime` to place a window.
@@ -211,15 +213,20 @@ class OperatingState:
 
     def __init__(self, bins: Bins, speed_source: str = "none", settle: float = 1.0,
                  min_speed: float = 0.3, load: float | None = None,
-                 measured_load: bool = False, history: float = 30.0):
-        self.bins, self.speed_source, self.settle = bins, speed_source, settle
+                 measured_load: bool = False, history: float = 30.0, hop: float = 0.1):
+        self.bins, self.speed_source, self.settle, self.hop = bins, speed_source, settle, hop
         self.min_speed, self.constant_load = min_speed, load
         #: nothing measures the operating point: every window falls in one bin
         self.fixed = speed_source == "none" and not measured_load
+        self.measured_load = measured_load
         self.tracker: TachoSpeed | MeshSpeed | None = None
+        self.teeth: int | None = None  # of the gear whose mesh line a tracker follows
+        self.search = (0.6, 1.15)  # speeds a mesh tracker searches, fractions of nominal
         self._history = history
         self._speed: deque[tuple[float, float]] = deque()  # (t, rpm)
+        self._pending: deque[tuple[float, float]] = deque()  # speeds waiting for their load
         self._load: deque[tuple[float, float]] = deque()  # (t, load)
+        self._load_grid: list | None = None  # the hop being averaged, see feed_load
         self._points: deque[OperatingPoint] = deque()
         self._keys: deque[Key] = deque()
         self._key: Key | None = None
@@ -227,30 +234,75 @@ class OperatingState:
     # -- estimates in -------------------------------------------------------------------------
 
     def feed(self, samples: np.ndarray, t0: float) -> list[OperatingPoint]:
-        """Samples of the speed channel through `tracker`; returns the new points."""
+        """Samples of the speed channel through `tracker`; returns the new points.
+
+        A gap in the samples (a new segment) does not restart the tracker: over a short gap
+        the speed stays where it was, and after a jump (the next recording of a replay at
+        another speed) the points around it are not steady, so nothing is judged across it.
+        """
         if self.tracker is None:
             return []
         return self.add_speed(self.tracker.push(samples, t0))
 
     def add_speed(self, est: SpeedEstimate) -> list[OperatingPoint]:
-        """Speed estimates in time order; returns the operating point at each."""
-        out = []
+        """Speed estimates in time order; returns the operating points they complete.
+
+        With a load channel a point waits until the load of its time is known too: a
+        tachometer's block and the load channel's block of the same stretch of time may
+        arrive in either order.
+        """
         for t, rpm in zip(est.t.tolist(), est.rpm.tolist(), strict=True):
             self._speed.append((t, rpm))
-            out.append(self._add_point(t))
+            self._pending.append((t, rpm))
+        return self._release()
+
+    def _release(self) -> list[OperatingPoint]:
+        out = []
+        while self._pending:
+            t, rpm = self._pending[0]
+            # a load channel that stopped delivering holds no point back for long
+            waiting = self.measured_load and not (self._load and self._load[-1][0] >= t) \
+                and self._pending[-1][0] - t < self.settle + 1.0
+            if waiting:
+                break
+            self._pending.popleft()
+            out.append(self._add_point(t, rpm))
         self._trim()
         return out
 
+    def feed_load(self, samples: np.ndarray, t0: float, fs: float) -> list[OperatingPoint]:
+        """Samples of the load channel: its mean over each hop becomes a load estimate at the
+        hop's end (non-finite samples left out); returns the new points."""
+        if self._load_grid is None or self._load_grid[1] != fs:
+            self._load_grid = [float(t0), float(fs), 0, 0.0, 0]  # t0, fs, n, Σx, count
+        grid = self._load_grid
+        n_hop = max(1, round(self.hop * fs))
+        x = np.asarray(samples, dtype=np.float64)
+        out, start = [], 0
+        while start < x.size:
+            take = min(x.size - start, n_hop - grid[2] % n_hop)
+            part = x[start:start + take]
+            ok = np.isfinite(part)
+            grid[2] += take
+            grid[3] += float(part[ok].sum())
+            grid[4] += int(ok.sum())
+            start += take
+            if grid[2] % n_hop == 0:
+                if grid[4]:
+                    out += self.add_load(grid[0] + grid[2] / fs, grid[3] / grid[4])
+                grid[3], grid[4] = 0.0, 0
+        return out
+
     def add_load(self, t: float, load: float) -> list[OperatingPoint]:
-        """One load estimate (the mean of a block of the load channel) at stream time ``t``.
+        """One load estimate (the mean of the load channel over a hop) at stream time ``t``.
 
         With no speed source the load paces the operating points; otherwise the next speed
         estimate takes it up.
         """
         self._load.append((float(t), float(load)))
         if self.speed_source != "none":
-            return []
-        point = self._add_point(float(t))
+            return self._release()
+        point = self._add_point(float(t), math.nan)
         self._trim()
         return [point]
 
@@ -273,9 +325,8 @@ class OperatingState:
         i = bisect.bisect_right([p[0] for p in self._load], t)
         return self._load[max(i - 1, 0)][1]
 
-    def _add_point(self, t: float) -> OperatingPoint:
-        speed = self._speed[-1][1] if self._speed else None
-        speed = None if speed is None or not math.isfinite(speed) else speed
+    def _add_point(self, t: float, rpm: float) -> OperatingPoint:
+        speed = rpm if math.isfinite(rpm) else None
         load = self._current_load(t)
         running = not (self.speed_source != "none" and (
             speed is None or (self.bins.nominal_rpm and
@@ -293,13 +344,16 @@ class OperatingState:
         return point
 
     def _steady(self, t: float, key: Key) -> bool:
-        """Speed and load moved less than half a bin, and the bin held, over ``settle``."""
+        """Speed and load moved less than half a bin, and the bin held, over ``settle`` (over
+        the estimates there are, three at least, when the stream is younger than that: the
+        monitor usually starts on a rig that is already running)."""
         hs, hl = self.bins.half_widths()
         since = t - self.settle
-        speeds = [v for s, v in self._speed if s >= since]
-        loads = [v for s, v in self._load if s >= since]
+        speeds = [v for s, v in self._speed if since <= s <= t]
+        loads = [v for s, v in self._load if since <= s <= t]
+        young = self._points[0].t > since if self._points else True
         if self.speed_source != "none" and (
-                len(speeds) < 2 or not all(math.isfinite(v) for v in speeds)):
+                len(speeds) < (3 if young else 2) or not all(math.isfinite(v) for v in speeds)):
             return False
         if speeds and max(speeds) - min(speeds) > hs:
             return False
@@ -308,12 +362,12 @@ class OperatingState:
         # every point of the span in this bin, and the span covered
         covered = False
         for p, k in zip(reversed(self._points), reversed(self._keys), strict=True):
-            if p.t < since:
+            if p.t <= since:
                 covered = True
                 break
             if k != key:
                 return False
-        return covered or self.speed_source == "none"
+        return covered or young or self.speed_source == "none"
 
     # -- windows out --------------------------------------------------------------------------
 
@@ -321,9 +375,29 @@ class OperatingState:
     def latest(self) -> OperatingPoint | None:
         return self._points[-1] if self._points else None
 
-    def regime(self, t: float) -> Regime:
-        """Where the window ending at stream time ``t`` falls: the latest point at or before
-        ``t`` (the first one while none is that old), in its bin if steady."""
+    @property
+    def margin(self) -> float:
+        """How far past a window the operating point must be known to judge it, s: a ramp or
+        a load step changes the features from its first instant, before the speed or load
+        estimates have moved."""
+        return 0.5 * self.settle
+
+    @property
+    def covered(self) -> float:
+        """Stream time up to which the operating point is known, s (inf when fixed)."""
+        if self.fixed:
+            return math.inf
+        return self._points[-1].t if self._points else -math.inf
+
+    @property
+    def stale(self) -> float:
+        """A point this much older than a window says nothing of it (its source stalled), s."""
+        return max(self.settle, 1.0)
+
+    def regime(self, t: float, window: float = 0.0) -> Regime:
+        """Where the window ``[t − window, t]`` falls: in the bin of the points from `margin`
+        before it to `margin` after it when they are all steady and in one bin, else in none;
+        its point is the latest at or before ``t`` (the first one while none is that old)."""
         if self.fixed:
             key = self.bins.key(None, self.constant_load)
             b = self.bins.bin(key)
@@ -332,15 +406,20 @@ class OperatingState:
                                          b.label if self.bins.binned else ""), b)
         if not self._points:
             return Regime(OperatingPoint(t, steady=False), None)
-        i = max(bisect.bisect_right([p.t for p in self._points], t) - 1, 0)
+        times = [p.t for p in self._points]
+        i = max(bisect.bisect_right(times, t) - 1, 0)
         point, key = self._points[i], self._keys[i]
-        if not point.steady or key is None:
+        lo = bisect.bisect_left(times, t - window - self.margin)
+        hi = bisect.bisect_right(times, t + self.margin)
+        around = [(self._points[j], self._keys[j]) for j in range(lo, hi)] or [(point, key)]
+        steady = all(p.steady and k == key for p, k in around)
+        if not steady or key is None or point.t < t - self.stale:
             return Regime(point, None)
         return Regime(point, self.bins.bin(key))
 
 
 def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None,
-                    nominal_load: float | None, speed_kind: str | None,
+                    nominal_load: float | None, speed_kind: str | None, hop: float = 0.1,
                     file: str | None = None) -> OperatingState:
     """The `OperatingState` of a validated ``[operating]`` table.
 
@@ -353,6 +432,8 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
         values take precedence.
     speed_kind : str or None
         Kind of the speed channel (``"tacho"``, ``"vs"``, …), None when there is none.
+    hop : float
+        The channels' hop, s: the interval of the load estimates.
     """
     teeth = table["teeth"] or teeth
     nominal_rpm = table["nominal_rpm"] or nominal_rpm
@@ -388,5 +469,7 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
     if has_load and table["load_bin"] > 0 and not nominal_load:
         raise ConfigError("load bins need the nominal load they are relative to: give "
                           "nominal_load, or load_bin = 0", file, "operating.nominal_load")
-    return OperatingState(bins, source, table["settle"], table["min_speed"], table["load"],
-                          measured_load=bool(table["load_channel"]))
+    state = OperatingState(bins, source, table["settle"], table["min_speed"], table["load"],
+                           measured_load=bool(table["load_channel"]), hop=hop)
+    state.teeth, state.search = teeth, (float(search[0]), float(search[1]))
+    return state

@@ -7,9 +7,11 @@ Three sources (`monitor.events.SOURCES`):
   knows no scatter);
 - ``"learned"``: a `monitor.detection.baseline.Baseline` learned on the rig times the
   profile's ratios, ``alert = max(median × alert_ratio, statistical limit)``, so a feature that
-  scatters widely on the healthy rig is never set closer to its median than its own scatter
-  allows; only the band features the profile monitors are armed, and falls and the CUSUM
-  watch them too;
+  scatters widely on the healthy rig is not set closer to its median than its own scatter
+  allows — but never beyond the model's danger ratio, or the defect the model predicts there
+  would pass unseen (`Thresholds.capped` marks where the scatter asked for more: those
+  features may raise more false alarms than the setting); only the band features the
+  profile monitors are armed, and falls and the CUSUM watch them too;
 - ``"baseline"``: no model at all. Every band feature of every band is armed from the
   learned baseline alone: statistical limits both ways (`monitor.detection.limits`), danger
   at ``danger_ratio`` × (or ÷) the median, and the CUSUM.
@@ -134,6 +136,9 @@ class Thresholds:
         The profile channel whose signatures name the likely defect.
     bin : Bin or None
         The operating bin these limits belong to.
+    capped : ndarray of bool
+        Where the statistical alert limit lay beyond the model's danger ratio and was held
+        there (``"learned"`` only).
     """
 
     channel: str
@@ -154,6 +159,7 @@ class Thresholds:
     h_down: np.ndarray = field(repr=False)
     profile: ChannelProfile | None = field(default=None, repr=False)
     bin: Bin | None = None
+    capped: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def armed(self) -> np.ndarray:
@@ -243,8 +249,8 @@ def _statistical(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
     n_ind = baseline.n_independent
     rate = limits.per_test_rate(settings.false_alarms_per_hour, int(armed.sum()))
     p = rate * hop / 3600.0  # per window: one window per hop
-    up = limits.window_limit(p, baseline.spread, baseline.excess_up, n_ind)
-    down = limits.window_limit(p, baseline.spread, baseline.excess_down, n_ind)
+    up = limits.window_limit(p, baseline.spread, baseline.tail_up, n_ind)
+    down = limits.window_limit(p, baseline.spread, baseline.tail_down, n_ind)
     spread = np.maximum(baseline.spread, limits.MIN_SPREAD) * limits.uncertainty(n_ind)
     clear = np.minimum(1.0 - settings.hysteresis, np.exp(-settings.hysteresis_spreads * spread))
     out = {"up": up, "down": down, "clear": clear}
@@ -255,8 +261,8 @@ def _statistical(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
     # one CUSUM sample per window length: windows that share no sample
     samples_per_hour = 3600.0 / baseline.window
     arl = samples_per_hour / rate
-    for d, excess in (("up", baseline.excess_up), ("down", baseline.excess_down)):
-        scale = limits.cusum_scale(baseline.spread, excess, n_ind)
+    for d, tail in (("up", baseline.tail_up), ("down", baseline.tail_down)):
+        scale = limits.cusum_scale(baseline.spread, tail, n_ind)
         k = limits.cusum_reference(scale, settings.min_shift, n_ind)
         h = np.vectorize(lambda kk: limits.cusum_threshold(arl, kk))(k)
         out[f"scale_{d}"] = np.where(armed, scale, np.nan)
@@ -331,8 +337,11 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
         danger = np.maximum(alert, m * settings.danger_ratio)
     else:
         source = "learned"
-        alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio")), high)
-        danger = np.maximum(m * _grid(ch, ch.threshold_array("danger_ratio")), alert)
+        model_danger = m * _grid(ch, ch.threshold_array("danger_ratio"))
+        capped = armed & (high > model_danger)
+        alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio")),
+                           np.minimum(high, model_danger))
+        danger = np.maximum(model_danger, alert)
     danger_low = np.minimum(low, m / settings.danger_ratio)
 
     def armed_only(a):
@@ -342,4 +351,5 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
                       armed_only(low), armed_only(danger_low), stat["clear"],
                       settings.hysteresis_spreads,
                       stat["scale_up"], stat["scale_down"], stat["k_up"], stat["k_down"],
-                      stat["h_up"], stat["h_down"], ch, bin)
+                      stat["h_up"], stat["h_down"], ch, bin,
+                      capped if ch is not None else None)

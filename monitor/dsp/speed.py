@@ -8,7 +8,8 @@ of stream time, at the same hop grid as the band features.
     A Schmitt trigger around the middle of the signal's recent range turns the pulse train
     into rising-edge times (interpolated between samples); the speed is the pulse rate over
     the last ``span`` seconds. With no pulse for a while the estimate falls as the elapsed
-    time allows (a stopping shaft), to 0 after ``timeout``.
+    time allows (a stopping shaft), to 0 after ``timeout``. Until the first period is in,
+    hops get no estimate.
 `MeshSpeed`
     A gear of ``z`` teeth on a shaft at f Hz excites the mesh frequency z·f and its
     harmonics. Every hop the last ``span`` seconds are Hann-windowed and transformed; the
@@ -17,7 +18,8 @@ of stream time, at the same hop grid as the band features.
     by a parabola through the best three candidates. The search range spans less than an
     octave, so a harmonic of one candidate cannot be taken for another; a line that stands
     out of the search range's median by less than ``min_prominence`` (natural log units) is
-    no line, and the estimate is NaN (a stopped rig, a disconnected sensor). A fast channel is
+    no line, and the estimate is NaN (a stopped rig, a disconnected sensor); until a whole
+    span is in, hops get no estimate. A fast channel is
     first averaged down to about four times the highest harmonic searched, so the cost does
     not grow with its rate.
 
@@ -118,8 +120,12 @@ class TachoSpeed:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
         self.fs, self.pulses_per_rev, self.span, self.timeout = fs, pulses_per_rev, span, timeout
-        self.min_swing = min_swing
-        self._hops = _Hops(fs, hop)
+        self.min_swing, self.hop = min_swing, hop
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the pulses: the next push starts a new stream (a gap, a new recording)."""
+        self._hops = _Hops(self.fs, self.hop)
         self._edges = np.empty(0)  # stream times of the recent rising edges
         self._state = -1  # trigger state after the last sample: 1 high, 0 low, -1 unknown
         self._last = math.nan  # last sample, for interpolating an edge across blocks
@@ -148,11 +154,12 @@ class TachoSpeed:
             self._period = float(self._edges[-1] - self._edges[-2])
         t_end = self._hops.time(ends)
         rpm = np.array([self._speed_at(t) for t in t_end])
+        known = ~np.isnan(rpm)  # nothing to tell yet: the first period is not in
         if self._edges.size > 2:
             keep = self._edges >= t_last - max(self.timeout, self.span)
             keep[-2:] = True  # the last period, for a shaft that stopped
             self._edges = self._edges[keep]
-        return SpeedEstimate(t_end, rpm)
+        return SpeedEstimate(t_end[known], rpm[known])
 
     def _rising_edges(self, x: np.ndarray, t_first: float) -> np.ndarray:
         if not self._ranges:
@@ -186,12 +193,14 @@ class TachoSpeed:
         return t_first + (rise - 1 + frac) / self.fs
 
     def _speed_at(self, t: float) -> float:
+        """rpm at hop end ``t``; NaN while there is nothing to tell yet."""
         edges = self._edges[self._edges <= t]
-        if edges.size == 0:
-            return math.nan if math.isnan(self._period) else 0.0
-        since = t - edges[-1]
-        if since > self.timeout:
-            return 0.0
+        last = edges[-1] if edges.size else self._hops.t0
+        if t - last > self.timeout:
+            return 0.0  # no pulse for that long: stopped
+        if edges.size == 0 or (edges.size == 1 and math.isnan(self._period)):
+            return math.nan
+        since = t - last
         recent = edges[edges > t - self.span]
         if recent.size >= 2:
             period = (recent[-1] - recent[0]) / (recent.size - 1)
@@ -251,16 +260,21 @@ class MeshSpeed:
         rate = fs / self.step
         self.n = max(16, round(span * rate))
         self.nfft = 1 << (self.n - 1).bit_length()
-        self._hops = _Hops(fs, hop)
+        self.hop = hop
         self._window = np.hanning(self.n)
-        self._buffer = np.zeros(self.n)
-        self._filled = 0
-        self._partial = np.empty(0)  # samples not yet averaged into one
+        self.reset()
         # candidate shaft frequencies: half an FFT bin of the first harmonic apart
         f0 = nominal_rpm / 60.0
         spacing = 0.5 * rate / self.nfft / teeth
         self._candidates = np.arange(lo * f0, hi * f0 + spacing, spacing)
         self._freqs = fft.rfftfreq(self.nfft, 1.0 / rate)
+
+    def reset(self) -> None:
+        """Forget the signal: the next push starts a new stream (a gap, a new recording)."""
+        self._hops = _Hops(self.fs, self.hop)
+        self._buffer = np.zeros(self.n)
+        self._filled = 0
+        self._partial = np.empty(0)  # samples not yet averaged into one
 
     def push(self, x, t0: float | None = None) -> SpeedEstimate:
         """Add samples; return the speed of every hop the block completes."""
@@ -273,10 +287,11 @@ class MeshSpeed:
         for i, end in enumerate(ends):
             self._append(x[start - before: end + 1 - before])
             start = end + 1
-            rpm[i] = self._estimate() if self._filled >= self.n else math.nan
+            rpm[i] = self._estimate() if self._filled >= self.n else np.inf
         self._append(x[start - before:])
         t = self._hops.time(ends) - 0.5 * self.n * self.step / self.fs
-        return SpeedEstimate(t, rpm)
+        full = rpm != np.inf  # no estimate at all until a whole span is in
+        return SpeedEstimate(t[full], rpm[full])
 
     def _append(self, x: np.ndarray) -> None:
         if self.step > 1:

@@ -9,6 +9,11 @@ a learned baseline judges its windows against that baseline's limits; a bin with
 it from them (``learn = "auto"``) or holds them until told to learn (``learn = "command"``,
 `ChannelMonitor.learn`); a window whose operating point moves is neither judged nor learned
 from. With absolute (``model``) levels every bin is armed from the start.
+
+Where the operating point is measured, a window waits until it is known a margin past the
+window's end (`OperatingState.margin`, half the settling time): the features change from the
+first instant of a ramp or a load step, before the estimates do. Its alarms come that much
+later; without a measured operating point nothing waits.
 """
 
 from __future__ import annotations
@@ -99,6 +104,7 @@ class ChannelMonitor:
         self._learners: dict[Key, BaselineLearner] = {}
         self._allowed: set[Key] = set()  # bins told to learn (learn = "command")
         self._armed: Thresholds | None = None  # limits last handed to the outputs
+        self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
         if self.model and profile is None:
             raise ConfigError("absolute levels need a model: mode = 'model' does not go with "
                               "profile = 'baseline'", key="thresholds.mode")
@@ -152,6 +158,18 @@ class ChannelMonitor:
                               baseline_file=str(self.baseline_path),
                               profile_channel=s["profile_channel"] or None, bin=b)
         self._cache[b.key] = th
+        if th.capped is not None and th.capped.any():
+            names = [f"{band.name} {f}" for (i, j), band, f in
+                     ((ij, th.bands[ij[0]], FEATURES[ij[1]]) for ij in np.argwhere(th.capped))]
+            log.warning("%s, %s: %s scatter%s so much in the learned baseline that the alert "
+                        "limit is held at the model's danger level; expect more false alarms "
+                        "there than the setting, or learn longer (baseline_seconds)", self.name,
+                        b.label, ", ".join(names), "" if len(names) > 1 else "s")
+        if baseline is not None and baseline.n_independent < 20:
+            log.warning("%s, %s: a baseline of %d windows that share no sample is short: its "
+                        "limits are wide and its false-alarm rate uncertain; 20 or more (%g s "
+                        "of stream) hold the setting", self.name, b.label,
+                        baseline.n_independent, 20 * s["window"])
         return th
 
     @property
@@ -209,8 +227,9 @@ class ChannelMonitor:
         values = np.stack([np.asarray(getattr(batch, f), dtype=np.float64) for f in FEATURES],
                           axis=-1)
         s = self.settings
+        window = self.settings["window"]
         for i, t in enumerate(np.asarray(batch.t, dtype=np.float64).tolist()):
-            b = self.operating.regime(t).bin
+            b = self.operating.regime(t, window).bin
             if b is None or b.key in self.baselines.baselines or not self._may_learn(b.key):
                 continue
             ln = self._learners.get(b.key)
@@ -231,8 +250,10 @@ class ChannelMonitor:
         return done
 
     def _context(self, just_learned: dict[Key, float]):
+        window = self.settings["window"]
+
         def context(t: float) -> Context:
-            regime = self.operating.regime(t)
+            regime = self.operating.regime(t, window)
             b = regime.bin
             if b is None:
                 return Context(None, "transient", regime.point, 0.0)
@@ -262,10 +283,31 @@ class ChannelMonitor:
                                        new_segment=block.new_segment or self._restart)
             self._restart = False
         result = ChannelResult(batch, health=health, points=points)
-        learned = self._learn(batch) if health == "ok" else {}
-        result.alarms = self.detector.update(self.name, batch, health, t=block.t0,
-                                             context=self._context(learned))
+        self._waiting.append((batch, health, block.t0))
+        result.alarms = self._judge(self.operating.covered - self.operating.margin)
         armed = self.detector.thresholds(self.name)
         if armed is not None and armed is not self._armed:
             self._armed = result.armed = armed
         return result
+
+    def _judge(self, until: float) -> list[Alarm]:
+        """Learn from and judge, in order, the waiting batches whose windows end by ``until``
+        (or that waited so long the operating point's source must have stalled)."""
+        alarms = []
+        while self._waiting:
+            batch, health, t0 = self._waiting[0]
+            ends = np.concatenate([batch.t, batch.lead.t if batch.lead is not None else []])
+            last = float(ends.max()) if ends.size else t0
+            newest = self._waiting[-1][2]
+            if last > until and newest - t0 < self.operating.stale + self.operating.margin:
+                break
+            self._waiting.pop(0)
+            learned = self._learn(batch) if health == "ok" else {}
+            alarms += self.detector.update(self.name, batch, health, t=t0,
+                                           context=self._context(learned))
+        return alarms
+
+    def flush(self) -> list[Alarm]:
+        """Judge every waiting batch with what is known of the operating point (the stream
+        ended)."""
+        return self._judge(np.inf)

@@ -120,17 +120,17 @@ class RigMonitor:
     def _operating_state(self) -> tuple[str, OperatingState]:
         """The speed channel's name ("" for none) and the rig's operating state."""
         op, channels = self.config.operating, self.config.channels
-        operation = getattr(self.profile, "operation", None)
+        operation = self.profile.operation if self.profile is not None else None
         name = op["speed_channel"]
         if not name and op["speed"] in ("auto", "mesh"):
             kinds = {c: self._profile_kind(c) for c in channels}
             name = next((c for c, k in kinds.items() if k == "vs"), next(iter(channels)))
         kind = ("vs" if name in channels else "tacho") if name else None
         state = operating_state(
-            op, teeth=operation.teeth[0] if operation else None,
+            op, teeth=operation.z1 if operation else None,
             nominal_rpm=operation.speed_rpm if operation else None,
             nominal_load=operation.load_torque if operation else None, speed_kind=kind,
-            file=self.config.file)
+            hop=self._hop, file=self.config.file)
         return (name if state.speed_source != "none" else ""), state
 
     def _profile_kind(self, channel: str) -> str | None:
@@ -157,9 +157,7 @@ class RigMonitor:
                     op.tracker = TachoSpeed(spec.fs, ppr, hop=self._hop)
                 points = op.feed(block.samples, block.t0)
             else:
-                finite = block.samples[np.isfinite(block.samples)]
-                points = (op.add_load(0.5 * (block.t0 + block.t_end), float(finite.mean()))
-                          if finite.size else [])
+                points = op.feed_load(block.samples, block.t0, block.fs)
             if points:
                 self.outputs.publish_operating(points[-1])
             return points
@@ -204,11 +202,9 @@ class RigMonitor:
             table = self.config.channels[spec.name]
             speed = spec.name == self.speed_channel
             if speed and self.operating.speed_source == "mesh":
-                op, operation = self.config.operating, getattr(self.profile, "operation", None)
-                self.operating.tracker = MeshSpeed(
-                    spec.fs, op["teeth"] or operation.teeth[0],
-                    op["nominal_rpm"] or operation.speed_rpm, tuple(op["search"]),
-                    hop=table["hop"])
+                op = self.operating
+                op.tracker = MeshSpeed(spec.fs, op.teeth, op.bins.nominal_rpm, op.search,
+                                       hop=table["hop"])
             mon = ChannelMonitor(spec, table, self.detector, self.profile,
                                  self.config.thresholds, self.limits, self.operating,
                                  self.state_dir / f"baseline-{spec.name}.json",
@@ -335,9 +331,19 @@ class RigMonitor:
     def publish_state(self) -> None:
         self.outputs.publish_state(self.channel_states())
 
-    def close(self) -> None:
-        """Last state, a last delivery attempt, flush and close every output and the journal."""
+    def flush(self) -> list[Alarm]:
+        """Judge and deliver what every channel still holds back for the operating point (the
+        streams ended); returns the alarms."""
         with self.lock:
+            alarms = [a for mon in self.monitors.values() for a in mon.flush()]
+            self.deliver(alarms)
+            return alarms
+
+    def close(self) -> None:
+        """Judge what is held back, publish the last state, make a last delivery attempt,
+        flush and close every output and the journal."""
+        with self.lock:
+            self.flush()
             self.publish_state()
             self.save_state()
             self.outputs.close()

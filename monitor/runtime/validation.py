@@ -16,15 +16,18 @@ the rig had run through them in turn, so a baseline learned at the start of the 
 from __future__ import annotations
 
 import dataclasses
+import math
 import statistics
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from drivers import ChannelSpec
 from drivers.manifest import Labels
 from drivers.replay import ReplaySource
 from monitor.detection.profile import Profile
+from monitor.errors import ConfigError
 from monitor.events import Alarm, Level, OperatingPoint
 from monitor.outputs import Outputs
 
@@ -127,25 +130,61 @@ def score(file: str, t_start: float, t_end: float, labels: Labels | None,
     return s
 
 
-def default_config(profile_name: str, channels: Sequence[str], profile: Profile,
-                   baseline_seconds: float | None, state_dir: str) -> Config:
-    """A configuration for replaying ``channels`` with the profile's own settings.
+def default_levels(fs: float) -> int:
+    """Levels whose deepest detail band starts near 80 Hz, as the paper's VS (10 kHz, 6) and
+    AE (100 kHz, 9) channels do."""
+    return max(1, int(math.log2(fs / 156.25)))
 
+
+def default_config(profile_name: str, specs: Sequence[ChannelSpec], profile: Profile | None,
+                   baseline_seconds: float | None, state_dir: str) -> Config:
+    """A configuration for replaying a recording of channels ``specs``.
+
+    The channels monitored are those the profile knows, with its settings; with the model-free
+    ``"baseline"`` profile (``profile`` None) every vibration and AE channel, with
+    `default_levels` and band signals reconstructed (scaled coefficients above 200 kHz). A
+    tachometer gives the speed and a load channel the load, when the recording has them
+    (the load is binned around the profile's nominal load torque; without one it is not).
     Thresholds are learned over ``baseline_seconds`` when given, else the profile's absolute
     (model) levels.
+
+    Raises
+    ------
+    ConfigError
+        No channel of the recording can be monitored.
     """
     thresholds = {"profile": profile_name,
-                  "mode": "learned" if baseline_seconds else "model"}
+                  "mode": "learned" if baseline_seconds or profile is None else "model"}
     if baseline_seconds:
         thresholds["baseline_seconds"] = baseline_seconds
+    if profile is None:
+        channels = {s.name: {"source": "replay", "levels": default_levels(s.fs),
+                             "band_signal": "reconstructed" if s.fs <= 200e3 else "coefficients"}
+                    for s in specs if s.kind in ("vs", "ae")}
+    else:
+        channels = {s.name: {"source": "replay", "levels": profile.channel(s.name).levels,
+                             "wavelet": profile.wavelet, "band_signal": profile.band_signal,
+                             "window": profile.window, "hop": profile.hop}
+                    for s in specs if s.name in profile.channels}
+    if not channels:
+        known = (f"the profile has {', '.join(profile.channels)}" if profile is not None
+                 else "the 'baseline' profile takes vs and ae channels")
+        raise ConfigError(f"none of the recording's channels ({', '.join(s.name for s in specs)})"
+                          f" can be monitored: {known}; name or kind them in a sidecar")
+    operating = {}
+    tacho = next((s for s in specs if s.kind == "tacho"), None)
+    load = next((s for s in specs if s.kind == "load"), None)
+    if tacho is not None:
+        operating["speed_channel"] = tacho.name
+    if load is not None and profile is not None and profile.operation is not None:
+        operating["load_channel"] = load.name
+        operating["load_units"] = load.units
     table = {
         "rig": {"name": "replay", "state_dir": state_dir},
         "thresholds": thresholds,
         "sources": {"replay": {"driver": "replay"}},
-        "channels": {name: {"source": "replay", "levels": profile.channel(name).levels,
-                            "wavelet": profile.wavelet, "band_signal": profile.band_signal,
-                            "window": profile.window, "hop": profile.hop}
-                     for name in channels},
+        "channels": channels,
+        "operating": operating,
     }
     return from_dict(table)
 
@@ -175,23 +214,10 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
     try:
         for path in paths:
             with ReplaySource(path, block_size=block_size) as src:
-                specs = {s.name: s for s in src.channels}
-                end = offset
-                for block in src:
-                    feeds = block.channel in rig.operating_channels
-                    if block.channel not in config.channels and not feeds:
-                        continue
-                    block = dataclasses.replace(block, t0=block.t0 + offset)
-                    if feeds:
-                        report.operating.extend(rig.handle_operating(block,
-                                                                     specs[block.channel]))
-                        continue
-                    result = rig.handle(block, specs[block.channel])
-                    report.alarms.extend(result.alarms)
-                    report.operating.extend(result.points)
-                    end = max(end, block.t_end)
-                    if progress is not None:
-                        progress(str(path), block.t_end)
+                end = _run(rig, src, offset, report,
+                           None if progress is None else
+                           (lambda t, name=str(path): progress(name, t)))
+                report.alarms.extend(rig.flush())
                 for span in src.timeline:
                     t1 = offset + span.t_end if span.t_end is not None else end
                     report.recordings.append(score(str(span.recording.path),
@@ -201,6 +227,29 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
     finally:
         rig.close()
     return report
+
+
+def _run(rig: RigMonitor, src: ReplaySource, offset: float, report: ReplayReport,
+         progress: Callable[[float], None] | None) -> float:
+    """Every block of ``src``, its stream time shifted by ``offset``, through ``rig``; return
+    the stream time it ends at."""
+    specs = {s.name: s for s in src.channels}
+    end = offset
+    for block in src:
+        feeds = block.channel in rig.operating_channels
+        if block.channel not in rig.config.channels and not feeds:
+            continue
+        block = dataclasses.replace(block, t0=block.t0 + offset)
+        end = max(end, block.t_end)
+        if feeds:
+            report.operating.extend(rig.handle_operating(block, specs[block.channel]))
+            continue
+        result = rig.handle(block, specs[block.channel])
+        report.alarms.extend(result.alarms)
+        report.operating.extend(result.points)
+        if progress is not None:
+            progress(block.t_end)
+    return end
 
 
 __all__ = ["RecordingScore", "ReplayReport", "default_config", "replay", "score"]
