@@ -35,7 +35,7 @@ state_dir = "{state}"
 
 [thresholds]
 mode = "learned"
-baseline_seconds = 1.5
+baseline_seconds = 4.0
 
 [detector]
 latch = {str(latch).lower()}
@@ -44,7 +44,7 @@ latch = {str(latch).lower()}
 driver = "simulated"
 
 [sources.sim.options]
-schedule = [[0.0, "healthy"], [4.0, "tip_2mm"]]
+schedule = [[0.0, "healthy"], [6.0, "tip_2mm"]]
 duration = 600.0
 channels = {{ vs = {{ noise = 0.05 }} }}
 

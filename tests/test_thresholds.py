@@ -63,14 +63,14 @@ def test_learned_alert_keeps_clear_of_the_healthy_scatter(tiny_profile_dict):
     fewer = build_thresholds(profile, "vs", **CONFIG, baseline=some,
                              settings=LimitSettings(false_alarms_per_hour=100.0))
     assert fewer.alert[0, PEAK] < th.alert[0, PEAK]  # more false alarms allowed: closer
-    assert not th.capped.any()
+    assert not th.unseen.any()
 
 
-def test_a_scatter_wider_than_the_model_danger_is_held_there_and_said(tiny_profile_dict):
+def test_a_scatter_wider_than_the_model_danger_is_said(tiny_profile_dict):
     wide = baseline((0.1, 0.2, 0.05), (0.2, 0.001, 0.001))  # 20 %: past ×1.5
     th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=wide)
-    assert th.alert[0, PEAK] == th.danger[0, PEAK] == pytest.approx(0.15)
-    assert th.capped[:2, PEAK].all() and not th.capped[:, P2P].any()
+    assert th.alert[0, PEAK] == th.danger[0, PEAK] > 0.15  # its own scatter sets the limit
+    assert th.unseen[:2, PEAK].all() and not th.unseen[:, P2P].any()
 
 
 def test_statistical_limits_widen_for_a_short_baseline_and_a_heavy_tail():

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from drivers import ChannelSpec
+from drivers.replay import ReplaySource
 from monitor.detection.profile import builtin_profile
+from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import Alarm
 from monitor.outputs.can import database
 from monitor.runtime.validation import default_config, replay, score
@@ -151,3 +153,218 @@ def test_cli_replay_publishes_every_alarm_on_zenoh(tmp_path):
     assert proc.returncode == 0, proc.stderr
     sent = json.loads(out.read_text())["alarms"]
     assert sent and sorted(a["id"] for a in received) == sorted(a["id"] for a in sent)
+
+
+# -- what a rig really does: speed and load changes, small shifts, a real gearbox --------------
+
+SPEED, LOAD = 1487.0, 1.2629  # the paper rig's nominal point on its speed-controlled drive
+CHANNELS = """
+[[channels]]
+column = "vs"
+name = "vs"
+kind = "vs"
+units = "m/s^2"
+
+[[channels]]
+column = "tacho"
+name = "tacho"
+kind = "tacho"
+units = "V"
+pulses_per_rev = 1
+
+[[channels]]
+column = "torque"
+name = "torque"
+kind = "load"
+units = "N·m"
+"""
+
+
+def simulate(path: Path, seconds: float, schedule, operation=None, seed: int = 0) -> Path:
+    """A recording of the simulated rig: VS, tachometer and torque at 10 kHz, as .npz."""
+    from drivers.simulated import SimulatedSource
+
+    channels = {"vs": {"noise": 0.01}, "tacho": {}, "torque": {}}
+    src = SimulatedSource(schedule=schedule, channels=channels, seed=seed, duration=seconds,
+                          operation=operation)
+    out: dict[str, list] = {name: [] for name in channels}
+    with src:
+        for block in src:
+            out[block.channel].append(block.samples.astype(np.float32))
+    np.savez(path, fs=np.float64(10_000.0), **{k: np.concatenate(v) for k, v in out.items()})
+    return path
+
+
+def manifest(folder: Path, recordings: list[tuple[str, str]]) -> Path:
+    """A manifest of ``(file, labels)`` pairs with the simulated rig's channels."""
+    lines = [CHANNELS] + [f'[[recordings]]\nfile = "{f}"\nlabels = {{ {labels} }}\n'
+                          for f, labels in recordings]
+    path = folder / "manifest.toml"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
+
+
+def at(t: float, speed: float | None = None, load: float | None = None,
+       ramp: float = 0.0) -> dict:
+    entry = {"at": t, "ramp": ramp}
+    if speed is not None:
+        entry["speed_rpm"] = speed * SPEED
+    if load is not None:
+        entry["load_torque_Nm"] = load * LOAD
+    return entry
+
+
+def test_speed_and_load_changes_raise_nothing_and_a_defect_after_them_is_caught(tmp_path):
+    """Healthy at nominal, down to 0.7 × speed, +20 % and −20 % load, back; then tip_1mm.
+    Each operating point learns its own baseline (4 s) as the rig first holds it."""
+    operation = [at(0.0, 1.0, 1.0), at(10.0, 0.7, ramp=6.0), at(24.0, load=1.2),
+                 at(32.0, 1.0, ramp=6.0), at(44.0, load=0.8), at(52.0, load=1.0)]
+    simulate(tmp_path / "run.npz", 68.0, [[0.0, "healthy"], [62.0, "tip_1mm"]], operation,
+             seed=3)
+    path = manifest(tmp_path, [("run.npz", 'condition = "defect", defect = "tip", '
+                                           'size = 0.001, onset = 62.0')])
+    with ReplaySource(path) as src:
+        cfg = default_config("builtin", src.channels, builtin_profile(), 4.0,
+                             str(tmp_path / "state"))
+    report = replay([path], cfg)
+    (run,) = report.recordings
+    band = [a for a in report.alarms if a.band is not None and a.level != "normal"]
+    assert run.false_alarms == 0, [(a.t, a.band, a.feature, a.bin, a.reason) for a in band]
+    assert run.detected and run.delay < 3.0
+    bins = {p.bin for p in report.operating if p.steady}
+    assert {"1487 rpm, 1.26 N·m", "1041 rpm, 1.52 N·m", "1487 rpm, 1.01 N·m"} <= bins
+    assert band[0].bin == "1487 rpm, 1.26 N·m" and band[0].speed_rpm == pytest.approx(SPEED,
+                                                                                      abs=2)
+
+
+@pytest.fixture(scope="module")
+def healthy_70s(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("shift")
+    return simulate(folder / "healthy.npz", 70.0, "healthy", seed=5)
+
+
+def d1_peak(x: np.ndarray) -> float:
+    return float(np.median(ChannelPipeline(10_000.0, levels=6).push(x).peak[:, 0]))
+
+
+def lift_d1(x: np.ndarray, ratio: float, onset: float, fs: float = 10_000.0) -> np.ndarray:
+    """The signal with its 2.5–5 kHz band (d1) grown from ``onset`` on so that the band's
+    median Peak is ``ratio`` × what it was: a resonance a small defect excites a little
+    more."""
+    from scipy import signal
+
+    sos = signal.butter(10, 2450.0, "highpass", fs=fs, output="sos")  # d1 runs to fs / 2
+    band = signal.sosfiltfilt(sos, x)
+    start = int(onset * fs)
+    before = d1_peak(x[start:])
+    gain = ratio - 1.0
+    for _ in range(3):  # the filters' edges differ a little: aim by the pipeline's own peak
+        got = d1_peak(x[start:] + gain * band[start:]) / before
+        gain *= (ratio - 1.0) / (got - 1.0)
+    out = x.copy()
+    out[start:] += gain * band[start:]
+    return out
+
+
+@pytest.mark.parametrize("profile", ["builtin", "baseline"])
+def test_a_15_percent_shift_of_a_band_peak_is_caught_within_10_s(healthy_70s, tmp_path,
+                                                                  profile):
+    data = dict(np.load(healthy_70s))
+    shifted = dict(data, vs=lift_d1(data["vs"].astype(np.float64), 1.15, 30.0))
+    np.savez(tmp_path / "shifted.npz", **shifted)
+    np.savez(tmp_path / "healthy.npz", **data)
+    ratio = d1_peak(shifted["vs"][300_000:]) / d1_peak(data["vs"][300_000:].astype(float))
+    assert ratio == pytest.approx(1.15, abs=0.005)  # the shift asked for: d1 peak +15 %
+    reports = {}
+    for name, labels in (("healthy.npz", 'condition = "healthy"'),
+                         ("shifted.npz", 'condition = "defect", defect = "tip", '
+                                         'onset = 30.0')):
+        folder = tmp_path / name.removesuffix(".npz")
+        folder.mkdir()
+        (folder / name).write_bytes((tmp_path / name).read_bytes())
+        path = manifest(folder, [(name, labels)])
+        with ReplaySource(path) as src:
+            cfg = default_config(profile, src.channels,
+                                 builtin_profile() if profile == "builtin" else None, 10.0,
+                                 str(folder / "state"))
+        assert cfg.detector["false_alarms_per_hour"] == 0.1
+        reports[name] = replay([path], cfg)
+    (healthy,) = reports["healthy.npz"].recordings
+    assert healthy.alarms == 0  # 70 s, the first 10 learned: no alarm without the shift
+    (run,) = reports["shifted.npz"].recordings
+    assert run.detected and run.delay < 10.0
+    first = next(a for a in reports["shifted.npz"].alarms if a.level != "normal")
+    assert (first.band, first.direction) == ("d1", "rise")
+
+
+def test_the_measured_gearbox_without_a_model(shared_data, tmp_path):
+    """SpectraQuest, 90 % load: `--profile baseline --baseline-seconds 4` on its manifest."""
+    if not (shared_data / "spectraquest-gfd").exists():
+        pytest.skip("the SpectraQuest recordings are not here")
+    folder = tmp_path / "replay_data"
+    folder.mkdir()
+    text = (REPLAY_DATA / "spectraquest.toml").read_text()
+    (folder / "spectraquest.toml").write_text(  # the shared folder may lie elsewhere here
+        text.replace("../../shared/data/", f"{shared_data.as_posix()}/"))
+    out = tmp_path / "sq.json"
+    proc = subprocess.run([sys.executable, "-m", "monitor", "replay",
+                           str(folder / "spectraquest.toml"), "--profile", "baseline",
+                           "--baseline-seconds", "4", "--json", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    healthy, broken = json.loads(out.read_text())["recordings"]
+    assert healthy["alarms"] == 0  # after the 4 s it learned from
+    assert broken["detected"] and broken["delay"] < 3.0
+    alarms = [a for a in json.loads(out.read_text())["alarms"] if a["level"] != "normal"]
+    assert alarms and all(a["source"] == "baseline" and a["defect"] is None for a in alarms)
+    assert any("fell to" in a["reason"] or "sustained fall" in a["reason"] for a in alarms)
+
+
+def test_a_bare_wav_with_a_sidecar_replays_as_before(tmp_path):
+    from scipy.io import wavfile
+
+    x = np.concatenate([np.load(REPLAY_DATA / f)["vs"] for f in ("healthy.npz",
+                                                                   "tip_2mm.npz")])
+    wav = tmp_path / "rig.wav"
+    wavfile.write(wav, 10_000, x.astype(np.float32))
+    Path(f"{wav}.toml").write_text(
+        '[labels]\ncondition = "defect"\ndefect = "tip"\nsize = 0.002\nonset = 8.0\n'
+        '[[channels]]\ncolumn = 0\nname = "vs"\nkind = "vs"\nunits = "m/s^2"\n')
+    out = tmp_path / "out.json"
+    proc = subprocess.run([sys.executable, "-m", "monitor", "replay", str(wav),
+                           "--baseline-seconds", "4", "--json", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    (run,) = json.loads(out.read_text())["recordings"]
+    assert run["false_alarms"] == 0 and run["detected"] and run["delay"] < 2.0
+    # no tachometer: the speed comes from the mesh line of the built-in profile's 30 teeth
+    speeds = [p["speed_rpm"] for p in json.loads(out.read_text())["operating"]]
+    assert speeds and np.nanmedian(np.array(speeds, dtype=float)) == pytest.approx(1487, abs=2)
+
+
+def test_the_simulated_rig_example_does_not_chatter(tmp_path):
+    """`examples/simulated-rig.toml` as fast as it runs: per band feature, nothing while
+    healthy and at most a rise and an escalation in each 20 s of a steady defect."""
+    import tomllib
+    from collections import Counter
+
+    from drivers.simulated import SimulatedSource
+    from monitor.runtime.config import from_dict
+    from monitor.runtime.rig import RigMonitor
+
+    table = tomllib.loads((REPLAY_DATA.parent / "examples" / "simulated-rig.toml").read_text())
+    table["outputs"], table["rig"]["state_dir"] = {}, str(tmp_path)
+    options = {**table["sources"]["rig"]["options"], "realtime": False}
+    rig = RigMonitor(from_dict(table))
+    alarms = []
+    with SimulatedSource(**options) as src:
+        specs = {s.name: s for s in src.channels}
+        for block in src:
+            alarms += rig.handle(block, specs[block.channel]).alarms
+    alarms += rig.flush()
+    rig.close()
+    band = [a for a in alarms if a.band is not None]
+    assert band and not [a for a in band if a.t < 20.0]
+    for lo in (20.0, 40.0):
+        changes = Counter((a.channel, a.band, a.feature) for a in band if lo <= a.t < lo + 20)
+        assert max(changes.values()) <= 2, changes.most_common(3)

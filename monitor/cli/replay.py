@@ -8,6 +8,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from monitor.errors import ConfigError
 
 
@@ -88,6 +90,24 @@ def _config(args, state_dir: str):
     return dataclasses.replace(cfg, outputs=_outputs(args, {}))
 
 
+def _span(values: list[float], units: str) -> str:
+    """``"1115 rpm"`` or ``"1100–1487 rpm"`` (5th to 95th percentile); ``""`` without values."""
+    if not values:
+        return ""
+    lo, hi = (float(v) for v in np.percentile(values, [5, 95]))
+    same = f"{lo:.3g}" == f"{hi:.3g}"
+    return f"{lo:.4g} {units}" if same else f"{lo:.4g}–{hi:.4g} {units}"
+
+
+def _operating(report, r) -> str:
+    """The speed and load a recording ran at steadily, from the replay's operating points."""
+    points = [p for p in report.operating if r.t_start <= p.t < r.t_end and p.steady]
+    speed = _span([p.speed_rpm for p in points if p.speed_rpm is not None], "rpm")
+    load = _span([p.load for p in points if p.load is not None],
+                 next((p.load_units for p in points if p.load is not None), ""))
+    return ", ".join(x for x in (speed, load) if x)
+
+
 def _print(report) -> None:
     s = report.summary
     for r in report.recordings:
@@ -98,8 +118,9 @@ def _print(report) -> None:
             f"{f' from {lab.onset:g} s' if lab.onset else ''}")
         result = ("" if r.detected is None else
                   (f"detected after {r.delay:.2f} s" if r.detected else "MISSED"))
-        print(f"{Path(r.file).name:<28} {what:<24} alarms {r.alarms:<4} "
-              f"false {r.false_alarms:<3} {result}")
+        where = _operating(report, r)
+        print(f"{Path(r.file).name:<28} {what:<20} {where:<28} alarms {r.alarms:<4} "
+              f"false {r.false_alarms:<3} {result}".rstrip())
 
     def fmt(v, f="{:.3g}"):
         return "n/a" if v is None else f.format(v)

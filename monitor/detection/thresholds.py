@@ -8,10 +8,10 @@ Three sources (`monitor.events.SOURCES`):
 - ``"learned"``: a `monitor.detection.baseline.Baseline` learned on the rig times the
   profile's ratios, ``alert = max(median × alert_ratio, statistical limit)``, so a feature that
   scatters widely on the healthy rig is not set closer to its median than its own scatter
-  allows — but never beyond the model's danger ratio, or the defect the model predicts there
-  would pass unseen (`Thresholds.capped` marks where the scatter asked for more: those
-  features may raise more false alarms than the setting); only the band features the
-  profile monitors are armed, and falls and the CUSUM watch them too;
+  allows, even where that puts the limit past the model's danger ratio
+  (`Thresholds.unseen` marks them: there a defect of the size the model predicts cannot be
+  told from the healthy scatter by one window, only by the CUSUM or a longer baseline); only
+  the band features the profile monitors are armed, and falls and the CUSUM watch them too;
 - ``"baseline"``: no model at all. Every band feature of every band is armed from the
   learned baseline alone: statistical limits both ways (`monitor.detection.limits`), danger
   at ``danger_ratio`` × (or ÷) the median, and the CUSUM.
@@ -136,9 +136,9 @@ class Thresholds:
         The profile channel whose signatures name the likely defect.
     bin : Bin or None
         The operating bin these limits belong to.
-    capped : ndarray of bool
-        Where the statistical alert limit lay beyond the model's danger ratio and was held
-        there (``"learned"`` only).
+    unseen : ndarray of bool
+        Where the statistical alert limit lies beyond the model's danger ratio: one window of
+        the defects the model predicts does not reach it (``"learned"`` only).
     """
 
     channel: str
@@ -159,7 +159,7 @@ class Thresholds:
     h_down: np.ndarray = field(repr=False)
     profile: ChannelProfile | None = field(default=None, repr=False)
     bin: Bin | None = None
-    capped: np.ndarray | None = field(default=None, repr=False)
+    unseen: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def armed(self) -> np.ndarray:
@@ -338,9 +338,8 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
     else:
         source = "learned"
         model_danger = m * _grid(ch, ch.threshold_array("danger_ratio"))
-        capped = armed & (high > model_danger)
-        alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio")),
-                           np.minimum(high, model_danger))
+        unseen = armed & (high > model_danger)
+        alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio")), high)
         danger = np.maximum(model_danger, alert)
     danger_low = np.minimum(low, m / settings.danger_ratio)
 
@@ -352,4 +351,4 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
                       settings.hysteresis_spreads,
                       stat["scale_up"], stat["scale_down"], stat["k_up"], stat["k_down"],
                       stat["h_up"], stat["h_down"], ch, bin,
-                      capped if ch is not None else None)
+                      unseen if ch is not None else None)

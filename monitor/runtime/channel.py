@@ -158,13 +158,12 @@ class ChannelMonitor:
                               baseline_file=str(self.baseline_path),
                               profile_channel=s["profile_channel"] or None, bin=b)
         self._cache[b.key] = th
-        if th.capped is not None and th.capped.any():
-            names = [f"{band.name} {f}" for (i, j), band, f in
-                     ((ij, th.bands[ij[0]], FEATURES[ij[1]]) for ij in np.argwhere(th.capped))]
-            log.warning("%s, %s: %s scatter%s so much in the learned baseline that the alert "
-                        "limit is held at the model's danger level; expect more false alarms "
-                        "there than the setting, or learn longer (baseline_seconds)", self.name,
-                        b.label, ", ".join(names), "" if len(names) > 1 else "s")
+        if th.unseen is not None and th.unseen.any():
+            names = [f"{th.bands[i].name} {FEATURES[j]}" for i, j in np.argwhere(th.unseen)]
+            log.warning("%s, %s: %s scatter%s so much in the learned baseline that one window "
+                        "of the defects the model predicts stays within it: only the CUSUM "
+                        "sees them there, or a longer baseline_seconds", self.name, b.label,
+                        ", ".join(names), "" if len(names) > 1 else "s")
         if baseline is not None and baseline.n_independent < 20:
             log.warning("%s, %s: a baseline of %d windows that share no sample is short: its "
                         "limits are wide and its false-alarm rate uncertain; 20 or more (%g s "

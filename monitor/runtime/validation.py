@@ -142,9 +142,10 @@ def default_config(profile_name: str, specs: Sequence[ChannelSpec], profile: Pro
 
     The channels monitored are those the profile knows, with its settings; with the model-free
     ``"baseline"`` profile (``profile`` None) every vibration and AE channel, with
-    `default_levels` and band signals reconstructed (scaled coefficients above 200 kHz). A
-    tachometer gives the speed and a load channel the load, when the recording has them
-    (the load is binned around the profile's nominal load torque; without one it is not).
+    `default_levels` and band signals reconstructed (scaled coefficients above 200 kHz). With
+    a profile that knows the rig's operation, a tachometer gives the speed and a load channel
+    the load when the recording has them (binned around its nominal speed and load; without
+    such a profile, a configuration file gives them in ``[operating]``).
     Thresholds are learned over ``baseline_seconds`` when given, else the profile's absolute
     (model) levels.
 
@@ -174,11 +175,12 @@ def default_config(profile_name: str, specs: Sequence[ChannelSpec], profile: Pro
     operating = {}
     tacho = next((s for s in specs if s.kind == "tacho"), None)
     load = next((s for s in specs if s.kind == "load"), None)
-    if tacho is not None:
-        operating["speed_channel"] = tacho.name
-    if load is not None and profile is not None and profile.operation is not None:
-        operating["load_channel"] = load.name
-        operating["load_units"] = load.units
+    if profile is not None and profile.operation is not None:
+        if tacho is not None:
+            operating["speed_channel"] = tacho.name
+        if load is not None:
+            operating["load_channel"] = load.name
+            operating["load_units"] = load.units
     table = {
         "rig": {"name": "replay", "state_dir": state_dir},
         "thresholds": thresholds,
