@@ -66,7 +66,7 @@ SPEC = {
     "min_speed": Field(float, default=0.3, minimum=0, maximum=1,
                        doc="below this fraction of nominal the rig is stopped"),
     "load_channel": Field(str, default="", doc="channel of the load (torque, current)"),
-    "load": Field(float, default=None, minimum=-1e12, maximum=1e12,
+    "load": Field((float, type(None)), default=None, minimum=-1e12, maximum=1e12,
                   doc="constant load when no channel measures it, in load_units"),
     "nominal_load": Field(float, default=0.0, minimum=0, maximum=1e12,
                           doc="nominal load, load_units (0 = the profile's load torque)"),
