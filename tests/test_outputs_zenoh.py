@@ -626,3 +626,34 @@ def test_operators_by_certificate_common_name(tmp_path, pki):
         assert [a["by"] for a in journaled_acks(rig)] == ["alice"]
     finally:
         rig.close()
+
+
+def test_only_an_operator_may_have_a_bin_learned(tmp_path, pki, users, caplog):
+    from drivers import Block, ChannelSpec
+
+    port = free_port()
+    rig = secured_rig(tmp_path, port, pki, users_file=users, operators=["alice"])
+    spec = ChannelSpec("vs", "vs", 10_000.0, "m/s^2")
+    noise = np.random.default_rng(0).standard_normal(10_000)
+    rig.handle(Block("vs", 0.0, 10_000.0, noise, 0), spec)  # the channel exists
+
+    def put_learn(cfg, operator):
+        with zenoh.open(cfg) as session:
+            time.sleep(0.5)  # the TLS handshake and the login run in the background
+            session.put(f"gearwatch/paper/learn/{operator}", '{"channel": "vs"}')
+            time.sleep(0.5)
+
+    def handled():
+        return [r.getMessage() for r in caplog.records if "learn request by" in r.getMessage()]
+
+    caplog.set_level("INFO", logger="monitor.outputs.zenoh")
+    try:
+        put_learn(client_config(port, pki, user="viewer"), "viewer")
+        put_learn(client_config(port, pki, user="viewer"), "alice")
+        assert handled() == []  # a login without the right reaches nothing
+        put_learn(client_config(port, pki, user="alice"), "alice")
+        # noise has no mesh line: the rig's operating point is not known, so no bin to learn
+        assert wait_until(lambda: handled() == [
+            "learn request by alice: vs: no steady operating bin to learn now"])
+    finally:
+        rig.close()

@@ -1,0 +1,129 @@
+"""One channel's chain in its operating bins: learning on its own or on command, forgetting,
+baselines across a restart, windows held until their operating point is known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drivers import Block, ChannelSpec
+from monitor.errors import ConfigError
+from monitor.runtime.config import from_dict
+from monitor.runtime.rig import RigMonitor
+
+FS = 10_000.0
+VS = ChannelSpec("vs", "vs", FS, "m/s^2")
+TACHO = ChannelSpec("tacho", "tacho", FS, "V", pulses_per_rev=1)
+
+
+def rig(state, learn="auto", seconds=2.0) -> RigMonitor:
+    return RigMonitor(from_dict({
+        "rig": {"name": "r", "state_dir": str(state)},
+        "thresholds": {"profile": "baseline", "baseline_seconds": seconds},
+        "sources": {"s": {"driver": "replay"}},
+        "channels": {"vs": {"source": "s"}},
+        "operating": {"speed_channel": "tacho", "nominal_rpm": 1500.0, "learn": learn},
+    }))
+
+
+class Rig:
+    """A gear at a speed that follows a schedule: a mesh tone whose strength grows with the
+    speed (as a real gear's does), noise, and a once-per-turn tachometer."""
+
+    def __init__(self, seed=0):
+        self.t, self.phase, self.turn = 0.0, 0.0, 0.0
+        self.rng = np.random.default_rng(seed)
+
+    def run(self, monitor: RigMonitor, seconds: float, rpm: float, gain: float = 1.0):
+        alarms, n = [], int(0.1 * FS)
+        for _ in range(round(seconds / 0.1)):
+            f = np.full(n, rpm / 60.0)
+            turn = self.turn + np.cumsum(f) / FS
+            mesh = self.phase + 2 * np.pi * 30 * np.cumsum(f) / FS
+            vs = gain * (rpm / 1500.0) ** 2 * np.sin(mesh) + 0.05 * self.rng.standard_normal(n)
+            tacho = np.where(turn % 1.0 < 0.5, 5.0, 0.0)
+            self.turn, self.phase = turn[-1], mesh[-1]
+            seq = round(self.t * 10)
+            monitor.handle_operating(Block("tacho", self.t, FS, tacho, seq), TACHO)
+            alarms += monitor.handle(Block("vs", self.t, FS, vs, seq), VS).alarms
+            self.t += 0.1
+        return alarms
+
+
+def state(monitor: RigMonitor):
+    (s,) = monitor.channel_states()
+    return s
+
+
+def test_each_speed_learns_its_own_baseline_and_a_speed_change_raises_nothing(tmp_path):
+    m, g = rig(tmp_path), Rig()
+    assert g.run(m, 4.0, 1500.0) == []
+    assert state(m).mode == "armed" and state(m).bin == "1500 rpm"
+    # at 0.8 × the tone is 0.64 × as strong: its own bin learns it instead of alarming
+    assert [a for a in g.run(m, 5.0, 1200.0) if a.band] == []
+    assert state(m).mode == "armed" and state(m).bin == "1200 rpm"
+    labels = {b.label for b in m.monitors["vs"].baselines.baselines.values()}
+    assert labels == {"1500 rpm", "1200 rpm"}
+    # and a real change at 1200 rpm is one
+    (first, *_) = [a for a in g.run(m, 3.0, 1200.0, gain=1.6) if a.band]
+    assert (first.bin, first.direction) == ("1200 rpm", "rise")
+    m.close()
+
+
+def test_a_bin_waits_for_a_command_and_learns_when_told(tmp_path):
+    m, g = rig(tmp_path, learn="command"), Rig()
+    g.run(m, 3.0, 1500.0)
+    assert state(m).mode == "waiting" and state(m).summary == "waiting at 1500 rpm"
+    assert m.learn({}) == ["vs: learning 1500 rpm"]
+    g.run(m, 1.0, 1500.0)
+    assert state(m).mode == "learning" and 0 < state(m).progress < 1
+    assert state(m).summary.startswith("learning at 1500 rpm (")
+    g.run(m, 2.5, 1500.0)
+    assert state(m).mode == "armed"
+    g.run(m, 3.0, 1200.0)  # another bin: waits again, raises nothing
+    assert state(m).mode == "waiting" and state(m).bin == "1200 rpm"
+    m.close()
+
+
+def test_forgetting_makes_a_bin_learn_again_and_unknown_bins_are_refused(tmp_path):
+    m, g = rig(tmp_path), Rig()
+    g.run(m, 4.0, 1500.0)
+    assert m.learn({"forget": True}) == ["vs: forgot 1 bin"]
+    g.run(m, 1.0, 1500.0)
+    assert state(m).mode == "learning"
+    with pytest.raises(ConfigError, match="no bin '900 rpm'"):
+        m.learn({"bin": "900 rpm"})
+    with pytest.raises(ConfigError, match="no channel 'ae'"):
+        m.learn({"channel": "ae"})
+    m.close()
+
+
+def test_learned_bins_survive_a_restart(tmp_path):
+    m, g = rig(tmp_path), Rig()
+    g.run(m, 4.0, 1500.0)
+    g.run(m, 5.0, 1200.0)
+    m.close()
+    again = rig(tmp_path)
+    g2 = Rig(seed=1)
+    g2.run(again, 1.5, 1200.0)  # no learning: armed as soon as the operating point is known
+    assert state(again).mode == "armed"
+    assert {b.label for b in again.monitors["vs"].baselines.baselines.values()} == {
+        "1500 rpm", "1200 rpm"}
+    again.close()
+
+
+def test_windows_wait_for_their_operating_point(tmp_path):
+    """A window is judged once the operating point is known half a settling time past it:
+    before the tachometer's blocks of that time, nothing is judged."""
+    m, g = rig(tmp_path), Rig()
+    g.run(m, 4.0, 1500.0)
+    mon = m.monitors["vs"]
+    x = np.sin(2 * np.pi * 750.0 * np.arange(int(FS)) / FS)  # 1 s of VS, no tachometer
+    before = state(m).t
+    m.handle(Block("vs", g.t, FS, x, 99), VS)
+    assert mon._waiting and state(m).t == before  # held: the speed past it is not known yet
+    m.flush()  # the stream ended: judged with what is known
+    assert not mon._waiting and state(m).t > g.t + 0.5
+    # the last speed, from just before this block, still holds for a second
+    assert state(m).mode == "armed" and state(m).bin == "1500 rpm"
+    m.close()
