@@ -196,6 +196,11 @@ class Source(abc.ABC):
             self.open()
         return self._blocks()
 
+    def prepare(self) -> None:  # noqa: B027 - optional hook
+        """Compile or load what the source computes with (numba kernels), touching no file
+        or device; default: nothing. The daemon calls it before any of its clocks runs, so
+        that a first run's compilation is not taken for a source that does not open."""
+
     def _open(self) -> None:  # noqa: B027 - optional hook
         """Acquire resources (files, sockets); default: nothing."""
 

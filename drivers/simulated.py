@@ -207,6 +207,11 @@ class SimulatedSource(Source):
     def channels(self) -> tuple[ChannelSpec, ...]:
         return self._specs
 
+    def prepare(self) -> None:
+        # the model's kernels compile on their first call: one step of each is enough
+        rates = {name: s["fs"] for name, s in self._settings.items()}
+        Simulator(self.rig, rates=rates, dt=self.dt, transient=self.dt).advance(1 / self._base)
+
     def _open(self) -> None:
         rates = {name: s["fs"] for name, s in self._settings.items()}
         try:

@@ -33,8 +33,10 @@ class Level(IntEnum):
 FEATURES = ("peak", "p2p", "rms")
 """Band features: X1 Peak (max |s|), X2 Peak-to-Peak (max − min), X3 RMS."""
 
-HEALTH = ("ok", "nonfinite", "flatline", "clipping", "gap", "source_error")
-"""Channel health states; anything but ``"ok"`` is a sensor fault."""
+HEALTH = ("ok", "nonfinite", "flatline", "clipping", "gap", "source_error", "overload")
+"""Channel health states. ``"overload"`` (the channel's processing lags behind real time by
+more than ``[health] max_lag``) is reported in the channel's state only: its signal is good,
+only late, so its alarms go on. Every other state but ``"ok"`` is a sensor fault."""
 
 MODES = ("armed", "learning", "waiting", "transient")
 """What a channel's detector does with its windows now: ``armed`` judges them against the

@@ -2,8 +2,9 @@
 
 One `ChannelHealth` per channel is fed every acquired block (plain arrays and the numbers the
 daemon takes from the channel's `ChannelSpec`) before the block enters the DSP pipeline; its
-state is one of `monitor.events.HEALTH` (``"source_error"`` is the daemon's to set). Every test
-is O(n) numpy per block.
+state is one of `monitor.events.HEALTH` (``"source_error"`` and ``"overload"`` are the daemon's
+to set: a source that fails or falls silent, and processing that lags more than ``max_lag``
+behind real time). Every test is O(n) numpy per block.
 
 - ``nonfinite``: any NaN or ±inf sample.
 - ``flatline``: the standard deviation stays below ``flatline_lsb`` ADC steps (exactly constant
@@ -48,6 +49,7 @@ class HealthSettings:
     detect_gaps: bool = True
     max_gap: float = 0.0
     recover_seconds: float = 0.5
+    max_lag: float = 5.0
 
     @classmethod
     def from_table(cls, table: dict, file: str | None = None, prefix: str = "") -> HealthSettings:
@@ -73,6 +75,8 @@ SETTINGS_SPEC = {
                      doc="longest tolerated jump in stream time at a new segment, s"),
     "recover_seconds": Field(float, default=_D.recover_seconds, minimum=0,
                              doc="fault-free stream time before a fault clears, s"),
+    "max_lag": Field(float, default=_D.max_lag, minimum=0, exclusive=True,
+                     doc="overload when processing lags more than this behind real time, s"),
 }
 
 

@@ -1,10 +1,29 @@
 """The monitor daemon: a `monitor.runtime.rig.RigMonitor` fed by threads.
 
-One reader thread per source opens it, retries with backoff after a failure (its channels
-raise ``source_error`` meanwhile; the other sources run on) and hands blocks to each
-channel's bounded queue; one worker thread per channel runs the DSP and the detector; the
-main thread retries undelivered alarms, publishes channel states, feeds the systemd watchdog
-and reports stalled sources. SIGTERM and SIGINT stop it cleanly, flushing every output.
+One reader thread per source opens it, sets its channels up and hands their blocks to each
+channel's bounded queue; one worker thread per channel runs the DSP and the detector; the main
+thread retries undelivered alarms, publishes channel states, feeds the systemd watchdog and
+watches the sources. SIGTERM and SIGINT stop it cleanly, flushing every output.
+
+Start-up: the sources open while the numba kernels of the pipeline and of the sources compile
+(or load from numba's cache); no block flows and no stall clock runs before they are ready, so
+a first run's compilation is never taken for a silent sensor.
+
+Errors are of two kinds:
+
+- **permanent**, found while a source opens and its channels are set up: the configuration or a
+  file can never work (a missing recording, a channel the source lacks, a profile or baseline
+  that does not fit the channel's rate, levels too deep for it, a window too short). The daemon
+  stops and `run` raises it as a `ConfigError`: one line and exit status 2.
+- **transient**: a device that does not answer, a file a following source waits for, a live
+  feed that fails while running. The source's channels raise a ``sensor_fault``, it is retried
+  with backoff while the other sources run on, and the log has one line per change of state
+  (a traceback only for what no driver expected). A source that does not open within
+  ``stall_seconds``, or delivers nothing for that long, faults its channels too.
+
+A real-time source's lag (how late its blocks are processed, behind the wall clock) is each
+channel's `monitor.runtime.rig.ChannelStats.lag`; past ``[health] max_lag`` the channel's
+health is ``overload``.
 """
 
 from __future__ import annotations
@@ -16,8 +35,8 @@ import threading
 import time
 from collections.abc import Callable
 
-from drivers import Block, Source, SourceConfigError, SourceError, source_class
-from monitor.errors import ConfigError
+from drivers import Block, Source, SourceConfigError, SourceFormatError, source_class
+from monitor.errors import ConfigError, GearwatchError
 from monitor.outputs import Outputs
 
 from .config import Config
@@ -27,6 +46,16 @@ from .sdnotify import notify, watchdog_interval
 log = logging.getLogger(__name__)
 
 _END = object()  # queue sentinel: the channel's source is finished
+_FAULT = object()  # queue sentinel: the channel's source failed, stalled or does not open
+
+
+def permanent(exc: BaseException, source: Source | None) -> bool:
+    """Whether no retry can mend ``exc``, raised while ``source`` was opened and its channels
+    set up: a configuration, or a file read on demand, that is wrong. A live source's
+    malformed data (an instrument's reply, a file still being written) may come right."""
+    if isinstance(exc, (ConfigError, SourceConfigError)):
+        return True
+    return isinstance(exc, SourceFormatError) and source is not None and not source.realtime
 
 
 class Daemon:
@@ -38,7 +67,8 @@ class Daemon:
     outputs : Outputs, optional
         Replaces the configured outputs (the demo brings its own).
     stall_seconds : float
-        A source that delivers nothing for this long raises a sensor fault, s.
+        A source that does not open, or delivers nothing, for this long (once the pipeline is
+        ready) raises a sensor fault on its channels, s.
     """
 
     def __init__(self, config: Config, outputs: Outputs | None = None,
@@ -47,9 +77,15 @@ class Daemon:
         self.rig = RigMonitor(config, outputs)
         self.stall_seconds = stall_seconds
         self.stop_event = threading.Event()
+        self.ready = threading.Event()  # kernels compiled: blocks flow, stall clocks run
+        self.fatal: BaseException | None = None  # what stopped the daemon; `run` raises it
         self.queues = {name: queue.Queue(maxsize=ch["queue_blocks"])
                        for name, ch in config.channels.items()}
         self.specs = {}
+        self._wanted = {name: [c for c, ch in config.channels.items() if ch["source"] == name]
+                        for name in config.sources}
+        self._open: set[str] = set()  # sources open and set up
+        self._dropping: set[str] = set()  # channels losing blocks now
         # Built now so that bad driver options stop the start with a clear message.
         self._sources: dict[str, Source] = {
             name: self._build_source(name, t) for name, t in config.sources.items()}
@@ -63,59 +99,105 @@ class Daemon:
         except TypeError as exc:  # an option the driver does not take
             raise ConfigError(str(exc), self.config.file, f"sources.{name}.options") from None
 
+    def _stop(self, exc: BaseException) -> None:
+        """Stop the daemon for ``exc`` (the first one is raised by `run`)."""
+        if self.fatal is None:
+            self.fatal = exc
+        self.stop_event.set()
+
     # -- threads ------------------------------------------------------------------------------
 
+    def _prepare(self, sources: list[Source]) -> None:
+        """Compile the kernels of the pipeline and of the sources, then start every stall
+        clock."""
+        start = time.monotonic()
+        try:
+            self.rig.prepare()
+            for source in sources:
+                source.prepare()
+        except BaseException as exc:  # a defect, not a fault: stop and show it
+            self._stop(exc)
+            return
+        now = time.monotonic()
+        log.info("pipeline ready in %.1f s", now - start)
+        for st in self.rig.stats.values():
+            st.last_block = now
+        self.ready.set()
+
     def _read(self, name: str, table: dict) -> None:
-        """Reader thread of one source: open, read, retry with backoff, until stopped."""
-        wanted = [c for c, ch in self.config.channels.items() if ch["source"] == name]
-        rig, wait = self.rig, 0.5
+        """Reader thread of one source: open it and set its channels up, then hand blocks
+        over until it is exhausted or the daemon stops; after a transient failure fault its
+        channels and retry with backoff."""
+        wanted = self._wanted[name]
+        rig, wait, failure, set_up = self.rig, 0.5, None, False
         while not self.stop_event.is_set():
+            source = None
             try:
                 source = self._sources.get(name) or self._build_source(name, table)
                 self._sources[name] = source.open()
-                specs = {s.name: s for s in source.channels}
-                missing = [c for c in wanted if c not in specs]
-                if missing:
-                    raise ConfigError(f"source {name!r} has no channel {missing[0]!r}; it has "
-                                      f"{', '.join(specs)}", self.config.file,
-                                      f"channels.{missing[0]}.source")
-                for c in wanted:
-                    self.specs[c] = specs[c]
-                    rig.channel(specs[c])
+                specs = self._set_up(name, source, wanted)
+                set_up = True
                 with rig.lock:
                     rig.source_errors.pop(name, None)
+                if failure is not None:
+                    log.info("source %s: open again", name)
+                    failure = None
+                while not self.ready.wait(0.1):
+                    if self.stop_event.is_set():
+                        return
+                now = time.monotonic()
+                for c in wanted:
+                    st = rig.stats[c]
+                    st.last_block, st.stalled, st.clock = now, False, None
+                self._open.add(name)
                 feeds = {c: specs[c] for c in rig.operating_channels if c in specs}
                 for block in source:
                     if self.stop_event.is_set():
                         break
                     if block.channel in self.queues:
-                        self._enqueue(block, source.realtime)
+                        self._hand_over(block, source.realtime)
                     elif block.channel in feeds:  # cheap: a tachometer's edges, a mean
                         rig.handle_operating(block, feeds[block.channel])
                     wait = 0.5
                 self._close_source(name)
                 break  # exhausted: a finite recording or simulation
-            except (ConfigError, SourceConfigError) as exc:
-                log.error("%s", exc)
-                with rig.lock:
-                    rig.source_errors[name] = str(exc)
+            except Exception as exc:  # noqa: BLE001 - sorted here: stop, or fault and retry
                 self._close_source(name)
-                break
-            except Exception as exc:  # noqa: BLE001 - any source failure is retried
-                if not isinstance(exc, SourceError):
-                    log.exception("source %s failed", name)
+                if not set_up and permanent(exc, source):
+                    where = f"sources.{name}"
+                    self._stop(exc if isinstance(exc, ConfigError) else
+                               ConfigError(str(exc), self.config.file, where))
+                    break
+                message = str(exc) or type(exc).__name__
                 with rig.lock:
-                    rig.source_errors[name] = str(exc)
+                    rig.source_errors[name] = message
                 for c in wanted:
-                    rig.fault(c, "source_error")
-                log.error("source %s: %s; retrying in %.1f s", name, exc, wait)
-                self._close_source(name)
+                    self._put(c, _FAULT)
+                if message != failure:  # one line per change: not one per retry
+                    log.error("source %s: %s; retrying", name, message,
+                              exc_info=not isinstance(exc, GearwatchError))
+                    failure = message
                 self.stop_event.wait(wait)
                 wait = min(wait * 2, 30.0)
         for c in wanted:
-            self.queues[c].put(_END)
+            self._put(c, _END)
+
+    def _set_up(self, name: str, source: Source, wanted: list[str]) -> dict:
+        """The open source's channel specs, once every channel configured on it has its
+        monitor; raises `ConfigError` when one cannot."""
+        specs = {s.name: s for s in source.channels}
+        missing = [c for c in wanted if c not in specs]
+        if missing:
+            raise ConfigError(f"source {name!r} has no channel {missing[0]!r}; it has "
+                              f"{', '.join(specs)}", self.config.file,
+                              f"channels.{missing[0]}.source")
+        for c in wanted:
+            self.specs[c] = specs[c]
+            self.rig.channel(specs[c])
+        return specs
 
     def _close_source(self, name: str) -> None:
+        self._open.discard(name)
         source = self._sources.pop(name, None)
         if source is not None:
             try:
@@ -123,55 +205,94 @@ class Daemon:
             except Exception:
                 log.exception("closing source %s", name)
 
-    def _enqueue(self, block: Block, realtime: bool) -> None:
+    def _put(self, channel: str, item) -> bool:
+        """Queue ``item`` for the channel's worker, waiting for room; False once stopped."""
+        q = self.queues[channel]
+        while not self.stop_event.is_set():
+            try:
+                q.put(item, timeout=0.5)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _hand_over(self, block: Block, realtime: bool) -> None:
         """Bounded hand-over to the channel's worker.
 
         A real-time source cannot wait: after a second without room the block is counted as
         dropped. An on-demand source (replay, simulation) waits until there is room.
         """
-        q = self.queues[block.channel]
+        st = self.rig.stats[block.channel]
+        now = time.monotonic()
+        st.last_block, st.stalled = now, False
         if not realtime:
-            while not self.stop_event.is_set():
-                try:
-                    q.put(block, timeout=0.5)
-                    return
-                except queue.Full:
-                    continue
+            self._put(block.channel, block)
             return
+        ahead = now - block.t_end  # where this block puts stream time on the wall clock
+        st.clock = ahead if st.clock is None else min(st.clock, ahead)
         try:
-            q.put(block, timeout=1.0)
+            self.queues[block.channel].put(block, timeout=1.0)
         except queue.Full:
             with self.rig.lock:
-                self.rig.stats[block.channel].dropped_samples += block.samples.size
-            log.warning("%s: pipeline behind, %d samples dropped", block.channel,
-                        block.samples.size)
+                st.dropped_samples += block.samples.size
+            if block.channel not in self._dropping:
+                self._dropping.add(block.channel)
+                log.warning("%s: pipeline behind, dropping blocks", block.channel)
+            return
+        if block.channel in self._dropping:
+            self._dropping.discard(block.channel)
+            log.warning("%s: pipeline caught up; %d samples dropped since start",
+                        block.channel, st.dropped_samples)
 
     def _work(self, channel: str) -> None:
         """Worker thread of one channel; drains its queue before it stops."""
         q = self.queues[channel]
         while True:
             try:
-                block = q.get(timeout=0.1)
+                item = q.get(timeout=0.1)
             except queue.Empty:
                 if self.stop_event.is_set():
                     return
                 continue
-            if block is _END:
+            if item is _END:
                 self.rig.stats[channel].ended = True
                 return
+            if item is _FAULT:
+                self.rig.fault(channel, "source_error")
+                continue
             try:
-                self.rig.handle(block, self.specs[channel])
+                self.rig.handle(item, self.specs[channel])
             except Exception:
-                log.exception("%s: block %d at t = %.3f s failed", channel, block.seq, block.t0)
+                log.exception("%s: block %d at t = %.3f s failed", channel, item.seq, item.t0)
 
-    def _watch_stalls(self) -> None:
+    def _watch_sources(self) -> None:
+        """Fault the channels of a source that has not opened, or has delivered nothing to
+        them, for ``stall_seconds`` since the pipeline got ready (or it last did)."""
+        if not self.ready.is_set():
+            return
         now = time.monotonic()
-        for name, st in self.rig.stats.items():
-            quiet = now - st.last_block > self.stall_seconds
-            if name in self.rig.monitors and quiet and not (st.stalled or st.ended):
-                st.stalled = True
-                log.error("%s: no samples for %.1f s", name, now - st.last_block)
-                self.rig.fault(name, "source_error", st.t)
+        rig = self.rig
+        with rig.lock:
+            failing = set(rig.source_errors)  # faulted already; their readers retry
+        for name, wanted in self._wanted.items():
+            quiet = [c for c in wanted if not (rig.stats[c].stalled or rig.stats[c].ended)
+                     and now - rig.stats[c].last_block > self.stall_seconds]
+            if not quiet or name in failing:
+                continue
+            if name in self._open:
+                for c in quiet:
+                    log.error("%s: no samples for %.1f s", c, now - rig.stats[c].last_block)
+            else:
+                silent = now - min(rig.stats[c].last_block for c in quiet)
+                log.error("source %s: not open after %.1f s; still trying", name, silent)
+                with rig.lock:
+                    rig.source_errors[name] = f"not open after {silent:.1f} s"
+            for c in quiet:
+                try:
+                    self.queues[c].put_nowait(_FAULT)
+                except queue.Full:  # blocks wait: the worker is behind, not the source
+                    continue
+                rig.stats[c].stalled = True
 
     # -- lifecycle ----------------------------------------------------------------------------
 
@@ -189,6 +310,9 @@ class Daemon:
         rig = self.rig
         rig.outputs.open()
         try:
+            # compiling holds the GIL for seconds: the main thread stays free meanwhile
+            threading.Thread(target=self._prepare, args=(list(self._sources.values()),),
+                             name="prepare", daemon=True).start()
             readers = [threading.Thread(target=self._read, args=(n, t), name=f"source-{n}",
                                         daemon=True) for n, t in self.config.sources.items()]
             workers = [threading.Thread(target=self._work, args=(c,), name=f"channel-{c}",
@@ -196,16 +320,19 @@ class Daemon:
             self._threads = readers + workers
             for t in self._threads:
                 t.start()
-            notify("READY=1")
             dog = watchdog_interval()
             last_state = last_dog = 0.0
+            told_ready = False
             while not self.stop_event.wait(0.05):
                 now = time.monotonic()
+                if not told_ready and self.ready.is_set():
+                    notify("READY=1")
+                    told_ready = True
                 with rig.lock:
                     rig.outputs.poll(now)
                 if now - last_state >= state_interval:
                     rig.publish_state()
-                    self._watch_stalls()
+                    self._watch_sources()
                     if tick is not None:
                         tick()
                     last_state = now
@@ -222,4 +349,6 @@ class Daemon:
             for t in self._threads:
                 t.join(timeout=5.0)
             rig.close()
+        if self.fatal is not None:
+            raise self.fatal
         return 0

@@ -4,7 +4,8 @@ It is the synchronous core: `RigMonitor.handle` runs one `drivers.Block` through
 `monitor.runtime.channel.ChannelMonitor` and sends what came out. The daemon calls it from one
 worker thread per channel; `gearwatch replay` calls it in a plain loop, so that replaying a
 recording is the same computation as monitoring the rig. Everything shared is touched under
-`lock`.
+`lock`; whatever changes a channel's detector (its blocks, a sensor fault, an acknowledgement)
+also holds that channel's own lock, so its alarms are numbered and journaled in order.
 
 The rig's operating point (`monitor.detection.operating`) is shared by its channels: a
 vibration channel's worker feeds it with the speed tracked in its mesh line, or a tachometer's
@@ -16,7 +17,9 @@ learned baselines per operating bin (``baseline-<channel>.json``) and the detect
 delays and CUSUM evidence (``detector.json``). The journal is written before anything else
 (an alarm is journaled before it is sent, and before the detector's state is saved), so it is
 the truth: latched levels and each channel's alarm sequence are restored from it, and
-``detector.json`` is a cache a crash may leave a step behind.
+``detector.json`` is a cache a crash may leave a step behind. So is a channel's sensor fault:
+a channel whose source has not opened yet (nothing is known of it but its name) gets its
+``sensor_fault`` alarm here, and a channel starts in the fault the journal leaves it in.
 """
 
 from __future__ import annotations
@@ -25,7 +28,8 @@ import json
 import logging
 import threading
 import time
-from dataclasses import dataclass, field
+from contextlib import ExitStack
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -33,14 +37,15 @@ import numpy as np
 from drivers import Block, ChannelSpec
 from monitor import atomic
 from monitor.detection.detector import Detector, DetectorSettings
-from monitor.detection.health import HealthSettings
+from monitor.detection.health import ChannelHealth, HealthSettings
 from monitor.detection.operating import OperatingState, operating_state
 from monitor.detection.profile import Profile, builtin_profile, load_profile
 from monitor.detection.thresholds import LimitSettings
 from monitor.dsp.features import FeatureBatch
+from monitor.dsp.pipeline import ChannelPipeline
 from monitor.dsp.speed import MeshSpeed, TachoSpeed
 from monitor.errors import ConfigError
-from monitor.events import Alarm, ChannelState, OperatingPoint
+from monitor.events import Alarm, ChannelState, Level, OperatingPoint
 from monitor.outputs import Journal, Outputs
 
 from .channel import ChannelMonitor, ChannelResult
@@ -63,17 +68,27 @@ def load_rig_profile(config: Config) -> tuple[Profile | None, str | None]:
     return load_profile(path), str(path)
 
 
+#: Sampling rate of the warm-up runs that compile the DSP kernels, Hz (kernels do not depend on it).
+_WARM_FS = 1000.0
+
+
 @dataclass
 class ChannelStats:
-    """Counters of one channel, reported in the status."""
+    """Counters and clocks of one channel, reported in the status."""
 
     blocks: int = 0
     samples: int = 0
     dropped_samples: int = 0
-    t: float = 0.0  # stream time just after the last sample, s
-    last_block: float = field(default_factory=time.monotonic)  # monotonic s
+    t: float = 0.0  # stream time just after the last sample processed, s
+    # when its source last gave it a block, or opened, or the pipeline got ready: monotonic s
+    last_block: float = field(default_factory=time.monotonic)
     stalled: bool = False
     ended: bool = False  # its source is exhausted
+    # monotonic s minus stream s of the most punctual block of a real-time source since it
+    # opened: where stream time stands on the wall clock; None for an on-demand source
+    clock: float | None = None
+    lag: float = 0.0  # how late the last block was processed, behind real time, s
+    overload: bool = False  # lag beyond [health] max_lag
 
 
 class RigMonitor:
@@ -108,9 +123,12 @@ class RigMonitor:
             config.outputs, rig=self.rig, channels=list(config.channels), journal=self.journal,
             status=self.status, on_ack=self.acknowledge, file=config.file)
         self.lock = threading.RLock()
+        self._busy = {name: threading.Lock() for name in config.channels}
         self.monitors: dict[str, ChannelMonitor] = {}
         self.stats = {name: ChannelStats() for name in config.channels}
         self.source_errors: dict[str, str] = {}
+        # sensor faults of channels without a monitor yet, as the journal says: health
+        self._faults = {c: f for c in config.channels if (f := self._journal_fault(c))}
         self.started = time.time()
         self._saved_state = self._load_detector_state()
 
@@ -188,8 +206,25 @@ class RigMonitor:
 
     # -- channels -----------------------------------------------------------------------------
 
+    def prepare(self) -> None:
+        """Compile the numba kernels every configured channel runs (or load them from numba's
+        cache), so that no block waits for them. Kernels depend on the band-signal mode, not on
+        the rate, levels or window: a small pipeline of each mode in use compiles them all."""
+        for wavelet, mode in sorted({(ch["wavelet"], ch["band_signal"])
+                                     for ch in self.config.channels.values()}):
+            pipe = ChannelPipeline(_WARM_FS, levels=2, wavelet=wavelet, mode=mode)
+            second = np.zeros(round(_WARM_FS))
+            pipe.push(second, 0.0, new_segment=True)
+            pipe.push(second, 1.0)
+        ChannelHealth(_WARM_FS, 1.0, 1e-3).update(np.zeros(16), 0.0)
+
     def channel(self, spec: ChannelSpec) -> ChannelMonitor:
-        """The monitor of ``spec``'s channel, created (and its state restored) on first use."""
+        """The monitor of ``spec``'s channel, created (and its state restored) on first use.
+
+        Raises `ConfigError` naming the channel's table when its configuration does not fit
+        the channel (levels too deep for its rate, a window too short, a profile or baseline
+        of another rate).
+        """
         mon = self.monitors.get(spec.name)  # every block asks: spared the lock once made
         if mon is not None:
             return mon
@@ -200,23 +235,17 @@ class RigMonitor:
             if spec.name not in self.config.channels:
                 raise ConfigError(f"no [channels.{spec.name}] table for the source's channel "
                                   f"{spec.name!r}", self.config.file, "channels")
-            table = self.config.channels[spec.name]
-            speed = spec.name == self.speed_channel
-            if speed and self.operating.speed_source == "mesh":
-                op, operation = self.config.operating, getattr(self.profile, "operation", None)
-                self.operating.tracker = MeshSpeed(
-                    spec.fs, op["teeth"] or operation.teeth[0],
-                    op["nominal_rpm"] or operation.speed_rpm, tuple(op["search"]),
-                    hop=table["hop"])
-            mon = ChannelMonitor(spec, table, self.detector, self.profile,
-                                 self.config.thresholds, self.limits, self.operating,
-                                 self.state_dir / f"baseline-{spec.name}.json",
-                                 seq=self.journal.last_seq(spec.name) + 1, health=self.health,
-                                 profile_file=self.profile_file,
-                                 learn=self.config.operating["learn"], speed=speed)
-            if self._saved_state is not None:
-                self.detector.load_state(self._saved_state, str(self.detector_state_path))
-            self.detector.restore_latches(spec.name, self.journal.latched())
+            key = f"channels.{spec.name}"
+            try:
+                mon = self._new_monitor(spec)
+            except ConfigError as exc:
+                if exc.file is not None:  # a profile or baseline file: it names itself
+                    raise
+                raise ConfigError(exc.message, self.config.file, key) from None
+            except ValueError as exc:  # the DSP's own checks of levels and window against fs
+                raise ConfigError(str(exc), self.config.file, key) from None
+            self._restore(spec.name)
+            self._faults.pop(spec.name, None)
             self.monitors[spec.name] = mon
             log.info("%s: %s channel at %g Hz, %s", spec.name, spec.kind, spec.fs,
                      "learning its baseline" if mon.learning else
@@ -224,28 +253,90 @@ class RigMonitor:
                      f"baselines of {len(mon.baselines)} operating bins")
             return mon
 
+    def _new_monitor(self, spec: ChannelSpec) -> ChannelMonitor:
+        table = self.config.channels[spec.name]
+        speed = spec.name == self.speed_channel
+        if speed and self.operating.speed_source == "mesh":
+            op, operation = self.config.operating, getattr(self.profile, "operation", None)
+            self.operating.tracker = MeshSpeed(
+                spec.fs, op["teeth"] or operation.teeth[0],
+                op["nominal_rpm"] or operation.speed_rpm, tuple(op["search"]),
+                hop=table["hop"])
+        return ChannelMonitor(spec, table, self.detector, self.profile,
+                              self.config.thresholds, self.limits, self.operating,
+                              self.state_dir / f"baseline-{spec.name}.json",
+                              seq=self.journal.last_seq(spec.name) + 1, health=self.health,
+                              profile_file=self.profile_file,
+                              learn=self.config.operating["learn"], speed=speed)
+
+    def _restore(self, channel: str) -> None:
+        """Resume the channel's detector: its levels, delays and evidence from
+        ``detector.json``, its latches and sensor fault from the journal."""
+        saved = self._saved_state
+        if isinstance(saved, dict) and isinstance(saved.get("channels"), dict):
+            # this channel's part only: the others run on, and their state is newer
+            saved = {**saved, "channels": {k: v for k, v in saved["channels"].items()
+                                           if k == channel}}
+        if saved is not None:
+            self.detector.load_state(saved, str(self.detector_state_path))
+        self.detector.restore_latches(channel, self.journal.latched())
+        self._resume_fault(channel)
+
+    def _journal_fault(self, channel: str) -> str | None:
+        """The health of the sensor fault the journal leaves ``channel`` in, None for none."""
+        for a in reversed(self.journal.history(channel)):
+            if a.band is None:  # a channel-wide alarm: a fault, or its end
+                return a.reason if a.level == "sensor_fault" else None
+        return None
+
+    def _resume_fault(self, channel: str) -> None:
+        """Put the detector in the sensor fault the journal says the channel is in: after a
+        crash between the two, ``detector.json`` may say otherwise."""
+        state = self.detector.state_dict()
+        mine = state["channels"][channel]
+        fault = self._journal_fault(channel)
+        if mine["fault"] != fault:
+            mine["fault"] = fault
+            self.detector.load_state({**state, "channels": {channel: mine}})
+
     def handle(self, block: Block, spec: ChannelSpec) -> ChannelResult:
         """Run one block through its channel and send what it produced."""
         mon = self.channel(spec)
-        result = mon.process(block)
-        with self.lock:
-            st = self.stats[block.channel]
-            st.blocks += 1
-            st.samples += block.samples.size
-            st.t = block.t_end
-            st.last_block = time.monotonic()
-            st.stalled = False
-            self.deliver(result.alarms)
-            if result.points:
-                self.outputs.publish_operating(result.points[-1])
-            if result.armed is not None:
-                self.outputs.set_thresholds(block.channel, result.armed.alert,
-                                            result.armed.danger)
-            self.outputs.log_signal(block.channel, block.t0, block.fs, block.samples)
-            self.outputs.log_bands(block.channel, mon.pipeline.band_signals)
-            if len(result.batch.t):
-                self.outputs.publish_features(block.channel, result.batch)
+        with self._busy[block.channel]:
+            result = mon.process(block)
+            done = time.monotonic()
+            with self.lock:
+                st = self.stats[block.channel]
+                st.blocks += 1
+                st.samples += block.samples.size
+                st.t = block.t_end
+                if st.clock is not None:
+                    self._lag(block.channel, st, done - st.clock - block.t_end)
+                self.deliver(result.alarms)
+                if result.points:
+                    self.outputs.publish_operating(result.points[-1])
+                if result.armed is not None:
+                    self.outputs.set_thresholds(block.channel, result.armed.alert,
+                                                result.armed.danger)
+                self.outputs.log_signal(block.channel, block.t0, block.fs, block.samples)
+                self.outputs.log_bands(block.channel, mon.pipeline.band_signals)
+                if len(result.batch.t):
+                    self.outputs.publish_features(block.channel, result.batch)
         return result
+
+    def _lag(self, channel: str, st: ChannelStats, lag: float) -> None:
+        """Record how late a block of a real-time source was processed; past ``max_lag`` the
+        channel is overloaded (one log line each way)."""
+        st.lag = max(0.0, lag)
+        limit = self.health.max_lag
+        if (st.lag > limit) != st.overload:
+            st.overload = not st.overload
+            if st.overload:
+                log.warning("%s: processing lags %.1f s behind real time, more than max_lag "
+                            "%g s: overload", channel, st.lag, limit)
+            else:
+                log.info("%s: processing back within max_lag %g s of real time (%.1f s)",
+                         channel, limit, st.lag)
 
     def deliver(self, alarms: list[Alarm]) -> None:
         """Journal and send alarms; persist the detector state they changed."""
@@ -259,14 +350,34 @@ class RigMonitor:
                 self.save_state()
 
     def fault(self, channel: str, health: str, t: float | None = None) -> None:
-        """Raise a sensor fault on a channel whose source failed or stalled."""
-        with self.lock:
+        """Raise a sensor fault on a channel whose source failed, stalled or never opened.
+
+        ``t`` is the stream time it stands at, s (default: the channel's last). A channel
+        without a monitor yet gets a ``sensor_fault`` alarm of its own, once: its detector
+        takes the fault up from the journal when its source opens.
+        """
+        with self._busy[channel], self.lock:
+            t = self.stats[channel].t if t is None else t
             mon = self.monitors.get(channel)
             if mon is None:
+                if channel not in self._faults:
+                    self._faults[channel] = health
+                    self.deliver([self._unopened_fault(channel, health, t)])
                 return
             bands = mon.pipeline.bands
             empty = FeatureBatch(np.empty(0), *(np.empty((0, len(bands))),) * 3, bands)
             self.deliver(self.detector.update(channel, empty, health, t=t))
+
+    def _unopened_fault(self, channel: str, health: str, t: float) -> Alarm:
+        """The sensor fault alarm of a channel whose detector does not exist yet; from the
+        level its latched alarms hold."""
+        held = [Level.parse(a.level) for a in self.journal.latched() if a.channel == channel]
+        seq = self.journal.last_seq(channel) + 1
+        return Alarm(id=f"{self.rig}/{channel}/{seq}", rig=self.rig, channel=channel, seq=seq,
+                     t=float(t), window=self.config.channels[channel]["window"],
+                     level=Level.SENSOR_FAULT.label,
+                     previous=max(held, default=Level.NORMAL).label, reason=health,
+                     wall_time=time.time())
 
     def acknowledge(self, request: dict) -> list[Alarm]:
         """Release latched levels (Zenoh's ack key); returns the alarms that released them.
@@ -274,7 +385,10 @@ class RigMonitor:
         ``request`` narrows by ``channel``, ``band`` and ``feature``, or names one alarm by
         ``id`` (its channel, band and feature are released).
         """
-        with self.lock:
+        with ExitStack() as held:
+            for lock in self._busy.values():  # in one order: no two callers deadlock
+                held.enter_context(lock)
+            held.enter_context(self.lock)
             target = {k: request.get(k) for k in ("channel", "band", "feature")}
             if request.get("id") is not None:
                 a = self.journal.find(request["id"])
@@ -327,9 +441,22 @@ class RigMonitor:
                                  for name, s in self.stats.items()}}
 
     def channel_states(self) -> list[ChannelState]:
+        """The state of every channel with a monitor, or in a sensor fault before it has one
+        (mode ``waiting``: for its source)."""
         with self.lock:
-            return [self.detector.channel_state(name, self.stats[name].dropped_samples)
-                    for name in self.monitors]
+            states = []
+            for name, st in self.stats.items():
+                if name in self.monitors:
+                    s = self.detector.channel_state(name, st.dropped_samples, st.lag)
+                    if st.overload and s.health == "ok":
+                        s = replace(s, health="overload")
+                elif name in self._faults:
+                    s = ChannelState(name, st.t, Level.SENSOR_FAULT.label, self._faults[name],
+                                     st.dropped_samples, mode="waiting", progress=0.0)
+                else:
+                    continue
+                states.append(s)
+            return states
 
     def publish_state(self) -> None:
         self.outputs.publish_state(self.channel_states())
