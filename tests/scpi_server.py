@@ -50,10 +50,12 @@ class ScopeServer:
         Reply to the identify command.
     timeout : float
         Longest wait of a connection thread for a command, s (bounds shutdown).
+    port : int
+        TCP port to listen on; 0 for an ephemeral one.
     """
 
     def __init__(self, commands=None, idn: str = "METRIX,MTX1054,000123,V1.00",
-                 timeout: float = 2.0):
+                 timeout: float = 2.0, port: int = 0):
         self.table = load_commands(commands)
         self.idn = idn
         self.timeout = timeout
@@ -77,7 +79,7 @@ class ScopeServer:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._lock = threading.Lock()
-        self._listener = socket.create_server(("127.0.0.1", 0))
+        self._listener = socket.create_server(("127.0.0.1", port))
         self._listener.settimeout(0.05)
         self.port = self._listener.getsockname()[1]
 

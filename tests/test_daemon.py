@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import socket
@@ -12,14 +13,19 @@ import threading
 import time
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 import zenoh
+from scpi_server import ScopeServer
 
+from monitor.outputs.can import database
 from monitor.outputs.zenoh import peer_config
 from monitor.runtime.config import from_dict, load_config
 from monitor.runtime.daemon import Daemon
 from monitor.runtime.demo import free_port
+
+REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
 
 
 def client(port: int) -> zenoh.Session:
@@ -194,6 +200,229 @@ def test_profile_of_another_schema_version_is_refused(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "monitor", "run", "--config", str(config)],
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "schema" in proc.stderr and "Traceback" not in proc.stderr
+
+
+# -- what can never work stops the start; what may mend is a sensor fault ---------------
+
+def replay_rig(tmp_path: Path, path: Path = REPLAY_DATA / "healthy.npz", channel: str = "vs",
+               table: str = "", top: str = "") -> Path:
+    """A rig file of one channel replayed from ``path``; ``table`` adds to the channel's
+    table, ``top`` adds tables."""
+    config = tmp_path / "rig.toml"
+    config.write_text(f"""
+[rig]
+name = "r"
+state_dir = "{tmp_path / 'state'}"
+{top}
+[sources.rec]
+driver = "replay"
+options = {{ path = "{path}" }}
+
+[channels.{channel}]
+source = "rec"
+{table}
+""")
+    return config
+
+
+NEVER = {  # case: (replay_rig options, the key named, what the message says)
+    "missing recording": ({"path": Path("nowhere.npz")}, "sources.rec",
+                          "nowhere.npz: file not found"),
+    "channel the source lacks": ({"channel": "ae"}, "channels.ae.source",
+                                 "source 'rec' has no channel 'ae'; it has vs"),
+    "unknown profile channel": ({"table": 'profile_channel = "zz"'}, "channels.vs",
+                                "no channel 'zz'"),
+    "profile of another rate": ({"table": 'profile_channel = "ae"'}, "channels.vs",
+                                "the profile's sampling rate (Hz) is 100000.0"),
+    "garbage baseline": ({"top": '[thresholds]\nbaseline_file = "garbage.json"'}, None,
+                         "garbage.json: not valid JSON"),
+    "levels too deep for fs": ({"table": "levels = 20"}, "channels.vs",
+                               "too short for 20 levels at fs = 10000 Hz"),
+    "window too short": ({"table": "window = 0.005\nhop = 0.005"}, "channels.vs",
+                         "window 0.005 s is too short for 6 levels"),
+}
+
+
+@pytest.mark.parametrize("case", NEVER)
+def test_a_config_that_can_never_work_stops_the_start_with_exit_2(tmp_path, monkeypatch, case):
+    options, key, message = NEVER[case]
+    monkeypatch.chdir(tmp_path)  # relative files are found from here
+    (tmp_path / "garbage.json").write_text("not json")
+    config = replay_rig(tmp_path, **options)
+    proc = subprocess.run([sys.executable, "-m", "monitor", "run", "--forever", "--config",
+                           str(config)], capture_output=True, text=True, timeout=10)
+    assert proc.returncode == 2, proc.stderr
+    last = proc.stderr.strip().splitlines()[-1]
+    assert last.startswith("gearwatch: error: ") and message in last, last
+    if key is not None:
+        assert last.startswith(f"gearwatch: error: {config}: key '{key}': "), last
+    assert "Traceback" not in proc.stderr and " ERROR " not in proc.stderr
+
+
+def journaled(state: Path) -> list[dict]:
+    """The whole alarm records of the journal in ``state``."""
+    path = state / "alarms.jsonl"
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line)["alarm"])
+        except (ValueError, KeyError):
+            pass
+    return out
+
+
+def test_an_unreachable_scope_is_a_sensor_fault_until_it_answers(tmp_path):
+    port = free_port()  # nothing listens there yet
+    state, log = tmp_path / "state", tmp_path / "daemon.log"
+    config = tmp_path / "rig.toml"
+    config.write_text(f"""
+[rig]
+name = "lab"
+state_dir = "{state}"
+
+[thresholds]
+profile = "baseline"
+
+[health]
+detect_gaps = false                  # scope frames are separate segments
+
+[sources.scope]
+driver = "mtx1054"
+options = {{ resource = "tcp://127.0.0.1:{port}", channels = {{ vs = 1 }}, fs = 10000.0, \
+record_length = 2000, timeout = 1.0 }}
+
+[channels.vs]
+source = "scope"
+""")
+    with open(log, "w") as out:
+        proc = subprocess.Popen([sys.executable, "-m", "monitor", "run", "--forever",
+                                 "--config", str(config)], stdout=out, stderr=subprocess.STDOUT)
+    try:
+        assert wait_for(lambda: journaled(state), 30, proc), log.read_text()
+        fault = journaled(state)[0]
+        assert (fault["level"], fault["reason"], fault["channel"]) == (
+            "sensor_fault", "source_error", "vs")
+        time.sleep(4.0)  # retried after 0.5, 1 and 2 s: still one line, no traceback
+        text = log.read_text()
+        assert proc.poll() is None, text
+        assert text.count("source scope:") == 1 and "Connection refused" in text
+        assert "Traceback" not in text and len(journaled(state)) == 1
+        with ScopeServer(port=port):
+            assert wait_for(lambda: any(a["previous"] == "sensor_fault"
+                                        for a in journaled(state)), 60, proc), log.read_text()
+        back = journaled(state)[1]
+        assert back["level"] == "normal" and back["reason"] == "sensor ok again after source_error"
+        assert "source scope: open again" in log.read_text()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+    assert proc.returncode == 0, log.read_text()
+
+
+def test_a_source_that_never_opens_faults_its_channels_until_it_does(tmp_path, dta):
+    later = tmp_path / "aewin.DTA"  # AEwin has not started writing it
+    daemon = Daemon(from_dict({
+        "rig": {"name": "ae", "state_dir": str(tmp_path / "state")},
+        "thresholds": {"profile": "baseline"},
+        "health": {"detect_gaps": False},
+        "sources": {"aewin": {"driver": "pocket_ae2", "options": {
+            "path": str(later), "follow": True, "poll": 0.05, "idle_timeout": 30.0}}},
+        "channels": {"ae5": {"source": "aewin", "levels": 9}},
+    }), stall_seconds=1.0)
+    thread = run_in_thread(daemon)
+    journal = daemon.rig.journal
+    try:
+        assert wait_for(lambda: journal.history("ae5"), 20)
+        (fault,) = journal.history("ae5")
+        assert (fault.level, fault.reason, fault.previous) == ("sensor_fault", "source_error",
+                                                               "normal")
+        assert "not open after" in daemon.rig.source_errors["aewin"]
+        (state,) = daemon.rig.channel_states()
+        assert (state.level, state.health) == ("sensor_fault", "source_error")
+        later.write_bytes(dta.read_bytes())
+        assert wait_for(lambda: len(journal.history("ae5")) == 2, 30)
+        back = journal.history("ae5")[1]
+        assert (back.seq, back.previous, back.level) == (1, "sensor_fault", "normal")
+        (state,) = daemon.rig.channel_states()
+        assert (state.level, state.health) == ("normal", "ok")
+    finally:
+        daemon.stop_event.set()
+        thread.join(timeout=30)
+    assert not thread.is_alive()
+
+
+# -- falling behind real time ---------------------------------------------------------------
+
+def slow_recording(path: Path, fs: float = 200_000.0) -> Path:
+    """1 s of noise, a pause of 11 s, then 0.01 s more, as CSV with a time column."""
+    rng = np.random.default_rng(1)
+    t = np.concatenate([np.arange(round(fs)), round(12 * fs) + np.arange(round(0.01 * fs))]) / fs
+    with open(path, "w") as f:
+        f.write(f"# fs = {fs:g}\nt,vs\n")
+        np.savetxt(f, np.column_stack([t, rng.standard_normal(t.size)]), fmt="%.6f,%.5f")
+    return path
+
+
+def test_a_channel_slower_than_real_time_is_overloaded_until_it_catches_up(tmp_path, caplog):
+    """Judging 20 000 windows a second costs the worker more than a second: a real-time
+    replay falls behind, and catches up in the pause of the recording."""
+    bus = f"gw-lag-{os.getpid()}"
+    daemon = Daemon(from_dict({
+        "rig": {"name": "lag", "state_dir": str(tmp_path / "state")},
+        "thresholds": {"profile": "baseline", "baseline_seconds": 0.1},
+        "health": {"max_lag": 0.5, "detect_gaps": False},
+        "sources": {"rec": {"driver": "replay", "options": {
+            "path": str(slow_recording(tmp_path / "slow.csv")), "speed": 1.0,
+            "block_size": 2000}}},
+        "channels": {"vs": {"source": "rec", "levels": 1, "window": 5e-5, "hop": 5e-5,
+                            "queue_blocks": 1000}},
+        "outputs": {"can": {"interface": "virtual", "channel": bus, "cycle": 0.05}},
+    }), stall_seconds=60.0)  # the pause is no stall here
+    health, lags = [], []
+
+    def watch(state):
+        if not health or health[-1] != state.health:
+            health.append(state.health)
+        lags.append(state.lag)
+
+    db = database()
+    state_frame = db.get_message_by_name("GW_State")
+    with can.Bus(interface="virtual", channel=bus) as rx:
+        caplog.set_level(logging.INFO, logger="monitor.runtime.rig")
+        thread = threading.Thread(target=daemon.run, kwargs={
+            "state_interval": 0.05,
+            "tick": lambda: [watch(s) for s in daemon.rig.channel_states()]}, daemon=True)
+        thread.start()
+        on_bus = set()
+        end = time.monotonic() + 60
+        while thread.is_alive() and time.monotonic() < end:
+            msg = rx.recv(timeout=0.5)
+            if msg is not None and msg.arbitration_id == state_frame.frame_id:
+                on_bus.add(str(db.decode_message(msg.arbitration_id, msg.data)["Health"]))
+        thread.join(timeout=30)
+    assert not thread.is_alive()
+    assert health == ["ok", "overload", "ok"], health
+    assert max(lags) > 0.5 and lags[-1] < 0.5
+    assert "overload" in on_bus  # the CAN state frame, decoded with the shipped DBC
+    lines = [r for r in caplog.records if "max_lag" in r.getMessage()]
+    assert [r.levelname for r in lines] == ["WARNING", "INFO"], [r.getMessage() for r in lines]
+    assert daemon.rig.stats["vs"].dropped_samples == 0
+
+
+def test_an_on_demand_source_has_no_lag(tmp_path):
+    daemon = Daemon(from_dict({
+        "rig": {"name": "fast", "state_dir": str(tmp_path / "state")},
+        "thresholds": {"profile": "baseline", "baseline_seconds": 100.0},
+        "health": {"detect_gaps": False},
+        "sources": {"rec": {"driver": "replay", "options": {
+            "path": str(slow_recording(tmp_path / "slow.csv"))}}},
+        "channels": {"vs": {"source": "rec", "levels": 1, "window": 5e-5, "hop": 5e-5}},
+    }))
+    daemon.run()
+    (state,) = daemon.rig.channel_states()
+    assert (state.lag, state.health) == (0.0, "ok")
 
 
 # -- faults in one source leave the others running ---------------------------------------

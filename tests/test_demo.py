@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -27,3 +28,17 @@ def test_demo_raises_alarms_and_writes_a_recording(tmp_path):
     assert str(recording) in text
     paths = {str(c.entity_path) for c in rr.chunk.RrdReader(str(recording)).stream()}
     assert any("vs" in p for p in paths) and any("ae" in p for p in paths)
+
+
+def test_a_first_run_compiles_before_the_clock_starts(tmp_path):
+    """With an empty numba cache every kernel compiles (~20 s here): the stall clock waits
+    for it, so a fresh install's first demo raises no sensor fault and logs no error."""
+    out = tmp_path / "demo"
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba-cache")}
+    proc = subprocess.run([sys.executable, "-m", "monitor", "demo", "--out", str(out),
+                           "--duration", "6"], capture_output=True, text=True, timeout=600,
+                          env=env)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert any((tmp_path / "numba-cache").rglob("*.nbi")), "nothing was compiled"
+    assert " ERROR " not in proc.stderr + proc.stdout, proc.stderr
+    assert "sensor_fault" not in (out / "state" / "alarms.jsonl").read_text()
