@@ -220,7 +220,7 @@ class VisaTransport(Transport):
         try:
             self._inst = self._rm.open_resource(resource, read_termination="\n",
                                                 write_termination="", timeout=timeout * 1e3)
-        except (OSError, ValueError, pyvisa.errors.Error) as exc:
+        except Exception as exc:  # noqa: BLE001 - pyvisa-py: bare Exception for an unknown host
             self._rm.close()
             raise SourceConnectionError(f"cannot open: {exc}", where=resource) from None
         self._no_delay()

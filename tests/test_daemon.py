@@ -314,14 +314,15 @@ source = "scope"
                                         for a in journaled(state)), 60, proc), log.read_text()
         back = journaled(state)[1]
         assert back["level"] == "normal" and back["reason"] == "sensor ok again after source_error"
-        assert "source scope: open again" in log.read_text()
+        assert "source scope: open now (was: tcp://127.0.0.1" in log.read_text()
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(timeout=30)
     assert proc.returncode == 0, log.read_text()
 
 
-def test_a_source_that_never_opens_faults_its_channels_until_it_does(tmp_path, dta):
+def test_a_source_that_never_opens_faults_its_channels_until_it_does(tmp_path, dta, caplog):
+    caplog.set_level(logging.INFO, logger="monitor.runtime.daemon")
     later = tmp_path / "aewin.DTA"  # AEwin has not started writing it
     daemon = Daemon(from_dict({
         "rig": {"name": "ae", "state_dir": str(tmp_path / "state")},
@@ -347,6 +348,10 @@ def test_a_source_that_never_opens_faults_its_channels_until_it_does(tmp_path, d
         assert (back.seq, back.previous, back.level) == (1, "sensor_fault", "normal")
         (state,) = daemon.rig.channel_states()
         assert (state.level, state.health) == ("normal", "ok")
+        said = [r.getMessage() for r in caplog.records if r.getMessage().startswith("source")]
+        assert len(said) == 2, said  # one line per change of state
+        assert said[0].startswith("source aewin: not open after")
+        assert said[1].startswith("source aewin: open now (was: not open after")
     finally:
         daemon.stop_event.set()
         thread.join(timeout=30)
@@ -502,6 +507,7 @@ def test_example_configs_are_valid():
 def test_systemd_unit_notifies_and_stops_with_sigterm():
     unit = (Path(__file__).resolve().parents[1] / "examples" / "gearwatch.service").read_text()
     assert "Type=notify" in unit and "WatchdogSec=" in unit and "KillSignal=SIGTERM" in unit
+    assert "RestartPreventExitStatus=2" in unit  # a config that can never work: no loop
     assert "gearwatch run --forever --config" in unit
 
 

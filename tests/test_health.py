@@ -130,3 +130,11 @@ def test_settings_from_a_config_table():
     assert err.value.key == "health.clip_tolerance" and err.value.file == "rig.toml"
     with pytest.raises(ConfigError, match="unknown key"):
         HealthSettings.from_table({"flat": 1})
+
+
+def test_max_lag_is_a_positive_time_of_the_health_table():
+    assert HealthSettings.from_table({}).max_lag == 5.0
+    assert HealthSettings.from_table({"max_lag": 0.5}).max_lag == 0.5
+    with pytest.raises(ConfigError) as err:
+        HealthSettings.from_table({"max_lag": 0}, "rig.toml", "health")
+    assert err.value.key == "health.max_lag"

@@ -103,7 +103,8 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
                 source="model",
             )
         )
-        out.publish_state([ChannelState("vs", t=2.1, level="danger", dropped_samples=0)])
+        out.publish_state([ChannelState("vs", t=2.1, level="danger", dropped_samples=0,
+                                        lag=0.25)])
     rec = read_back(path)
 
     sig = rec["/vs/signal"]
@@ -128,6 +129,7 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
     assert rec["/vs/alarms"]["TextLog:level"] == [["ERROR"]]
     assert rec["/vs/state/level"]["Scalars:scalars"] == [[2.0]]
     assert rec["/vs/state/progress"]["Scalars:scalars"] == [[1.0]]
+    assert rec["/vs/state/lag"]["Scalars:scalars"] == [[0.25]]
     assert rec["/vs/state/mode"]["TextLog:text"] == [["armed"]]
 
     reader = rr.chunk.RrdReader(path)

@@ -94,6 +94,12 @@ def test_connection_refused(resource):
     assert "refused" in str(err.value)
 
 
+def test_a_visa_resource_that_cannot_be_opened_is_a_connection_error():
+    # pyvisa-py raises a bare Exception here, as for a host name it cannot resolve
+    with pytest.raises(SourceConnectionError, match="cannot open: could not connect"):
+        VisaTransport("TCPIP0::127.0.0.1::99999::SOCKET", timeout=0.5)
+
+
 def test_not_a_socket_resource():
     with pytest.raises(SourceConnectionError, match="not a socket resource"):
         SocketTransport("USB0::0x1234::0x5678::SN1::INSTR", timeout=0.5)

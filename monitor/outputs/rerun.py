@@ -448,6 +448,7 @@ class RerunOutput(Output):
             self.rec.log(f"{s.channel}/state/level", rr.Scalars(int(Level.parse(s.level))))
             self.rec.log(f"{s.channel}/state/dropped_samples", rr.Scalars(s.dropped_samples))
             self.rec.log(f"{s.channel}/state/progress", rr.Scalars(s.progress))
+            self.rec.log(f"{s.channel}/state/lag", rr.Scalars(s.lag))
             if self._modes.get(s.channel) != (s.mode, s.bin):
                 self._modes[s.channel] = (s.mode, s.bin)
                 self.rec.log(f"{s.channel}/state/mode", rr.TextLog(s.summary))

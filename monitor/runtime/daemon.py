@@ -138,10 +138,10 @@ class Daemon:
                 specs = self._set_up(name, source, wanted)
                 set_up = True
                 with rig.lock:
-                    rig.source_errors.pop(name, None)
-                if failure is not None:
-                    log.info("source %s: open again", name)
-                    failure = None
+                    was = rig.source_errors.pop(name, None)
+                if was is not None:
+                    log.info("source %s: open now (was: %s)", name, was)
+                failure = None
                 while not self.ready.wait(0.1):
                     if self.stop_event.is_set():
                         return
@@ -155,7 +155,7 @@ class Daemon:
                     if self.stop_event.is_set():
                         break
                     if block.channel in self.queues:
-                        self._hand_over(block, source.realtime)
+                        self._enqueue(block, source.realtime)
                     elif block.channel in feeds:  # cheap: a tachometer's edges, a mean
                         rig.handle_operating(block, feeds[block.channel])
                     wait = 0.5
@@ -216,7 +216,7 @@ class Daemon:
                 continue
         return False
 
-    def _hand_over(self, block: Block, realtime: bool) -> None:
+    def _enqueue(self, block: Block, realtime: bool) -> None:
         """Bounded hand-over to the channel's worker.
 
         A real-time source cannot wait: after a second without room the block is counted as
@@ -224,6 +224,8 @@ class Daemon:
         """
         st = self.rig.stats[block.channel]
         now = time.monotonic()
+        if st.stalled:
+            log.info("%s: samples again after %.1f s", block.channel, now - st.last_block)
         st.last_block, st.stalled = now, False
         if not realtime:
             self._put(block.channel, block)
