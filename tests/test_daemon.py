@@ -358,6 +358,48 @@ def test_a_source_that_never_opens_faults_its_channels_until_it_does(tmp_path, d
     assert not thread.is_alive()
 
 
+def test_a_channel_whose_source_opens_late_leaves_the_others_latches_alone(tmp_path):
+    """vs latches an alarm while the scope is still down; the scope's channel, set up when
+    it answers at last, must not bring back what vs was at start."""
+    port = free_port()
+
+    def rig(recording: str) -> Daemon:
+        return Daemon(from_dict({
+            "rig": {"name": "late", "state_dir": str(tmp_path / "state")},
+            "thresholds": {"baseline_seconds": 2.0},
+            "detector": {"features": ["peak"], "latch": True},
+            "health": {"detect_gaps": False},
+            "sources": {
+                "rec": {"driver": "replay", "options": {"path": str(REPLAY_DATA / recording)}},
+                "scope": {"driver": "mtx1054", "options": {
+                    "resource": f"tcp://127.0.0.1:{port}", "channels": {"hall": 1},
+                    "fs": 10000.0, "record_length": 2000, "timeout": 1.0}}},
+            "channels": {"vs": {"source": "rec"},
+                         "hall": {"source": "scope", "profile_channel": "vs"}},
+        }))
+
+    first = rig("healthy.npz")  # learns vs, and leaves detector.json with vs normal
+    thread = run_in_thread(first)
+    assert wait_for(lambda: first.rig.stats["vs"].ended, 60)
+    first.stop_event.set()
+    thread.join(timeout=30)
+
+    daemon = rig("onset_tip_2mm.npz")  # the tip breaks at 4 s: vs latches
+    thread = run_in_thread(daemon)
+    try:
+        assert wait_for(lambda: daemon.rig.stats["vs"].ended, 60)
+        vs, hall = daemon.rig.channel_states()
+        assert vs.active and set(vs.active.values()) <= {"alert", "danger"}
+        assert (hall.level, hall.health) == ("sensor_fault", "source_error")
+        with ScopeServer(port=port):
+            assert wait_for(lambda: "hall" in daemon.rig.monitors, 30)
+        vs_now, _ = daemon.rig.channel_states()
+        assert vs_now.active == vs.active
+    finally:
+        daemon.stop_event.set()
+        thread.join(timeout=30)
+
+
 # -- falling behind real time ---------------------------------------------------------------
 
 def slow_recording(path: Path, fs: float = 200_000.0) -> Path:
