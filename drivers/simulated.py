@@ -295,6 +295,13 @@ class SimulatedSource(Source):
                 else self.rig.load_torque)
         return self.rig.driven_at(speed, load)
 
+    def prepare(self) -> None:
+        # the model's kernels compile on their first call: one step of each is enough
+        rates = {name: s["fs"] for name, s in self._settings.items()}
+        tacho = self._settings.get("tacho", {}).get("pulses_per_rev", 1)
+        Simulator(self._model_rig(), rates=rates, dt=self.dt, transient=self.dt,
+                  pulses_per_rev=tacho).advance(1 / self._base)
+
     def _open(self) -> None:
         rates = {name: s["fs"] for name, s in self._settings.items()}
         tacho = self._settings.get("tacho", {}).get("pulses_per_rev", 1)
