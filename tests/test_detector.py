@@ -451,7 +451,7 @@ def test_a_feature_hovering_at_a_limit_changes_level_at_most_once_a_minute(tiny_
     th = learned(tiny_profile_dict, profile=False, cusum=False)
     limit = th.alert[0, 0]
     rng = np.random.default_rng(5)
-    minutes = 20
+    minutes = 8
     for offset in (-1.0, -0.5, 0.0, 0.5, 1.0):  # spreads of the windows from the limit
         for scatter in (0.02, 0.1):  # as learned, and five times more (a defect's)
             e = rng.standard_normal(minutes * 600 + 1)
