@@ -237,6 +237,10 @@ _OPTIONS = {
     "backoff": Field(float, minimum=0, maximum=3600.0,
                      doc="first reconnect delay, s (doubles each attempt)"),
     "backoff_max": Field(float, minimum=0, maximum=3600.0, doc="longest reconnect delay, s"),
+    "tacho_range": Field(float, minimum=0, exclusive=True, maximum=1000.0,
+                         doc="full scale of a tachometer input, ± V"),
+    "pulses_per_rev": Field(int, minimum=1, maximum=10_000,
+                            doc="tachometer pulses per revolution"),
 }
 
 
@@ -251,6 +255,13 @@ class MTX1054Source(Source):
     channels : mapping of str to int, or sequence of str
         Channel name -> instrument input (from 1); a sequence names inputs 1, 2, …
         Default ``{"vs": 1}``.
+    tacho : mapping of str to int, optional
+        Tachometer channels: name -> instrument input, delivered in volts (kind
+        ``"tacho"``), for the rig's shaft speed (`monitor.detection.operating`).
+    tacho_range : float
+        Full scale of a tachometer input, ± V (a 0/5 V TTL pulse train fits ±10 V).
+    pulses_per_rev : int
+        Tachometer pulses per revolution of its shaft.
     sensitivity : float or mapping of str to float
         Sensor sensitivity, V per m/s² (default AS-065, 100 mV/g), one for all channels or
         one per channel name.
@@ -285,7 +296,8 @@ class MTX1054Source(Source):
                  frames: int | None = None, timeout: float = 2.0,
                  commands: str | Path | None = None, transport: str = "auto",
                  backend: str = "@py", retries: int = 5, backoff: float = 0.5,
-                 backoff_max: float = 8.0):
+                 backoff_max: float = 8.0, tacho: Mapping[str, int] | None = None,
+                 tacho_range: float = 10.0, pulses_per_rev: int = 1):
         super().__init__()
         where = f"mtx1054 {resource}"
         try:
@@ -293,7 +305,8 @@ class MTX1054Source(Source):
                               record_length=record_length, input_range=input_range,
                               frames=frames, timeout=timeout, transport=transport,
                               backend=backend, retries=retries, backoff=backoff,
-                              backoff_max=backoff_max), _OPTIONS)
+                              backoff_max=backoff_max, tacho_range=tacho_range,
+                              pulses_per_rev=pulses_per_rev), _OPTIONS)
         except ConfigError as exc:
             raise SourceConfigError(f"option {exc.key}: {exc.message}", where=where) from None
         self.resource = resource
@@ -307,45 +320,59 @@ class MTX1054Source(Source):
             self.table = load_commands(commands)
         except ConfigError as exc:
             raise SourceConfigError(f"option commands: {exc}", where=where) from None
-        self._inputs = self._channel_map(channels, where)
-        self._sens = self._sensitivities(sensitivity, where)
+        vibration = self._channel_map(channels, where)
+        self._sens = self._sensitivities(sensitivity, vibration, where)
+        tachos = {} if tacho is None else self._channel_map(tacho, where, "tacho")
+        self._inputs = {**vibration, **tachos}
+        if len(set(self._inputs.values())) != len(self._inputs) or \
+                len(self._inputs) != len(vibration) + len(tachos):
+            raise SourceConfigError(f"option tacho: {tacho!r} names an input or a channel of "
+                                    f"option channels {vibration!r}", where=where)
+        # volts per unit, and ± full scale in volts, of every input
+        self._sens.update(dict.fromkeys(tachos, 1.0))
+        self._volts = {**{n: self.input_range * self._sens[n] for n in vibration},
+                       **dict.fromkeys(tachos, opts["tacho_range"])}
         bits = self.table.model["adc_bits"]
-        self._specs = tuple(ChannelSpec(name, "vs", self.fs, "m/s^2", self._sens[name],
-                                        self.input_range, bits) for name in self._inputs)
+        self._specs = tuple(
+            ChannelSpec(name, "vs", self.fs, "m/s^2", self._sens[name], self.input_range, bits)
+            for name in vibration) + tuple(
+            ChannelSpec(name, "tacho", self.fs, "V", None, opts["tacho_range"], bits,
+                        pulses_per_rev=opts["pulses_per_rev"]) for name in tachos)
         self.idn = ""
         self._link: Transport | None = None
         self._t_open = 0.0
         self._t_last = 0.0
         self._seq = dict.fromkeys(self._inputs, 0)
 
-    def _channel_map(self, channels, where: str) -> dict[str, int]:
+    def _channel_map(self, channels, where: str, option: str = "channels") -> dict[str, int]:
         if channels is None:
             channels = {"vs": 1}
         elif isinstance(channels, str) or not isinstance(channels, (Mapping, Sequence)):
-            raise SourceConfigError(f"option channels: expected a mapping name -> input or a "
+            raise SourceConfigError(f"option {option}: expected a mapping name -> input or a "
                                     f"list of names, got {channels!r}", where=where)
         elif not isinstance(channels, Mapping):
             channels = {name: i + 1 for i, name in enumerate(channels)}
         n = self.table.model["inputs"]
         if not channels:
-            raise SourceConfigError("option channels: no channel configured", where=where)
+            raise SourceConfigError(f"option {option}: no channel configured", where=where)
         for name, inp in channels.items():
             if not isinstance(name, str) or isinstance(inp, bool) or not isinstance(inp, int) \
                     or not 1 <= inp <= n:
-                raise SourceConfigError(f"option channels: {name!r} -> {inp!r}; expected a name "
+                raise SourceConfigError(f"option {option}: {name!r} -> {inp!r}; expected a name "
                                         f"and an input 1..{n}", where=where)
         if len(set(channels.values())) != len(channels):
-            raise SourceConfigError(f"option channels: an input is used twice in {channels!r}",
+            raise SourceConfigError(f"option {option}: an input is used twice in {channels!r}",
                                     where=where)
         return dict(channels)
 
-    def _sensitivities(self, sensitivity, where: str) -> dict[str, float]:
+    @staticmethod
+    def _sensitivities(sensitivity, names, where: str) -> dict[str, float]:
         per = sensitivity if isinstance(sensitivity, Mapping) else \
-            dict.fromkeys(self._inputs, sensitivity)
-        missing = set(self._inputs) - set(per)
-        if missing or set(per) - set(self._inputs):
+            dict.fromkeys(names, sensitivity)
+        missing = set(names) - set(per)
+        if missing or set(per) - set(names):
             raise SourceConfigError(f"option sensitivity: expected one value for each of "
-                                    f"{sorted(self._inputs)}, got {sorted(per)}", where=where)
+                                    f"{sorted(names)}, got {sorted(per)}", where=where)
         out = {}
         for name, s in per.items():
             if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 < s < math.inf:
@@ -393,7 +420,7 @@ class MTX1054Source(Source):
                 where=self.resource)
         steps = [t.format("clear_status")] + list(t.commands["setup"])
         for name, inp in self._inputs.items():
-            vpd = self.input_range * self._sens[name] / (model["vertical_divisions"] / 2)
+            vpd = self._volts[name] / (model["vertical_divisions"] / 2)
             steps += [t.format("channel_on", channel=inp),
                       t.format("vertical_scale", channel=inp, volts_per_div=_num(vpd))]
         spd = self.record_length / self.fs / model["horizontal_divisions"]

@@ -267,3 +267,18 @@ def test_bad_options(options, message):
 def test_default_sensitivity_is_as065():
     assert AS065_SENSITIVITY == pytest.approx(0.1 / G)
     assert MTX1054Source("tcp://127.0.0.1:1").channels[0].sensitivity == AS065_SENSITIVITY
+
+
+def test_a_tachometer_input_comes_in_volts(scope):
+    src = MTX1054Source(scope.resource, channels={"vs": 1}, tacho={"tacho": 4},
+                        tacho_range=10.0, pulses_per_rev=2, frames=1, **FAST)
+    with src:
+        blocks = {b.channel: b for b in src}
+    vs, tacho = src.channels
+    assert (tacho.name, tacho.kind, tacho.units, tacho.pulses_per_rev) == ("tacho", "tacho",
+                                                                           "V", 2)
+    assert tacho.sensitivity is None and tacho.input_range == 10.0 and vs.kind == "vs"
+    assert np.array_equal(blocks["tacho"].samples, scope.expected(4, 1.0))  # volts as they are
+    assert "DISP:TRAC:Y:PDIV4 2.5" in scope.log  # ±10 V over 8 divisions
+    with pytest.raises(SourceConfigError, match="option tacho"):
+        MTX1054Source(scope.resource, channels={"vs": 1}, tacho={"tacho": 1})

@@ -127,3 +127,17 @@ def test_bad_settings_are_refused():
         MeshSpeed(1000.0, 30, 1487.0)
     with pytest.raises(ValueError, match="1-D"):
         TachoSpeed(10_000.0).push(np.zeros((2, 2)))
+
+
+def test_a_gap_starts_the_pulses_afresh_and_the_hops_follow_stream_time():
+    fs = 10_000.0
+    est = TachoSpeed(fs)
+    before = est.push(pulses(np.full(int(2 * fs), 1487.0)), 0.0)
+    after = est.push(pulses(np.full(int(2 * fs), 1200.0), seed=1), 5.0, new_segment=True)
+    assert before.t[-1] == pytest.approx(2.0) and after.t[0] > 5.0  # no hop in the gap
+    assert np.abs(after.rpm - 1200.0).max() < 1.0  # no period spans the gap
+    fresh = TachoSpeed(fs)
+    fresh.push(pulses(np.full(int(2 * fs), 1487.0)), 0.0)
+    fresh.reset()  # as if it were new
+    assert fresh.push(pulses(np.full(int(fs), 1200.0)), 0.0).rpm[-1] == pytest.approx(1200.0,
+                                                                                     abs=1)

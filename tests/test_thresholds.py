@@ -184,3 +184,24 @@ def test_the_builtin_profile_arms_both_channels_of_the_paper_rig():
         assert monitored.any() and (th.danger[monitored] >= th.alert[monitored]).all()
         assert (th.alert[monitored] > th.reference[monitored]).all()  # above healthy
         assert th.diagnose(th.reference)["distance"] >= 0  # a guess even at healthy levels
+
+
+def test_a_bin_takes_the_profiles_ratios_at_its_operating_point():
+    from monitor.detection.operating import Bins
+
+    profile = builtin_profile()
+    ch = profile.channel("vs")
+    bins = Bins(nominal_rpm=1487.0, nominal_load=1.2629, load_bin=0.1)
+    slow = bins.bin(bins.key(1041.0, 1.2629))  # 0.7 × speed
+    b = Baseline("vs", 10_000.0, 6, "reconstructed", 0.2, 0.1, 100.0, 1000, 0.2, 100.2,
+                 np.ones((7, 3)), np.full((7, 3), 0.001), np.full((7, 3), 0.0007),
+                 np.full((7, 3), 0.0007))
+    config = dict(fs=10_000.0, levels=6, mode="reconstructed", window=0.2, hop=0.1)
+    th = build_thresholds(profile, "vs", **config, baseline=b, bin=slow)
+    assert ch.features == ("peak", "p2p", "rms")  # the arrays line up with th's
+    want = ch.threshold_array("alert_ratio", speed_rpm=slow.speed_rpm, load=slow.torque)
+    nominal = ch.threshold_array("alert_ratio")
+    armed = np.isfinite(th.alert) & np.isfinite(want)
+    assert armed.any() and not np.allclose(want[armed], nominal[armed])  # the grid matters
+    assert (th.alert[armed] >= want[armed] - 1e-12).all()  # never below the ratio there …
+    assert np.isclose(th.alert[armed], want[armed]).any()  # … and at it where it rules

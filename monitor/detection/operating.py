@@ -97,12 +97,21 @@ class Bin:
         Its centre; None where that axis is not binned.
     label : str
         ``"1413 rpm, 1.3 N·m"``; ``"any"`` for the single bin of an unbinned rig.
+    load_units : str
+        Units of `load`.
     """
 
     key: Key
     speed_rpm: float | None
     load: float | None
     label: str
+    load_units: str = ""
+
+    @property
+    def torque(self) -> float | None:
+        """The bin's load as a torque in N·m (None when its load is not a torque): where a
+        thresholds profile's grid, which is over load torque, is taken."""
+        return self.load if self.load_units in ("N·m", "N.m", "Nm") else None
 
 
 class Bins:
@@ -164,7 +173,7 @@ class Bins:
         load = None if j is None else self.nominal_load * (1.0 + j * self.load_bin)
         parts = ([f"{speed:.0f} rpm"] if speed is not None else []) + (
             [f"{load:.3g} {self.load_units}".rstrip()] if load is not None else [])
-        return Bin(key, speed, load, ", ".join(parts) or "any")
+        return Bin(key, speed, load, ", ".join(parts) or "any", self.load_units)
 
     def half_widths(self) -> tuple[float, float]:
         """Half a bin in rpm and in load units (inf where not binned)."""
@@ -233,16 +242,17 @@ class OperatingState:
 
     # -- estimates in -------------------------------------------------------------------------
 
-    def feed(self, samples: np.ndarray, t0: float) -> list[OperatingPoint]:
+    def feed(self, samples: np.ndarray, t0: float,
+             new_segment: bool = False) -> list[OperatingPoint]:
         """Samples of the speed channel through `tracker`; returns the new points.
 
-        A gap in the samples (a new segment) does not restart the tracker: over a short gap
-        the speed stays where it was, and after a jump (the next recording of a replay at
-        another speed) the points around it are not steady, so nothing is judged across it.
+        A gap in the samples (``new_segment``) is the tracker's to handle; the operating
+        point carries on: after a jump (the next recording of a replay at another speed) the
+        points around it are not steady, so nothing is judged across it.
         """
         if self.tracker is None:
             return []
-        return self.add_speed(self.tracker.push(samples, t0))
+        return self.add_speed(self.tracker.push(samples, t0, new_segment))
 
     def add_speed(self, est: SpeedEstimate) -> list[OperatingPoint]:
         """Speed estimates in time order; returns the operating points they complete.

@@ -180,7 +180,9 @@ class Thresholds:
         cols = [FEATURES.index(f) for f in self.profile.features]
         # A band whose reference is zero carries no information about the defect: ratio 1.
         ratios = np.where(np.isfinite(ratios), ratios, 1.0)[:, cols]
-        d = self.profile.classify(ratios)
+        at = {} if self.bin is None else {"speed_rpm": self.bin.speed_rpm,
+                                          "load": self.bin.torque}
+        d = self.profile.classify(ratios, **at)
         if d is None:
             return None
         unit = next(s.unit for s in self.profile.signatures if s.case == d.case)
@@ -306,6 +308,8 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
     n = len(bands)
     nan = np.full((n, len(FEATURES)), np.nan)
     mask = _feature_mask(n, settings.features)
+    # the profile's levels and ratios where this bin lies on its operating grid
+    at = {} if bin is None else {"speed_rpm": bin.speed_rpm, "load": bin.torque}
     if profile is None:
         if baseline is None:
             raise ConfigError(f"channel {channel!r} has no profile and no baseline: it must "
@@ -317,11 +321,13 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
         ch = check_profile(profile, profile_channel or channel, fs=fs, levels=levels,
                            mode=mode, window=window, wavelet=wavelet,
                            absolute=baseline is None, file=profile_file)
-        monitored = np.isfinite(_grid(ch, ch.threshold_array("alert")))
+        monitored = np.isfinite(_grid(ch, ch.threshold_array("alert", **at)))
         if baseline is None:
-            alert = np.where(mask & monitored, _grid(ch, ch.threshold_array("alert")), np.nan)
-            danger = np.where(mask & monitored, _grid(ch, ch.threshold_array("danger")), np.nan)
-            return Thresholds(channel, bands, "model", _grid(ch, ch.healthy_array()), alert,
+            alert = np.where(mask & monitored, _grid(ch, ch.threshold_array("alert", **at)),
+                             np.nan)
+            danger = np.where(mask & monitored, _grid(ch, ch.threshold_array("danger", **at)),
+                              np.nan)
+            return Thresholds(channel, bands, "model", _grid(ch, ch.healthy_array(**at)), alert,
                               danger, nan, nan, np.full(nan.shape, 1.0 - settings.hysteresis),
                               settings.hysteresis_spreads, nan, nan, nan, nan, nan, nan, ch,
                               bin)
@@ -337,9 +343,9 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
         danger = np.maximum(alert, m * settings.danger_ratio)
     else:
         source = "learned"
-        model_danger = m * _grid(ch, ch.threshold_array("danger_ratio"))
+        model_danger = m * _grid(ch, ch.threshold_array("danger_ratio", **at))
         unseen = armed & (high > model_danger)
-        alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio")), high)
+        alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio", **at)), high)
         danger = np.maximum(model_danger, alert)
     danger_low = np.minimum(low, m / settings.danger_ratio)
 

@@ -81,6 +81,8 @@ class _Hops:
         sample of each hop the block completes."""
         if self.t0 is None:
             self.t0 = 0.0 if t0 is None else float(t0)
+        elif t0 is not None and abs(t0 - (self.t0 + self.n / self.fs)) > 0.5 / self.fs:
+            self.t0 = float(t0) - self.n / self.fs  # after a gap the hops follow stream time
         before = self.n
         self.n += n
         first = (before // self.n_hop + 1) * self.n_hop
@@ -131,9 +133,13 @@ class TachoSpeed:
         self._last = math.nan  # last sample, for interpolating an edge across blocks
         self._ranges: list[tuple[float, float, float]] = []  # (t end, min, max) per block
         self._period = math.nan  # last pulse period, s
+        self._start = math.nan  # stream time the current segment began, s
 
-    def push(self, x, t0: float | None = None) -> SpeedEstimate:
-        """Add samples (any units: volts of the pulse train); return the hops' speeds."""
+    def push(self, x, t0: float | None = None, new_segment: bool = False) -> SpeedEstimate:
+        """Add samples (any units: volts of the pulse train); return the hops' speeds.
+
+        ``new_segment``: the block follows a gap, so no period spans from before it.
+        """
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 1:
             raise ValueError(f"samples must be 1-D, got shape {x.shape}")
@@ -141,6 +147,9 @@ class TachoSpeed:
         if x.size == 0:
             return SpeedEstimate(np.empty(0), np.empty(0))
         t_first = self._hops.t0 + before / self.fs
+        if new_segment or math.isnan(self._start):
+            self._edges, self._state, self._last = np.empty(0), -1, math.nan
+            self._period, self._start = math.nan, t_first
         t_last = t_first + (x.size - 1) / self.fs
         finite = x[np.isfinite(x)]
         if finite.size:
@@ -195,7 +204,7 @@ class TachoSpeed:
     def _speed_at(self, t: float) -> float:
         """rpm at hop end ``t``; NaN while there is nothing to tell yet."""
         edges = self._edges[self._edges <= t]
-        last = edges[-1] if edges.size else self._hops.t0
+        last = edges[-1] if edges.size else self._start
         if t - last > self.timeout:
             return 0.0  # no pulse for that long: stopped
         if edges.size == 0 or (edges.size == 1 and math.isnan(self._period)):
@@ -276,8 +285,12 @@ class MeshSpeed:
         self._filled = 0
         self._partial = np.empty(0)  # samples not yet averaged into one
 
-    def push(self, x, t0: float | None = None) -> SpeedEstimate:
-        """Add samples; return the speed of every hop the block completes."""
+    def push(self, x, t0: float | None = None, new_segment: bool = False) -> SpeedEstimate:
+        """Add samples; return the speed of every hop the block completes.
+
+        A gap (``new_segment``) is let through: over a short one the spectrum of the span
+        around it still shows the mesh line, and the estimates after a jump are not steady.
+        """
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 1:
             raise ValueError(f"samples must be 1-D, got shape {x.shape}")

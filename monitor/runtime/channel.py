@@ -271,7 +271,8 @@ class ChannelMonitor:
     def process(self, block: Block) -> ChannelResult:
         """Judge, transform and evaluate one block of this channel."""
         health = self.health.update(block.samples, block.t0, block.new_segment)
-        points = self.operating.feed(block.samples, block.t0) if self.speed else []
+        points = (self.operating.feed(block.samples, block.t0, block.new_segment)
+                  if self.speed else [])
         if block.n_nonfinite:
             # Nothing is invented for the lost samples: the pipeline skips the block and
             # starts a new segment at the next clean one.

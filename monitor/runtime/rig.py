@@ -173,7 +173,7 @@ class RigMonitor:
                     ppr = (self.config.operating["pulses_per_rev"]
                            or getattr(spec, "pulses_per_rev", None) or 1)
                     op.tracker = TachoSpeed(spec.fs, ppr, hop=self._hop)
-                points = op.feed(block.samples, block.t0)
+                points = op.feed(block.samples, block.t0, block.new_segment)
             else:
                 points = op.feed_load(block.samples, block.t0, block.fs)
             if points:
