@@ -172,6 +172,19 @@ class Baseline:
                 "t_start": self.t_start, "t_end": self.t_end, "bands": bands}
 
 
+def require(learned: Baseline | BaselineSet, channel: str, fs: float, levels: int, mode: str,
+            window: float, file: str | None = None) -> None:
+    """Raise `ConfigError` unless ``learned`` was learned with this channel configuration."""
+    wanted = {"channel": channel, "fs": float(fs), "levels": int(levels), "mode": mode,
+              "window": float(window)}
+    for key, value in wanted.items():
+        mine = getattr(learned, key)
+        same = np.isclose(mine, value, rtol=1e-9) if isinstance(value, float) else mine == value
+        if not same:
+            raise ConfigError(f"baseline was learned with {key} = {mine!r}, but the channel is "
+                              f"configured with {value!r}; learn it again", file, key)
+
+
 def _stats_of(bands: list, levels: int, file: str | None, key: str) -> dict[str, np.ndarray]:
     names = band_names(levels)
     got = tuple(b["band"] if isinstance(b, dict) else repr(b) for b in bands)
@@ -221,14 +234,7 @@ class BaselineSet:
     def require(self, channel: str, fs: float, levels: int, mode: str, window: float,
                 grid: dict, file: str | None = None) -> None:
         """Raise `ConfigError` unless these baselines were learned with this configuration."""
-        wanted = {"channel": channel, "fs": float(fs), "levels": int(levels), "mode": mode,
-                  "window": float(window)}
-        for key, value in wanted.items():
-            mine = getattr(self, key)
-            same = np.isclose(mine, value, rtol=1e-9) if isinstance(value, float) else mine == value
-            if not same:
-                raise ConfigError(f"baseline was learned with {key} = {mine!r}, but the channel "
-                                  f"is configured with {value!r}; learn it again", file, key)
+        require(self, channel, fs, levels, mode, window, file)
         if self.baselines and self.grid != grid:
             raise ConfigError(f"baselines were learned in operating bins {self.grid}, but the "
                               f"configuration gives {grid}; learn them again (delete the file)",

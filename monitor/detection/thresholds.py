@@ -52,7 +52,7 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES
 
 from . import limits
-from .baseline import Baseline
+from .baseline import Baseline, require
 from .operating import Bin
 from .profile import ChannelProfile, Profile, ProfileError
 
@@ -233,18 +233,6 @@ def check_profile(profile: Profile, channel: str, *, fs: float, levels: int, mod
     return ch
 
 
-def _require(baseline: Baseline, channel: str, fs: float, levels: int, mode: str,
-             window: float, file: str | None) -> None:
-    wanted = {"channel": channel, "fs": float(fs), "levels": int(levels), "mode": mode,
-              "window": float(window)}
-    for key, value in wanted.items():
-        mine = getattr(baseline, key)
-        same = np.isclose(mine, value, rtol=1e-9) if isinstance(value, float) else mine == value
-        if not same:
-            raise ConfigError(f"baseline was learned with {key} = {mine!r}, but the channel is "
-                              f"configured with {value!r}; learn it again", file, key)
-
-
 def _statistical(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
                  hop: float) -> dict[str, np.ndarray]:
     """Window limits (log distances), clearance and CUSUM parameters of a baseline."""
@@ -315,7 +303,7 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
             raise ConfigError(f"channel {channel!r} has no profile and no baseline: it must "
                               "learn one first", key=f"channels.{channel}")
         ch = None
-        _require(baseline, channel, fs, levels, mode, window, baseline_file)
+        require(baseline, channel, fs, levels, mode, window, baseline_file)
         armed = mask & (baseline.median > 0)
     else:
         ch = check_profile(profile, profile_channel or channel, fs=fs, levels=levels,
@@ -331,7 +319,7 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
                               danger, nan, nan, np.full(nan.shape, 1.0 - settings.hysteresis),
                               settings.hysteresis_spreads, nan, nan, nan, nan, nan, nan, ch,
                               bin)
-        _require(baseline, channel, fs, levels, mode, window, baseline_file)
+        require(baseline, channel, fs, levels, mode, window, baseline_file)
         armed = mask & monitored & (baseline.median > 0)
     m = baseline.median
     stat = _statistical(baseline, armed, settings, hop)
