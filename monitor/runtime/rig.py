@@ -404,7 +404,10 @@ class RigMonitor:
         ``request``: ``channel`` (None: every channel), ``bin`` (a bin label; None: the bin the
         rig is in now, or with ``forget`` every bin) and ``forget`` (drop baselines instead).
         """
-        with self.lock:
+        with ExitStack() as held:
+            for lock in self._busy.values():  # a worker learns from its blocks meanwhile
+                held.enter_context(lock)
+            held.enter_context(self.lock)
             names = [request["channel"]] if request.get("channel") else list(self.monitors)
             done = []
             for name in names:
