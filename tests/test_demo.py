@@ -40,5 +40,27 @@ def test_a_first_run_compiles_before_the_clock_starts(tmp_path):
                           env=env)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert any((tmp_path / "numba-cache").rglob("*.nbi")), "nothing was compiled"
+    assert "tip_1mm from 2.8 s, tip_2mm from 4.4 s" in proc.stdout  # the schedule scaled
     assert " ERROR " not in proc.stderr + proc.stdout, proc.stderr
     assert "sensor_fault" not in (out / "state" / "alarms.jsonl").read_text()
+
+
+def test_the_schedule_and_baseline_scale_with_the_duration(tmp_path):
+    from monitor.runtime.demo import demo_config, free_port
+
+    cfg = demo_config(tmp_path, free_port(), duration=6.0)
+    assert cfg.sources["rig"]["options"]["schedule"] == [[0.0, "healthy"], [2.8, "tip_1mm"],
+                                                          [4.4, "tip_2mm"]]
+    assert cfg.sources["rig"]["options"]["duration"] == 6.0
+    assert cfg.thresholds["baseline_seconds"] == 1.6  # learned before the first defect
+
+
+def test_a_duration_too_short_is_a_one_line_error(tmp_path):
+    for value in ("0", "-3", "2.5", "nan"):
+        proc = subprocess.run([sys.executable, "-m", "monitor", "demo", "--out",
+                               str(tmp_path / "demo"), "--duration", value],
+                              capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 2
+        assert proc.stderr == ("gearwatch: error: key '--duration': expected at least 3 s of "
+                               f"simulated rig (a baseline, then two defects), got {value}\n")
+        assert not (tmp_path / "demo").exists(), "nothing is made for a demo that cannot run"

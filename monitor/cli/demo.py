@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 
@@ -14,25 +15,31 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default="gearwatch-demo", metavar="DIR",
                    help="folder for the recording and the monitor's state (default: %(default)s)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="simulated seconds (default: 30)")
+                   help="simulated seconds, 3 or more; the defects come at the same share of "
+                        "it (default: 30, defects from 14 s and 22 s)")
+    p.add_argument("--web", action="store_true",
+                   help="also serve rerun's web viewer on 127.0.0.1:9090 while the demo runs")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from rich.console import Console
 
-    from monitor.runtime.demo import DURATION, SCHEDULE, run_demo
+    from monitor.runtime.demo import DURATION, check_duration, run_demo, schedule
 
+    duration = check_duration(DURATION if args.duration is None else args.duration)
     console = Console()
-    steps = ", ".join(f"{case} from {t:g} s" for t, case in SCHEDULE)
-    console.print(f"[bold]gearwatch demo[/]: simulated paper rig, {steps}; compiling the model "
-                  "and the DSP kernels on first run …", soft_wrap=True)
-    summary = run_demo(Path(args.out), args.duration or DURATION, console)
+    steps = ", ".join(f"{case} from {t:.3g} s" for t, case in schedule(duration))
+    console.print(f"[bold]gearwatch demo[/]: simulated paper rig for {duration:g} s, {steps}; "
+                  "compiling the model and the DSP kernels on first run …", soft_wrap=True)
+    summary = run_demo(Path(args.out), duration, console, web=args.web)
     console.print(
         f"{summary['band_alarms']} band alarms raised ({summary['alarms']} journal entries); "
         f"a separate Zenoh session received {summary['zenoh_received']}, the CAN bus carried "
         f"{summary['can_alarm_frames']} alarm frames. Likely defect: "
         f"{', '.join(summary['defect_guesses']) or 'none'}.", soft_wrap=True)
+    display = os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")
     console.print(f"Recording: [bold]{summary['recording']}[/] — open it with "
-                  f"'gearwatch view {summary['recording']}'.", soft_wrap=True)
+                  f"'gearwatch view {'' if display else '--web '}{summary['recording']}'"
+                  f"{'' if display else ' (no display here: in a browser)'}.", soft_wrap=True)
     return 0

@@ -27,10 +27,12 @@ samples, so peaks stay visible at a bounded cost (the paper's VS and AE channels
 bands are 19 signals: about 1 MB/s of recording at the default 2000 points/s each; set
 ``bands = false`` for long runs); features are sent in batches of
 ``batch_seconds`` of stream time. Sinks: an ``.rrd`` file, a spawned viewer and/or a gRPC
-server that a viewer connects to, always bound to 127.0.0.1. The native viewer needs a display
-(``DISPLAY`` or ``WAYLAND_DISPLAY``); without one ``spawn`` refuses to start, and ``serve``
-lets a viewer elsewhere connect (``rerun --connect rerun+http://127.0.0.1:<port>/proxy``, over
-an SSH tunnel from another host).
+server that a viewer connects to, bound to 127.0.0.1 unless ``bind`` says otherwise. The native
+viewer needs a display (``DISPLAY`` or ``WAYLAND_DISPLAY``); without one ``spawn`` refuses to
+start, ``serve`` lets a viewer elsewhere connect (``rerun --connect
+rerun+http://127.0.0.1:<port>/proxy``, over an SSH tunnel from another host), and
+``serve_web`` adds rerun's web viewer, served over HTTP on ``web_port``, so that a browser is
+all it takes (`WebViewer`).
 
 Every ``rotate`` seconds of stream time the recording is closed and a new one starts, in the
 next file (``run.rrd``, then ``run-1.rrd``, ``run-2.rrd`` …), each with its layout: the rerun
@@ -40,12 +42,21 @@ so a monitor that runs for weeks must not keep one recording open.
 
 from __future__ import annotations
 
+import ctypes
+import ipaddress
 import logging
 import math
 import os
 import re
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
 from collections.abc import Sequence
 from pathlib import Path
+from urllib.parse import quote
 
 import numba as nb
 import numpy as np
@@ -53,7 +64,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from monitor.dsp.bands import band_names
-from monitor.errors import ConfigError
+from monitor.errors import ConfigError, GearwatchError
 from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field
 
@@ -114,6 +125,135 @@ def _envelope(samples: np.ndarray, factor: int, t0: float, fs: float):
     return t0 + index / fs, values
 
 
+def check_bind(bind: str) -> bool:
+    """Whether ``bind`` is a loopback address; a `ValueError` if it is no IP address."""
+    return ipaddress.ip_address(bind).is_loopback
+
+
+def port_in_use(bind: str, port: int) -> bool:
+    """Whether a server could not listen on ``bind``:``port`` now."""
+    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
+    with socket.socket(family) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the servers do
+        try:
+            s.bind((bind, port))
+        except OSError:
+            return True
+    return False
+
+
+def url_host(bind: str) -> str:
+    """How a browser names a server listening on ``bind``: the machine's name for every
+    interface, else the address itself."""
+    host = socket.getfqdn() if bind in ("0.0.0.0", "::") else bind
+    return f"[{host}]" if ":" in host else host
+
+
+def rerun_command() -> list[str]:
+    """The ``rerun`` program of the installed rerun-sdk, which reads what this version writes:
+    its binary itself where found, so that a signal reaches the server and not a wrapper."""
+    import rerun_cli
+
+    binary = Path(os.environ.get("RERUN_CLI_PATH") or Path(rerun_cli.__file__).with_name("rerun"))
+    return [str(binary)] if binary.is_file() else [sys.executable, "-m", "rerun"]
+
+
+def _die_with_parent() -> None:
+    """In a child process: be sent SIGTERM when the thread that started it ends (Linux's
+    PR_SET_PDEATHSIG), so a monitor killed outright leaves no server holding its ports."""
+    ctypes.CDLL(None).prctl(1, signal.SIGTERM)
+
+
+class WebViewer:
+    """rerun's web viewer served over HTTP by a rerun process of its own, until `stop`.
+
+    The SDK's own ``rr.serve_web_viewer`` listens on every interface; the ``rerun`` command
+    takes ``--bind``.
+
+    Parameters
+    ----------
+    source : str
+        An ``.rrd`` file, loaded into a gRPC server on ``grpc_port`` that the page reads, or
+        the URL of a gRPC server (``rerun+http://…/proxy``) that the page connects to.
+    bind : str
+        IP address both servers listen on; 127.0.0.1 keeps them to this machine.
+    web_port, grpc_port : int
+    timeout : float
+        How long the servers may take to listen, s.
+
+    Attributes
+    ----------
+    url : str
+        The page to open: the viewer with ``source`` loaded.
+
+    Raises
+    ------
+    GearwatchError
+        The rerun process ended before it listened (its last message says why), or it did not
+        listen within ``timeout``.
+    """
+
+    def __init__(self, source: str, bind: str = "127.0.0.1", web_port: int = 9090,
+                 grpc_port: int = 9876, timeout: float = 30.0):
+        host = url_host(bind)
+        cmd = [*rerun_command(), "--serve-web", "--bind", bind, "--web-viewer-port",
+               str(web_port)]
+        ports = [web_port]
+        if source.startswith("rerun"):
+            proxy = source
+        else:
+            ports.append(grpc_port)
+            cmd += ["--port", str(grpc_port)]
+            proxy = f"rerun+http://{host}:{grpc_port}/proxy"
+        if not check_bind(bind):  # rerun's gRPC server answers pages from localhost only
+            cmd += ["--cors-allow-origin", f"http://{host}:{web_port}"]
+        self.url = f"http://{host}:{web_port}/?url={quote(proxy, safe='')}"
+        self._log = tempfile.TemporaryFile()
+        self.process = subprocess.Popen(
+            [*cmd, source], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            stderr=self._log, env={**os.environ, "RUST_LOG": "warn"},
+            preexec_fn=_die_with_parent if sys.platform == "linux" else None)
+        try:
+            self._wait("127.0.0.1" if bind == "0.0.0.0" else "::1" if bind == "::" else bind,
+                       ports, timeout)
+        except BaseException:
+            self.stop()
+            raise
+
+    def _wait(self, host: str, ports: list[int], timeout: float) -> None:
+        deadline = time.monotonic() + timeout
+        waiting = list(ports)
+        while waiting:
+            if self.process.poll() is not None:
+                self._log.seek(0)
+                lines = self._log.read().decode(errors="replace").strip().splitlines()
+                raise GearwatchError(f"the rerun web viewer ended at start: "
+                                     f"{lines[-1] if lines else f'exit {self.process.returncode}'}")
+            try:
+                socket.create_connection((host, waiting[0]), timeout=1.0).close()
+                waiting.pop(0)
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise GearwatchError(f"the rerun web viewer did not listen on port "
+                                         f"{waiting[0]} within {timeout:g} s") from None
+                time.sleep(0.1)
+
+    def wait(self) -> int:
+        """Until the rerun process ends; its exit status."""
+        return self.process.wait()
+
+    def stop(self) -> None:
+        """End the rerun process (safe to call twice)."""
+        if self.process.poll() is None:
+            self.process.terminate()
+            try:
+                self.process.wait(10)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self._log.close()
+
+
 class RerunOutput(Output):
     """A rerun recording of everything the monitor sees and decides.
 
@@ -134,6 +274,10 @@ class RerunOutput(Output):
             default=False,
             doc="serve the recording over gRPC on 127.0.0.1 for viewers to connect",
         ),
+        "serve_web": Field(
+            bool, default=False,
+            doc="serve the gRPC server and rerun's web viewer for browsers (on web_port)",
+        ),
         "port": Field(
             int,
             default=9876,
@@ -141,6 +285,10 @@ class RerunOutput(Output):
             maximum=65535,
             doc="port of the spawned viewer or of the gRPC server",
         ),
+        "web_port": Field(int, default=9090, minimum=1, maximum=65535,
+                          doc="port of the web viewer's HTTP server"),
+        "bind": Field(str, default="127.0.0.1",
+                      doc="IP address the gRPC and web servers listen on"),
         "memory_limit": Field(
             str,
             default="1GiB",
@@ -169,14 +317,19 @@ class RerunOutput(Output):
     def __init__(self, name: str, context: OutputContext, **options):
         super().__init__(name, context, **options)
         o = self.options
-        if o["path"] is None and not o["spawn"] and not o["serve"]:
+        if o["path"] is None and not (o["spawn"] or o["serve"] or o["serve_web"]):
+            raise ConfigError("a rerun output needs a sink: set 'path', 'spawn', 'serve' or "
+                              "'serve_web'", self.file, self.key)
+        if o["spawn"] and (o["serve"] or o["serve_web"]):
             raise ConfigError(
-                "a rerun output needs a sink: set 'path', 'spawn' or 'serve'", self.file, self.key
+                f"'spawn' and '{'serve' if o['serve'] else 'serve_web'}' both use 'port'; "
+                "choose one", self.file, self.key
             )
-        if o["spawn"] and o["serve"]:
-            raise ConfigError(
-                "'spawn' and 'serve' both use 'port'; choose one", self.file, self.key
-            )
+        try:
+            self.loopback = check_bind(o["bind"])
+        except ValueError:
+            raise ConfigError(f"expected an IP address such as '127.0.0.1', got {o['bind']!r}",
+                              self.file, f"{self.key}.bind") from None
         limit = _MEMORY_LIMIT.fullmatch(o["memory_limit"])
         if limit is None or (limit["percent"] and float(limit["percent"]) > 100):
             raise ConfigError(
@@ -185,7 +338,8 @@ class RerunOutput(Output):
         if not o["application_id"]:
             raise ConfigError("expected a name, got ''", self.file, f"{self.key}.application_id")
         self.rec: rr.RecordingStream | None = None
-        self.url: str | None = None
+        self.url: str | None = None  # of the gRPC server, for viewers
+        self.web: WebViewer | None = None  # its page is ``self.web.url``
         self._bands: dict[str, tuple[str, ...]] = {}
         self._limits: dict[str, tuple[list[str], np.ndarray]] = {}  # channel -> names, values
         self._pending: dict[str, list] = {}
@@ -240,11 +394,26 @@ class RerunOutput(Output):
         o = self.options
         if o["spawn"]:
             self._spawn()
-        if o["serve"]:
-            self.url = f"rerun+http://127.0.0.1:{o['port']}/proxy"
+        if o["serve"] or o["serve_web"]:
+            self.url = f"rerun+http://{url_host(o['bind'])}:{o['port']}/proxy"
+            if not self.loopback:
+                log.warning("rerun output %s listens on %s: any host that reaches port %d%s "
+                            "sees every signal, band and alarm, without a login", self.name,
+                            o["bind"], o["port"], f" or {o['web_port']}" if o["serve_web"]
+                            else "")
+        if o["serve_web"] and port_in_use(o["bind"], o["web_port"]):
+            raise OutputError(f"{self.key}.web_port: {o['bind']}:{o['web_port']} is in use; "
+                              "choose another port")
         self._part, self._t_start = 0, None
         self._start(o["path"])
-        if self.url:
+        if o["serve_web"]:
+            try:
+                self.web = WebViewer(self.url, o["bind"], o["web_port"])
+            except GearwatchError as exc:
+                self._end()
+                raise OutputError(f"{self.key}: {exc}") from None
+            log.info("rerun output %s: open %s in a browser", self.name, self.web.url)
+        elif self.url:
             log.info("rerun output %s: viewers connect to %s", self.name, self.url)
         return self
 
@@ -280,10 +449,12 @@ class RerunOutput(Output):
             except OSError as exc:
                 raise OutputError(f"{self.key}: cannot write {path}: {exc.strerror}") from None
             sinks.append(rr.FileSink(path))
-        if o["serve"]:
+        if o["serve"] or o["serve_web"]:
+            cors = [] if self.loopback else [f"http://{url_host(o['bind'])}:{o['web_port']}"]
             sinks.append(
                 rr.GrpcServerSink(
-                    bind_ip="127.0.0.1", port=o["port"], server_memory_limit=o["memory_limit"]
+                    bind_ip=o["bind"], port=o["port"], server_memory_limit=o["memory_limit"],
+                    cors_allow_origin=cors,
                 )
             )
         if o["spawn"]:
@@ -470,6 +641,9 @@ class RerunOutput(Output):
     def close(self) -> None:
         if self.rec is not None:
             self._end()
+        if self.web is not None:
+            self.web.stop()
+            self.web = None
 
     def _end(self) -> None:
         """Send everything still batched and close the current recording."""

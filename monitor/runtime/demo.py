@@ -10,6 +10,7 @@ every channel in the terminal.
 from __future__ import annotations
 
 import json
+import math
 import socket
 import threading
 from dataclasses import dataclass, field
@@ -21,17 +22,32 @@ from rich.console import Console, Group
 from rich.live import Live
 from rich.table import Table
 
+from monitor.errors import ConfigError
 from monitor.outputs.can import database
 from monitor.outputs.zenoh import peer_config
 
 from .config import Config, from_dict
 from .daemon import Daemon
 
-#: stream time of each case, s
+#: stream time of each case, s, in a demo of `DURATION` s
 SCHEDULE = [[0.0, "healthy"], [14.0, "tip_1mm"], [22.0, "tip_2mm"]]
 DURATION = 30.0
 BASELINE = 8.0
+MIN_DURATION = 3.0  # a baseline of 8 windows, then two defects of 4 windows or more each
 CAN_CHANNEL = "gearwatch-demo"
+
+
+def check_duration(duration: float) -> float:
+    """``duration`` if the demo can run that long (s); a `ConfigError` naming ``--duration``."""
+    if not (math.isfinite(duration) and duration >= MIN_DURATION):
+        raise ConfigError(f"expected at least {MIN_DURATION:g} s of simulated rig (a baseline, "
+                          f"then two defects), got {duration:g}", key="--duration")
+    return duration
+
+
+def schedule(duration: float = DURATION) -> list[list]:
+    """`SCHEDULE` scaled to a demo of ``duration`` s: the same share of it for each case."""
+    return [[t * duration / DURATION, case] for t, case in SCHEDULE]
 
 
 def free_port() -> int:
@@ -41,14 +57,18 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def demo_config(out_dir: Path, port: int, duration: float = DURATION, seed: int = 0) -> Config:
-    """The demo rig: VS at 10 kHz and AE at 100 kHz from the simulated paper rig."""
+def demo_config(out_dir: Path, port: int, duration: float = DURATION, seed: int = 0,
+                web: bool = False) -> Config:
+    """The demo rig: VS at 10 kHz and AE at 100 kHz from the simulated paper rig, its
+    schedule and baseline scaled to ``duration`` s; ``web``: rerun's web viewer too."""
+    check_duration(duration)
     return from_dict({
         "rig": {"name": "demo", "state_dir": str(out_dir / "state")},
-        "thresholds": {"profile": "builtin", "mode": "learned", "baseline_seconds": BASELINE},
+        "thresholds": {"profile": "builtin", "mode": "learned",
+                       "baseline_seconds": BASELINE * duration / DURATION},
         "detector": {"features": ["peak", "p2p"], "on_delay": 2, "off_delay": 3},
         "sources": {"rig": {"driver": "simulated", "options": {
-            "schedule": SCHEDULE, "duration": duration, "seed": seed,
+            "schedule": schedule(duration), "duration": duration, "seed": seed,
             "channels": {"vs": {"noise": 0.05}, "ae": {}}}}},
         "channels": {
             "vs": {"source": "rig", "levels": 6, "band_signal": "reconstructed"},
@@ -57,7 +77,7 @@ def demo_config(out_dir: Path, port: int, duration: float = DURATION, seed: int 
         "outputs": {
             "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False},
             "can": {"interface": "virtual", "channel": CAN_CHANNEL},
-            "rerun": {"path": str(out_dir / "gearwatch-demo.rrd")},
+            "rerun": {"path": str(out_dir / "gearwatch-demo.rrd"), "serve_web": web},
         },
     })
 
@@ -100,15 +120,19 @@ def _view(daemon: Daemon, received: Received) -> Group:
         counts = (f"received by a separate Zenoh session: {len(received.zenoh_alarms)} alarms; "
                   f"on the virtual CAN bus: {received.can_alarm_frames} alarm frames "
                   f"of {received.can_frames}")
-    return Group(table, alarms, counts)
+    web = [f"rerun's web viewer, while the demo runs: {o.web.url}"
+           for o in daemon.rig.outputs.outputs if getattr(o, "web", None) is not None]
+    return Group(table, alarms, counts, *web)
 
 
-def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None = None) -> dict:
-    """Run the demo; return a summary (alarms raised and received, recording path)."""
+def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None = None,
+             web: bool = False) -> dict:
+    """Run the demo (``web``: served to browsers as it runs); return a summary (alarms raised
+    and received, recording path)."""
     console = console or Console()
-    out_dir.mkdir(parents=True, exist_ok=True)
     port = free_port()
-    config = demo_config(out_dir, port, duration)
+    config = demo_config(out_dir, port, duration, web=web)  # checked before anything is made
+    out_dir.mkdir(parents=True, exist_ok=True)
     # a fresh state each run: the demo learns its baseline again
     for f in (out_dir / "state").glob("*"):
         f.unlink()
