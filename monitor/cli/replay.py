@@ -8,8 +8,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from monitor.errors import ConfigError
 
 
@@ -31,6 +29,9 @@ def add_parser(sub) -> None:
                    help="learn the healthy baseline over the first S s (default without "
                         "--config: the profile's absolute levels)")
     p.add_argument("--json", metavar="OUT", help="write alarms and scores as JSON ('-': stdout)")
+    p.add_argument("--report", metavar="DIR",
+                   help="write plots of every armed band feature with its limits, onset, alarms "
+                        "and learning windows, per recording, and DIR/index.html with the scores")
     p.add_argument("--rrd", metavar="OUT", help="write a rerun recording")
     p.add_argument("--zenoh-connect", metavar="ENDPOINT",
                    help="publish alarms on Zenoh, connecting to ENDPOINT (e.g. tcp/127.0.0.1:7447)")
@@ -90,37 +91,17 @@ def _config(args, state_dir: str):
     return dataclasses.replace(cfg, outputs=_outputs(args, {}))
 
 
-def _span(values: list[float], units: str) -> str:
-    """``"1115 rpm"`` or ``"1100–1487 rpm"`` (5th to 95th percentile); ``""`` without values."""
-    if not values:
-        return ""
-    lo, hi = (float(v) for v in np.percentile(values, [5, 95]))
-    same = f"{lo:.3g}" == f"{hi:.3g}"
-    return f"{lo:.4g} {units}" if same else f"{lo:.4g}–{hi:.4g} {units}"
-
-
-def _operating(report, r) -> str:
-    """The speed and load a recording ran at steadily, from the replay's operating points."""
-    points = [p for p in report.operating if r.t_start <= p.t < r.t_end and p.steady]
-    speed = _span([p.speed_rpm for p in points if p.speed_rpm is not None], "rpm")
-    load = _span([p.load for p in points if p.load is not None],
-                 next((p.load_units for p in points if p.load is not None), ""))
-    return ", ".join(x for x in (speed, load) if x)
-
-
 def _print(report) -> None:
+    from monitor.runtime.validation import describe
+
     s = report.summary
     for r in report.recordings:
-        lab = r.labels
-        what = "unlabelled" if lab is None else (
-            lab.condition if lab.condition == "healthy" else
-            f"{lab.defect or 'defect'}{f' {lab.size * 1e3:g} mm' if lab.size else ''}"
-            f"{f' from {lab.onset:g} s' if lab.onset else ''}")
-        result = ("" if r.detected is None else
-                  (f"detected after {r.delay:.2f} s" if r.detected else "MISSED"))
-        where = _operating(report, r)
-        print(f"{Path(r.file).name:<28} {what:<20} {where:<28} alarms {r.alarms:<4} "
-              f"false {r.false_alarms:<3} {result}".rstrip())
+        print(f"{Path(r.file).name:<28} {describe(r, result=False):<48} alarms {r.alarms:<4} "
+              f"false {r.false_alarms:<3} "
+              f"{'' if r.detected is None else describe(r).rsplit(': ', 1)[1]}".rstrip())
+    for channel, spans in report.learning.items():
+        for a, b, label in spans:
+            print(f"{channel}: baseline of {label} learned over {max(a, 0.0):.1f}–{b:.1f} s")
 
     def fmt(v, f="{:.3g}"):
         return "n/a" if v is None else f.format(v)
@@ -133,8 +114,10 @@ def _print(report) -> None:
 def run(args) -> int:
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
 
+    from monitor.runtime.report import FeatureLog, write_report
     from monitor.runtime.validation import replay
 
+    features = FeatureLog() if args.report else None
     with tempfile.TemporaryDirectory(prefix="gearwatch-replay-") as tmp:
         cfg = _config(args, args.state_dir or tmp)
         with Progress(TextColumn("{task.description}"), TimeElapsedColumn(),
@@ -144,7 +127,7 @@ def run(args) -> int:
             def progress(file: str, t: float) -> None:
                 bar.update(task, description=f"replaying {Path(file).name}: {t:8.2f} s")
 
-            report = replay(args.files, cfg, progress=progress)
+            report = replay(args.files, cfg, progress=progress, features=features)
     if args.json:
         text = json.dumps(report.to_dict(), indent=1)
         if args.json == "-":
@@ -153,4 +136,8 @@ def run(args) -> int:
             Path(args.json).write_text(text + "\n", encoding="utf-8")
     if args.json != "-":
         _print(report)
+    if args.report:
+        paths = write_report(report, features, args.report, cfg.detector["features"])
+        print(f"report: {paths[0]} ({len(paths) - 1} plots)", file=sys.stderr if
+              args.json == "-" else sys.stdout)
     return 0

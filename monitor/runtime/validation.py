@@ -10,18 +10,25 @@ alarm*, counted per hour of healthy stream time. Sensor faults are reported, not
 
 Recordings follow each other in one stream (stream time runs on from one to the next), as if
 the rig had run through them in turn, so a baseline learned at the start of the first
-(healthy) recording serves for the rest.
+(healthy) recording serves for the rest. A baseline learned over a stretch labelled as a
+defect is warned about: the defect is then the healthy reference.
+
+With a `monitor.runtime.report.FeatureLog`, the replay also keeps every window's features and
+the limits in force, for the plots of ``gearwatch replay --report``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import statistics
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from drivers import ChannelSpec
 from drivers.manifest import Labels
@@ -33,6 +40,11 @@ from monitor.outputs import Outputs
 
 from .config import Config, from_dict
 from .rig import RigMonitor
+
+if TYPE_CHECKING:
+    from .report import FeatureLog
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -55,6 +67,9 @@ class RecordingScore:
         Rising alarms before the onset (all of them in a healthy recording).
     healthy_seconds : float
         Stream time of the recording with a healthy gear, s.
+    operating : str
+        The speed and load it ran at steadily (``"1115 rpm, 4.8–5.2 N·m"``; 5th to 95th
+        percentile), ``""`` where unknown.
     """
 
     file: str
@@ -66,6 +81,7 @@ class RecordingScore:
     delay: float | None = None
     false_alarms: int = 0
     healthy_seconds: float = 0.0
+    operating: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -75,11 +91,25 @@ class RecordingScore:
 
 @dataclass
 class ReplayReport:
-    """All alarms of a replay and the scores per recording."""
+    """All alarms of a replay and the scores per recording.
+
+    Attributes
+    ----------
+    alarms : list of Alarm
+    recordings : list of RecordingScore
+    operating : list of OperatingPoint
+    learning : dict
+        Channel -> ``(first window start, last window end, bin label)`` of each baseline
+        learned, stream time, s.
+    warnings : list of str
+        What makes the scores doubtful (a baseline learned over a defect).
+    """
 
     alarms: list[Alarm] = field(default_factory=list)
     recordings: list[RecordingScore] = field(default_factory=list)
     operating: list[OperatingPoint] = field(default_factory=list)
+    learning: dict[str, list[tuple[float, float, str]]] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def summary(self) -> dict[str, Any]:
@@ -103,7 +133,43 @@ class ReplayReport:
         return {"alarms": [a.to_dict() for a in self.alarms],
                 "recordings": [r.to_dict() for r in self.recordings],
                 "operating": [p.to_dict() for p in self.operating],
+                "learning": {ch: [{"t_start": a, "t_end": b, "bin": label}
+                                  for a, b, label in spans]
+                             for ch, spans in self.learning.items()},
+                "warnings": self.warnings,
                 "summary": self.summary}
+
+
+def describe(r: RecordingScore, result: bool = True) -> str:
+    """``"tip 1 mm from 4 s, 1487 rpm: detected after 0.35 s"``: labels, operating point and,
+    with ``result``, what the monitor made of it."""
+    lab = r.labels
+    what = "unlabelled" if lab is None else (
+        lab.condition if lab.condition == "healthy" else
+        f"{lab.defect or 'defect'}{f' {lab.size * 1e3:g} mm' if lab.size else ''}"
+        f"{f' from {lab.onset:g} s' if lab.onset else ''}")
+    text = ", ".join(x for x in (what, r.operating) if x)
+    if result and r.detected is not None:
+        text += f": detected after {r.delay:.2f} s" if r.detected else ": MISSED"
+    return text
+
+
+def _span(values: list[float], units: str) -> str:
+    """``"1115 rpm"`` or ``"1100–1487 rpm"`` (5th to 95th percentile); ``""`` without values."""
+    if not values:
+        return ""
+    lo, hi = (float(v) for v in np.percentile(values, [5, 95]))
+    same = f"{lo:.3g}" == f"{hi:.3g}"
+    return f"{lo:.4g} {units}" if same else f"{lo:.4g}–{hi:.4g} {units}"
+
+
+def operating_text(points: Sequence[OperatingPoint], t_start: float, t_end: float) -> str:
+    """The speed and load the rig ran at steadily from ``t_start`` to ``t_end`` (stream s)."""
+    points = [p for p in points if t_start <= p.t < t_end and p.steady]
+    speed = _span([p.speed_rpm for p in points if p.speed_rpm is not None], "rpm")
+    load = _span([p.load for p in points if p.load is not None],
+                 next((p.load_units for p in points if p.load is not None), ""))
+    return ", ".join(x for x in (speed, load) if x)
 
 
 def _rising(alarm: Alarm) -> bool:
@@ -193,7 +259,8 @@ def default_config(profile_name: str, specs: Sequence[ChannelSpec], profile: Pro
 
 def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None = None,
            block_size: int = 16384,
-           progress: Callable[[str, float], None] | None = None) -> ReplayReport:
+           progress: Callable[[str, float], None] | None = None,
+           features: FeatureLog | None = None) -> ReplayReport:
     """Replay recordings through the monitor configured by ``config`` and score them.
 
     Parameters
@@ -208,6 +275,9 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
         Samples per block.
     progress : callable, optional
         ``progress(file, stream_time)`` after every block.
+    features : FeatureLog, optional
+        Filled with every window's features and the limits in force (nothing is kept
+        without it).
     """
     rig = RigMonitor(config, outputs)
     report = ReplayReport()
@@ -218,21 +288,50 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
             with ReplaySource(path, block_size=block_size) as src:
                 end = _run(rig, src, offset, report,
                            None if progress is None else
-                           (lambda t, name=str(path): progress(name, t)))
+                           (lambda t, name=str(path): progress(name, t)), features)
                 report.alarms.extend(rig.flush())
                 for span in src.timeline:
                     t1 = offset + span.t_end if span.t_end is not None else end
-                    report.recordings.append(score(str(span.recording.path),
-                                                   offset + span.t_start, t1, span.labels,
-                                                   report.alarms))
+                    t0 = offset + span.t_start
+                    s = score(str(span.recording.path), t0, t1, span.labels, report.alarms)
+                    s.operating = operating_text(report.operating, t0, t1)
+                    report.recordings.append(s)
             offset = end
+        report.learning = {name: sorted((b.t_start - mon.settings["window"], b.t_end, b.label)
+                                        for b in mon.baselines.baselines.values())
+                           for name, mon in rig.monitors.items()}
+        report.warnings = _learned_over_defects(report)
+        if features is not None:
+            features.finish(rig, report.operating)
+        for w in report.warnings:
+            log.warning("%s", w)
     finally:
         rig.close()
     return report
 
 
+def _learned_over_defects(report: ReplayReport) -> list[str]:
+    """A line for each baseline learned over a stretch labelled as a defect."""
+    out = []
+    for channel, spans in report.learning.items():
+        for a, b, label in spans:
+            for r in report.recordings:
+                lab = r.labels
+                if lab is None or lab.condition != "defect":
+                    continue
+                onset = r.t_start + (lab.onset or 0.0)
+                if a < r.t_end and b > onset:
+                    out.append(f"{channel}: the baseline of {label} was learned over "
+                               f"{max(a, 0.0):.1f}–{b:.1f} s of stream, inside "
+                               f"{Path(r.file).name}, labelled a defect from "
+                               f"{onset - r.t_start:g} s: that defect is its healthy "
+                               f"reference, so it raises no alarm; put a healthy recording "
+                               f"first")
+    return out
+
+
 def _run(rig: RigMonitor, src: ReplaySource, offset: float, report: ReplayReport,
-         progress: Callable[[float], None] | None) -> float:
+         progress: Callable[[float], None] | None, features: FeatureLog | None) -> float:
     """Every block of ``src``, its stream time shifted by ``offset``, through ``rig``; return
     the stream time it ends at."""
     specs = {s.name: s for s in src.channels}
@@ -247,6 +346,8 @@ def _run(rig: RigMonitor, src: ReplaySource, offset: float, report: ReplayReport
             report.operating.extend(rig.handle_operating(block, specs[block.channel]))
             continue
         result = rig.handle(block, specs[block.channel])
+        if features is not None:
+            features.add(block.channel, result.batch)
         report.alarms.extend(result.alarms)
         report.operating.extend(result.points)
         if progress is not None:
@@ -254,4 +355,4 @@ def _run(rig: RigMonitor, src: ReplaySource, offset: float, report: ReplayReport
     return end
 
 
-__all__ = ["RecordingScore", "ReplayReport", "default_config", "replay", "score"]
+__all__ = ["RecordingScore", "ReplayReport", "default_config", "describe", "replay", "score"]
