@@ -1,48 +1,9 @@
 """Sidecar and manifest files: what a recording's channels are and what it shows.
 
-A recording rarely says everything the monitor needs. A TOML **sidecar** beside it, named
-``<file>.toml`` (``run1.wav.toml`` for ``run1.wav``), fills in the rest::
-
-    fs = 10000.0              # Hz; only for files that do not record a rate (CSV, NPY)
-
-    [labels]                  # what the recording shows, for detection statistics
-    condition = "defect"      # "healthy" or "defect"
-    defect = "tip"            # "tip", "crack" or "pitting" (defect only)
-    size = 1.0e-3             # m: tip removal, crack depth or pit size (optional)
-    onset = 10.0              # s from the start of the recording; healthy before
-
-    [[channels]]              # when given, exactly these channels are replayed
-    column = "ch0"            # the file's channel name, or its position from 0
-    name = "vs"               # name of the channel in Blocks
-    kind = "vs"               # "vs" (vibration), "ae" (acoustic emission), "tacho" (pulse
-                              # train) or "load" (torque)
-    units = "m/s^2"           # units of the samples after conversion
-    scale = 10.0              # file value -> volts (a PCM WAV's full scale is 1.0)
-    sensitivity = 0.0102      # V per unit; volts are divided by it (AS-065: 0.1 V/g)
-    input_range = 490.0       # ± full scale of the digitiser, in units (optional)
-    adc_bits = 10             # digitiser resolution (optional)
-    pulses_per_rev = 1        # a tacho's pulses per shaft revolution (tacho only)
-
-A sample becomes ``value × scale / sensitivity`` (without a sensitivity, ``value × scale``
-in the file's units or volts).
-
-A **manifest** lists several recordings, replayed one after the other; its top-level
-``fs``, ``labels`` and ``channels`` are defaults for every recording, which may override
-them. Paths are relative to the manifest::
-
-    fs = 10000.0
-    [[channels]]
-    column = 0
-    name = "vs"
-    sensitivity = 0.0102
-
-    [[recordings]]
-    file = "healthy.csv"
-    labels = { condition = "healthy" }
-
-    [[recordings]]
-    file = "tip_1mm.csv"
-    labels = { condition = "defect", defect = "tip", size = 1.0e-3, onset = 5.0 }
+A TOML **sidecar** ``<file>.toml`` beside a recording, or a **manifest** listing several, gives
+what a file lacks (sampling rate, channel names, kinds, units, sensitivity) and its labels
+(condition, defect, size, onset). Their format, with examples, is in the README, section
+"Sidecars and manifests" (`README`); `RECORDING_SPEC` and `MANIFEST_SPEC` check it.
 """
 
 from __future__ import annotations
@@ -56,6 +17,9 @@ from monitor.schema import Field, check, load_toml
 
 from .base import CHANNEL_KINDS
 from .formats import MAX_FS, MIN_FS
+
+#: Where a person reads the format; errors about a recording's channels point there.
+README = "'Sidecars and manifests' in the README"
 
 CONDITIONS = ("healthy", "defect")
 DEFECTS = ("tip", "crack", "pitting")
@@ -122,7 +86,7 @@ class Labels:
 
 @dataclass(frozen=True)
 class ChannelMap:
-    """How one channel of the file becomes a channel of the stream (see module doc)."""
+    """How one channel of the file becomes a channel of the stream (see `README`)."""
 
     column: str | int | None = None
     name: str | None = None
@@ -161,7 +125,10 @@ def _labels(table: dict | None, file: str, key: str) -> Labels | None:
     return Labels("defect", table["defect"], table["size"], onset)
 
 
-def _channels(items: list | None, file: str, key: str) -> tuple[ChannelMap, ...] | None:
+def channel_maps(items: list | None, file: str | None,
+                 key: str) -> tuple[ChannelMap, ...] | None:
+    """The checked tables of a ``channels`` list (each already checked against
+    `CHANNEL_SPEC`); None for None."""
     if items is None:
         return None
     if not items:
@@ -186,7 +153,7 @@ def _channels(items: list | None, file: str, key: str) -> tuple[ChannelMap, ...]
 def _recording(table: dict, path: Path, file: str, prefix: str = "") -> Recording:
     join = (lambda k: f"{prefix}.{k}") if prefix else (lambda k: k)
     return Recording(path, table["fs"], _labels(table["labels"], file, join("labels")),
-                     _channels(table["channels"], file, join("channels")))
+                     channel_maps(table["channels"], file, join("channels")))
 
 
 def _exists(path: Path, file: str, key: str | None) -> bool:

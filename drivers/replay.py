@@ -23,6 +23,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
@@ -46,6 +47,8 @@ _OPTIONS = {
     "loop": Field(bool),
     "channels": Field((list, tuple, type(None)), doc="names of the channels to replay"),
     "fs": Field((float, type(None)), minimum=MIN_FS, maximum=MAX_FS, doc="Hz"),
+    "channel_map": Field((list, tuple, type(None)),
+                         doc="what the file's channels are, as a sidecar's [[channels]]"),
 }
 
 
@@ -114,13 +117,14 @@ def _routes(rec: Recording, reader: Reader) -> list[_Route]:
         if isinstance(key, int):
             if not 0 <= key < len(cols):
                 raise SourceConfigError(f"channel {i}: column {key} out of range; the file has "
-                                        f"{len(cols)} channels ({', '.join(names)})", where)
+                                        f"{len(cols)} channels ({', '.join(names)}); see "
+                                        f"{manifest.README}", where)
             k = key
         elif key in names:
             k = names.index(key)
         else:
             raise SourceConfigError(f"channel {i}: no column {key!r}; the file has "
-                                    f"{', '.join(names)}", where)
+                                    f"{', '.join(names)}; see {manifest.README}", where)
         col = cols[k]
         kind = m.kind or col.kind or "vs"
         if m.sensitivity is not None:
@@ -171,17 +175,20 @@ class ReplaySource(Source):
         Replay only these channels (names after the manifest's mapping).
     fs : float, optional
         Sampling rate, Hz, for files that record none and have no sidecar saying it.
+    channel_map : sequence of dict, optional
+        What the files' channels are (tables of a sidecar's ``[[channels]]``: ``column``,
+        ``name``, ``kind``, ``units``, …), in place of their sidecars' or manifest's.
     """
 
     kind = "replay"
 
     def __init__(self, path: str | Path, block_size: int = 16384, speed: float | None = None,
                  loop: bool = False, channels: Sequence[str] | None = None,
-                 fs: float | None = None):
+                 fs: float | None = None, channel_map: Sequence[dict] | None = None):
         super().__init__()
         try:
             check(dict(path=path, block_size=block_size, speed=speed, loop=loop,
-                       channels=channels, fs=fs), _OPTIONS)
+                       channels=channels, fs=fs, channel_map=channel_map), _OPTIONS)
         except ConfigError as exc:
             raise SourceConfigError(f"option {exc.key}: {exc.message}", where=f"replay {path}"
                                     ) from None
@@ -200,6 +207,17 @@ class ReplaySource(Source):
             self.recordings: tuple[Recording, ...] = manifest.load(self.path)
         except ConfigError as exc:
             raise SourceConfigError(str(exc)) from None
+        if channel_map is not None:
+            try:
+                maps = manifest.channel_maps(
+                    [check(m, manifest.CHANNEL_SPEC, prefix=f"channel_map[{i}]")
+                     if isinstance(m, dict) else m for i, m in enumerate(channel_map)],
+                    None, "channel_map")
+            except ConfigError as exc:
+                raise SourceConfigError(f"option {exc.key}: {exc.message}",
+                                        where=f"replay {path}") from None
+            self.recordings = tuple(dataclasses.replace(r, channels=maps)
+                                    for r in self.recordings)
         #: spans of stream time, one per recording replayed so far
         self.timeline: list[Span] = []
         self._routes: list[list[_Route]] = []

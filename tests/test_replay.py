@@ -127,6 +127,25 @@ def test_channel_selection_and_non_finite_pass_through(tmp_path):
         ReplaySource(path, channels=["c"]).open()
 
 
+def test_a_channel_map_describes_a_bare_file(tmp_path):
+    path = tmp_path / "bare.csv"  # no rate, no sidecar: its channels are a and b
+    path.write_text("a,b\n" + "".join(f"{k},{2 * k}\n" for k in range(100)))
+    with ReplaySource(path, fs=50.0, channel_map=[
+            {"column": 0, "name": "vs", "kind": "vs", "units": "m/s^2"},
+            {"column": 1, "name": "speed", "kind": "tacho"}]) as src:
+        assert [(c.name, c.kind, c.units, c.fs) for c in src.channels] == [
+            ("vs", "vs", "m/s^2", 50.0), ("speed", "tacho", "V", 50.0)]
+        blocks = list(src)
+    assert {b.channel for b in blocks} == {"vs", "speed"}
+    assert blocks[-1].t_end == pytest.approx(2.0)
+    with pytest.raises(SourceConfigError, match=r"replay .*bare.csv: option "
+                       r"channel_map\[0\].kind: expected one of"):
+        ReplaySource(path, fs=50.0, channel_map=[{"column": 0, "kind": "accel"}])
+    with pytest.raises(SourceConfigError, match="column 2 out of range; the file has 2 channels "
+                       r"\(a, b\); see 'Sidecars and manifests' in the README"):
+        ReplaySource(path, fs=50.0, channel_map=[{"column": 2, "name": "vs"}]).open()
+
+
 def test_real_time_pacing_holds_blocks_back(tmp_path):
     path = tmp_path / "p.npy"
     np.save(path, np.zeros(50))

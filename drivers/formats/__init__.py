@@ -139,8 +139,9 @@ def resolve_fs(file_fs: float | None, given: float | None, where: str,
     if file_fs is None:
         if given is None:
             raise SourceFormatError(
-                "no sample rate in the file; give fs (Hz) in its sidecar <file>.toml or as "
-                "an option", where, offset)
+                "no sample rate in the file; give it with --fs HZ (the replay driver's fs "
+                "option), or fs in a sidecar <file>.toml: see 'Sidecars and manifests' in the "
+                "README", where, offset)
         return float(given)
     if not MIN_FS <= file_fs <= MAX_FS:  # also NaN
         raise SourceFormatError(f"sample rate {file_fs:g} Hz is not a rate (expected "

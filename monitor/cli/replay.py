@@ -19,6 +19,12 @@ def add_parser(sub) -> None:
                     "manifest it reports detection rate, false alarms per hour and detection "
                     "delay.")
     p.add_argument("files", nargs="+", metavar="FILE", help="recordings or manifests, in order")
+    p.add_argument("--channel", action="append", metavar="NAME[:KIND[:UNITS]]",
+                   help="what the file's next channel is, for a file without a sidecar: its "
+                        "name (vs, ae for the built-in profile), kind (vs, ae, tacho, load) and "
+                        "units; repeat for each channel, in order")
+    p.add_argument("--fs", type=float, metavar="HZ",
+                   help="sampling rate of a file that records none (CSV, NPY)")
     p.add_argument("--config", metavar="FILE",
                    help="rig configuration: channels, thresholds, detector, outputs")
     p.add_argument("--profile", metavar="FILE",
@@ -55,6 +61,25 @@ def _outputs(args, base: dict) -> dict:
     return outputs
 
 
+def source_options(args) -> dict:
+    """The replay driver's options the command line gives: ``fs`` and ``channel_map``."""
+    from drivers.base import CHANNEL_KINDS
+
+    options = {} if args.fs is None else {"fs": args.fs}
+    if args.channel:
+        maps = []
+        for i, spec in enumerate(args.channel):
+            parts = spec.split(":")
+            name, kind, units = parts + [""] * (3 - len(parts)) if len(parts) <= 3 else [""] * 3
+            if not name or (kind and kind not in CHANNEL_KINDS):
+                raise ConfigError(f"expected NAME[:KIND[:UNITS]] with KIND one of "
+                                  f"{', '.join(CHANNEL_KINDS)}, got {spec!r}", key="--channel")
+            given = {"kind": kind, "units": units}
+            maps.append({"column": i, "name": name, **{k: v for k, v in given.items() if v}})
+        options["channel_map"] = maps
+    return options
+
+
 def _config(args, state_dir: str):
     from drivers.replay import ReplaySource
     from monitor.detection.profile import builtin_profile, load_profile
@@ -82,7 +107,7 @@ def _config(args, state_dir: str):
         name, profile = str(Path(args.profile).resolve()), load_profile(args.profile)
     else:
         name, profile = "builtin", builtin_profile()
-    with ReplaySource(args.files[0]) as src:
+    with ReplaySource(args.files[0], **source_options(args)) as src:
         specs = src.channels
     try:
         cfg = default_config(name, specs, profile, args.baseline_seconds, state_dir)
@@ -91,7 +116,7 @@ def _config(args, state_dir: str):
     return dataclasses.replace(cfg, outputs=_outputs(args, {}))
 
 
-def _print(report) -> None:
+def _print(report, learned: bool) -> None:
     from monitor.runtime.validation import describe
 
     s = report.summary
@@ -102,6 +127,9 @@ def _print(report) -> None:
     for channel, spans in report.learning.items():
         for a, b, label in spans:
             print(f"{channel}: baseline of {label} learned over {max(a, 0.0):.1f}–{b:.1f} s")
+        if learned and not spans:
+            print(f"{channel}: no baseline learned, so nothing was judged: the replay holds "
+                  "less steady signal than --baseline-seconds")
 
     def fmt(v, f="{:.3g}"):
         return "n/a" if v is None else f.format(v)
@@ -127,7 +155,8 @@ def run(args) -> int:
             def progress(file: str, t: float) -> None:
                 bar.update(task, description=f"replaying {Path(file).name}: {t:8.2f} s")
 
-            report = replay(args.files, cfg, progress=progress, features=features)
+            report = replay(args.files, cfg, progress=progress, features=features,
+                            source=source_options(args))
     if args.json:
         text = json.dumps(report.to_dict(), indent=1)
         if args.json == "-":
@@ -135,7 +164,7 @@ def run(args) -> int:
         else:
             Path(args.json).write_text(text + "\n", encoding="utf-8")
     if args.json != "-":
-        _print(report)
+        _print(report, cfg.thresholds["mode"] == "learned")
     if args.report:
         paths = write_report(report, features, args.report, cfg.detector["features"])
         print(f"report: {paths[0]} ({len(paths) - 1} plots)", file=sys.stderr if

@@ -31,7 +31,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from drivers import ChannelSpec
-from drivers.manifest import Labels
+from drivers.manifest import README, Labels
 from drivers.replay import ReplaySource
 from monitor.detection.profile import Profile
 from monitor.errors import ConfigError
@@ -234,10 +234,15 @@ def default_config(profile_name: str, specs: Sequence[ChannelSpec], profile: Pro
                              "window": profile.window, "hop": profile.hop}
                     for s in specs if s.name in profile.channels}
     if not channels:
-        known = (f"the profile has {', '.join(profile.channels)}" if profile is not None
-                 else "the 'baseline' profile takes vs and ae channels")
-        raise ConfigError(f"none of the recording's channels ({', '.join(s.name for s in specs)})"
-                          f" can be monitored: {known}; name or kind them in a sidecar")
+        own = ", ".join(f"{s.name} ({s.kind})" for s in specs)
+        if profile is not None:
+            known = f"the profile monitors {', '.join(profile.channels)}"
+            fix = f"--channel {next(iter(profile.channels))}"
+        else:
+            known, fix = "the 'baseline' profile monitors vs and ae kinds", "--channel NAME:vs"
+        raise ConfigError(f"none of the recording's channels, {own}, can be monitored: {known};"
+                          f" say what they are with {fix} (NAME[:KIND[:UNITS]], one per "
+                          f"channel in order) or in a sidecar: see {README}")
     operating = {}
     tacho = next((s for s in specs if s.kind == "tacho"), None)
     load = next((s for s in specs if s.kind == "load"), None)
@@ -260,7 +265,8 @@ def default_config(profile_name: str, specs: Sequence[ChannelSpec], profile: Pro
 def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None = None,
            block_size: int = 16384,
            progress: Callable[[str, float], None] | None = None,
-           features: FeatureLog | None = None) -> ReplayReport:
+           features: FeatureLog | None = None,
+           source: dict[str, Any] | None = None) -> ReplayReport:
     """Replay recordings through the monitor configured by ``config`` and score them.
 
     Parameters
@@ -278,6 +284,8 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
     features : FeatureLog, optional
         Filled with every window's features and the limits in force (nothing is kept
         without it).
+    source : dict, optional
+        More options of each `drivers.replay.ReplaySource` (``fs``, ``channel_map``).
     """
     rig = RigMonitor(config, outputs)
     report = ReplayReport()
@@ -285,7 +293,7 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
     rig.outputs.open()
     try:
         for path in paths:
-            with ReplaySource(path, block_size=block_size) as src:
+            with ReplaySource(path, block_size=block_size, **(source or {})) as src:
                 end = _run(rig, src, offset, report,
                            None if progress is None else
                            (lambda t, name=str(path): progress(name, t)), features)
