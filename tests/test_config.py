@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import pytest
 
 from monitor.errors import ConfigError
@@ -77,3 +79,81 @@ def test_a_state_dir_that_is_a_file_is_refused_on_load(tmp_path):
             from_dict(_table(rig={"name": "r", "state_dir": state_dir}),
                       str(tmp_path / "rig.toml"))
         assert info.value.key == "rig.state_dir"
+
+
+def test_every_path_is_relative_to_the_config_file(tmp_path, monkeypatch):
+    rig = tmp_path / "rig"
+    rig.mkdir()
+    (rig / "rig.toml").write_text("""
+[rig]
+name = "r"
+state_dir = "state"
+
+[thresholds]
+profile = "profiles/rig.json"
+baseline_file = "baselines/vs.json"
+
+[sources.file]
+driver = "replay"
+options = { path = "runs/run1.wav" }
+
+[sources.model]
+driver = "simulated"
+options = { rig = "/etc/gearwatch/rig.toml" }
+
+[channels.vs]
+source = "file"
+
+[outputs.rerun]
+path = "recordings/run.rrd"
+
+[outputs.bus]
+kind = "can"
+interface = "virtual"
+log = "logs/can.asc"
+""")
+    monkeypatch.chdir(tmp_path)  # somewhere else than the file
+    cfg = load_config("rig/rig.toml")
+    base = Path("rig")
+    assert cfg.state_dir == base / "state"
+    assert cfg.thresholds["profile"] == str(base / "profiles/rig.json")
+    assert cfg.thresholds["baseline_file"] == str(base / "baselines/vs.json")
+    assert cfg.sources["file"]["options"]["path"] == str(base / "runs/run1.wav")
+    assert cfg.sources["model"]["options"]["rig"] == "/etc/gearwatch/rig.toml"  # absolute
+    assert cfg.outputs["rerun"]["path"] == str(base / "recordings/run.rrd")
+    assert cfg.outputs["bus"]["log"] == str(base / "logs/can.asc")
+
+
+def test_a_daemon_writes_where_its_config_says_from_any_folder(tmp_path, monkeypatch):
+    import subprocess
+    import sys
+
+    import rerun as rr
+
+    rig = tmp_path / "rig"
+    (rig / "runs").mkdir(parents=True)
+    (rig / "runs" / "run1.csv").write_text("# fs = 10000\nvs\n" + "0.001\n-0.001\n" * 15000)
+    (rig / "rig.toml").write_text("""
+[rig]
+name = "r"
+
+[sources.file]
+driver = "replay"
+options = { path = "runs/run1.csv" }
+
+[channels.vs]
+source = "file"
+
+[outputs.rerun]
+path = "recordings/run.rrd"
+""")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    proc = subprocess.run([sys.executable, "-m", "monitor", "run", "--config",
+                           str(rig / "rig.toml")], cwd=elsewhere, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert list(elsewhere.iterdir()) == []
+    recording = rig / "recordings" / "run.rrd"
+    assert rr.chunk.RrdReader(str(recording)).recordings()
+    assert (rig / "gearwatch-state" / "alarms.jsonl").exists()

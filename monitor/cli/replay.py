@@ -50,14 +50,15 @@ def add_parser(sub) -> None:
 
 def _outputs(args, base: dict) -> dict:
     outputs = dict(base)
+    # the command line's paths are relative to the working folder, not to a --config file
     if args.rrd:
-        outputs["rerun"] = {"path": args.rrd, "rotate": 0.0}  # one file, as asked
+        outputs["rerun"] = {"path": str(Path(args.rrd).resolve()), "rotate": 0.0}  # one file
     if args.zenoh_connect:
         outputs["zenoh"] = {"connect": [args.zenoh_connect], "listen": [],
                             "multicast_scouting": False}
     if args.can_log:
         outputs["can"] = {"interface": "virtual", "channel": "gearwatch-replay",
-                          "log": args.can_log}
+                          "log": str(Path(args.can_log).resolve())}
     return outputs
 
 

@@ -47,7 +47,9 @@ Layout::
     [outputs.can]    ...
     [outputs.rerun]  ...
 
-Every error names the file, the key and what was expected.
+Every error names the file, the key and what was expected. Every path in the file is relative
+to the file's folder: the state dir, the profile and baseline files, the driver options of
+`PATH_OPTIONS`, the outputs' files (`OUTPUT_PATHS`, and the Zenoh output's own).
 """
 
 from __future__ import annotations
@@ -121,6 +123,38 @@ TOP = {
     "operating": Field(dict, default={}, spec=OPERATING),
     "outputs": Field(dict, default={}),
 }
+
+
+#: Options of the built-in drivers that name files.
+PATH_OPTIONS = {"replay": ("path",), "pocket_ae2": ("path",), "mtx1054": ("commands",),
+                "simulated": ("rig",)}
+#: Keys of the outputs' tables, by kind, that name files (Zenoh resolves its own).
+OUTPUT_PATHS = {"rerun": ("path",), "can": ("log",)}
+
+
+def _resolve(base: Path, value):
+    """``value`` taken relative to ``base`` when it is a relative path (other values as
+    they are)."""
+    if isinstance(value, str | Path) and str(value) and not Path(value).is_absolute():
+        return str(base / value)
+    return value
+
+
+def _resolve_paths(top: dict, sources: dict, base: Path) -> None:
+    """Make every path of a configuration relative to ``base`` (its file's folder)."""
+    th = top["thresholds"]
+    if th["profile"] not in ("builtin", "baseline"):
+        th["profile"] = _resolve(base, th["profile"])
+    th["baseline_file"] = _resolve(base, th["baseline_file"])
+    for src in sources.values():
+        options = src["options"]
+        for key in PATH_OPTIONS.get(src["driver"], ()):
+            if key in options:
+                options[key] = _resolve(base, options[key])
+    for name, table in top["outputs"].items():
+        for key in OUTPUT_PATHS.get(table.get("kind", name), ()):
+            if key in table:
+                table[key] = _resolve(base, table[key])
 
 
 def _check_wavelet(name: str, file: str | None, key: str) -> None:
@@ -197,6 +231,10 @@ def from_dict(table: dict, file: str | None = None) -> Config:
     for kind, t in top["outputs"].items():
         if not isinstance(t, dict):
             raise ConfigError(f"expected a table, got {t!r}", file, f"outputs.{kind}")
+    if file is not None:
+        top["outputs"] = {k: dict(t) for k, t in top["outputs"].items()}
+        sources = {k: {**t, "options": dict(t["options"])} for k, t in sources.items()}
+        _resolve_paths(top, sources, Path(file).parent)
     op = top["operating"]
     if op["load_channel"] in channels:
         raise ConfigError(f"the load channel {op['load_channel']!r} has a [channels] table; a "
