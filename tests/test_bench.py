@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -33,6 +34,8 @@ def test_as_dict_carries_every_field_and_ok():
         "target": 1.0,
         "higher_is_better": True,
         "note": "n",
+        "target_text": "",
+        "meaning": "",
         "ok": True,
     }
 
@@ -53,8 +56,10 @@ def dsp_quick():
         timeout=300,
         check=False,
     )
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout)
+    results = json.loads(proc.stdout)
+    # a missed target is exit status 1 (a busy machine misses some)
+    assert proc.returncode == (1 if any(r["ok"] is False for r in results) else 0), proc.stderr
+    return results
 
 
 def test_dsp_suite_reports_every_figure_as_a_positive_ratio(dsp_quick):
@@ -74,6 +79,8 @@ def test_dsp_suite_reports_every_figure_as_a_positive_ratio(dsp_quick):
         "target",
         "higher_is_better",
         "note",
+        "target_text",
+        "meaning",
         "ok",
     }
     for r in dsp_quick:
@@ -97,3 +104,34 @@ def test_an_unknown_suite_is_a_one_line_error():
     assert proc.stderr.strip().splitlines() == [
         "gearwatch: error: unknown bench suite 'nosuch'; choose from dsp, model, drivers, daemon"
     ]
+
+
+def test_targets_read_as_people_write_them():
+    assert Result("d", "x", 5.0, "MS/s", "pywt", 4.2, 4.0).target_label == "≥ 4×"
+    assert Result("d", "x", 5.0, "MS/s", "pywt", 4.2, 4.0).ratio_meaning == "× pywt"
+    rss = Result("d", "rss", 150.0, "MiB", "file size", 0.05, 0.1, False,
+                 target_text="< 200 MB for 2 GB", meaning="RSS above a tiny file's, ÷ its size")
+    assert rss.target_label == "< 200 MB for 2 GB"
+    assert rss.ratio_meaning == "RSS above a tiny file's, ÷ its size"
+    assert Result("d", "t", 3.0, "s", "30 s budget", 0.1, 1.0, False).ratio_meaning == (
+        "of 30 s budget")
+
+
+def test_the_table_fits_100_columns_and_says_what_each_ratio_is(dsp_quick):
+    from dataclasses import fields
+
+    from monitor.cli.bench import table
+
+    names = {f.name for f in fields(Result)}
+    results = [Result(**{k: v for k, v in r.items() if k in names}) for r in dsp_quick]
+    text = table(results)
+    lines = text.splitlines()
+    assert max(len(line) for line in lines) <= 100, max(lines, key=len)
+    assert sum(line.lstrip().startswith("ratio: ") for line in lines) == len(results)
+    for r in results:
+        if r.target is not None:
+            assert re.search(rf"  {re.escape(r.target_label)} +({'ok' if r.ok else 'MISSED'})$",
+                             text, re.M), r.name
+            assert re.fullmatch(r"[≥≤] \d+(\.\d+)?×", r.target_label)
+    missed = sum(r.ok is False for r in results)
+    assert lines[-1].startswith(f"6 figures with a target, {missed} missed")

@@ -8,8 +8,10 @@ import sys
 def test_bench_daemon_reports_every_figure():
     proc = subprocess.run([sys.executable, "-m", "monitor", "bench", "daemon", "--quick",
                            "--json"], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
-    results = {r["name"].split(":")[0]: r for r in json.loads(proc.stdout)}
+    figures = json.loads(proc.stdout)
+    # a missed target is exit status 1 (a busy machine misses some)
+    assert proc.returncode == (1 if any(r["ok"] is False for r in figures) else 0), proc.stderr
+    results = {r["name"].split(":")[0]: r for r in figures}
     assert set(results) == {"rated load CPU", "rated load dropped samples",
                             "alarm latency window end → Zenoh, median",
                             "resident memory growth over 5 min of daemon run, Zenoh + CAN",

@@ -37,3 +37,30 @@ def test_user_mistakes_are_one_line():
     assert proc.returncode == 2
     assert proc.stderr.strip() == ("gearwatch: error: unknown bench suite 'nosuchsuite'; "
                                    "choose from dsp, model, drivers, daemon")
+
+
+def _parsers(parser, prefix=("gearwatch",)):
+    """Every (sub)command parser with its command words."""
+    import argparse
+
+    yield prefix, parser
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _parsers(sub, (*prefix, name))
+
+
+def test_help_texts_are_plain_text():
+    for words, parser in _parsers(build_parser()):
+        text = parser.format_help()
+        assert "``" not in text and ":func:" not in text and "`" not in text, words
+
+
+def test_a_wrong_option_shows_the_usage_of_its_own_command():
+    for argv, command in ((["replay", "x.npz", "--bogus"], "gearwatch replay"),
+                          (["model", "report", "--out", "d", "--bogus"], "gearwatch model report"),
+                          (["demo", "--duration", "abc"], "gearwatch demo")):
+        proc = gearwatch(*argv, timeout=120)
+        assert proc.returncode == 2
+        assert proc.stderr.startswith(f"usage: {command} [-h]"), proc.stderr
+        assert proc.stderr.strip().splitlines()[-1].startswith(f"{command}: error: ")

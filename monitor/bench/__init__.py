@@ -36,6 +36,12 @@ class Result:
     higher_is_better : bool
         Direction of `ratio` against `target`.
     note : str
+    target_text : str
+        The target as people write it (``"≥ 100 MS/s"``, ``"< 200 MB for 2 GB"``) where it is
+        not a plain multiple of the reference; `target_label` otherwise says ``"≥ 4×"``.
+    meaning : str
+        What `ratio` is, where ``"× reference"`` (``"of reference"`` for figures that should
+        be small) does not say it.
     """
 
     suite: str
@@ -47,12 +53,28 @@ class Result:
     target: float | None = None
     higher_is_better: bool = True
     note: str = ""
+    target_text: str = ""
+    meaning: str = ""
 
     @property
     def ok(self) -> bool | None:
         if self.target is None or self.ratio is None:
             return None
         return self.ratio >= self.target if self.higher_is_better else self.ratio <= self.target
+
+    @property
+    def target_label(self) -> str:
+        """The target, ``""`` for none."""
+        if self.target_text or self.target is None:
+            return self.target_text
+        return f"{'≥' if self.higher_is_better else '≤'} {self.target:g}×"
+
+    @property
+    def ratio_meaning(self) -> str:
+        """What the ratio is: ``"× pywt.wavedec, whole array"``, ``""`` without one."""
+        if self.meaning or self.reference is None:
+            return self.meaning
+        return f"{'×' if self.higher_is_better else 'of'} {self.reference}"
 
     def as_dict(self) -> dict:
         return {**asdict(self), "ok": self.ok}

@@ -171,6 +171,8 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
             share,
             0.25,
             higher_is_better=False,
+            target_text="≤ 25 % of a core",
+            meaning="share of one core",
             note=f"median of {len(shares)} one-second shares of process CPU after a "
             f"{WARM_UP:g} s warm-up (mean {100 * mean:.1f} %, {100 * min(shares):.1f}–"
             f"{100 * max(shares):.1f} %)",
@@ -184,6 +186,8 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
             dropped / max(total, 1),
             0.0,
             higher_is_better=False,
+            target_text="none dropped",
+            meaning="dropped ÷ acquired",
         ),
         Result(
             SUITE,
@@ -194,6 +198,8 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
             median / 0.020,
             1.0,
             higher_is_better=False,
+            target_text="≤ 20 ms",
+            meaning="÷ 20 ms",
             note=f"{len(every)} alarms; median {per_channel}; each band is judged once its "
             "filter has seen the window's end (VS a6 17.5 ms, d2 0.3 ms past it)",
         ),
@@ -249,6 +255,8 @@ def _memory(folder: Path, hours: float, rotate: float | None) -> Result:
         growth / 5.0,
         1.0,
         higher_is_better=False,
+        target_text="≤ 5 MiB",
+        meaning="÷ 5 MiB",
         note=f"{raised} alarms raised; rerun logs features, alarms and states; without "
         "rotation the rerun SDK grows with what one recording logged (rerun-io/rerun#12623)"
         if rotate is not None else f"{raised} alarms raised, {len(daemon.rig.journal)} held",

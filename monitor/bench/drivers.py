@@ -117,6 +117,7 @@ def run(quick: bool = False) -> list[Result]:
                 SUITE, f"replay {label} into Blocks", ours * 1e-6, "MS/s",
                 reference=f"{ref_name} of the same file ({ref * 1e-6:.0f} MS/s)",
                 ratio=ours / ref, target=REPLAY_TARGET / ref,
+                target_text=f"≥ {REPLAY_TARGET * 1e-6:g} MS/s",
                 note=f"{n} samples, block 16384; target ≥ {REPLAY_TARGET * 1e-6:g} MS/s"))
 
         data = _dta_bytes(300 if quick else 3000)
@@ -128,6 +129,7 @@ def run(quick: bool = False) -> list[Result]:
             SUITE, "DTA waveform parsing", ours * 1e-6, "MB/s",
             reference=f"MistrasDTA.read_bin on the same bytes ({ref * 1e-6:.0f} MB/s)",
             ratio=ours / ref, target=DTA_TARGET / ref,
+            target_text=f"≥ {DTA_TARGET * 1e-6:g} MB/s",
             note=f"{len(data) >> 20} MiB of 3072-sample waveforms and hits; target ≥ "
                  f"{DTA_TARGET * 1e-6:g} MB/s"))
 
@@ -142,7 +144,8 @@ def run(quick: bool = False) -> list[Result]:
         results.append(Result(
             SUITE, f"peak RSS replaying a {size / 2**30:.2g} GiB WAV", peak / 2**20, "MiB",
             reference="file size", ratio=(peak - before) / size, target=RSS_TARGET,
-            higher_is_better=False,
+            higher_is_better=False, target_text="< 200 MB for 2 GB",
+            meaning="RSS above a tiny file's, ÷ the file's size",
             note=f"fresh process; {(peak - before) / 2**20:.1f} MiB more than replaying a "
                  f"tiny file ({before / 2**20:.0f} MiB); target < 200 MB for 2 GB"))
     return results

@@ -70,5 +70,5 @@ def run(quick: bool = False) -> list[Result]:
         Result("model", "thresholds", t_thresholds, "s", "30 s budget", t_thresholds / 30.0,
                1.0, False, f"paper rig, healthy + 4 cases × {settings.duration:g} s nominal "
                            f"and × {settings.grid_duration:g} s at {points} grid points, "
-                           "VS and AE, 2 workers"),
+                           "VS and AE, 2 workers", target_text="≤ 30 s", meaning="÷ 30 s"),
     ]

@@ -1,18 +1,26 @@
-"""``gearwatch bench [SUITE ...] [--json] [--quick]``."""
+"""``gearwatch bench [SUITE ...] [--json] [--quick]``: speed and memory on this machine.
+
+Each figure is a ratio to a reference measured in the same run on the same data, because
+shared machines are noisy. Exit status 1 when a figure misses its target.
+"""
 
 from __future__ import annotations
 
 import importlib
 import json
 import sys
+import textwrap
 
 from monitor.bench import SUITES, Result
 from monitor.errors import GearwatchError
 
+#: Widths of the table's columns; with their gaps the table holds within 100 columns.
+_NAME, _VALUE, _RATIO, _TARGET = 39, 14, 7, 17
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("bench", help="measure speed and memory on this machine, as ratios",
-                       description=__doc__)
+                       description=__doc__.split("\n\n", 1)[1].replace("\n", " "))
     p.add_argument("suites", nargs="*", metavar="SUITE",
                    help=f"suites to run ({', '.join(SUITES)}); default: all")
     p.add_argument("--json", action="store_true", help="print results as JSON")
@@ -20,27 +28,49 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _table(results: list[Result]) -> str:
-    rows = [("suite", "benchmark", "value", "ratio", "reference", "target", "")]
+def table(results: list[Result]) -> str:
+    """The results, one row each (a long name or unit wraps), the ratio's meaning below."""
+    suite = max([len("suite"), *(len(r.suite) for r in results)])
+    head = (f"{'suite':<{suite}}  {'benchmark':<{_NAME}}  {'value':>{_VALUE}}  "
+            f"{'ratio':>{_RATIO}}  {'target':<{_TARGET}} ")
+    lines = [head.rstrip(), "-" * len(head)]
     for r in results:
-        ratio = "" if r.ratio is None else f"{r.ratio:.2f}x"
-        sign = "≥ " if r.higher_is_better else "≤ "
-        target = "" if r.target is None else f"{sign}{r.target:g}x"
-        mark = {True: "ok", False: "MISS", None: ""}[r.ok]
-        rows.append((r.suite, r.name, f"{r.value:.4g} {r.unit}", ratio, r.reference or "",
-                     target, mark))
-    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)).rstrip()
-                     for row in rows)
+        value = f"{r.value:.4g} {r.unit}"
+        values = [value] if len(value) <= _VALUE else [f"{r.value:.4g}", r.unit]
+        names = textwrap.wrap(r.name, _NAME) or [""]
+        ratio = "" if r.ratio is None else f"{r.ratio:.3g}×"
+        mark = {True: "ok", False: "MISSED", None: ""}[r.ok]
+        for i in range(max(len(names), len(values))):
+            name = names[i] if i < len(names) else ""
+            v = values[i] if i < len(values) else ""
+            row = f"{r.suite if i == 0 else '':<{suite}}  {name:<{_NAME}}  {v:>{_VALUE}}"
+            if i == 0:
+                row += f"  {ratio:>{_RATIO}}  {r.target_label:<{_TARGET}} {mark}"
+            lines.append(row.rstrip())
+        if r.ratio_meaning:
+            lines += textwrap.wrap(f"ratio: {r.ratio_meaning}", len(head) - suite - 2,
+                                   initial_indent=" " * (suite + 4),
+                                   subsequent_indent=" " * (suite + 11))
+    missed = sum(r.ok is False for r in results)
+    lines.append(f"{sum(r.ok is not None for r in results)} figures with a target, "
+                 f"{missed} missed" + ("" if not missed else
+                                       " (a busy machine misses too: run it again idle)"))
+    return "\n".join(lines)
 
 
 def run(args) -> int:
     unknown = sorted(set(args.suites) - set(SUITES))
     if unknown:
         raise GearwatchError(f"unknown bench suite {unknown[0]!r}; choose from {', '.join(SUITES)}")
+    modules = {}
+    for name in args.suites or SUITES:  # every reference first, before minutes of measuring
+        try:
+            modules[name] = importlib.import_module(f"monitor.bench.{name}")
+        except ModuleNotFoundError as exc:
+            raise GearwatchError(f"bench suite {name!r} measures against {exc.name}, which is "
+                                 "not installed: pip install 'gearwatch[bench]'") from None
     results: list[Result] = []
-    for name in args.suites or SUITES:
-        mod = importlib.import_module(f"monitor.bench.{name}")
+    for name, mod in modules.items():
         if not args.json:
             print(f"running {name} …", file=sys.stderr, flush=True)
         results += mod.run(quick=args.quick)
@@ -48,5 +78,5 @@ def run(args) -> int:
         json.dump([r.as_dict() for r in results], sys.stdout, indent=2)
         print()
     else:
-        print(_table(results))
-    return 0
+        print(table(results))
+    return 1 if any(r.ok is False for r in results) else 0

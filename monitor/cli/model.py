@@ -19,7 +19,11 @@ CHANNEL_HELP = ("acquisition channel NAME[:FS[:LEVELS]] (vs or ae; Hz; DWT level
 
 def add_parser(sub) -> None:
     p = sub.add_parser("model", help="simulate the gear model and derive thresholds from it",
-                       description=__doc__.split("\n\n")[0])
+                       description="The offline gear model and the diagnostic algorithm: "
+                                   "'simulate' writes a case to a recording the replay reads, "
+                                   "'sensitivity' prints the ratio of each band feature to the "
+                                   "healthy gear, 'thresholds' writes a thresholds profile, "
+                                   "'report' writes the plots.")
     msub = p.add_subparsers(dest="model_command", required=True, metavar="ACTION")
 
     def common(q, channels_default=None):
