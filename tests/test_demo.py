@@ -64,3 +64,19 @@ def test_a_duration_too_short_is_a_one_line_error(tmp_path):
         assert proc.stderr == ("gearwatch: error: key '--duration': expected at least 3 s of "
                                f"simulated rig (a baseline, then two defects), got {value}\n")
         assert not (tmp_path / "demo").exists(), "nothing is made for a demo that cannot run"
+
+
+def test_demo_web_serves_the_live_monitor_while_it_runs(tmp_path):
+    import pytest
+
+    from monitor.outputs.rerun import port_in_use
+
+    if port_in_use("127.0.0.1", 9090) or port_in_use("127.0.0.1", 9876):
+        pytest.skip("ports 9090 and 9876, which the demo's web viewer takes, are in use")
+    proc = subprocess.run([sys.executable, "-m", "monitor", "demo", "--out", str(tmp_path),
+                           "--duration", "4", "--web"], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert ("rerun's web viewer, while the demo runs: http://127.0.0.1:9090/?url=rerun%2Bhttp"
+            "%3A%2F%2F127.0.0.1%3A9876%2Fproxy") in proc.stdout
+    assert not port_in_use("127.0.0.1", 9090), "the web viewer ended with the demo"

@@ -120,9 +120,7 @@ def _view(daemon: Daemon, received: Received) -> Group:
         counts = (f"received by a separate Zenoh session: {len(received.zenoh_alarms)} alarms; "
                   f"on the virtual CAN bus: {received.can_alarm_frames} alarm frames "
                   f"of {received.can_frames}")
-    web = [f"rerun's web viewer, while the demo runs: {o.web.url}"
-           for o in daemon.rig.outputs.outputs if getattr(o, "web", None) is not None]
-    return Group(table, alarms, counts, *web)
+    return Group(table, alarms, counts)
 
 
 def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None = None,
@@ -157,7 +155,18 @@ def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None 
         notifier = can.Notifier(bus, [on_frame])
         try:
             with Live(console=console, refresh_per_second=4, transient=False) as live:
-                daemon.run(tick=lambda: live.update(_view(daemon, received)))
+                shown: list[str] = []
+
+                def tick() -> None:
+                    for o in daemon.rig.outputs.outputs:  # once the web viewer is up
+                        url = o.web.url if getattr(o, "web", None) is not None else None
+                        if url and url not in shown:
+                            shown.append(url)
+                            live.console.print(f"rerun's web viewer, while the demo runs: "
+                                               f"{url}", soft_wrap=True)
+                    live.update(_view(daemon, received))
+
+                daemon.run(tick=tick)
                 live.update(_view(daemon, received))
             console.print()
             # the last alarms travel while the daemon closes
