@@ -127,7 +127,8 @@ def _print(report, learned: bool) -> None:
               f"{'' if r.detected is None else describe(r).rsplit(': ', 1)[1]}".rstrip())
     for channel, spans in report.learning.items():
         for a, b, label in spans:
-            print(f"{channel}: baseline of {label} learned over {max(a, 0.0):.1f}–{b:.1f} s")
+            of = "" if label == "any" else f" of {label}"  # "any": a rig not binned
+            print(f"{channel}: baseline{of} learned over {max(a, 0.0):.1f}–{b:.1f} s")
         if learned and not spans:
             print(f"{channel}: no baseline learned, so nothing was judged: the replay holds "
                   "less steady signal than --baseline-seconds")

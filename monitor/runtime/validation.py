@@ -329,7 +329,8 @@ def _learned_over_defects(report: ReplayReport) -> list[str]:
                     continue
                 onset = r.t_start + (lab.onset or 0.0)
                 if a < r.t_end and b > onset:
-                    out.append(f"{channel}: the baseline of {label} was learned over "
+                    of = "" if label == "any" else f" of {label}"  # "any": not binned
+                    out.append(f"{channel}: the baseline{of} was learned over "
                                f"{max(a, 0.0):.1f}–{b:.1f} s of stream, inside "
                                f"{Path(r.file).name}, labelled a defect from "
                                f"{onset - r.t_start:g} s: that defect is its healthy "
