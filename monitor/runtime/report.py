@@ -232,7 +232,7 @@ def _html(report: ReplayReport, pictures: dict[int, list[Path]]) -> str:
                   f"detected after {r.delay:.2f} s" if r.detected else "<b>missed</b>")
         rows.append(f"<tr><td>{html.escape(Path(r.file).name)}</td>"
                     f"<td>{html.escape(describe(r, result=False))}</td><td>{r.alarms}</td>"
-                    f"<td>{r.false_alarms}</td><td>{r.healthy_seconds / 3600:.4f}</td>"
+                    f"<td>{r.false_alarms}</td><td>{r.healthy_seconds:.1f}</td>"
                     f"<td>{result}</td></tr>")
     warnings = "".join(f"<li>{html.escape(w)}</li>" for w in report.warnings)
     plots = []
@@ -252,7 +252,7 @@ tr:nth-child(even){{background:#f2f2f2}}</style></head><body>
 sensor faults {s['sensor_faults']}.</p>
 {f'<ul class="warnings">{warnings}</ul>' if warnings else ''}
 <table><tr><th>recording</th><th>labels, operating point</th><th>alarms</th>
-<th>false alarms</th><th>healthy h</th><th>result</th></tr>
+<th>false alarms</th><th>healthy, s</th><th>result</th></tr>
 {''.join(rows)}</table>
 <p>Each plot: a band feature over the recording's time, with the alert and danger limits in
 force (solid: rises, dashed: falls; they step where the operating bin changes), the labelled
