@@ -8,8 +8,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from monitor.errors import ConfigError
 
 
@@ -21,6 +19,12 @@ def add_parser(sub) -> None:
                     "manifest it reports detection rate, false alarms per hour and detection "
                     "delay.")
     p.add_argument("files", nargs="+", metavar="FILE", help="recordings or manifests, in order")
+    p.add_argument("--channel", action="append", metavar="NAME[:KIND[:UNITS]]",
+                   help="what the file's next channel is, for a file without a sidecar: its "
+                        "name (vs, ae for the built-in profile), kind (vs, ae, tacho, load) and "
+                        "units; repeat for each channel, in order")
+    p.add_argument("--fs", type=float, metavar="HZ",
+                   help="sampling rate of a file that records none (CSV, NPY)")
     p.add_argument("--config", metavar="FILE",
                    help="rig configuration: channels, thresholds, detector, outputs")
     p.add_argument("--profile", metavar="FILE",
@@ -31,6 +35,9 @@ def add_parser(sub) -> None:
                    help="learn the healthy baseline over the first S s (default without "
                         "--config: the profile's absolute levels)")
     p.add_argument("--json", metavar="OUT", help="write alarms and scores as JSON ('-': stdout)")
+    p.add_argument("--report", metavar="DIR",
+                   help="write plots of every armed band feature with its limits, onset, alarms "
+                        "and learning windows, per recording, and DIR/index.html with the scores")
     p.add_argument("--rrd", metavar="OUT", help="write a rerun recording")
     p.add_argument("--zenoh-connect", metavar="ENDPOINT",
                    help="publish alarms on Zenoh, connecting to ENDPOINT (e.g. tcp/127.0.0.1:7447)")
@@ -43,15 +50,35 @@ def add_parser(sub) -> None:
 
 def _outputs(args, base: dict) -> dict:
     outputs = dict(base)
+    # the command line's paths are relative to the working folder, not to a --config file
     if args.rrd:
-        outputs["rerun"] = {"path": args.rrd, "rotate": 0.0}  # one file, as asked
+        outputs["rerun"] = {"path": str(Path(args.rrd).resolve()), "rotate": 0.0}  # one file
     if args.zenoh_connect:
         outputs["zenoh"] = {"connect": [args.zenoh_connect], "listen": [],
                             "multicast_scouting": False}
     if args.can_log:
         outputs["can"] = {"interface": "virtual", "channel": "gearwatch-replay",
-                          "log": args.can_log}
+                          "log": str(Path(args.can_log).resolve())}
     return outputs
+
+
+def source_options(args) -> dict:
+    """The replay driver's options the command line gives: ``fs`` and ``channel_map``."""
+    from drivers.base import CHANNEL_KINDS
+
+    options = {} if args.fs is None else {"fs": args.fs}
+    if args.channel:
+        maps = []
+        for i, spec in enumerate(args.channel):
+            parts = spec.split(":")
+            name, kind, units = parts + [""] * (3 - len(parts)) if len(parts) <= 3 else [""] * 3
+            if not name or (kind and kind not in CHANNEL_KINDS):
+                raise ConfigError(f"expected NAME[:KIND[:UNITS]] with KIND one of "
+                                  f"{', '.join(CHANNEL_KINDS)}, got {spec!r}", key="--channel")
+            given = {"kind": kind, "units": units}
+            maps.append({"column": i, "name": name, **{k: v for k, v in given.items() if v}})
+        options["channel_map"] = maps
+    return options
 
 
 def _config(args, state_dir: str):
@@ -81,7 +108,7 @@ def _config(args, state_dir: str):
         name, profile = str(Path(args.profile).resolve()), load_profile(args.profile)
     else:
         name, profile = "builtin", builtin_profile()
-    with ReplaySource(args.files[0]) as src:
+    with ReplaySource(args.files[0], **source_options(args)) as src:
         specs = src.channels
     try:
         cfg = default_config(name, specs, profile, args.baseline_seconds, state_dir)
@@ -90,37 +117,21 @@ def _config(args, state_dir: str):
     return dataclasses.replace(cfg, outputs=_outputs(args, {}))
 
 
-def _span(values: list[float], units: str) -> str:
-    """``"1115 rpm"`` or ``"1100–1487 rpm"`` (5th to 95th percentile); ``""`` without values."""
-    if not values:
-        return ""
-    lo, hi = (float(v) for v in np.percentile(values, [5, 95]))
-    same = f"{lo:.3g}" == f"{hi:.3g}"
-    return f"{lo:.4g} {units}" if same else f"{lo:.4g}–{hi:.4g} {units}"
+def _print(report, learned: bool) -> None:
+    from monitor.runtime.validation import describe
 
-
-def _operating(report, r) -> str:
-    """The speed and load a recording ran at steadily, from the replay's operating points."""
-    points = [p for p in report.operating if r.t_start <= p.t < r.t_end and p.steady]
-    speed = _span([p.speed_rpm for p in points if p.speed_rpm is not None], "rpm")
-    load = _span([p.load for p in points if p.load is not None],
-                 next((p.load_units for p in points if p.load is not None), ""))
-    return ", ".join(x for x in (speed, load) if x)
-
-
-def _print(report) -> None:
     s = report.summary
     for r in report.recordings:
-        lab = r.labels
-        what = "unlabelled" if lab is None else (
-            lab.condition if lab.condition == "healthy" else
-            f"{lab.defect or 'defect'}{f' {lab.size * 1e3:g} mm' if lab.size else ''}"
-            f"{f' from {lab.onset:g} s' if lab.onset else ''}")
-        result = ("" if r.detected is None else
-                  (f"detected after {r.delay:.2f} s" if r.detected else "MISSED"))
-        where = _operating(report, r)
-        print(f"{Path(r.file).name:<28} {what:<20} {where:<28} alarms {r.alarms:<4} "
-              f"false {r.false_alarms:<3} {result}".rstrip())
+        print(f"{Path(r.file).name:<28} {describe(r, result=False):<48} alarms {r.alarms:<4} "
+              f"false {r.false_alarms:<3} "
+              f"{'' if r.detected is None else describe(r).rsplit(': ', 1)[1]}".rstrip())
+    for channel, spans in report.learning.items():
+        for a, b, label in spans:
+            of = "" if label == "any" else f" of {label}"  # "any": a rig not binned
+            print(f"{channel}: baseline{of} learned over {max(a, 0.0):.1f}–{b:.1f} s")
+        if learned and not spans:
+            print(f"{channel}: no baseline learned, so nothing was judged: the replay holds "
+                  "less steady signal than --baseline-seconds")
 
     def fmt(v, f="{:.3g}"):
         return "n/a" if v is None else f.format(v)
@@ -133,8 +144,10 @@ def _print(report) -> None:
 def run(args) -> int:
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
 
+    from monitor.runtime.report import FeatureLog, write_report
     from monitor.runtime.validation import replay
 
+    features = FeatureLog() if args.report else None
     with tempfile.TemporaryDirectory(prefix="gearwatch-replay-") as tmp:
         cfg = _config(args, args.state_dir or tmp)
         with Progress(TextColumn("{task.description}"), TimeElapsedColumn(),
@@ -144,7 +157,8 @@ def run(args) -> int:
             def progress(file: str, t: float) -> None:
                 bar.update(task, description=f"replaying {Path(file).name}: {t:8.2f} s")
 
-            report = replay(args.files, cfg, progress=progress)
+            report = replay(args.files, cfg, progress=progress, features=features,
+                            source=source_options(args))
     if args.json:
         text = json.dumps(report.to_dict(), indent=1)
         if args.json == "-":
@@ -152,5 +166,9 @@ def run(args) -> int:
         else:
             Path(args.json).write_text(text + "\n", encoding="utf-8")
     if args.json != "-":
-        _print(report)
+        _print(report, cfg.thresholds["mode"] == "learned")
+    if args.report:
+        paths = write_report(report, features, args.report, cfg.detector["features"])
+        print(f"report: {paths[0]} ({len(paths) - 1} plots)", file=sys.stderr if
+              args.json == "-" else sys.stdout)
     return 0
