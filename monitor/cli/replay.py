@@ -36,6 +36,8 @@ def add_parser(sub) -> None:
                    help="publish alarms on Zenoh, connecting to ENDPOINT (e.g. tcp/127.0.0.1:7447)")
     p.add_argument("--can-log", metavar="OUT.asc",
                    help="send alarms on a virtual CAN bus and log the frames to this file")
+    p.add_argument("--trends", metavar="FILE|URL",
+                   help="keep the trend history in this SQLite file or postgresql:// server")
     p.add_argument("--state-dir", metavar="DIR",
                    help="keep journal and baseline here (default: a temporary folder)")
     p.set_defaults(func=run)
@@ -51,6 +53,11 @@ def _outputs(args, base: dict) -> dict:
     if args.can_log:
         outputs["can"] = {"interface": "virtual", "channel": "gearwatch-replay",
                           "log": args.can_log}
+    if args.trends:
+        from monitor.trends import is_url
+
+        outputs["trends"] = ({"url": args.trends} if is_url(args.trends) else
+                             {"path": str(Path(args.trends).resolve())})
     return outputs
 
 

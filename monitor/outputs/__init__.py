@@ -18,6 +18,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -101,8 +102,9 @@ class Outputs:
         """Build every output of the ``[outputs]`` table (``{name: options}``).
 
         The alarm history (Zenoh) and the last seq per channel (CAN state frames) come from
-        ``journal``; ``status``, ``on_ack`` and ``on_learn`` are passed on through
-        `OutputContext`.
+        ``journal``, and the state folder is the journal's; ``status``, ``on_ack`` and
+        ``on_learn`` are passed on through `OutputContext`. Trend stores are built first: the
+        first one answers the others' trend queries (``OutputContext.trend``).
         """
         if not isinstance(table, dict):
             raise ConfigError(f"expected a table of outputs, got {table!r}", file, prefix)
@@ -114,12 +116,19 @@ class Outputs:
             on_ack=on_ack,
             on_learn=on_learn,
             last_seq=journal.last_seq,
+            state_dir=journal.path.parent,
         )
-        return cls(
-            [create_output(name, t, context, file, prefix) for name, t in table.items()],
-            journal,
-            **retry,
-        )
+
+        def trends(name: str) -> bool:
+            return isinstance(table[name], dict) and table[name].get("kind", name) == "trends"
+
+        built = {name: create_output(name, table[name], context, file, prefix)
+                 for name in table if trends(name)}
+        if built:
+            context = dataclasses.replace(context, trend=next(iter(built.values())).query)
+        built |= {name: create_output(name, table[name], context, file, prefix)
+                  for name in table if not trends(name)}
+        return cls([built[name] for name in table], journal, **retry)
 
     # -- lifecycle ------------------------------------------------------------------------
 

@@ -19,6 +19,7 @@ import abc
 import importlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -32,6 +33,7 @@ BUILTIN: dict[str, str] = {
     "zenoh": "monitor.outputs.zenoh:ZenohOutput",
     "can": "monitor.outputs.can:CanOutput",
     "rerun": "monitor.outputs.rerun:RerunOutput",
+    "trends": "monitor.trends.output:TrendOutput",
 }
 
 
@@ -63,6 +65,12 @@ class OutputContext:
         ``"by"``; returns what was done, one line each.
     last_seq : callable, optional
         ``last_seq(channel) -> int``: seq of the channel's latest alarm, -1 when none.
+    state_dir : Path, optional
+        The monitor's state folder (journal, baselines): where an output keeps its files.
+    trend : callable, optional
+        ``trend(parameters) -> dict``: one series of the trend history for the selector
+        parameters of ``gearwatch/<rig>/trend`` (`monitor.trends.output.TrendOutput.query`);
+        raises ValueError for a bad request.
     """
 
     rig: str
@@ -72,6 +80,8 @@ class OutputContext:
     on_ack: Callable[[dict], None] | None = None
     on_learn: Callable[[dict], list[str]] | None = None
     last_seq: Callable[[str], int] | None = None
+    state_dir: Path | None = None
+    trend: Callable[[dict], dict] | None = None
 
     def channel_index(self, channel: str) -> int:
         """Position of ``channel`` in `channels`."""

@@ -13,6 +13,10 @@ Keys, with ``<rig>`` the rig name:
   parameters, separated by ``;`` as in every Zenoh selector: ``channel``; ``since`` (alarms
   whose seq is greater: what a receiver missed); ``limit`` (the last N, or with ``since`` the
   first N, to page forward). ``gearwatch/paper/alarms?channel=vs;since=41``;
+- ``gearwatch/<rig>/trend`` — queryable, with a trend store among the outputs: one series of
+  the trend history (`monitor.trends.query.reply`) for ``channel``, ``band``, ``feature``,
+  ``from``, ``to`` (Unix s, ISO time or ``7d`` back from now) and optionally ``level`` and
+  ``points``: ``gearwatch/paper/trend?channel=vs;band=d2;feature=peak;from=7d``;
 - ``gearwatch/<rig>/ack/<operator>`` — subscriber: a JSON acknowledge request (`ACK_SPEC`,
   ``{}`` for everything) by ``<operator>``, handed to the daemon with ``by = <operator>``;
 - ``gearwatch/<rig>/learn/<operator>`` — subscriber: a JSON learn request (`LEARN_SPEC`:
@@ -56,7 +60,7 @@ import numpy as np
 import zenoh
 
 from monitor.dsp.bands import band_names
-from monitor.errors import ConfigError
+from monitor.errors import ConfigError, GearwatchError
 from monitor.events import FEATURES, Alarm, ChannelState, OperatingPoint
 from monitor.schema import Field, check
 
@@ -412,6 +416,8 @@ class ZenohOutput(Output):
                 s.declare_subscriber(f"{p}/learn/*", self._on_learn),
                 s.liveliness().declare_token(f"{p}/alive"),
             ]
+            if self.context.trend is not None:
+                self._entities.append(s.declare_queryable(f"{p}/trend", self._on_trend))
         except zenoh.ZError as exc:
             self.close()
             raise OutputError(f"{self.key}: cannot declare the Zenoh keys: {_short(exc)}") from None
@@ -535,6 +541,18 @@ class ZenohOutput(Output):
             query.reply(f"{self.prefix}/alarms", _json(_clean([a.to_dict() for a in history])))
         except Exception as exc:
             log.exception("Zenoh alarms query failed")
+            query.reply_err(_json({"error": str(exc)}))
+
+    def _on_trend(self, query: zenoh.Query) -> None:
+        try:
+            try:
+                found = self.context.trend(dict(query.parameters))
+            except GearwatchError as exc:  # a bad request, an unknown series, a store down
+                query.reply_err(_json({"error": str(exc)}))
+                return
+            query.reply(f"{self.prefix}/trend", _json(found))
+        except Exception as exc:
+            log.exception("Zenoh trend query failed")
             query.reply_err(_json({"error": str(exc)}))
 
     def _command(self, sample: zenoh.Sample, what: str, spec: dict) -> dict | None:

@@ -1,0 +1,327 @@
+"""`TrendOutput`: the daemon's trend history (``[outputs.trends]``).
+
+The channel workers only hand their windows over (a list append); a writer thread stamps them
+on the Unix clock (`monitor.trends.clock`) and writes what came in once every ``interval``
+seconds, in one transaction, with the operating point, each channel's latest state, the limits
+and the alarms. A store that cannot be written (a PostgreSQL server restarting, a lock) gets
+its batches later, from a spool beside the journal (`monitor.trends.spool`), retried with
+backoff; nothing waits for it and nothing is lost, a kill included. `close` writes what is
+left.
+
+Keys: ``path`` (the SQLite file, relative to ``state_dir``; default ``trends.sqlite``) or
+``url`` (``postgresql://user@host/db``), ``retention`` (per level, e.g. ``{raw = "2d"}``),
+``interval``, ``timeout``, ``retry_initial``, ``retry_max``, ``spool_limit``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from monitor.errors import ConfigError
+from monitor.events import Alarm, ChannelState, OperatingPoint
+from monitor.outputs.base import Output, OutputContext, OutputError
+from monitor.schema import Field
+
+from . import is_url, open_store
+from .clock import StreamClock
+from .levels import with_retention
+from .query import TrendRequest, reply
+from .records import (
+    OPERATING,
+    OPERATING_COLUMNS,
+    STATE,
+    Batch,
+    Limits,
+    Rows,
+    band_columns,
+    limit_columns,
+    state_codes,
+)
+from .spool import Spool
+from .store import StoreUnavailable, TrendStore
+
+log = logging.getLogger(__name__)
+
+_UNKNOWN = (-1,) * len(STATE)
+#: Most spooled bytes written back in one transaction.
+_DRAIN_BYTES = 1 << 20
+
+
+def store_location(options: dict, state_dir: Path) -> str | Path:
+    """Where a ``[outputs.trends]`` table keeps its trends: its URL, or its file."""
+    if options["url"] is not None:
+        return options["url"]
+    return state_dir / (options["path"] or "trends.sqlite")
+
+
+class TrendOutput(Output):
+    """Band features, operating point, states, limits and alarms into a trend store.
+
+    Parameters
+    ----------
+    name : str
+    context : OutputContext
+        ``context.state_dir`` holds the SQLite file and the spool.
+    **options
+        See `SPEC`.
+    """
+
+    kind = "trends"
+    SPEC = {
+        "path": Field((str, type(None)), default=None,
+                      doc="SQLite file, relative to state_dir (default trends.sqlite)"),
+        "url": Field((str, type(None)), default=None,
+                     doc="postgresql://user@host/db: a PostgreSQL server instead of the file"),
+        "retention": Field(dict, default={},
+                           doc="how long each level is kept: raw, 1s, 1m, 1h = '1d', '7d' …"),
+        "interval": Field(float, default=1.0, minimum=0.05, maximum=60.0,
+                          doc="s between two writes (one transaction each)"),
+        "timeout": Field(float, default=10.0, minimum=0.1, maximum=600.0,
+                         doc="PostgreSQL: longest wait to connect and per statement, s"),
+        "retry_initial": Field(float, default=0.5, minimum=0.01, maximum=3600.0,
+                               doc="first wait before writing to a store that failed, s"),
+        "retry_max": Field(float, default=30.0, minimum=0.01, maximum=3600.0,
+                           doc="longest wait between two tries, s"),
+        "spool_limit": Field(float, default=1024.0, minimum=1.0, maximum=1e6,
+                             doc="MB of batches kept while the store cannot be written"),
+    }
+
+    def __init__(self, name: str, context: OutputContext, **options):
+        super().__init__(name, context, **options)
+        o = self.options
+        if o["url"] is not None and o["path"] is not None:
+            raise ConfigError("give either path (a SQLite file) or url (PostgreSQL), not both",
+                              self.file, f"{self.key}.url")
+        if o["url"] is not None:
+            if not is_url(o["url"]):
+                raise ConfigError(f"expected a postgresql://user@host/database URL, got "
+                                  f"{o['url']!r}", self.file, f"{self.key}.url")
+            try:
+                import psycopg  # noqa: F401
+            except ImportError:
+                raise ConfigError("a PostgreSQL store needs psycopg: pip install "
+                                  "'gearwatch[postgresql]'", self.file, f"{self.key}.url"
+                                  ) from None
+        if OPERATING in context.channels:
+            raise ConfigError(f"a channel named {OPERATING!r} would share the operating "
+                              f"point's trends: rename it", self.file, self.key)
+        self.levels = with_retention(o["retention"], self.file, f"{self.key}.retention")
+        state_dir = context.state_dir or Path.cwd()
+        self.location = store_location(o, state_dir)
+        self.spool = Spool(state_dir / f"trends-{name}.spool", int(o["spool_limit"] * 1e6))
+        self._store: TrendStore | None = None
+        self._reader: TrendStore | None = None
+        self._reader_lock = threading.Lock()
+        self._writing = threading.Lock()  # one write at a time: the thread, or `flush`
+        self._lock = threading.Lock()  # guards _pending
+        self._pending: list[tuple] = []
+        self._states: dict[str, tuple[int, ...]] = {}
+        self._stream: dict[str, float] = {}  # channel -> latest stream time handed over
+        self._columns: dict[tuple[str, int], tuple[str, ...]] = {}
+        self._clocks: dict[str, StreamClock] = {}
+        self._after: dict[str, float] = {}  # group -> the store's latest time, as last read
+        self._down = False
+        self._wait = 0.0
+        self._next_try = 0.0
+        self._lost = 0  # windows that could be neither written nor spooled
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # -- lifecycle --------------------------------------------------------------------------
+
+    def open(self) -> TrendOutput:
+        """Connect to the store (a PostgreSQL server that does not answer yet is retried
+        later; a SQLite file that cannot be opened stops the start) and start writing."""
+        if self._thread is not None:
+            return self
+        self._store = open_store(self.location, self.levels, self.options["timeout"])
+        self._reader = open_store(self.location, self.levels, self.options["timeout"])
+        try:
+            self._after = self._store.last_times(self.context.rig)
+        except StoreUnavailable as exc:
+            if self.options["url"] is None:
+                raise OutputError(f"{self.key}: cannot open the trend store: {exc}") from None
+            log.warning("trend output %s: %s; trends are kept in %s until it answers",
+                        self.name, exc, self.spool.path)
+            self._failed()
+        if len(self.spool):
+            log.info("trend output %s: %d bytes of trends wait in %s", self.name,
+                     len(self.spool), self.spool.path)
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=f"trends-{self.name}",
+                                        daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        """Write what is left (or spool it), then close the store."""
+        if self._thread is None:
+            return
+        self._stop.set()
+        self._thread.join(timeout=max(30.0, 3 * self.options["timeout"]))
+        self._thread = None
+        if len(self.spool):
+            log.warning("trend output %s: %d bytes of trends wait in %s; they are written "
+                        "when the store can be", self.name, len(self.spool), self.spool.path)
+        if self._lost:
+            log.error("trend output %s: %d windows could be neither written nor spooled",
+                      self.name, self._lost)
+        for store in (self._store, self._reader):
+            if store is not None:
+                store.close()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.options["interval"]):
+            self.flush()
+        self.flush()
+
+    # -- handing over (channel workers, main thread) ----------------------------------------
+
+    def _hand(self, item: tuple) -> None:
+        with self._lock:
+            self._pending.append((time.time(), *item))
+
+    def publish_features(self, channel: str, batch) -> None:
+        if len(batch.t) == 0:
+            return
+        n_bands = len(batch.bands)
+        columns = self._columns.get((channel, n_bands))
+        if columns is None:
+            columns = self._columns[(channel, n_bands)] = band_columns(
+                [b.name for b in batch.bands])
+        values = np.concatenate([batch.peak, batch.p2p, batch.rms], axis=1, dtype=np.float32)
+        self._stream[channel] = float(batch.t[-1])
+        self._hand(("rows", channel, columns, np.array(batch.t, np.float64), values,
+                    self._states.get(channel, _UNKNOWN)))
+
+    def publish_operating(self, point: OperatingPoint) -> None:
+        value = [math.nan if v is None else v for v in (point.speed_rpm, point.load)]
+        self._hand(("rows", OPERATING, OPERATING_COLUMNS, np.array([point.t]),
+                    np.array([value], np.float32), _UNKNOWN))
+
+    def publish_state(self, states: Sequence[ChannelState]) -> None:
+        for s in states:
+            self._states[s.channel] = state_codes(s.level, s.health, s.mode)
+
+    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
+        # rows bands, columns features -> the channel's columns: every band's peak, p2p, rms
+        flat = [np.asarray(a, np.float32).T.reshape(-1) for a in (alert, danger)]
+        self._hand(("limits", channel, limit_columns(len(alert)), self._stream.get(channel),
+                    *flat))
+
+    def publish_alarm(self, alarm: Alarm) -> bool:
+        self._hand(("alarm", alarm.channel, alarm.t, alarm.to_dict()))
+        return True
+
+    # -- writing (the writer thread) ---------------------------------------------------------
+
+    def _clock(self, group: str) -> StreamClock:
+        if group not in self._clocks:
+            self._clocks[group] = StreamClock(self._after.get(group, -math.inf))
+        return self._clocks[group]
+
+    def _batch(self) -> Batch:
+        """What was handed over since the last write, stamped on the trend clock."""
+        with self._lock:
+            items, self._pending = self._pending, []
+        batch = Batch(self.context.rig)
+        for arrival, what, group, *rest in items:
+            clock = self._clock(group)
+            if what == "rows":
+                columns, t, values, state = rest
+                batch.rows.append(Rows(group, columns, clock.stamp(t, arrival), values,
+                                       np.tile(np.array(state, np.int8), (len(t), 1))))
+            elif what == "limits":
+                columns, t, alert, danger = rest
+                batch.limits.append(Limits(group, columns, clock.at(t, arrival), alert, danger))
+            else:
+                t, alarm = rest
+                batch.alarms.append((clock.at(t, arrival), alarm))
+        return Batch.merged([batch]) if batch else batch
+
+    def flush(self) -> None:
+        """Write what was handed over (or spool it), and what waits in the spool when the
+        store may take it again."""
+        with self._writing:
+            batch = self._batch()
+            if batch:
+                if self._down or len(self.spool):  # behind what waits, in order
+                    self._keep(batch)
+                else:
+                    self._write(batch)
+            if (self._down or len(self.spool)) and time.monotonic() >= self._next_try:
+                self._drain()
+
+    def _write(self, batch: Batch) -> None:
+        try:
+            self._store.write(batch)
+        except StoreUnavailable as exc:
+            log.warning("trend output %s: %s; keeping trends in %s", self.name, exc,
+                        self.spool.path)
+            self._failed()
+            self._keep(batch)
+        except Exception:  # a defect, not the link: this batch can never be written
+            log.exception("trend output %s: batch dropped", self.name)
+            self._lost += sum(len(r.t) for r in batch.rows)
+
+    def _keep(self, batch: Batch) -> None:
+        try:
+            kept = self.spool.append(batch)
+        except OSError as exc:
+            log.error("trend output %s: cannot spool to %s: %s", self.name, self.spool.path,
+                      exc)
+            kept = False
+        if not kept:
+            if not self._lost:
+                log.error("trend output %s: spool %s full (%.0f MB): trends are dropped until "
+                          "the store is back", self.name, self.spool.path,
+                          self.spool.limit / 1e6)
+            self._lost += sum(len(r.t) for r in batch.rows)
+
+    def _failed(self) -> None:
+        self._down = True
+        self._wait = min(self.options["retry_max"],
+                         max(self.options["retry_initial"], 2 * self._wait))
+        self._next_try = time.monotonic() + self._wait
+
+    def _drain(self) -> None:
+        """Write the spool back, a merged chunk per transaction, for at most an interval."""
+        deadline = time.monotonic() + self.options["interval"]
+        try:
+            if self._down:  # reconnect; clocks made from now on start after these
+                self._after = self._store.last_times(self.context.rig)
+            while time.monotonic() < deadline:
+                chunk = self.spool.take(_DRAIN_BYTES)
+                if chunk:
+                    self._store.write(Batch.merged(chunk))
+                if self.spool.drained:
+                    self.spool.clear()
+                    break
+        except StoreUnavailable as exc:
+            self.spool.rewind()
+            self._failed()
+            log.debug("trend output %s: store still unavailable (%s); next try in %.1f s",
+                      self.name, exc, self._wait)
+            return
+        if self._down:
+            log.info("trend output %s: store %s writable again", self.name, self._store)
+        self._down, self._wait = False, 0.0
+
+    # -- reading (Zenoh's queryable) ---------------------------------------------------------
+
+    def query(self, parameters: dict[str, str]) -> dict:
+        """The reply of the Zenoh trend queryable to selector ``parameters``; ValueError
+        (`monitor.trends.TrendError`) for a bad request or a series the store lacks."""
+        request = TrendRequest.from_parameters(parameters)
+        if request.channel not in (OPERATING, *self.context.channels):
+            raise ConfigError(f"unknown channel {request.channel!r}; channels are "
+                              f"{', '.join((*self.context.channels, OPERATING))}")
+        with self._reader_lock:
+            return reply(self._reader, self.context.rig, request)

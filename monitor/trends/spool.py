@@ -1,0 +1,111 @@
+"""`Spool`: the batches a trend store could not take yet, on disk until it can.
+
+One JSON line per batch (`monitor.trends.records.Batch.to_json`), appended and fsync'd, so a
+monitor killed while its store is down loses none of them. The store takes them back in order
+(`Spool.take`, then `Spool.clear` once all are written); writing a batch twice is harmless
+(rows are keyed by time, alarms by id), so a crash in between only repeats some. A last line
+torn by a kill mid-write is cut off when the spool opens. The file is bounded by ``limit``
+bytes: past it new batches are refused.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from pathlib import Path
+
+from monitor.atomic import MODE
+
+from .records import Batch
+
+log = logging.getLogger(__name__)
+
+
+class Spool:
+    """Batches waiting in the file ``path``.
+
+    Parameters
+    ----------
+    path : path
+    limit : int
+        Most bytes the file may hold.
+    """
+
+    def __init__(self, path: str | Path, limit: int):
+        self.path, self.limit = Path(path), limit
+        self._taken = 0  # bytes of the file handed out by `take`
+        self._cut_torn_tail()
+
+    def _cut_torn_tail(self) -> None:
+        """Drop a last line without its newline: a batch a kill cut short was never kept."""
+        end = len(self)
+        if not end:
+            return
+        with open(self.path, "rb+") as fh:
+            fh.seek(end - 1)
+            if fh.read(1) == b"\n":
+                return
+            pos = end
+            while pos > 0:
+                start = max(0, pos - 65536)
+                fh.seek(start)
+                i = fh.read(pos - start).rfind(b"\n")
+                if i >= 0:
+                    fh.truncate(start + i + 1)
+                    return
+                pos = start
+            fh.truncate(0)
+
+    def __len__(self) -> int:
+        """Bytes waiting."""
+        try:
+            return self.path.stat().st_size
+        except FileNotFoundError:
+            return 0
+
+    def append(self, batch: Batch) -> bool:
+        """Keep ``batch``; False (nothing written) when the spool is full."""
+        line = (batch.to_json() + "\n").encode()
+        if len(self) + len(line) > self.limit:
+            return False
+        fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, MODE)
+        try:
+            os.write(fd, line)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        return True
+
+    def take(self, max_bytes: int) -> list[Batch]:
+        """The next batches not yet taken, about ``max_bytes`` of them, oldest first."""
+        if not len(self):
+            return []
+        out, size = [], 0
+        with open(self.path, "rb") as fh:
+            fh.seek(self._taken)
+            for line in fh:
+                self._taken += len(line)
+                try:
+                    out.append(Batch.from_json(line.decode()))
+                except (ValueError, KeyError, TypeError) as exc:
+                    log.error("trend spool %s: unreadable batch at byte %d skipped: %s",
+                              self.path, self._taken - len(line), exc)
+                size += len(line)
+                if size >= max_bytes:
+                    break
+        return out
+
+    @property
+    def drained(self) -> bool:
+        """Whether every batch has been taken."""
+        return self._taken >= len(self)
+
+    def clear(self) -> None:
+        """Forget every batch (all written)."""
+        self.path.unlink(missing_ok=True)
+        self._taken = 0
+
+    def rewind(self) -> None:
+        """Take again from the first batch (the last ones taken were not written)."""
+        self._taken = 0
+
