@@ -235,6 +235,53 @@ def test_alarms_query_parameters_are_zenohs_and_mistakes_say_so(tmp_path):
         journal.close()
 
 
+def test_the_trend_queryable_answers_from_the_trend_store(tmp_path):
+    port = free_port()
+    journal = Journal(tmp_path / "alarms.jsonl")
+    outs = Outputs.from_config({"zenoh": {"listen": [f"tcp/127.0.0.1:{port}"]},
+                                "trends": {"interval": 60.0}},
+                               rig="paper", channels=("vs",), journal=journal)
+    bands = band_table(10_000.0, 2)
+    peak = np.random.default_rng(0).uniform(1.0, 2.0, (50, 3))
+    rx = None
+    try:
+        with outs:
+            trends = outs.outputs[1]
+            limits = np.full((3, 3), np.nan)
+            limits[1, 0] = 1.5  # d2 peak
+            trends.set_thresholds("vs", limits, 2 * limits)
+            for i in range(50):
+                p = peak[i:i + 1]
+                trends.publish_features("vs", FeatureBatch(np.array([0.1 * (i + 1)]), p, 2 * p,
+                                                           p / 2, bands))
+            trends.flush()
+            rx = Receiver(config=peer_config(connect=[f"tcp/127.0.0.1:{port}"]))
+            until = time.time() + 60  # a stream handed over at once runs ahead of the clock
+            (raw,) = rx.query(f"gearwatch/paper/trend?channel=vs;band=d2;feature=peak;"
+                              f"from=1h;to={until};level=raw")
+            assert (raw["channel"], raw["band"], raw["feature"], raw["level"]) == (
+                "vs", "d2", "peak", "raw")
+            assert raw["mean"] == pytest.approx(peak[:, 1].tolist(), rel=1e-6)
+            assert np.allclose(np.diff(raw["t"]), 0.1, atol=1e-5) and set(raw["n"]) == {1}
+            assert raw["limits"]["alert"] == [1.5] and raw["limits"]["danger"] == [3.0]
+            (chosen,) = rx.query(f"gearwatch/paper/trend?channel=vs;band=d2;feature=p2p;"
+                                 f"from=1h;to={until}")
+            assert chosen["level"] == "1s" and sum(chosen["n"]) == 50
+            assert max(chosen["max"]) == pytest.approx(2 * peak[:, 1].max(), rel=1e-6)
+            for selector, error in (
+                    ("channel=vs;band=d2;feature=peak;since=1h", "unknown parameter 'since'"),
+                    ("channel=ae;band=d2", "unknown channel 'ae'"),
+                    ("channel=vs;band=d2;feature=kurtosis", "feature must be one of"),
+                    ("channel=operating;feature=speed_rpm", "no trends of 'operating'"),
+                    ("channel=vs;band=d2;from=now;to=1h", "the span must end after it")):
+                (ok, reply), = rx.replies(f"gearwatch/paper/trend?{selector}")
+                assert not ok and error in reply["error"]
+    finally:
+        if rx is not None:
+            rx.close()
+        journal.close()
+
+
 def test_a_receiver_that_was_down_catches_up_with_since(tmp_path):
     """The journal counts an alarm delivered once any subscriber has it: a receiver that was
     away gets what it missed from the history, as the README's consumer does."""

@@ -4,6 +4,7 @@ history; a summary, a CSV and a plot with its alert and danger levels and alarms
 from __future__ import annotations
 
 import csv
+import dataclasses
 import sys
 import time
 from datetime import UTC, datetime
@@ -31,7 +32,8 @@ def add_parser(sub) -> None:
     p.add_argument("--band", help="band, e.g. d2")
     p.add_argument("--feature", help="peak (default), p2p, rms; speed_rpm or load")
     p.add_argument("--since", default="1d", metavar="WHEN", help="start of the span (1d)")
-    p.add_argument("--until", default="now", metavar="WHEN", help="end of the span (now)")
+    p.add_argument("--until", default="now", metavar="WHEN",
+                   help="end of the span (now, or the latest window if a replay put it later)")
     p.add_argument("--level", choices=("raw", "1s", "1m", "1h"),
                    help="read this level instead of choosing one for the span")
     p.add_argument("--points", type=int, default=1000, metavar="N",
@@ -94,6 +96,10 @@ def run(args) -> int:
                                 args.level, args.points, now)
     store, rig = _store(args)
     with store:
+        latest = store.last_times(rig).get(request.channel)
+        if args.until == "now" and latest is not None and latest >= request.end:
+            # a recording replayed faster than real time is stamped ahead of the clock
+            request = dataclasses.replace(request, end=latest + 1e-3)
         trend = store.trend(rig, request.channel, request.column, request.start, request.end,
                             request.level, now, request.points)
         limits = (store.limits(rig, request.channel, request.column, request.start,
@@ -116,8 +122,7 @@ def run(args) -> int:
     if args.plot:
         from monitor.trends.plot import plot_trend
 
-        plot_trend(trend, limits if limits is not None else ((), (), ()), alarms,
-                   request.end, args.plot)
+        plot_trend(trend, limits if limits is not None else ((), (), ()), alarms, args.plot)
     if args.csv != "-":
         print(_summary(trend, request, limits, alarms))
     return 0
@@ -126,9 +131,10 @@ def run(args) -> int:
 def _summary(trend, request, limits, alarms) -> str:
     import numpy as np
 
-    what = "windows" if trend.level.raw else f"{trend.level.name} aggregates"
+    what = "windows" if trend.level.raw else (f"{trend.level.name} aggregates of "
+                                              f"{int(trend.n.sum())} windows")
     head = (f"{trend.rig} {trend.group} {trend.column} from {_when(request.start)} to "
-            f"{_when(request.end)}: {len(trend)} {what} of {int(trend.n.sum())} windows")
+            f"{_when(request.end)}: {len(trend)} {what}")
     ok = np.isfinite(trend.mean)
     if not ok.any():
         return head

@@ -4,7 +4,9 @@ A level keeps its rows for its retention. ``raw`` holds each window as it came (
 series); ``1s``, ``1m`` and ``1h`` hold, per bucket of their step (aligned on the Unix epoch,
 a bucket is named by its start), the count of windows and the min, mean and max of every
 series. Each aggregate level is rolled up from the level below it, so the rollup is exact:
-min of mins, max of maxes, and the mean weighted by counts.
+min of mins, max of maxes, and the mean weighted by counts. (A window with a non-finite
+sample, NaN, is left out of its bucket's min, mean and max; above that level its bucket's
+mean weighs as if it had all of its windows.)
 
 Examples
 --------

@@ -273,17 +273,15 @@ class TrendOutput(Output):
 
     def _keep(self, batch: Batch) -> None:
         try:
-            kept = self.spool.append(batch)
+            if self.spool.append(batch):
+                return
+            reason = f"spool {self.spool.path} full ({self.spool.limit / 1e6:.0f} MB)"
         except OSError as exc:
-            log.error("trend output %s: cannot spool to %s: %s", self.name, self.spool.path,
-                      exc)
-            kept = False
-        if not kept:
-            if not self._lost:
-                log.error("trend output %s: spool %s full (%.0f MB): trends are dropped until "
-                          "the store is back", self.name, self.spool.path,
-                          self.spool.limit / 1e6)
-            self._lost += sum(len(r.t) for r in batch.rows)
+            reason = f"cannot spool to {self.spool.path}: {exc.strerror or exc}"
+        if not self._lost:  # once: the count is in the log at close
+            log.error("trend output %s: %s: trends are dropped until the store is back",
+                      self.name, reason)
+        self._lost += sum(len(r.t) for r in batch.rows)
 
     def _failed(self) -> None:
         self._down = True

@@ -27,7 +27,7 @@ def _dates(t: np.ndarray) -> np.ndarray:
 
 
 def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
-               alarms: list[tuple[float, dict]], end: float, path: str | Path) -> None:
+               alarms: list[tuple[float, dict]], path: str | Path) -> None:
     """Write ``trend`` to the PNG ``path``.
 
     Parameters
@@ -37,8 +37,6 @@ def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
         The levels in force from each ``t`` on (`monitor.trends.store.TrendStore.limits`).
     alarms : list of (t, alarm dict)
         The channel's alarms over the span; those of other band features are left out.
-    end : float
-        End of the span, Unix s (the last levels are drawn up to it).
     path : path
     """
     fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
@@ -51,11 +49,11 @@ def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
                         label="min – max")
         ax.plot(x, trend.mean, lw=0.9, color="tab:blue", label="mean")
     t, alert, danger = limits
-    if len(t):
-        edges = _dates(np.r_[t, max(end, t[-1])])
-        for values, level in ((alert, "alert"), (danger, "danger")):
+    if len(t) and len(trend):  # over the data: the first levels from its start on
+        edges = _dates(np.r_[max(t[0], trend.t[0]), t[1:], trend.t[-1] + step])
+        for values, level, style in ((danger, "danger", "-"), (alert, "alert", "--")):
             if np.isfinite(values).any():
-                ax.step(edges, np.r_[values, values[-1]], where="post", lw=1.2, ls="--",
+                ax.step(edges, np.r_[values, values[-1]], where="post", lw=1.2, ls=style,
                         color=COLOURS[level], label=f"{level} level")
     band, _, feature = trend.column.partition(".")
     shown = set()

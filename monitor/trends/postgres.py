@@ -127,10 +127,13 @@ class PostgresStore(TrendStore):
             "AND t < to_timestamp(?)", (start, end))[0]
         if got[0] is None:
             return (np.empty(0),) * 5
-        t, *values = (np.array(v, np.float64) for v in got)
+        t = np.array(got[0], np.float64)
+        # real values come as their shortest decimal: float32 reads them back exactly
+        values = [np.array(v, np.float32).astype(np.float64)
+                  for v in (got[1:] if level.raw else got[2:])]
         if level.raw:
             return t, np.ones(len(t), np.int64), values[0], values[0], values[0]
-        return t, values[0].astype(np.int64), *values[1:]
+        return t, np.array(got[1], np.int64), *values
 
     def _partitioned(self) -> str:
         return " PARTITION BY RANGE (t)"

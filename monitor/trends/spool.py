@@ -68,6 +68,7 @@ class Spool:
         line = (batch.to_json() + "\n").encode()
         if len(self) + len(line) > self.limit:
             return False
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, MODE)
         try:
             os.write(fd, line)

@@ -91,8 +91,9 @@ class SqliteStore(TrendStore):
 
     def _link_error(self, exc: Exception) -> bool:
         # locked, disk full, I/O error, unreadable file: OperationalError; a damaged file:
-        # DatabaseError. Neither is mended by dropping the data.
-        return isinstance(exc, sqlite3.OperationalError) or type(exc) is sqlite3.DatabaseError
+        # DatabaseError; a folder that cannot be made, a file that is not one: OSError.
+        return (isinstance(exc, (sqlite3.OperationalError, OSError))
+                or type(exc) is sqlite3.DatabaseError)
 
     def _time(self, t: float) -> int:
         return round(t * _US)
