@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import sqlite3
 from pathlib import Path
 
 import matplotlib.image
@@ -120,3 +121,12 @@ def test_a_configuration_without_trends_says_so(tmp_path, capsys):
                       '[channels.vs]\nsource = "s"\n')
     assert trend("--config", str(config), "--channel", "vs", "--band", "d2") == 2
     assert "key 'outputs': no [outputs.trends] table" in capsys.readouterr().err
+
+
+def test_a_file_that_is_no_trend_store_is_left_alone(tmp_path, capsys):
+    other = tmp_path / "other.sqlite"
+    sqlite3.connect(other).execute("CREATE TABLE mine (x)").connection.commit()
+    assert trend("--store", str(other), "--channel", "vs", "--band", "d2") == 2
+    assert "not a trend store (no trend_channels table)" in capsys.readouterr().err
+    tables = sqlite3.connect(other).execute("SELECT name FROM sqlite_master").fetchall()
+    assert tables == [("mine",)]

@@ -8,7 +8,6 @@ import dataclasses
 import sys
 import time
 from datetime import UTC, datetime
-from pathlib import Path
 
 from monitor.errors import ConfigError, GearwatchError
 
@@ -46,7 +45,7 @@ def add_parser(sub) -> None:
 def _store(args):
     """The store, its levels and the rig named by the options."""
     from monitor.schema import check
-    from monitor.trends import LEVELS, is_url, open_store
+    from monitor.trends import LEVELS, open_store
     from monitor.trends.levels import with_retention
     from monitor.trends.output import TrendOutput, store_location
 
@@ -71,9 +70,7 @@ def _store(args):
         location, levels = args.store, LEVELS
     else:
         raise GearwatchError("give --config (the daemon's configuration) or --store")
-    if not is_url(location) and not Path(location).is_file():
-        raise GearwatchError(f"{location}: no trend store there")
-    store = open_store(location, levels)
+    store = open_store(location, levels, create=False)
     if rig is None:
         rigs = store.rigs()
         if len(rigs) != 1:

@@ -33,13 +33,13 @@ def is_url(location: str | Path) -> bool:
 
 
 def open_store(location: str | Path, levels: tuple[Level, ...] = LEVELS,
-               timeout: float = 10.0) -> TrendStore:
+               timeout: float = 10.0, create: bool = True) -> TrendStore:
     """The store at ``location``: a ``postgresql://`` URL or a SQLite file (connected on
-    first use)."""
+    first use; ``create=False`` for a reader, which finds a store or says it is none)."""
     if is_url(location):
         from .postgres import PostgresStore  # psycopg: only where a server is used
 
-        return PostgresStore(str(location), levels, timeout)
+        return PostgresStore(str(location), levels, timeout, create)
     from .sqlite import SqliteStore
 
-    return SqliteStore(location, levels)
+    return SqliteStore(location, levels, create)

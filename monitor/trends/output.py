@@ -178,9 +178,14 @@ class TrendOutput(Output):
                 store.close()
 
     def _run(self) -> None:
-        while not self._stop.wait(self.options["interval"]):
-            self.flush()
-        self.flush()
+        while True:
+            stop = self._stop.wait(self.options["interval"])
+            try:
+                self.flush()
+            except Exception:  # a defect: say so, and go on writing what comes next
+                log.exception("trend output %s: write failed", self.name)
+            if stop:
+                return
 
     # -- handing over (channel workers, main thread) ----------------------------------------
 

@@ -39,6 +39,8 @@ class PostgresStore(TrendStore):
     timeout : float
         Longest wait to connect and for one statement, s: a server that does not answer
         counts as down.
+    create : bool
+        Make the schema where it is missing.
     """
 
     TYPES = {"serial": "serial", "int": "integer", "code": "smallint", "text": "text",
@@ -46,9 +48,11 @@ class PostgresStore(TrendStore):
              "time": "timestamptz", "array": "real[]"}
     TIME_IN = "to_timestamp(?)"
     JSON_IN = "CAST(? AS jsonb)"
+    TABLES = "SELECT count(*) FROM pg_tables WHERE schemaname = current_schema() AND tablename = ?"
 
-    def __init__(self, url: str, levels: tuple[Level, ...] = LEVELS, timeout: float = 10.0):
-        super().__init__(levels)
+    def __init__(self, url: str, levels: tuple[Level, ...] = LEVELS, timeout: float = 10.0,
+                 create: bool = True):
+        super().__init__(levels, create)
         self.url, self.timeout = url, timeout
         self._db: psycopg.Connection | None = None
         self._parts: set[str] = set()
@@ -66,7 +70,7 @@ class PostgresStore(TrendStore):
                 self._db = db
                 with self._transaction():
                     self._execute("SELECT pg_advisory_xact_lock(?)", (_LOCK,))
-                    self._create_schema()
+                    self._schema()
             except BaseException:
                 self._db = None
                 db.close()

@@ -22,7 +22,7 @@ import numpy as np
 from monitor.atomic import MODE
 
 from .levels import LEVELS, Level
-from .store import TrendStore
+from .store import TrendError, TrendStore
 
 _US = 1e6
 
@@ -34,14 +34,18 @@ class SqliteStore(TrendStore):
     ----------
     path : path
     levels : tuple of Level
+    create : bool
+        Make the file and the schema where they are missing.
     """
 
     TYPES = {"serial": "INTEGER", "int": "INTEGER", "code": "INTEGER", "text": "TEXT",
              "texts": "TEXT", "real": "REAL", "json": "TEXT", "time": "INTEGER",
              "array": "BLOB"}
+    TABLES = "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = ?"
 
-    def __init__(self, path: str | Path, levels: tuple[Level, ...] = LEVELS):
-        super().__init__(levels)
+    def __init__(self, path: str | Path, levels: tuple[Level, ...] = LEVELS,
+                 create: bool = True):
+        super().__init__(levels, create)
         self.path = Path(path)
         self._db: sqlite3.Connection | None = None
 
@@ -50,9 +54,12 @@ class SqliteStore(TrendStore):
 
     def _connection(self) -> sqlite3.Connection:
         if self._db is None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            os.close(os.open(self.path, os.O_RDWR | os.O_CREAT, MODE))  # SQLite's files
-            # take the main file's permissions
+            if self.create:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                os.close(os.open(self.path, os.O_RDWR | os.O_CREAT, MODE))  # SQLite's files
+                # take the main file's permissions
+            elif not self.path.is_file():
+                raise TrendError(f"{self.path}: no trend store there")
             db = sqlite3.connect(self.path, isolation_level=None, check_same_thread=False,
                                  timeout=10.0)
             try:
@@ -60,7 +67,7 @@ class SqliteStore(TrendStore):
                 db.execute("PRAGMA synchronous = NORMAL")
                 self._db = db
                 with self._transaction():
-                    self._create_schema()
+                    self._schema()
             except BaseException:
                 self._db = None
                 db.close()

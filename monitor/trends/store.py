@@ -117,6 +117,9 @@ class TrendStore(abc.ABC):
     ----------
     levels : tuple of Level
         ``raw`` first, then the aggregate levels, coarser and kept longer each.
+    create : bool
+        Make the schema where it is missing; else a store without it is a `TrendError`
+        (a reader pointed at something else).
 
     Every method but `close` raises `StoreUnavailable` when the store cannot be reached now,
     and `TrendError` for a query about something it does not hold.
@@ -127,9 +130,11 @@ class TrendStore(abc.ABC):
     #: SQL of a time parameter and of a JSON parameter (``?`` the placeholder).
     TIME_IN: ClassVar[str] = "?"
     JSON_IN: ClassVar[str] = "?"
+    #: A query counting the tables of a name (``?``).
+    TABLES: ClassVar[str]
 
-    def __init__(self, levels: tuple[Level, ...] = LEVELS):
-        self.levels = levels
+    def __init__(self, levels: tuple[Level, ...] = LEVELS, create: bool = True):
+        self.levels, self.create = levels, create
         self._ids: dict[tuple[str, str, tuple[str, ...]], int] = {}
         self._retained = -math.inf
 
@@ -201,9 +206,13 @@ class TrendStore(abc.ABC):
 
     # -- schema -----------------------------------------------------------------------------
 
-    def _create_schema(self) -> None:
-        for sql in _SCHEMA:
-            self._execute(sql.format(**self.TYPES))
+    def _schema(self) -> None:
+        """Make the schema, or check that it is there."""
+        if self.create:
+            for sql in _SCHEMA:
+                self._execute(sql.format(**self.TYPES))
+        elif not self._fetch(self.TABLES, ("trend_channels",))[0][0]:
+            raise TrendError(f"{self}: not a trend store (no trend_channels table)")
 
     @staticmethod
     def table(level: Level, group_id: int) -> str:
