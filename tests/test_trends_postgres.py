@@ -67,8 +67,9 @@ def held(pg, rig: str, feeder: Feeder) -> None:
     """The server holds every window and alarm ``feeder`` handed over, once."""
     with PostgresStore(pg.url) as store:
         raw = store.trend(rig, "vs", "d2.peak", 0, 1e12, level="raw")
+        # in order, none lost, none twice
         np.testing.assert_array_equal(raw.mean, np.float32([v[1] for v in feeder.values]))
-        assert np.allclose(np.diff(raw.t), 0.1, atol=2e-6)  # none lost, none twice
+        assert np.all(np.diff(raw.t) > 0)
         seconds = store.trend(rig, "vs", "d2.peak", 0, 1e12, level="1s")
         assert seconds.n.sum() == len(feeder.values)
         got = [a["id"] for _, a in store.alarms(rig, "vs", 0, 1e12)]
@@ -93,15 +94,18 @@ def test_a_server_restart_mid_run_loses_nothing(pg, tmp_path, caplog):
     held(pg, "restarted", feeder)
 
 
-def test_a_server_down_at_start_gets_everything_once_up_and_rigs_share_it(pg, tmp_path):
+def test_a_monitor_down_with_its_server_gets_everything_there_once_both_are_back(pg, tmp_path):
     pg.stop()
     try:
         late = output(pg, "late", tmp_path / "late").open()  # the monitor starts anyway
         feeder = Feeder(late, "late")
         feeder.feed(1.0)
+        late.close()  # and stops before the server is back: its trends wait on disk
+        assert late.spool.path.stat().st_size > 0
     finally:
         pg.start()
-    other = output(pg, "other", tmp_path / "other").open()
+    late = feeder.out = output(pg, "late", tmp_path / "late").open()  # the spool goes first
+    other = output(pg, "other", tmp_path / "other").open()  # rigs share a server
     second = Feeder(other, "other")
     try:
         feeder.feed(1.0)
@@ -109,6 +113,7 @@ def test_a_server_down_at_start_gets_everything_once_up_and_rigs_share_it(pg, tm
     finally:
         late.close()
         other.close()
+    assert not late.spool.path.exists()
     held(pg, "late", feeder)
     held(pg, "other", second)
     with PostgresStore(pg.url) as store:

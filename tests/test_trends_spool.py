@@ -35,6 +35,7 @@ def test_batches_come_back_in_order_in_chunks_and_again_after_a_rewind(tmp_path)
     assert len(first) == 1 and same(first[0], batch(0)) and not spool.drained
     rest = spool.take(1 << 20)
     assert [same(b, batch(i)) for i, b in enumerate(rest, 1)] == [True] * 4 and spool.drained
+    assert spool.latest() == {"vs": 4.5}  # where the clocks of a restart begin
     spool.rewind()  # the store failed: all of them again
     assert len(spool.take(1 << 20)) == 5
     spool.clear()

@@ -154,6 +154,8 @@ class TrendOutput(Output):
         if len(self.spool):
             log.info("trend output %s: %d bytes of trends wait in %s", self.name,
                      len(self.spool), self.spool.path)
+            for group, t in self.spool.latest().items():  # stamped, not yet in the store
+                self._after[group] = max(t, self._after.get(group, -math.inf))
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name=f"trends-{self.name}",
                                         daemon=True)

@@ -11,6 +11,7 @@ bytes: past it new batches are refused.
 from __future__ import annotations
 
 import logging
+import math
 import os
 from pathlib import Path
 
@@ -19,6 +20,8 @@ from monitor.atomic import MODE
 from .records import Batch
 
 log = logging.getLogger(__name__)
+
+_CHUNK = 1 << 20  # bytes of batches read at a time
 
 
 class Spool:
@@ -94,6 +97,18 @@ class Spool:
                 size += len(line)
                 if size >= max_bytes:
                     break
+        return out
+
+    def latest(self) -> dict[str, float]:
+        """The latest window time of every group waiting, Unix s (clocks start after them)."""
+        out: dict[str, float] = {}
+        taken, self._taken = self._taken, 0
+        try:
+            while batches := self.take(_CHUNK):
+                for rows in (r for b in batches for r in b.rows if len(r.t)):
+                    out[rows.group] = max(out.get(rows.group, -math.inf), float(rows.t[-1]))
+        finally:
+            self._taken = taken
         return out
 
     @property
