@@ -127,10 +127,9 @@ def test_a_reader_is_not_held_up_by_a_writer_mid_transaction(tmp_path):
                                        np.ones((1, len(COLUMNS)), np.float32),
                                        np.zeros((1, 3), np.int8))]), now=1e9)
         other = sqlite3.connect(path, isolation_level=None)
-        other.execute("BEGIN IMMEDIATE")  # another writer holds the write lock
+        # without write-ahead logging an exclusive lock would shut every reader out
+        other.execute("BEGIN EXCLUSIVE")
         other.execute("DELETE FROM trend_raw_1")
-        started = time.monotonic()
         assert len(store.trend("rig", "vs", "d1.peak", 0, 2e9, level="raw")) == 1
-        assert time.monotonic() - started < 1.0
         other.execute("ROLLBACK")
         other.close()

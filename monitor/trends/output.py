@@ -126,7 +126,7 @@ class TrendOutput(Output):
         self._stream: dict[str, float] = {}  # channel -> latest stream time handed over
         self._columns: dict[tuple[str, int], tuple[str, ...]] = {}
         self._clocks: dict[str, StreamClock] = {}
-        self._after: dict[str, float] = {}  # group -> the store's latest time, as last read
+        self._after: dict[str, float] = {}  # group -> its latest stamp in the store or spool
         self._down = False
         self._wait = 0.0
         self._next_try = 0.0
@@ -144,7 +144,7 @@ class TrendOutput(Output):
         self._store = open_store(self.location, self.levels, self.options["timeout"])
         self._reader = open_store(self.location, self.levels, self.options["timeout"])
         try:
-            self._after = self._store.last_times(self.context.rig)
+            self._start_after(self._store.last_times(self.context.rig))
         except StoreUnavailable as exc:
             if self.options["url"] is None:
                 raise OutputError(f"{self.key}: cannot open the trend store: {exc}") from None
@@ -154,8 +154,7 @@ class TrendOutput(Output):
         if len(self.spool):
             log.info("trend output %s: %d bytes of trends wait in %s", self.name,
                      len(self.spool), self.spool.path)
-            for group, t in self.spool.latest().items():  # stamped, not yet in the store
-                self._after[group] = max(t, self._after.get(group, -math.inf))
+            self._start_after(self.spool.latest())  # stamped, not yet in the store
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name=f"trends-{self.name}",
                                         daemon=True)
@@ -258,25 +257,26 @@ class TrendOutput(Output):
         store may take it again."""
         with self._writing:
             batch = self._batch()
-            if batch:
-                if self._down or len(self.spool):  # behind what waits, in order
-                    self._keep(batch)
-                else:
-                    self._write(batch)
+            if batch and (self._down or len(self.spool) or not self._write(batch)):
+                self._keep(batch)  # behind what waits, in order
             if (self._down or len(self.spool)) and time.monotonic() >= self._next_try:
                 self._drain()
 
-    def _write(self, batch: Batch) -> None:
+    def _write(self, batch: Batch) -> bool:
+        """Write ``batch``; False when the store cannot take it now (one that it can never
+        take, a defect, is dropped and logged)."""
         try:
             self._store.write(batch)
         except StoreUnavailable as exc:
-            log.warning("trend output %s: %s; keeping trends in %s", self.name, exc,
-                        self.spool.path)
+            if not self._down:
+                log.warning("trend output %s: %s; keeping trends in %s", self.name, exc,
+                            self.spool.path)
             self._failed()
-            self._keep(batch)
-        except Exception:  # a defect, not the link: this batch can never be written
+            return False
+        except Exception:
             log.exception("trend output %s: batch dropped", self.name)
             self._lost += sum(len(r.t) for r in batch.rows)
+        return True
 
     def _keep(self, batch: Batch) -> None:
         try:
@@ -296,25 +296,30 @@ class TrendOutput(Output):
                          max(self.options["retry_initial"], 2 * self._wait))
         self._next_try = time.monotonic() + self._wait
 
+    def _start_after(self, latest: dict[str, float]) -> None:
+        """Clocks made from now on start after these times (each group's latest, Unix s)."""
+        for group, t in latest.items():
+            self._after[group] = max(t, self._after.get(group, -math.inf))
+
     def _drain(self) -> None:
         """Write the spool back, a merged chunk per transaction, for at most an interval."""
         deadline = time.monotonic() + self.options["interval"]
-        try:
-            if self._down:  # reconnect; clocks made from now on start after these
-                self._after = self._store.last_times(self.context.rig)
-            while time.monotonic() < deadline:
-                chunk = self.spool.take(_DRAIN_BYTES)
-                if chunk:
-                    self._store.write(Batch.merged(chunk))
-                if self.spool.drained:
-                    self.spool.clear()
-                    break
-        except StoreUnavailable as exc:
-            self.spool.rewind()
-            self._failed()
-            log.debug("trend output %s: store still unavailable (%s); next try in %.1f s",
-                      self.name, exc, self._wait)
-            return
+        if self._down:  # reconnect first
+            try:
+                self._start_after(self._store.last_times(self.context.rig))
+            except StoreUnavailable as exc:
+                self._failed()
+                log.debug("trend output %s: store still unavailable (%s); next try in "
+                          "%.1f s", self.name, exc, self._wait)
+                return
+        while time.monotonic() < deadline:
+            chunk = self.spool.take(_DRAIN_BYTES)
+            if chunk and not self._write(Batch.merged(chunk)):
+                self.spool.rewind()
+                return
+            if self.spool.drained:
+                self.spool.clear()
+                break
         if self._down:
             log.info("trend output %s: store %s writable again", self.name, self._store)
         self._down, self._wait = False, 0.0

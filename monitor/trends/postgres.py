@@ -163,8 +163,11 @@ class PostgresStore(TrendStore):
                 self._parts.discard(name)
         super()._expire(table, level, cutoff)
 
-    def close(self) -> None:
+    def _forget(self) -> None:
+        super()._forget()
         self._parts.clear()
+
+    def close(self) -> None:
         if self._db is not None:
             db, self._db = self._db, None
             db.close()

@@ -246,11 +246,15 @@ class TrendStore(abc.ABC):
         try:
             yield
         except Exception as exc:
+            self._forget()
             if not self._link_error(exc):
                 raise
-            self._ids.clear()
             self.close()
             raise StoreUnavailable(f"{self}: {exc}".strip()) from exc
+
+    def _forget(self) -> None:
+        """Drop what is known of the tables: a failed transaction may not have made them."""
+        self._ids.clear()
 
     def write(self, batch: Batch, now: float | None = None) -> None:
         """Write ``batch`` in one transaction, with the rollups it makes and, once a minute,
