@@ -130,3 +130,14 @@ def test_a_file_that_is_no_trend_store_is_left_alone(tmp_path, capsys):
     assert "not a trend store (no trend_channels table)" in capsys.readouterr().err
     tables = sqlite3.connect(other).execute("SELECT name FROM sqlite_master").fetchall()
     assert tables == [("mine",)]
+
+
+def test_a_server_that_does_not_answer_is_one_line(capsys):
+    pytest.importorskip("psycopg")
+    from monitor.runtime.demo import free_port
+
+    url = f"postgresql://gearwatch@127.0.0.1:{free_port()}/postgres"  # nobody listens
+    assert trend("--store", url, "--channel", "vs", "--band", "d2") == 2
+    err = capsys.readouterr().err
+    assert err.startswith("gearwatch: error: PostgreSQL 127.0.0.1:") and err.count("\n") == 1
+    assert "Connection refused" in err

@@ -250,7 +250,8 @@ class TrendStore(abc.ABC):
             if not self._link_error(exc):
                 raise
             self.close()
-            raise StoreUnavailable(f"{self}: {exc}".strip()) from exc
+            # one line: a driver's message may run over several
+            raise StoreUnavailable(f"{self}: {' '.join(str(exc).split())}") from exc
 
     def _forget(self) -> None:
         """Drop what is known of the tables: a failed transaction may not have made them."""
