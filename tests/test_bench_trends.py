@@ -19,5 +19,8 @@ def test_the_embedded_figures(tmp_path):
     vs = disk["disk at the default retentions, vs (7 bands, 21 series), embedded"]
     # from the bytes per row: more than the float32 payload, by its keys and page slack
     assert 1.0 < vs.ratio < 2.0 and vs.value > 300
-    assert vs.target is not None and "per channel-day; bytes per row: raw" in vs.note
+    assert vs.target is not None
+    day = disk["bytes per channel-day, vs (7 bands, 21 series), embedded"]
+    assert 1.0 < day.ratio < 2.0 and "bytes per row: raw" in day.note
     assert {r.target for r in disk.values() if r is not vs} == {None}
+    assert len(disk) == 6  # per day and at steady state: VS, AE, the operating point

@@ -10,9 +10,9 @@ write a second, as its writer thread does.
   embedded and on a PostgreSQL server of this machine (its own CPU in the note); the note
   compares it with a bare ``sqlite3`` insert of the same windows, one transaction a second.
 - Disk: bytes per row of each level, measured on an hour of rated load and on a year of
-  1-minute (ten years of 1-hour) aggregates; bytes per channel-day and at steady state under
-  the default retentions, per channel (target ≤ 500 MB for the 7-band VS channel), against the
-  float32 payload of the same rows.
+  1-minute (ten years of 1-hour) aggregates; from them, bytes per channel-day and at steady
+  state under the default retentions, per channel (target ≤ 500 MB for the 7-band VS
+  channel), against the float32 payload of the same rows.
 - Query: one band feature over a year of 1-minute aggregates (target < 1 s embedded), against
   ``np.load`` of that year of the channel's rows from ``.npy`` files.
 
@@ -233,18 +233,22 @@ def _disk(store: TrendStore, name: str) -> list[Result]:
         per_row.setdefault("1m", per_row["1s"])  # the same layout
         per_row.setdefault("1h", per_row["1m"])
         payload = {lv.name: 4 * k * (1 if lv.raw else 3) + (0 if lv.raw else 4) for lv in LEVELS}
-        steady = sum(kept[n] * per_row[n] for n in per_row)
-        daily = sum(day[n] * per_row[n] for n in per_row)
-        bare = sum(kept[n] * payload[n] for n in per_row)
+        steady, bare = (sum(kept[n] * b[n] for n in per_row) for b in (per_row, payload))
+        daily, bare_daily = (sum(day[n] * b[n] for n in per_row) for b in (per_row, payload))
         what = {ch: f"{ch} ({len(_bands(ch))} bands, {k} series)"
                 for ch in CHANNELS} | {OPERATING: "the rig's operating point"}
         rows_note = ", ".join(f"{n} {per_row[n]:.0f}" for n in per_row)
         target = DISK_TARGET / bare if ch == "vs" and name == "embedded" else None
-        results.append(Result(
-            SUITE, f"disk at the default retentions, {what[ch]}, {name}", steady / 1e6, "MB",
-            "float32 payload of the same rows", steady / bare, target, higher_is_better=False,
-            note=f"{daily / 1e6:.0f} MB per channel-day; bytes per row: {rows_note}"
-                 + ("; target ≤ 500 MB" if target else "")))
+        results += [
+            Result(SUITE, f"bytes per channel-day, {what[ch]}, {name}", daily / 1e6, "MB",
+                   "float32 payload of the same rows", daily / bare_daily,
+                   higher_is_better=False,
+                   note=f"every level's rows of a day; bytes per row: {rows_note}"),
+            Result(SUITE, f"disk at the default retentions, {what[ch]}, {name}", steady / 1e6,
+                   "MB", "float32 payload of the same rows", steady / bare, target,
+                   higher_is_better=False,
+                   note="a day of windows, a week of seconds, a year of minutes, ten years of "
+                        "hours" + ("; target ≤ 500 MB" if target else ""))]
     return results
 
 
