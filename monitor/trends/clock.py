@@ -43,8 +43,8 @@ class StreamClock:
         return out
 
     def at(self, t: float | None, arrival: float) -> float:
-        """Unix s of one event at stream time ``t`` (None: at ``arrival``), not stamped
-        before the stream's anchor was (an alarm or a limit beside the windows)."""
+        """Unix s of one event of the stream at stream time ``t`` (an alarm, a limit beside
+        its windows); its ``arrival`` when ``t`` is None or no window has anchored it yet."""
         if t is None or self._anchor is None:
             return arrival
         return t + self._anchor
