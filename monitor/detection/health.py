@@ -213,7 +213,7 @@ class ChannelHealth:
         self._pool, self._pool_t = (0, 0.0, 0.0), 0.0
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _block_stats(x: np.ndarray, level: float) -> tuple[int, int, int, float, float]:
     """Non-finite samples, finite ones with ``|x| >= level``, finite ones, their mean and
     sum of squared deviations, in two passes over the block."""

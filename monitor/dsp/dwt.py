@@ -99,7 +99,7 @@ def _encode(prog: lifting.Program) -> tuple[np.ndarray, np.ndarray]:
     return np.array(ints + offsets, dtype=np.int64), np.array(coefs, dtype=np.float64)
 
 
-@njit(cache=True, fastmath={"reassoc"}, _nrt=False)
+@njit(cache=True, nogil=True, fastmath={"reassoc"}, _nrt=False)
 def _all_finite(x):
     # x − x is 0 for finite x and NaN otherwise; reassociation lets the sum vectorise.
     s = 0.0
@@ -108,7 +108,7 @@ def _all_finite(x):
     return s == 0.0
 
 
-@njit(cache=True, fastmath={"contract"}, _nrt=False)
+@njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
 def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     """One level on ``m`` new input samples; returns the number of new coefficient pairs.
 
@@ -195,7 +195,7 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     return npairs
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False)
 def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     """Push block x through all levels, writing the new coefficients into ``out``.
 
@@ -240,7 +240,7 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     return True
 
 
-@njit(cache=True, fastmath={"contract"}, _nrt=False)
+@njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
 def _upsample(src, cnt, hist, ext, dst, filt):
     """dst[:2·cnt] = the 2× upsampling FIR ``filt`` on src[:cnt], full convolution.
 
@@ -288,7 +288,7 @@ def _upsample(src, cnt, hist, ext, dst, filt):
             t += 1
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False)
 def _emit(u, cnt, dst, need, slot):
     """Copy u[:2·cnt] into dst[:need] behind a one-sample delay.
 
@@ -310,7 +310,7 @@ def _emit(u, cnt, dst, need, slot):
         slot[1] = 0.0
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False)
 def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
     """Single-band signals of a block's coefficients, written to bands[:, :2·n1].
 
@@ -361,7 +361,7 @@ def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
     spos[0] = k1
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, nogil=True, _nrt=False)
 def _split(x, out, pos, hist, work, abuf, pi, pf, bands, spos, fir, fifo, sig, ext, u, filt):
     """`_analysis` then `_synthesis` of its coefficients: one call per block for both."""
     if not _analysis(x, out, pos, hist, work, abuf, pi, pf):

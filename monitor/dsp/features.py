@@ -292,7 +292,7 @@ class BandFeatures:
                             np.empty((0, n), np.bool_))
 
 
-@nb.njit(cache=True, fastmath=_FASTMATH, _nrt=False)
+@nb.njit(cache=True, nogil=True, fastmath=_FASTMATH, _nrt=False)
 def _hop_reduce(x, lo, hi):
     """max, min and Σx² of ``x[lo:hi]``; four independent lanes let the loop vectorise."""
     a0 = a1 = a2 = a3 = -np.inf
@@ -313,7 +313,7 @@ def _hop_reduce(x, lo, hi):
     return mx, mn, sq
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, nogil=True, _nrt=False)
 def _open_hops(b, h, agg, cnt, band):
     """Start empty aggregates for band ``b`` up to hop ``h``."""
     ring = cnt.shape[1]
@@ -326,7 +326,7 @@ def _open_hops(b, h, agg, cnt, band):
     band[b, _HOP] = max(band[b, _HOP], h)
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, nogil=True, _nrt=False)
 def _consume(x, b, used, bound, band, grid, agg, cnt):
     """Aggregate band ``b`` samples from local index ``used`` up to input position ``bound``;
     return the new local index."""
@@ -361,7 +361,7 @@ def _consume(x, b, used, bound, band, grid, agg, cnt):
     return used
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, nogil=True, _nrt=False)
 def _window(b, last, m, agg, cnt, band, scales, out, k):
     """Features of band ``b`` over the ``m`` hops ending with hop ``last``, into
     ``out[:, k, b]``."""
@@ -383,7 +383,7 @@ def _window(b, last, m, agg, cnt, band, scales, out, k):
         out[2, k, b] = np.sqrt(sq / c) * g
 
 
-@nb.njit(cache=True, _nrt=False)
+@nb.njit(cache=True, nogil=True, _nrt=False)
 def _advance(samples, bounds, band, grid, clock, scales, agg, cnt, t, out, fresh,
              lead_t, lead_out, lead_fresh):
     """Take one push of every band (band b: ``samples[bounds[b]:bounds[b+1]]``).
