@@ -268,9 +268,14 @@ class ChannelMonitor:
 
     # -- blocks -------------------------------------------------------------------------------
 
-    def process(self, block: Block) -> ChannelResult:
-        """Judge, transform and evaluate one block of this channel."""
-        health = self.health.update(block.samples, block.t0, block.new_segment)
+    def process(self, block: Block, health: str | None = None) -> ChannelResult:
+        """Judge, transform and evaluate one block of this channel.
+
+        ``health``: the block's health when the caller judged it already, block by block, for
+        blocks it merged into this one (`monitor.runtime.rig.merge`).
+        """
+        if health is None:
+            health = self.health.update(block.samples, block.t0, block.new_segment)
         points = (self.operating.feed(block.samples, block.t0, block.new_segment)
                   if self.speed else [])
         if block.n_nonfinite:

@@ -1,9 +1,17 @@
 """The monitor daemon: a `monitor.runtime.rig.RigMonitor` fed by threads.
 
 One reader thread per source opens it, sets its channels up and hands their blocks to each
-channel's bounded queue; one worker thread per channel runs the DSP and the detector; the main
-thread retries undelivered alarms, publishes channel states, feeds the systemd watchdog and
-watches the sources. SIGTERM and SIGINT stop it cleanly, flushing every output.
+channel's bounded queue; a pool of worker threads, one per core by default, runs the DSP and
+the detector; the main thread retries undelivered alarms, publishes channel states, feeds the
+systemd watchdog and watches the sources. SIGTERM and SIGINT stop it cleanly, flushing every
+output.
+
+Workers: a channel with blocks waiting is queued once for the pool; the worker that takes it
+runs its next block, then queues it again behind the others if more wait. So a channel's
+blocks run one at a time and in order, whatever the number of workers (its alarms come in the
+same sequence), and any idle worker takes whichever channel waits longest. The DSP kernels
+release the GIL (numba ``nogil``), so the workers' transforms, features and health checks run
+on every core at once; the detector and the outputs, in Python, take turns.
 
 Start-up: the sources open while the numba kernels of the pipeline and of the sources compile
 (or load from numba's cache); no block flows and no stall clock runs before they are ready, so
@@ -29,6 +37,7 @@ health is ``overload``.
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import signal
 import threading
@@ -40,13 +49,18 @@ from monitor.errors import ConfigError, GearwatchError
 from monitor.outputs import Outputs
 
 from .config import Config
-from .rig import RigMonitor
+from .rig import MERGE_SECONDS, RigMonitor, merge
 from .sdnotify import notify, watchdog_interval
 
 log = logging.getLogger(__name__)
 
 _END = object()  # queue sentinel: the channel's source is finished
 _FAULT = object()  # queue sentinel: the channel's source failed, stalled or does not open
+
+
+def cores() -> int:
+    """Cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
 
 
 def permanent(exc: BaseException, source: Source | None) -> bool:
@@ -69,18 +83,27 @@ class Daemon:
     stall_seconds : float
         A source that does not open, or delivers nothing, for this long (once the pipeline is
         ready) raises a sensor fault on its channels, s.
+    workers : int, optional
+        Worker threads running the channels (at most one per channel); default: one per
+        core (`cores`).
     """
 
     def __init__(self, config: Config, outputs: Outputs | None = None,
-                 stall_seconds: float = 5.0):
+                 stall_seconds: float = 5.0, workers: int | None = None):
+        if workers is not None and workers < 1:
+            raise ValueError(f"workers must be 1 or more, got {workers}")
         self.config = config
         self.rig = RigMonitor(config, outputs)
         self.stall_seconds = stall_seconds
+        self.workers = min(len(config.channels), workers or cores())
         self.stop_event = threading.Event()
         self.ready = threading.Event()  # kernels compiled: blocks flow, stall clocks run
         self.fatal: BaseException | None = None  # what stopped the daemon; `run` raises it
         self.queues = {name: queue.Queue(maxsize=ch["queue_blocks"])
                        for name, ch in config.channels.items()}
+        self._ready: queue.SimpleQueue[str] = queue.SimpleQueue()  # channels for the pool
+        self._queued: set[str] = set()  # channels in `_ready` or at a worker now
+        self._queued_lock = threading.Lock()
         self.specs = {}
         self._wanted = {name: [c for c, ch in config.channels.items() if ch["source"] == name]
                         for name in config.sources}
@@ -211,10 +234,18 @@ class Daemon:
         while not self.stop_event.is_set():
             try:
                 q.put(item, timeout=0.5)
-                return True
             except queue.Full:
                 continue
+            self._wake(channel)
+            return True
         return False
+
+    def _wake(self, channel: str) -> None:
+        """Queue ``channel`` for the workers, unless it is queued or at a worker already."""
+        with self._queued_lock:
+            if channel not in self._queued:
+                self._queued.add(channel)
+                self._ready.put(channel)
 
     def _enqueue(self, block: Block, realtime: bool) -> None:
         """Bounded hand-over to the channel's worker.
@@ -234,6 +265,7 @@ class Daemon:
         st.clock = ahead if st.clock is None else min(st.clock, ahead)
         try:
             self.queues[block.channel].put(block, timeout=1.0)
+            self._wake(block.channel)
         except queue.Full:
             with self.rig.lock:
                 st.dropped_samples += block.samples.size
@@ -246,26 +278,42 @@ class Daemon:
             log.warning("%s: pipeline caught up; %d samples dropped since start",
                         block.channel, st.dropped_samples)
 
-    def _work(self, channel: str) -> None:
-        """Worker thread of one channel; drains its queue before it stops."""
-        q = self.queues[channel]
+    def _work(self) -> None:
+        """Worker thread: run the next block of the channel that waits longest, until every
+        channel has ended, or the daemon stops and nothing is left queued."""
         while True:
             try:
-                item = q.get(timeout=0.1)
+                channel = self._ready.get(timeout=0.1)
             except queue.Empty:
-                if self.stop_event.is_set():
+                if self.stop_event.is_set() or all(st.ended for st in self.rig.stats.values()):
                     return
                 continue
+            q = self.queues[channel]
+            items = [q.get_nowait()]  # queued only with a block waiting, and by one worker
+            if self.rig.mergeable(channel):  # what else waits, up to one run
+                while (isinstance(items[-1], Block)
+                       and items[-1].t_end - items[0].t0 < MERGE_SECONDS):
+                    try:
+                        items.append(q.get_nowait())
+                    except queue.Empty:
+                        break
+            blocks = [b for b in items if isinstance(b, Block)]
+            for block in merge(blocks):
+                try:
+                    self.rig.handle(block, self.specs[channel])
+                except Exception:
+                    log.exception("%s: block %d at t = %.3f s failed", channel, block.seq,
+                                  block.t0)
+            item = items[-1]  # a sentinel comes last: the blocks before it go first
             if item is _END:
                 self.rig.stats[channel].ended = True
-                return
-            if item is _FAULT:
+            elif item is _FAULT:
                 self.rig.fault(channel, "source_error")
-                continue
-            try:
-                self.rig.handle(item, self.specs[channel])
-            except Exception:
-                log.exception("%s: block %d at t = %.3f s failed", channel, item.seq, item.t0)
+            with self._queued_lock:
+                if q.empty():
+                    self._queued.discard(channel)
+                else:
+                    self._ready.put(channel)  # behind the channels that wait already
 
     def _watch_sources(self) -> None:
         """Fault the channels of a source that has not opened, or has delivered nothing to
@@ -294,6 +342,7 @@ class Daemon:
                     self.queues[c].put_nowait(_FAULT)
                 except queue.Full:  # blocks wait: the worker is behind, not the source
                     continue
+                self._wake(c)
                 rig.stats[c].stalled = True
 
     # -- lifecycle ----------------------------------------------------------------------------
@@ -317,8 +366,8 @@ class Daemon:
                              name="prepare", daemon=True).start()
             readers = [threading.Thread(target=self._read, args=(n, t), name=f"source-{n}",
                                         daemon=True) for n, t in self.config.sources.items()]
-            workers = [threading.Thread(target=self._work, args=(c,), name=f"channel-{c}",
-                                        daemon=True) for c in self.config.channels]
+            workers = [threading.Thread(target=self._work, name=f"worker-{i}", daemon=True)
+                       for i in range(self.workers)]
             self._threads = readers + workers
             for t in self._threads:
                 t.start()

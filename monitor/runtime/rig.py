@@ -68,6 +68,44 @@ def load_rig_profile(config: Config) -> tuple[Profile | None, str | None]:
     return load_profile(path), str(path)
 
 
+#: Most stream time of a channel's waiting blocks that `merge` joins into one, s.
+MERGE_SECONDS = 0.2
+
+
+@dataclass(frozen=True)
+class BlockRun(Block):
+    """Blocks of one channel that follow on, as one block; ``parts``: the blocks."""
+
+    parts: tuple[Block, ...] = ()
+
+
+def merge(blocks: list[Block], seconds: float = MERGE_SECONDS) -> list[Block]:
+    """Consecutive blocks of one channel joined where each follows on from the one before
+    (no new segment, no gap), into runs of at most ``seconds`` of stream.
+
+    The pipeline and the detector give the same windows and alarms whatever the block sizes,
+    and `RigMonitor.handle` still judges each part's health on its own, so a run changes
+    only the cost: the per-block work (detector, outputs) is done once for the run.
+    """
+    out: list[list[Block]] = []
+    for b in blocks:
+        run = out[-1] if out else None
+        if (run is None or b.new_segment or b.fs != run[-1].fs
+                or abs(b.t0 - run[-1].t_end) > 0.5 / b.fs
+                or b.t_end - run[0].t0 > seconds):
+            out.append([b])
+        else:
+            run.append(b)
+    return [r[0] if len(r) == 1 else _joined(r) for r in out]
+
+
+def _joined(parts: list[Block]) -> BlockRun:
+    first = parts[0]
+    return BlockRun(first.channel, first.t0, first.fs,
+                    np.concatenate([p.samples for p in parts]), parts[-1].seq,
+                    first.new_segment, sum(p.n_nonfinite for p in parts), tuple(parts))
+
+
 #: Sampling rate of the warm-up runs that compile the DSP kernels, Hz (kernels do not depend on it).
 _WARM_FS = 1000.0
 
@@ -296,30 +334,60 @@ class RigMonitor:
             mine["fault"] = fault
             self.detector.load_state({**state, "channels": {channel: mine}})
 
+    def mergeable(self, channel: str) -> bool:
+        """Whether the channel's blocks may be handed over merged (`merge`): not those of the
+        channel whose samples feed the speed tracker, which takes them one by one."""
+        mon = self.monitors.get(channel)
+        return mon is not None and not mon.speed
+
     def handle(self, block: Block, spec: ChannelSpec) -> ChannelResult:
-        """Run one block through its channel and send what it produced."""
+        """Run one block (or a `BlockRun`) through its channel and send what it produced;
+        returns the result of its last part of one health."""
         mon = self.channel(spec)
         with self._busy[block.channel]:
-            result = mon.process(block)
-            done = time.monotonic()
-            with self.lock:
-                st = self.stats[block.channel]
-                st.blocks += 1
-                st.samples += block.samples.size
-                st.t = block.t_end
-                if st.clock is not None:
-                    self._lag(block.channel, st, done - st.clock - block.t_end)
-                self.deliver(result.alarms)
-                if result.points:
-                    self.outputs.publish_operating(result.points[-1])
-                if result.armed is not None:
-                    self.outputs.set_thresholds(block.channel, result.armed.alert,
-                                                result.armed.danger)
-                self.outputs.log_signal(block.channel, block.t0, block.fs, block.samples)
-                self.outputs.log_bands(block.channel, mon.pipeline.band_signals)
-                if len(result.batch.t):
-                    self.outputs.publish_features(block.channel, result.batch)
+            for part, health in self._by_health(mon, block):
+                result = mon.process(part, health)
+                # the channel's own work stays outside the rig's lock: other workers run
+                bands = mon.pipeline.band_signals
+                self._send(part, result, bands)
         return result
+
+    @staticmethod
+    def _by_health(mon: ChannelMonitor, block: Block):
+        """(block, health) pairs: ``block`` alone with its health to judge, or a run's parts
+        judged one by one and joined again where their health is the same."""
+        parts = getattr(block, "parts", ())
+        if not parts:
+            yield block, None
+            return
+        healths = [mon.health.update(p.samples, p.t0, p.new_segment) for p in parts]
+        start = 0
+        for i in range(1, len(parts) + 1):
+            if i == len(parts) or healths[i] != healths[start]:
+                group = parts[start:i]
+                whole = block if len(group) == len(parts) else _joined(list(group))
+                yield (group[0] if len(group) == 1 else whole), healths[start]
+                start = i
+
+    def _send(self, block: Block, result: ChannelResult, bands: tuple) -> None:
+        done = time.monotonic()
+        with self.lock:
+            st = self.stats[block.channel]
+            st.blocks += len(getattr(block, "parts", ())) or 1
+            st.samples += block.samples.size
+            st.t = block.t_end
+            if st.clock is not None:
+                self._lag(block.channel, st, done - st.clock - block.t_end)
+            self.deliver(result.alarms)
+            if result.points:
+                self.outputs.publish_operating(result.points[-1])
+            if result.armed is not None:
+                self.outputs.set_thresholds(block.channel, result.armed.alert,
+                                            result.armed.danger)
+            self.outputs.log_signal(block.channel, block.t0, block.fs, block.samples)
+            self.outputs.log_bands(block.channel, bands)
+            if len(result.batch.t):
+                self.outputs.publish_features(block.channel, result.batch)
 
     def _lag(self, channel: str, st: ChannelStats, lag: float) -> None:
         """Record how late a block of a real-time source was processed; past ``max_lag`` the
