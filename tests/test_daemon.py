@@ -19,11 +19,13 @@ import pytest
 import zenoh
 from scpi_server import ScopeServer
 
+from drivers import source_class
 from monitor.outputs.can import database
 from monitor.outputs.zenoh import peer_config
 from monitor.runtime.config import from_dict, load_config
 from monitor.runtime.daemon import Daemon
 from monitor.runtime.demo import free_port
+from monitor.runtime.rig import RigMonitor
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
 
@@ -574,3 +576,63 @@ def test_watchdog_pings_reach_systemd_socket(tmp_path):
             proc.send_signal(signal.SIGTERM)
             proc.wait(timeout=30)
     assert proc.returncode == 0
+
+
+# -- channels in parallel --------------------------------------------------------------------
+
+PARALLEL = ("tip_2mm", "tip_1mm", "crack", "healthy")
+
+
+def parallel_rig(tmp_path: Path, run: str) -> dict:
+    """One channel per recording of `PARALLEL` (vs0 …) after a healthy one, each its own
+    source replayed as fast as the workers take it, at a fixed operating point: every channel
+    is on its own."""
+    sources, channels = {}, {}
+    for i, name in enumerate(PARALLEL):
+        manifest = tmp_path / f"vs{i}.toml"
+        if not manifest.exists():
+            manifest.write_text(f'[[channels]]\ncolumn = "vs"\nname = "vs{i}"\nkind = "vs"\n'
+                                f'units = "m/s^2"\n' + "".join(
+                                    f'[[recordings]]\nfile = "{REPLAY_DATA / f}.npz"\n'
+                                    for f in ("healthy", name)))
+        sources[f"vs{i}"] = {"driver": "replay",
+                             "options": {"path": str(manifest), "block_size": 250}}
+        channels[f"vs{i}"] = {"source": f"vs{i}", "profile_channel": "vs"}
+    return {"rig": {"name": "par", "state_dir": str(tmp_path / run)},
+            "thresholds": {"baseline_seconds": 2.0}, "operating": {"speed": "none"},
+            "sources": sources, "channels": channels}
+
+
+def alarm_sequences(state: Path) -> dict[str, list[dict]]:
+    out: dict[str, list[dict]] = {}
+    for a in journaled(state):
+        out.setdefault(a["channel"], []).append({**a, "wall_time": 0})
+    return out
+
+
+def test_the_alarms_of_each_channel_are_the_same_whatever_the_workers(tmp_path):
+    # block by block, one channel after the other: what `gearwatch replay` computes
+    rig = RigMonitor(from_dict(parallel_rig(tmp_path, "one-by-one")))
+    rig.outputs.open()
+    for table in rig.config.sources.values():
+        with source_class(table["driver"])(**table["options"]) as source:
+            (spec,) = source.channels
+            for block in source:
+                rig.handle(block, spec)
+    rig.close()
+    reference = alarm_sequences(tmp_path / "one-by-one")
+    assert set(reference) == {"vs0", "vs1", "vs2"}  # the healthy recording raises nothing
+    for workers in (1, 2, 4):
+        daemon = Daemon(from_dict(parallel_rig(tmp_path, f"workers-{workers}")),
+                        workers=workers)
+        merged, handle = [], daemon.rig.handle
+
+        def counted(block, spec, handle=handle, merged=merged):
+            merged.append(len(getattr(block, "parts", ())))
+            return handle(block, spec)
+
+        daemon.rig.handle = counted
+        assert daemon.run() == 0
+        assert daemon.workers == workers
+        assert max(merged) > 1, "no blocks waited: nothing was merged"
+        assert alarm_sequences(tmp_path / f"workers-{workers}") == reference, workers
