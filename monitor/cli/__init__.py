@@ -12,7 +12,7 @@ from monitor import __version__
 from monitor.errors import GearwatchError
 
 #: Subcommand modules of this package, in the order ``--help`` lists them.
-COMMANDS = ("demo", "run", "replay", "model", "bench", "view", "dbc")
+COMMANDS = ("demo", "run", "replay", "model", "bench", "view", "dbc", "router", "fleet")
 
 
 def build_parser() -> argparse.ArgumentParser:

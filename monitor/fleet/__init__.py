@@ -1,0 +1,8 @@
+"""The fleet view: every rig of a Zenoh network at a glance (``gearwatch fleet``).
+
+- `monitor.fleet.state`: what is known of each rig and channel, alarms counted once;
+- `monitor.fleet.watch`: the Zenoh session that feeds it (``gearwatch/**``, liveliness, status
+  queries, the catch-up from each rig's alarms queryable);
+- `monitor.fleet.table`: the live terminal table;
+- `monitor.fleet.web`: the page on 127.0.0.1, updated live by server-sent events.
+"""

@@ -1,0 +1,39 @@
+"""The fleet view as a terminal table (rich): one row per rig and channel."""
+
+from __future__ import annotations
+
+from rich.table import Table
+from rich.text import Text
+
+from .state import alarm_text
+
+_STYLE = {"normal": "green", "alert": "bold dark_orange", "danger": "bold red",
+          "sensor_fault": "bold red"}
+COLUMNS = ("rig", "seen", "operating", "channel", "state", "health", "mode", "lag",
+           "active alarms")
+
+
+def fleet_table(snapshot: dict) -> Table:
+    """The table of a `monitor.fleet.state.Fleet.snapshot`."""
+    rigs = snapshot["rigs"]
+    active = sum(len(ch["active"]) for r in rigs for ch in r["channels"])
+    table = Table(title=f"gearwatch fleet: {len(rigs)} rigs, {active} active alarms",
+                  expand=True)
+    for column in COLUMNS:
+        table.add_column(column)
+    for rig in rigs:
+        seen = "alive" if rig["alive"] else f"gone {rig['last_seen']:.0f} s"
+        for ch in rig["channels"] or [{"channel": "", "active": []}]:
+            level = ch.get("level") or ""
+            mode = ch.get("mode") or ""
+            if mode and ch.get("bin"):
+                mode += f" at {ch['bin']}"
+            lag = "" if ch.get("lag") is None else f"{ch['lag']:.2f} s"
+            worst = ch["active"][0]["level"] if ch["active"] else ""
+            table.add_row(rig["rig"], seen, rig["operating_text"], ch["channel"],
+                          Text(level, style=_STYLE.get(level, "")), ch.get("health") or "",
+                          mode, lag,
+                          Text("; ".join(alarm_text(a) for a in ch["active"]),
+                               style=_STYLE.get(worst, "")),
+                          style=None if rig["alive"] else "dim")
+    return table
