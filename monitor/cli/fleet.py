@@ -37,18 +37,15 @@ def session_config(connect: list[str] | None, file: Path | None):
     """The fleet's Zenoh configuration: ``file``'s, or a client of ``connect``."""
     import json
 
-    import zenoh
-
     from monitor.fleet.watch import client_config
+
+    from .router import zenoh_file
 
     if file is None:
         return client_config(connect or [DEFAULT_CONNECT])
-    try:
-        cfg = zenoh.Config.from_file(str(file))
-        if connect:
-            cfg.insert_json5("connect/endpoints", json.dumps(connect))
-    except zenoh.ZError as exc:
-        raise GearwatchError(f"{file}: not a usable Zenoh configuration: {exc}") from None
+    cfg = zenoh_file(file)
+    if connect:
+        cfg.insert_json5("connect/endpoints", json.dumps(connect))
     return cfg
 
 
@@ -62,6 +59,8 @@ def run(args) -> int:
     from monitor.fleet.watch import Watcher
     from monitor.fleet.web import FleetServer
 
+    from .router import zenoh_error
+
     if args.poll <= 0:
         raise GearwatchError(f"--poll must be positive, got {args.poll:g}")
     cfg = session_config(args.connect, args.config)
@@ -72,7 +71,7 @@ def run(args) -> int:
     try:
         watcher = Watcher(fleet, cfg, poll=args.poll)
     except zenoh.ZError as exc:
-        raise GearwatchError(f"cannot open the Zenoh session: {exc}") from None
+        raise GearwatchError(f"cannot open the Zenoh session: {zenoh_error(exc)}") from None
     server = None
     try:
         if args.web:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import threading
 from pathlib import Path
@@ -28,16 +29,30 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def zenoh_error(exc: Exception) -> str:
+    """A Zenoh error on one line, without its Rust source location."""
+    return re.sub(r"\s+at /\S+$", "", " ".join(str(exc).split()))
+
+
+def zenoh_file(file: Path):
+    """The Zenoh configuration in ``file``; a `GearwatchError` naming it if Zenoh cannot
+    read it."""
+    import zenoh
+
+    try:
+        return zenoh.Config.from_file(str(file))
+    except zenoh.ZError as exc:
+        message = zenoh_error(exc)
+    raise GearwatchError(f"{file}: not a usable Zenoh configuration: {message}")
+
+
 def router_config(listen: list[str] | None = None, file: Path | None = None):
     """A router's Zenoh configuration: ``file``'s (if any) in router mode, listening on
     ``listen`` (default: the file's, else `DEFAULT_LISTEN`), without multicast scouting
     unless the file turns it on. Raises `GearwatchError` naming what is wrong."""
     import zenoh
 
-    try:
-        cfg = zenoh.Config.from_file(str(file)) if file is not None else zenoh.Config()
-    except zenoh.ZError as exc:
-        raise GearwatchError(f"{file}: not a usable Zenoh configuration: {exc}") from None
+    cfg = zenoh_file(file) if file is not None else zenoh.Config()
     settings = {"mode": "router"}
     if file is None:
         settings["scouting/multicast/enabled"] = False
@@ -47,7 +62,8 @@ def router_config(listen: list[str] | None = None, file: Path | None = None):
         try:
             cfg.insert_json5(path, json.dumps(value))
         except zenoh.ZError as exc:
-            raise GearwatchError(f"Zenoh rejects {value!r} for '{path}': {exc}") from None
+            message = zenoh_error(exc)
+            raise GearwatchError(f"Zenoh rejects {value!r} for '{path}': {message}") from None
     return cfg
 
 
@@ -61,7 +77,7 @@ def run(args) -> int:
     try:
         session = zenoh.open(cfg)
     except zenoh.ZError as exc:
-        raise GearwatchError(f"cannot start the router: {exc}") from None
+        raise GearwatchError(f"cannot start the router: {zenoh_error(exc)}") from None
     with session:
         print(f"gearwatch router {session.info.zid()} listening on "
               f"{cfg.get_json('listen/endpoints')}", flush=True)
