@@ -13,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 #: suite name -> module in this package
-SUITES = ("dsp", "model", "drivers", "daemon")
+SUITES = ("dsp", "model", "drivers", "daemon", "scale")
 
 
 @dataclass

@@ -1,0 +1,376 @@
+"""Benchmark suite 'scale': how many channels one daemon keeps in real time, and what a second
+worker adds.
+
+The load is N acoustic-emission channels at 2 MHz (then 10 MHz) with as many vibration channels
+at 25.6 kHz, each channel its own replay source of a shared recording (noise, then bursts of
+impacts: alarms rise and clear) in 10 ms blocks, ``coefficients`` mode, thresholds learned
+from the first second (model-free), every output on: a Zenoh peer on 127.0.0.1 with features,
+a virtual CAN bus and a rerun recording of signals, bands and features.
+
+- **Held in real time**: the largest N (in steps of `STEP`) whose sources, paced at real time,
+  run for `RUN_SECONDS` of stream with no sample dropped and no channel more than `MAX_LAG`
+  behind real time after a `WARM_UP`; as a ratio to the 16 channels of each kind the project
+  promises at 2 MHz.
+- **Rate**: the same load replayed as fast as it is taken, in stream seconds per wall second
+  (a ratio to real time, every channel together), with one worker and with one per core.
+  **Parallel efficiency** is the rate with two workers over twice the rate with one; runs
+  alternate and repeat, and the spread is in the note.
+
+- **Fabric**: `FABRIC_RIGS` rig publishers (each the monitor's own outputs: an alarm journal
+  and a Zenoh client session) send features at 10 Hz and alarms in bursts through one Zenoh
+  router on 127.0.0.1 to the fleet view (`monitor.fleet`); the router is stopped and started
+  again half-way. Figures: the median latency from an alarm's raise to the fleet (the alarms
+  raised while the router runs; target 50 ms), and the alarms lost and shown twice (0).
+
+Other processes on a shared machine take cores at any moment: each figure notes the CPU they
+took meanwhile (the whole machine's busy share less this process's).
+"""
+
+from __future__ import annotations
+
+import random
+import statistics
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import psutil
+import zenoh
+
+from monitor.bench import Result
+from monitor.bench.daemon import _recording
+from monitor.cli.router import router_config
+from monitor.dsp.bands import band_table
+from monitor.dsp.features import FeatureBatch
+from monitor.events import Alarm
+from monitor.fleet.state import Fleet
+from monitor.fleet.watch import Watcher, client_config
+from monitor.outputs import Journal, Outputs
+from monitor.runtime.config import from_dict
+from monitor.runtime.daemon import Daemon, cores
+from monitor.runtime.demo import free_port
+
+SUITE = "scale"
+VS_FS = 25_600.0
+BLOCK_SECONDS = 0.01
+RECORDING_SECONDS = 4.0  # looped: healthy for 2 s, then bursts one second on, one off
+WARM_UP = 3.0  # stream s before lag counts: sources open, baselines learned
+RUN_SECONDS = 12.0
+MAX_LAG = 1.0  # s behind real time
+TARGET = 16  # AE channels at 2 MHz, with as many VS
+STEP = 2
+CAN_CHANNELS = 16  # what the CAN frames number: a larger rig runs without CAN
+
+
+@dataclass
+class Run:
+    """What one daemon run measured."""
+
+    channels: int  # of each kind
+    lag: float  # the most any channel lagged behind real time after the warm-up, s
+    dropped: int  # samples
+    rate: float  # stream s per wall s, every channel
+    cpu: float  # this process's CPU s per wall s
+    others: float  # other processes' CPU s per wall s (cores)
+
+    @property
+    def held(self) -> bool:
+        return self.dropped == 0 and self.lag < MAX_LAG
+
+
+def _alias(path: Path, channel: str) -> Path:
+    """The recording at ``path`` as channel ``channel``: a link to its samples (one copy in
+    memory for every channel) with its own sidecar."""
+    link = path.with_name(f"{path.stem}-{channel}{path.suffix}")
+    if not link.exists():
+        link.symlink_to(path.name)
+        sidecar = Path(f"{path}.toml").read_text()
+        Path(f"{link}.toml").write_text(sidecar.replace(f'name = "{path.stem}"',
+                                                        f'name = "{channel}"'))
+    return link
+
+
+def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool) -> dict:
+    sources, channels = {}, {}
+    for kind, path, fs, levels in (("ae", ae, ae_fs, 9), ("vs", vs, VS_FS, 6)):
+        for i in range(n):
+            name = f"{kind}{i}"
+            sources[name] = {"driver": "replay", "options": {
+                "path": str(_alias(path, name)),
+                "block_size": int(fs * BLOCK_SECONDS), "speed": 1.0 if paced else None,
+                "loop": paced}}
+            channels[name] = {"source": name, "levels": levels, "band_signal": "coefficients"}
+    outputs = {
+        "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
+        "rerun": {"path": str(folder / "scale.rrd")},
+    }
+    if len(channels) <= CAN_CHANNELS:
+        outputs["can"] = {"interface": "virtual", "channel": "gearwatch-bench-scale"}
+    return {
+        "rig": {"name": "scale", "state_dir": str(folder / f"state-{time.monotonic_ns()}")},
+        "thresholds": {"profile": "baseline", "baseline_seconds": 1.0},
+        "sources": sources,
+        "channels": channels,
+        "outputs": outputs,
+    }
+
+
+def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
+         workers: int | None) -> Run:
+    """One daemon over ``n`` channels of each kind: paced at real time for `RUN_SECONDS` of
+    stream after the warm-up (looping the recordings), or once through them as fast as
+    possible (from the first block processed to the last)."""
+    daemon = Daemon(from_dict(_config(folder, n, ae, ae_fs, vs, paced)), workers=workers)
+    stats, handle = daemon.rig.stats, daemon.rig.handle
+    proc = psutil.Process()
+    marks: list[tuple[float, float, float, float]] = []  # wall, stream, own CPU, busy CPU s
+    lag, done = [0.0], []
+
+    def mark() -> None:
+        t = psutil.cpu_times()
+        marks.append((time.monotonic(), min(s.t for s in stats.values()),
+                      sum(proc.cpu_times()[:2]), t.user + t.system + t.nice))
+
+    def tick() -> None:  # main thread, every state_interval
+        if paced:
+            slowest = min(s.t for s in stats.values())
+            if not marks and slowest >= WARM_UP:
+                mark()
+            if marks:
+                lag[0] = max([lag[0], *(s.lag for s in stats.values())])
+            if slowest >= WARM_UP + RUN_SECONDS:
+                mark()
+                daemon.stop_event.set()
+        elif done and not all(s.ended for s in stats.values()):
+            mark()  # CPU shares while the load runs
+
+    def timed(block, spec):
+        result = handle(block, spec)
+        done.append(time.monotonic())
+        return result
+
+    daemon.rig.handle = timed
+    daemon.run(state_interval=1.0, tick=tick)
+    if len(marks) < 2:
+        raise RuntimeError(f"the daemon ended before its load was measured ({n} channels)")
+    (w0, t0, c0, b0), (w1, t1, c1, b1) = marks[0], marks[-1]
+    rate = (t1 - t0) / (w1 - w0) if paced else RECORDING_SECONDS / (max(done) - min(done))
+    return Run(n, lag[0], sum(s.dropped_samples for s in stats.values()), rate,
+               (c1 - c0) / (w1 - w0), max(0.0, (b1 - b0 - (c1 - c0)) / (w1 - w0)))
+
+
+def _held(folder: Path, ae: Path, ae_fs: float, vs: Path, start: int, top: int
+          ) -> tuple[Run | None, list[Run]]:
+    """The largest N held in real time, searched from ``start`` up or down in `STEP`s."""
+    tried: list[Run] = []
+    n, best = start, None
+    while 0 < n <= top:
+        r = _run(folder, n, ae, ae_fs, vs, paced=True, workers=None)
+        tried.append(r)
+        if r.held:
+            best = r if best is None or r.channels > best.channels else best
+            if any(t.channels == n + STEP for t in tried):
+                break
+            n += STEP
+        else:
+            if best is not None or n - STEP <= 0:
+                break
+            n -= STEP
+    return best, tried
+
+
+def _note(runs: list[Run]) -> str:
+    return "; ".join(f"N = {r.channels}: lag {r.lag:.2f} s, dropped {r.dropped}, "
+                     f"{r.cpu:.2f} cores, others {r.others:.2f} cores" for r in runs)
+
+
+FABRIC_RIGS = 50
+FEATURE_RATE = 10.0  # feature messages per rig and second
+BURST = 5  # alarms per burst; a rig bursts about every 2 s
+OUTAGE = 1.5  # s without a router, half-way
+
+
+@dataclass
+class Fabric:
+    """What one load of the fabric measured."""
+
+    rigs: int
+    raised: dict[str, float] = field(default_factory=dict)  # alarm id -> raised, Unix s
+    shown: list[tuple[str, float]] = field(default_factory=list)  # (id, shown at)
+    features: int = 0  # feature messages sent
+    outage: tuple[float, float] = (0.0, 0.0)  # router stopped; every rig seen again: Unix s
+    cpu: float = 0.0  # this process's CPU s per wall s
+
+    @property
+    def lost(self) -> int:
+        return len(set(self.raised) - {i for i, _ in self.shown})
+
+    @property
+    def twice(self) -> int:
+        return len(self.shown) - len({i for i, _ in self.shown})
+
+    @property
+    def latencies(self) -> list[float]:
+        """Raise to fleet, s, of the alarms raised while every rig reached the fleet."""
+        down, up = self.outage
+        return [t - self.raised[i] for i, t in self.shown
+                if i in self.raised and not down <= self.raised[i] <= up]
+
+
+def _band_batch(rng: random.Random, t: float) -> FeatureBatch:
+    bands = band_table(25_600.0, 6)
+    row = np.array([[rng.uniform(0.5, 2.0) for _ in bands]])
+    return FeatureBatch(np.array([t]), row, 2 * row, 0.5 * row, bands)
+
+
+def _publisher(i: int, outputs: Outputs, stop: threading.Event, fabric: Fabric,
+               lock: threading.Lock) -> None:
+    """One rig: features at `FEATURE_RATE`, a burst of alarms every 2 s or so (levels up and
+    back on a band feature), the journal's backlog retried as the daemon does."""
+    rng, rig, seq, t = random.Random(i), outputs.outputs[0].context.rig, 0, 0.0
+    next_burst = time.monotonic() + rng.uniform(0.2, 2.0)
+    while not stop.wait(1.0 / FEATURE_RATE):
+        t += 1.0 / FEATURE_RATE
+        outputs.publish_features("vs", _band_batch(rng, t))
+        with lock:
+            fabric.features += 1
+        if time.monotonic() >= next_burst:
+            for k in range(BURST):
+                level, previous = ("alert", "normal") if k % 2 == 0 else ("normal", "alert")
+                alarm = Alarm(id=f"{rig}/vs/{seq}", rig=rig, channel="vs", seq=seq, t=t,
+                              window=0.2, level=level, previous=previous, band=f"d{k % 3 + 1}",
+                              feature="peak", ratio=1.6, wall_time=time.time())
+                with lock:
+                    fabric.raised[alarm.id] = alarm.wall_time
+                outputs.publish_alarm(alarm)
+                seq += 1
+            next_burst = time.monotonic() + rng.uniform(1.5, 2.5)
+        outputs.poll()
+
+
+def fabric(folder: Path, rigs: int = FABRIC_RIGS, seconds: float = 8.0,
+           settle: float = 30.0) -> Fabric:
+    """``rigs`` publishers through one router on 127.0.0.1 into a fleet view for ``seconds``,
+    the router stopped for `OUTAGE` s half-way; then up to ``settle`` s for the fleet to show
+    every alarm raised."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    result, lock, stop = Fabric(rigs), threading.Lock(), threading.Event()
+
+    def shown(alarm: dict, received: float) -> None:
+        with lock:
+            result.shown.append((alarm["id"], received))
+
+    router = zenoh.open(router_config([endpoint]))
+    fleet = Fleet(on_alarm=shown)
+    watcher = Watcher(fleet, client_config([endpoint]), poll=1.0, resync=2.0)
+    outputs = [Outputs.from_config(
+        {"zenoh": {"mode": "client", "connect": [endpoint], "listen": []}},
+        rig=f"load-{i:02d}", channels=["vs"], journal=Journal(folder / f"load-{i:02d}.jsonl"))
+        for i in range(rigs)]
+    threads = []
+    cpu0, wall0 = time.process_time(), time.monotonic()
+    try:
+        for out in outputs:
+            out.open()
+        deadline = time.monotonic() + settle
+        while len(fleet.alive_rigs()) < rigs and time.monotonic() < deadline:
+            time.sleep(0.1)
+        threads = [threading.Thread(target=_publisher, args=(i, out, stop, result, lock),
+                                    daemon=True) for i, out in enumerate(outputs)]
+        for th in threads:
+            th.start()
+        time.sleep(seconds / 2)
+        down = time.time()
+        router.close()
+        time.sleep(OUTAGE)
+        router = zenoh.open(router_config([endpoint]))
+        while len(fleet.alive_rigs()) < rigs and time.monotonic() < deadline + settle:
+            time.sleep(0.05)
+        result.outage = (down, time.time())
+        time.sleep(seconds / 2)
+        stop.set()
+        for th in threads:
+            th.join(timeout=10.0)
+        deadline = time.monotonic() + settle
+        while time.monotonic() < deadline:
+            with lock:
+                if not result.lost:
+                    break
+            for out in outputs:
+                out.poll()
+            time.sleep(0.2)
+        result.cpu = (time.process_time() - cpu0) / (time.monotonic() - wall0)
+    finally:
+        stop.set()
+        watcher.close()
+        for out in outputs:
+            out.close()
+            out.journal.close()
+        router.close()
+    return result
+
+
+def _fabric_results(folder: Path, quick: bool) -> list[Result]:
+    f = fabric(folder, seconds=4.0 if quick else 10.0)
+    lat = sorted(f.latencies)
+    median = statistics.median(lat) if lat else float("nan")
+    p95 = lat[int(0.95 * (len(lat) - 1))] if lat else float("nan")
+    down, back = f.outage
+    note = (f"{len(f.raised)} alarms from {f.rigs} rigs ({len(lat)} raised while the fabric "
+            f"was whole), {f.features} feature messages; p95 {1e3 * p95:.1f} ms, max "
+            f"{1e3 * max(lat, default=float('nan')):.1f} ms; router down {OUTAGE:g} s, every "
+            f"rig back {back - down - OUTAGE:.1f} s later; {f.cpu:.2f} cores for publishers, "
+            "router and fleet in this process")
+    return [
+        Result(SUITE, f"fleet view of {f.rigs} rigs: alarm latency raise → fleet, median",
+               1e3 * median, "ms", "50 ms target", median / 0.050, 1.0,
+               higher_is_better=False, note=note),
+        Result(SUITE, f"fleet view of {f.rigs} rigs: alarms lost or shown twice across a "
+               "router restart", f.lost + f.twice, "alarms", "alarms raised",
+               (f.lost + f.twice) / max(len(f.raised), 1), 0.0, higher_is_better=False,
+               note=f"{f.lost} lost, {f.twice} shown twice"),
+    ]
+
+
+def run(quick: bool = False) -> list[Result]:
+    results = []
+    with tempfile.TemporaryDirectory(prefix="gearwatch-bench-scale-") as tmp:
+        folder = Path(tmp)
+        results += _fabric_results(folder, quick)
+        vs = _recording(folder, "vs", "vs", VS_FS, RECORDING_SECONDS, 1)
+        for ae_fs, start, top in ((2e6, 4 if quick else TARGET, 4 if quick else 40),
+                                  (10e6, 2 if quick else 4, 2 if quick else 16)):
+            ae = _recording(folder, f"ae-{ae_fs:g}", "ae", ae_fs, RECORDING_SECONDS, 2)
+            best, tried = _held(folder, ae, ae_fs, vs, start, top)
+            n = best.channels if best else 0
+            results.append(Result(
+                SUITE, f"AE channels at {ae_fs / 1e6:g} MHz (+ as many VS at 25.6 kHz) held in "
+                "real time, all outputs", n, "channels", f"{TARGET} AE at 2 MHz", n / TARGET,
+                1.0 if ae_fs == 2e6 else None,
+                note=f"held: 0 dropped, lag < {MAX_LAG:g} s over {RUN_SECONDS:g} s after "
+                f"{WARM_UP:g} s; {_note(tried)}"))
+            if best is None:
+                continue
+            rates = {1: [], 2: []}
+            for _ in range(1 if quick else 3):
+                for w in (1, 2):
+                    rates[w].append(_run(folder, n, ae, ae_fs, vs, paced=False, workers=w))
+            for w, runs in rates.items():
+                rate = statistics.median(r.rate for r in runs)
+                results.append(Result(
+                    SUITE, f"rate of {n} AE at {ae_fs / 1e6:g} MHz + {n} VS as fast as "
+                    f"possible, {w} worker{'s' * (w > 1)}", rate, "stream s / s", "real time",
+                    rate, note=f"{len(runs)} runs: " + ", ".join(f"{r.rate:.2f}x at "
+                    f"{r.cpu:.2f} cores, others {r.others:.2f}" for r in runs)))
+            pairs = [(b.rate / a.rate) / 2 for a, b in zip(rates[1], rates[2], strict=True)]
+            eff = statistics.median(pairs)
+            results.append(Result(
+                SUITE, f"parallel efficiency on 2 workers, {n} AE at {ae_fs / 1e6:g} MHz + {n} "
+                "VS", 100 * eff, "%", "twice the rate of one worker", eff,
+                0.8 if ae_fs == 2e6 else None,
+                note=f"{len(pairs)} alternating pairs: "
+                f"{', '.join(f'{100 * p:.0f} %' for p in pairs)}; {cores()} cores here"))
+    return results
