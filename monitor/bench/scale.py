@@ -119,10 +119,11 @@ def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool)
 
 
 def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
-         workers: int | None) -> Run:
-    """One daemon over ``n`` channels of each kind: paced at real time for `RUN_SECONDS` of
-    stream after the warm-up (looping the recordings), or once through them as fast as
-    possible (from the first block processed to the last)."""
+         workers: int | None, seconds: float = RUN_SECONDS) -> Run:
+    """One daemon over ``n`` channels of each kind: paced at real time for ``seconds`` of
+    stream after the warm-up (looping the recordings; stopped early once it drops samples or
+    lags far behind), or once through them as fast as possible (from the first block
+    processed to the last)."""
     daemon = Daemon(from_dict(_config(folder, n, ae, ae_fs, vs, paced)), workers=workers)
     stats, handle = daemon.rig.stats, daemon.rig.handle
     proc = psutil.Process()
@@ -141,7 +142,8 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
                 mark()
             if marks:
                 lag[0] = max([lag[0], *(s.lag for s in stats.values())])
-            if slowest >= WARM_UP + RUN_SECONDS:
+            lost = any(s.dropped_samples for s in stats.values()) or lag[0] > 3 * MAX_LAG
+            if marks and (slowest >= WARM_UP + seconds or lost):
                 mark()
                 daemon.stop_event.set()
         elif done and not all(s.ended for s in stats.values()):
@@ -153,7 +155,7 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
         return result
 
     daemon.rig.handle = timed
-    daemon.run(state_interval=1.0, tick=tick)
+    daemon.run(state_interval=0.5, tick=tick)
     if len(marks) < 2:
         raise RuntimeError(f"the daemon ended before its load was measured ({n} channels)")
     (w0, t0, c0, b0), (w1, t1, c1, b1) = marks[0], marks[-1]
@@ -162,24 +164,29 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
                (c1 - c0) / (w1 - w0), max(0.0, (b1 - b0 - (c1 - c0)) / (w1 - w0)))
 
 
-def _held(folder: Path, ae: Path, ae_fs: float, vs: Path, start: int, top: int
-          ) -> tuple[Run | None, list[Run]]:
-    """The largest N held in real time, searched from ``start`` up or down in `STEP`s."""
-    tried: list[Run] = []
-    n, best = start, None
-    while 0 < n <= top:
-        r = _run(folder, n, ae, ae_fs, vs, paced=True, workers=None)
-        tried.append(r)
-        if r.held:
-            best = r if best is None or r.channels > best.channels else best
-            if any(t.channels == n + STEP for t in tried):
-                break
-            n += STEP
-        else:
-            if best is not None or n - STEP <= 0:
-                break
-            n -= STEP
-    return best, tried
+def _held(folder: Path, ae: Path, ae_fs: float, vs: Path, start: int, top: int,
+          seconds: float) -> tuple[Run | None, list[Run]]:
+    """The largest N up to ``top`` held in real time: doubled from ``start`` until it is not,
+    then bisected to `STEP`; with every run tried, in order."""
+    runs: dict[int, Run] = {}
+
+    def held(n: int) -> bool:
+        if n not in runs:
+            runs[n] = _run(folder, n, ae, ae_fs, vs, paced=True, workers=None, seconds=seconds)
+        return runs[n].held
+
+    lo, hi, n = 0, top + STEP, start
+    while n <= top:
+        if not held(n):
+            hi = n
+            break
+        lo, n = n, (top if n < top < 2 * n else 2 * n)
+    while hi - lo > STEP:
+        mid = lo + (hi - lo) // (2 * STEP) * STEP
+        lo, hi = (mid, hi) if held(mid) else (lo, mid)
+    if lo == 0 and start > 1 and held(1):
+        lo = 1
+    return runs.get(lo), list(runs.values())
 
 
 def _note(runs: list[Run]) -> str:
@@ -341,36 +348,38 @@ def run(quick: bool = False) -> list[Result]:
         folder = Path(tmp)
         results += _fabric_results(folder, quick)
         vs = _recording(folder, "vs", "vs", VS_FS, RECORDING_SECONDS, 1)
-        for ae_fs, start, top in ((2e6, 4 if quick else TARGET, 4 if quick else 40),
-                                  (10e6, 2 if quick else 4, 2 if quick else 16)):
+        seconds = 4.0 if quick else RUN_SECONDS
+        for ae_fs, start, top in ((2e6, 2 if quick else TARGET, 2 if quick else 40),
+                                  (10e6, 1 if quick else 4, 1 if quick else 16)):
             ae = _recording(folder, f"ae-{ae_fs:g}", "ae", ae_fs, RECORDING_SECONDS, 2)
-            best, tried = _held(folder, ae, ae_fs, vs, start, top)
+            best, tried = _held(folder, ae, ae_fs, vs, start, top, seconds)
             n = best.channels if best else 0
             results.append(Result(
                 SUITE, f"AE channels at {ae_fs / 1e6:g} MHz (+ as many VS at 25.6 kHz) held in "
                 "real time, all outputs", n, "channels", f"{TARGET} AE at 2 MHz", n / TARGET,
                 1.0 if ae_fs == 2e6 else None,
-                note=f"held: 0 dropped, lag < {MAX_LAG:g} s over {RUN_SECONDS:g} s after "
-                f"{WARM_UP:g} s; {_note(tried)}"))
-            if best is None:
-                continue
-            rates = {1: [], 2: []}
+                note=f"held: 0 dropped, lag < {MAX_LAG:g} s over {seconds:g} s after "
+                f"{WARM_UP:g} s; CAN only up to {CAN_CHANNELS} channels; {_note(tried)}"))
+            # the promised load at 2 MHz, the largest held (or one channel) at 10 MHz
+            m = (2 if quick else TARGET) if ae_fs == 2e6 else max(n, 1)
+            rates: dict[int, list[Run]] = {1: [], 2: []}
             for _ in range(1 if quick else 3):
-                for w in (1, 2):
-                    rates[w].append(_run(folder, n, ae, ae_fs, vs, paced=False, workers=w))
+                for w in (1, 2):  # alternating, so that load from others weighs on both
+                    rates[w].append(_run(folder, m, ae, ae_fs, vs, paced=False, workers=w))
             for w, runs in rates.items():
                 rate = statistics.median(r.rate for r in runs)
                 results.append(Result(
-                    SUITE, f"rate of {n} AE at {ae_fs / 1e6:g} MHz + {n} VS as fast as "
-                    f"possible, {w} worker{'s' * (w > 1)}", rate, "stream s / s", "real time",
-                    rate, note=f"{len(runs)} runs: " + ", ".join(f"{r.rate:.2f}x at "
-                    f"{r.cpu:.2f} cores, others {r.others:.2f}" for r in runs)))
-            pairs = [(b.rate / a.rate) / 2 for a, b in zip(rates[1], rates[2], strict=True)]
+                    SUITE, f"rate of {m} AE at {ae_fs / 1e6:g} MHz + {m} VS as fast as "
+                    f"possible, {w} worker{'s' * (w > 1)}", rate, "× real time", "real time",
+                    rate, note=f"median of {len(runs)}: " + ", ".join(
+                        f"{r.rate:.2f}x at {r.cpu:.2f} cores, others {r.others:.2f}"
+                        for r in runs)))
+            pairs = [b.rate / a.rate / 2 for a, b in zip(rates[1], rates[2], strict=True)]
             eff = statistics.median(pairs)
             results.append(Result(
-                SUITE, f"parallel efficiency on 2 workers, {n} AE at {ae_fs / 1e6:g} MHz + {n} "
+                SUITE, f"parallel efficiency on 2 workers, {m} AE at {ae_fs / 1e6:g} MHz + {m} "
                 "VS", 100 * eff, "%", "twice the rate of one worker", eff,
                 0.8 if ae_fs == 2e6 else None,
-                note=f"{len(pairs)} alternating pairs: "
+                note=f"median of {len(pairs)} alternating pairs: "
                 f"{', '.join(f'{100 * p:.0f} %' for p in pairs)}; {cores()} cores here"))
     return results

@@ -1,0 +1,27 @@
+"""`gearwatch bench scale --quick` runs end to end (figures are checked for shape, not speed)."""
+
+import json
+import subprocess
+import sys
+
+
+def test_bench_scale_reports_every_figure():
+    proc = subprocess.run([sys.executable, "-m", "monitor", "bench", "scale", "--quick",
+                           "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    results = {r["name"]: r for r in json.loads(proc.stdout)}
+    assert set(results) == {
+        "fleet view of 50 rigs: alarm latency raise → fleet, median",
+        "fleet view of 50 rigs: alarms lost or shown twice across a router restart",
+        "AE channels at 2 MHz (+ as many VS at 25.6 kHz) held in real time, all outputs",
+        "AE channels at 10 MHz (+ as many VS at 25.6 kHz) held in real time, all outputs",
+        "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 1 worker",
+        "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 2 workers",
+        "parallel efficiency on 2 workers, 2 AE at 2 MHz + 2 VS",
+        "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 1 worker",
+        "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 2 workers",
+        "parallel efficiency on 2 workers, 1 AE at 10 MHz + 1 VS"}
+    assert all(r["ratio"] is not None for r in results.values())
+    assert results["fleet view of 50 rigs: alarms lost or shown twice across a router "
+                   "restart"]["value"] == 0
+    assert all(r["value"] > 0 for name, r in results.items() if name.startswith("rate"))
