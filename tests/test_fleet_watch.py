@@ -56,11 +56,15 @@ def start_router(endpoint: str) -> subprocess.Popen:
     return proc
 
 
-def stop(proc: subprocess.Popen) -> str:
+def stop(proc: subprocess.Popen) -> tuple[int, str]:
+    """SIGTERM, then SIGKILL after 30 s; the exit status and output."""
     proc.send_signal(signal.SIGTERM)
-    out, _ = proc.communicate(timeout=30)
-    assert proc.returncode == 0, out
-    return out
+    try:
+        out, _ = proc.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate(timeout=10)
+    return proc.returncode, out
 
 
 def journaled(state: Path) -> dict[str, float]:
@@ -90,7 +94,7 @@ def test_rigs_through_a_router_that_restarts_reach_the_fleet_once_each(tmp_path)
 
         assert wait_for(lambda: all(map(alarmed, RIGS)), 120), shown
         # the router goes away while the rigs run on and raise more alarms
-        stop(router)
+        assert stop(router)[0] == 0
         gone = time.time()
         assert wait_for(lambda: not any(r.alive for r in fleet.rigs.values()), 10)
         time.sleep(2.0)
@@ -109,8 +113,10 @@ def test_rigs_through_a_router_that_restarts_reach_the_fleet_once_each(tmp_path)
         assert wait_for(lambda: {i for i, _ in shown} == set(raised), 20)
     finally:
         watcher.close()
-        outs = {name: stop(proc) for name, proc in daemons.items()}
+        ends = {name: stop(proc) for name, proc in daemons.items()}
         stop(router)
+    for name, (status, out) in ends.items():
+        assert status == 0, f"{name}: {out}"
     ids = [i for i, _ in shown]
     assert len(ids) == len(set(ids)), "an alarm was shown twice"
     print(len(raised), "alarms,", sum(gone < t < back for t in raised.values()),
@@ -120,4 +126,4 @@ def test_rigs_through_a_router_that_restarts_reach_the_fleet_once_each(tmp_path)
     assert [r["rig"] for r in snapshot["rigs"]] == list(RIGS)
     for rig in snapshot["rigs"]:
         (vs,) = rig["channels"]
-        assert vs["mode"] == "armed" and vs["health"] == "ok", outs
+        assert vs["mode"] == "armed" and vs["health"] == "ok"

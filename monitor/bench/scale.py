@@ -5,7 +5,8 @@ The load is N acoustic-emission channels at 2 MHz (then 10 MHz) with as many vib
 at 25.6 kHz, each channel its own replay source of a shared recording (noise, then bursts of
 impacts: alarms rise and clear) in 10 ms blocks, ``coefficients`` mode, thresholds learned
 from the first second (model-free), every output on: a Zenoh peer on 127.0.0.1 with features,
-a virtual CAN bus and a rerun recording of signals, bands and features.
+a virtual CAN bus and a rerun recording of signals, bands and features (at 2 MHz also with
+rerun recording features, alarms and states only: its signal logging is most of the work).
 
 - **Held in real time**: the largest N (in steps of `STEP`) whose sources, paced at real time,
   run for `RUN_SECONDS` of stream with no sample dropped and no channel more than `MAX_LAG`
@@ -93,7 +94,8 @@ def _alias(path: Path, channel: str) -> Path:
     return link
 
 
-def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool) -> dict:
+def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
+            signals: bool = True) -> dict:
     sources, channels = {}, {}
     for kind, path, fs, levels in (("ae", ae, ae_fs, 9), ("vs", vs, VS_FS, 6)):
         for i in range(n):
@@ -105,7 +107,7 @@ def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool)
             channels[name] = {"source": name, "levels": levels, "band_signal": "coefficients"}
     outputs = {
         "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
-        "rerun": {"path": str(folder / "scale.rrd")},
+        "rerun": {"path": str(folder / "scale.rrd"), "signals": signals, "bands": signals},
     }
     if len(channels) <= CAN_CHANNELS:
         outputs["can"] = {"interface": "virtual", "channel": "gearwatch-bench-scale"}
@@ -119,12 +121,13 @@ def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool)
 
 
 def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
-         workers: int | None, seconds: float = RUN_SECONDS) -> Run:
+         workers: int | None, seconds: float = RUN_SECONDS, signals: bool = True) -> Run:
     """One daemon over ``n`` channels of each kind: paced at real time for ``seconds`` of
     stream after the warm-up (looping the recordings; stopped early once it drops samples or
     lags far behind), or once through them as fast as possible (from the first block
-    processed to the last)."""
-    daemon = Daemon(from_dict(_config(folder, n, ae, ae_fs, vs, paced)), workers=workers)
+    processed to the last); ``signals``: rerun records the raw and band signals too."""
+    daemon = Daemon(from_dict(_config(folder, n, ae, ae_fs, vs, paced, signals)),
+                    workers=workers)
     stats, handle = daemon.rig.stats, daemon.rig.handle
     proc = psutil.Process()
     marks: list[tuple[float, float, float, float]] = []  # wall, stream, own CPU, busy CPU s
@@ -165,14 +168,15 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
 
 
 def _held(folder: Path, ae: Path, ae_fs: float, vs: Path, start: int, top: int,
-          seconds: float) -> tuple[Run | None, list[Run]]:
+          seconds: float, signals: bool = True) -> tuple[Run | None, list[Run]]:
     """The largest N up to ``top`` held in real time: doubled from ``start`` until it is not,
     then bisected to `STEP`; with every run tried, in order."""
     runs: dict[int, Run] = {}
 
     def held(n: int) -> bool:
         if n not in runs:
-            runs[n] = _run(folder, n, ae, ae_fs, vs, paced=True, workers=None, seconds=seconds)
+            runs[n] = _run(folder, n, ae, ae_fs, vs, paced=True, workers=None, seconds=seconds,
+                           signals=signals)
         return runs[n].held
 
     lo, hi, n = 0, top + STEP, start
@@ -189,9 +193,21 @@ def _held(folder: Path, ae: Path, ae_fs: float, vs: Path, start: int, top: int,
     return runs.get(lo), list(runs.values())
 
 
+def _held_result(ae_fs: float, outputs: str, n: int, tried: list[Run], seconds: float
+                 ) -> Result:
+    return Result(
+        SUITE, f"AE channels at {ae_fs / 1e6:g} MHz (+ as many VS at 25.6 kHz) held in real "
+        f"time, {outputs}", n, "channels", f"{TARGET} AE at 2 MHz", n / TARGET,
+        1.0 if ae_fs == 2e6 else None,
+        note=f"held: 0 dropped, lag < {MAX_LAG:g} s over {seconds:g} s after {WARM_UP:g} s; "
+        f"CAN only up to {CAN_CHANNELS} channels; {_note(tried)}")
+
+
 def _note(runs: list[Run]) -> str:
     return "; ".join(f"N = {r.channels}: lag {r.lag:.2f} s, dropped {r.dropped}, "
-                     f"{r.cpu:.2f} cores, others {r.others:.2f} cores" for r in runs)
+                     f"{r.cpu:.2f} cores, others {r.others:.2f} cores" if r.held else
+                     f"N = {r.channels}: stopped at lag {r.lag:.2f} s, dropped {r.dropped}"
+                     for r in runs)
 
 
 FABRIC_RIGS = 50
@@ -354,12 +370,12 @@ def run(quick: bool = False) -> list[Result]:
             ae = _recording(folder, f"ae-{ae_fs:g}", "ae", ae_fs, RECORDING_SECONDS, 2)
             best, tried = _held(folder, ae, ae_fs, vs, start, top, seconds)
             n = best.channels if best else 0
-            results.append(Result(
-                SUITE, f"AE channels at {ae_fs / 1e6:g} MHz (+ as many VS at 25.6 kHz) held in "
-                "real time, all outputs", n, "channels", f"{TARGET} AE at 2 MHz", n / TARGET,
-                1.0 if ae_fs == 2e6 else None,
-                note=f"held: 0 dropped, lag < {MAX_LAG:g} s over {seconds:g} s after "
-                f"{WARM_UP:g} s; CAN only up to {CAN_CHANNELS} channels; {_note(tried)}"))
+            results.append(_held_result(ae_fs, "all outputs", n, tried, seconds))
+            if ae_fs == 2e6:
+                features = _held(folder, ae, ae_fs, vs, start, top, seconds, signals=False)
+                results.append(_held_result(
+                    ae_fs, "rerun without signals", features[0].channels if features[0] else 0,
+                    features[1], seconds))
             # the promised load at 2 MHz, the largest held (or one channel) at 10 MHz
             m = (2 if quick else TARGET) if ae_fs == 2e6 else max(n, 1)
             rates: dict[int, list[Run]] = {1: [], 2: []}
