@@ -20,10 +20,13 @@ def test_bench_scale_reports_every_figure():
         "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 1 worker",
         "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 2 workers",
         "parallel efficiency on 2 workers, 2 AE at 2 MHz + 2 VS",
+        "serial share of one worker's time, 2 AE at 2 MHz + 2 VS",
         "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 1 worker",
         "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 2 workers",
-        "parallel efficiency on 2 workers, 1 AE at 10 MHz + 1 VS"}
+        "parallel efficiency on 2 workers, 1 AE at 10 MHz + 1 VS",
+        "serial share of one worker's time, 1 AE at 10 MHz + 1 VS"}
     assert all(r["ratio"] is not None for r in results.values())
     assert results["fleet view of 50 rigs: alarms lost or shown twice across a router "
                    "restart"]["value"] == 0
     assert all(r["value"] > 0 for name, r in results.items() if name.startswith("rate"))
+    assert all(0 < r["value"] < 100 for name, r in results.items() if name.startswith("serial"))

@@ -15,7 +15,10 @@ rerun recording features, alarms and states only: its signal logging is most of 
 - **Rate**: the same load replayed as fast as it is taken, in stream seconds per wall second
   (a ratio to real time, every channel together), with one worker and with one per core.
   **Parallel efficiency** is the rate with two workers over twice the rate with one; runs
-  alternate and repeat, and the spread is in the note.
+  alternate and repeat, and the spread is in the note. The **serial share** P is the part of
+  one worker's time spent outside the DSP kernels that release the GIL (timed around each
+  kernel call in a run of its own with one worker): two workers can reach at most
+  1 / (1 + P) of twice the rate, whatever the machine's load.
 
 - **Fabric**: `FABRIC_RIGS` rig publishers (each the monitor's own outputs: an alarm journal
   and a Zenoh client session) send features at 10 Hz and alarms in bursts through one Zenoh
@@ -29,6 +32,7 @@ took meanwhile (the whole machine's busy share less this process's).
 
 from __future__ import annotations
 
+import contextlib
 import random
 import statistics
 import tempfile
@@ -44,6 +48,8 @@ import zenoh
 from monitor.bench import Result
 from monitor.bench.daemon import _recording
 from monitor.cli.router import router_config
+from monitor.detection import health
+from monitor.dsp import dwt, features
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.events import Alarm
@@ -76,10 +82,39 @@ class Run:
     rate: float  # stream s per wall s, every channel
     cpu: float  # this process's CPU s per wall s
     others: float  # other processes' CPU s per wall s (cores)
+    serial: float | None = None  # share of the workers' time outside GIL-free kernels
 
     @property
     def held(self) -> bool:
         return self.dropped == 0 and self.lag < MAX_LAG
+
+
+#: The DSP kernels that release the GIL, by module: what two workers can run at once.
+KERNELS = ((dwt, "_analysis"), (dwt, "_split"), (features, "_advance"),
+           (health, "_block_stats"))
+
+
+@contextlib.contextmanager
+def _kernel_clock():
+    """Wall time spent in `KERNELS` while the block runs, s (``clock[0]``)."""
+    clock, saved = [0.0], [(m, n, getattr(m, n)) for m, n in KERNELS]
+
+    def timed(kernel):
+        def call(*args):
+            t0 = time.perf_counter()
+            try:
+                return kernel(*args)
+            finally:
+                clock[0] += time.perf_counter() - t0
+        return call
+
+    for module, name, kernel in saved:
+        setattr(module, name, timed(kernel))
+    try:
+        yield clock
+    finally:
+        for module, name, kernel in saved:
+            setattr(module, name, kernel)
 
 
 def _alias(path: Path, channel: str) -> Path:
@@ -121,11 +156,13 @@ def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
 
 
 def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
-         workers: int | None, seconds: float = RUN_SECONDS, signals: bool = True) -> Run:
+         workers: int | None, seconds: float = RUN_SECONDS, signals: bool = True,
+         kernels: bool = False) -> Run:
     """One daemon over ``n`` channels of each kind: paced at real time for ``seconds`` of
     stream after the warm-up (looping the recordings; stopped early once it drops samples or
     lags far behind), or once through them as fast as possible (from the first block
-    processed to the last); ``signals``: rerun records the raw and band signals too."""
+    processed to the last); ``signals``: rerun records the raw and band signals too;
+    ``kernels``: time the kernels for `Run.serial`."""
     daemon = Daemon(from_dict(_config(folder, n, ae, ae_fs, vs, paced, signals)),
                     workers=workers)
     stats, handle = daemon.rig.stats, daemon.rig.handle
@@ -152,19 +189,25 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
         elif done and not all(s.ended for s in stats.values()):
             mark()  # CPU shares while the load runs
 
+    busy = [0.0]  # wall s in `RigMonitor.handle`, every worker
+
     def timed(block, spec):
+        t0 = time.perf_counter()
         result = handle(block, spec)
+        busy[0] += time.perf_counter() - t0
         done.append(time.monotonic())
         return result
 
     daemon.rig.handle = timed
-    daemon.run(state_interval=0.5, tick=tick)
+    with _kernel_clock() if kernels else contextlib.nullcontext([None]) as clock:
+        daemon.run(state_interval=0.5, tick=tick)
     if len(marks) < 2:
         raise RuntimeError(f"the daemon ended before its load was measured ({n} channels)")
     (w0, t0, c0, b0), (w1, t1, c1, b1) = marks[0], marks[-1]
     rate = (t1 - t0) / (w1 - w0) if paced else RECORDING_SECONDS / (max(done) - min(done))
+    serial = None if clock[0] is None else 1.0 - clock[0] / busy[0]
     return Run(n, lag[0], sum(s.dropped_samples for s in stats.values()), rate,
-               (c1 - c0) / (w1 - w0), max(0.0, (b1 - b0 - (c1 - c0)) / (w1 - w0)))
+               (c1 - c0) / (w1 - w0), max(0.0, (b1 - b0 - (c1 - c0)) / (w1 - w0)), serial)
 
 
 def _held(folder: Path, ae: Path, ae_fs: float, vs: Path, start: int, top: int,
@@ -392,10 +435,17 @@ def run(quick: bool = False) -> list[Result]:
                         for r in runs)))
             pairs = [b.rate / a.rate / 2 for a, b in zip(rates[1], rates[2], strict=True)]
             eff = statistics.median(pairs)
+            timed = _run(folder, m, ae, ae_fs, vs, paced=False, workers=1, kernels=True)
             results.append(Result(
                 SUITE, f"parallel efficiency on 2 workers, {m} AE at {ae_fs / 1e6:g} MHz + {m} "
                 "VS", 100 * eff, "%", "twice the rate of one worker", eff,
                 0.8 if ae_fs == 2e6 else None,
                 note=f"median of {len(pairs)} alternating pairs: "
                 f"{', '.join(f'{100 * p:.0f} %' for p in pairs)}; {cores()} cores here"))
+            results.append(Result(
+                SUITE, f"serial share of one worker's time, {m} AE at {ae_fs / 1e6:g} MHz + {m} "
+                "VS", 100 * timed.serial, "%", "best 2-worker efficiency 1 / (1 + P)",
+                1.0 / (1.0 + timed.serial), 0.8 if ae_fs == 2e6 else None,
+                note="outside the GIL-free kernels (DWT, features, health): the detector, "
+                "the outputs (rerun's signal envelopes among them), the hand-over"))
     return results
