@@ -95,5 +95,6 @@ def test_an_unknown_suite_is_a_one_line_error():
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
-        "gearwatch: error: unknown bench suite 'nosuch'; choose from dsp, model, drivers, daemon"
+        "gearwatch: error: unknown bench suite 'nosuch'; choose from dsp, model, drivers, daemon, "
+        "scale"
     ]

@@ -36,4 +36,4 @@ def test_user_mistakes_are_one_line():
     proc = gearwatch("bench", "nosuchsuite")
     assert proc.returncode == 2
     assert proc.stderr.strip() == ("gearwatch: error: unknown bench suite 'nosuchsuite'; "
-                                   "choose from dsp, model, drivers, daemon")
+                                   "choose from dsp, model, drivers, daemon, scale")

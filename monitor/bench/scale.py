@@ -186,8 +186,6 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
             if marks and (slowest >= WARM_UP + seconds or lost):
                 mark()
                 daemon.stop_event.set()
-        elif done and not all(s.ended for s in stats.values()):
-            mark()  # CPU shares while the load runs
 
     busy = [0.0]  # wall s in `RigMonitor.handle`, every worker
 
@@ -195,12 +193,16 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
         t0 = time.perf_counter()
         result = handle(block, spec)
         busy[0] += time.perf_counter() - t0
+        if not done and not paced:
+            mark()  # CPU from the first block on, to the daemon's end
         done.append(time.monotonic())
         return result
 
     daemon.rig.handle = timed
     with _kernel_clock() if kernels else contextlib.nullcontext([None]) as clock:
         daemon.run(state_interval=0.5, tick=tick)
+    if not paced and marks:
+        mark()
     if len(marks) < 2:
         raise RuntimeError(f"the daemon ended before its load was measured ({n} channels)")
     (w0, t0, c0, b0), (w1, t1, c1, b1) = marks[0], marks[-1]
