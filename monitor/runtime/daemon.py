@@ -101,7 +101,7 @@ class Daemon:
         self.fatal: BaseException | None = None  # what stopped the daemon; `run` raises it
         self.queues = {name: queue.Queue(maxsize=ch["queue_blocks"])
                        for name, ch in config.channels.items()}
-        self._ready: queue.SimpleQueue[str] = queue.SimpleQueue()  # channels for the pool
+        self._ready: queue.Queue[str] = queue.Queue()  # channels for the pool
         self._queued: set[str] = set()  # channels in `_ready` or at a worker now
         self._queued_lock = threading.Lock()
         self.specs = {}
