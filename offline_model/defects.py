@@ -1,4 +1,5 @@
-"""Tooth defects: tip removal, root crack and pitting on any tooth of either gear.
+"""Tooth defects (tip removal, root crack and pitting on any tooth of either gear) and an
+added shaft unbalance.
 
 A defect acts on one tooth, so it meets the mesh once per revolution of its gear. Each defect
 tells the mesh-stiffness builder two things: how much of that tooth's tip is gone
@@ -14,6 +15,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -172,6 +174,53 @@ class Pitting:
                 f"tooth {self.tooth}")
 
 
+@dataclass(frozen=True)
+class Imbalance:
+    """An unbalance added to one shaft: ``g_mm`` (mass × radius, g·mm) at ``phase_deg`` from
+    its gear's angle zero, on top of the rig's residual one.
+
+    Not a tooth defect: the mesh stiffness ignores it; the dynamics add its rotating force
+    U ω² to the gear centre (`offline_model.dynamics`).
+    """
+
+    g_mm: float
+    gear: int = 1
+    phase_deg: float = 0.0
+
+    kind = "imbalance"
+    unit = "g·mm"
+    tooth = 0  # a shaft has no teeth; tooth 0 satisfies the tooth checks
+
+    def __post_init__(self):
+        _check_tooth(self.gear, 0)
+        if not self.g_mm >= 0:
+            raise ConfigError(f"expected an unbalance >= 0 g·mm, got {self.g_mm!r}",
+                              key="g_mm")
+
+    @property
+    def size(self) -> float:
+        return float(self.g_mm)
+
+    @property
+    def unbalance(self) -> float:
+        """kg·m."""
+        return self.g_mm * 1e-6
+
+    @property
+    def phase(self) -> float:
+        """rad."""
+        return math.radians(self.phase_deg)
+
+    def tip_loss(self, pair) -> float:
+        return 0.0
+
+    def stiffness_factor(self, pair, r) -> np.ndarray:
+        return np.ones_like(np.asarray(r, dtype=float))
+
+    def __str__(self) -> str:
+        return f"unbalance {self.g_mm:g} g·mm at {self.phase_deg:g}° on shaft {self.gear}"
+
+
 #: The default cases of the diagnostic algorithm. The tip removals are the paper's (1 and
 #: 2 mm off one tooth of the driving gear); the 1 mm root crack loses about a third of the
 #: tooth's stiffness; the pitting is the typical band just below the pitch line, half the
@@ -182,13 +231,17 @@ CASES: dict[str, tuple] = {
     "tip_2mm": (TipRemoval(2.0),),
     "crack": (Crack(depth_mm=1.0),),
     "pitting": (Pitting(0.5, r_from_mm=-1.5, r_to_mm=0.0),),
+    # 5 g at 50 mm on the driving shaft: with the paper rig's residual 40 g·mm (G6.3) about
+    # balance grade G45, a rotor that has lost a balance weight or gathered dirt
+    "imbalance": (Imbalance(250.0),),
 }
 
 
 @dataclass(frozen=True)
 class CaseInfo:
     """What a case is: ``kind`` is "healthy", a defect kind or "mixed"; ``size`` the size of
-    its largest defect in ``unit`` (mm for tip removal and crack depth, a fraction otherwise).
+    its largest defect in ``unit`` (mm for tip removal and crack depth, g·mm for an
+    unbalance, a fraction otherwise).
     """
 
     name: str

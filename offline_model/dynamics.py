@@ -16,6 +16,12 @@ displacements in eq. 3; the back flank's line of action is the mirror image abou
 centres, so there the radial projection changes sign. Back-flank (rattle) contact uses the
 same stiffness table, as the flanks are alike.
 
+Each shaft may carry an unbalance U (kg·m) at a phase β to its gear's angle: the gear centre
+feels U ω² along (cos(φ + β), sin(φ + β)) in the (horizontal, vertical) plane (the unbalance's
+own weight torque, U g ≈ 4e-4 N·m for a balance grade G6.3, is left out). The direction is
+turned by each step's rotation instead of calling cos and sin every step (an error of 2e-3 rad
+over an hour at 1487 rpm), and set exactly whenever the state or the unbalance is set.
+
 Bearings follow eqs. 17–18 per coordinate, with the damping scaled by the penetration rate
 at the start of each contact (Lankarani–Nikravesh), never below ``impact_velocity``. The
 housings sit on a linear spring and damper, their motion measured from rest under their own
@@ -27,11 +33,14 @@ controller's reference and the load torque are parameters that may ramp linearly
 rate inside a run (`GearModel.set_speed_reference`, `GearModel.set_load_torque`), so a test
 rig changing its operating point is followed without a restart.
 
-Integration is the explicit leapfrog (velocity Verlet) at a fixed step, compiled with numba.
+Integration is the explicit leapfrog (velocity Verlet) at a fixed step, compiled with numba
+(``error_model="numpy"``: divisions carry no Python zero-division check, the divisors are
+masses, inertias and a centre distance).
 """
 
 from __future__ import annotations
 
+import cmath
 import math
 
 import numpy as np
@@ -52,17 +61,20 @@ INTEGRAL = 2 * N_DOF
 (P_RB1, P_RB2, P_A0, P_ERR, P_D0, P_CM, P_JM, P_J1, P_J2, P_JL, P_M1, P_M2, P_K1, P_C1,
  P_K2, P_C2, P_KB, P_DB, P_AB, P_VMIN, P_MH, P_KH, P_CH, P_KIND, P_SYNC, P_TK, P_SK,
  P_WREF, P_KP, P_KI, P_TL, P_G, P_STEP, P_NTAB, P_IJM, P_IJ1, P_IJ2, P_IJL, P_IM1, P_IM2,
- P_IMH, P_ISTEP, P_DWREF, P_DTL) = range(44)
-N_PARAM = 44
+ P_IMH, P_ISTEP, P_DWREF, P_DTL, P_U1, P_U2, P_BETA1, P_BETA2) = range(48)
+N_PARAM = 48
 
 # mesh record columns
-MESH_COLUMNS = ("force", "te", "deflection", "stiffness", "contact", "speed")
+MESH_COLUMNS = ("force", "te", "deflection", "stiffness", "contact", "speed", "journals")
 # rows of the per-step record: housing accelerations (m/s²), the output shaft's torque
-# (N·m, positive when it drives the load), gear 1's angle (rad, whole turns unwound)
-STEP_ROWS = ("acc1", "acc2", "torque", "angle")
+# (N·m, positive when it drives the load), gear 1's angle (rad, whole turns unwound), the
+# mesh force (N)
+STEP_ROWS = ("acc1", "acc2", "torque", "angle", "force")
+
+jit = njit(cache=True, error_model="numpy")
 
 
-@njit(cache=True)
+@jit
 def _bearing(x, v, clearance, kb, ab, vin):
     """Eq. 17–18 force on the journal for relative displacement x and velocity v."""
     if x > clearance:
@@ -76,7 +88,7 @@ def _bearing(x, v, clearance, kb, ab, vin):
     return 0.0
 
 
-@njit(cache=True)
+@jit
 def _grid(phi1, p):
     """Table index and interpolation weight of gear-1 angle ``phi1``."""
     u = phi1 * p[P_ISTEP]
@@ -91,18 +103,18 @@ def _grid(phi1, p):
     return i, u - f
 
 
-@njit(cache=True)
+@jit
 def _lookup(table, phi1, p):
     i, w = _grid(phi1, p)
     return table[i] + w * (table[i + 1] - table[i])
 
 
-@njit(cache=True)
+@jit
 def _count(table, phi1, p):
     return table[_grid(phi1, p)[0]]
 
 
-@njit(cache=True)
+@jit
 def _motor_torque(y, p):
     w = y[N_DOF + PHI_M]
     if p[P_KIND] == 0.0:
@@ -111,7 +123,7 @@ def _motor_torque(y, p):
     return min(max(t, -p[P_TK]), p[P_TK])
 
 
-@njit(cache=True)
+@jit
 def mesh_state(y, p, ktab):
     """Mesh quantities at state ``y``: (F, δ, δ̃, k, s, c, contact side).
 
@@ -158,9 +170,17 @@ def mesh_state(y, p, ktab):
     return f, delta, dtil, k, sr, ct, side
 
 
-@njit(cache=True)
-def rhs(y, p, ktab, vin, dy):
-    """Write dy/dt of state ``y`` into ``dy``; ``vin`` are the bearings' impact rates."""
+@jit
+def rotations(y, p):
+    """cos and sin of each unbalance's angle φ + β: (c1, s1, c2, s2), gear 1 then gear 2."""
+    a1, a2 = y[PHI_1] + p[P_BETA1], y[PHI_2] + p[P_BETA2]
+    return math.cos(a1), math.sin(a1), math.cos(a2), math.sin(a2)
+
+
+@jit
+def rhs(y, p, ktab, vin, c1, s1, c2, s2, dy):
+    """Write dy/dt of state ``y`` into ``dy`` and return the mesh force (N); ``vin`` are the
+    bearings' impact rates, (c1, s1), (c2, s2) the unbalances' directions (`rotations`)."""
     v = N_DOF
     for i in range(N_DOF):
         dy[i] = y[v + i]
@@ -177,17 +197,20 @@ def rhs(y, p, ktab, vin, dy):
     dy[v + PHI_2] = (-f * p[P_RB2] - t2) * p[P_IJ2]
     dy[v + PHI_L] = (t2 + p[P_TL]) * p[P_IJL]
     g = p[P_G]
-    dy[v + Q1] = (f * st + fb1) * p[P_IM1]  # eq. 19
-    dy[v + Q2] = (-f * ct + fb2) * p[P_IM1] - g  # eq. 20
-    dy[v + Q3] = (-f * st + fb3) * p[P_IM2]  # eq. 21
-    dy[v + Q4] = (f * ct + fb4) * p[P_IM2] - g  # eq. 22
+    u1 = p[P_U1] * y[v + PHI_1] * y[v + PHI_1]
+    u2 = p[P_U2] * y[v + PHI_2] * y[v + PHI_2]
+    dy[v + Q1] = (f * st + fb1 + u1 * c1) * p[P_IM1]  # eq. 19
+    dy[v + Q2] = (-f * ct + fb2 + u1 * s1) * p[P_IM1] - g  # eq. 20
+    dy[v + Q3] = (-f * st + fb3 + u2 * c2) * p[P_IM2]  # eq. 21
+    dy[v + Q4] = (f * ct + fb4 + u2 * s2) * p[P_IM2] - g  # eq. 22
     kh, ch, imh = p[P_KH], p[P_CH], p[P_IMH]
     dy[v + Z1] = (-fb2 - kh * y[Z1] - ch * y[v + Z1]) * imh
     dy[v + Z2] = (-fb4 - kh * y[Z2] - ch * y[v + Z2]) * imh
     dy[INTEGRAL] = p[P_WREF] - y[v + PHI_M]
+    return f
 
 
-@njit(cache=True)
+@jit
 def _update_impacts(y, p, vin, touching):
     """Record the penetration rate of every bearing contact that has just begun."""
     v = N_DOF
@@ -207,7 +230,7 @@ def _update_impacts(y, p, vin, touching):
         touching[j] = now
 
 
-@njit(cache=True)
+@jit
 def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase,
               steps, mesh):
     """Advance state ``y`` by ``n_steps`` leapfrog steps of ``dt`` seconds, in place.
@@ -215,8 +238,10 @@ def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase
     Kick–drift–kick (velocity Verlet): half a step of acceleration, a full step of position,
     one right-hand side, half a step of acceleration. The damping forces are evaluated with
     the half-step velocity, a relative error of order ζ ω dt (≈ 1e-3 here). ``a`` holds the
-    last right-hand side and is carried between calls, so the result does not depend on how
-    a run is chunked. One right-hand side per step, symplectic for the undamped system.
+    last right-hand side (and, past the state, the mesh force it found and the unbalances'
+    directions) and is carried between calls, so the result does not depend on how a run is
+    chunked. One right-hand
+    side per step, symplectic for the undamped system.
     The speed reference and the load torque in ``p`` move by their rates every step.
 
     Writes the `STEP_ROWS` at the start of every step into ``steps`` (rows × n_steps) and,
@@ -226,12 +251,14 @@ def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase
     v = N_DOF
     h = 0.5 * dt
     rows = 0
+    c1, s1, c2, s2 = a[N_STATE + 1], a[N_STATE + 2], a[N_STATE + 3], a[N_STATE + 4]
     for s in range(n_steps):
         steps[0, s] = a[v + Z1]
         steps[1, s] = a[v + Z2]
         steps[2, s] = -(p[P_K2] * (y[PHI_2] - y[PHI_L])
                         + p[P_C2] * (y[v + PHI_2] - y[v + PHI_L]))
         steps[3, s] = y[PHI_1]
+        steps[4, s] = a[N_STATE]
         if phase == 0:
             f, delta, dtil, k, _, _, side = mesh_state(y, p, ktab)
             mesh[rows, 0] = f
@@ -240,6 +267,7 @@ def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase
             mesh[rows, 3] = k
             mesh[rows, 4] = side * _count(ctab, y[PHI_1], p)
             mesh[rows, 5] = y[v + PHI_1]
+            mesh[rows, 6] = 4 - np.sum(touching)
             rows += 1
             phase = mesh_every
         phase -= 1
@@ -247,13 +275,19 @@ def integrate(y, a, vin, touching, p, ktab, ctab, dt, n_steps, mesh_every, phase
             y[v + i] += h * a[v + i]
         for i in range(N_DOF):
             y[i] += dt * y[v + i]
+        # turn the unbalances by this step's rotation (error O(d³) per step)
+        d1, d2 = dt * y[v + PHI_1], dt * y[v + PHI_2]
+        h1, h2 = 1.0 - 0.5 * d1 * d1, 1.0 - 0.5 * d2 * d2
+        c1, s1 = c1 * h1 - s1 * d1, s1 * h1 + c1 * d1
+        c2, s2 = c2 * h2 - s2 * d2, s2 * h2 + c2 * d2
         p[P_WREF] += dt * p[P_DWREF]
         p[P_TL] += dt * p[P_DTL]
         y[INTEGRAL] += dt * (p[P_WREF] - y[v + PHI_M])
-        rhs(y, p, ktab, vin, a)
+        a[N_STATE] = rhs(y, p, ktab, vin, c1, s1, c2, s2, a)
         for i in range(N_DOF):
             y[v + i] += h * a[v + i]
         _update_impacts(y, p, vin, touching)
+    a[N_STATE + 1], a[N_STATE + 2], a[N_STATE + 3], a[N_STATE + 4] = c1, s1, c2, s2
     return rows, phase
 
 
@@ -281,12 +315,15 @@ class GearModel:
 
     def __init__(self, rig: Rig, defects=(), stiffness: MeshStiffness | None = None):
         self.rig = rig
+        self.defects = tuple(defects)
         self.set_stiffness(stiffness or mesh_stiffness(rig.pair, defects))
         self.p = self._parameters()
+        self._set_unbalance(self.p)
         self.y = self.static_state()
         self.vin = np.empty(4)
         self.touching = np.zeros(4, dtype=np.bool_)
-        self.a = np.zeros(N_STATE)
+        # the last right-hand side, then its mesh force and the unbalances' (cos, sin)
+        self.a = np.zeros(N_STATE + 5)
         self.set_state(self.y)
         self.t = 0.0
 
@@ -296,7 +333,18 @@ class GearModel:
         self.vin[:] = self.rig.impact_velocity
         self.touching[:] = False
         _update_impacts(self.y, self.p, self.vin, self.touching)
-        rhs(self.y, self.p, self._ktab, self.vin, self.a)
+        self.a[N_STATE + 1:] = rotations(self.y, self.p)
+        self.a[N_STATE] = self._rate(self.y, self.a)
+
+    def _rate(self, y: np.ndarray, dy: np.ndarray) -> float:
+        return rhs(y, self.p, self._ktab, self.vin, *rotations(y, self.p), dy)
+
+    def rate(self, y: np.ndarray) -> np.ndarray:
+        """dy/dt at state ``y`` with the bearings' current impact rates (for other
+        integrators)."""
+        dy = np.empty(N_STATE)
+        self._rate(np.asarray(y, dtype=float), dy)
+        return dy
 
     def set_stiffness(self, stiffness: MeshStiffness) -> None:
         """Swap the mesh stiffness table (a defect appears or changes); state is kept."""
@@ -305,6 +353,32 @@ class GearModel:
         self._ctab = np.ascontiguousarray(stiffness.contacts, dtype=float)
         if hasattr(self, "p"):
             self._set_table(self.p)
+
+    def set_defects(self, defects, stiffness: MeshStiffness | None = None) -> None:
+        """Change the defects from the next step on (tooth defects through the mesh
+        stiffness, ``stiffness`` if it is given already; added unbalances through the shaft
+        forces); the state is kept."""
+        self.defects = tuple(defects)
+        self.set_stiffness(stiffness or mesh_stiffness(self.rig.pair, self.defects))
+        self._set_unbalance(self.p)
+
+    @property
+    def unbalance(self) -> tuple[complex, complex]:
+        """Each shaft's unbalance as U e^{iβ} (kg·m): the rig's residual plus the defects'."""
+        r = self.rig
+        total = [r.unbalance1 * cmath.exp(1j * r.unbalance_phase1),
+                 r.unbalance2 * cmath.exp(1j * r.unbalance_phase2)]
+        for d in self.defects:
+            if d.kind == "imbalance":
+                total[d.gear - 1] += d.unbalance * cmath.exp(1j * d.phase)
+        return total[0], total[1]
+
+    def _set_unbalance(self, p: np.ndarray) -> None:
+        (u1, u2) = self.unbalance
+        p[P_U1], p[P_BETA1] = abs(u1), cmath.phase(u1)
+        p[P_U2], p[P_BETA2] = abs(u2), cmath.phase(u2)
+        if hasattr(self, "y"):
+            self.a[N_STATE + 1:] = rotations(self.y, p)
 
     def _set_table(self, p: np.ndarray) -> None:
         p[P_STEP], p[P_NTAB] = self.stiffness.step, self.stiffness.k.size - 1
@@ -422,12 +496,13 @@ class GearModel:
         -------
         steps : ndarray, shape (len(STEP_ROWS), n_steps)
             At every step: vertical acceleration of the housings of gear 1 and gear 2 (m/s²),
-            torque in the output shaft (N·m) and gear 1's angle (rad, whole turns unwound
-            between calls).
+            torque in the output shaft (N·m), gear 1's angle (rad, whole turns unwound
+            between calls) and the mesh force (N).
         mesh : ndarray, shape (rows, len(MESH_COLUMNS))
             Mesh force N, transmission error δ m, deflection δ̃ m, stiffness N/m, contact
-            (pairs touching, negative on the back flank), gear-1 speed rad/s, every
-            ``mesh_every`` steps starting ``phase`` steps in.
+            (pairs touching, negative on the back flank), gear-1 speed rad/s and journals
+            free (of the four journal coordinates, those inside their bearing clearance),
+            every ``mesh_every`` steps starting ``phase`` steps in.
         phase : int
             Steps to the next mesh row, for the following call.
         """

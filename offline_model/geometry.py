@@ -135,6 +135,12 @@ class GearPair:
         return self.line_of_action - math.sqrt(max(ra2**2 - self.rb2**2, 0.0))
 
     @property
+    def pitch_point(self) -> float:
+        """The pitch point on the line of action (where the flanks roll without sliding), m
+        from T1."""
+        return self.rb1 * math.tan(self.working_pressure_angle)
+
+    @property
     def s_start(self) -> float:
         """Start of contact on the line of action, m from T1."""
         return self.s_start_for_tip(self.ra2)

@@ -15,9 +15,11 @@ Examples
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import math
-from dataclasses import dataclass, replace
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from numba import njit
@@ -25,6 +27,7 @@ from numba import njit
 from monitor.errors import ConfigError
 from monitor.schema import Field, check, load_toml
 
+from .emission import EmissionSource
 from .geometry import GearPair
 from .sensors import Accelerometer, AESensor, TorqueFlange
 
@@ -91,6 +94,16 @@ SPEC = {
                                      doc="a_b of eq. 17 (Lankarani–Nikravesh: 3/4)"),
         "impact_velocity": _pos("smallest penetration rate the damping is scaled by, m/s"),
     }),
+    "imbalance": Field(dict, default={}, spec={
+        "shaft1_g_mm": _nonneg("residual unbalance of gear 1 with its shaft, g·mm",
+                               default=0.0),
+        "shaft1_phase_deg": Field(float, default=0.0, minimum=-360.0, maximum=360.0,
+                                  doc="its angle from gear 1's angle zero, degrees"),
+        "shaft2_g_mm": _nonneg("residual unbalance of gear 2 with its shaft, g·mm",
+                               default=0.0),
+        "shaft2_phase_deg": Field(float, default=0.0, minimum=-360.0, maximum=360.0,
+                                  doc="its angle from gear 2's angle zero, degrees"),
+    }),
     "housing": Field(dict, spec={
         "mass_kg": _pos("vibrating mass of each bearing housing, kg"),
         "stiffness_N_m": _pos("vertical stiffness of the housing mounting, N/m"),
@@ -119,6 +132,20 @@ SPEC = {
     "load": Field(dict, spec={
         "inertia_kgm2": _pos("inertia of the load machine, kg·m²"),
     }),
+    "acoustic_emission": Field(dict, default={}, spec={
+        "friction_coefficient": Field(float, default=0.3, minimum=0.0, maximum=2.0,
+                                      doc="friction of the dry flanks (AE only)"),
+        "radiated_fraction": Field(float, default=1e-6, minimum=0.0, maximum=1.0,
+                                   doc="share of the friction power radiated as elastic "
+                                       "waves"),
+        "loss_factor": Field(float, default=0.01, minimum=0.0, maximum=1.0, exclusive=True,
+                             doc="structural loss factor of the housing near the AE "
+                                 "sensor's resonance"),
+        "wave_transmission": Field(float, default=0.1, minimum=0.0, maximum=1.0,
+                                   doc="share of a contact-force change reaching the "
+                                       "sensor's housing"),
+        "f_lo_hz": _pos("high-pass corner of the emission, Hz", default=20_000.0),
+    }),
     "sensors": Field(dict, default={}, spec={
         "vs_f_lo_hz": _pos("accelerometer low corner, Hz", default=1.0),
         "vs_f_hi_hz": _pos("accelerometer high corner, Hz", default=15_000.0),
@@ -132,7 +159,59 @@ SPEC = {
         "torque_f_hi_hz": _pos("torque flange bandwidth (−3 dB), Hz", default=1000.0),
         "torque_noise_rms": _nonneg("torque flange noise, N·m RMS", default=0.0),
     }),
+    "uncertainty": Field(dict, default={},
+                         doc="'section.key' = [low, high]: the plausible range of a value "
+                             "the rig file assumes"),
 }
+
+
+@dataclass(frozen=True)
+class ParameterRange:
+    """The plausible range of one assumed value of a rig file, in the file's units.
+
+    Attributes
+    ----------
+    key : str
+        ``"section.key"`` of the rig file (``"housing.stiffness_N_m"``).
+    low, high : float
+    log : bool
+        Sampled uniformly in log (both ends > 0) rather than linearly.
+    """
+
+    key: str
+    low: float
+    high: float
+
+    @property
+    def log(self) -> bool:
+        return self.low > 0
+
+    def at(self, u: float) -> float:
+        """The value a fraction ``u`` (0 … 1) of the way through the range."""
+        if self.log:
+            return self.low * (self.high / self.low) ** u
+        return self.low + (self.high - self.low) * u
+
+
+def _ranges(table: dict, file: str) -> tuple[ParameterRange, ...]:
+    out = []
+    for key, bounds in table.items():
+        where = f"uncertainty.{key}"
+        section, _, name = key.partition(".")
+        spec = SPEC.get(section)
+        target = spec.spec.get(name) if spec is not None and spec.spec else None
+        if target is None or target.type is not float:
+            raise RigError("expected 'section.key' of a number in the rig file", file, where)
+        if not (isinstance(bounds, list) and len(bounds) == 2 and all(
+                isinstance(b, (int, float)) and not isinstance(b, bool) for b in bounds)):
+            raise RigError(f"expected [low, high], got {bounds!r}", file, where)
+        lo, hi = (float(b) for b in bounds)
+        if not lo < hi:
+            raise RigError(f"expected low < high, got {bounds!r}", file, where)
+        for b in (lo, hi):  # each end must be a value the key itself accepts
+            check({name: b}, {name: replace(target, default=None)}, file, section)
+        out.append(ParameterRange(key, lo, hi))
+    return tuple(out)
 
 
 @dataclass(frozen=True)
@@ -141,8 +220,13 @@ class Rig:
 
     Attributes are named after the TOML keys without unit suffixes; `pair` is the gear
     geometry, `accelerometer`, `ae_sensor` and `torque_sensor` the sensors, `source` the file
-    it came from and `digest` the SHA-256 of that file. `grid_speed_rpm` and
+    it came from and `digest` the SHA-256 of that file; `emission` the contact's acoustic
+    emission. `grid_speed_rpm` and
     `grid_load_torque` are the operating grid of the thresholds (empty when not given).
+    `unbalance1`, `unbalance2` are each shaft's residual unbalance (kg·m) at the angles
+    `unbalance_phase1`, `unbalance_phase2` (rad) from its gear's angle zero. `uncertainty`
+    holds the plausible ranges of the values the file assumes, `table` the file's contents
+    (`varied` builds a rig from them with other values).
     """
 
     name: str
@@ -177,11 +261,18 @@ class Rig:
     output_stiffness: float
     shaft_damping_ratio: float
     load_inertia: float
+    unbalance1: float
+    unbalance_phase1: float
+    unbalance2: float
+    unbalance_phase2: float
+    emission: EmissionSource
     accelerometer: Accelerometer
     ae_sensor: AESensor
     torque_sensor: TorqueFlange
     grid_speed_rpm: tuple[float, ...]
     grid_load_torque: tuple[float, ...]
+    uncertainty: tuple[ParameterRange, ...] = ()
+    table: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def speed(self) -> float:
@@ -203,6 +294,15 @@ class Rig:
         motor (the rig's controller gains), whatever its `motor_kind`."""
         return replace(self, motor_kind="speed_control", speed_rpm=float(speed_rpm),
                        load_torque=float(load_torque))
+
+    def varied(self, values: Mapping[str, float]) -> Rig:
+        """This rig with some of its file's values replaced: ``{"section.key": value}`` in
+        the file's units (the keys of `uncertainty`, or any other)."""
+        table = copy.deepcopy(self.table)
+        for key, value in values.items():
+            section, _, name = key.partition(".")
+            table.setdefault(section, {})[name] = value
+        return _validated(table, self.source, self.digest)
 
 
 @njit(cache=True)
@@ -234,6 +334,9 @@ def _rig_from(table: dict, file: str, digest: str) -> Rig:
     g, op, ge, be, ho = (t[k] for k in ("geometry", "operation", "gears", "bearings", "housing"))
     mo, sh, lo = t["motor"], t["shafts"], t["load"]
     se = check(t["sensors"], SPEC["sensors"].spec, file, "sensors")
+    im = check(t["imbalance"], SPEC["imbalance"].spec, file, "imbalance")
+    em = check(t["acoustic_emission"], SPEC["acoustic_emission"].spec, file,
+               "acoustic_emission")
     pair = GearPair(g["z1"], g["z2"], g["module_mm"] * 1e-3, g["face_width_mm"] * 1e-3,
                     math.radians(g["pressure_angle_deg"]), g["addendum"], g["shift1"],
                     g["shift2"])
@@ -275,6 +378,11 @@ def _rig_from(table: dict, file: str, digest: str) -> Rig:
         input_stiffness=sh["input_stiffness_Nm_rad"],
         output_stiffness=sh["output_stiffness_Nm_rad"], shaft_damping_ratio=sh["damping_ratio"],
         load_inertia=lo["inertia_kgm2"],
+        unbalance1=im["shaft1_g_mm"] * 1e-6, unbalance_phase1=math.radians(im["shaft1_phase_deg"]),
+        unbalance2=im["shaft2_g_mm"] * 1e-6, unbalance_phase2=math.radians(im["shaft2_phase_deg"]),
+        emission=EmissionSource(em["friction_coefficient"], em["radiated_fraction"],
+                                em["loss_factor"], ho["mass_kg"], em["wave_transmission"],
+                                ge["mass1_kg"], em["f_lo_hz"]),
         accelerometer=Accelerometer(se["vs_f_lo_hz"], se["vs_f_hi_hz"], se["vs_noise_rms"]),
         ae_sensor=AESensor(se["ae_resonance_hz"], se["ae_q"],
                            10 ** (se["ae_peak_sensitivity_db"] / 20.0), se["ae_f_hp_hz"],
@@ -283,6 +391,7 @@ def _rig_from(table: dict, file: str, digest: str) -> Rig:
         grid_speed_rpm=_axis(op["grid_speed_rpm"], file, "operation.grid_speed_rpm"),
         grid_load_torque=_axis(op["grid_load_torque_Nm"], file, "operation.grid_load_torque_Nm",
                                mo["breakdown_torque_Nm"]),
+        uncertainty=_ranges(t["uncertainty"], file), table=copy.deepcopy(table),
     )
 
 
@@ -297,17 +406,20 @@ def load_rig(path: str | Path | None = None) -> Rig:
     path = Path(path) if path is not None else PAPER_RIG
     try:
         table = load_toml(path)
-        return _rig_from(table, str(path), hashlib.sha256(path.read_bytes()).hexdigest())
-    except RigError:
-        raise
     except ConfigError as exc:
         raise RigError(exc.message, exc.file, exc.key) from None
+    return _validated(table, str(path), hashlib.sha256(path.read_bytes()).hexdigest())
 
 
 def rig_from_table(table: dict, name: str = "<table>") -> Rig:
     """Validate a rig given as a dict (as parsed from TOML); ``name`` stands for the file."""
+    return _validated(table, name, "")
+
+
+def _validated(table: dict, file: str, digest: str) -> Rig:
+    """`_rig_from` with every `ConfigError` a `RigError` (same file and key)."""
     try:
-        return _rig_from(table, name, "")
+        return _rig_from(table, file, digest)
     except RigError:
         raise
     except ConfigError as exc:

@@ -2,7 +2,8 @@
 the sensors, anti-aliased and resampled to any output rate, streamed in chunks.
 
 Channels: ``"vs"`` the AS-065 accelerometer on gear 1's bearing housing (vertical, m/s²),
-``"vs2"`` the same on gear 2's housing, ``"ae"`` the R15a AE sensor on gear 1's housing (V),
+``"vs2"`` the same on gear 2's housing, ``"ae"`` the R15a AE sensor on gear 1's housing (V):
+the housing's vibration plus the contact's acoustic emission (`offline_model.emission`),
 ``"tacho"`` a TTL pulse train of gear 1 (0/5 V, `pulses_per_rev` per turn) and ``"torque"``
 the output shaft's torque as a torque flange measures it (N·m).
 
@@ -10,7 +11,9 @@ Each analogue channel's high-rate input runs through its sensor and an 8th-order
 anti-alias filter (pass band to 0.45 of the output rate, 80 dB stop band), both as stateful
 filters, and is then read at the output instants k/fs by linear interpolation (exact
 decimation when the step divides the output period; otherwise the interpolation error is
-below 1 % at the top of the band since the model runs ≥ 10× faster). Sensor noise comes from
+below 1 % at the top of the band since the model runs ≥ 10× faster). A rate the step divides
+exactly may come as close as a fifth of the model's rate (200 kHz at 1 µs: an AE channel that
+resolves the R15a's 75 kHz resonance). Sensor noise comes from
 a generator seeded per channel, so a run is the same for a given seed however it is chunked.
 The tacho reads gear 1's angle at the output instants: high over the first half of every
 pulse period, as an encoder disc or a reflective mark with a 50 % duty cycle gives.
@@ -37,16 +40,26 @@ from scipy import signal
 from monitor.errors import ConfigError
 
 from .dynamics import MESH_COLUMNS, STEP_ROWS, GearModel
+from .emission import EmissionStream
 from .rig import Rig
 from .sensors import SosStream
 from .stiffness import MeshStiffness, mesh_stiffness
 
 DEFAULT_RATES = {"vs": 10_000.0, "ae": 100_000.0}
 CHANNELS = ("vs", "vs2", "ae", "tacho", "torque")
+
+
+def sensor_of(name: str) -> str:
+    """The channel of `CHANNELS` an output reads: ``"ae@200k"`` is a second output of the AE
+    sensor (at another rate), ``"ae"`` the first."""
+    return name.split("@", 1)[0]
 #: the row of the integrator's per-step record each channel reads
 _ROW = {"vs": "acc1", "vs2": "acc2", "ae": "acc1", "tacho": "angle", "torque": "torque"}
 #: largest step: at 1 µs the 2 mm tip-removal's double-contact sliver (21 µs) takes 21 steps
 MAX_STEP = 1e-6
+#: the model runs at least this many times faster than an interpolated output, and at least
+#: `MIN_DECIMATION` times faster than an output it decimates exactly
+MIN_RATIO, MIN_DECIMATION = 10, 5
 STEPS_PER_ZONE = 10
 _CHUNK = 0.02  # s of model time per integrator call: bounds memory in long runs
 TTL_HIGH = 5.0  # V
@@ -85,7 +98,8 @@ class Simulation:
         Point samples of the mesh at ``mesh_fs``: ``t`` (s, same origin as the signals) and
         `MESH_COLUMNS` — ``force`` N, ``te`` transmission error δ m, ``deflection`` δ̃ m,
         ``stiffness`` N/m, ``contact`` pairs touching (negative: back flank, 0: none),
-        ``speed`` of gear 1 rad/s.
+        ``speed`` of gear 1 rad/s, ``journals`` free (of the four journal coordinates, those
+        inside their bearing clearance).
     mesh_fs : float
         Hz.
     """
@@ -172,9 +186,12 @@ class Simulator:
     rig : Rig
     defects : sequence of defects
     rates : dict
-        Channel → output rate, Hz (default ``{"vs": 10 kHz, "ae": 100 kHz}``).
+        Channel → output rate, Hz (default ``{"vs": 10 kHz, "ae": 100 kHz}``); a channel
+        may be given twice, the second as ``CHANNEL@LABEL`` (`sensor_of`). The same sensor
+        signal feeds both, each with its own anti-alias filter and noise.
     seed : int
-        Seed of the sensor noise.
+        Seed of the sensor noise (a channel's noise also depends on its sensor only, so
+        two outputs of one sensor share it) and of the emission.
     dt : float
         Integration step, s (≤ 1 µs, and small against the shortest contact zone).
     transient : float
@@ -200,12 +217,16 @@ class Simulator:
             raise ConfigError(f"expected a step in (0, {MAX_STEP:g}] s, got {dt!r}", key="dt")
         fs_in = 1.0 / dt
         for name, rate in rates.items():
-            if name not in CHANNELS:
-                raise ConfigError(f"unknown channel; channels are {', '.join(CHANNELS)}",
+            if sensor_of(name) not in CHANNELS:
+                raise ConfigError(f"unknown channel; channels are {', '.join(CHANNELS)} "
+                                  "(or CHANNEL@LABEL for another output of one)",
                                   key=f"rates.{name}")
-            if not 0 < rate <= fs_in / 10:
-                raise ConfigError(f"expected a rate in (0, {fs_in / 10:g}] Hz for dt = {dt:g} "
-                                  f"s, got {rate!r}", key=f"rates.{name}")
+            ratio = fs_in / rate if rate > 0 else 0.0
+            exact = abs(ratio - round(ratio)) < 1e-9 * ratio and ratio >= MIN_DECIMATION
+            if not (ratio >= MIN_RATIO or exact):
+                raise ConfigError(f"expected a rate in (0, {fs_in / MIN_RATIO:g}] Hz for dt = "
+                                  f"{dt:g} s, or the step rate over a whole number >= "
+                                  f"{MIN_DECIMATION}; got {rate!r}", key=f"rates.{name}")
         if not 0 < mesh_rate <= fs_in:
             raise ConfigError(f"expected a mesh rate in (0, {fs_in:g}] Hz, got {mesh_rate!r}",
                               key="mesh_rate")
@@ -218,6 +239,8 @@ class Simulator:
         self.rig, self.dt, self.rates, self.seed = rig, dt, rates, seed
         self.defects = tuple(defects)
         self.model = GearModel(rig, self.defects)
+        self._emission = EmissionStream(rig.emission, self.model.stiffness, fs_in,
+                                        np.random.default_rng([seed, len(CHANNELS)]))
         # per quantity of the operating point: (steps left of its ramp, its target)
         self._ramps = {"speed": (0, self.model.speed_reference),
                        "load": (0, self.model.load_torque)}
@@ -227,9 +250,9 @@ class Simulator:
         sensors = {"vs": rig.accelerometer, "vs2": rig.accelerometer, "ae": rig.ae_sensor,
                    "torque": rig.torque_sensor}
         self._channels = {
-            name: _Tacho(rate, fs_in, pulses_per_rev) if name == "tacho" else
-            _Channel(sensors[name], rate, fs_in,
-                     np.random.default_rng([seed, CHANNELS.index(name)]))
+            name: _Tacho(rate, fs_in, pulses_per_rev) if sensor_of(name) == "tacho" else
+            _Channel(sensors[sensor_of(name)], rate, fs_in,
+                     np.random.default_rng([seed, CHANNELS.index(sensor_of(name))]))
             for name, rate in rates.items()}
         self._step = 0  # input samples since the end of the transient
         self._phase = 0
@@ -268,7 +291,8 @@ class Simulator:
         stiffness = mesh_stiffness(self.rig.pair, defects)
         check_step(self.rig, stiffness, self.dt, self._top_speed())
         self.defects = tuple(defects)
-        self.model.set_stiffness(stiffness)
+        self.model.set_defects(self.defects, stiffness)
+        self._emission.set_stiffness(stiffness)
 
     def set_operation(self, speed_rpm: float | None = None, load_torque: float | None = None,
                       ramp: float = 0.0) -> None:
@@ -321,7 +345,8 @@ class Simulator:
 
     def _run(self, n_steps: int, emit: bool) -> dict:
         out = {name: [] for name in self._channels}
-        row = {name: STEP_ROWS.index(_ROW[name]) for name in self._channels}
+        row = {name: STEP_ROWS.index(_ROW[sensor_of(name)]) for name in self._channels}
+        ae = any(sensor_of(name) == "ae" for name in self._channels)
         mesh_rows, mesh_t = [], []
         chunk = max(1, round(_CHUNK / self.dt))
         done = 0
@@ -337,8 +362,12 @@ class Simulator:
                 elif left:
                     self._ramps[quantity] = (left - n, target)
             i0 = self._step
+            if ae:  # the sensor's surface carries the housing's motion and the emission
+                at_ae = steps[STEP_ROWS.index("acc1")] + self._emission.push(
+                    steps[STEP_ROWS.index("force")], steps[STEP_ROWS.index("angle")])
             for name, ch in self._channels.items():
-                out[name].append(ch.push(steps[row[name]], i0, emit))
+                x = at_ae if sensor_of(name) == "ae" else steps[row[name]]
+                out[name].append(ch.push(x, i0, emit))
             if emit:
                 mesh_rows.append(mesh)
                 mesh_t.append((i0 + first_row + np.arange(len(mesh)) * self.mesh_every)

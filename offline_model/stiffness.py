@@ -110,6 +110,10 @@ class MeshStiffness:
         Mesh stiffness at roll ``i * step`` (last entry repeats the first), N/m.
     contacts : ndarray of int8
         Tooth pairs in contact at each grid point.
+    slide : ndarray
+        Distance of the contacts from the pitch point, weighted by each pair's share of the
+        load (its share of the stiffness), m (0 where no pair touches): the sliding speed of
+        the flanks is (ω1 + ω2) × slide.
     """
 
     pair: GearPair
@@ -117,6 +121,7 @@ class MeshStiffness:
     step: float
     k: np.ndarray
     contacts: np.ndarray
+    slide: np.ndarray
 
     @property
     def period(self) -> float:
@@ -172,6 +177,7 @@ def mesh_stiffness(pair: GearPair, defects=(), step: float = 1e-6) -> MeshStiffn
     n_grid = min(int(math.ceil(period / step)), MAX_POINTS)
     step = period / n_grid
     k = np.zeros(n_grid + 1)
+    moment = np.zeros(n_grid + 1)  # Σ k_i |s_i − s_pitch|
     count = np.zeros(n_grid + 1, dtype=np.int8)
     for c in pair_contacts(pair, defects):
         # pair n is at s = s_start + roll − n p_b (mod period); visit only its span
@@ -184,6 +190,8 @@ def mesh_stiffness(pair: GearPair, defects=(), step: float = 1e-6) -> MeshStiffn
         kp = pair_stiffness(pair, c, s, defects)
         wrapped = np.mod(idx, n_grid)
         np.add.at(k, wrapped, kp)
+        np.add.at(moment, wrapped, kp * np.abs(s - pair.pitch_point))
         np.add.at(count, wrapped, (kp > 0).astype(np.int8))
-    k[-1], count[-1] = k[0], count[0]
-    return MeshStiffness(pair, defects, step, k, count)
+    k[-1], count[-1], moment[-1] = k[0], count[0], moment[0]
+    slide = np.divide(moment, k, out=np.zeros_like(k), where=k > 0)
+    return MeshStiffness(pair, defects, step, k, count, slide)

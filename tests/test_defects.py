@@ -8,20 +8,34 @@ from offline_model.defects import (
     BENDING_SHARE,
     CASES,
     Crack,
+    Imbalance,
     Pitting,
     TipRemoval,
     case_info,
     describe,
 )
 from offline_model.geometry import GearPair
+from offline_model.stiffness import mesh_stiffness
 
 PAPER = GearPair(30, 30, 2.5e-3, 10e-3)
 
 
-def test_default_cases_are_the_papers_tip_removals_plus_a_crack_and_pitting():
-    assert set(CASES) == {"healthy", "tip_1mm", "tip_2mm", "crack", "pitting"}
+def test_cases_are_the_papers_tip_removals_a_crack_pitting_and_an_unbalance():
+    assert set(CASES) == {"healthy", "tip_1mm", "tip_2mm", "crack", "pitting", "imbalance"}
     assert CASES["healthy"] == ()
     assert CASES["tip_2mm"] == (TipRemoval(2.0, gear=1, tooth=0),)
+    assert CASES["imbalance"] == (Imbalance(250.0, gear=1),)
+
+
+def test_an_unbalance_leaves_the_mesh_stiffness_alone():
+    healthy, unbalanced = (mesh_stiffness(PAPER, d, step=1e-5) for d in ((), (Imbalance(500.0),)))
+    np.testing.assert_array_equal(healthy.k, unbalanced.k)
+    assert Imbalance(250.0).unbalance == pytest.approx(2.5e-4)  # kg·m
+    assert Imbalance(1.0, phase_deg=90.0).phase == pytest.approx(np.pi / 2)
+    with pytest.raises(ConfigError, match="unbalance >= 0"):
+        Imbalance(-1.0)
+    with pytest.raises(ConfigError, match="driving"):
+        Imbalance(1.0, gear=3)
 
 
 @pytest.mark.parametrize("name, kind, size, unit", [
@@ -30,6 +44,7 @@ def test_default_cases_are_the_papers_tip_removals_plus_a_crack_and_pitting():
     ("tip_2mm", "tip_removal", 2.0, "mm"),
     ("crack", "crack", 1.0, "mm"),
     ("pitting", "pitting", 0.5, ""),
+    ("imbalance", "imbalance", 250.0, "g·mm"),
 ])
 def test_case_info_gives_type_and_size(name, kind, size, unit):
     info = case_info(name)

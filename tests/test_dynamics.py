@@ -1,11 +1,13 @@
 """The gear-pair equations of motion: statics, steady running, dead zones, energy."""
 
+import cmath
 import dataclasses
 import math
 
 import numpy as np
 import pytest
 
+from offline_model.defects import Imbalance
 from offline_model.dynamics import (
     N_DOF,
     PHI_1,
@@ -20,6 +22,7 @@ from offline_model.dynamics import (
     Z1,
     GearModel,
     mesh_state,
+    rotations,
 )
 from offline_model.rig import load_rig
 
@@ -136,9 +139,10 @@ def test_every_step_records_the_housings_the_output_torque_and_the_angle(running
     model, _ = running
     steps, _, _ = model.advance(20_000, DT)
     record = dict(zip(STEP_ROWS, steps, strict=True))
-    assert steps.shape == (4, 20_000)
-    # the shaft to the load carries the load torque on average
+    assert steps.shape == (5, 20_000)
+    # the shaft to the load carries the load torque on average, the mesh its force
     assert record["torque"].mean() == pytest.approx(RIG.load_torque, rel=0.01)
+    assert record["force"].mean() == pytest.approx(RIG.load_torque / RIG.pair.rb2, rel=0.01)
     # gear 1 turns at the rig's speed, one step at a time
     assert np.diff(record["angle"]).mean() == pytest.approx(RIG.speed * DT, rel=1e-3)
     assert np.std(record["acc1"]) > 0.01 and np.std(record["acc2"]) > 0.01
@@ -160,3 +164,29 @@ def test_the_speed_controller_follows_a_ramping_reference_and_the_load_its_torqu
     assert model.load_torque == 2.0
     assert steps[STEP_ROWS.index("torque")].mean() == pytest.approx(2.0, rel=0.01)
     assert mesh[:, 0].mean() == pytest.approx(2.0 / RIG.pair.rb2, rel=0.01)
+
+
+def test_an_unbalance_pushes_its_gear_centre_with_u_omega_squared_at_its_angle():
+    defects = (Imbalance(1000.0, gear=1, phase_deg=30.0),)  # 1 g·m on the driving shaft
+    plain = GearModel(dataclasses.replace(RIG, unbalance1=0.0, unbalance2=0.0))
+    heavy = GearModel(dataclasses.replace(RIG, unbalance1=0.0, unbalance2=0.0), defects)
+    y = plain.y.copy()
+    y[PHI_1] = 0.4
+    diff = heavy.rate(y) - plain.rate(y)
+    force = 1e-3 * y[N_DOF + PHI_1] ** 2  # U ω², N
+    angle = 0.4 + math.radians(30.0)
+    assert diff[N_DOF + Q1] == pytest.approx(force * math.cos(angle) / RIG.mass1, rel=1e-9)
+    assert diff[N_DOF + Q2] == pytest.approx(force * math.sin(angle) / RIG.mass1, rel=1e-9)
+    assert diff[N_DOF + Q3] == diff[N_DOF + Q4] == 0.0
+    # the rig's residual unbalance and an added one add as vectors
+    residual = GearModel(RIG, defects).unbalance[0]
+    assert residual == pytest.approx(RIG.unbalance1 + 1e-3 * cmath.exp(1j * math.radians(30)))
+
+
+def test_the_unbalance_turns_with_its_gear_step_by_step():
+    model = GearModel(RIG, (Imbalance(250.0),))
+    for _ in range(5):
+        model.advance(100_000, DT)  # half a second: 12 turns
+    turned = model.a[-4:]
+    # a second-order turn per step: 3e-7 rad after 500 000 steps, 2e-3 rad in an hour
+    assert turned == pytest.approx(rotations(model.y, model.p), abs=1e-6)

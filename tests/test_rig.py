@@ -66,6 +66,18 @@ def test_an_explicit_load_torque_is_kept(tmp_path):
     ("grid_load_torque_Nm = [1.01, 1.26, 1.51]", "grid_load_torque_Nm = [1.0, 20.0]",
      "operation.grid_load_torque_Nm[1]"),  # past the motor's breakdown torque
     ("torque_f_hi_hz = 1000.0", "torque_f_hi_hz = 0.0", "sensors.torque_f_hi_hz"),
+    ("shaft1_g_mm = 40.0", "shaft1_g_mm = -40.0", "imbalance.shaft1_g_mm"),
+    ("loss_factor = 0.01", "loss_factor = 0.0", "acoustic_emission.loss_factor"),
+    ('"housing.mass_kg" = [1.5, 3.0]', '"housing.mass_kg" = [3.0, 1.5]',
+     "uncertainty.housing.mass_kg"),
+    ('"housing.mass_kg" = [1.5, 3.0]', '"housing.mass_kg" = [1.5]',
+     "uncertainty.housing.mass_kg"),
+    ('"housing.mass_kg" = [1.5, 3.0]', '"housing.mass" = [1.5, 3.0]',
+     "uncertainty.housing.mass"),
+    ('"housing.mass_kg" = [1.5, 3.0]', '"motor.kind" = [1.5, 3.0]',
+     "uncertainty.motor.kind"),
+    ('"gears.mesh_damping_ratio" = [0.03, 0.10]', '"gears.mesh_damping_ratio" = [0.03, 2.0]',
+     "gears.mesh_damping_ratio"),  # an end the key itself refuses
 ])
 def test_bad_values_are_refused_naming_file_and_key(tmp_path, old, new, key):
     path = write(tmp_path, edited(old, new))
@@ -124,3 +136,28 @@ def test_driven_at_runs_the_rig_on_its_speed_controlled_drive():
     assert (driven.motor_kind, driven.speed_rpm, driven.load_torque) == ("speed_control",
                                                                         1100.0, 1.5)
     assert driven.speed_gain == rig.speed_gain and rig.motor_kind == "kloss"
+
+
+def test_the_paper_rig_ranges_what_it_assumes_and_varies_from_its_file():
+    rig = load_rig()
+    ranges = {r.key: r for r in rig.uncertainty}
+    for key in ("operation.load_torque_Nm", "housing.mass_kg", "housing.stiffness_N_m",
+                "gears.mesh_damping_ratio", "housing.damping_ratio", "shafts.damping_ratio",
+                "bearings.hertz_stiffness"):
+        assert key in ranges
+    stiff = ranges["housing.stiffness_N_m"]
+    assert (stiff.low, stiff.high, stiff.log) == (1e8, 1e9, True)
+    assert stiff.at(0.5) == pytest.approx(math.sqrt(1e8 * 1e9))
+    varied = rig.varied({"housing.stiffness_N_m": 4e8, "operation.load_torque_Nm": 2.0})
+    assert (varied.housing_stiffness, varied.load_torque) == (4e8, 2.0)
+    assert varied.digest == rig.digest and rig.housing_stiffness == 2e8  # the rig is kept
+    with pytest.raises(RigError, match="housing.stiffness_N_m"):
+        rig.varied({"housing.stiffness_N_m": -1.0})
+
+
+def test_the_paper_rig_has_a_residual_unbalance_and_a_contact_emission():
+    rig = load_rig()
+    assert rig.unbalance1 == pytest.approx(40e-6) and rig.unbalance2 == pytest.approx(40e-6)
+    assert rig.unbalance_phase2 == pytest.approx(math.pi / 2)
+    assert rig.emission.friction == 0.3 and rig.emission.housing_mass == rig.housing_mass
+    assert rig.emission.gear_mass == rig.mass1

@@ -105,15 +105,39 @@ def test_many_short_calls_do_not_drift():
     assert n == 256 and stream.t == pytest.approx(0.01, abs=1e-6)
 
 
-def test_acoustic_emission_sees_the_tip_removal_between_1_5_and_6_khz():
-    peak = {}
-    for name in ("healthy", "tip_2mm"):
-        sim = simulate(RIG, CASES[name], duration=0.6, rates={"ae": 100_000.0}, transient=0.2)
-        batch = ChannelPipeline(100_000.0, levels=9).push(sim.signals["ae"])
-        peak[name] = batch.peak.mean(axis=0)
-    # d4 3125–6250 Hz and d5 1562.5–3125 Hz, the paper's AE bands for this defect
-    assert (peak["tip_2mm"][[3, 4]] > 1.3 * peak["healthy"][[3, 4]]).all()
-    assert peak["healthy"][3] > 10 * RIG.ae_sensor.noise_rms  # well above the noise floor
+def ae_band_rms(rig, case="healthy", fs=200_000.0, levels=10):
+    """Median RMS per band of 0.3 s of the AE sensor's output."""
+    sim = simulate(rig, CASES[case], duration=0.3, rates={"ae": fs}, transient=0.1)
+    batch = ChannelPipeline(fs, levels=levels, window=0.1, hop=0.05).push(sim.signals["ae"])
+    return np.median(batch.rms, axis=0)
+
+
+@pytest.fixture(scope="module")
+def ae_healthy():
+    return ae_band_rms(RIG)
+
+
+def test_ae_at_200_khz_resolves_the_sensors_resonance(ae_healthy):
+    # d1 50–100 kHz holds the R15a's 75 kHz resonance: the most output of any band
+    assert np.argmax(ae_healthy) == 0
+    assert ae_healthy[0] > 2 * ae_healthy[1] and ae_healthy[0] > 100 * RIG.ae_sensor.noise_rms
+
+
+def test_the_emission_follows_the_friction_power_and_stops_without_it(ae_healthy):
+    heavier = ae_band_rms(RIG.varied({"operation.load_torque_Nm": 4 * RIG.load_torque}))
+    # four times the load, four times the friction power, twice the emission's amplitude
+    assert heavier[0] / ae_healthy[0] == pytest.approx(2.0, rel=0.15)
+    silent = ae_band_rms(RIG.varied({"acoustic_emission.friction_coefficient": 0.0,
+                                     "acoustic_emission.wave_transmission": 0.0}))
+    assert silent[0] < 0.02 * ae_healthy[0]
+
+
+def test_ae_below_the_emission_still_hears_the_housing_vibrate_with_the_defect():
+    healthy = ae_band_rms(RIG, fs=100_000.0, levels=9)
+    defect = ae_band_rms(RIG, "tip_2mm", fs=100_000.0, levels=9)
+    # d5 1562.5–3125 Hz: structure-borne, below the emission's 20 kHz corner
+    assert defect[4] > 1.05 * healthy[4]
+    assert defect[0] == pytest.approx(healthy[0], rel=0.05)  # 25–50 kHz: emission, unmoved
 
 
 def rising_edges(tacho: np.ndarray) -> np.ndarray:

@@ -232,7 +232,7 @@ def test_bad_options(options, message):
 
 @pytest.mark.parametrize("options, message", [
     (dict(dt=2e-6), r"option dt: expected a step in \(0, 1e-06\] s"),
-    (dict(channels={"ae": {"fs": 200_000}}), r"option rates.ae: expected a rate in"),
+    (dict(channels={"ae": {"fs": 300_000}}), r"option rates.ae: expected a rate in"),
 ])
 def test_options_the_model_refuses_fail_at_open(options, message):
     src = SimulatedSource(**options, **SHORT)
