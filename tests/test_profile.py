@@ -12,6 +12,7 @@ import pytest
 
 from monitor.detection.profile import (
     SCHEMA,
+    SIGNATURE_ERROR,
     ChannelProfile,
     OperatingGrid,
     OperatingPoint,
@@ -19,6 +20,7 @@ from monitor.detection.profile import (
     Profile,
     ProfileError,
     Provenance,
+    RatioEnvelope,
     Sensitivity,
     Signature,
     Threshold,
@@ -52,6 +54,7 @@ def small_profile() -> Profile:
         signature_keys=keys,
         signatures=(Signature("tip_1mm", "tip_removal", 1e-3, "m", (math.log(1.2), math.log(1.2))),
                     Signature("tip_2mm", "tip_removal", 2e-3, "m", (math.log(1.5), math.log(1.5)))),
+        signature_error=0.1,  # a model good to 10 % tells the two sizes apart
     )
     prov = Provenance(rig="paper_rig", rig_sha256="0" * 64, package_version="0.1.0", seed=0,
                       date="2026-01-01T00:00:00Z", duration=2.0, transient=0.5, dt=1e-6,
@@ -98,9 +101,51 @@ def test_classifier_picks_the_nearest_signature():
     grid = np.ones((3, 3))
     grid[0, 0] = grid[1, 0] = 1.18
     assert vs.classify(grid).case == "tip_1mm"
-    assert set(d.to_dict()) == {"case", "type", "size", "distance"}
+    assert set(d.to_dict()) == {"case", "type", "size", "distance", "confidence"}
+    assert d.confidence > 0.99
     with pytest.raises(KeyError, match="d2.peak"):
         vs.classify({"d1.peak": 1.2})
+
+
+def test_the_classifier_says_unknown_when_the_nearest_is_not_clearly_nearer():
+    vs = small_profile().channel("vs")
+    # halfway (in log) between the two sizes: equally likely
+    mid = math.sqrt(1.2 * 1.5)
+    d = vs.classify({"d1.peak": mid, "d2.peak": mid})
+    assert (d.case, d.type, d.size) == ("unknown", "tip_removal", 0.0)
+    assert d.confidence == pytest.approx(0.5)
+    # the same observation with a model ten times as exact names the nearer one
+    sharp = dataclasses.replace(vs, signature_error=0.01)
+    assert sharp.classify({"d1.peak": mid * 1.01, "d2.peak": mid * 1.01}).case == "tip_2mm"
+    # odds of 3 to 1 against the next are the edge: a shade nearer is still unknown
+    loose = dataclasses.replace(vs, signature_error=0.5)
+    assert loose.classify({"d1.peak": 1.5, "d2.peak": 1.5}).case == "unknown"
+    # signatures of different types about as near: neither type is named
+    crack = Signature("crack", "crack", 1e-3, "m", (math.log(1.5), math.log(1.2)))
+    mixed = dataclasses.replace(vs, signatures=(*vs.signatures, crack))
+    d = mixed.classify({"d1.peak": 1.5, "d2.peak": 1.35})
+    assert (d.case, d.type) == ("unknown", "unknown") and d.confidence < 0.75
+
+
+def test_optional_keys_round_trip_and_old_files_load_without_them(tmp_path):
+    vs = dataclasses.replace(
+        small_profile().channel("vs"), predicted=False, detectable={"tip_2mm": ("d1.peak",)},
+        envelope=RatioEnvelope(8, *({c: {b: {"peak": r, "p2p": r, "rms": 1.0} for b in NAMES}
+                                     for c in CASES} for r in (1.05, 1.9))))
+    p = dataclasses.replace(small_profile(), channels={"vs": vs})
+    p.save(tmp_path / "p.json")
+    back = load_profile(tmp_path / "p.json").channel("vs")
+    assert back == vs and back.envelope.low["tip_1mm"]["d2"]["peak"] == 1.05
+    d = small_profile().to_dict()
+    for key in ("predicted", "envelope", "detectable", "signature_error"):
+        d["channels"]["vs"].pop(key, None)
+    old = from_dict(d).channel("vs")
+    assert old.predicted and old.envelope is None and old.detectable == {}
+    assert old.signature_error == SIGNATURE_ERROR
+    d["channels"]["vs"]["detectable"] = {"tip_1mm": ["d9.peak"]}
+    with pytest.raises(ProfileError) as exc:
+        from_dict(d, "p.json")
+    assert exc.value.key == "channels.vs.detectable.tip_1mm[0]"
 
 
 def test_wrong_schema_version_is_refused(tmp_path, saved):
@@ -336,7 +381,16 @@ def test_builtin_profile_holds_the_paper_rigs_operating_grid():
         ch = p.channel(name)
         assert ch.grid.speed_rpm == (1041.0, 1264.0, 1487.0)
         assert ch.grid.load_torque == (1.01, 1.26, 1.51)
-        for pt in ch.grid.points:
-            at = (pt.speed_rpm, pt.load_torque)
-            for case in p.cases:
-                assert ch.classify(ch.ratio_array(case, *at), *at).case == case
+    vs, ae = p.channel("vs"), p.channel("ae")
+    for pt in vs.grid.points:
+        at = (pt.speed_rpm, pt.load_torque)
+        for case in p.cases:
+            # its own ratios: that case, or (sizes of one type within the model's error of
+            # each other) its type with the size unknown
+            d = vs.classify(vs.ratio_array(case, *at), *at)
+            assert d.case in (case, "unknown") and d.distance == pytest.approx(0.0, abs=1e-9)
+            if d.case == "unknown":
+                assert d.type in (vs.signatures[p.cases.index(case)].type, "unknown")
+    # the model does not predict AE: learned baselines only, no defect named
+    assert vs.predicted and not ae.predicted and ae.signatures == ()
+    assert ae.classify(ae.ratio_array("tip_2mm")) is None

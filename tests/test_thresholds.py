@@ -164,7 +164,8 @@ def test_diagnose_names_the_nearest_signature(tiny_profile_dict):
     assert th.diagnose(values)["case"] == "crack"
     values[1, :2] *= 1.3
     guess = th.diagnose(values)
-    assert guess["type"] == "tip_removal" and guess["distance"] > 0
+    # between the crack's and the tip removals' signatures, within the model's error of both
+    assert guess["case"] == "unknown" and guess["distance"] > 0 and guess["confidence"] < 0.75
 
 
 def test_diagnose_ignores_bands_without_a_reference(tiny_profile_dict):
@@ -183,4 +184,7 @@ def test_the_builtin_profile_arms_both_channels_of_the_paper_rig():
         monitored = np.isfinite(th.alert)
         assert monitored.any() and (th.danger[monitored] >= th.alert[monitored]).all()
         assert (th.alert[monitored] > th.reference[monitored]).all()  # above healthy
-        assert th.diagnose(th.reference)["distance"] >= 0  # a guess even at healthy levels
+        if profile.channel(name).predicted:
+            assert th.diagnose(th.reference)["distance"] >= 0  # a guess even at healthy levels
+        else:  # AE: the model does not predict its ratios, so it names no defect
+            assert th.diagnose(th.reference) is None

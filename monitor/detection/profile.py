@@ -13,6 +13,14 @@ the classifier interpolate at the operating point they are given (bilinear over 
 load, linear over a grid of one of them, clamped at its edges). Schema ``/1`` profiles (no
 operating point, no grid) are read as before.
 
+A channel may also say how far to trust the model: whether its ratios are predicted at all
+(`ChannelProfile.predicted`: False when the model does not beat a no-change model against
+the paper's measurements, and the thresholds then come from learned baselines only), the
+range of each ratio over the rig's plausible parameters (`RatioEnvelope`), which band
+features each defect reaches (`ChannelProfile.detectable`) and the model's error in a log
+ratio (`ChannelProfile.signature_error`), which sets the classifier's confidence. These keys
+are optional: a profile without them reads as before.
+
 Arrays returned by a `ChannelProfile` are ``(n_bands, n_features)`` in band order
 (``d1 … dL, aL``) and the profile's feature order (``peak, p2p, rms``).
 
@@ -31,7 +39,7 @@ import bisect
 import json
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -51,6 +59,12 @@ KINDS = ("vs", "ae")
 THRESHOLD_KEYS = ("alert_ratio", "danger_ratio", "alert", "danger")
 
 _BUILTIN = "paper_rig_profile.json"
+#: the model's error in one log ratio: its VS ratios lie a mean |ln| of 0.2 from the paper's
+#: measurements, which for normal errors is a standard deviation of 0.25
+SIGNATURE_ERROR = 0.25
+#: the nearest signature must be this many times likelier than the next to be named
+CLEAR_ODDS = 3.0
+UNKNOWN = "unknown"
 
 
 class ProfileError(ConfigError):
@@ -98,6 +112,10 @@ class Provenance:
     grid_duration : float or None
         Simulated time analysed per case at each point of the channels' operating grids, s
         (None without grids).
+    uncertainty : dict or None
+        How the ratios' envelopes were sampled: ``samples`` (rigs drawn), ``duration`` (s
+        per case) and ``parameters`` (``{"section.key": [low, high]}`` of the rig file);
+        None without envelopes.
     """
 
     rig: str
@@ -112,6 +130,7 @@ class Provenance:
     noise_margin: float
     dynamic_range_db: float
     grid_duration: float | None = None
+    uncertainty: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -171,15 +190,43 @@ class Signature:
 
 class Diagnosis(NamedTuple):
     """The nearest defect signature to an observed set of ratios (size in its `Signature`'s
-    unit; distance in log-ratio space)."""
+    unit; distance in log-ratio space).
+
+    ``confidence`` is the nearest signature's probability among all of them, each scored by
+    a normal likelihood of its distance with the profile's `ChannelProfile.signature_error`
+    per log ratio. When the nearest is not `CLEAR_ODDS` times likelier than the next, the
+    case is `UNKNOWN` (and its size 0); the type is then that of every signature about as
+    near, if they share one (``tip_removal``, of unknown size), else `UNKNOWN` too.
+    """
 
     case: str
     type: str
     size: float
     distance: float
+    confidence: float = 1.0
 
     def to_dict(self) -> dict[str, Any]:
         return self._asdict()
+
+
+@dataclass(frozen=True)
+class RatioEnvelope:
+    """The range of a channel's ratios over the rig's plausible parameters.
+
+    Attributes
+    ----------
+    samples : int
+        Rigs drawn from the ranges (the nominal one besides).
+    low, high : dict
+        ``{case: {band: {feature: ratio}}}``: the smallest and largest ratio met.
+    """
+
+    samples: int
+    low: dict[str, dict[str, dict[str, float]]]
+    high: dict[str, dict[str, dict[str, float]]]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"samples": self.samples, "low": self.low, "high": self.high}
 
 
 @dataclass(frozen=True)
@@ -326,6 +373,17 @@ class ChannelProfile:
     signatures : tuple of Signature
     grid : OperatingGrid or None
         The same tables at other operating points.
+    predicted : bool
+        Whether the model predicts this channel's ratios; when not, its thresholds arm
+        band features from the learned baseline alone (alert at the noise margin, danger at
+        a generic multiple) and it has no signatures.
+    envelope : RatioEnvelope or None
+        The ratios' range over the rig's uncertainty, at the nominal point.
+    detectable : dict
+        ``{case: ("band.feature", …)}``: where the case's (lower-envelope) ratio reaches the
+        alert ratio; a case absent or empty is not detectable on this channel.
+    signature_error : float
+        The model's standard error in a log ratio, for the classifier's confidence.
     """
 
     name: str
@@ -341,6 +399,10 @@ class ChannelProfile:
     signature_keys: tuple[str, ...]
     signatures: tuple[Signature, ...]
     grid: OperatingGrid | None = None
+    predicted: bool = True
+    envelope: RatioEnvelope | None = None
+    detectable: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    signature_error: float = SIGNATURE_ERROR
 
     @property
     def bands(self) -> tuple[Band, ...]:
@@ -429,7 +491,8 @@ class ChannelProfile:
         -------
         Diagnosis or None
             None when the profile holds no signatures (or, at an operating point, monitors
-            nothing there).
+            nothing there); the case is `UNKNOWN` when the nearest signature is not clearly
+            nearer than the next (see `Diagnosis`).
         """
         if not self.signatures:
             return None
@@ -443,10 +506,17 @@ class ChannelProfile:
             vectors = [self._vector(self.ratio_array(s.case, speed_rpm, load), keys)
                        for s in self.signatures]
         v = self._vector(ratios, keys)
-        dist = [float(np.linalg.norm(v - sv)) for sv in vectors]
+        dist = np.array([float(np.linalg.norm(v - sv)) for sv in vectors])
         best = int(np.argmin(dist))
+        # log likelihood of each signature relative to the nearest's
+        rel = -(dist**2 - dist[best] ** 2) / (2.0 * self.signature_error**2)
+        confidence = float(1.0 / np.exp(rel).sum())
         s = self.signatures[best]
-        return Diagnosis(s.case, s.type, s.size, dist[best])
+        near = [self.signatures[i] for i in np.flatnonzero(rel > -math.log(CLEAR_ODDS))]
+        if len(near) == 1:
+            return Diagnosis(s.case, s.type, s.size, float(dist[best]), confidence)
+        kind = s.type if all(n.type == s.type for n in near) else UNKNOWN
+        return Diagnosis(UNKNOWN, kind, 0.0, float(dist[best]), confidence)
 
     def to_dict(self) -> dict[str, Any]:
         d = {
@@ -459,9 +529,14 @@ class ChannelProfile:
             "ranking": [vars(s) for s in self.ranking],
             "signature_keys": list(self.signature_keys),
             "signatures": [{**vars(s), "vector": list(s.vector)} for s in self.signatures],
+            "predicted": self.predicted,
+            "detectable": {c: list(k) for c, k in self.detectable.items()},
+            "signature_error": self.signature_error,
         }
         if self.grid is not None:
             d["grid"] = self.grid.to_dict()
+        if self.envelope is not None:
+            d["envelope"] = self.envelope.to_dict()
         return d
 
 
@@ -552,6 +627,11 @@ _PROVENANCE = {
     "dynamic_range_db": Field(float, minimum=0, exclusive=True, doc="dB"),
     "grid_duration": Field((float, type(None)), default=None, minimum=0, exclusive=True,
                            doc="s per case at each grid point"),
+    "uncertainty": Field((dict, type(None)), default=None, spec={
+        "samples": Field(int, minimum=1, doc="rigs drawn"),
+        "duration": Field(float, minimum=0, exclusive=True, doc="s per case"),
+        "parameters": Field(dict, doc="'section.key' = [low, high] of the rig file"),
+    }),
 }
 
 _OPERATION = {
@@ -589,7 +669,16 @@ _CHANNEL = {
     "signature_keys": Field(list),
     "signatures": Field(list),
     "grid": Field(dict, default=None),
+    "predicted": Field(bool, default=True),
+    "envelope": Field(dict, default=None, spec={
+        "samples": Field(int, minimum=1), "low": Field(dict), "high": Field(dict)}),
+    "detectable": Field(dict, default={}),
+    "signature_error": Field(float, default=SIGNATURE_ERROR, minimum=0, exclusive=True,
+                             maximum=10.0, doc="standard error of a log ratio"),
 }
+
+#: channel keys schema /1 does not have
+_NEWER_CHANNEL_KEYS = ("grid", "predicted", "envelope", "detectable", "signature_error")
 
 _GRID = {
     "speed_rpm": Field(list, doc="speeds of the driving gear, rpm, increasing"),
@@ -702,8 +791,22 @@ def _channel(name: str, d: dict, cases: tuple[str, ...], operation: Operation | 
                                "(its nominal point)", file, f"{key}.grid")
         grid = _operating_grid(c["grid"], names, features, cases, operation, file,
                                f"{key}.grid")
+    envelope = None
+    if c["envelope"] is not None:
+        e = c["envelope"]
+        envelope = RatioEnvelope(e["samples"], *(
+            {case: _grid(t, names, features, file, f"{key}.envelope.{side}.{case}")
+             for case, t in check(e[side], {cs: Field(dict) for cs in cases}, file,
+                                  f"{key}.envelope.{side}").items()}
+            for side in ("low", "high")))
+    detectable = {}
+    for case, found in check(c["detectable"], {cs: Field(list, default=None) for cs in cases},
+                             file, f"{key}.detectable").items():
+        if found is not None:
+            detectable[case] = _names(found, sorted(keys), file, f"{key}.detectable.{case}")
     return ChannelProfile(name, c["kind"], fs, levels, c["units"], features, healthy, ratios,
-                          thresholds, tuple(ranking), sig_keys, tuple(signatures), grid)
+                          thresholds, tuple(ranking), sig_keys, tuple(signatures), grid,
+                          c["predicted"], envelope, detectable, c["signature_error"])
 
 
 def _tables(c: dict, names, features, cases, file: str | None, key: str):
@@ -782,9 +885,10 @@ def _from_dict(d: dict, file: str | None) -> Profile:
     if schema != SCHEMA:
         prov = d.get("provenance")
         newer = ["operation"] * ("operation" in d) + [
-            "provenance.grid_duration"] * (isinstance(prov, dict) and "grid_duration" in prov) + [
-            f"channels.{n}.grid" for n, ch in (d.get("channels") or {}).items()
-            if isinstance(ch, dict) and "grid" in ch]
+            f"provenance.{k}" for k in ("grid_duration", "uncertainty")
+            if isinstance(prov, dict) and k in prov] + [
+            f"channels.{n}.{k}" for n, ch in (d.get("channels") or {}).items()
+            if isinstance(ch, dict) for k in _NEWER_CHANNEL_KEYS if k in ch]
         if newer:
             raise ProfileError(f"needs schema {SCHEMA!r}, the file says {schema!r}", file,
                                newer[0])

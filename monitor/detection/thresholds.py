@@ -169,9 +169,11 @@ class Thresholds:
     def diagnose(self, values: np.ndarray) -> dict | None:
         """Most likely defect for one window's feature values ``(n_bands, 3)``.
 
-        Returns ``{"case", "type", "size", "unit", "distance"}`` of the nearest model
-        signature (size in ``unit``: ``"m"``, or ``""`` for a fraction; distance in log-ratio
-        space), or None without a profile or signatures.
+        Returns ``{"case", "type", "size", "unit", "distance", "confidence"}`` of the nearest
+        model signature (size in ``unit``: ``"m"``, or ``""`` for a fraction; distance in
+        log-ratio space; confidence its probability among the signatures), case
+        ``"unknown"`` when it is not clearly nearer than the next
+        (`monitor.detection.profile.Diagnosis`), or None without a profile or signatures.
         """
         if self.profile is None:
             return None
@@ -183,7 +185,7 @@ class Thresholds:
         d = self.profile.classify(ratios)
         if d is None:
             return None
-        unit = next(s.unit for s in self.profile.signatures if s.case == d.case)
+        unit = next((s.unit for s in self.profile.signatures if s.case == d.case), "")
         return {**d.to_dict(), "unit": unit}
 
 
