@@ -50,31 +50,35 @@ import math
 import multiprocessing
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import qmc
 
 from monitor import __version__
 from monitor.detection.profile import (
+    SIGNATURE_ERROR,
     ChannelProfile,
     OperatingGrid,
     OperatingPoint,
     Operation,
     Profile,
     Provenance,
+    RatioEnvelope,
     Sensitivity,
     Signature,
     Threshold,
 )
 from monitor.dsp.bands import Band, band_names, band_table
+from monitor.dsp.features import BandFeatures
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
 
 from .defects import CASES, case_info
-from .rig import Rig, load_rig
+from .rig import ParameterRange, Rig, load_rig
 from .simulate import check_step, simulate
 from .stiffness import mesh_stiffness
 
@@ -83,7 +87,13 @@ DEFAULT_CASES = ("tip_1mm", "tip_2mm", "crack", "pitting")
 HEALTHY = "healthy"
 AGGREGATE = "median over windows"
 NOISE_MARGIN = 1.2
-DYNAMIC_RANGE_DB = 40.0
+#: danger, as a multiple of the baseline, of a channel the model does not predict: the
+#: monitor's own default without a model (``[thresholds] danger_ratio``)
+LEARNED_DANGER = 2.0
+#: a 10-bit digitiser (the paper's scope) spans 6.02 dB per bit: about 60 dB
+DYNAMIC_RANGE_DB = 60.0
+#: the undecomposed signal, as one "band" of the feature code
+RAW = Band("raw", 0, False, 0.0, math.inf)
 
 
 @dataclass(frozen=True)
@@ -109,11 +119,21 @@ class ChannelSetup:
         return UNITS[self.kind]
 
     @property
+    def predicted(self) -> bool:
+        """Whether the model's ratios of this kind of channel are worth thresholds
+        (`PREDICTED`)."""
+        return self.kind in PREDICTED
+
+    @property
     def bands(self) -> tuple[Band, ...]:
         return band_table(self.fs, self.levels)
 
 
 UNITS = {"vs": "m/s^2", "ae": "V"}
+#: Channel kinds whose ratios the model predicts. Against the paper's AE experiment the
+#: model's AE ratios lie a mean |ln| of 0.32 away, where predicting no change at all scores
+#: 0.37 (docs/validation.md): AE thresholds come from learned baselines only.
+PREDICTED = ("vs",)
 
 #: The paper's acquisition: VS at 10 kHz with 6 DWT levels, AE at 100 kHz with 9.
 DEFAULT_CHANNELS: dict[str, ChannelSetup] = {
@@ -173,6 +193,8 @@ class CaseRun:
         Channel -> RMS of the whole analysed signal, in the channel's units.
     signals : dict of str to ndarray
         Channel -> the first ``excerpt`` s of the analysed signal.
+    raw : dict of str to ndarray
+        Channel -> ``(3,)`` X1, X2, X3 of the undecomposed signal, aggregated like a band's.
     """
 
     case: str
@@ -180,6 +202,7 @@ class CaseRun:
     spread: dict[str, np.ndarray]
     signal_rms: dict[str, float]
     signals: dict[str, np.ndarray]
+    raw: dict[str, np.ndarray] = field(default_factory=dict)
 
 
 @dataclass
@@ -192,6 +215,8 @@ class Study:
         The operating point of `runs`: teeth, speed of gear 1 (rpm) and load torque (N·m).
     grid : StudyGrid or None
         The same study at the rig's other operating points.
+    envelope : Envelope or None
+        The range of every ratio over the rig's uncertain parameters.
     """
 
     rig: str
@@ -202,6 +227,7 @@ class Study:
     runs: dict[str, CaseRun]
     operation: Operation | None = None
     grid: StudyGrid | None = None
+    envelope: Envelope | None = None
 
     def levels(self, channel: str, case: str = HEALTHY) -> np.ndarray:
         """``(n_bands, 3)`` X1, X2, X3 of ``case`` on ``channel``."""
@@ -211,24 +237,38 @@ class Study:
         """``(n_bands, 3)`` ratio of ``case`` to healthy on ``channel``."""
         return self.levels(channel, case) / self.levels(channel)
 
+    def raw_ratios(self, channel: str, case: str) -> np.ndarray:
+        """``(3,)`` ratio of ``case`` to healthy of the undecomposed signal on ``channel``."""
+        return self.runs[case].raw[channel] / self.runs[HEALTHY].raw[channel]
+
     def sensitivity(self, channel: str) -> dict:
         """The ratio table of one channel as plain data (the ``model sensitivity`` JSON)."""
         setup = self.channels[channel]
         healthy = self.levels(channel)
         seen = resolved(self, channel)
         bands = []
+        row = lambda a: dict(zip(FEATURES, map(float, a), strict=True))  # noqa: E731
+        e = self.envelope
         for i, b in enumerate(setup.bands):
             bands.append({
                 "band": b.name, "f_lo": b.f_lo, "f_hi": b.f_hi, "resolved": bool(seen[i]),
-                "healthy": dict(zip(FEATURES, healthy[i].tolist(), strict=True)),
-                "ratios": {c: dict(zip(FEATURES, self.ratios(channel, c)[i].tolist(),
-                                       strict=True)) for c in self.cases},
+                "healthy": row(healthy[i]),
+                "ratios": {c: row(self.ratios(channel, c)[i]) for c in self.cases},
             })
+            if e is not None:
+                bands[-1]["low"] = {c: row(e.low[channel][c][i]) for c in self.cases}
+                bands[-1]["high"] = {c: row(e.high[channel][c][i]) for c in self.cases}
+        raw = {"healthy": row(self.runs[HEALTHY].raw[channel]),
+               "ratios": {c: row(self.raw_ratios(channel, c)) for c in self.cases}}
+        if e is not None:
+            raw["low"] = {c: row(e.raw_low[channel][c]) for c in self.cases}
+            raw["high"] = {c: row(e.raw_high[channel][c]) for c in self.cases}
         return {"rig": self.rig, "channel": channel, "kind": setup.kind, "fs": setup.fs,
                 "levels": setup.levels, "units": setup.units, "seed": self.settings.seed,
                 "duration": self.settings.duration, "band_signal": self.settings.mode,
                 "aggregate": AGGREGATE, "cases": list(self.cases), "bands": bands,
-                "ranking": [vars(s) for s in ranking(self, channel)]}
+                "raw": raw, "ranking": [vars(s) for s in ranking(self, channel)],
+                "samples": 0 if e is None else e.samples}
 
 
 @dataclass
@@ -249,6 +289,53 @@ class StudyGrid:
     points: tuple[Study, ...]
 
 
+@dataclass
+class Envelope:
+    """The range of a study's ratios over the rig's uncertain parameters, at its nominal
+    point: the nominal rig and ``samples`` rigs drawn from the file's ranges.
+
+    Attributes
+    ----------
+    samples : int
+    ranges : tuple of ParameterRange
+    duration : float
+        Analysed time per case of each drawn rig, s.
+    values : list of dict
+        The values of each drawn rig, ``{"section.key": value}``.
+    low, high : dict
+        Channel -> case -> ``(n_bands, 3)`` smallest and largest ratio.
+    raw_low, raw_high : dict
+        Channel -> case -> ``(3,)`` the same of the undecomposed signal.
+    draws : list of Study
+        The study of each drawn rig.
+    """
+
+    samples: int
+    ranges: tuple[ParameterRange, ...]
+    duration: float
+    values: list[dict[str, float]]
+    low: dict[str, dict[str, np.ndarray]]
+    high: dict[str, dict[str, np.ndarray]]
+    raw_low: dict[str, dict[str, np.ndarray]]
+    raw_high: dict[str, dict[str, np.ndarray]]
+    draws: list[Study] = field(default_factory=list, repr=False)
+
+    @classmethod
+    def of(cls, nominal: Study, draws: list[Study], ranges, duration: float,
+           values: list[dict[str, float]]) -> Envelope:
+        """The envelope of ``nominal`` and the studies ``draws`` of the rigs ``values``."""
+        every = [nominal, *draws]
+        band = {ch: {c: np.array([s.ratios(ch, c) for s in every]) for c in nominal.cases}
+                for ch in nominal.channels}
+        raw = {ch: {c: np.array([s.raw_ratios(ch, c) for s in every]) for c in nominal.cases}
+               for ch in nominal.channels}
+        pick = lambda t, f: {ch: {c: f(a, axis=0) for c, a in v.items()}  # noqa: E731
+                             for ch, v in t.items()}
+        return cls(len(draws), tuple(ranges), duration, [dict(v) for v in values],
+                   pick(band, np.min), pick(band, np.max), pick(raw, np.min),
+                   pick(raw, np.max), draws)
+
+
 def grid_points(rig: Rig) -> tuple[tuple[float, float], ...]:
     """The (speed rpm, load N·m) of the rig's operating grid, speed-major; () without one."""
     if not (rig.grid_speed_rpm or rig.grid_load_torque):
@@ -266,15 +353,18 @@ def case_defects(case: str) -> tuple:
 
 
 def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup], s: Settings,
-              point: tuple[float, float] | None = None) -> CaseRun:
+              point: tuple[float, float] | None = None,
+              values: Mapping[str, float] | None = None) -> CaseRun:
     rig = load_rig(rig_path)
     if point is not None:
         rig = rig.driven_at(*point)
+    if values:
+        rig = rig.varied(values)
     duration = s.duration if point is None else s.grid_duration
     sim = simulate(rig, case_defects(case), duration=duration,
                    rates={name: ch.fs for name, ch in channels.items()}, seed=s.seed,
                    dt=s.dt, transient=s.transient)
-    levels, spread, rms, signals = {}, {}, {}, {}
+    levels, spread, rms, signals, raw = {}, {}, {}, {}, {}
     for name, ch in channels.items():
         x = np.asarray(sim.signals[name], dtype=float)
         pipe = ChannelPipeline(ch.fs, levels=ch.levels, wavelet="db5", mode=s.mode,
@@ -289,14 +379,27 @@ def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup], s: Setting
         spread[name] = np.max(values, axis=0) / np.where(med > 0, med, np.inf)
         rms[name] = float(np.sqrt(np.mean(x**2)))
         signals[name] = x[: int(round(s.excerpt * ch.fs))].copy()
-    return CaseRun(case, levels, spread, rms, signals)
+        whole = BandFeatures(ch.fs, [RAW], s.window, s.hop).push([x])
+        raw[name] = np.median(np.stack([whole.peak[:, 0], whole.p2p[:, 0], whole.rms[:, 0]],
+                                       axis=-1), axis=0)
+    return CaseRun(case, levels, spread, rms, signals, raw)
+
+
+def _draw(rig: Rig, samples: int, seed: int) -> list[dict[str, float]]:
+    """``samples`` sets of the rig's uncertain values: a Latin hypercube over its ranges
+    (log-uniform where both ends are positive), seeded."""
+    if not rig.uncertainty:
+        return []
+    cube = qmc.LatinHypercube(d=len(rig.uncertainty), seed=seed).random(samples)
+    return [{r.key: r.at(float(u)) for r, u in zip(rig.uncertainty, row, strict=True)}
+            for row in cube]
 
 
 def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT_CASES,
               channels: Mapping[str, ChannelSetup] | None = None,
               settings: Settings = Settings(), workers: int = 2,
               progress: Callable[[str, int, int], None] | None = None,
-              grid: bool = True) -> Study:
+              grid: bool = True, uncertainty: int = 0) -> Study:
     """Simulate the healthy gear and every case, in parallel processes.
 
     Parameters
@@ -306,7 +409,8 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
     cases : sequence of str
         Defect case names (`offline_model.defects.CASES`).
     channels : mapping, optional
-        Channel name (``"vs"``, ``"ae"``) -> `ChannelSetup`; default `DEFAULT_CHANNELS`.
+        Channel name (``"vs"``, ``"ae"``, or ``"ae@LABEL"`` for a second AE output) ->
+        `ChannelSetup`; default `DEFAULT_CHANNELS`.
     settings : Settings
     workers : int
         Worker processes; 1 runs in this process.
@@ -315,6 +419,10 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
         case and operating point).
     grid : bool
         Also run the rig's operating grid, if its file names one.
+    uncertainty : int
+        Rigs to draw from the rig file's ``[uncertainty]`` ranges (0: none); each runs the
+        healthy gear and every case at the nominal point for ``settings.grid_duration`` s,
+        and the study's `Study.envelope` holds the range of every ratio.
 
     Notes
     -----
@@ -331,26 +439,40 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
                             window=settings.window, hop=settings.hop)
         except ValueError as exc:
             raise ConfigError(f"channel {name}: {exc}", key="window") from None
+    if not (isinstance(uncertainty, int) and uncertainty >= 0):
+        raise ConfigError(f"expected a whole number of samples >= 0, got {uncertainty!r}",
+                          key="uncertainty")
     rig = load_rig(rig_path)
+    if uncertainty and not rig.uncertainty:
+        raise ConfigError("the rig file gives no [uncertainty] ranges to sample", rig.source,
+                          "uncertainty")
     rig_path = None if rig_path is None else str(rig_path)
     todo = (HEALTHY, *cases)
     points = grid_points(rig) if grid else ()
+    draws = _draw(rig, uncertainty, settings.seed)
     # every case at the highest speed it will run, before any worker starts
     top = max([rig.speed_rpm, *(s for s, _ in points)])
     for c in todo:
         check_step(rig, mesh_stiffness(rig.pair, case_defects(c)), settings.dt, top)
-    tasks = [(None, c) for c in todo] + [(pt, c) for pt in points for c in todo]
+    # a task: (operating point or None, sample index or None, case)
+    tasks = ([(None, None, c) for c in todo] + [(pt, None, c) for pt in points for c in todo]
+             + [(None, k, c) for k in range(len(draws)) for c in todo])
     runs: dict[tuple, CaseRun] = {}
+
+    def run(task) -> CaseRun:
+        pt, k, c = task
+        return _run_case(rig_path, c, channels, settings, pt, None if k is None else draws[k])
 
     def done(task) -> None:
         if progress:
-            pt, c = task
-            where = "nominal" if pt is None else f"{pt[0]:g} rpm, {pt[1]:g} N·m"
+            pt, k, c = task
+            where = ("nominal" if pt is None else f"{pt[0]:g} rpm, {pt[1]:g} N·m") if (
+                k is None) else f"sample {k + 1} of {len(draws)}"
             progress(f"{c} ({where})", len(runs), len(tasks))
 
     if workers <= 1:
         for task in tasks:
-            runs[task] = _run_case(rig_path, task[1], channels, settings, task[0])
+            runs[task] = run(task)
             done(task)
     else:
         # Workers forked from a fork server that has imported this module start at once;
@@ -361,15 +483,16 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
         else:
             ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(min(workers, len(tasks)), mp_context=ctx) as pool:
-            futures = {pool.submit(_run_case, rig_path, c, channels, settings, pt): (pt, c)
-                       for pt, c in tasks}
+            futures = {pool.submit(_run_case, rig_path, c, channels, settings, pt,
+                                   None if k is None else draws[k]): (pt, k, c)
+                       for pt, k, c in tasks}
             for fut in as_completed(futures):
                 runs[futures[fut]] = fut.result()
                 done(futures[fut])
 
-    def study(pt, speed: float, load: float) -> Study:
+    def study(pt, speed: float, load: float, k=None) -> Study:
         return Study(rig.name, rig.digest, channels, cases, settings,
-                     {c: runs[pt, c] for c in todo},
+                     {c: runs[pt, k, c] for c in todo},
                      Operation(rig.pair.z1, rig.pair.z2, speed, load))
 
     nominal = study(None, rig.speed_rpm, rig.load_torque)
@@ -377,6 +500,11 @@ def run_study(rig_path: str | Path | None = None, cases: Sequence[str] = DEFAULT
         speeds = rig.grid_speed_rpm
         loads = rig.grid_load_torque
         nominal.grid = StudyGrid(speeds, loads, tuple(study(pt, *pt) for pt in points))
+    if draws:
+        nominal.envelope = Envelope.of(
+            nominal, [study(None, rig.speed_rpm, rig.load_torque, k)
+                      for k in range(len(draws))], rig.uncertainty, settings.grid_duration,
+            draws)
     return nominal
 
 
@@ -400,19 +528,43 @@ def ranking(study: Study, channel: str,
     return tuple(sorted(items, key=lambda s: -s.score))
 
 
+def lower_ratios(study: Study, channel: str, case: str,
+                 margin: Mapping[str, np.ndarray] | None = None) -> np.ndarray:
+    """``(n_bands, 3)`` ratios the thresholds rest on: the study's lower envelope where it
+    has one, else its ratios lowered by ``margin`` (``{case: log offset <= 0}``, the nominal
+    point's envelope below its ratios, for the points of a grid), else its ratios."""
+    if study.envelope is not None:
+        return study.envelope.low[channel][case]
+    r = study.ratios(channel, case)
+    return r * np.exp(margin[case]) if margin else r
+
+
+def envelope_margin(study: Study, channel: str) -> dict[str, np.ndarray] | None:
+    """``{case: ln(lower envelope / ratio)}`` (<= 0) of the study's nominal point, or None."""
+    if study.envelope is None:
+        return None
+    return {c: np.minimum(0.0, np.log(study.envelope.low[channel][c])
+                          - np.log(study.ratios(channel, c))) for c in study.cases}
+
+
 def thresholds(study: Study, channel: str, noise_margin: float = NOISE_MARGIN,
-               dynamic_range_db: float = DYNAMIC_RANGE_DB) -> tuple[Threshold, ...]:
-    """Alert and danger limits of the monitored band features (rule in the module doc)."""
+               dynamic_range_db: float = DYNAMIC_RANGE_DB,
+               margin: Mapping[str, np.ndarray] | None = None) -> tuple[Threshold, ...]:
+    """Alert and danger limits of the monitored band features (rule in the module doc), on
+    the `lower_ratios`; a channel the model does not predict gets `learned_thresholds`."""
+    if not study.channels[channel].predicted:
+        return learned_thresholds(study, channel, noise_margin, dynamic_range_db)
     healthy = study.levels(channel)
     floor = np.maximum(noise_margin, study.runs[HEALTHY].spread[channel])
     names = band_names(study.channels[channel].levels)
     shown = resolved(study, channel, dynamic_range_db)
+    low = np.array([lower_ratios(study, channel, c, margin) for c in study.cases])
     out = []
     for i, b in enumerate(names):
         if not shown[i]:
             continue
         for j, f in enumerate(FEATURES):
-            r = np.array([study.ratios(channel, c)[i, j] for c in study.cases])
+            r = low[:, i, j]
             seen = np.log(r[r > floor[i, j]])
             if seen.size == 0:
                 continue
@@ -421,6 +573,37 @@ def thresholds(study: Study, channel: str, noise_margin: float = NOISE_MARGIN,
             out.append(Threshold(b, f, float(alert), float(danger),
                                  float(alert * healthy[i, j]), float(danger * healthy[i, j])))
     return tuple(out)
+
+
+def learned_thresholds(study: Study, channel: str, noise_margin: float = NOISE_MARGIN,
+                       dynamic_range_db: float = DYNAMIC_RANGE_DB) -> tuple[Threshold, ...]:
+    """Every feature of every resolved band, alert at the noise margin and danger at
+    `LEARNED_DANGER` × the baseline: no model ratio enters (with a learned baseline the
+    statistical limit of its scatter decides, `monitor.detection.thresholds`)."""
+    healthy = study.levels(channel)
+    names = band_names(study.channels[channel].levels)
+    shown = resolved(study, channel, dynamic_range_db)
+    danger = max(noise_margin, LEARNED_DANGER)
+    return tuple(Threshold(b, f, noise_margin, danger, float(noise_margin * healthy[i, j]),
+                           float(danger * healthy[i, j]))
+                 for i, b in enumerate(names) if shown[i]
+                 for j, f in enumerate(FEATURES) if healthy[i, j] > 0)
+
+
+def detectable(study: Study, channel: str, limits: Sequence[Threshold],
+               margin: Mapping[str, np.ndarray] | None = None) -> dict[str, tuple[str, ...]]:
+    """``{case: ("band.feature", …)}``: the monitored band features whose alert ratio the
+    case's `lower_ratios` reach (none on a channel the model does not predict)."""
+    if not study.channels[channel].predicted:
+        return {c: () for c in study.cases}
+    names = band_names(study.channels[channel].levels)
+    at = {(b, f): (i, j) for i, b in enumerate(names) for j, f in enumerate(FEATURES)}
+    out = {}
+    for c in study.cases:
+        low = lower_ratios(study, channel, c, margin)
+        out[c] = tuple(f"{t.band}.{t.feature}" for t in limits
+                       if low[at[t.band, t.feature]] >= t.alert_ratio)
+    return out
 
 
 def _signature(case: str, keys: Sequence[tuple[int, int]], logs: np.ndarray) -> Signature:
@@ -437,9 +620,10 @@ def channel_profile(study: Study, channel: str, noise_margin: float = NOISE_MARG
     names = band_names(setup.levels)
     table = lambda a: {b: dict(zip(FEATURES, map(float, a[i]), strict=True))  # noqa: E731
                        for i, b in enumerate(names)}
+    margin = envelope_margin(study, channel)
     th = thresholds(study, channel, noise_margin, dynamic_range_db)
     pos = {(b, f): (i, j) for i, b in enumerate(names) for j, f in enumerate(FEATURES)}
-    keys = [(t.band, t.feature) for t in th]
+    keys = [(t.band, t.feature) for t in th] if setup.predicted else []
     sigs = tuple(_signature(c, [pos[k] for k in keys], np.log(study.ratios(channel, c)))
                  for c in study.cases) if keys else ()
     grid = None
@@ -448,16 +632,23 @@ def channel_profile(study: Study, channel: str, noise_margin: float = NOISE_MARG
             OperatingPoint(pt.operation.speed_rpm, pt.operation.load_torque,
                            table(pt.levels(channel)),
                            {c: table(pt.ratios(channel, c)) for c in pt.cases},
-                           thresholds(pt, channel, noise_margin, dynamic_range_db))
+                           thresholds(pt, channel, noise_margin, dynamic_range_db, margin))
             for pt in study.grid.points)
         grid = OperatingGrid(study.grid.speed_rpm, study.grid.load_torque, points,
                              (study.operation.speed_rpm, study.operation.load_torque))
+    envelope = None
+    if study.envelope is not None:
+        e = study.envelope
+        envelope = RatioEnvelope(e.samples, {c: table(e.low[channel][c]) for c in study.cases},
+                                 {c: table(e.high[channel][c]) for c in study.cases})
     return ChannelProfile(
         name=channel, kind=setup.kind, fs=setup.fs, levels=setup.levels, units=setup.units,
         features=FEATURES, healthy=table(study.levels(channel)),
         ratios={c: table(study.ratios(channel, c)) for c in study.cases},
         thresholds=th, ranking=ranking(study, channel, dynamic_range_db),
-        signature_keys=tuple(f"{b}.{f}" for b, f in keys), signatures=sigs, grid=grid)
+        signature_keys=tuple(f"{b}.{f}" for b, f in keys), signatures=sigs, grid=grid,
+        predicted=setup.predicted, envelope=envelope,
+        detectable=detectable(study, channel, th), signature_error=SIGNATURE_ERROR)
 
 
 def build_profile(study: Study, noise_margin: float = NOISE_MARGIN,
@@ -481,12 +672,16 @@ def build_profile(study: Study, noise_margin: float = NOISE_MARGIN,
         raise ConfigError(f"dynamic range must be > 0 dB, got {dynamic_range_db!r}",
                           key="dynamic_range_db")
     s = study.settings
+    e = study.envelope
     prov = Provenance(rig=study.rig, rig_sha256=study.rig_sha256, package_version=__version__,
                       seed=s.seed, date=datetime.now(UTC).isoformat(timespec="seconds"),
                       duration=s.duration, transient=s.transient, dt=s.dt,
                       grid_duration=None if study.grid is None else s.grid_duration,
                       aggregate=AGGREGATE, noise_margin=noise_margin,
-                      dynamic_range_db=dynamic_range_db)
+                      dynamic_range_db=dynamic_range_db,
+                      uncertainty=None if e is None else {
+                          "samples": e.samples, "duration": e.duration,
+                          "parameters": {r.key: [r.low, r.high] for r in e.ranges}})
     return Profile(prov, "db5", s.mode, s.window, s.hop, study.cases,
                    {name: channel_profile(study, name, noise_margin, dynamic_range_db)
                     for name in study.channels}, study.operation)

@@ -81,6 +81,10 @@ def test_simulate_writes_a_recording_the_replay_driver_reads(tmp_path):
         (["sensitivity", "--channel", "ae", "--window", "0.01", "--hop", "0.01"],
          "too short for 9 levels"),
         (["report", "--rig", "no_such_rig.toml", "--out", "r"], "no_such_rig.toml"),
+        (["thresholds", "--uncertainty", "--samples", "0", "--out", "p.json"], "--samples"),
+        (["regimes", "--case", "dent"], "unknown defect case 'dent'"),
+        (["regimes", "--load", "30"], "breakdown torque"),
+        (["regimes", "--deceleration", "-5"], "--deceleration"),
     ],
 )
 def test_mistakes_are_one_line_errors(tmp_path, monkeypatch, capsys, argv, message):
@@ -106,3 +110,43 @@ def test_simulate_labels_each_case_for_replay_scoring(tmp_path, case, condition,
         labels = src.recordings[0].labels
     assert (spec.name, spec.fs, spec.units) == ("ae", 100_000.0, "V")
     assert (labels.condition, labels.defect, labels.size) == (condition, defect, size)
+
+
+def test_compare_sets_the_model_beside_the_paper_and_checks_its_conclusions(capsys):
+    assert main(["model", "compare", "--quiet", "--json", "--duration", "0.5",
+                 "--transient", "0.2"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    bands = {(r["kind"], r["band"], r["feature"]) for r in out["rows"]}
+    assert ("vs", "1250–2500 Hz", "peak") in bands and ("vs", "raw", "rms") in bands
+    assert ("ae", "25000–50000 Hz", "peak") in bands
+    against = {(s["channel"], s["against"]) for s in out["distances"]}
+    assert against >= {("vs", "model"), ("vs", "experiment"), ("ae@200k", "experiment"),
+                       ("ae", "experiment")}
+    assert {c["status"] for c in out["claims"]} <= {"reproduced", "not reproduced",
+                                                    "not tested"}
+    assert any("shaft imbalance" in c["text"] for c in out["claims"])
+
+
+def test_regimes_prints_the_share_of_each_contact_regime(tmp_path, capsys):
+    plot = tmp_path / "regimes.png"
+    assert main(["model", "regimes", "--json", "--case", "tip_2mm", "--load", "0.05",
+                 "--load", "1.26", "--duration", "0.1", "--deceleration", "480",
+                 "--plot", str(plot)]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    light, nominal = rows
+    assert (light["case"], light["load_torque"]) == ("tip_2mm", 0.05)
+    assert light["back"] > 0.5 and nominal["back"] == 0.0  # the drive slows the load down
+    assert plot.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_sensitivity_with_uncertainty_gives_each_ratio_its_range():
+    out = subprocess.run(
+        [sys.executable, "-m", "monitor", "model", "sensitivity", "--json", "--uncertainty",
+         "--samples", "2", "--case", "tip_2mm", *SHORT],
+        capture_output=True, text=True, timeout=300, check=True)
+    table = json.loads(out.stdout)
+    assert table["samples"] == 2
+    d2 = table["bands"][1]
+    assert d2["low"]["tip_2mm"]["peak"] <= d2["ratios"]["tip_2mm"]["peak"] <= d2["high"][
+        "tip_2mm"]["peak"]
+    assert set(table["raw"]["low"]["tip_2mm"]) == {"peak", "p2p", "rms"}

@@ -64,7 +64,9 @@ def handmade_study() -> Study:
     tip1[1, 2], tip2[1, 2] = 2.0 * 1.2, 2.0 * 1.25   # d2 rms rises, but within its spread
     healthy[2] = 1e-3  # a2 lies 72 dB below the signal: no digitiser would show it
     tip1[2], tip2[2] = 5e-3, 8e-3
-    runs = {c: CaseRun(c, {"vs": lv}, {"vs": spread}, {"vs": 4.0}, {"vs": np.zeros(10)})
+    raw = {HEALTHY: [4.0, 8.0, 1.0], "tip_1mm": [4.4, 8.8, 1.0], "tip_2mm": [5.0, 10.0, 1.0]}
+    runs = {c: CaseRun(c, {"vs": lv}, {"vs": spread}, {"vs": 4.0}, {"vs": np.zeros(10)},
+                       {"vs": np.array(raw[c])})
             for c, lv in ((HEALTHY, healthy), ("tip_1mm", tip1), ("tip_2mm", tip2))}
     return Study("hand rig", "0" * 64, {"vs": ChannelSetup("vs", 10_000.0, 2)},
                  ("tip_1mm", "tip_2mm"), Settings(), runs)
@@ -121,17 +123,21 @@ def test_ranking_puts_the_most_sensitive_first():
     assert r[0].score == pytest.approx((math.log(1.44) + math.log(1.69)) / 2)
 
 
-def test_profile_signatures_classify_their_own_case(tmp_path):
+def test_profile_signatures_name_the_type_when_the_sizes_lie_within_the_model_error(tmp_path):
     profile = build_profile(handmade_study(), noise_margin=1.1)
     path = tmp_path / "profile.json"
     profile.save(path)
     vs = load_profile(path).channel("vs")
     assert vs.signature_keys == ("d1.peak", "d2.p2p")
+    assert vs.signature_error == pytest.approx(0.25) and vs.predicted
     for case in ("tip_1mm", "tip_2mm"):
+        # the two sizes differ by 0.18 in log ratio, less than the model's error
         d = vs.classify(vs.ratio_array(case))
-        assert (d.case, d.type, d.distance) == (case, "tip_removal", 0.0)
+        assert (d.case, d.type, d.distance) == ("unknown", "tip_removal", 0.0)
+        assert 0.5 < d.confidence < 0.6
     assert vs.signatures[1].size == pytest.approx(2e-3) and vs.signatures[1].unit == "m"
     assert load_profile(path).provenance.rig_sha256 == "0" * 64
+    assert vs.detectable == {"tip_1mm": ("d1.peak",), "tip_2mm": ("d1.peak", "d2.p2p")}
 
 
 def test_short_study_gives_a_valid_profile(short_study, tmp_path):
@@ -207,3 +213,80 @@ def test_grid_points_of_the_paper_rig_are_its_speeds_times_its_loads():
     points = grid_points(rig)
     assert len(points) == 9 and points[0] == (1041.0, 1.01) and points[-1] == (1487.0, 1.51)
     assert grid_points(rig.driven_at(1000.0, 1.0)) == points
+
+
+@pytest.fixture(scope="module")
+def uncertain_study(tmp_path_factory) -> Study:
+    """The paper rig with two ranged values, healthy and 2 mm tip, nominal and 3 rigs drawn."""
+    text = PAPER_RIG.read_text(encoding="utf-8")
+    head, _ = text.split("\n[uncertainty]\n")
+    text = head + ('\n[uncertainty]\n"housing.stiffness_N_m" = [1.0e8, 1.0e9]\n'
+                   '"operation.load_torque_Nm" = [0.8, 2.0]\n')
+    rig = tmp_path_factory.mktemp("rig") / "ranged.toml"
+    rig.write_text(text, encoding="utf-8")
+    return run_study(rig, ("tip_2mm",), VS, SHORT, workers=1, grid=False, uncertainty=3)
+
+
+def test_the_envelope_spans_the_rigs_drawn_from_the_ranges(uncertain_study):
+    e = uncertain_study.envelope
+    assert e.samples == 3 and len(e.draws) == 3 and e.duration == SHORT.grid_duration
+    nominal = uncertain_study.ratios("vs", "tip_2mm")
+    drawn = np.array([d.ratios("vs", "tip_2mm") for d in e.draws])
+    assert np.all(e.low["vs"]["tip_2mm"] == np.minimum(nominal, drawn.min(axis=0)))
+    assert np.all(e.high["vs"]["tip_2mm"] == np.maximum(nominal, drawn.max(axis=0)))
+    # a Latin hypercube: one draw in each third of each (log) range
+    stiff = sorted(np.log10(v["housing.stiffness_N_m"]) for v in e.values)
+    assert [int((s - 8.0) * 3) for s in stiff] == [0, 1, 2]
+    loads = sorted(v["operation.load_torque_Nm"] for v in e.values)
+    assert 0.8 <= loads[0] and loads[-1] <= 2.0
+    assert {d.runs[HEALTHY].levels["vs"][1, 0] for d in e.draws} != {
+        uncertain_study.levels("vs")[1, 0]}  # each drawn rig ran on its own
+
+
+def test_thresholds_rest_on_the_lower_envelope(uncertain_study, tmp_path):
+    low = uncertain_study.envelope.low["vs"]["tip_2mm"]
+    th = thresholds(uncertain_study, "vs")
+    for t in th:
+        i, j = ["d1", "d2", "d3", "d4", "d5", "d6", "a6"].index(t.band), ["peak", "p2p",
+                                                                           "rms"].index(t.feature)
+        assert low[i, j] > 1.2  # every monitored band feature: above the floor at worst
+        assert t.alert_ratio == pytest.approx(max(1.2, math.sqrt(low[i, j])), rel=0.2)
+    build_profile(uncertain_study).save(tmp_path / "p.json")
+    p = load_profile(tmp_path / "p.json")
+    vs = p.channel("vs")
+    assert vs.envelope.samples == 3 and p.provenance.uncertainty["samples"] == 3
+    assert set(p.provenance.uncertainty["parameters"]) == {"housing.stiffness_N_m",
+                                                           "operation.load_torque_Nm"}
+    assert vs.envelope.low["tip_2mm"]["d2"]["peak"] == pytest.approx(low[1, 0])
+    assert set(vs.detectable["tip_2mm"]) == {f"{t.band}.{t.feature}" for t in th
+                                             if low[["d1", "d2", "d3", "d4", "d5", "d6",
+                                                     "a6"].index(t.band),
+                                                    ["peak", "p2p", "rms"].index(
+                                                        t.feature)] >= t.alert_ratio}
+
+
+def test_uncertainty_needs_ranges(tmp_path):
+    head, _ = PAPER_RIG.read_text(encoding="utf-8").split("\n[uncertainty]\n")
+    path = tmp_path / "plain.toml"
+    path.write_text(head, encoding="utf-8")
+    with pytest.raises(ConfigError, match=r"no \[uncertainty\] ranges") as err:
+        run_study(path, ("tip_2mm",), VS, SHORT, workers=1, grid=False, uncertainty=2)
+    assert err.value.file == str(path)
+
+
+def test_a_channel_the_model_does_not_predict_is_armed_from_learned_baselines_only():
+    study = handmade_study()
+    study.channels = {"vs": ChannelSetup("ae", 10_000.0, 2)}  # AE: not predicted
+    th = thresholds(study, "vs", 1.1)
+    assert {(t.band, t.feature) for t in th} == {(b, f) for b in ("d1", "d2")
+                                                 for f in ("peak", "p2p", "rms")}
+    assert {(t.alert_ratio, t.danger_ratio) for t in th} == {(1.1, 2.0)}
+    profile = build_profile(study, noise_margin=1.1).channel("vs")
+    assert not profile.predicted and profile.signatures == ()
+    assert profile.detectable == {"tip_1mm": (), "tip_2mm": ()}
+
+
+def test_raw_signal_levels_are_kept_beside_the_bands():
+    study = handmade_study()
+    assert study.raw_ratios("vs", "tip_2mm") == pytest.approx([1.25, 1.25, 1.0])
+    assert study.sensitivity("vs")["raw"]["ratios"]["tip_1mm"]["peak"] == pytest.approx(1.1)

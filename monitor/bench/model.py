@@ -1,7 +1,7 @@
 """Benchmark suite 'model': speed of the offline gear model on this machine.
 
 - ``integrator``: simulated seconds per wall second of the numba leapfrog at dt = 1 µs on the
-  paper rig, as a ratio to real time (target ≥ 2).
+  paper rig, as a ratio to real time (target ≥ 8).
 - ``simulate``: the same including sensors, anti-aliasing and resampling to VS 10 kHz and
   AE 100 kHz.
 - ``vs_solve_ivp``: the integrator against scipy's adaptive ``solve_ivp`` (RK45) on the same
@@ -10,18 +10,20 @@
   budget, as ``gearwatch model thresholds`` runs it: healthy + 4 defect cases, 2 s each at
   the nominal point and 1 s each at the 9 points of the rig's operating grid, VS and AE,
   2 worker processes (``--quick``: 0.5 s per case everywhere).
+- ``uncertainty``: wall time of the uncertainty sampling ``gearwatch model thresholds
+  --uncertainty`` adds: 16 rigs drawn from the paper rig's ranges, healthy + 4 cases × 1 s
+  each, VS and AE, 2 workers (``--quick``: 2 rigs × 0.5 s); no target, its own figure.
 """
 
 from __future__ import annotations
 
 import time
 
-import numpy as np
 from scipy.integrate import solve_ivp
 
 from monitor.bench import Result, best_time
 from offline_model.diagnostics import Settings, build_profile, run_study
-from offline_model.dynamics import GearModel, rhs
+from offline_model.dynamics import GearModel
 from offline_model.rig import load_rig
 from offline_model.simulate import Simulator
 
@@ -40,11 +42,9 @@ def run(quick: bool = False) -> list[Result]:
     sim_rate = span / t_sim
 
     ref = GearModel(rig)
-    dy = np.empty_like(ref.y)
 
     def fun(t, y):
-        rhs(y, ref.p, ref._ktab, ref.vin, dy)
-        return dy.copy()
+        return ref.rate(y)
 
     ivp_span = 2e-4 if quick else 1e-3
     fun(0.0, ref.y)  # compiled already; warm the call path
@@ -60,9 +60,14 @@ def run(quick: bool = False) -> list[Result]:
     build_profile(study)
     t_thresholds = time.perf_counter() - t0
     points = len(study.grid.points) if study.grid else 0
+
+    samples = 2 if quick else 16
+    t0 = time.perf_counter()
+    run_study(settings=settings, workers=2, grid=False, uncertainty=samples)
+    t_uncertainty = time.perf_counter() - t0
     return [
         Result("model", "integrator", model_rate, "simulated s / wall s", "real time",
-               model_rate, 2.0, True, "paper rig, dt = 1 µs, one core"),
+               model_rate, 8.0, True, "paper rig, dt = 1 µs, one core"),
         Result("model", "simulate", sim_rate, "simulated s / wall s", "real time", sim_rate,
                None, True, "with sensors and resampling to VS 10 kHz + AE 100 kHz"),
         Result("model", "vs_solve_ivp", model_rate, "simulated s / wall s",
@@ -71,4 +76,7 @@ def run(quick: bool = False) -> list[Result]:
                1.0, False, f"paper rig, healthy + 4 cases × {settings.duration:g} s nominal "
                            f"and × {settings.grid_duration:g} s at {points} grid points, "
                            "VS and AE, 2 workers"),
+        Result("model", "uncertainty", t_uncertainty, "s", None, None, None, False,
+               f"{samples} rigs drawn, healthy + 4 cases × {settings.grid_duration:g} s each "
+               "(and the nominal point), VS and AE, 2 workers"),
     ]

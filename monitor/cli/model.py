@@ -1,8 +1,10 @@
 """``gearwatch model``: the offline gear model and the diagnostic algorithm.
 
 ``simulate`` writes a case to a recording the replay driver reads; ``sensitivity`` prints the
-ratio of each band feature to the healthy gear; ``thresholds`` writes a thresholds profile;
-``report`` writes the plots.
+ratio of each band feature to the healthy gear (with ``--uncertainty``, its range over the rig
+file's plausible parameters); ``thresholds`` writes a thresholds profile; ``report`` writes
+the plots; ``compare`` sets the model beside the paper's model and measurements and checks
+the paper's conclusions; ``regimes`` shows where backlash and bearing clearance act.
 """
 
 from __future__ import annotations
@@ -49,6 +51,13 @@ def add_parser(sub) -> None:
         q.add_argument("--workers", type=int, default=2, help="worker processes (2)")
         q.add_argument("--quiet", action="store_true", help="no progress display")
 
+    def uncertain(q):
+        q.add_argument("--uncertainty", action="store_true",
+                       help="also run rigs drawn from the rig file's [uncertainty] ranges "
+                            "(each case --grid-duration s) and give each ratio's range")
+        q.add_argument("--samples", type=int, default=16,
+                       help="rigs drawn with --uncertainty (default 16)")
+
     q = msub.add_parser("simulate", help="simulate one case to an NPZ recording for replay")
     common(q, "vs; one channel per file, since a recording has one rate")
     q.add_argument("--case", default="healthy", help="defect case (default healthy)")
@@ -60,38 +69,75 @@ def add_parser(sub) -> None:
 
     q = msub.add_parser("sensitivity", help="ratio of each band feature to the healthy gear")
     study(q, "vs; one channel only")
+    uncertain(q)
     q.add_argument("--json", action="store_true", help="print JSON instead of a table")
     q.set_defaults(func=run_sensitivity)
 
     q = msub.add_parser("thresholds", help="write the thresholds profile (JSON)")
     study(q)
+    uncertain(q)
     q.add_argument("--noise-margin", type=float, default=1.2,
                    help="smallest threshold as a multiple of the healthy level (1.2)")
-    q.add_argument("--dynamic-range", type=float, default=40.0, metavar="DB",
+    q.add_argument("--dynamic-range", type=float, default=60.0, metavar="DB",
                    help="leave out bands whose healthy RMS is more than DB below the "
-                        "signal's (40)")
+                        "signal's (60: a 10-bit digitiser)")
     q.add_argument("--out", type=Path, required=True, help="profile file to write")
     q.set_defaults(func=run_thresholds)
 
     q = msub.add_parser("report", help="write the plots (PNG) of a study")
     study(q)
+    uncertain(q)
     q.add_argument("--out", type=Path, required=True, help="output folder")
     q.set_defaults(func=run_report)
 
+    q = msub.add_parser("compare", help="the model beside the paper's model and rig, and the "
+                                        "paper's conclusions checked")
+    common(q, "vs:10000:6, ae@200k:200000:10 and ae:100000:9")
+    q.add_argument("--workers", type=int, default=2, help="worker processes (2)")
+    q.add_argument("--quiet", action="store_true", help="no progress display")
+    q.add_argument("--json", action="store_true", help="print JSON instead of tables")
+    q.set_defaults(func=run_compare)
 
-def parse_channels(specs: list[str] | None):
-    """``["vs", "ae:50000:8"]`` -> ``{name: ChannelSetup}``; None gives the paper's two."""
+    q = msub.add_parser("regimes", help="share of time the flanks separate, the back flanks "
+                                        "touch and the journals float, over loads and speeds")
+    q.add_argument("--rig", type=Path, default=None,
+                   help="rig description (TOML); default: the paper's rig")
+    q.add_argument("--case", action="append", default=None, metavar="CASE",
+                   help="case, repeatable (default healthy tip_1mm tip_2mm crack pitting "
+                        "imbalance)")
+    q.add_argument("--load", action="append", type=float, default=None, metavar="NM",
+                   help="load torque, N·m, repeatable (default 0.1 0.3 0.6 1.26 2.5 5 7.4)")
+    q.add_argument("--speed", action="append", type=float, default=None, metavar="RPM",
+                   help="speed of the driving gear, rpm, repeatable (default the rig's)")
+    q.add_argument("--backlash", action="append", type=float, default=None, metavar="UM",
+                   help="backlash, µm, repeatable (default the rig's)")
+    q.add_argument("--duration", type=float, default=0.3,
+                   help="simulated seconds per run after 0.2 s of start-up (default 0.3)")
+    q.add_argument("--deceleration", type=float, default=0.0, metavar="RPM_PER_S",
+                   help="the drive slows down at this rate while recording (default 0: "
+                        "steady)")
+    q.add_argument("--plot", type=Path, default=None, help="also draw them to this PNG")
+    q.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    q.add_argument("--quiet", action="store_true", help="no progress display")
+    q.set_defaults(func=run_regimes)
+
+
+def parse_channels(specs: list[str] | None, default=None):
+    """``["vs", "ae:50000:8"]`` -> ``{name: ChannelSetup}``; None gives ``default`` (the
+    paper's two). A name may carry a label, ``ae@200k``: a second output of that sensor."""
     from offline_model.diagnostics import DEFAULT_CHANNELS, ChannelSetup
 
     if not specs:
-        return dict(DEFAULT_CHANNELS)
+        return dict(DEFAULT_CHANNELS if default is None else default)
     out = {}
     for spec in specs:
         name, *rest = spec.split(":")
-        if name not in DEFAULT_CHANNELS or len(rest) > 2:
+        sensor = name.split("@", 1)[0]
+        if sensor not in DEFAULT_CHANNELS or len(rest) > 2:
             raise ConfigError(f"expected NAME[:FS[:LEVELS]] with NAME one of "
-                              f"{', '.join(DEFAULT_CHANNELS)}, got {spec!r}", key="--channel")
-        base = DEFAULT_CHANNELS[name]
+                              f"{', '.join(DEFAULT_CHANNELS)} (or NAME@LABEL), got {spec!r}",
+                              key="--channel")
+        base = DEFAULT_CHANNELS[sensor]
         try:
             fs = float(rest[0]) if rest else base.fs
             levels = int(rest[1]) if len(rest) > 1 else base.levels
@@ -115,7 +161,7 @@ def _check_common(args) -> None:
         raise ConfigError(f"must be >= 0, got {args.seed!r}", key="--seed")
 
 
-def _study(args, grid: bool = True):
+def _study(args, grid: bool = True, cases=None, channels=None):
     """Run the study the options ask for; ``grid``: also over the rig's operating grid."""
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
@@ -123,13 +169,20 @@ def _study(args, grid: bool = True):
     from offline_model.diagnostics import DEFAULT_CASES, Settings, run_study
 
     _check_common(args)
-    if not args.grid_duration > 0:
-        raise ConfigError(f"must be > 0, got {args.grid_duration!r}", key="--grid-duration")
-    channels = parse_channels(args.channel)
-    settings = Settings(duration=args.duration, grid_duration=args.grid_duration,
-                        transient=args.transient, seed=args.seed, dt=args.dt,
-                        window=args.window, hop=args.hop, mode=args.mode)
-    cases = tuple(args.case) if args.case else DEFAULT_CASES
+    extra = {}
+    if hasattr(args, "grid_duration"):
+        if not args.grid_duration > 0:
+            raise ConfigError(f"must be > 0, got {args.grid_duration!r}",
+                              key="--grid-duration")
+        extra = dict(grid_duration=args.grid_duration, window=args.window, hop=args.hop,
+                     mode=args.mode)
+    samples = args.samples if getattr(args, "uncertainty", False) else 0
+    if getattr(args, "uncertainty", False) and not args.samples >= 1:
+        raise ConfigError(f"must be >= 1, got {args.samples!r}", key="--samples")
+    channels = parse_channels(args.channel, channels)
+    settings = Settings(duration=args.duration, transient=args.transient, seed=args.seed,
+                        dt=args.dt, **extra)
+    cases = cases or (tuple(args.case) if args.case else DEFAULT_CASES)
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), transient=True,
                   console=Console(stderr=True), disable=args.quiet) as bar:
@@ -137,7 +190,7 @@ def _study(args, grid: bool = True):
         return run_study(args.rig, cases, channels, settings, workers=args.workers,
                          progress=lambda what, done, total: bar.update(
                              task, completed=done, total=total, description=f"done: {what}"),
-                         grid=grid)
+                         grid=grid, uncertainty=samples)
 
 
 def run_sensitivity(args) -> int:
@@ -165,15 +218,25 @@ def run_sensitivity(args) -> int:
     t.add_column("healthy", justify="right", no_wrap=True)
     for case in table["cases"]:
         t.add_column(case, justify="right", no_wrap=True)
-    t.caption = "* more than 40 dB below the signal: neither ranked nor monitored"
-    for b in table["bands"]:
+    t.caption = ("* more than 60 dB below the signal: neither ranked nor monitored"
+                 + ("; [low–high] over the rig's uncertainty" if "low" in table["bands"][0]
+                    else ""))
+
+    def cell(row, c, f):
+        text = f"{row['ratios'][c][f]:.2f}"
+        if "low" in row:
+            text += f" [{row['low'][c][f]:.2f}–{row['high'][c][f]:.2f}]"
+        return text
+
+    raw = dict(table["raw"], band="raw", resolved=True, f_lo=0.0, f_hi=table["fs"] / 2)
+    for b in (*table["bands"], raw):
         for k, f in enumerate(("peak", "p2p", "rms")):
             t.add_row(
                 (b["band"] + ("" if b["resolved"] else " *")) if k == 0 else "",
                 f"{b['f_lo']:.5g}–{b['f_hi']:.5g}" if k == 0 else "",
                 f,
                 f"{b['healthy'][f]:.3g}",
-                *(f"{b['ratios'][c][f]:.2f}" for c in table["cases"]),
+                *(cell(b, c, f) for c in table["cases"]),
                 end_section=k == 2,
             )
     Console().print(t)
@@ -188,7 +251,13 @@ def run_thresholds(args) -> int:
     profile.save(args.out)
     for name, ch in profile.channels.items():
         top = ", ".join(f"{s.band}.{s.feature}" for s in ch.ranking[:3])
-        print(f"{name}: {len(ch.thresholds)} band features monitored; most sensitive: {top}")
+        how = "" if ch.predicted else " from learned baselines only (not predicted)"
+        print(f"{name}: {len(ch.thresholds)} band features monitored{how}; most sensitive: "
+              f"{top}")
+        if ch.predicted:
+            seen = "; ".join(f"{c} {', '.join(k) or 'none'}" for c, k in ch.detectable.items())
+            print(f"{name}: detectable ({'lower envelope' if ch.envelope else 'nominal'}): "
+                  f"{seen}")
         if ch.grid is not None:
             axes = [f"{min(a):g}–{max(a):g} {unit}" for a, unit in
                     ((ch.grid.speed_rpm, "rpm"), (ch.grid.load_torque, "N·m")) if a]
@@ -202,6 +271,103 @@ def run_report(args) -> int:
 
     paths = write_report(_study(args), args.out, args.rig)
     print(f"wrote {len(paths)} plots to {args.out}")
+    return 0
+
+
+def run_compare(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from offline_model.paper import COMPARE_CASES, COMPARE_CHANNELS, claims, comparisons
+
+    args.channel = None
+    study = _study(args, grid=False, cases=COMPARE_CASES, channels=COMPARE_CHANNELS)
+    rows, scores = comparisons(study)
+    found = claims(study)
+    if args.json:
+        json.dump({"rows": rows, "distances": scores,
+                   "claims": [vars(c) for c in found]}, sys.stdout, indent=1)
+        print()
+        return 0
+    console = Console()
+    t = Table(title="ratio to the healthy gear, 1 mm / 2 mm of tip removed")
+    for col in ("channel", "band", "X", "model", "paper's model", "paper's rig"):
+        t.add_column(col, no_wrap=col != "band")
+    for r in rows:
+        t.add_row(r["kind"], r["band"], r["feature"], r["model"], r["paper_model"],
+                  r["paper_experiment"])
+    console.print(t)
+    t = Table(title="mean |ln(model / paper)| (null: predicting no change)")
+    for col in ("channel", "against", "entries", "model", "null"):
+        t.add_column(col)
+    for s in scores:
+        t.add_row(s["channel"], s["against"], str(s["count"]), f"{s['distance']:.3f}",
+                  f"{s['null']:.3f}")
+    console.print(t)
+    t = Table(title="the paper's conclusions")
+    for col in ("claim", "where", "status", "evidence"):
+        t.add_column(col)
+    for c in found:
+        t.add_row(c.text, c.where, c.status, c.evidence)
+    console.print(t)
+    return 0
+
+
+def run_regimes(args) -> int:
+    from offline_model.diagnostics import case_defects
+    from offline_model.regimes import sweep
+    from offline_model.rig import load_rig
+
+    cases = tuple(args.case or ("healthy", "tip_1mm", "tip_2mm", "crack", "pitting",
+                                "imbalance"))
+    for c in cases:
+        case_defects(c)
+    if not args.duration > 0:
+        raise ConfigError(f"must be > 0, got {args.duration!r}", key="--duration")
+    for key, values in (("--load", args.load), ("--speed", args.speed),
+                        ("--backlash", args.backlash)):
+        for v in values or ():
+            if not v > 0:
+                raise ConfigError(f"must be > 0, got {v!r}", key=key)
+    rig = load_rig(args.rig)
+    loads = args.load or (0.1, 0.3, 0.6, 1.26, 2.5, 5.0, 7.4)
+    if not max(loads) < rig.breakdown_torque:
+        raise ConfigError(f"a load must stay below the motor's breakdown torque "
+                          f"{rig.breakdown_torque:g} N·m", key="--load")
+    if not args.deceleration >= 0:
+        raise ConfigError(f"must be >= 0, got {args.deceleration!r}", key="--deceleration")
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
+
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  MofNCompleteColumn(), TimeElapsedColumn(), transient=True,
+                  console=Console(stderr=True), disable=args.quiet) as bar:
+        task = bar.add_task("running the model", total=None)
+        rows = sweep(rig, cases, loads, args.speed or (rig.speed_rpm,), args.backlash,
+                     duration=args.duration, deceleration=args.deceleration,
+                     progress=lambda done, total: bar.update(task, completed=done,
+                                                             total=total))
+    if args.plot is not None:
+        from offline_model.report import regimes_plot
+
+        regimes_plot(rows, args.plot)
+    if args.json:
+        json.dump([r.to_dict() for r in rows], sys.stdout, indent=1)
+        print()
+        return 0
+    from rich.table import Table
+
+    t = Table(title="share of time in each contact regime (speed-controlled drive)")
+    for col in ("case", "rpm", "N·m", "backlash µm", "driving", "separated", "back flank",
+                "journal free", "mesh force N"):
+        t.add_column(col, justify="right")
+    for r in rows:
+        t.add_row(r.case, f"{r.speed_rpm:g}", f"{r.load_torque:g}", f"{r.backlash_um:g}",
+                  f"{r.driving:.3f}", f"{r.separated:.3f}", f"{r.back:.3f}",
+                  f"{r.journal_free:.3f}", f"{r.force_min:.3g}–{r.force_max:.3g}")
+    Console().print(t)
+    if args.plot is not None:
+        print(f"wrote {args.plot}")
     return 0
 
 
