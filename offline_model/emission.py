@@ -34,6 +34,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy import signal
 
 from .sensors import SosStream
@@ -78,6 +79,27 @@ class EmissionSource:
                 / (self.loss_factor * self.housing_mass))
 
 
+@njit(cache=True, error_model="numpy")
+def _source(force, angle, prev, fs, table, per_rad, mu, factor, density, wave, noise, power,
+            out):
+    """Friction power (W, into ``power``) and unfiltered emission (m/s², into ``out``) of every
+    step; ``prev`` is the angle before the first, ``per_rad`` the table's points per radian of
+    gear 1."""
+    n_tab = table.size - 1
+    for i in range(force.size):
+        omega = abs(angle[i] - (prev if i == 0 else angle[i - 1])) * fs
+        u = angle[i] * per_rad
+        j = int(math.floor(u))
+        w = u - math.floor(u)
+        while j >= n_tab:  # angles are unwound every chunk: a turn or two at most
+            j -= n_tab
+        while j < 0:
+            j += n_tab
+        slide = table[j] + w * (table[j + 1] - table[j])
+        power[i] = mu * abs(force[i]) * omega * factor * slide
+        out[i] = math.sqrt(density * power[i] * fs / 2.0) * noise[i] + wave * force[i]
+
+
 class EmissionStream:
     """The emission at the integrator's rate, chunk by chunk, with its state carried.
 
@@ -105,23 +127,33 @@ class EmissionStream:
     def set_stiffness(self, stiffness: MeshStiffness) -> None:
         """The mesh changed (a defect appeared): slide along its table from now on."""
         self.stiffness = stiffness
+        self._table = np.ascontiguousarray(stiffness.slide, dtype=float)
+        self._per_rad = stiffness.pair.rb1 / stiffness.step
 
-    def friction_power(self, force: np.ndarray, angle: np.ndarray) -> np.ndarray:
-        """μ |F| (ω1 + ω2) × slide at every step, W (the speed from the angle's steps)."""
+    def _prev_angle(self, angle: np.ndarray) -> float:
+        """The last angle of the previous chunk, on this chunk's turn."""
         prev = angle[0] if self._prev is None else self._prev
         prev += self._unwound * round((angle[0] - prev) / self._unwound)
-        omega = np.diff(angle, prepend=prev) * self.fs
-        self._prev = angle[-1]
-        st = self.stiffness
-        slide = np.interp(st.roll(angle) / st.step, np.arange(st.slide.size), st.slide)
-        return self.source.friction * np.abs(force) * np.abs(omega) * self._sliding * slide
+        self._prev = float(angle[-1])
+        return prev
+
+    def _run(self, force: np.ndarray, angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(friction power W, unfiltered emission m/s²) of one chunk."""
+        s = self.source
+        power, out = np.empty(force.size), np.empty(force.size)
+        _source(np.ascontiguousarray(force, dtype=float),
+                np.ascontiguousarray(angle, dtype=float), self._prev_angle(angle), self.fs,
+                self._table, self._per_rad, s.friction, self._sliding, s.density_per_watt,
+                s.wave_transmission / s.gear_mass, self.rng.standard_normal(force.size),
+                power, out)
+        return power, out
+
+    def friction_power(self, force: np.ndarray, angle: np.ndarray) -> np.ndarray:
+        """μ |F| (ω1 + ω2) × slide at every step of a chunk, W (the speed from the angle's
+        steps); the chunk is consumed as `push` would."""
+        return self._run(force, angle)[0]
 
     def push(self, force: np.ndarray, angle: np.ndarray) -> np.ndarray:
         """Surface acceleration at the sensor for one chunk of the mesh force (N) and gear
         1's angle (rad) at every step, m/s²."""
-        s = self.source
-        power = self.friction_power(force, angle)
-        sigma = np.sqrt(s.density_per_watt * power * self.fs / 2.0)
-        x = sigma * self.rng.standard_normal(force.size)
-        x += s.wave_transmission / s.gear_mass * force
-        return self._filter.push(x)
+        return self._filter.push(self._run(force, angle)[1])

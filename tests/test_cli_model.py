@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from drivers.manifest import sidecar_path
 from drivers.replay import ReplaySource
 from monitor.cli import main
 from monitor.detection.profile import load_profile
@@ -150,3 +151,12 @@ def test_sensitivity_with_uncertainty_gives_each_ratio_its_range():
     assert d2["low"]["tip_2mm"]["peak"] <= d2["ratios"]["tip_2mm"]["peak"] <= d2["high"][
         "tip_2mm"]["peak"]
     assert set(table["raw"]["low"]["tip_2mm"]) == {"peak", "p2p", "rms"}
+
+
+def test_simulate_leaves_an_unbalance_unlabelled(tmp_path):
+    path = tmp_path / "imbalance.npz"
+    assert main(["model", "simulate", "--case", "imbalance", "--duration", "0.05",
+                 "--transient", "0.05", "--out", str(path)]) == 0
+    with ReplaySource(path) as src:
+        assert src.recordings[0].labels is None
+    assert "labels tooth defects only" in sidecar_path(path).read_text()

@@ -93,6 +93,9 @@ def add_parser(sub) -> None:
     q = msub.add_parser("compare", help="the model beside the paper's model and rig, and the "
                                         "paper's conclusions checked")
     common(q, "vs:10000:6, ae@200k:200000:10 and ae:100000:9")
+    uncertain(q)
+    q.add_argument("--grid-duration", type=float, default=1.0,
+                   help="simulated seconds per case of each rig drawn (default 1)")
     q.add_argument("--workers", type=int, default=2, help="worker processes (2)")
     q.add_argument("--quiet", action="store_true", help="no progress display")
     q.add_argument("--json", action="store_true", help="print JSON instead of tables")
@@ -169,13 +172,10 @@ def _study(args, grid: bool = True, cases=None, channels=None):
     from offline_model.diagnostics import DEFAULT_CASES, Settings, run_study
 
     _check_common(args)
-    extra = {}
-    if hasattr(args, "grid_duration"):
-        if not args.grid_duration > 0:
-            raise ConfigError(f"must be > 0, got {args.grid_duration!r}",
-                              key="--grid-duration")
-        extra = dict(grid_duration=args.grid_duration, window=args.window, hop=args.hop,
-                     mode=args.mode)
+    if not args.grid_duration > 0:
+        raise ConfigError(f"must be > 0, got {args.grid_duration!r}", key="--grid-duration")
+    extra = {k: getattr(args, k) for k in ("grid_duration", "window", "hop", "mode")
+             if hasattr(args, k)}
     samples = args.samples if getattr(args, "uncertainty", False) else 0
     if getattr(args, "uncertainty", False) and not args.samples >= 1:
         raise ConfigError(f"must be >= 1, got {args.samples!r}", key="--samples")
@@ -292,7 +292,7 @@ def run_compare(args) -> int:
     console = Console()
     t = Table(title="ratio to the healthy gear, 1 mm / 2 mm of tip removed")
     for col in ("channel", "band", "X", "model", "paper's model", "paper's rig"):
-        t.add_column(col, no_wrap=col != "band")
+        t.add_column(col, no_wrap=col in ("channel", "X"), min_width=len(col))
     for r in rows:
         t.add_row(r["kind"], r["band"], r["feature"], r["model"], r["paper_model"],
                   r["paper_experiment"])
@@ -405,14 +405,16 @@ def run_simulate(args) -> int:
     np.savez(args.out, **{name: x, "fs": np.float64(setup.fs)})
 
     lines = [f"# gearwatch model simulate --case {args.case} --seed {args.seed}",
-             f"# {info.text}; rig {rig.name}", "", "[labels]"]
+             f"# {info.text}; rig {rig.name}", ""]
     if info.kind == "healthy":
-        lines.append('condition = "healthy"')
-    else:
-        lines += ['condition = "defect"', f'defect = "{_LABELS[info.kind]}"',
+        lines += ["[labels]", 'condition = "healthy"']
+    elif info.kind in _LABELS:
+        lines += ["[labels]", 'condition = "defect"', f'defect = "{_LABELS[info.kind]}"',
                   f"onset = {args.onset!r}"]
         if info.unit == "mm":
             lines.append(f"size = {info.size * 1e-3!r}  # m")
+    else:  # a fault a manifest has no label for (an unbalance): recorded unlabelled
+        lines.append(f"# no [labels]: a manifest labels tooth defects only, not {info.kind}")
     lines += ["", "[[channels]]", f'column = "{name}"', f'name = "{name}"',
               f'kind = "{setup.kind}"', f'units = "{setup.units}"', ""]
     side = sidecar_path(args.out)
