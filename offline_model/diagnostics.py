@@ -8,7 +8,8 @@ monitor runs online, in the same band-signal mode.
 Aggregate
     One run gives one X1/X2/X3 value per window (``window`` s, every ``hop`` s); the level of
     a band feature in that run is the **median over its windows**, which ignores the odd
-    window that catches one impact more or less.
+    window that catches one impact more or less. The undecomposed ("raw") signal is taken
+    the same way, for the paper's comparison of bands with the raw signal.
 
 Ratios and ranking
     ``ratio = level(case) / level(healthy)``. A band feature's sensitivity score is the mean
@@ -17,24 +18,43 @@ Ratios and ranking
 
 Resolved bands
     A band whose healthy RMS is more than ``dynamic_range_db`` below the RMS of the whole
-    signal holds nothing a real digitiser shows (the paper's scope has 10 bits, about 60 dB,
-    shared by every band); its ratios may be large in the model (a defect lifting a band of
-    pure sensor noise) but it is neither ranked nor monitored.
+    signal holds nothing a real digitiser shows (the paper's scope has 10 bits, 6.02 dB each:
+    ``dynamic_range_db`` = 60, shared by every band); its ratios may be large in the model (a
+    defect lifting a band of pure sensor noise) but it is neither ranked nor monitored.
+
+Uncertainty
+    With ``uncertainty`` samples, rigs are drawn from the rig file's ``[uncertainty]``
+    ranges (a Latin hypercube, log-uniform) and every case runs on each at the nominal
+    point; the `Envelope` holds each ratio's smallest and largest value over them and the
+    nominal rig. The alert levels below rest on the **lower envelope** (`lower_ratios`), and
+    `detectable` says which defects reach them whatever the unknowns; the grid's points,
+    sampled at their nominal values only, are lowered by as much as the nominal point's
+    envelope lies below its ratio.
 
 Thresholds (ratios to a learned baseline; absolute = healthy level × ratio)
     ``floor = max(noise_margin, largest healthy window / healthy median)``: no threshold lies
     where the healthy gear itself goes. A band feature of a resolved band is monitored when at
-    least one defect lifts it above the floor. With ``l_min``, ``l_max`` the smallest and
-    largest log-ratio of the defects above the floor,
+    least one defect lifts it above the floor (at the rig file's values). With ``l_min``,
+    ``l_max`` the smallest and largest log-ratio of the defects above the floor, and
+    ``l_low`` the smallest of their `lower_ratios` in log,
 
-    - alert  = ``max(floor, exp(l_min / 2))``: halfway (in log) from healthy to the mildest
-      defect the band sees, so that defect is caught, not merely touched;
+    - alert  = ``max(floor, exp(l_low / 2))``: halfway (in log) from healthy to the mildest
+      defect the band sees on the least favourable plausible rig, so that defect is caught,
+      not merely touched (the floor where a plausible rig would not show it at all);
     - danger = ``max(alert, exp((l_min + l_max) / 2))``: halfway from the mildest to the
-      most severe defect (the defect itself when it is the only one).
+      most severe defect (the defect itself when it is the only one), as the model predicts
+      them: a grade of severity.
+
+    `detectable` lists, per case, the monitored band features whose alert its lower ratio
+    reaches. A channel whose kind the model does not predict (`PREDICTED`: AE) is armed on
+    every feature of every resolved band at the noise margin, danger at `LEARNED_DANGER`
+    (`learned_thresholds`): with a learned baseline, its scatter decides.
 
 Signatures
-    Each defect case's vector of log-ratios over the monitored band features; the monitor
-    names the nearest one when it alarms (`monitor.detection.profile.ChannelProfile.classify`).
+    Each defect case's vector of log-ratios (at the nominal values) over the monitored band
+    features; the monitor names the nearest one when it alarms, with a confidence, or
+    ``unknown`` (`monitor.detection.profile.ChannelProfile.classify`, the model's error per
+    log ratio `SIGNATURE_ERROR`). A channel the model does not predict has none.
 
 Operating grid
     When the rig file names one (``[operation] grid_speed_rpm``, ``grid_load_torque_Nm``),
@@ -558,17 +578,18 @@ def thresholds(study: Study, channel: str, noise_margin: float = NOISE_MARGIN,
     floor = np.maximum(noise_margin, study.runs[HEALTHY].spread[channel])
     names = band_names(study.channels[channel].levels)
     shown = resolved(study, channel, dynamic_range_db)
+    nominal = np.array([study.ratios(channel, c) for c in study.cases])
     low = np.array([lower_ratios(study, channel, c, margin) for c in study.cases])
     out = []
     for i, b in enumerate(names):
         if not shown[i]:
             continue
         for j, f in enumerate(FEATURES):
-            r = low[:, i, j]
-            seen = np.log(r[r > floor[i, j]])
-            if seen.size == 0:
+            above = nominal[:, i, j] > floor[i, j]
+            if not above.any():
                 continue
-            alert = max(floor[i, j], math.exp(seen.min() / 2))
+            seen = np.log(nominal[above, i, j])
+            alert = max(floor[i, j], math.exp(np.log(low[above, i, j]).min() / 2))
             danger = max(alert, math.exp((seen.min() + seen.max()) / 2))
             out.append(Threshold(b, f, float(alert), float(danger),
                                  float(alert * healthy[i, j]), float(danger * healthy[i, j])))

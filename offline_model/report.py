@@ -4,7 +4,8 @@ operating grid, which defect each band can detect, and where backlash and bearin
 act (`regimes_plot`).
 
 Every case has one colour in every plot (`case_colour`); band labels are sized to fit at any
-level count, and a band a plot's feature does not monitor is shaded and its label greyed.
+level count; a band a panel's feature does not monitor is shaded, and its label greyed when
+no feature of it is monitored.
 Every function writes PNG files with matplotlib's Agg backend (no display needed) and returns
 their paths.
 """
@@ -90,13 +91,15 @@ def monitored(study: Study, channel: str) -> np.ndarray:
     return out
 
 
-def _mark_unmonitored(ax, bands: Sequence[Band], watched: np.ndarray) -> None:
-    """Shade the bands whose feature is not monitored and grey their tick labels."""
+def _mark_unmonitored(ax, watched: np.ndarray, labelled: np.ndarray | None = None) -> None:
+    """Shade the bands whose feature is not monitored (``watched`` False) and grey the tick
+    labels of the bands ``labelled`` False (default: the shaded ones)."""
     for i, w in enumerate(watched):
         if not w:
             ax.axvspan(i - 0.5, i + 0.5, color=UNMONITORED, zorder=0, lw=0)
+    labelled = watched if labelled is None else labelled
     for i, label in enumerate(ax.get_xticklabels()):
-        if i < len(watched) and not watched[i]:
+        if i < len(labelled) and not labelled[i]:
             label.set_color("0.55")
 
 
@@ -119,7 +122,7 @@ def feature_figure(study: Study, channel: str, feature: str):
         ax.bar(x + (k - (len(cases) - 1) / 2) * width, study.levels(channel, case)[:, j],
                width, label=case, color=case_colour(case))
     _band_axis(ax, bands)
-    _mark_unmonitored(ax, bands, monitored(study, channel)[:, j])
+    _mark_unmonitored(ax, monitored(study, channel)[:, j])
     ax.set_yscale("log")
     ax.set_ylabel(f"{LABELS[feature]} ({setup.units})")
     ax.set_title(f"{channel.upper()} {setup.fs:g} Hz, {study.settings.mode} bands: "
@@ -161,7 +164,8 @@ def ratio_figure(study: Study, channel: str):
         ax.set_ylabel(f"{LABELS[feat]}\n/ healthy")
         ax.grid(axis="y", alpha=0.3)
         _band_axis(ax, bands)
-        _mark_unmonitored(ax, bands, watched[:, j])
+        # a band's label is grey when no feature of it is monitored
+        _mark_unmonitored(ax, watched[:, j], watched.any(axis=1))
         if ax is not axes[-1]:
             ax.set_xlabel("")
             ax.tick_params(labelbottom=False)

@@ -167,16 +167,19 @@ def test_builtin_profile_was_computed_from_the_shipped_rig():
 
 
 def test_validation_page_quotes_the_builtin_profile():
-    """docs/validation.md's model column is the built-in profile's VS ratios (1 mm / 2 mm)."""
+    """docs/validation.md's model column is the built-in profile's VS ratios (1 mm / 2 mm),
+    and its detectability table the profile's."""
     page = (Path(__file__).parents[1] / "docs" / "validation.md").read_text()
-    rows = re.findall(r"^\| (X\d) [^|]+\| (d\d) [^|]+\|[^|]+\| ×([\d.]+) / ×([\d.]+) \|", page,
-                      re.MULTILINE)
+    rows = re.findall(r"^\| (X\d) [^|]+\| (d\d) [\d.]+–[\d.]+ Hz \| ×([\d.]+) / ×([\d.]+) \|",
+                      page, re.MULTILINE)
     assert len(rows) == 6
     vs = builtin_profile().channel("vs")
     feature = {"X1": "peak", "X2": "p2p", "X3": "rms"}
     for x, band, r1, r2 in rows:
         assert float(r1) == pytest.approx(vs.ratios["tip_1mm"][band][feature[x]], abs=0.006)
         assert float(r2) == pytest.approx(vs.ratios["tip_2mm"][band][feature[x]], abs=0.006)
+    assert "| tip removal 1 mm | none |" in page and not vs.detectable["tip_1mm"]
+    assert "| root crack 1 mm | d1 Peak |" in page and vs.detectable["crack"] == ("d1.peak",)
 
 
 def test_the_grid_runs_every_case_at_every_operating_point(speed_grid_study):
@@ -243,26 +246,30 @@ def test_the_envelope_spans_the_rigs_drawn_from_the_ranges(uncertain_study):
         uncertain_study.levels("vs")[1, 0]}  # each drawn rig ran on its own
 
 
-def test_thresholds_rest_on_the_lower_envelope(uncertain_study, tmp_path):
-    low = uncertain_study.envelope.low["vs"]["tip_2mm"]
-    th = thresholds(uncertain_study, "vs")
+def test_alerts_rest_on_the_lower_envelope(uncertain_study, tmp_path):
+    study = uncertain_study
+    low, nominal = study.envelope.low["vs"]["tip_2mm"], study.ratios("vs", "tip_2mm")
+    floor = np.maximum(1.2, study.runs[HEALTHY].spread["vs"])
+    names = ["d1", "d2", "d3", "d4", "d5", "d6", "a6"]
+    th = thresholds(study, "vs")
+    assert {(t.band, t.feature) for t in th} == {
+        (names[i], f) for i in range(7) for j, f in enumerate(("peak", "p2p", "rms"))
+        if nominal[i, j] > floor[i, j]}  # monitored where the defect shows at nominal
     for t in th:
-        i, j = ["d1", "d2", "d3", "d4", "d5", "d6", "a6"].index(t.band), ["peak", "p2p",
-                                                                           "rms"].index(t.feature)
-        assert low[i, j] > 1.2  # every monitored band feature: above the floor at worst
-        assert t.alert_ratio == pytest.approx(max(1.2, math.sqrt(low[i, j])), rel=0.2)
-    build_profile(uncertain_study).save(tmp_path / "p.json")
+        i, j = names.index(t.band), ("peak", "p2p", "rms").index(t.feature)
+        assert t.alert_ratio == pytest.approx(max(floor[i, j], math.sqrt(low[i, j])))
+        assert t.danger_ratio == pytest.approx(max(t.alert_ratio, nominal[i, j]))
+    build_profile(study).save(tmp_path / "p.json")
     p = load_profile(tmp_path / "p.json")
     vs = p.channel("vs")
     assert vs.envelope.samples == 3 and p.provenance.uncertainty["samples"] == 3
     assert set(p.provenance.uncertainty["parameters"]) == {"housing.stiffness_N_m",
                                                            "operation.load_torque_Nm"}
     assert vs.envelope.low["tip_2mm"]["d2"]["peak"] == pytest.approx(low[1, 0])
-    assert set(vs.detectable["tip_2mm"]) == {f"{t.band}.{t.feature}" for t in th
-                                             if low[["d1", "d2", "d3", "d4", "d5", "d6",
-                                                     "a6"].index(t.band),
-                                                    ["peak", "p2p", "rms"].index(
-                                                        t.feature)] >= t.alert_ratio}
+    reached = {f"{t.band}.{t.feature}" for t in th
+               if low[names.index(t.band), ("peak", "p2p", "rms").index(t.feature)]
+               >= t.alert_ratio}
+    assert set(vs.detectable["tip_2mm"]) == reached
 
 
 def test_uncertainty_needs_ranges(tmp_path):

@@ -146,6 +146,12 @@ def test_optional_keys_round_trip_and_old_files_load_without_them(tmp_path):
     with pytest.raises(ProfileError) as exc:
         from_dict(d, "p.json")
     assert exc.value.key == "channels.vs.detectable.tip_1mm[0]"
+    d["channels"]["vs"]["detectable"] = {}
+    d["provenance"]["uncertainty"] = {"samples": 4, "duration": 1.0,
+                                      "parameters": {"housing.mass_kg": [3.0, float("inf")]}}
+    with pytest.raises(ProfileError) as exc:
+        from_dict(d, "p.json")
+    assert exc.value.key == "provenance.uncertainty.parameters.housing.mass_kg"
 
 
 def test_wrong_schema_version_is_refused(tmp_path, saved):

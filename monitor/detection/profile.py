@@ -875,6 +875,17 @@ def _operating_grid(d: dict, names, features, cases, operation: Operation,
                          (operation.speed_rpm, operation.load_torque))
 
 
+def _ranges(table: dict, file: str | None, key: str) -> None:
+    """``{"section.key": [low, high]}`` with finite numbers, low < high."""
+    for name, bounds in table.items():
+        ok = (isinstance(bounds, list) and len(bounds) == 2
+              and all(isinstance(b, (int, float)) and not isinstance(b, bool)
+                      and math.isfinite(b) for b in bounds) and bounds[0] < bounds[1])
+        if not ok:
+            raise ProfileError(f"expected [low, high] of finite numbers, low < high, got "
+                               f"{bounds!r}", file, f"{key}.{name}")
+
+
 def _from_dict(d: dict, file: str | None) -> Profile:
     if not isinstance(d, dict):
         raise ProfileError(f"expected a JSON object, got {type(d).__name__}", file)
@@ -893,6 +904,9 @@ def _from_dict(d: dict, file: str | None) -> Profile:
             raise ProfileError(f"needs schema {SCHEMA!r}, the file says {schema!r}", file,
                                newer[0])
     top = check(d, _TOP, file)
+    if top["provenance"]["uncertainty"] is not None:
+        _ranges(top["provenance"]["uncertainty"]["parameters"], file,
+                "provenance.uncertainty.parameters")
     operation = None
     if top["operation"] is not None:
         o = top["operation"]
