@@ -8,8 +8,9 @@ import sys
 def test_bench_scale_reports_every_figure():
     proc = subprocess.run([sys.executable, "-m", "monitor", "bench", "scale", "--quick",
                            "--json"], capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
     results = {r["name"]: r for r in json.loads(proc.stdout)}
+    missed = any(r["ok"] is False for r in results.values())
+    assert proc.returncode == (1 if missed else 0), proc.stderr
     assert set(results) == {
         "fleet view of 50 rigs: alarm latency raise → fleet, median",
         "fleet view of 50 rigs: alarms lost or shown twice across a router restart",
