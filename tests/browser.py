@@ -1,17 +1,20 @@
-"""Headless Chromium (the OS package) driven over the DevTools protocol, for pages the tests
-serve on 127.0.0.1."""
+"""Headless Chromium (the OS package) driven over the DevTools protocol on a pipe, for pages
+the tests serve on 127.0.0.1.
+
+``--remote-debugging-pipe`` makes Chromium read protocol messages from its fd 3 and write
+replies to its fd 4, each a JSON object ended by a NUL byte: the browser listens on no port.
+"""
 
 from __future__ import annotations
 
 import base64
-import contextlib
 import itertools
 import json
+import os
 import shutil
 import subprocess
 import tempfile
 import time
-import urllib.request
 from pathlib import Path
 
 import pytest
@@ -20,7 +23,7 @@ import pytest
 #: the page renders with WebGL in software.
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--window-size=1600,1000")
+         "--window-size=1600,1000", "--remote-debugging-pipe")
 
 
 def chromium_path() -> str:
@@ -29,62 +32,70 @@ def chromium_path() -> str:
     if path is None:
         pytest.skip("needs Chromium from the OS packages (apt-get install chromium; .ci/run "
                     "installs it)")
-    pytest.importorskip("websockets", reason="needs websockets (pip install -e '.[test]')")
     return path
 
 
 class Browser:
     """One Chromium with one page; ``evaluate`` runs JavaScript in it."""
 
-    def __init__(self, timeout: float = 30.0):
-        from websockets.sync.client import connect
-
-        self._stack = contextlib.ExitStack()
-        self._profile = tempfile.TemporaryDirectory(prefix="gearwatch-chromium-")
+    def __init__(self):
+        # the profile's crash reporter may still write as the browser ends: not the test's
+        self._profile = tempfile.TemporaryDirectory(prefix="gearwatch-chromium-",
+                                                    ignore_cleanup_errors=True)
+        to_browser, self._send_fd = os.pipe()
+        self._recv_fd, from_browser = os.pipe()
+        # bash (dash takes one-digit fds only) gives the browser its fd 3 (what we send) and
+        # fd 4 (what we read): no preexec_fn, which is unsafe in a process with threads
         self.process = subprocess.Popen(
-            [chromium_path(), *FLAGS, f"--user-data-dir={self._profile.name}",
-             "--remote-debugging-address=127.0.0.1", "--remote-debugging-port=0", "about:blank"],
-            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        active = Path(self._profile.name) / "DevToolsActivePort"
-        deadline = time.monotonic() + timeout
-        while not (active.exists() and active.read_text().count("\n") >= 1):
-            assert time.monotonic() < deadline, "Chromium did not open its DevTools port"
-            assert self.process.poll() is None, "Chromium ended at start"
-            time.sleep(0.1)
-        port = int(active.read_text().split("\n")[0])
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
-            page = next(t for t in json.load(r) if t["type"] == "page")
-        self._ws = self._stack.enter_context(
-            connect(page["webSocketDebuggerUrl"], max_size=None, open_timeout=10))
-        self._ids = itertools.count(1)
+            ["bash", "-c", f'exec "$0" "$@" 3<&{to_browser} 4>&{from_browser}',
+             chromium_path(), *FLAGS, f"--user-data-dir={self._profile.name}", "about:blank"],
+            stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+            pass_fds=(to_browser, from_browser))
+        os.close(to_browser)
+        os.close(from_browser)
+        self._ids, self._buffer = itertools.count(1), b""
+        targets = self.call("Target.getTargets")["targetInfos"]
+        page = next(t for t in targets if t["type"] == "page")
+        self._session = self.call("Target.attachToTarget", targetId=page["targetId"],
+                                  flatten=True)["sessionId"]
 
-    def call(self, method: str, timeout: float = 60.0, **params) -> dict:
-        """One DevTools command; its result (events in between are dropped)."""
+    def call(self, method: str, timeout: float = 60.0, page: bool = False, **params) -> dict:
+        """One DevTools command, to the browser or (``page``) to the page; its result (events
+        in between are dropped)."""
         i = next(self._ids)
-        self._ws.send(json.dumps({"id": i, "method": method, "params": params}))
+        message = {"id": i, "method": method, "params": params}
+        if page:
+            message["sessionId"] = self._session
+        os.write(self._send_fd, json.dumps(message).encode() + b"\0")
         deadline = time.monotonic() + timeout
         while True:
-            message = json.loads(self._ws.recv(timeout=max(0.1, deadline - time.monotonic())))
-            if message.get("id") == i:
-                assert "error" not in message, message["error"]
-                return message["result"]
+            while b"\0" not in self._buffer:
+                assert time.monotonic() < deadline, f"no reply to {method} from Chromium"
+                assert self.process.poll() is None, f"Chromium ended before {method}"
+                self._buffer += os.read(self._recv_fd, 1 << 16)
+            raw, _, self._buffer = self._buffer.partition(b"\0")
+            reply = json.loads(raw)
+            if reply.get("id") == i:
+                assert "error" not in reply, reply["error"]
+                return reply["result"]
 
     def open(self, url: str) -> None:
-        self.call("Page.navigate", url=url)
+        self.call("Page.navigate", page=True, url=url)
 
     def evaluate(self, expression: str):
         """The value of a JavaScript expression (promises awaited)."""
-        result = self.call("Runtime.evaluate", expression=expression, returnByValue=True,
-                           awaitPromise=True)
+        result = self.call("Runtime.evaluate", page=True, expression=expression,
+                           returnByValue=True, awaitPromise=True)
         assert "exceptionDetails" not in result, result["exceptionDetails"]
         return result["result"].get("value")
 
-    def wait_for(self, expression: str, timeout: float):
-        """Poll ``expression`` until it is truthy; its value."""
+    def wait_for(self, expression: str, timeout: float, until=bool):
+        """Poll ``expression`` until ``until(value)`` holds (by default: it is truthy); its
+        value."""
         deadline = time.monotonic() + timeout
-        while not (value := self.evaluate(expression)):
+        while not until(value := self.evaluate(expression)):
             assert time.monotonic() < deadline, f"timed out waiting for {expression}"
-            time.sleep(0.5)
+            time.sleep(0.2)
         return value
 
     def bytes(self, expression: str) -> bytes:
@@ -96,17 +107,21 @@ class Browser:
         return base64.b64decode(text)
 
     def screenshot(self, path: Path) -> Path:
-        path.write_bytes(base64.b64decode(self.call("Page.captureScreenshot")["data"]))
+        path.write_bytes(base64.b64decode(self.call("Page.captureScreenshot", page=True)["data"]))
         return path
 
     def close(self) -> None:
-        self._stack.close()
-        self.process.terminate()
+        try:
+            self.call("Browser.close", timeout=10)
+        except (AssertionError, OSError):
+            self.process.terminate()
         try:
             self.process.wait(10)
         except subprocess.TimeoutExpired:
             self.process.kill()
-            self.process.wait()
+            self.process.wait(10)
+        os.close(self._send_fd)
+        os.close(self._recv_fd)
         self._profile.cleanup()
 
     def __enter__(self) -> Browser:

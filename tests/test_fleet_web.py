@@ -7,7 +7,7 @@ import urllib.error
 import urllib.request
 
 import pytest
-from chromium import CHROMIUM, Chromium
+from browser import Browser, chromium_path
 from test_fleet_state import alarm
 
 from monitor.fleet.state import Fleet
@@ -46,11 +46,11 @@ def test_the_snapshot_is_served_as_json_on_loopback(server, fleet):
     assert err.value.code == 404
 
 
-@pytest.mark.skipif(CHROMIUM is None, reason="Chromium not installed (apt-get install chromium)")
 def test_the_page_shows_every_rig_and_follows_each_change_live(server, fleet):
-    with Chromium() as browser:
+    chromium_path()
+    with Browser() as browser:
         browser.open(server.url)
-        rows = browser.wait_for(ROWS, lambda v: v is not None and len(v) == 2)
+        rows = browser.wait_for(ROWS, 15, until=lambda v: v is not None and len(v) == 2)
         assert rows == [
             ["rig-a", "alive", "1487 rpm", "vs", "alert", "ok", "armed", "0.03 s",
              "d2 peak alert ×1.80"],
@@ -58,7 +58,7 @@ def test_the_page_shows_every_rig_and_follows_each_change_live(server, fleet):
         # after the page has loaded, only its event stream can bring these
         fleet.alarm(alarm(1, "danger", "alert", band="d3", rig="rig-a"))
         fleet.alive("rig-b", False)
-        rows = browser.wait_for(ROWS, lambda v: "gone" in v[1][1])
+        rows = browser.wait_for(ROWS, 15, until=lambda v: "gone" in v[1][1])
         assert rows[0][8] == "d3 peak danger ×1.80; d2 peak alert ×1.80"
         assert rows[1][1].startswith("gone ")
         assert "2 rigs, 2 active alarms" in browser.evaluate(
