@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import subprocess
@@ -20,7 +21,22 @@ def test_demo_raises_alarms_and_writes_a_recording(tmp_path):
     assert raised >= 1
     journal = (out / "state" / "alarms.jsonl").read_text().count('{"alarm"')
     assert zenoh == journal and frames == journal
-    assert "tip" in text.rsplit("Likely defect:", 1)[1]
+    # every rising VS alarm names the nearest defect or says it is unsure; AE names none
+    # (its ratios are not predicted)
+    from monitor.detection.profile import UNKNOWN, builtin_profile
+
+    cases = {s.case for s in builtin_profile().channel("vs").signatures} | {UNKNOWN}
+    rising = [a for a in map(json.loads, (out / "state" / "alarms.jsonl").open())
+              if "alarm" in a and a["alarm"]["level"] in ("alert", "danger")
+              and a["alarm"]["previous"] == "normal"]
+    assert rising
+    for a in (r["alarm"] for r in rising):
+        if a["channel"] == "vs":
+            assert a["defect"]["case"] in cases and 0 < a["defect"]["confidence"] <= 1
+        else:
+            assert a["defect"] is None
+    guesses = text.rsplit("Likely defect:", 1)[1].split(".")[0]
+    assert {g.strip() for g in guesses.split(",")} <= cases
 
     import rerun as rr
 

@@ -127,6 +127,18 @@ def test_the_classifier_says_unknown_when_the_nearest_is_not_clearly_nearer():
     assert (d.case, d.type) == ("unknown", "unknown") and d.confidence < 0.75
 
 
+def test_a_feature_that_scatters_by_itself_decides_little():
+    vs = small_profile().channel("vs")
+    crack = Signature("crack", "crack", 1e-3, "m", (math.log(1.5), math.log(1.2)))
+    mixed = dataclasses.replace(vs, signature_error=0.1, signatures=(*vs.signatures, crack))
+    seen = {"d1.peak": 1.5, "d2.peak": 1.5}  # d1 as both, d2 as the 2 mm tip
+    assert mixed.classify(seen).case == "tip_2mm"
+    # d2 strays by ×e^0.5 in one healthy window: the guess can no longer rest on it
+    scatter = np.zeros((vs.levels + 1, len(vs.features)))
+    scatter[[b.name for b in vs.bands].index("d2"), vs.features.index("peak")] = 0.5
+    assert mixed.classify(seen, scatter=scatter).case == "unknown"
+
+
 def test_optional_keys_round_trip_and_old_files_load_without_them(tmp_path):
     vs = dataclasses.replace(
         small_profile().channel("vs"), predicted=False, detectable={"tip_2mm": ("d1.peak",)},

@@ -80,6 +80,9 @@ STATE_SCHEMA = "gearwatch.detector/2"
 
 #: Independent windows the spread a feature shows now is measured over.
 RECENT = 32
+#: Windows whose median a defect guess takes: one window alone strays too far in a deep band
+#: (a few cycles of it per window).
+GUESS_WINDOWS = 2
 
 # the tests of a band feature, in the order of the state arrays' first axis
 RISE, FALL, CUSUM_RISE, CUSUM_FALL = range(4)
@@ -190,16 +193,21 @@ class _Channel:
                 rv[fresh] = v[fresh]
                 return
         self.recent.append((t, np.where(fresh[:, None], v, np.nan)))
-        del self.recent[: -(self.trailing.max(initial=0) + 3)]
+        del self.recent[: -(self.trailing.max(initial=0) + GUESS_WINDOWS + 2)]
 
     def signature(self, t: float, b: int) -> np.ndarray:
         """Values (n_bands, 3) a defect guess for band ``b``'s window ending at ``t`` takes:
-        each band's window ``trailing[b]`` windows back (NaN where not held)."""
+        each band's median over `GUESS_WINDOWS` windows up to the one ``trailing[b]`` windows
+        back (NaN where none is held)."""
         at = next(i for i in range(len(self.recent) - 1, -1, -1) if self.recent[i][0] == t)
         out = np.full((len(self.bands), len(FEATURES)), np.nan)
         for c, back in enumerate(self.trailing[b]):
-            if at - back >= 0:
-                out[c] = self.recent[at - back][1][c]
+            held = [self.recent[i][1][c] for i in range(at - back, at - back - GUESS_WINDOWS, -1)
+                    if i >= 0]
+            if held:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)  # a band not in yet
+                    out[c] = np.nanmedian(held, axis=0)
         return out
 
     def follow(self, y: np.ndarray) -> None:

@@ -450,6 +450,11 @@ class ChannelProfile:
         return self._mix(array, speed_rpm, load)
 
     def _vector(self, ratios: Mapping[str, float] | np.ndarray, keys) -> np.ndarray:
+        return np.log(np.maximum(self._pick(ratios, keys), 1e-12))
+
+    def _pick(self, ratios: Mapping[str, float] | np.ndarray, keys) -> np.ndarray:
+        """The values of band features ``keys`` from a mapping or an ``(n_bands, n_features)``
+        array."""
         if isinstance(ratios, Mapping):
             missing = [k for k in keys if k not in ratios]
             if missing:
@@ -462,7 +467,7 @@ class ChannelProfile:
                 raise ValueError(f"ratios must have shape {shape}, got {grid.shape}")
             at = {k: i for i, k in enumerate(self._keys())}
             r = grid.ravel()[[at[k] for k in keys]]
-        return np.log(np.maximum(r, 1e-12))
+        return r
 
     def signature_vector(self, ratios: Mapping[str, float] | np.ndarray) -> np.ndarray:
         """Log-ratios over `signature_keys` from ``{"band.feature": ratio}`` or an array.
@@ -472,8 +477,13 @@ class ChannelProfile:
         return self._vector(ratios, self.signature_keys)
 
     def classify(self, ratios: Mapping[str, float] | np.ndarray, speed_rpm: float | None = None,
-                 load: float | None = None) -> Diagnosis | None:
-        """Nearest defect signature (Euclidean, in log-ratio space) to the observed ratios.
+                 load: float | None = None,
+                 scatter: np.ndarray | None = None) -> Diagnosis | None:
+        """Nearest defect signature (in log-ratio space) to the observed ratios.
+
+        Each log ratio is weighed by the inverse of its variance: the model's error
+        (`signature_error`) and, where given, the scatter of one window of the feature, so a
+        feature that strays widely by itself decides little.
 
         At an operating point of the grid the signatures are those of that point: each
         case's log-ratios (`ratio_array` there) over the band features monitored there.
@@ -486,6 +496,8 @@ class ChannelProfile:
             ``(n_bands, n_features)``.
         speed_rpm, load : float, optional
             Operating point: speed of the driving gear, rpm; load torque, N·m.
+        scatter : ndarray, optional
+            Log spread of one window of each feature, ``(n_bands, n_features)`` (NaN: none).
 
         Returns
         -------
@@ -506,17 +518,20 @@ class ChannelProfile:
             vectors = [self._vector(self.ratio_array(s.case, speed_rpm, load), keys)
                        for s in self.signatures]
         v = self._vector(ratios, keys)
-        dist = np.array([float(np.linalg.norm(v - sv)) for sv in vectors])
-        best = int(np.argmin(dist))
-        # log likelihood of each signature relative to the nearest's
-        rel = -(dist**2 - dist[best] ** 2) / (2.0 * self.signature_error**2)
+        var = np.full(v.shape, self.signature_error**2)
+        if scatter is not None:
+            var += np.nan_to_num(self._pick(scatter, keys)) ** 2
+        d2 = np.array([float(np.sum((v - sv) ** 2 / var)) for sv in vectors])
+        best = int(np.argmin(d2))
+        rel = -(d2 - d2[best]) / 2.0  # log likelihood of each relative to the likeliest's
         confidence = float(1.0 / np.exp(rel).sum())
         s = self.signatures[best]
+        dist = float(np.linalg.norm(v - vectors[best]))
         near = [self.signatures[i] for i in np.flatnonzero(rel > -math.log(CLEAR_ODDS))]
         if len(near) == 1:
-            return Diagnosis(s.case, s.type, s.size, float(dist[best]), confidence)
+            return Diagnosis(s.case, s.type, s.size, dist, confidence)
         kind = s.type if all(n.type == s.type for n in near) else UNKNOWN
-        return Diagnosis(UNKNOWN, kind, 0.0, float(dist[best]), confidence)
+        return Diagnosis(UNKNOWN, kind, 0.0, dist, confidence)
 
     def to_dict(self) -> dict[str, Any]:
         d = {

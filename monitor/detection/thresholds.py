@@ -139,6 +139,9 @@ class Thresholds:
     unseen : ndarray of bool
         Where the statistical alert limit lies beyond the model's danger ratio: one window of
         the defects the model predicts does not reach it (``"learned"`` only).
+    scatter : ndarray or None
+        Log spread of one healthy window about `reference` (learned limits only): how far a
+        window's ratio strays by itself, which the defect guess weighs each feature by.
     """
 
     channel: str
@@ -160,6 +163,7 @@ class Thresholds:
     profile: ChannelProfile | None = field(default=None, repr=False)
     bin: Bin | None = None
     unseen: np.ndarray | None = field(default=None, repr=False)
+    scatter: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def armed(self) -> np.ndarray:
@@ -184,7 +188,8 @@ class Thresholds:
         ratios = np.where(np.isfinite(ratios), ratios, 1.0)[:, cols]
         at = {} if self.bin is None else {"speed_rpm": self.bin.speed_rpm,
                                           "load": self.bin.torque}
-        d = self.profile.classify(ratios, **at)
+        scatter = None if self.scatter is None else self.scatter[:, cols]
+        d = self.profile.classify(ratios, **at, scatter=scatter)
         if d is None:
             return None
         unit = next((s.unit for s in self.profile.signatures if s.case == d.case), "")
@@ -245,7 +250,7 @@ def _statistical(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
     down = limits.window_limit(p, baseline.spread, baseline.tail_down, n_ind)
     spread = np.maximum(baseline.spread, limits.MIN_SPREAD) * limits.uncertainty(n_ind)
     clear = np.minimum(1.0 - settings.hysteresis, np.exp(-settings.hysteresis_spreads * spread))
-    out = {"up": up, "down": down, "clear": clear}
+    out = {"up": up, "down": down, "clear": clear, "spread": spread}
     nan = np.full(armed.shape, np.nan)
     if not settings.cusum:
         return {**out, **dict.fromkeys(("scale_up", "scale_down", "k_up", "k_down", "h_up",
@@ -347,4 +352,4 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
                       settings.hysteresis_spreads,
                       stat["scale_up"], stat["scale_down"], stat["k_up"], stat["k_down"],
                       stat["h_up"], stat["h_down"], ch, bin,
-                      unseen if ch is not None else None)
+                      unseen if ch is not None else None, stat["spread"])
