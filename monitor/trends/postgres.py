@@ -66,15 +66,8 @@ class PostgresStore(TrendStore):
             db = psycopg.connect(self.url, autocommit=True,
                                  connect_timeout=max(1, math.ceil(self.timeout)),
                                  options=f"-c statement_timeout={round(self.timeout * 1e3)}")
-            try:
-                self._db = db
-                with self._transaction():
-                    self._execute("SELECT pg_advisory_xact_lock(?)", (_LOCK,))
-                    self._schema()
-            except BaseException:
-                self._db = None
-                db.close()
-                raise
+            # one rig at a time makes the shared schema
+            self._adopt(db, lambda: self._execute("SELECT pg_advisory_xact_lock(?)", (_LOCK,)))
         return self._db
 
     @contextmanager

@@ -65,13 +65,10 @@ class SqliteStore(TrendStore):
             try:
                 db.execute("PRAGMA journal_mode = WAL")
                 db.execute("PRAGMA synchronous = NORMAL")
-                self._db = db
-                with self._transaction():
-                    self._schema()
             except BaseException:
-                self._db = None
                 db.close()
                 raise
+            self._adopt(db)
         return self._db
 
     @contextmanager

@@ -140,6 +140,21 @@ class TrendStore(abc.ABC):
 
     # -- the dialect ----------------------------------------------------------------------
 
+    def _adopt(self, db, prepare=None):
+        """Take ``db`` as the connection, with the schema made in one transaction (after
+        ``prepare()`` in it); on a failure close and forget it. Returns ``db``."""
+        try:
+            self._db = db
+            with self._transaction():
+                if prepare is not None:
+                    prepare()
+                self._schema()
+        except BaseException:
+            self._db = None
+            db.close()
+            raise
+        return db
+
     @abc.abstractmethod
     def _connection(self):
         """The open connection (opened, and the schema made, on first use)."""
