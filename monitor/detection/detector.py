@@ -567,11 +567,14 @@ class Detector:
                             ctx.point.bin if ctx.point is not None else "", float(ctx.progress),
                             float(lag))
 
-    def state_dict(self) -> dict:
+    def state_dict(self, channels: Iterable[str] | None = None) -> dict:
         """Everything needed to resume after a restart: levels, latches, delays, seq, faults,
-        and the CUSUM's evidence with the bin it belongs to."""
+        and the CUSUM's evidence with the bin it belongs to; of ``channels`` only (default:
+        every channel)."""
+        names = self._channels if channels is None else channels
         channels = {}
-        for name, ch in self._channels.items():
+        for name in names:
+            ch = self._channels[name]
             d = {"bands": [b.name for b in ch.bands], "seq": ch.seq, "t": ch.t,
                  "fault": ch.fault, "level": ch.level.tolist(), "latched": ch.latched.tolist(),
                  "latched_test": ch.latched_test.tolist(), "on": ch.on.tolist(),

@@ -170,6 +170,7 @@ class RigMonitor:
         self._faults = {c: f for c in config.channels if (f := self._journal_fault(c))}
         self.started = time.time()
         self._saved_state = self._load_detector_state()
+        self._state_text: dict[str, str] = {}  # each channel's state as last written, JSON
 
     # -- operating state ----------------------------------------------------------------------
 
@@ -237,9 +238,18 @@ class RigMonitor:
         except (OSError, json.JSONDecodeError) as exc:
             raise ConfigError(f"cannot read detector state: {exc}", str(path)) from None
 
-    def save_state(self) -> None:
+    def save_state(self, changed: set[str] | None = None) -> None:
+        """Write the detector state file, every channel in it; only the ``changed`` channels'
+        states (default: all) encoded anew, so an alarm costs the same whatever the number
+        of channels."""
         with self.lock:
-            atomic.write_text(self.detector_state_path, json.dumps(self.detector.state_dict()))
+            known = set(self.detector.channels)  # a source that never opened has none yet
+            fresh = None if changed is None else (changed | known - set(self._state_text)) & known
+            d = self.detector.state_dict(fresh)
+            self._state_text.update((n, json.dumps(v)) for n, v in d["channels"].items())
+            body = ", ".join(f"{json.dumps(n)}: {text}" for n, text in self._state_text.items())
+            atomic.write_text(self.detector_state_path, f'{{"schema": {json.dumps(d["schema"])}, '
+                              f'"rig": {json.dumps(d["rig"])}, "channels": {{{body}}}}}')
 
     # -- channels -----------------------------------------------------------------------------
 
@@ -412,7 +422,7 @@ class RigMonitor:
                             alarm.reason)
                 self.outputs.publish_alarm(alarm)
             if alarms:
-                self.save_state()
+                self.save_state({a.channel for a in alarms})
 
     def fault(self, channel: str, health: str, t: float | None = None) -> None:
         """Raise a sensor fault on a channel whose source failed, stalled or never opened.

@@ -1,0 +1,50 @@
+"""`monitor.runtime.rig.RigMonitor`: the detector state file it keeps beside the journal."""
+
+import json
+
+import numpy as np
+
+from drivers import Block, ChannelSpec
+from monitor.runtime.config import from_dict
+from monitor.runtime.rig import RigMonitor
+
+FS = 10_000.0
+
+
+def rig(state) -> RigMonitor:
+    return RigMonitor(from_dict({
+        "rig": {"name": "r", "state_dir": str(state)},
+        "thresholds": {"profile": "baseline", "baseline_seconds": 2.0},
+        "sources": {"s": {"driver": "replay"}},
+        "channels": {"a": {"source": "s"}, "b": {"source": "s"}},
+    }))
+
+
+def feed(monitor: RigMonitor, seconds: float, gain: dict[str, float], t0: float = 0.0):
+    rng, n, alarms = np.random.default_rng(0), int(0.1 * FS), []
+    for k in range(round(seconds / 0.1)):
+        for name in ("a", "b"):
+            x = gain[name] * rng.standard_normal(n)
+            block = Block(name, t0 + 0.1 * k, FS, x, round(t0 * 10) + k)
+            alarms += monitor.handle(block, ChannelSpec(name, "vs", FS, "m/s^2")).alarms
+    return alarms
+
+
+def test_an_alarm_on_one_channel_leaves_every_channels_state_in_the_file(tmp_path):
+    m = rig(tmp_path)
+    assert feed(m, 3.0, {"a": 1.0, "b": 1.0}) == []
+    m.save_state()
+    before = json.loads(m.detector_state_path.read_text())
+    alarms = feed(m, 1.0, {"a": 4.0, "b": 1.0}, t0=3.0)  # only a moves
+    assert alarms and {a.channel for a in alarms} == {"a"}
+    saved = json.loads(m.detector_state_path.read_text())
+    assert set(saved["channels"]) == {"a", "b"}
+    assert saved["channels"]["b"] == before["channels"]["b"]  # as last written
+    assert saved["channels"]["a"]["t"] > before["channels"]["a"]["t"]  # anew, at its alarm
+    assert np.max(saved["channels"]["a"]["level"]) > 0  # raised
+    m.close()
+    again = rig(tmp_path)  # a restart reads it back
+    for name in ("a", "b"):
+        again.channel(ChannelSpec(name, "vs", FS, "m/s^2"))
+    assert again.detector.state_dict()["channels"]["a"]["level"] == saved["channels"]["a"][
+        "level"]
