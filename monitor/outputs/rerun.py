@@ -20,7 +20,8 @@ Entity paths, for each channel ``<ch>``, all on the timeline ``time`` (stream ti
 
 A blueprint lays out one tab per channel (signal, bands, a grid with one plot per band's
 features and limits, the state beside the alarm log and the mode) and one for the operating
-point. It is sent again when a channel's bands become known.
+point. It is sent again with the next states (once a second) after channels' bands become
+known.
 
 Signals faster than ``signal_rate`` are reduced to the minimum and maximum of each group of
 samples, so peaks stay visible at a bounded cost (the paper's VS and AE channels with their
@@ -341,6 +342,7 @@ class RerunOutput(Output):
         self.url: str | None = None  # of the gRPC server, for viewers
         self.web: WebViewer | None = None  # its page is ``self.web.url``
         self._bands: dict[str, tuple[str, ...]] = {}
+        self._layout_stale = False  # bands declared since the layout was last sent
         self._limits: dict[str, tuple[list[str], np.ndarray]] = {}  # channel -> names, values
         self._pending: dict[str, list] = {}
         # entity path -> decimated (times, values) pieces not yet sent
@@ -461,6 +463,7 @@ class RerunOutput(Output):
             sinks.append(rr.GrpcSink(self.url))
         try:
             rec.set_sinks(*sinks, default_blueprint=self.blueprint())
+            self._layout_stale = False
         except Exception as exc:
             raise OutputError(f"{self.key}: cannot open the rerun sink: {exc}") from None
         self.rec = rec
@@ -535,7 +538,14 @@ class RerunOutput(Output):
             return
         self._bands[channel] = names
         self._log_band_styles(channel, names)
-        self.rec.send_blueprint(self.blueprint())
+        # sent with the next states (once a second) or at the end: channels that start
+        # together get one layout, not one each (each costs as much as every channel)
+        self._layout_stale = True
+
+    def _send_layout(self) -> None:
+        if self._layout_stale:
+            self._layout_stale = False
+            self.rec.send_blueprint(self.blueprint())
 
     def _log_band_styles(self, channel: str, names: tuple[str, ...]) -> None:
         for b in names:
@@ -613,6 +623,7 @@ class RerunOutput(Output):
         return True
 
     def publish_state(self, states: Sequence[ChannelState]) -> None:
+        self._send_layout()
         for s in states:
             self._at(s.t)
             self.rec.set_time(TIMELINE, duration=s.t)
@@ -647,6 +658,7 @@ class RerunOutput(Output):
 
     def _end(self) -> None:
         """Send everything still batched and close the current recording."""
+        self._send_layout()
         for ch in list(self._pending):
             self._flush_features(ch)
         for path in list(self._series_pending):
