@@ -200,15 +200,13 @@ class _Channel:
         each band's median over `GUESS_WINDOWS` windows up to the one ``trailing[b]`` windows
         back (NaN where none is held)."""
         at = next(i for i in range(len(self.recent) - 1, -1, -1) if self.recent[i][0] == t)
-        out = np.full((len(self.bands), len(FEATURES)), np.nan)
-        for c, back in enumerate(self.trailing[b]):
-            held = [self.recent[i][1][c] for i in range(at - back, at - back - GUESS_WINDOWS, -1)
-                    if i >= 0]
-            if held:
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore", RuntimeWarning)  # a band not in yet
-                    out[c] = np.nanmedian(held, axis=0)
-        return out
+        rows = at - self.trailing[b][:, None] - np.arange(GUESS_WINDOWS)  # (n_bands, windows)
+        held = np.stack([v for _, v in self.recent])[np.maximum(rows, 0),
+                                                     np.arange(len(self.bands))[:, None]]
+        held[rows < 0] = np.nan  # before the first window held
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # a band not in yet
+            return np.nanmedian(held, axis=1)
 
     def follow(self, y: np.ndarray) -> None:
         """Take the log values of an independent window into the spread they show now."""

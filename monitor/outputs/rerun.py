@@ -87,7 +87,7 @@ _MEMORY_LIMIT = re.compile(
 )
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.ndarray]:
     """The minimum and maximum of each group of ``factor`` samples.
 
@@ -115,7 +115,7 @@ def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.nd
     return index, values
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)
 def _envelope(samples: np.ndarray, factor: int, t0: float, fs: float):
     """Stream times (s) and values of a signal starting at ``t0`` at ``fs`` Hz as logged:
     its min/max envelope over groups of ``factor`` samples when ``factor > 2``, else a copy."""
