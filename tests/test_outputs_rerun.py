@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 from collections import defaultdict
@@ -60,13 +61,13 @@ def test_minmax_decimation_keeps_the_extremes():
     assert index.tolist() == [0.0, 1.5, 3.0, 4.5, 6.0, 7.5]
 
 
-def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path):
+@pytest.mark.parametrize("process", [True, False], ids=["recorder", "in-process"])
+def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path, process):
     path = tmp_path / "run.rrd"
     fs = 1000.0
     bands = band_table(fs, 2)
-    out = create_output(
-        "rerun", {"path": str(path), "signal_rate": 1000.0, "batch_seconds": 10.0}, CTX
-    )
+    out = create_output("rerun", {"path": str(path), "signal_rate": 1000.0,
+                                  "batch_seconds": 10.0, "process": process}, CTX)
     with out:
         samples = np.sin(np.arange(100) / 5.0)
         out.log_signal("vs", 2.0, fs, samples)
@@ -135,6 +136,34 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
     reader = rr.chunk.RrdReader(path)
     assert reader.recordings()[0].application_id == "gearwatch"
     assert reader.blueprints(), "the recording carries its layout"
+
+
+def test_the_recorder_outlives_signals_to_the_process_group_and_a_lost_monitor(tmp_path):
+    """SIGTERM or SIGINT to the whole group reach the recorder too: the monitor closes it,
+    with every call it sent recorded; a monitor gone outright leaves a readable recording."""
+    bands = band_table(1000.0, 2)
+    ones = np.ones((2, len(bands)))
+    batch = FeatureBatch(np.array([0.1, 0.2]), ones, 2 * ones, 0.5 * ones, bands)
+    path = tmp_path / "run.rrd"
+    with create_output("rerun", {"path": str(path), "batch_seconds": 0.0}, CTX) as out:
+        out.publish_features("vs", batch)
+        recorder = psutil.Process().children()[-1]
+        recorder.send_signal(signal.SIGTERM)
+        recorder.send_signal(signal.SIGINT)
+        out.publish_features("vs", FeatureBatch(batch.t + 1.0, *(ones,) * 3, bands))
+    assert not recorder.is_running()
+    assert np.allclose(seconds(read_back(path)["/vs/features/d1"]["time"]), [0.1, 0.2, 1.1, 1.2])
+
+    lost = tmp_path / "lost.rrd"
+    out = create_output("rerun", {"path": str(lost), "batch_seconds": 0.0}, CTX).open()
+    out.publish_features("vs", batch)
+    recorder = psutil.Process().children()[-1]
+    out._recorder._conn.close()  # as a killed monitor's end of the pipe closes
+    recorder.wait(30)
+    assert np.allclose(seconds(read_back(lost)["/vs/features/d1"]["time"]), [0.1, 0.2])
+    assert not out.publish_alarm(Alarm(id="paper/vs/0", rig="paper", channel="vs", seq=0,
+                                       t=0.3, window=0.1, level="alert", previous="normal"))
+    out.close()  # nothing left to close: no error
 
 
 def test_operating_point_modes_and_alarm_direction_read_back(tmp_path):
@@ -300,9 +329,11 @@ def test_grpc_server_binds_loopback_only():
         assert out.url == f"rerun+http://127.0.0.1:{port}/proxy"
         with socket.create_connection(("127.0.0.1", port), timeout=5.0):
             pass
+        me = psutil.Process()  # the server is in the recording's process, a child
         listening = {
             c.laddr.ip
-            for c in psutil.Process().net_connections(kind="inet")
+            for p in (me, *me.children())
+            for c in p.net_connections(kind="inet")
             if c.status == psutil.CONN_LISTEN and c.laddr.port == port
         }
     assert listening == {"127.0.0.1"}

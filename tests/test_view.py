@@ -25,6 +25,7 @@ from PIL import Image
 
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
+from monitor.events import ChannelState
 from monitor.outputs import OutputContext, create_output
 from monitor.runtime.demo import free_port
 
@@ -125,6 +126,7 @@ def test_serve_web_shows_the_live_monitor_in_a_browser(tmp_path):
         out.set_thresholds("vs", np.full((len(bands), 3), 2.0), np.full((len(bands), 3), 3.0))
         out.publish_features("vs", FeatureBatch(t, ones, 2 * ones, 0.5 * ones, bands))
         out.log_signal("vs", 0.0, 1000.0, np.sin(np.arange(700) * 0.3))
+        out.publish_state([ChannelState("vs", t=0.7, level="normal", dropped_samples=0)])
         with Browser() as browser:
             _, views, _ = shown(browser, out.web.url, tmp_path,
                                 {"/vs/signal", "/vs/features/d1", "/vs/features/d1/limits"})

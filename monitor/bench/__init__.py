@@ -12,6 +12,8 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
+import psutil
+
 #: suite name -> module in this package
 SUITES = ("dsp", "model", "drivers", "daemon", "trends", "scale")
 
@@ -98,3 +100,31 @@ def best_time(fn: Callable[[], object], repeat: int = 5, min_time: float = 0.05)
                 break
         best = min(best, dt / n)
     return best
+
+
+def _family() -> list[psutil.Process]:
+    me = psutil.Process()
+    return [me, *me.children(recursive=True)]
+
+
+def cpu_seconds() -> float:
+    """CPU time of this process and of the ones it started (the rerun recorder), s."""
+    total = 0.0
+    for p in _family():
+        try:
+            t = p.cpu_times()
+        except psutil.Error:  # ended meanwhile
+            continue
+        total += t.user + t.system
+    return total
+
+
+def resident_bytes() -> int:
+    """Resident memory of this process and of the ones it started, bytes."""
+    total = 0
+    for p in _family():
+        try:
+            total += p.memory_info().rss
+        except psutil.Error:
+            continue
+    return total

@@ -27,10 +27,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-import psutil
 import zenoh
 
-from monitor.bench import Result
+from monitor.bench import Result, cpu_seconds, resident_bytes
 from monitor.detection.profile import uniform_profile
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import FEATURES
@@ -124,14 +123,15 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
         enqueue(block, realtime)
 
     daemon._enqueue = acquired
-    marks: list[tuple[float, float]] = []  # process CPU s, wall s: each second past warm-up
+    # CPU s (the rerun recorder's with the monitor's), wall s: each second past warm-up
+    marks: list[tuple[float, float]] = []
 
     def timed(block, spec):
         result = handle(block, spec)
         if block.t_end >= WARM_UP:  # compiled kernels loaded, baseline learned
             now = time.perf_counter()
             if not marks or now - marks[-1][1] >= 1.0:
-                marks.append((time.process_time(), now))
+                marks.append((cpu_seconds(), now))
         return result
 
     daemon.rig.handle = timed
@@ -220,7 +220,7 @@ def _memory(folder: Path, hours: float, rotate: float | None) -> Result:
         table["outputs"]["rerun"].update(path=str(folder / f"memory-{rotate:g}.rrd"),
                                          signals=False, bands=False, rotate=rotate)
     daemon = Daemon(from_dict(table))
-    proc, end = psutil.Process(), hours * 3600
+    end = hours * 3600
     reached: dict[str, float] = {}
     rss: list[tuple[float, float]] = []  # stream s (slowest channel), bytes
     handle = daemon.rig.handle
@@ -235,7 +235,7 @@ def _memory(folder: Path, hours: float, rotate: float | None) -> Result:
                 break
             t = min(reached.values()) if len(reached) == 2 else 0.0
         if not rss or t - rss[-1][0] >= 10:
-            rss.append((t, proc.memory_info().rss))
+            rss.append((t, resident_bytes()))
         if t >= end:
             daemon.stop_event.set()
         return result

@@ -27,7 +27,8 @@ rerun recording features, alarms and states only: its signal logging is most of 
   raised while the router runs; target 50 ms), and the alarms lost and shown twice (0).
 
 Other processes on a shared machine take cores at any moment: each figure notes the CPU they
-took meanwhile (the whole machine's busy share less this process's).
+took meanwhile (the whole machine's busy share less the monitor's, whose CPU includes its
+rerun recorder's).
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ import numpy as np
 import psutil
 import zenoh
 
-from monitor.bench import Result
+from monitor.bench import Result, cpu_seconds
 from monitor.bench.daemon import _recording
 from monitor.cli.router import router_config
 from monitor.detection import health
@@ -80,7 +81,7 @@ class Run:
     lag: float  # the most any channel lagged behind real time after the warm-up, s
     dropped: int  # samples
     rate: float  # stream s per wall s, every channel
-    cpu: float  # this process's CPU s per wall s
+    cpu: float  # the monitor's CPU s (with its rerun recorder's) per wall s
     others: float  # other processes' CPU s per wall s (cores)
     serial: float | None = None  # share of the workers' time outside GIL-free kernels
 
@@ -166,14 +167,13 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
     daemon = Daemon(from_dict(_config(folder, n, ae, ae_fs, vs, paced, signals)),
                     workers=workers)
     stats, handle = daemon.rig.stats, daemon.rig.handle
-    proc = psutil.Process()
     marks: list[tuple[float, float, float, float]] = []  # wall, stream, own CPU, busy CPU s
     lag, done = [0.0], []
 
     def mark() -> None:
         t = psutil.cpu_times()
         marks.append((time.monotonic(), min(s.t for s in stats.values()),
-                      sum(proc.cpu_times()[:2]), t.user + t.system + t.nice))
+                      cpu_seconds(), t.user + t.system + t.nice))
 
     def tick() -> None:  # main thread, every state_interval
         if paced:

@@ -35,6 +35,12 @@ rerun+http://127.0.0.1:<port>/proxy``, over an SSH tunnel from another host), an
 ``serve_web`` adds rerun's web viewer, served over HTTP on ``web_port``, so that a browser is
 all it takes (`WebViewer`).
 
+By default (``process = true``) the recording is made by a process of its own
+(`monitor.outputs.recorder`): the rerun SDK's encoding, mostly Python, then runs beside the
+channels' work instead of taking turns with it for the interpreter's lock; the monitor's side
+only reduces signals to their envelopes and sends the calls down a pipe. ``process = false``
+records in the monitor's own process.
+
 Every ``rotate`` seconds of stream time the recording is closed and a new one starts, in the
 next file (``run.rrd``, then ``run-1.rrd``, ``run-2.rrd`` …), each with its layout: the rerun
 SDK holds on to memory in proportion to what one recording has logged (rerun-io/rerun#12623),
@@ -44,6 +50,7 @@ so a monitor that runs for weeks must not keep one recording open.
 from __future__ import annotations
 
 import ctypes
+import functools
 import ipaddress
 import logging
 import math
@@ -70,6 +77,7 @@ from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field
 
 from .base import Output, OutputContext, OutputError
+from .recorder import RecorderProcess
 
 log = logging.getLogger(__name__)
 
@@ -255,6 +263,19 @@ class WebViewer:
         self._log.close()
 
 
+def _recorded(method):
+    """A method that the recording's process runs, when it has one (``process = true``);
+    True there once it is on its way (an alarm), False once the process has ended."""
+
+    @functools.wraps(method)
+    def call(self, *args):
+        if self._recorder is None:
+            return method(self, *args)
+        return self._recorder.send(method.__name__, args)
+
+    return call
+
+
 class RerunOutput(Output):
     """A rerun recording of everything the monitor sees and decides.
 
@@ -313,6 +334,11 @@ class RerunOutput(Output):
             float, default=3600.0, minimum=0.0,
             doc="stream time per recording, s, then the next file starts; 0: one recording",
         ),
+        "process": Field(
+            bool, default=True,
+            doc="record in a process of its own, beside the channels' work instead of "
+            "between it",
+        ),
     }
 
     def __init__(self, name: str, context: OutputContext, **options):
@@ -339,6 +365,7 @@ class RerunOutput(Output):
         if not o["application_id"]:
             raise ConfigError("expected a name, got ''", self.file, f"{self.key}.application_id")
         self.rec: rr.RecordingStream | None = None
+        self._recorder: RecorderProcess | None = None  # the recording's process, if it has one
         self.url: str | None = None  # of the gRPC server, for viewers
         self.web: WebViewer | None = None  # its page is ``self.web.url``
         self._bands: dict[str, tuple[str, ...]] = {}
@@ -391,7 +418,7 @@ class RerunOutput(Output):
         return rrb.Blueprint(rrb.Tabs(*tabs), collapse_panels=True)
 
     def open(self) -> RerunOutput:
-        if self.rec is not None:
+        if self.rec is not None or self._recorder is not None:
             return self
         o = self.options
         if o["spawn"]:
@@ -407,12 +434,15 @@ class RerunOutput(Output):
             raise OutputError(f"{self.key}.web_port: {o['bind']}:{o['web_port']} is in use; "
                               "choose another port")
         self._part, self._t_start = 0, None
-        self._start(o["path"])
+        if o["process"]:
+            self._recorder = RecorderProcess(self.name, self.key, self.context, o, self.url)
+        else:
+            self._start(o["path"])
         if o["serve_web"]:
             try:
                 self.web = WebViewer(self.url, o["bind"], o["web_port"])
             except GearwatchError as exc:
-                self._end()
+                self._stop_recording()
                 raise OutputError(f"{self.key}: {exc}") from None
             log.info("rerun output %s: open %s in a browser", self.name, self.web.url)
         elif self.url:
@@ -499,17 +529,24 @@ class RerunOutput(Output):
 
     # -- signals --------------------------------------------------------------------------
 
-    def _series(self, path: str, t0: float, fs: float, samples: np.ndarray) -> None:
+    def _envelope(self, path: str, t0: float, fs: float, samples: np.ndarray) -> tuple:
+        """``(path, times, values)`` of a signal as logged (`_envelope`)."""
         factor = math.ceil(2.0 * fs / self.options["signal_rate"])
-        times, values = _envelope(np.asarray(samples, dtype=np.float64), factor, t0, fs)
-        if not values.shape[0]:
-            return
-        # One send per batch_seconds of stream time, not per block: a 2 MHz channel with its
-        # bands comes in ~100 blocks a second, and each send has a fixed cost.
-        pieces = self._series_pending.setdefault(path, [])
-        pieces.append((times, values))
-        if pieces[-1][0][-1] - pieces[0][0][0] >= self.options["batch_seconds"]:
-            self._flush_series(path)
+        return (path, *_envelope(np.asarray(samples, dtype=np.float64), factor, t0, fs))
+
+    @_recorded
+    def _add_series(self, series: list[tuple[str, np.ndarray, np.ndarray]]) -> None:
+        """Take ``(path, times, values)`` of signals as logged into the recording."""
+        for path, times, values in series:
+            if not values.shape[0]:
+                continue
+            self._at(float(times[0]))
+            # One send per batch_seconds of stream time, not per block: a 2 MHz channel with
+            # its bands comes in ~100 blocks a second, and each send has a fixed cost.
+            pieces = self._series_pending.setdefault(path, [])
+            pieces.append((times, values))
+            if pieces[-1][0][-1] - pieces[0][0][0] >= self.options["batch_seconds"]:
+                self._flush_series(path)
 
     def _flush_series(self, path: str) -> None:
         pieces = self._series_pending.pop(path, [])
@@ -520,16 +557,15 @@ class RerunOutput(Output):
                 columns=rr.Scalars.columns(scalars=np.concatenate([p[1] for p in pieces])),
             )
 
+    # The envelopes are taken on the monitor's side: the recorder gets what it records.
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
         if self.options["signals"]:
-            self._at(t0)
-            self._series(f"{channel}/signal", t0, fs, samples)
+            self._add_series([self._envelope(f"{channel}/signal", t0, fs, samples)])
 
     def log_bands(self, channel: str, band_signals: Sequence) -> None:
         if self.options["bands"] and band_signals:
-            self._at(band_signals[0].t0)
-            for b in band_signals:
-                self._series(f"{channel}/bands/{b.band.name}", b.t0, b.fs, b.samples)
+            self._add_series([self._envelope(f"{channel}/bands/{b.band.name}", b.t0, b.fs,
+                                             b.samples) for b in band_signals])
 
     # -- features, thresholds -------------------------------------------------------------
 
@@ -562,6 +598,7 @@ class RerunOutput(Output):
             static=True,
         )
 
+    @_recorded
     def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
         self._flush_features(channel)
         names = band_names(len(alert) - 1)
@@ -580,6 +617,7 @@ class RerunOutput(Output):
                 self._log_limit_style(channel, band, labels)
         self._limits[channel] = limits
 
+    @_recorded
     def publish_features(self, channel: str, batch) -> None:
         if len(batch.t) == 0:
             return
@@ -615,6 +653,7 @@ class RerunOutput(Output):
 
     # -- alarms, states -------------------------------------------------------------------
 
+    @_recorded
     def publish_alarm(self, alarm: Alarm) -> bool:
         self._at(alarm.t)
         self.rec.set_time(TIMELINE, duration=alarm.t)
@@ -622,6 +661,7 @@ class RerunOutput(Output):
                      rr.TextLog(alarm_text(alarm), level=_TEXT_LEVEL[alarm.level]))
         return True
 
+    @_recorded
     def publish_state(self, states: Sequence[ChannelState]) -> None:
         self._send_layout()
         for s in states:
@@ -635,6 +675,7 @@ class RerunOutput(Output):
                 self._modes[s.channel] = (s.mode, s.bin)
                 self.rec.log(f"{s.channel}/state/mode", rr.TextLog(s.summary))
 
+    @_recorded
     def publish_operating(self, point: OperatingPoint) -> None:
         self._at(point.t)
         self.rec.set_time(TIMELINE, duration=point.t)
@@ -650,11 +691,17 @@ class RerunOutput(Output):
                 f"speed from {point.speed_source}"))
 
     def close(self) -> None:
-        if self.rec is not None:
-            self._end()
+        self._stop_recording()
         if self.web is not None:
             self.web.stop()
             self.web = None
+
+    def _stop_recording(self) -> None:
+        if self._recorder is not None:
+            self._recorder.close()
+            self._recorder = None
+        elif self.rec is not None:
+            self._end()
 
     def _end(self) -> None:
         """Send everything still batched and close the current recording."""

@@ -1,0 +1,144 @@
+"""The rerun recording in a process of its own (``[outputs.rerun] process = true``).
+
+The rerun SDK does most of its work in Python while it holds the interpreter's lock: encoding
+a few hundred series a second into Arrow chunks takes as long as every channel's DSP. In a
+process of its own that work runs beside the channels instead of between them. The monitor's
+side reduces each signal to its envelope first (`monitor.outputs.rerun.RerunOutput.log_signal`),
+so what crosses the pipe is the recording's own points, some 2000 per second and series.
+
+Calls go down one pipe in order and are not answered, but for the start (a sink that cannot
+open raises `OutputError` in the monitor, as in-process) and the end (the recording is flushed
+before `RecorderProcess.close` returns). A recorder that ended early refuses what follows, and
+the alarms it refuses are sent again from the journal when the monitor restarts. The recorder
+ignores SIGINT and SIGTERM, which reach a whole process group: it ends when the monitor closes
+it, or when the pipe closes because the monitor is gone.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import socket
+import subprocess
+import sys
+from multiprocessing.connection import Connection
+
+from .base import OutputContext, OutputError
+
+log = logging.getLogger(__name__)
+
+START_TIMEOUT = 60.0  # s for the recorder to import rerun and open its sinks
+CLOSE_TIMEOUT = 120.0  # s for it to flush and close its recording
+
+
+class RecorderProcess:
+    """The monitor's handle on a recorder process.
+
+    Parameters
+    ----------
+    name, key : str
+        The output's name and configuration key, for messages.
+    context : OutputContext
+        Only its rig and channels cross to the recorder.
+    options : dict
+        The rerun output's options.
+    url : str, optional
+        The viewer the recording streams to, when the output spawned one.
+    """
+
+    def __init__(self, name: str, key: str, context: OutputContext, options: dict,
+                 url: str | None):
+        self.name, self.key = name, key
+        mine, theirs = socket.socketpair()
+        # a program of its own, not a fork of a threaded monitor nor a re-run of its script
+        self._process = subprocess.Popen(
+            [sys.executable, "-m", __name__, str(theirs.fileno())], pass_fds=(theirs.fileno(),))
+        theirs.close()
+        self._conn = Connection(mine.detach())
+        self._ended = False
+        self._conn.send((name, key, context.rig, tuple(context.channels), options, url))
+        reply = self._reply(START_TIMEOUT, "start")
+        if reply[0] != "open":
+            self._ended = True
+            self._conn.close()
+            self._process.wait(5.0)
+            raise OutputError(reply[1])
+
+    def _reply(self, timeout: float, what: str) -> tuple:
+        if self._conn.poll(timeout):
+            try:
+                return self._conn.recv()
+            except EOFError:
+                pass
+        code = self._process.poll()
+        return ("error", f"{self.key}: the recording process did not {what} "
+                f"({'still running' if code is None else f'exit code {code}'})")
+
+    def send(self, method: str, args: tuple) -> bool:
+        """Have the recorder call ``method(*args)``; False once it has ended."""
+        if self._ended:
+            return False
+        try:
+            self._conn.send((method, args))
+            return True
+        except (OSError, EOFError):
+            self._ended = True
+            log.error("rerun output %s: the recording process ended (exit code %s); nothing "
+                      "more is recorded until the monitor restarts", self.name,
+                      self._process.poll())
+            return False
+
+    def close(self) -> None:
+        """Flush and close the recording, and wait for the process to end."""
+        if self.send("close", ()):
+            reply = self._reply(CLOSE_TIMEOUT, "close its recording")
+            if reply[0] != "closed":
+                log.error("%s", reply[1])
+        self._ended = True
+        self._conn.close()
+        try:
+            self._process.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+
+
+def _serve(conn: Connection) -> None:
+    """The recorder process: open the recording, then run the calls the monitor sends."""
+    name, key, rig, channels, options, url = conn.recv()
+    for sig in (signal.SIGINT, signal.SIGTERM):  # the monitor closes the recorder itself
+        signal.signal(sig, signal.SIG_IGN)
+    logging.basicConfig(level=logging.INFO, format=f"rerun recorder {name}: %(message)s")
+    from .rerun import RerunOutput  # here: the monitor's side needs no recording
+
+    out = RerunOutput(name, OutputContext(rig, channels), key=key,
+                      **{**options, "process": False})
+    out.url = url
+    try:
+        out._start(options["path"])
+    except OutputError as exc:
+        conn.send(("error", str(exc)))
+        return
+    conn.send(("open",))
+    try:
+        while True:
+            try:
+                method, args = conn.recv()
+            except EOFError:  # the monitor is gone: keep what was recorded
+                break
+            if method == "close":
+                break
+            try:
+                getattr(out, method)(*args)
+            except Exception:  # noqa: BLE001 - one bad call must not end the recording
+                log.exception("%s failed", method)
+    finally:
+        out._end()
+    try:
+        conn.send(("closed",))
+    except OSError:
+        pass
+
+
+if __name__ == "__main__":
+    _serve(Connection(int(sys.argv[1])))
