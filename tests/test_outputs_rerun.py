@@ -7,6 +7,7 @@ import shutil
 import signal
 import socket
 import subprocess
+import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -158,12 +159,24 @@ def test_the_recorder_outlives_signals_to_the_process_group_and_a_lost_monitor(t
     out = create_output("rerun", {"path": str(lost), "batch_seconds": 0.0}, CTX).open()
     out.publish_features("vs", batch)
     recorder = psutil.Process().children()[-1]
+    time.sleep(0.5)  # sent: calls go in batches of at most a quarter of a second
     out._recorder._conn.close()  # as a killed monitor's end of the pipe closes
     recorder.wait(30)
     assert np.allclose(seconds(read_back(lost)["/vs/features/d1"]["time"]), [0.1, 0.2])
-    assert not out.publish_alarm(Alarm(id="paper/vs/0", rig="paper", channel="vs", seq=0,
-                                       t=0.3, window=0.1, level="alert", previous="normal"))
     out.close()  # nothing left to close: no error
+
+
+def test_alarms_are_refused_once_the_recorder_is_gone(tmp_path, caplog):
+    alarm = Alarm(id="paper/vs/0", rig="paper", channel="vs", seq=0, t=0.3, window=0.1,
+                  level="alert", previous="normal")
+    with create_output("rerun", {"path": str(tmp_path / "run.rrd")}, CTX) as out:
+        psutil.Process().children()[-1].kill()
+        for _ in range(20):  # calls go in batches: the first after the kill may be held
+            if not out.publish_alarm(alarm):
+                break
+            time.sleep(0.1)
+        assert not out.publish_alarm(alarm)  # the journal keeps it for later
+    assert "the recording process ended" in caplog.text
 
 
 def test_operating_point_modes_and_alarm_direction_read_back(tmp_path):

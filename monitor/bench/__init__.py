@@ -108,8 +108,10 @@ def _family() -> list[psutil.Process]:
 
 
 def cpu_seconds() -> float:
-    """CPU time of this process and of the ones it started (the rerun recorder), s."""
-    total = 0.0
+    """CPU time of this process and of the ones it started (the rerun recorder), s: those
+    running now and those ended."""
+    own = psutil.Process().cpu_times()
+    total = own.children_user + own.children_system  # ended; the running ones below
     for p in _family():
         try:
             t = p.cpu_times()

@@ -6,7 +6,8 @@ process of its own that work runs beside the channels instead of between them. T
 side reduces each signal to its envelope first (`monitor.outputs.rerun.RerunOutput.log_signal`),
 so what crosses the pipe is the recording's own points, some 2000 per second and series.
 
-Calls go down one pipe in order and are not answered, but for the start (a sink that cannot
+Calls go down one pipe in order, a batch at a time (up to `BATCH_CALLS` calls, none held
+longer than about `BATCH_SECONDS`), and are not answered, but for the start (a sink that cannot
 open raises `OutputError` in the monitor, as in-process) and the end (the recording is flushed
 before `RecorderProcess.close` returns). A recorder that ended early refuses what follows, and
 the alarms it refuses are sent again from the journal when the monitor restarts. The recorder
@@ -21,6 +22,8 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
+import time
 from multiprocessing.connection import Connection
 
 from .base import OutputContext, OutputError
@@ -28,6 +31,10 @@ from .base import OutputContext, OutputError
 log = logging.getLogger(__name__)
 
 START_TIMEOUT = 60.0  # s for the recorder to import rerun and open its sinks
+# Each send costs the monitor a wait for the interpreter's lock after the write: a batch pays
+# it once for many calls.
+BATCH_CALLS = 256
+BATCH_SECONDS = 0.25
 CLOSE_TIMEOUT = 120.0  # s for it to flush and close its recording
 
 
@@ -56,6 +63,8 @@ class RecorderProcess:
         theirs.close()
         self._conn = Connection(mine.detach())
         self._ended = False
+        self._calls: list[tuple[str, tuple]] = []  # not sent yet, oldest first
+        self._since = 0.0  # monotonic s the oldest of them came
         self._conn.send((name, key, context.rig, tuple(context.channels), options, url))
         reply = self._reply(START_TIMEOUT, "start")
         if reply[0] != "open":
@@ -63,6 +72,10 @@ class RecorderProcess:
             self._conn.close()
             self._process.wait(5.0)
             raise OutputError(reply[1])
+        self._lock = threading.Lock()  # the calls held: the workers add, the flusher sends
+        self._closing = threading.Event()
+        threading.Thread(target=self._flush_held, name=f"rerun-{name}-flush",
+                         daemon=True).start()
 
     def _reply(self, timeout: float, what: str) -> tuple:
         if self._conn.poll(timeout):
@@ -76,10 +89,21 @@ class RecorderProcess:
 
     def send(self, method: str, args: tuple) -> bool:
         """Have the recorder call ``method(*args)``; False once it has ended."""
-        if self._ended:
-            return False
+        with self._lock:
+            if self._ended:
+                return False
+            if not self._calls:
+                self._since = time.monotonic()
+            self._calls.append((method, args))
+            if len(self._calls) >= BATCH_CALLS:
+                return self._flush()
+            return True
+
+    def _flush(self) -> bool:
+        """Send the calls held (with the lock held)."""
+        calls, self._calls = self._calls, []
         try:
-            self._conn.send((method, args))
+            self._conn.send(calls)
             return True
         except (OSError, EOFError):
             self._ended = True
@@ -88,14 +112,26 @@ class RecorderProcess:
                       self._process.poll())
             return False
 
+    def _flush_held(self) -> None:
+        """Thread: send what waits longer than `BATCH_SECONDS`, until the close."""
+        while not self._closing.wait(BATCH_SECONDS / 2):
+            with self._lock:
+                if (self._calls and not self._ended
+                        and time.monotonic() - self._since >= BATCH_SECONDS):
+                    self._flush()
+
     def close(self) -> None:
         """Flush and close the recording, and wait for the process to end."""
-        if self.send("close", ()):
-            reply = self._reply(CLOSE_TIMEOUT, "close its recording")
-            if reply[0] != "closed":
-                log.error("%s", reply[1])
-        self._ended = True
-        self._conn.close()
+        self._closing.set()
+        with self._lock:
+            if not self._ended:
+                self._calls.append(("close", ()))
+                if self._flush():
+                    reply = self._reply(CLOSE_TIMEOUT, "close its recording")
+                    if reply[0] != "closed":
+                        log.error("%s", reply[1])
+            self._ended = True
+            self._conn.close()
         try:
             self._process.wait(5.0)
         except subprocess.TimeoutExpired:
@@ -123,21 +159,29 @@ def _serve(conn: Connection) -> None:
     try:
         while True:
             try:
-                method, args = conn.recv()
+                calls = conn.recv()
             except EOFError:  # the monitor is gone: keep what was recorded
                 break
-            if method == "close":
+            if _run(out, calls):
                 break
-            try:
-                getattr(out, method)(*args)
-            except Exception:  # noqa: BLE001 - one bad call must not end the recording
-                log.exception("%s failed", method)
     finally:
         out._end()
     try:
         conn.send(("closed",))
     except OSError:
         pass
+
+
+def _run(out, calls: list[tuple[str, tuple]]) -> bool:
+    """Run a batch of calls on the output; True at the close."""
+    for method, args in calls:
+        if method == "close":
+            return True
+        try:
+            getattr(out, method)(*args)
+        except Exception:  # noqa: BLE001 - one bad call must not end the recording
+            log.exception("%s failed", method)
+    return False
 
 
 if __name__ == "__main__":

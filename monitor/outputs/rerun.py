@@ -371,7 +371,7 @@ class RerunOutput(Output):
         self._bands: dict[str, tuple[str, ...]] = {}
         self._layout_stale = False  # bands declared since the layout was last sent
         self._limits: dict[str, tuple[list[str], np.ndarray]] = {}  # channel -> names, values
-        self._pending: dict[str, list] = {}
+        self._pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}  # features unsent
         # entity path -> decimated (times, values) pieces not yet sent
         self._series_pending: dict[str, list[tuple[np.ndarray, np.ndarray]]] = {}
         self._part = 0  # recordings started before the current one
@@ -529,22 +529,30 @@ class RerunOutput(Output):
 
     # -- signals --------------------------------------------------------------------------
 
-    def _envelope(self, path: str, t0: float, fs: float, samples: np.ndarray) -> tuple:
-        """``(path, times, values)`` of a signal as logged (`_envelope`)."""
+    def _envelope(self, t0: float, fs: float, samples: np.ndarray) -> tuple:
+        """``(times, values)`` of a signal as logged (`_envelope`)."""
         factor = math.ceil(2.0 * fs / self.options["signal_rate"])
-        return (path, *_envelope(np.asarray(samples, dtype=np.float64), factor, t0, fs))
+        return _envelope(np.asarray(samples, dtype=np.float64), factor, t0, fs)
+
+    def _log_series(self, paths: list[str], envelopes: list[tuple]) -> None:
+        # three arrays cross to the recorder, not two per signal: each costs its pickling
+        ends = np.cumsum([len(v) for _, v in envelopes])
+        self._add_series(paths, ends, np.concatenate([t for t, _ in envelopes]),
+                         np.concatenate([v for _, v in envelopes]))
 
     @_recorded
-    def _add_series(self, series: list[tuple[str, np.ndarray, np.ndarray]]) -> None:
-        """Take ``(path, times, values)`` of signals as logged into the recording."""
-        for path, times, values in series:
-            if not values.shape[0]:
+    def _add_series(self, paths: list[str], ends: np.ndarray, times: np.ndarray,
+                    values: np.ndarray) -> None:
+        """Take signals as logged into the recording: ``paths[k]``'s points are
+        ``times[ends[k-1]:ends[k]]`` (s) and ``values[...]``."""
+        for path, a, b in zip(paths, [0, *ends[:-1]], ends, strict=True):
+            if a == b:
                 continue
-            self._at(float(times[0]))
+            self._at(float(times[a]))
             # One send per batch_seconds of stream time, not per block: a 2 MHz channel with
             # its bands comes in ~100 blocks a second, and each send has a fixed cost.
             pieces = self._series_pending.setdefault(path, [])
-            pieces.append((times, values))
+            pieces.append((times[a:b], values[a:b]))
             if pieces[-1][0][-1] - pieces[0][0][0] >= self.options["batch_seconds"]:
                 self._flush_series(path)
 
@@ -560,12 +568,12 @@ class RerunOutput(Output):
     # The envelopes are taken on the monitor's side: the recorder gets what it records.
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
         if self.options["signals"]:
-            self._add_series([self._envelope(f"{channel}/signal", t0, fs, samples)])
+            self._log_series([f"{channel}/signal"], [self._envelope(t0, fs, samples)])
 
     def log_bands(self, channel: str, band_signals: Sequence) -> None:
         if self.options["bands"] and band_signals:
-            self._add_series([self._envelope(f"{channel}/bands/{b.band.name}", b.t0, b.fs,
-                                             b.samples) for b in band_signals])
+            self._log_series([f"{channel}/bands/{b.band.name}" for b in band_signals],
+                             [self._envelope(b.t0, b.fs, b.samples) for b in band_signals])
 
     # -- features, thresholds -------------------------------------------------------------
 
@@ -617,26 +625,30 @@ class RerunOutput(Output):
                 self._log_limit_style(channel, band, labels)
         self._limits[channel] = limits
 
-    @_recorded
     def publish_features(self, channel: str, batch) -> None:
         if len(batch.t) == 0:
             return
-        self._at(float(batch.t[0]))
-        self._declare_bands(channel, tuple(b.name for b in batch.bands))
+        self._add_features(channel, tuple(b.name for b in batch.bands), batch.t,
+                           np.stack([getattr(batch, f) for f in FEATURES], axis=-1))
+
+    @_recorded
+    def _add_features(self, channel: str, bands: tuple[str, ...], t: np.ndarray,
+                      values: np.ndarray) -> None:
+        """Take the features ``values`` (n, n_bands, 3) of windows ending at ``t`` (s)."""
+        self._at(float(t[0]))
+        self._declare_bands(channel, bands)
         pending = self._pending.setdefault(channel, [])
-        pending.append(batch)
-        if batch.t[-1] - pending[0].t[0] >= self.options["batch_seconds"]:
+        pending.append((t, values))
+        if t[-1] - pending[0][0][0] >= self.options["batch_seconds"]:
             self._flush_features(channel)
 
     def _flush_features(self, channel: str) -> None:
         batches = self._pending.pop(channel, [])
         if not batches:
             return
-        t = np.concatenate([b.t for b in batches])
+        t = np.concatenate([t for t, _ in batches])
         index = [rr.TimeColumn(TIMELINE, duration=t)]
-        values = np.stack(
-            [np.concatenate([getattr(b, f) for b in batches]) for f in FEATURES], axis=-1
-        )  # (n, n_bands, 3)
+        values = np.concatenate([v for _, v in batches])  # (n, n_bands, 3)
         limits = self._limits.get(channel, {})
         for i, band in enumerate(self._bands[channel]):
             self.rec.send_columns(
