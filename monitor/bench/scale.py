@@ -6,7 +6,7 @@ at 25.6 kHz, each channel its own replay source of a shared recording (noise, th
 impacts: alarms rise and clear) in 10 ms blocks, ``coefficients`` mode, thresholds learned
 from the first second (model-free), every output on: a Zenoh peer on 127.0.0.1 with features,
 a virtual CAN bus and a rerun recording of signals, bands and features (at 2 MHz also with
-rerun recording features, alarms and states only: its signal logging is most of the work).
+rerun recording features, alarms and states only).
 
 - **Held in real time**: the largest N (in steps of `STEP`) whose sources, paced at real time,
   run for `RUN_SECONDS` of stream with no sample dropped and no channel more than `MAX_LAG`
@@ -56,7 +56,7 @@ from monitor.dsp.features import FeatureBatch
 from monitor.events import Alarm
 from monitor.fleet.state import Fleet
 from monitor.fleet.watch import Watcher, client_config
-from monitor.outputs import Journal, Outputs
+from monitor.outputs import Journal, Outputs, rerun
 from monitor.runtime.config import from_dict
 from monitor.runtime.daemon import Daemon, cores
 from monitor.runtime.demo import free_port
@@ -92,7 +92,7 @@ class Run:
 
 #: The DSP kernels that release the GIL, by module: what two workers can run at once.
 KERNELS = ((dwt, "_analysis"), (dwt, "_split"), (features, "_advance"),
-           (health, "_block_stats"))
+           (health, "_block_stats"), (rerun, "_envelope"))
 
 
 @contextlib.contextmanager
@@ -448,6 +448,6 @@ def run(quick: bool = False) -> list[Result]:
                 SUITE, f"serial share of one worker's time, {m} AE at {ae_fs / 1e6:g} MHz + {m} "
                 "VS", 100 * timed.serial, "%", "best 2-worker efficiency 1 / (1 + P)",
                 1.0 / (1.0 + timed.serial), 0.8 if ae_fs == 2e6 else None,
-                note="outside the GIL-free kernels (DWT, features, health): the detector, "
-                "the outputs (rerun's signal envelopes among them), the hand-over"))
+                note="outside the GIL-free kernels (DWT, features, health, rerun's signal "
+                "envelopes): the detector, the outputs, the hand-over"))
     return results
