@@ -18,6 +18,7 @@ it, or when the pipe closes because the monitor is gone.
 from __future__ import annotations
 
 import logging
+import pickle
 import signal
 import socket
 import subprocess
@@ -65,7 +66,8 @@ class RecorderProcess:
         self._ended = False
         self._calls: list[tuple[str, tuple]] = []  # not sent yet, oldest first
         self._since = 0.0  # monotonic s the oldest of them came
-        self._conn.send((name, key, context.rig, tuple(context.channels), options, url))
+        self._conn.send((name, key, context.rig, tuple(context.channels), options, url,
+                         _logging()))
         reply = self._reply(START_TIMEOUT, "start")
         if reply[0] != "open":
             self._ended = True
@@ -139,12 +141,26 @@ class RecorderProcess:
             self._process.wait()
 
 
+def _logging() -> tuple[int, logging.Formatter | None]:
+    """The monitor's log level and format, for the recorder's lines to read as its own."""
+    root = logging.getLogger()
+    formatter = root.handlers[0].formatter if root.handlers else None
+    try:
+        pickle.dumps(formatter)
+    except Exception:  # noqa: BLE001 - a formatter of the embedding program's own
+        formatter = None
+    return root.getEffectiveLevel(), formatter
+
+
 def _serve(conn: Connection) -> None:
     """The recorder process: open the recording, then run the calls the monitor sends."""
-    name, key, rig, channels, options, url = conn.recv()
+    name, key, rig, channels, options, url, (level, formatter) = conn.recv()
     for sig in (signal.SIGINT, signal.SIGTERM):  # the monitor closes the recorder itself
         signal.signal(sig, signal.SIG_IGN)
-    logging.basicConfig(level=logging.INFO, format=f"rerun recorder {name}: %(message)s")
+    handler = logging.StreamHandler()
+    if formatter is not None:
+        handler.setFormatter(formatter)
+    logging.basicConfig(level=level, handlers=[handler])
     from .rerun import RerunOutput  # here: the monitor's side needs no recording
 
     out = RerunOutput(name, OutputContext(rig, channels), key=key,

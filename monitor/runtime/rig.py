@@ -69,7 +69,7 @@ def load_rig_profile(config: Config) -> tuple[Profile | None, str | None]:
 
 
 #: Most stream time of a channel's waiting blocks that `merge` joins into one, s.
-MERGE_SECONDS = 0.5
+MERGE_SECONDS = 0.2
 
 
 @dataclass(frozen=True)
