@@ -186,6 +186,8 @@ class Daemon:
                 break  # exhausted: a finite recording or simulation
             except Exception as exc:  # noqa: BLE001 - sorted here: stop, or fault and retry
                 self._close_source(name)
+                if self.stop_event.is_set():  # closed under the reader by the stop: no fault
+                    break
                 if not set_up and permanent(exc, source):
                     where = f"sources.{name}"
                     self._stop(exc if isinstance(exc, ConfigError) else
