@@ -437,13 +437,18 @@ def run(quick: bool = False) -> list[Result]:
                         for r in runs)))
             pairs = [b.rate / a.rate / 2 for a, b in zip(rates[1], rates[2], strict=True)]
             eff = statistics.median(pairs)
+            # one worker's run already busies more than a core (readers, recorder): twice its
+            # rate would take twice those cores
+            one = statistics.median(r.cpu for r in rates[1])
             timed = _run(folder, m, ae, ae_fs, vs, paced=False, workers=1, kernels=True)
             results.append(Result(
                 SUITE, f"parallel efficiency on 2 workers, {m} AE at {ae_fs / 1e6:g} MHz + {m} "
                 "VS", 100 * eff, "%", "twice the rate of one worker", eff,
                 0.8 if ae_fs == 2e6 else None,
                 note=f"median of {len(pairs)} alternating pairs: "
-                f"{', '.join(f'{100 * p:.0f} %' for p in pairs)}; {cores()} cores here"))
+                f"{', '.join(f'{100 * p:.0f} %' for p in pairs)}; {cores()} cores here, "
+                f"and one worker's run takes {one:.2f} of them (its readers and the rerun "
+                f"recorder too): at most {100 * min(1.0, cores() / (2 * one)):.0f} % here"))
             results.append(Result(
                 SUITE, f"serial share of one worker's time, {m} AE at {ae_fs / 1e6:g} MHz + {m} "
                 "VS", 100 * timed.serial, "%", "best 2-worker efficiency 1 / (1 + P)",
