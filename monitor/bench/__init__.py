@@ -8,6 +8,7 @@ package with ``run(quick: bool) -> list[Result]``.
 from __future__ import annotations
 
 import gc
+import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -110,9 +111,10 @@ def _family() -> list[psutil.Process]:
 def cpu_seconds() -> float:
     """CPU time of this process and of the ones it started (the rerun recorder), s: those
     running now and those ended."""
-    own = psutil.Process().cpu_times()
-    total = own.children_user + own.children_system  # ended; the running ones below
-    for p in _family():
+    ended = os.times()
+    # the clock of this process is exact; /proc's per-process figures move in coarse steps
+    total = time.process_time() + ended.children_user + ended.children_system
+    for p in psutil.Process().children(recursive=True):
         try:
             t = p.cpu_times()
         except psutil.Error:  # ended meanwhile
