@@ -114,7 +114,7 @@ def cpu_seconds() -> float:
     ended = os.times()
     # the clock of this process is exact; /proc's per-process figures move in coarse steps
     total = time.process_time() + ended.children_user + ended.children_system
-    for p in psutil.Process().children(recursive=True):
+    for p in _family()[1:]:
         try:
             t = p.cpu_times()
         except psutil.Error:  # ended meanwhile

@@ -529,7 +529,7 @@ class RerunOutput(Output):
 
     # -- signals --------------------------------------------------------------------------
 
-    def _envelope(self, t0: float, fs: float, samples: np.ndarray) -> tuple:
+    def _as_logged(self, t0: float, fs: float, samples: np.ndarray) -> tuple:
         """``(times, values)`` of a signal as logged (`_envelope`)."""
         factor = math.ceil(2.0 * fs / self.options["signal_rate"])
         return _envelope(np.asarray(samples, dtype=np.float64), factor, t0, fs)
@@ -568,12 +568,12 @@ class RerunOutput(Output):
     # The envelopes are taken on the monitor's side: the recorder gets what it records.
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
         if self.options["signals"]:
-            self._log_series([f"{channel}/signal"], [self._envelope(t0, fs, samples)])
+            self._log_series([f"{channel}/signal"], [self._as_logged(t0, fs, samples)])
 
     def log_bands(self, channel: str, band_signals: Sequence) -> None:
         if self.options["bands"] and band_signals:
             self._log_series([f"{channel}/bands/{b.band.name}" for b in band_signals],
-                             [self._envelope(b.t0, b.fs, b.samples) for b in band_signals])
+                             [self._as_logged(b.t0, b.fs, b.samples) for b in band_signals])
 
     # -- features, thresholds -------------------------------------------------------------
 
