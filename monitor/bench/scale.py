@@ -92,7 +92,7 @@ class Run:
 
 #: The DSP kernels that release the GIL, by module: what two workers can run at once.
 KERNELS = ((dwt, "_analysis"), (dwt, "_split"), (features, "_advance"),
-           (health, "_block_stats"), (rerun, "_envelope"))
+           (health, "_run_stats"), (rerun, "_envelope"))
 
 
 @contextlib.contextmanager

@@ -66,6 +66,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba as nb
 import numpy as np
 
 from monitor.dsp.bands import Band
@@ -182,9 +183,7 @@ class _Channel:
 
     def cause(self) -> np.ndarray:
         """Which test holds each band feature's reported level (a latch: the one it held)."""
-        live = self.live
-        test = np.argmax(self.level == live[None], axis=0)  # window tests before the CUSUM
-        return np.where(self.latched > live, self.latched_test, test)
+        return _cause(self.level, self.latched, self.latched_test)
 
     def remember(self, t: float, v: np.ndarray, fresh: np.ndarray) -> None:
         """Keep the newly finished band values of the window ending at ``t``."""
@@ -213,9 +212,7 @@ class _Channel:
         self.history[self._next % RECENT] = y
         self._next += 1
         if self._next >= 4:
-            with np.errstate(invalid="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # a feature with no value yet
-                self.spread = np.nan_to_num(np.nanstd(self.history, axis=0))
+            _spread(self.history, self.spread)
 
     @property
     def band_level(self) -> Level:
@@ -250,6 +247,73 @@ class _Channel:
         else:
             self.level[CUSUM_RISE] = self.cusum.signal[0]
             self.level[CUSUM_FALL] = self.cusum.signal[1]
+
+
+def _cause(level: np.ndarray, latched: np.ndarray, latched_test: np.ndarray) -> np.ndarray:
+    """Which test holds each band feature's reported level, of these arrays (`_Channel`)."""
+    live = level.max(axis=0)
+    test = np.argmax(level == live[None], axis=0)  # window tests before the CUSUM
+    return np.where(latched > live, latched_test, test)
+
+
+@nb.njit(cache=True, nogil=True)
+def _window_levels(v, judged, measured, c, alert, danger, alert_low, danger_low, level, on,
+                   off, on_delay, off_delay):
+    """One window's rise and fall tests of every band feature, in place: its target level
+    against the limits (a raised level holds down to its limit × ``c``), then the on- and
+    off-delays that let ``level`` move to it; ``judged``/``measured``: the band features the
+    rise/fall test sees."""
+    for b in range(v.shape[0]):
+        for f in range(v.shape[1]):
+            x, cb = v[b, f], c[b, f]
+            cur = level[RISE, b, f]
+            up = (2 if x >= danger[b, f] or (cur == 2 and x >= danger[b, f] * cb) else
+                  1 if x >= alert[b, f] or (cur >= 1 and x >= alert[b, f] * cb) else 0)
+            cur = level[FALL, b, f]
+            down = (2 if x <= danger_low[b, f] or (cur == 2 and x <= danger_low[b, f] / cb)
+                    else 1 if x <= alert_low[b, f] or (cur >= 1 and x <= alert_low[b, f] / cb)
+                    else 0)
+            for test, target, seen in ((RISE, up, judged[b, f]), (FALL, down, measured[b, f])):
+                if not seen:
+                    continue
+                cur = level[test, b, f]
+                on[test, b, f] = on[test, b, f] + 1 if target > cur else 0
+                off[test, b, f] = off[test, b, f] + 1 if target < cur else 0
+                if ((target > cur and on[test, b, f] >= on_delay)
+                        or (target < cur and off[test, b, f] >= off_delay)):
+                    level[test, b, f] = target
+                    on[test, b, f] = off[test, b, f] = 0
+
+
+@nb.njit(cache=True, nogil=True)
+def _spread(history, out):
+    """``out[...] =`` the standard deviation of ``history`` (windows, n_bands, 3) over its
+    windows, NaN ignored, 0 where it holds none: numpy's ``nanstd`` (sums in the same order),
+    without its cost per call."""
+    for b in range(history.shape[1]):
+        for f in range(history.shape[2]):
+            total, count = 0.0, 0
+            for x in history[:, b, f]:
+                if not np.isnan(x):
+                    total += x
+                    count += 1
+            if count == 0:
+                out[b, f] = 0.0
+                continue
+            mean = total / count
+            squares = 0.0
+            for x in history[:, b, f]:
+                if not np.isnan(x):
+                    squares += (x - mean) * (x - mean)
+            out[b, f] = np.sqrt(squares / count)
+
+
+def prepare() -> None:
+    """Compile the detector's kernels (or load them from numba's cache)."""
+    a, m = np.ones((1, 1)), np.ones((1, 1), np.bool_)
+    z = np.zeros((4, 1, 1), np.int64)
+    _window_levels(a, m, m, a, a, a, a, a, z, z.copy(), z.copy(), 1, 1)
+    _spread(np.ones((RECENT, 1, 1)), a)
 
 
 def _bin_label(th: Thresholds) -> str:
@@ -396,14 +460,16 @@ class Detector:
             ch.remember(tw, v, fresh)
             if ctx.thresholds is None:
                 continue
-            before, cause_before = ch.reported, ch.cause()
+            held = ch.level.copy(), ch.latched.copy(), ch.latched_test.copy()
             ch.arm(ctx.thresholds)
-            alarms.extend(self._step(ch, tw, v, fresh, ctx.point, before, cause_before))
+            alarms.extend(self._step(ch, tw, v, fresh, ctx.point, held))
         return alarms
 
     def _step(self, ch: _Channel, t: float, v: np.ndarray, fresh: np.ndarray,
-              point: OperatingPoint | None, before: np.ndarray,
-              cause_before: np.ndarray) -> list[Alarm]:
+              point: OperatingPoint | None,
+              held: tuple[np.ndarray, np.ndarray, np.ndarray]) -> list[Alarm]:
+        """Judge one window; ``held``: the channel's level, latched and latched_test arrays
+        before it (and before its limits were armed)."""
         th, s = ch.thresholds, ch.settings
         judged = fresh[:, None] & np.isfinite(v)  # a missing value changes nothing
         measured = judged & (v > ch.floor)
@@ -414,23 +480,8 @@ class Detector:
         if independent:
             ch.follow(y)
         c = np.minimum(th.clear, np.exp(-th.spreads * ch.spread))
-        with np.errstate(invalid="ignore"):
-            up = np.where(
-                (v >= th.danger) | ((lv[RISE] == 2) & (v >= th.danger * c)), 2,
-                np.where((v >= th.alert) | ((lv[RISE] >= 1) & (v >= th.alert * c)), 1, 0))
-            down = np.where(
-                (v <= th.danger_low) | ((lv[FALL] == 2) & (v <= th.danger_low / c)), 2,
-                np.where((v <= th.alert_low) | ((lv[FALL] >= 1) & (v <= th.alert_low / c)),
-                         1, 0))
-        for test, target, seen in ((RISE, up, judged), (FALL, down, measured)):
-            cur = lv[test]
-            rise, fall = seen & (target > cur), seen & (target < cur)
-            ch.on[test] = np.where(seen, np.where(rise, ch.on[test] + 1, 0), ch.on[test])
-            ch.off[test] = np.where(seen, np.where(fall, ch.off[test] + 1, 0), ch.off[test])
-            move = (rise & (ch.on[test] >= s.on_delay)) | (fall & (ch.off[test] >= s.off_delay))
-            lv[test] = np.where(move, target, cur)
-            ch.on[test][move] = 0
-            ch.off[test][move] = 0
+        _window_levels(v, judged, measured, c, th.alert, th.danger, th.alert_low,
+                       th.danger_low, lv, ch.on, ch.off, s.on_delay, s.off_delay)
         if ch.cusum is not None and independent:
             d = y - np.log(th.reference)
             sig_up, sig_down = ch.cusum.update(d / th.scale_up,
@@ -441,6 +492,11 @@ class Detector:
             raised = ch.live > ch.latched
             ch.latched_test = np.where(raised, ch.cause(), ch.latched_test)
             ch.latched = np.maximum(ch.latched, ch.live)
+        level, latched, latched_test = held
+        if np.array_equal(lv, level) and np.array_equal(ch.latched, latched):
+            return []  # the usual window: no level moved
+        before = np.maximum(level.max(axis=0), latched)
+        cause_before = _cause(level, latched, latched_test)
         after = ch.reported
         cause_after = ch.cause()
         alarms = []

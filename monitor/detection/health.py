@@ -133,8 +133,58 @@ class ChannelHealth:
             The block does not continue the previous one.
         """
         x = np.asarray(samples, dtype=np.float64).ravel()
+        stats = _run_stats(x, np.array([0, x.size]), self._clip_level())
+        return self._judge(*(v[0].item() for v in stats), x.size, t0, new_segment)
+
+    def update_run(self, samples: np.ndarray, bounds: np.ndarray, starts: np.ndarray,
+                   new_segment: bool = False) -> list[str]:
+        """Judge a run of blocks that follow on, each on its own, as `update` would one after
+        the other; returns each block's health state.
+
+        Parameters
+        ----------
+        samples : ndarray, shape (n,)
+            The blocks' samples, one after the other.
+        bounds : ndarray of int, shape (k + 1,)
+            Block ``i`` is ``samples[bounds[i]:bounds[i + 1]]``.
+        starts : ndarray, shape (k,)
+            Stream time of each block's first sample, s.
+        new_segment : bool
+            The first block does not continue the previous one (the others do).
+        """
+        x = np.asarray(samples, dtype=np.float64).ravel()
+        bounds = np.asarray(bounds, dtype=np.int64)
+        n_bad, n_clip, n, mean, m2 = _run_stats(x, bounds, self._clip_level())
+        sizes = np.diff(bounds)
+        ends = np.asarray(starts, dtype=np.float64) + sizes / self.fs
         s = self.settings
-        t_end = t0 + x.size / self.fs
+        with np.errstate(invalid="ignore", divide="ignore"):
+            lively = np.sqrt(m2 / n) > self._floor(mean)
+        # The common case, a live clean signal and no fault still clearing: every block is ok.
+        if (not new_segment and self.state == "ok" and not self._flat and not n_bad.any()
+                and lively.all() and not (n_clip > s.clip_fraction * n).any()
+                and max(self._until.values()) <= ends[0]):
+            self.t, self.detail = float(ends[-1]), ""
+            self._end_flat(float(starts[-1]))
+            return ["ok"] * len(sizes)
+        return [self._judge(int(n_bad[i]), int(n_clip[i]), int(n[i]), float(mean[i]),
+                            float(m2[i]), int(sizes[i]), float(starts[i]),
+                            new_segment and i == 0) for i in range(len(sizes))]
+
+    def _clip_level(self) -> float:
+        """|x| from which a sample counts as clipped, in its units."""
+        s = self.settings
+        # One ADC step more: a two's-complement converter tops out at +range − 1 LSB.
+        return (np.inf if self.input_range is None
+                else self.input_range * (1.0 - s.clip_tolerance) - (self.lsb or 0.0))
+
+    def _judge(self, n_bad: int, n_clip: int, n: int, mean: float, m2: float, size: int,
+               t0: float, new_segment: bool) -> str:
+        """The health state after a block of ``size`` samples from stream time ``t0``, of
+        which ``n_bad`` not finite and ``n_clip`` clipped; ``n`` finite ones, their mean and
+        sum of squared deviations ``m2``."""
+        s = self.settings
+        t_end = t0 + size / self.fs
         details = self._details
         seen = set()
 
@@ -146,14 +196,10 @@ class ChannelHealth:
                 details["gap"] = f"{jump:+.6g} s jump in stream time at t = {t0:.6g} s"
         self.t = t_end
 
-        # One ADC step more: a two's-complement converter tops out at +range − 1 LSB.
-        level = (np.inf if self.input_range is None
-                 else self.input_range * (1.0 - s.clip_tolerance) - (self.lsb or 0.0))
-        n_bad, n_clip, n, mean, m2 = _block_stats(x, level)
         if n_bad:
             self._until["nonfinite"] = t_end + s.recover_seconds
             seen.add("nonfinite")
-            details["nonfinite"] = f"{n_bad} of {x.size} samples not finite"
+            details["nonfinite"] = f"{n_bad} of {size} samples not finite"
 
         if n and n_clip > s.clip_fraction * n:
             self._until["clipping"] = t_end + s.recover_seconds
@@ -200,10 +246,13 @@ class ChannelHealth:
         self._pool, self._pool_t = (0, 0.0, 0.0), 0.0
 
     def _lively(self, variance: float, mean: float) -> bool:
+        return np.sqrt(variance) > self._floor(mean)
+
+    def _floor(self, mean):
+        """The standard deviation a signal of this ``mean`` must exceed to be live."""
         # Without a known resolution only a constant signal (to rounding) counts as flat.
-        floor = (self.settings.flatline_lsb * self.lsb if self.lsb is not None
-                 else 1e-12 * abs(mean))
-        return np.sqrt(variance) > floor
+        return (self.settings.flatline_lsb * self.lsb if self.lsb is not None
+                else 1e-12 * np.abs(mean))
 
     def _end_flat(self, t_live: float) -> None:
         """The signal is live from stream time ``t_live`` on."""
@@ -214,22 +263,28 @@ class ChannelHealth:
 
 
 @nb.njit(cache=True, nogil=True)
-def _block_stats(x: np.ndarray, level: float) -> tuple[int, int, int, float, float]:
-    """Non-finite samples, finite ones with ``|x| >= level``, finite ones, their mean and
-    sum of squared deviations, in two passes over the block."""
-    n_bad = n_clip = n = 0
-    total = 0.0
-    for v in x:
-        if not np.isfinite(v):
-            n_bad += 1
-            continue
-        n += 1
-        total += v
-        if abs(v) >= level:
-            n_clip += 1
-    mean = total / n if n else 0.0
-    m2 = 0.0
-    for v in x:
-        if np.isfinite(v):
-            m2 += (v - mean) * (v - mean)
+def _run_stats(x: np.ndarray, bounds: np.ndarray, level: float):
+    """Of each block ``x[bounds[i]:bounds[i + 1]]``: its non-finite samples, its finite ones
+    with ``|x| >= level``, its finite ones, their mean and sum of squared deviations (two
+    passes over the block), as arrays."""
+    k = bounds.size - 1
+    n_bad, n_clip, n = np.zeros(k, np.int64), np.zeros(k, np.int64), np.zeros(k, np.int64)
+    mean, m2 = np.zeros(k), np.zeros(k)
+    for i in range(k):
+        bad = clip = count = 0
+        total = 0.0
+        for v in x[bounds[i]:bounds[i + 1]]:
+            if not np.isfinite(v):
+                bad += 1
+                continue
+            count += 1
+            total += v
+            if abs(v) >= level:
+                clip += 1
+        mu = total / count if count else 0.0
+        dev = 0.0
+        for v in x[bounds[i]:bounds[i + 1]]:
+            if np.isfinite(v):
+                dev += (v - mu) * (v - mu)
+        n_bad[i], n_clip[i], n[i], mean[i], m2[i] = bad, clip, count, mu, dev
     return n_bad, n_clip, n, mean, m2

@@ -37,6 +37,7 @@ import numpy as np
 from drivers import Block, ChannelSpec
 from monitor import atomic
 from monitor.detection.detector import Detector, DetectorSettings
+from monitor.detection.detector import prepare as prepare_detector
 from monitor.detection.health import ChannelHealth, HealthSettings
 from monitor.detection.operating import OperatingState, operating_state
 from monitor.detection.profile import Profile, builtin_profile, load_profile
@@ -264,6 +265,7 @@ class RigMonitor:
             pipe.push(second, 0.0, new_segment=True)
             pipe.push(second, 1.0)
         ChannelHealth(_WARM_FS, 1.0, 1e-3).update(np.zeros(16), 0.0)
+        prepare_detector()
 
     def channel(self, spec: ChannelSpec) -> ChannelMonitor:
         """The monitor of ``spec``'s channel, created (and its state restored) on first use.
@@ -370,7 +372,9 @@ class RigMonitor:
         if not parts:
             yield block, None
             return
-        healths = [mon.health.update(p.samples, p.t0, p.new_segment) for p in parts]
+        bounds = np.cumsum([0, *(p.samples.size for p in parts)])
+        healths = mon.health.update_run(block.samples, bounds, [p.t0 for p in parts],
+                                        parts[0].new_segment)
         start = 0
         for i in range(1, len(parts) + 1):
             if i == len(parts) or healths[i] != healths[start]:
