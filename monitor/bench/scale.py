@@ -13,7 +13,8 @@ rerun recording features, alarms and states only).
   behind real time after a `WARM_UP`; as a ratio to the 16 channels of each kind the project
   promises at 2 MHz.
 - **Rate**: the same load replayed as fast as it is taken, in stream seconds per wall second
-  (a ratio to real time, every channel together), with one worker and with one per core.
+  (a ratio to real time, every channel together) over `RUN_SECONDS` after the same warm-up:
+  a daemon's steady state, its baselines learned. With one worker and with one per core.
   **Parallel efficiency** is the rate with two workers over twice the rate with one; runs
   alternate and repeat, and the spread is in the note. The **serial share** P is the part of
   one worker's time spent outside the DSP kernels that release the GIL (timed around each
@@ -139,7 +140,7 @@ def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
             sources[name] = {"driver": "replay", "options": {
                 "path": str(_alias(path, name)),
                 "block_size": int(fs * BLOCK_SECONDS), "speed": 1.0 if paced else None,
-                "loop": paced}}
+                "loop": True}}
             channels[name] = {"source": name, "levels": levels, "band_signal": "coefficients"}
     outputs = {
         "zenoh": {"listen": [f"tcp/127.0.0.1:{free_port()}"]},
@@ -159,57 +160,52 @@ def _config(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
 def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
          workers: int | None, seconds: float = RUN_SECONDS, signals: bool = True,
          kernels: bool = False) -> Run:
-    """One daemon over ``n`` channels of each kind: paced at real time for ``seconds`` of
-    stream after the warm-up (looping the recordings; stopped early once it drops samples or
-    lags far behind), or once through them as fast as possible (from the first block
-    processed to the last); ``signals``: rerun records the raw and band signals too;
-    ``kernels``: time the kernels for `Run.serial`."""
+    """One daemon over ``n`` channels of each kind, its sources paced at real time or
+    replayed as fast as possible (looping the recordings), measured over ``seconds`` of
+    stream after the warm-up (a paced run is stopped early once it drops samples or lags far
+    behind); ``signals``: rerun records the raw and band signals too; ``kernels``: time the
+    kernels for `Run.serial`."""
     daemon = Daemon(from_dict(_config(folder, n, ae, ae_fs, vs, paced, signals)),
                     workers=workers)
     stats, handle = daemon.rig.stats, daemon.rig.handle
-    marks: list[tuple[float, float, float, float]] = []  # wall, stream, own CPU, busy CPU s
-    lag, done = [0.0], []
+    # wall, stream, own CPU, busy CPU, in `RigMonitor.handle`, in the kernels: s
+    marks: list[tuple[float, ...]] = []
+    lag, busy = [0.0], [0.0]  # busy: wall s in `RigMonitor.handle`, every worker
 
-    def mark() -> None:
-        t = psutil.cpu_times()
-        marks.append((time.monotonic(), min(s.t for s in stats.values()),
-                      cpu_seconds(), t.user + t.system + t.nice))
+    def timed(block, spec):
+        t0 = time.perf_counter()
+        try:
+            return handle(block, spec)
+        finally:
+            busy[0] += time.perf_counter() - t0
 
-    def tick() -> None:  # main thread, every state_interval
-        if paced:
+    daemon.rig.handle = timed
+    with _kernel_clock() if kernels else contextlib.nullcontext([0.0]) as clock:
+
+        def mark() -> None:
+            t = psutil.cpu_times()
+            marks.append((time.monotonic(), min(s.t for s in stats.values()), cpu_seconds(),
+                          t.user + t.system + t.nice, busy[0], clock[0]))
+
+        def tick() -> None:  # main thread, every state_interval
             slowest = min(s.t for s in stats.values())
             if not marks and slowest >= WARM_UP:
                 mark()
-            if marks:
+            if paced and marks:
                 lag[0] = max([lag[0], *(s.lag for s in stats.values())])
             lost = any(s.dropped_samples for s in stats.values()) or lag[0] > 3 * MAX_LAG
             if marks and (slowest >= WARM_UP + seconds or lost):
                 mark()
                 daemon.stop_event.set()
 
-    busy = [0.0]  # wall s in `RigMonitor.handle`, every worker
-
-    def timed(block, spec):
-        t0 = time.perf_counter()
-        result = handle(block, spec)
-        busy[0] += time.perf_counter() - t0
-        if not done and not paced:
-            mark()  # CPU from the first block on, to the daemon's end
-        done.append(time.monotonic())
-        return result
-
-    daemon.rig.handle = timed
-    with _kernel_clock() if kernels else contextlib.nullcontext([None]) as clock:
         daemon.run(state_interval=0.5, tick=tick)
-    if not paced and marks:
-        mark()
     if len(marks) < 2:
         raise RuntimeError(f"the daemon ended before its load was measured ({n} channels)")
-    (w0, t0, c0, b0), (w1, t1, c1, b1) = marks[0], marks[-1]
-    rate = (t1 - t0) / (w1 - w0) if paced else RECORDING_SECONDS / (max(done) - min(done))
-    serial = None if clock[0] is None else 1.0 - clock[0] / busy[0]
-    return Run(n, lag[0], sum(s.dropped_samples for s in stats.values()), rate,
-               (c1 - c0) / (w1 - w0), max(0.0, (b1 - b0 - (c1 - c0)) / (w1 - w0)), serial)
+    (w0, t0, c0, b0, h0, k0), (w1, t1, c1, b1, h1, k1) = marks[0], marks[-1]
+    serial = 1.0 - (k1 - k0) / (h1 - h0) if kernels else None
+    return Run(n, lag[0], sum(s.dropped_samples for s in stats.values()),
+               (t1 - t0) / (w1 - w0), (c1 - c0) / (w1 - w0),
+               max(0.0, (b1 - b0 - (c1 - c0)) / (w1 - w0)), serial)
 
 
 def _held(folder: Path, ae: Path, ae_fs: float, vs: Path, start: int, top: int,
