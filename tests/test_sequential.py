@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from monitor.detection.limits import CLIP
 from monitor.detection.sequential import Cusum
 
 
@@ -54,3 +55,43 @@ def test_held_signals_and_saved_evidence_carry_on():
     assert again.sum[0].tolist() == c.sum[0].tolist()
     again.load_state({"sum": [[-1.0], [0.0]], "signal": [[False], [False]]})  # refused
     assert again.sum[0].tolist() == c.sum[0].tolist()
+
+
+def _numpy_update(c: Cusum, z_up, z_down, mask, t):
+    """The CUSUM's update written out in numpy, array by array: the reference."""
+    for side, z in ((0, np.clip(z_up, -CLIP, CLIP)), (1, -np.clip(z_down, -CLIP, CLIP))):
+        s, sig, since = c.sum[side], c.signal[side], c.since[side]
+        k, h = c.k[side], c.h[side]
+        use = np.isfinite(z) & np.isfinite(h) & mask
+        new = np.maximum(0.0, s + np.where(use, z - k, 0.0))
+        new = np.where(use, np.minimum(new, 2.0 * h), s)
+        started = use & (s == 0.0) & (new > 0.0)
+        since[started] = t
+        c._run[side][started], c._count[side][started] = 0.0, 0.0
+        going = use & (new > 0.0)
+        c._run[side][going] += z[going]
+        c._count[side][going] += 1
+        since[use & (new == 0.0)] = np.nan
+        sig[use & (new > h)] = True
+        sig[use & (new == 0.0)] = False
+        s[...] = new
+
+
+def test_the_update_is_the_numpy_formulation_to_the_bit():
+    rng = np.random.default_rng(5)
+    shape = (6, 3)
+    k, h = np.full(shape, 0.5), rng.uniform(2.0, 5.0, shape)
+    k[0, 0], h[1, 1] = np.nan, np.nan  # disabled features
+    fast, slow = Cusum(k, (h, 2 * h)), Cusum(k, (h, 2 * h))
+    for t in range(300):
+        z = rng.normal(0.8 if t % 100 < 60 else -1.2, 1.0, (2, *shape))
+        z[rng.random(z.shape) < 0.05] = np.nan
+        z[0, 2, 2], z[1, 3, 0] = np.inf, -np.inf
+        mask = rng.random(shape) < 0.9
+        up, down = fast.update(z[0], z[1], mask, float(t))
+        _numpy_update(slow, z[0], z[1], mask, float(t))
+        assert np.array_equal(up, slow.signal[0]) and np.array_equal(down, slow.signal[1])
+        for a, b in ((fast.sum, slow.sum), (fast.since, slow.since), (fast._run, slow._run),
+                     (fast._count, slow._count)):
+            assert all(np.array_equal(x, y, equal_nan=True) for x, y in zip(a, b, strict=True))
+    assert fast.signal[0].any() and fast.signal[1].any()

@@ -74,6 +74,7 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES, HEALTH, MODES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field, check
 
+from . import sequential
 from .sequential import Cusum
 from .thresholds import Thresholds
 
@@ -309,7 +310,8 @@ def _spread(history, out):
 
 
 def prepare() -> None:
-    """Compile the detector's kernels (or load them from numba's cache)."""
+    """Compile the detector's kernels, its CUSUM's too (or load them from numba's cache)."""
+    sequential.prepare()
     a, m = np.ones((1, 1)), np.ones((1, 1), np.bool_)
     z = np.zeros((4, 1, 1), np.int64)
     _window_levels(a, m, m, a, a, a, a, a, z, z.copy(), z.copy(), 1, 1)

@@ -25,6 +25,7 @@ Examples
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from .limits import CLIP
@@ -43,18 +44,19 @@ class Cusum:
     def __init__(self, k, h):
         k_up, k_down = k if isinstance(k, tuple) else (k, k)
         h_up, h_down = h if isinstance(h, tuple) else (h, h)
-        self.k = (np.asarray(k_up, float), np.asarray(k_down, float))
-        self.h = (np.asarray(h_up, float), np.asarray(h_down, float))
+        # each piece of state is one array, (2, *shape): the rising side, then the falling one
+        self.k = np.array([k_up, k_down], dtype=float)
+        self.h = np.array([h_up, h_down], dtype=float)
         self.reset()
 
     def reset(self) -> None:
         """Forget the evidence (a new baseline, a new operating bin)."""
-        shape = self.k[0].shape
-        self.sum = (np.zeros(shape), np.zeros(shape))
-        self.signal = (np.zeros(shape, bool), np.zeros(shape, bool))
-        self.since = (np.full(shape, np.nan), np.full(shape, np.nan))  # when a run left 0
-        self._run = (np.zeros(shape), np.zeros(shape))  # Σ z of the current run
-        self._count = (np.zeros(shape), np.zeros(shape))  # its samples
+        shape = self.k.shape
+        self.sum = np.zeros(shape)
+        self.signal = np.zeros(shape, bool)
+        self.since = np.full(shape, np.nan)  # when a run left 0
+        self._run = np.zeros(shape)  # Σ z of the current run
+        self._count = np.zeros(shape)  # its samples
 
     def hold(self, up: np.ndarray, down: np.ndarray) -> None:
         """Start with the given sides signalling, their evidence at the decision interval."""
@@ -76,26 +78,12 @@ class Cusum:
         t : float
             Stream time of the sample, s (remembered as the start of a run).
         """
-        out = []
-        for side, z in ((0, np.clip(z_up, -CLIP, CLIP)), (1, -np.clip(z_down, -CLIP, CLIP))):
-            s, sig, since = self.sum[side], self.signal[side], self.since[side]
-            k, h = self.k[side], self.h[side]
-            use = np.isfinite(z) & np.isfinite(h) & (True if mask is None else mask)
-            new = np.maximum(0.0, s + np.where(use, z - k, 0.0))
-            new = np.where(use, np.minimum(new, 2.0 * h), s)
-            started = use & (s == 0.0) & (new > 0.0)
-            since[started] = t
-            run, count = self._run[side], self._count[side]
-            run[started], count[started] = 0.0, 0.0
-            going = use & (new > 0.0)
-            run[going] += z[going]
-            count[going] += 1
-            since[use & (new == 0.0)] = np.nan
-            sig[use & (new > h)] = True
-            sig[use & (new == 0.0)] = False
-            s[...] = new
-            out.append(sig.copy())
-        return out[0], out[1]
+        z = np.array([z_up, z_down], dtype=float)  # a copy: each call's types the same
+        mask = np.ones(self.k.shape[1:], bool) if mask is None else np.array(mask, bool)
+        _update(*(a.reshape(2, -1) for a in (z, self.k, self.h, self.sum, self.signal,
+                                             self.since, self._run, self._count)),
+                mask.reshape(-1), float(t))
+        return self.signal[0].copy(), self.signal[1].copy()
 
     def run_mean(self, side: int) -> np.ndarray:
         """Mean standardised sample of each feature's current run (NaN where none): how far,
@@ -111,7 +99,7 @@ class Cusum:
 
     def load_state(self, d: dict) -> None:
         """Resume from `state_dict` output (shapes must match, else nothing is taken)."""
-        shape = self.k[0].shape
+        shape = self.k.shape[1:]
         try:
             sums = [np.array(v, dtype=float) for v in d["sum"]]
             sigs = [np.array(v, dtype=bool) for v in d["signal"]]
@@ -120,5 +108,44 @@ class Cusum:
         if len(sums) != 2 or len(sigs) != 2 or any(a.shape != shape for a in sums + sigs) \
                 or not all(np.all(np.isfinite(a)) and np.all(a >= 0) for a in sums):
             return
-        self.sum = tuple(sums)
-        self.signal = tuple(sigs)
+        self.sum = np.array(sums)
+        self.signal = np.array(sigs)
+
+
+@nb.njit(cache=True, nogil=True)
+def _update(z, k, h, total, signal, since, run, count, mask, t):
+    """`Cusum.update` in place on its state, each array (2, n): the rising side's row, then
+    the falling side's (whose evidence is −z)."""
+    for side in range(2):
+        for i in range(z.shape[1]):
+            x = z[side, i]
+            if x > CLIP:  # a NaN stays NaN, as in numpy's clip
+                x = CLIP
+            elif x < -CLIP:
+                x = -CLIP
+            if side == 1:
+                x = -x
+            if not (np.isfinite(x) and np.isfinite(h[side, i]) and mask[i]):
+                continue
+            new = total[side, i] + (x - k[side, i])
+            if new < 0.0:  # numpy's maximum and minimum: NaN propagates
+                new = 0.0
+            if new > 2.0 * h[side, i]:
+                new = 2.0 * h[side, i]
+            if total[side, i] == 0.0 and new > 0.0:  # a run starts
+                since[side, i], run[side, i], count[side, i] = t, 0.0, 0.0
+            if new > 0.0:
+                run[side, i] += x
+                count[side, i] += 1
+            if new == 0.0:
+                since[side, i] = np.nan
+            if new > h[side, i]:
+                signal[side, i] = True
+            if new == 0.0:
+                signal[side, i] = False
+            total[side, i] = new
+
+
+def prepare() -> None:
+    """Compile the CUSUM's kernel (or load it from numba's cache)."""
+    Cusum(np.zeros(1), np.ones(1)).update(np.zeros(1), np.zeros(1))
