@@ -140,7 +140,8 @@ def test_max_lag_is_a_positive_time_of_the_health_table():
     assert err.value.key == "health.max_lag"
 
 
-def test_a_run_of_blocks_is_judged_as_each_block_one_after_the_other():
+@pytest.mark.parametrize("lsb", [2.0 / 1024, None])
+def test_a_run_of_blocks_is_judged_as_each_block_one_after_the_other(lsb):
     rng = np.random.default_rng(3)
     fs, size = 1000.0, 50
     live = rng.normal(0, 0.1, 200 * size)
@@ -149,14 +150,14 @@ def test_a_run_of_blocks_is_judged_as_each_block_one_after_the_other():
     x[60 * size + 7] = np.nan  # a bad sample
     x[90 * size: 91 * size] = 0.999  # clipped
     x[150 * size:] = 0.0  # dead from here on
-    one = ChannelHealth(fs, 1.0, 2.0 / 1024)
+    one = ChannelHealth(fs, 1.0, lsb)
     expected, after = [], []  # each block's state, and (state, detail, t) after it
     for i in range(200):
         expected.append(one.update(x[i * size:(i + 1) * size], i * size / fs, i == 0))
         after.append((one.state, one.detail, one.t))
     assert {"nonfinite", "clipping", "flatline", "ok"} <= set(expected)
     for run in (1, 5, 20):  # blocks per run
-        many, got = ChannelHealth(fs, 1.0, 2.0 / 1024), []
+        many, got = ChannelHealth(fs, 1.0, lsb), []
         for i in range(0, 200, run):
             got += many.update_run(x[i * size:(i + run) * size], np.arange(run + 1) * size,
                                    (i + np.arange(run)) * size / fs, i == 0)

@@ -154,22 +154,20 @@ class ChannelHealth:
         """
         x = np.asarray(samples, dtype=np.float64).ravel()
         bounds = np.asarray(bounds, dtype=np.int64)
-        n_bad, n_clip, n, mean, m2 = _run_stats(x, bounds, self._clip_level())
-        sizes = np.diff(bounds)
-        ends = np.asarray(starts, dtype=np.float64) + sizes / self.fs
         s = self.settings
-        with np.errstate(invalid="ignore", divide="ignore"):
-            lively = np.sqrt(m2 / n) > self._floor(mean)
+        stats = _run_stats(x, bounds, self._clip_level())
+        k = len(bounds) - 1
         # The common case, a live clean signal and no fault still clearing: every block is ok.
-        if (not new_segment and self.state == "ok" and not self._flat and not n_bad.any()
-                and lively.all() and not (n_clip > s.clip_fraction * n).any()
-                and max(self._until.values()) <= ends[0]):
-            self.t, self.detail = float(ends[-1]), ""
-            self._end_flat(float(starts[-1]))
-            return ["ok"] * len(sizes)
+        if (not new_segment and self.state == "ok" and not self._flat
+                and _clean(*stats, s.clip_fraction, self._floor(1.0), self.lsb is None)
+                and max(self._until.values()) <= starts[0] + (bounds[1] - bounds[0]) / self.fs):
+            self.t, self.detail = float(starts[k - 1] + (bounds[k] - bounds[k - 1]) / self.fs), ""
+            self._end_flat(float(starts[k - 1]))
+            return ["ok"] * k
+        n_bad, n_clip, n, mean, m2 = stats
         return [self._judge(int(n_bad[i]), int(n_clip[i]), int(n[i]), float(mean[i]),
-                            float(m2[i]), int(sizes[i]), float(starts[i]),
-                            new_segment and i == 0) for i in range(len(sizes))]
+                            float(m2[i]), int(bounds[i + 1] - bounds[i]), float(starts[i]),
+                            new_segment and i == 0) for i in range(k)]
 
     def _clip_level(self) -> float:
         """|x| from which a sample counts as clipped, in its units."""
@@ -248,11 +246,11 @@ class ChannelHealth:
     def _lively(self, variance: float, mean: float) -> bool:
         return np.sqrt(variance) > self._floor(mean)
 
-    def _floor(self, mean):
+    def _floor(self, mean: float) -> float:
         """The standard deviation a signal of this ``mean`` must exceed to be live."""
         # Without a known resolution only a constant signal (to rounding) counts as flat.
         return (self.settings.flatline_lsb * self.lsb if self.lsb is not None
-                else 1e-12 * np.abs(mean))
+                else 1e-12 * abs(mean))
 
     def _end_flat(self, t_live: float) -> None:
         """The signal is live from stream time ``t_live`` on."""
@@ -288,3 +286,16 @@ def _run_stats(x: np.ndarray, bounds: np.ndarray, level: float):
                 dev += (v - mu) * (v - mu)
         n_bad[i], n_clip[i], n[i], mean[i], m2[i] = bad, clip, count, mu, dev
     return n_bad, n_clip, n, mean, m2
+
+
+@nb.njit(cache=True, nogil=True)
+def _clean(n_bad, n_clip, n, mean, m2, clip_fraction, floor, relative) -> bool:
+    """Whether every block of `_run_stats` is clean and live: no sample not finite, none
+    clipped past ``clip_fraction``, and a standard deviation above ``floor`` (times the
+    block's mean where ``relative``: `ChannelHealth._floor`)."""
+    for i in range(n.size):
+        if n_bad[i] or n[i] == 0 or n_clip[i] > clip_fraction * n[i]:
+            return False
+        if not np.sqrt(m2[i] / n[i]) > (floor * abs(mean[i]) if relative else floor):
+            return False
+    return True

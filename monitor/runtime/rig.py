@@ -24,6 +24,7 @@ a channel whose source has not opened yet (nothing is known of it but its name) 
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import threading
@@ -264,7 +265,8 @@ class RigMonitor:
             second = np.zeros(round(_WARM_FS))
             pipe.push(second, 0.0, new_segment=True)
             pipe.push(second, 1.0)
-        ChannelHealth(_WARM_FS, 1.0, 1e-3).update(np.zeros(16), 0.0)
+        ChannelHealth(_WARM_FS, 1.0, 1e-3).update_run(np.zeros(16), np.array([0, 8, 16]),
+                                                      [0.0, 0.008])
         prepare_detector()
 
     def channel(self, spec: ChannelSpec) -> ChannelMonitor:
@@ -372,7 +374,8 @@ class RigMonitor:
         if not parts:
             yield block, None
             return
-        bounds = np.cumsum([0, *(p.samples.size for p in parts)])
+        bounds = np.fromiter(itertools.accumulate((p.samples.size for p in parts), initial=0),
+                             np.int64, len(parts) + 1)
         healths = mon.health.update_run(block.samples, bounds, [p.t0 for p in parts],
                                         parts[0].new_segment)
         start = 0
