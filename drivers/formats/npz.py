@@ -29,6 +29,9 @@ _ZIP_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, OSError)
 
 #: Longest .npy header read, bytes (numpy's own limit on a header it parses safely).
 _MAX_HEADER = 10_000
+#: Bytes read from a file at once: a system call (and a turn of the interpreter's lock) per
+#: read, not per block of a fast channel.
+READ_BYTES = 1 << 20
 
 _HEADER_ERRORS = (ValueError, SyntaxError, TypeError, RecursionError, tokenize.TokenError)
 
@@ -78,19 +81,30 @@ def _header(fh: IO[bytes], size: int, where: str) -> tuple[tuple[int, ...], np.d
 
 
 class _Array:
-    """One array streamed in rows from an open handle positioned at its data."""
+    """One array streamed in rows from an open handle positioned at its data, read ahead
+    `READ_BYTES` at a time."""
 
     def __init__(self, fh: IO[bytes], shape: tuple[int, ...], dtype: np.dtype, where: str):
         self.fh, self.dtype, self.where = fh, dtype, where
         self.rows = shape[0] if shape else 0
         self.ndim = len(shape)
         self.width = shape[1] if self.ndim == 2 else 1
-        self.done = 0
+        self.done = 0  # rows read from the file
+        self._ahead = np.empty((0, self.width), dtype)  # read, not yet handed out
 
     def read(self, rows: int) -> np.ndarray | None:
-        n = min(rows, self.rows - self.done)
-        if n <= 0:
+        if len(self._ahead) < rows and self.done < self.rows:
+            # whole multiples of ``rows``, so that blocks stay whole across reads
+            per = max(1, READ_BYTES // max(1, rows * self.width * self.dtype.itemsize))
+            more = self._read(rows * per)
+            self._ahead = more if not len(self._ahead) else np.concatenate([self._ahead, more])
+        if not len(self._ahead):
             return None
+        out, self._ahead = self._ahead[:rows], self._ahead[rows:]
+        return out
+
+    def _read(self, rows: int) -> np.ndarray:
+        n = min(rows, self.rows - self.done)
         count = n * self.width
         try:
             data = self.fh.read(count * self.dtype.itemsize)

@@ -244,6 +244,8 @@ class Daemon:
 
     def _wake(self, channel: str) -> None:
         """Queue ``channel`` for the workers, unless it is queued or at a worker already."""
+        if channel in self._queued:  # its worker sees the block: `_work` looks under the lock
+            return
         with self._queued_lock:
             if channel not in self._queued:
                 self._queued.add(channel)
