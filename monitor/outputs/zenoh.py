@@ -57,6 +57,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 import zenoh
 
 from monitor.dsp.bands import band_names
@@ -182,22 +183,9 @@ def beyond_loopback(endpoint: str) -> bool:
 
 
 def _json(obj: Any) -> bytes:
-    return json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
-
-
-def _clean(x: Any) -> Any:
-    """``x`` with non-finite floats replaced by None (JSON has no NaN)."""
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    return x
-
-
-def _row(a: np.ndarray) -> list:
-    return [float(v) if math.isfinite(v) else None for v in a.tolist()]
+    """``obj`` as compact JSON: NaN and ±inf as null (JSON has no NaN), numpy values as
+    their numbers."""
+    return orjson.dumps(obj, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def _short(exc: Exception) -> str:
@@ -435,7 +423,7 @@ class ZenohOutput(Output):
         try:
             if not pub.matching_status.matching:
                 return False
-            pub.put(_json(_clean(alarm.to_dict())))
+            pub.put(_json(alarm.to_dict()))
         except zenoh.ZError as exc:
             log.warning("Zenoh output %s: alarm %s not sent: %s", self.name, alarm.id, _short(exc))
             return False
@@ -446,26 +434,18 @@ class ZenohOutput(Output):
             return
         pub = self._feature_pubs[channel]
         names = [b.name for b in batch.bands]
-        for i, t in enumerate(batch.t.tolist()):
-            pub.put(
-                _json(
-                    {
-                        "channel": channel,
-                        "t": t,
-                        "bands": names,
-                        "peak": _row(batch.peak[i]),
-                        "p2p": _row(batch.p2p[i]),
-                        "rms": _row(batch.rms[i]),
-                    }
-                )
-            )
+        rows = zip(batch.t.tolist(), batch.peak.tolist(), batch.p2p.tolist(),
+                   batch.rms.tolist(), strict=True)
+        for t, peak, p2p, rms in rows:
+            pub.put(_json({"channel": channel, "t": t, "bands": names, "peak": peak,
+                           "p2p": p2p, "rms": rms}))
 
     def publish_operating(self, point: OperatingPoint) -> None:
-        self._operating = _clean(point.to_dict())
+        self._operating = point.to_dict()
         self._operating_pub.put(_json(self._operating))
 
     def publish_state(self, states: Sequence[ChannelState]) -> None:
-        self._states = self._states | {s.channel: _clean(s.to_dict()) for s in states}
+        self._states = self._states | {s.channel: s.to_dict() for s in states}
 
     def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
         table = {}
@@ -476,7 +456,7 @@ class ZenohOutput(Output):
             strict=True,
         ):
             limits = {
-                f: _clean([a, d])
+                f: [a, d]
                 for f, a, d in zip(FEATURES, a_row, d_row, strict=True)
                 if math.isfinite(a) or math.isfinite(d)
             }
@@ -506,7 +486,7 @@ class ZenohOutput(Output):
 
     def _on_status(self, query: zenoh.Query) -> None:
         try:
-            query.reply(f"{self.prefix}/status", _json(_clean(self.status())))
+            query.reply(f"{self.prefix}/status", _json(self.status()))
         except Exception as exc:  # a callback must not raise into Zenoh
             log.exception("Zenoh status query failed")
             query.reply_err(_json({"error": str(exc)}))
@@ -538,7 +518,7 @@ class ZenohOutput(Output):
                 query.reply_err(_json({"error": str(exc)}))
                 return
             history = self.context.history(**request) if self.context.history else []
-            query.reply(f"{self.prefix}/alarms", _json(_clean([a.to_dict() for a in history])))
+            query.reply(f"{self.prefix}/alarms", _json([a.to_dict() for a in history]))
         except Exception as exc:
             log.exception("Zenoh alarms query failed")
             query.reply_err(_json({"error": str(exc)}))
