@@ -52,6 +52,7 @@ from __future__ import annotations
 import ctypes
 import functools
 import ipaddress
+import itertools
 import logging
 import math
 import os
@@ -536,12 +537,12 @@ class RerunOutput(Output):
 
     def _log_series(self, paths: list[str], envelopes: list[tuple]) -> None:
         # three arrays cross to the recorder, not two per signal: each costs its pickling
-        ends = np.cumsum([len(v) for _, v in envelopes])
+        ends = list(itertools.accumulate(len(v) for _, v in envelopes))
         self._add_series(paths, ends, np.concatenate([t for t, _ in envelopes]),
                          np.concatenate([v for _, v in envelopes]))
 
     @_recorded
-    def _add_series(self, paths: list[str], ends: np.ndarray, times: np.ndarray,
+    def _add_series(self, paths: list[str], ends: list[int], times: np.ndarray,
                     values: np.ndarray) -> None:
         """Take signals as logged into the recording: ``paths[k]``'s points are
         ``times[ends[k-1]:ends[k]]`` (s) and ``values[...]``."""

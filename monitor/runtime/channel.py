@@ -223,14 +223,16 @@ class ChannelMonitor:
         done = {}
         if self.model or len(batch.t) == 0:
             return done
-        values = np.stack([np.asarray(getattr(batch, f), dtype=np.float64) for f in FEATURES],
-                          axis=-1)
+        values = None  # (n, n_bands, 3), once a window is to be learned from
         s = self.settings
         window = self.settings["window"]
         for i, t in enumerate(np.asarray(batch.t, dtype=np.float64).tolist()):
             b = self.operating.regime(t, window).bin
             if b is None or b.key in self.baselines.baselines or not self._may_learn(b.key):
                 continue
+            if values is None:
+                values = np.stack([np.asarray(getattr(batch, f), dtype=np.float64)
+                                   for f in FEATURES], axis=-1)
             ln = self._learners.get(b.key)
             if ln is None:
                 ln = self._learners[b.key] = BaselineLearner(
