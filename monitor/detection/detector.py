@@ -257,7 +257,7 @@ def _cause(level: np.ndarray, latched: np.ndarray, latched_test: np.ndarray) -> 
     return np.where(latched > live, latched_test, test)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)  # a few µs: releasing the GIL would cost more
 def _window_levels(v, judged, measured, c, alert, danger, alert_low, danger_low, level, on,
                    off, on_delay, off_delay):
     """One window's rise and fall tests of every band feature, in place: its target level
@@ -286,7 +286,7 @@ def _window_levels(v, judged, measured, c, alert, danger, alert_low, danger_low,
                     on[test, b, f] = off[test, b, f] = 0
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)  # a few µs: releasing the GIL would cost more
 def _spread(history, out):
     """``out[...] =`` the standard deviation of ``history`` (windows, n_bands, 3) over its
     windows, NaN ignored, 0 where it holds none: numpy's ``nanstd`` (sums in the same order),

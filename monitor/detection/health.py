@@ -288,7 +288,7 @@ def _run_stats(x: np.ndarray, bounds: np.ndarray, level: float):
     return n_bad, n_clip, n, mean, m2
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)  # a few µs: releasing the GIL would cost more
 def _clean(n_bad, n_clip, n, mean, m2, clip_fraction, floor, relative) -> bool:
     """Whether every block of `_run_stats` is clean and live: no sample not finite, none
     clipped past ``clip_fraction``, and a standard deviation above ``floor`` (times the

@@ -112,7 +112,7 @@ class Cusum:
         self.signal = np.array(sigs)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True)  # a few µs: releasing the GIL would cost more
 def _update(z, k, h, total, signal, since, run, count, mask, t):
     """`Cusum.update` in place on its state, each array (2, n): the rising side's row, then
     the falling side's (whose evidence is −z)."""
