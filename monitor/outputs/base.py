@@ -191,7 +191,11 @@ class Output(abc.ABC):
         """
 
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:  # noqa: B027 (no-op default)
-        """Record raw samples starting at stream time ``t0`` s, at ``fs`` Hz."""
+        """Record raw samples starting at stream time ``t0`` s, at ``fs`` Hz.
+
+        Called, like `log_bands`, by the channel's worker without the rig's lock: other
+        channels' calls may run at the same time.
+        """
 
     def log_bands(self, channel: str, band_signals: Sequence) -> None:  # noqa: B027 (no-op default)
         """Record the new band samples of one push, ``d1 … dL, aL``.

@@ -135,6 +135,13 @@ def _envelope(samples: np.ndarray, factor: int, t0: float, fs: float):
     return t0 + index / fs, values
 
 
+# The same, holding the GIL: on a short signal, letting go of the interpreter's lock and
+# waiting for it again costs more than the work, and slows the other channels' workers too.
+_envelope_held = nb.njit(cache=True)(_envelope.py_func)
+#: Samples from which a signal's envelope is taken with the GIL released.
+NOGIL_SAMPLES = 20_000
+
+
 def check_bind(bind: str) -> bool:
     """Whether ``bind`` is a loopback address; a `ValueError` if it is no IP address."""
     return ipaddress.ip_address(bind).is_loopback
@@ -533,7 +540,8 @@ class RerunOutput(Output):
     def _as_logged(self, t0: float, fs: float, samples: np.ndarray) -> tuple:
         """``(times, values)`` of a signal as logged (`_envelope`)."""
         factor = math.ceil(2.0 * fs / self.options["signal_rate"])
-        return _envelope(np.asarray(samples, dtype=np.float64), factor, t0, fs)
+        x = np.asarray(samples, dtype=np.float64)
+        return (_envelope if x.size >= NOGIL_SAMPLES else _envelope_held)(x, factor, t0, fs)
 
     def _log_series(self, paths: list[str], envelopes: list[tuple]) -> None:
         # three arrays cross to the recorder, not two per signal: each costs its pickling

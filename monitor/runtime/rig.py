@@ -361,9 +361,11 @@ class RigMonitor:
         with self._busy[block.channel]:
             for part, health in self._by_health(mon, block):
                 result = mon.process(part, health)
-                # the channel's own work stays outside the rig's lock: other workers run
-                bands = mon.pipeline.band_signals
-                self._send(part, result, bands)
+                # the channel's own work stays outside the rig's lock, its signals' logging
+                # too (an output reduces them first): other workers run meanwhile
+                self.outputs.log_signal(part.channel, part.t0, part.fs, part.samples)
+                self.outputs.log_bands(part.channel, mon.pipeline.band_signals)
+                self._send(part, result)
         return result
 
     @staticmethod
@@ -386,7 +388,7 @@ class RigMonitor:
                 yield (group[0] if len(group) == 1 else whole), healths[start]
                 start = i
 
-    def _send(self, block: Block, result: ChannelResult, bands: tuple) -> None:
+    def _send(self, block: Block, result: ChannelResult) -> None:
         done = time.monotonic()
         with self.lock:
             st = self.stats[block.channel]
@@ -401,8 +403,6 @@ class RigMonitor:
             if result.armed is not None:
                 self.outputs.set_thresholds(block.channel, result.armed.alert,
                                             result.armed.danger)
-            self.outputs.log_signal(block.channel, block.t0, block.fs, block.samples)
-            self.outputs.log_bands(block.channel, bands)
             if len(result.batch.t):
                 self.outputs.publish_features(block.channel, result.batch)
 
