@@ -180,7 +180,7 @@ class _Channel:
 
     @property
     def reported(self) -> np.ndarray:
-        return np.maximum(self.live, self.latched)
+        return _reported(self.level, self.latched)
 
     def cause(self) -> np.ndarray:
         """Which test holds each band feature's reported level (a latch: the one it held)."""
@@ -248,6 +248,12 @@ class _Channel:
         else:
             self.level[CUSUM_RISE] = self.cusum.signal[0]
             self.level[CUSUM_FALL] = self.cusum.signal[1]
+
+
+def _reported(level: np.ndarray, latched: np.ndarray) -> np.ndarray:
+    """Each band feature's reported level, of these arrays (`_Channel`): its live level, or
+    the latched one above it."""
+    return np.maximum(level.max(axis=0), latched)
 
 
 def _cause(level: np.ndarray, latched: np.ndarray, latched_test: np.ndarray) -> np.ndarray:
@@ -497,7 +503,7 @@ class Detector:
         level, latched, latched_test = held
         if np.array_equal(lv, level) and np.array_equal(ch.latched, latched):
             return []  # the usual window: no level moved
-        before = np.maximum(level.max(axis=0), latched)
+        before = _reported(level, latched)
         cause_before = _cause(level, latched, latched_test)
         after = ch.reported
         cause_after = ch.cause()
