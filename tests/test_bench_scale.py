@@ -18,13 +18,17 @@ def test_bench_scale_reports_every_figure():
         "AE channels at 2 MHz (+ as many VS at 25.6 kHz) held in real time, rerun without "
         "signals",
         "AE channels at 10 MHz (+ as many VS at 25.6 kHz) held in real time, all outputs",
-        "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 1 worker",
-        "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 2 workers",
-        "parallel efficiency on 2 workers, 2 AE at 2 MHz + 2 VS",
+        "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 1 worker on 1 core",
+        "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 1 worker on 2 cores",
+        "rate of 2 AE at 2 MHz + 2 VS as fast as possible, 2 workers on 2 cores",
+        "parallel efficiency, 2 workers on 2 cores against 1 on 1, 2 AE at 2 MHz + 2 VS",
+        "gain of a second worker on 2 cores, 2 AE at 2 MHz + 2 VS",
         "serial share of one worker's time, 2 AE at 2 MHz + 2 VS",
-        "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 1 worker",
-        "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 2 workers",
-        "parallel efficiency on 2 workers, 1 AE at 10 MHz + 1 VS",
+        "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 1 worker on 1 core",
+        "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 1 worker on 2 cores",
+        "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 2 workers on 2 cores",
+        "parallel efficiency, 2 workers on 2 cores against 1 on 1, 1 AE at 10 MHz + 1 VS",
+        "gain of a second worker on 2 cores, 1 AE at 10 MHz + 1 VS",
         "serial share of one worker's time, 1 AE at 10 MHz + 1 VS"}
     assert all(r["ratio"] is not None for r in results.values())
     assert results["fleet view of 50 rigs: alarms lost or shown twice across a router "

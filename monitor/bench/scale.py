@@ -14,12 +14,17 @@ rerun recording features, alarms and states only).
   promises at 2 MHz.
 - **Rate**: the same load replayed as fast as it is taken, in stream seconds per wall second
   (a ratio to real time, every channel together) over `RUN_SECONDS` after the same warm-up:
-  a daemon's steady state, its baselines learned. With one worker and with one per core.
-  **Parallel efficiency** is the rate with two workers over twice the rate with one; runs
-  alternate and repeat, and the spread is in the note. The **serial share** P is the part of
-  one worker's time spent outside the DSP kernels that release the GIL (timed around each
-  kernel call in a run of its own with one worker): two workers can reach at most
-  1 / (1 + P) of twice the rate, whatever the machine's load.
+  a daemon's steady state, its baselines learned. With one worker on one core (the whole
+  process and its rerun recorder pinned to it), one worker on two cores and two workers on
+  two cores; runs alternate and repeat, and the spread is in the note.
+  **Parallel efficiency** is the rate of two workers on two cores over twice that of one
+  worker on one core, T1 / (2 T2): how much of a second core turns into throughput.
+  **A second worker's gain** is the rate of two workers over that of one, both on two cores:
+  one worker already uses part of the second core (its readers, Zenoh's threads, the
+  recorder), so this ratio stays below two even for work that parallelises perfectly.
+  The **serial share** P is the part of one worker's time spent outside the DSP kernels that
+  release the GIL (timed around each kernel call in a run of its own with one worker): a
+  second worker can multiply the rate by at most 2 / (1 + P), whatever the machine's load.
 
 - **Fabric**: `FABRIC_RIGS` rig publishers (each the monitor's own outputs: an alarm journal
   and a Zenoh client session) send features at 10 Hz and alarms in bursts through one Zenoh
@@ -35,6 +40,7 @@ rerun recorder's).
 from __future__ import annotations
 
 import contextlib
+import os
 import random
 import statistics
 import tempfile
@@ -59,7 +65,7 @@ from monitor.fleet.state import Fleet
 from monitor.fleet.watch import Watcher, client_config
 from monitor.outputs import Journal, Outputs, rerun
 from monitor.runtime.config import from_dict
-from monitor.runtime.daemon import Daemon, cores
+from monitor.runtime.daemon import Daemon
 from monitor.runtime.demo import free_port
 
 SUITE = "scale"
@@ -117,6 +123,25 @@ def _kernel_clock():
     finally:
         for module, name, kernel in saved:
             setattr(module, name, kernel)
+
+
+@contextlib.contextmanager
+def _on_cores(k: int):
+    """Every thread of this process, and the threads and processes it starts meanwhile, on
+    the first ``k`` of the CPUs it may use (Linux: the affinity is a thread's own)."""
+    allowed = os.sched_getaffinity(0)
+    chosen = set(sorted(allowed)[:k])
+
+    def pin(cpus: set[int]) -> None:
+        for tid in os.listdir("/proc/self/task"):
+            with contextlib.suppress(OSError):  # a thread that ended meanwhile
+                os.sched_setaffinity(int(tid), cpus)
+
+    pin(chosen)
+    try:
+        yield len(chosen)
+    finally:
+        pin(allowed)
 
 
 def _alias(path: Path, channel: str) -> Path:
@@ -419,36 +444,47 @@ def run(quick: bool = False) -> list[Result]:
                     features[1], seconds))
             # the promised load at 2 MHz, the largest held (or one channel) at 10 MHz
             m = (2 if quick else TARGET) if ae_fs == 2e6 else max(n, 1)
-            rates: dict[int, list[Run]] = {1: [], 2: []}
+            load = f"{m} AE at {ae_fs / 1e6:g} MHz + {m} VS"
+            # workers, cores: alternating, so that load from others weighs on each
+            setups = ((1, 1), (1, 2), (2, 2))
+            rates: dict[tuple[int, int], list[Run]] = {s: [] for s in setups}
             for _ in range(1 if quick else 3):
-                for w in (1, 2):  # alternating, so that load from others weighs on both
-                    rates[w].append(_run(folder, m, ae, ae_fs, vs, paced=False, workers=w))
-            for w, runs in rates.items():
+                for w, k in setups:
+                    with _on_cores(k):
+                        rates[w, k].append(_run(folder, m, ae, ae_fs, vs, paced=False,
+                                                workers=w))
+            for (w, k), runs in rates.items():
                 rate = statistics.median(r.rate for r in runs)
                 results.append(Result(
-                    SUITE, f"rate of {m} AE at {ae_fs / 1e6:g} MHz + {m} VS as fast as "
-                    f"possible, {w} worker{'s' * (w > 1)}", rate, "× real time", "real time",
-                    rate, note=f"median of {len(runs)}: " + ", ".join(
+                    SUITE, f"rate of {load} as fast as possible, {w} worker{'s' * (w > 1)} on "
+                    f"{k} core{'s' * (k > 1)}", rate, "× real time", "real time", rate,
+                    note=f"median of {len(runs)}: " + ", ".join(
                         f"{r.rate:.2f}x at {r.cpu:.2f} cores, others {r.others:.2f}"
                         for r in runs)))
-            pairs = [b.rate / a.rate / 2 for a, b in zip(rates[1], rates[2], strict=True)]
+            one, two = rates[1, 1], rates[2, 2]
+            pairs = [b.rate / a.rate / 2 for a, b in zip(one, two, strict=True)]
             eff = statistics.median(pairs)
-            # one worker's run already busies more than a core (readers, recorder): twice its
-            # rate would take twice those cores
-            one = statistics.median(r.cpu for r in rates[1])
-            timed = _run(folder, m, ae, ae_fs, vs, paced=False, workers=1, kernels=True)
             results.append(Result(
-                SUITE, f"parallel efficiency on 2 workers, {m} AE at {ae_fs / 1e6:g} MHz + {m} "
-                "VS", 100 * eff, "%", "twice the rate of one worker", eff,
+                SUITE, f"parallel efficiency, 2 workers on 2 cores against 1 on 1, {load}",
+                100 * eff, "%", "twice the rate of one worker on one core", eff,
                 0.8 if ae_fs == 2e6 else None,
                 note=f"median of {len(pairs)} alternating pairs: "
-                f"{', '.join(f'{100 * p:.0f} %' for p in pairs)}; {cores()} cores here, "
-                f"and one worker's run takes {one:.2f} of them (its readers and the rerun "
-                f"recorder too): at most {100 * min(1.0, cores() / (2 * one)):.0f} % here"))
+                f"{', '.join(f'{100 * p:.0f} %' for p in pairs)}; two workers use "
+                f"{statistics.median(r.cpu for r in two):.2f} of the 2 cores"))
+            shared = rates[1, 2]
+            gains = [b.rate / a.rate for a, b in zip(shared, two, strict=True)]
+            cpu = statistics.median(r.cpu for r in shared)
             results.append(Result(
-                SUITE, f"serial share of one worker's time, {m} AE at {ae_fs / 1e6:g} MHz + {m} "
-                "VS", 100 * timed.serial, "%", "best 2-worker efficiency 1 / (1 + P)",
-                1.0 / (1.0 + timed.serial), 0.8 if ae_fs == 2e6 else None,
+                SUITE, f"gain of a second worker on 2 cores, {load}", statistics.median(gains),
+                "×", "the rate of one worker on 2 cores", statistics.median(gains),
+                note=f"median of {len(gains)} alternating pairs: "
+                f"{', '.join(f'{g:.2f}x' for g in gains)}; one worker's run already takes "
+                f"{cpu:.2f} of the 2 cores (its readers, Zenoh's threads and the rerun "
+                f"recorder beside the worker): at most {min(2.0, 2 / cpu):.2f}x here"))
+            timed = _run(folder, m, ae, ae_fs, vs, paced=False, workers=1, kernels=True)
+            results.append(Result(
+                SUITE, f"serial share of one worker's time, {load}", 100 * timed.serial, "%",
+                "best gain of a second worker, 2 / (1 + P)", 2.0 / (1.0 + timed.serial),
                 note="outside the GIL-free kernels (DWT, features, health, rerun's signal "
                 "envelopes): the detector, the outputs, the hand-over"))
     return results
