@@ -21,11 +21,11 @@ from monitor.cli import main
 from monitor.cli.view import check_recording
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
-from monitor.dsp.pipeline import BandSignal
+from monitor.dsp.pipeline import BandSignals
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.outputs import OutputContext, OutputError, create_output
-from monitor.outputs.rerun import minmax_decimate
+from monitor.outputs.rerun import _envelopes, _envelopes_held, minmax_decimate
 
 CTX = OutputContext(rig="paper", channels=("vs",))
 
@@ -62,6 +62,22 @@ def test_minmax_decimation_keeps_the_extremes():
     assert index.tolist() == [0.0, 1.5, 3.0, 4.5, 6.0, 7.5]
 
 
+@pytest.mark.parametrize("envelopes", [_envelopes, _envelopes_held], ids=["nogil", "held"])
+def test_signals_back_to_back_are_reduced_each_as_on_its_own(envelopes):
+    rng = np.random.default_rng(3)
+    pieces = [rng.normal(size=n) for n in (1000, 250, 2, 0, 251)]
+    scales, t0 = np.array([0.5, 2.0, 1.0, 1.0, 0.25]), np.array([1.0, 0.9, 0.8, 0.7, 0.6])
+    fs, factors = np.array([1e3, 250.0, 250.0, 125.0, 125.0]), np.array([4, 3, 8, 2, 1])
+    bounds = np.cumsum([0, *map(len, pieces)])
+    times, values, ends = envelopes(np.concatenate(pieces), bounds, scales, t0, fs, factors)
+    assert ends.tolist() == [500, 668, 670, 670, 921]
+    for k, (x, start, end) in enumerate(zip(pieces, [0, *ends[:-1]], ends, strict=True)):
+        index, v = (minmax_decimate(x * scales[k], factors[k]) if factors[k] > 2
+                    else (np.arange(len(x)) * 1.0, x * scales[k]))
+        assert values[start:end].tolist() == v.tolist()  # to the bit
+        assert times[start:end].tolist() == (t0[k] + index / fs[k]).tolist()
+
+
 @pytest.mark.parametrize("process", [True, False], ids=["recorder", "in-process"])
 def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path, process):
     path = tmp_path / "run.rrd"
@@ -72,14 +88,11 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
     with out:
         samples = np.sin(np.arange(100) / 5.0)
         out.log_signal("vs", 2.0, fs, samples)
-        out.log_bands(
-            "vs",
-            [
-                BandSignal(bands[0], 1.997, fs, samples * 0.5),
-                BandSignal(bands[1], 1.99, fs / 4, samples[::4]),
-                BandSignal(bands[2], 1.98, fs / 4, samples[::4]),
-            ],
-        )
+        quarter = samples[::4]  # d1 at fs, scaled by a half; d2 and a2 at fs / 4
+        out.log_bands("vs", BandSignals(
+            bands, t0=np.array([1.997, 1.99, 1.98]), fs=np.array([fs, fs / 4, fs / 4]),
+            samples=np.concatenate([samples, quarter, quarter]),
+            bounds=np.array([0, 100, 125, 150]), scales=np.array([0.5, 1.0, 1.0])))
         limits = np.full((3, 3), np.nan)
         limits[1, 2] = 0.3
         out.set_thresholds("vs", limits, limits * 2)

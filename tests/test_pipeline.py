@@ -252,13 +252,13 @@ def test_a_non_finite_block_is_refused_and_the_stream_restarts_after_it():
     rng = np.random.default_rng(6)
     a, b = rng.standard_normal(3000), rng.standard_normal(3000)
     p = ChannelPipeline(FS, LEVELS)
-    assert p.band_signals == ()
+    assert len(p.band_signals) == 0
     p.push(a)
     bad = a.copy()
     bad[7] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
         p.push(bad)
-    assert p.band_signals == ()
+    assert len(p.band_signals) == 0
     resumed = p.push(b, t0=6.0)  # the refused block's 3 s are a gap: a new segment
     fresh = ChannelPipeline(FS, LEVELS).push(b, t0=6.0)
     np.testing.assert_array_equal(resumed.rms, fresh.rms)

@@ -99,7 +99,7 @@ class Run:
 
 #: The DSP kernels that release the GIL, by module: what two workers can run at once.
 KERNELS = ((dwt, "_analysis"), (dwt, "_split"), (features, "_advance"),
-           (health, "_run_stats"), (rerun, "_envelope"))
+           (health, "_run_stats"), (rerun, "_envelopes"))
 
 
 @contextlib.contextmanager

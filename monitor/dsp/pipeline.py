@@ -27,6 +27,7 @@ filters' warm-up (the longest band filter's support) so the zero-padded start do
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -60,6 +61,41 @@ class BandSignal(NamedTuple):
     t0: float
     fs: float
     samples: np.ndarray
+
+
+class BandSignals(Sequence):
+    """The new samples of every band from the last push, back to back.
+
+    Band ``b``'s signal is ``samples[bounds[b]:bounds[b + 1]] * scales[b]`` (input units),
+    starting at stream time ``t0[b]`` s at ``fs[b]`` Hz; ``self[b]`` is it as a `BandSignal`.
+    An output that takes every band at once reads the arrays, not the bands one by one.
+
+    Attributes
+    ----------
+    bands : tuple of Band
+    t0, fs, scales : ndarray, shape (n_bands,)
+    samples : ndarray
+        Every band's samples, unscaled.
+    bounds : ndarray of int, shape (n_bands + 1,)
+    """
+
+    __slots__ = ("bands", "t0", "fs", "samples", "bounds", "scales")
+
+    def __init__(self, bands: Sequence[Band], t0: np.ndarray, fs: np.ndarray,
+                 samples: np.ndarray, bounds: np.ndarray, scales: np.ndarray):
+        self.bands, self.t0, self.fs = tuple(bands), t0, fs
+        self.samples, self.bounds, self.scales = samples, bounds, scales
+
+    def __len__(self) -> int:
+        return len(self.bands)
+
+    def __getitem__(self, b: int) -> BandSignal:
+        if not -len(self) <= b < len(self):
+            raise IndexError(f"band {b} of {len(self)}")
+        b %= len(self)
+        s = self.samples[self.bounds[b] : self.bounds[b + 1]]
+        return BandSignal(self.bands[b], float(self.t0[b]), float(self.fs[b]),
+                          s * self.scales[b] if self.scales[b] != 1.0 else s)
 
 
 class ChannelPipeline:
@@ -239,21 +275,21 @@ class ChannelPipeline:
         return self._features.push_flat(flat, bounds)
 
     @property
-    def band_signals(self) -> tuple[BandSignal, ...]:
+    def band_signals(self) -> BandSignals:
         """The last push's band signals (or scaled coefficients), placed in stream time;
-        empty before the first push and after a refused block."""
+        no bands before the first push and after a refused block."""
         f = self._features
         if len(self._last) == 0:
-            return ()
-        counts, scales, coefficients = f.counts, f.scales, self.mode == "coefficients"
+            return BandSignals((), *(np.empty(0),) * 3, np.zeros(1, np.int64), np.empty(0))
         flat, bounds = self._last
-        out = []
-        for b, band in enumerate(self.bands):
-            s = flat[bounds[b] : bounds[b + 1]]
-            step, first = int(self._steps[b]), int(counts[b]) - len(s)
-            t0 = f.t0 + (first * step - int(self._delays[b])) / self.fs
-            out.append(BandSignal(band, t0, self.fs / step, s * scales[b] if coefficients else s))
-        return tuple(out)
+        coefficients = self.mode == "coefficients"
+        first = f.counts - np.diff(bounds)
+        t0 = f.t0 + (first * self._steps - self._delays) / self.fs
+        # coefficients and bounds sit in the transform's buffers, which the next push
+        # overwrites
+        return BandSignals(self.bands, t0, self.fs / self._steps,
+                           flat.copy() if coefficients else flat, bounds.copy(),
+                           f.scales if coefficients else np.ones(len(self.bands)))
 
 
 def _centroid(wavelet: str, band: Band) -> int:

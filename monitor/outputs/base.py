@@ -200,9 +200,10 @@ class Output(abc.ABC):
     def log_bands(self, channel: str, band_signals: Sequence) -> None:  # noqa: B027 (no-op default)
         """Record the new band samples of one push, ``d1 … dL, aL``.
 
-        Each is a ``monitor.dsp.pipeline.BandSignal``: ``band``, ``t0`` (stream time of its
-        first sample, s), ``fs`` (its rate, Hz) and ``samples`` (reconstructed band signal
-        or scaled coefficients).
+        A ``monitor.dsp.pipeline.BandSignals``: each band a ``BandSignal`` (``band``, ``t0``,
+        the stream time of its first sample, s; ``fs``, its rate, Hz; ``samples``,
+        reconstructed band signal or scaled coefficients), and every band's samples back to
+        back in its arrays.
         """
 
     @abc.abstractmethod

@@ -52,7 +52,6 @@ from __future__ import annotations
 import ctypes
 import functools
 import ipaddress
-import itertools
 import logging
 import math
 import os
@@ -73,6 +72,7 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from monitor.dsp.bands import band_names
+from monitor.dsp.pipeline import BandSignals
 from monitor.errors import ConfigError, GearwatchError
 from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field
@@ -90,6 +90,7 @@ _TEXT_LEVEL = {
 }
 _ALERT, _DANGER = (255, 165, 0), (220, 30, 30)
 TIMELINE = "time"
+_ONE = np.ones(1)  # a raw signal's scale
 #: What rerun accepts as a memory limit: bytes with a unit, or a share of the system's memory.
 _MEMORY_LIMIT = re.compile(
     r"\s*(\d+(\.\d+)?\s*(B|kB|KiB|MB|MiB|GB|GiB|TB|TiB)|(?P<percent>\d+(\.\d+)?)%)\s*"
@@ -125,20 +126,40 @@ def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.nd
 
 
 @nb.njit(cache=True, nogil=True)
-def _envelope(samples: np.ndarray, factor: int, t0: float, fs: float):
-    """Stream times (s) and values of a signal starting at ``t0`` at ``fs`` Hz as logged:
-    its min/max envelope over groups of ``factor`` samples when ``factor > 2``, else a copy."""
-    if factor > 2:
-        index, values = minmax_decimate(samples, factor)
-    else:
-        index, values = np.arange(samples.shape[0]) * 1.0, samples.copy()
-    return t0 + index / fs, values
+def _envelopes(samples: np.ndarray, bounds: np.ndarray, scales: np.ndarray, t0: np.ndarray,
+               fs: np.ndarray, factors: np.ndarray):
+    """Signals as logged, back to back: signal ``k`` is ``samples[bounds[k]:bounds[k+1]] *
+    scales[k]`` from stream time ``t0[k]`` s at ``fs[k]`` Hz, reduced to its min/max envelope
+    over groups of ``factors[k]`` samples when that is over 2.
+
+    Returns stream times (s), values, and where each signal's points end.
+    """
+    n = scales.shape[0]
+    ends = np.empty(n, np.int64)
+    total = 0
+    for k in range(n):
+        m = bounds[k + 1] - bounds[k]
+        total += 2 * -(-m // factors[k]) if factors[k] > 2 else m
+        ends[k] = total
+    times, values = np.empty(total), np.empty(total)
+    start = 0
+    for k in range(n):
+        x = samples[bounds[k] : bounds[k + 1]]
+        if factors[k] > 2:
+            index, v = minmax_decimate(x, factors[k])
+        else:
+            index, v = np.arange(x.shape[0]) * 1.0, x
+        # scales are > 0: the envelope of the scaled signal is the scaled envelope
+        times[start : ends[k]] = t0[k] + index / fs[k]
+        values[start : ends[k]] = v * scales[k]
+        start = ends[k]
+    return times, values, ends
 
 
-# The same, holding the GIL: on a short signal, letting go of the interpreter's lock and
+# The same, holding the GIL: on short signals, letting go of the interpreter's lock and
 # waiting for it again costs more than the work, and slows the other channels' workers too.
-_envelope_held = nb.njit(cache=True)(_envelope.py_func)
-#: Samples from which a signal's envelope is taken with the GIL released.
+_envelopes_held = nb.njit(cache=True)(_envelopes.py_func)
+
 NOGIL_SAMPLES = 20_000
 
 
@@ -537,17 +558,14 @@ class RerunOutput(Output):
 
     # -- signals --------------------------------------------------------------------------
 
-    def _as_logged(self, t0: float, fs: float, samples: np.ndarray) -> tuple:
-        """``(times, values)`` of a signal as logged (`_envelope`)."""
-        factor = math.ceil(2.0 * fs / self.options["signal_rate"])
-        x = np.asarray(samples, dtype=np.float64)
-        return (_envelope if x.size >= NOGIL_SAMPLES else _envelope_held)(x, factor, t0, fs)
-
-    def _log_series(self, paths: list[str], envelopes: list[tuple]) -> None:
+    def _log_series(self, paths: list[str], samples: np.ndarray, bounds: np.ndarray,
+                    scales: np.ndarray, t0: np.ndarray, fs: np.ndarray) -> None:
+        """Log signals laid out as `_envelopes` takes them, one per path, as logged."""
+        factors = np.ceil(2.0 * fs / self.options["signal_rate"]).astype(np.int64)
+        envelopes = _envelopes if samples.size >= NOGIL_SAMPLES else _envelopes_held
+        times, values, ends = envelopes(samples, bounds, scales, t0, fs, factors)
         # three arrays cross to the recorder, not two per signal: each costs its pickling
-        ends = list(itertools.accumulate(len(v) for _, v in envelopes))
-        self._add_series(paths, ends, np.concatenate([t for t, _ in envelopes]),
-                         np.concatenate([v for _, v in envelopes]))
+        self._add_series(paths, ends.tolist(), times, values)
 
     @_recorded
     def _add_series(self, paths: list[str], ends: list[int], times: np.ndarray,
@@ -577,12 +595,15 @@ class RerunOutput(Output):
     # The envelopes are taken on the monitor's side: the recorder gets what it records.
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
         if self.options["signals"]:
-            self._log_series([f"{channel}/signal"], [self._as_logged(t0, fs, samples)])
+            x = np.asarray(samples, dtype=np.float64)
+            self._log_series([f"{channel}/signal"], x, np.array([0, x.size]), _ONE,
+                             np.array([t0]), np.array([fs]))
 
-    def log_bands(self, channel: str, band_signals: Sequence) -> None:
-        if self.options["bands"] and band_signals:
-            self._log_series([f"{channel}/bands/{b.band.name}" for b in band_signals],
-                             [self._as_logged(b.t0, b.fs, b.samples) for b in band_signals])
+    def log_bands(self, channel: str, band_signals: BandSignals) -> None:
+        if self.options["bands"] and len(band_signals):
+            b = band_signals
+            self._log_series([f"{channel}/bands/{band.name}" for band in b.bands], b.samples,
+                             b.bounds, b.scales, b.t0, b.fs)
 
     # -- features, thresholds -------------------------------------------------------------
 
