@@ -280,7 +280,8 @@ class ChannelPipeline:
         no bands before the first push and after a refused block."""
         f = self._features
         if len(self._last) == 0:
-            return BandSignals((), *(np.empty(0),) * 3, np.zeros(1, np.int64), np.empty(0))
+            none = np.empty(0)
+            return BandSignals((), none, none, none, np.zeros(1, np.int64), none)
         flat, bounds = self._last
         coefficients = self.mode == "coefficients"
         first = f.counts - np.diff(bounds)
