@@ -32,3 +32,13 @@ def test_no_stamp_comes_before_the_last_one():
     assert t[0] > 2000.0 and np.isclose(t[1] - t[0], 0.1)
     restarted = clock.stamp(np.array([0.1]), arrival=1000.0)
     assert restarted[0] > t[1]
+
+
+def test_a_stamp_after_the_stores_latest_never_rounds_onto_its_microsecond():
+    # the stores keep whole microseconds, and a double near 1.8e9 s carries 0.24 µs: a stamp
+    # on the latest stored microsecond would be taken for that window and dropped
+    rng = np.random.default_rng(0)
+    for latest in 1.797e9 + rng.uniform(0.0, 1e4, 2000):
+        clock = StreamClock(after=latest)  # the stream comes back early: stamped after it
+        (stamp,) = clock.stamp(np.array([2.1]), arrival=latest - 5.0)
+        assert round(stamp * 1e6) > round(latest * 1e6)

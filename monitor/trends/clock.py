@@ -13,8 +13,10 @@ import math
 
 import numpy as np
 
-#: The least step between two stamps of a stream, s (the stores keep microseconds).
-TICK = 1e-6
+#: The least step between two stamps of a stream, s: two of the microseconds the stores
+#: keep, since a double near 1.8e9 s carries 0.24 µs and a stamp one microsecond after
+#: the last could round onto it (and be dropped as that window, already stored).
+TICK = 2e-6
 
 
 class StreamClock:
