@@ -8,6 +8,7 @@ import sys
 def test_bench_daemon_reports_every_figure():
     proc = subprocess.run([sys.executable, "-m", "monitor", "bench", "daemon", "--quick",
                            "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.stdout, proc.stderr[-3000:]  # the figures, or why there are none
     figures = json.loads(proc.stdout)
     # a missed target is exit status 1 (a busy machine misses some)
     assert proc.returncode == (1 if any(r["ok"] is False for r in figures) else 0), proc.stderr

@@ -8,6 +8,7 @@ import sys
 def test_bench_scale_reports_every_figure():
     proc = subprocess.run([sys.executable, "-m", "monitor", "bench", "scale", "--quick",
                            "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.stdout, proc.stderr[-3000:]  # the figures, or why there are none
     results = {r["name"]: r for r in json.loads(proc.stdout)}
     missed = any(r["ok"] is False for r in results.values())
     assert proc.returncode == (1 if missed else 0), proc.stderr

@@ -329,7 +329,9 @@ def test_a_source_that_never_opens_faults_its_channels_until_it_does(tmp_path, d
     daemon = Daemon(from_dict({
         "rig": {"name": "ae", "state_dir": str(tmp_path / "state")},
         "thresholds": {"profile": "baseline"},
-        "health": {"detect_gaps": False},
+        # the whole file comes at once, late: on a busy machine its blocks may lag past the
+        # default 5 s, an overload that is not what this test is about
+        "health": {"detect_gaps": False, "max_lag": 60.0},
         "sources": {"aewin": {"driver": "pocket_ae2", "options": {
             "path": str(later), "follow": True, "poll": 0.05, "idle_timeout": 30.0}}},
         "channels": {"ae5": {"source": "aewin", "levels": 9}},

@@ -103,7 +103,7 @@ def test_view_web_serves_a_replayed_recording_to_a_browser(tmp_path):
         assert {"vs signal", "vs bands", "vs d1 features", "vs alarms", "operating"} <= views
         assert_drawn(png)
         view.send_signal(signal.SIGINT)
-        assert view.wait(timeout=20) == 0
+        assert view.wait(timeout=60) == 0  # it stops rerun's server first (up to 10 s)
     finally:
         if view.poll() is None:
             view.kill()
