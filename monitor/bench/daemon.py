@@ -143,6 +143,9 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
         )
         daemon.run()
         sub.undeclare()
+    if len(marks) < 3:
+        raise RuntimeError("the daemon took blocks for under 2 s past its warm-up: too short "
+                           "to measure its CPU (the log above says why)")
     # Per second, so that a burst of load from a neighbour on a shared machine shows as an
     # outlier second rather than shifting the figure; the mean is in the note.
     shares = [(c1 - c0) / (w1 - w0)

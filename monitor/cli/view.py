@@ -102,7 +102,10 @@ def serve_web(args, app: str) -> int:
         print(f"warning: listening on {args.bind}: every host that reaches ports {args.port} "
               f"and {args.grpc_port} can see this recording, without a login", file=sys.stderr)
     viewer = WebViewer(str(args.file.resolve()), args.bind, args.port, args.grpc_port)
-    signal.signal(signal.SIGTERM, _interrupt)  # stopped as by Ctrl-C: the server goes too
+    # SIGTERM stops it as Ctrl-C does, and Ctrl-C does even when its starter ignored
+    # SIGINT (as a shell does for a command it puts in the background): the server goes too
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
     print(f"serving {args.file} ({app}) in rerun's web viewer; open in a browser:\n"
           f"  {viewer.url}\nCtrl-C stops it.", flush=True)
     try:

@@ -146,6 +146,11 @@ class Outputs:
         self.poll()
         return self
 
+    def prepare(self) -> None:
+        """Compile the outputs' kernels (`Output.prepare`)."""
+        for out in self.outputs:
+            out.prepare()
+
     def close(self) -> None:
         """Try a last delivery of every backlog, then flush and close every output."""
         self._next_try.clear()

@@ -206,6 +206,10 @@ class Output(abc.ABC):
         back in its arrays.
         """
 
+    def prepare(self) -> None:  # noqa: B027 (no-op default)
+        """Compile or load what the output computes with (numba kernels) before the first
+        block comes; default: nothing."""
+
     @abc.abstractmethod
     def close(self) -> None:
         """Flush everything and release the link; safe to call twice."""

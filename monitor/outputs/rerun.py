@@ -558,6 +558,11 @@ class RerunOutput(Output):
 
     # -- signals --------------------------------------------------------------------------
 
+    def prepare(self) -> None:
+        x, bounds, ones = np.zeros(8), np.array([0, 4, 8]), np.ones(2)
+        for envelopes in (_envelopes, _envelopes_held):
+            envelopes(x, bounds, ones, ones, ones, np.array([4, 1]))
+
     def _log_series(self, paths: list[str], samples: np.ndarray, bounds: np.ndarray,
                     scales: np.ndarray, t0: np.ndarray, fs: np.ndarray) -> None:
         """Log signals laid out as `_envelopes` takes them, one per path, as logged."""

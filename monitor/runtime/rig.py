@@ -256,9 +256,10 @@ class RigMonitor:
     # -- channels -----------------------------------------------------------------------------
 
     def prepare(self) -> None:
-        """Compile the numba kernels every configured channel runs (or load them from numba's
-        cache), so that no block waits for them. Kernels depend on the band-signal mode, not on
-        the rate, levels or window: a small pipeline of each mode in use compiles them all."""
+        """Compile the numba kernels every configured channel and output runs (or load them
+        from numba's cache), so that no block waits for them. Kernels depend on the band-signal
+        mode, not on the rate, levels or window: a small pipeline of each mode in use compiles
+        them all."""
         for wavelet, mode in sorted({(ch["wavelet"], ch["band_signal"])
                                      for ch in self.config.channels.values()}):
             pipe = ChannelPipeline(_WARM_FS, levels=2, wavelet=wavelet, mode=mode)
@@ -268,6 +269,7 @@ class RigMonitor:
         ChannelHealth(_WARM_FS, 1.0, 1e-3).update_run(np.zeros(16), np.array([0, 8, 16]),
                                                       [0.0, 0.008])
         prepare_detector()
+        self.outputs.prepare()
 
     def channel(self, spec: ChannelSpec) -> ChannelMonitor:
         """The monitor of ``spec``'s channel, created (and its state restored) on first use.
