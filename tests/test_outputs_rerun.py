@@ -161,7 +161,7 @@ def test_the_recorder_outlives_signals_to_the_process_group_and_a_lost_monitor(t
     path = tmp_path / "run.rrd"
     with create_output("rerun", {"path": str(path), "batch_seconds": 0.0}, CTX) as out:
         out.publish_features("vs", batch)
-        recorder = psutil.Process().children()[-1]
+        recorder = psutil.Process(out._recorder._process.pid)  # not another test's child
         recorder.send_signal(signal.SIGTERM)
         recorder.send_signal(signal.SIGINT)
         out.publish_features("vs", FeatureBatch(batch.t + 1.0, *(ones,) * 3, bands))
@@ -171,7 +171,7 @@ def test_the_recorder_outlives_signals_to_the_process_group_and_a_lost_monitor(t
     lost = tmp_path / "lost.rrd"
     out = create_output("rerun", {"path": str(lost), "batch_seconds": 0.0}, CTX).open()
     out.publish_features("vs", batch)
-    recorder = psutil.Process().children()[-1]
+    recorder = psutil.Process(out._recorder._process.pid)
     time.sleep(0.5)  # sent: calls go in batches of at most a quarter of a second
     out._recorder._conn.close()  # as a killed monitor's end of the pipe closes
     recorder.wait(30)
@@ -183,7 +183,7 @@ def test_alarms_are_refused_once_the_recorder_is_gone(tmp_path, caplog):
     alarm = Alarm(id="paper/vs/0", rig="paper", channel="vs", seq=0, t=0.3, window=0.1,
                   level="alert", previous="normal")
     with create_output("rerun", {"path": str(tmp_path / "run.rrd")}, CTX) as out:
-        psutil.Process().children()[-1].kill()
+        psutil.Process(out._recorder._process.pid).kill()
         for _ in range(20):  # calls go in batches: the first after the kill may be held
             if not out.publish_alarm(alarm):
                 break
