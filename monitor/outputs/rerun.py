@@ -159,7 +159,7 @@ def _envelopes(samples: np.ndarray, bounds: np.ndarray, scales: np.ndarray, t0: 
 # The same, holding the GIL: on short signals, letting go of the interpreter's lock and
 # waiting for it again costs more than the work, and slows the other channels' workers too.
 _envelopes_held = nb.njit(cache=True)(_envelopes.py_func)
-
+#: Samples from which signals' envelopes are taken with the GIL released.
 NOGIL_SAMPLES = 20_000
 
 
