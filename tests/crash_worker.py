@@ -2,13 +2,13 @@
 
 Run as ``python tests/crash_worker.py STEP TRACE ARGS...``: ``gearwatch ARGS...`` runs as
 usual, but the steps of the first latched band alarm's way out are counted, from its journal
-record to the end of `monitor.runtime.rig.RigMonitor.deliver` that sends it: every
-``os.write`` and ``os.fsync`` (the journal's records, ``detector.json`` written beside),
-``os.replace`` (``detector.json`` renamed over), every output's ``publish_alarm``, and that
-``deliver`` returning. Only the calls of the thread that journaled the alarm count. Each step
-is appended to the file TRACE as it completes; right after step number STEP (from 1) the
-process kills itself with SIGKILL, as a power cut or the OOM killer would. STEP 0 never kills:
-its TRACE lists every step there is.
+record to the end of `monitor.runtime.rig.RigMonitor._write_state` that persists the detector
+state it changed: every ``os.write`` and ``os.fsync`` (the journal's records,
+``detector.json`` written beside), ``os.replace`` (``detector.json`` renamed over), every
+output's ``publish_alarm``, and that ``_write_state`` returning. Only the calls of the thread
+that journaled the alarm count. Each step is appended to the file TRACE as it completes; right
+after step number STEP (from 1) the process kills itself with SIGKILL, as a power cut or the
+OOM killer would. STEP 0 never kills: its TRACE lists every step there is.
 
 Nothing in the monitor knows of this: the functions it calls are wrapped here, in the child
 process only, and each wrapper calls the real one.
@@ -67,7 +67,8 @@ def _counted(name: str, fn, last: bool = False):
 
 for _name in ("write", "fsync", "replace"):
     setattr(os, _name, _counted(f"os.{_name}", getattr(os, _name)))
-RigMonitor.deliver = _counted("RigMonitor.deliver", RigMonitor.deliver, last=True)
+RigMonitor._write_state = _counted("RigMonitor._write_state", RigMonitor._write_state,
+                                    last=True)
 _output_class = base.output_class
 
 

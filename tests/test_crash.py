@@ -3,7 +3,7 @@
 `gearwatch run` replays a recording whose tooth tip breaks at 4 s; its first band alarms are
 latched. `crash_worker.py` kills it with SIGKILL right after each step of their way out in
 turn: the journal record written and synced, each output's send and its delivery record,
-``detector.json`` written, renamed over and its folder synced, and ``RigMonitor.deliver``
+``detector.json`` written, renamed over and its folder synced, and ``RigMonitor._write_state``
 returning. After each kill the monitor is restarted on the same state and must hold every
 latched alarm it journaled, number its alarms on without a gap or a repeat, raise again no
 latched alarm, raise the ones the crash kept from being journaled, and hand every alarm to
@@ -126,7 +126,7 @@ def test_every_crash_point_on_an_alarms_way_out_keeps_its_latch(tmp_path):
         steps = run_until_killed(reference, 0)
         expected = journaled(reference)
         assert len(expected) >= 2, "the recording must latch more than one alarm"
-        assert steps[0] == "os.write" and steps[-1] == "RigMonitor.deliver"
+        assert steps[0] == "os.write" and steps[-1] == "RigMonitor._write_state"
         assert {"zenoh.publish_alarm", "can.publish_alarm", "os.replace"} <= set(steps)
         for step in range(1, len(steps) + 1):
             config = rig_file(tmp_path / f"step-{step}", port)

@@ -48,3 +48,17 @@ def test_an_alarm_on_one_channel_leaves_every_channels_state_in_the_file(tmp_pat
         again.channel(ChannelSpec(name, "vs", FS, "m/s^2"))
     assert again.detector.state_dict()["channels"]["a"]["level"] == saved["channels"]["a"][
         "level"]
+
+
+def test_a_state_taken_earlier_never_overwrites_one_taken_later(tmp_path):
+    # Workers write the file outside the rig's lock: the one that took its state first may
+    # come to write it last.
+    m = rig(tmp_path)
+    feed(m, 3.0, {"a": 1.0, "b": 1.0})
+    earlier = m._encode_state(None)
+    feed(m, 0.5, {"a": 1.0, "b": 1.0}, t0=3.0)
+    later = m._encode_state(None)
+    m._write_state(later)
+    m._write_state(earlier)
+    assert m.detector_state_path.read_text() == later[1] != earlier[1]
+    m.close()

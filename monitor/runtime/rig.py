@@ -173,6 +173,8 @@ class RigMonitor:
         self.started = time.time()
         self._saved_state = self._load_detector_state()
         self._state_text: dict[str, str] = {}  # each channel's state as last written, JSON
+        self._state_lock = threading.Lock()  # writes of detector.json, in order
+        self._state_taken = self._state_written = 0  # numbers of the states encoded, written
 
     # -- operating state ----------------------------------------------------------------------
 
@@ -244,14 +246,35 @@ class RigMonitor:
         """Write the detector state file, every channel in it; only the ``changed`` channels'
         states (default: all) encoded anew, so an alarm costs the same whatever the number
         of channels."""
+        self._write_state(self._encode_state(changed))
+
+    def _encode_state(self, changed: set[str] | None) -> tuple[int, str]:
+        """The detector state file's text, numbered in the order the states were taken."""
         with self.lock:
             known = set(self.detector.channels)  # a source that never opened has none yet
             fresh = None if changed is None else (changed | known - set(self._state_text)) & known
             d = self.detector.state_dict(fresh)
             self._state_text.update((n, json.dumps(v)) for n, v in d["channels"].items())
             body = ", ".join(f"{json.dumps(n)}: {text}" for n, text in self._state_text.items())
-            atomic.write_text(self.detector_state_path, f'{{"schema": {json.dumps(d["schema"])}, '
-                              f'"rig": {json.dumps(d["rig"])}, "channels": {{{body}}}}}')
+            self._state_taken += 1
+            return self._state_taken, (f'{{"schema": {json.dumps(d["schema"])}, '
+                                       f'"rig": {json.dumps(d["rig"])}, "channels": {{{body}}}}}')
+
+    def _write_state(self, state: tuple[int, str] | None) -> None:
+        """Write a state `_encode_state` took, unless a newer one is written already.
+
+        Under a lock of its own, not the rig's: its two fsyncs take milliseconds, in which the
+        other channels' workers send their results. The channel whose alarms changed the state
+        still waits for it (its worker holds the channel), so the file is never further behind
+        the journal than one alarm's delivery, as when it was written under the rig's lock.
+        """
+        if state is None:
+            return
+        number, text = state
+        with self._state_lock:
+            if number > self._state_written:
+                atomic.write_text(self.detector_state_path, text)
+                self._state_written = number
 
     # -- channels -----------------------------------------------------------------------------
 
@@ -343,12 +366,12 @@ class RigMonitor:
     def _resume_fault(self, channel: str) -> None:
         """Put the detector in the sensor fault the journal says the channel is in: after a
         crash between the two, ``detector.json`` may say otherwise."""
-        state = self.detector.state_dict()
+        state = self.detector.state_dict([channel])  # not every channel's: each one starts so
         mine = state["channels"][channel]
         fault = self._journal_fault(channel)
         if mine["fault"] != fault:
             mine["fault"] = fault
-            self.detector.load_state({**state, "channels": {channel: mine}})
+            self.detector.load_state(state)
 
     def mergeable(self, channel: str) -> bool:
         """Whether the channel's blocks may be handed over merged (`merge`): not those of the
@@ -399,7 +422,7 @@ class RigMonitor:
             st.t = block.t_end
             if st.clock is not None:
                 self._lag(block.channel, st, done - st.clock - block.t_end)
-            self.deliver(result.alarms)
+            state = self._publish(result.alarms)
             if result.points:
                 self.outputs.publish_operating(result.points[-1])
             if result.armed is not None:
@@ -407,6 +430,7 @@ class RigMonitor:
                                             result.armed.danger)
             if len(result.batch.t):
                 self.outputs.publish_features(block.channel, result.batch)
+        self._write_state(state)  # outside the rig's lock
 
     def _lag(self, channel: str, st: ChannelStats, lag: float) -> None:
         """Record how late a block of a real-time source was processed; past ``max_lag`` the
@@ -424,14 +448,18 @@ class RigMonitor:
 
     def deliver(self, alarms: list[Alarm]) -> None:
         """Journal and send alarms; persist the detector state they changed."""
+        self._write_state(self._publish(alarms))
+
+    def _publish(self, alarms: list[Alarm]) -> tuple[int, str] | None:
+        """Journal and send alarms; the detector state they changed, for `_write_state`
+        (None without alarms)."""
         with self.lock:
             for alarm in alarms:
                 log.info("alarm %s: %s %s %s %s -> %s %s", alarm.id, alarm.channel,
                             alarm.band or "", alarm.feature or "", alarm.previous, alarm.level,
                             alarm.reason)
                 self.outputs.publish_alarm(alarm)
-            if alarms:
-                self.save_state({a.channel for a in alarms})
+            return self._encode_state({a.channel for a in alarms}) if alarms else None
 
     def fault(self, channel: str, health: str, t: float | None = None) -> None:
         """Raise a sensor fault on a channel whose source failed, stalled or never opened.
