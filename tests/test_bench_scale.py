@@ -36,3 +36,6 @@ def test_bench_scale_reports_every_figure():
                    "restart"]["value"] == 0
     assert all(r["value"] > 0 for name, r in results.items() if name.startswith("rate"))
     assert all(0 < r["value"] < 100 for name, r in results.items() if name.startswith("serial"))
+    # each run says what the hypervisor took meanwhile, as well as other processes
+    assert all("others" in r["note"] and "stolen" in r["note"] for name, r in results.items()
+               if name.startswith(("rate", "AE channels")))

@@ -32,9 +32,10 @@ rerun recording features, alarms and states only).
   again half-way. Figures: the median latency from an alarm's raise to the fleet (the alarms
   raised while the router runs; target 50 ms), and the alarms lost and shown twice (0).
 
-Other processes on a shared machine take cores at any moment: each figure notes the CPU they
-took meanwhile (the whole machine's busy share less the monitor's, whose CPU includes its
-rerun recorder's).
+Other processes on a shared machine take cores at any moment, and on a virtual machine the
+hypervisor gives part of its cores' time to other machines (steal): each figure notes the CPU
+other processes took meanwhile (the whole machine's busy share less the monitor's, whose CPU
+includes its rerun recorder's) and the CPU stolen, in cores.
 """
 
 from __future__ import annotations
@@ -90,6 +91,7 @@ class Run:
     rate: float  # stream s per wall s, every channel
     cpu: float  # the monitor's CPU s (with its rerun recorder's) per wall s
     others: float  # other processes' CPU s per wall s (cores)
+    stolen: float  # CPU s per wall s the hypervisor gave other machines (cores)
     serial: float | None = None  # share of the workers' time outside GIL-free kernels
 
     @property
@@ -193,7 +195,7 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
     daemon = Daemon(from_dict(_config(folder, n, ae, ae_fs, vs, paced, signals)),
                     workers=workers)
     stats, handle = daemon.rig.stats, daemon.rig.handle
-    # wall, stream, own CPU, busy CPU, in `RigMonitor.handle`, in the kernels: s
+    # wall, stream, own CPU, busy CPU, stolen CPU, in `RigMonitor.handle`, in the kernels: s
     marks: list[tuple[float, ...]] = []
     lag, busy = [0.0], [0.0]  # busy: wall s in `RigMonitor.handle`, every worker
 
@@ -210,7 +212,8 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
         def mark() -> None:
             t = psutil.cpu_times()
             marks.append((time.monotonic(), min(s.t for s in stats.values()), cpu_seconds(),
-                          t.user + t.system + t.nice, busy[0], clock[0]))
+                          t.user + t.system + t.nice, getattr(t, "steal", 0.0), busy[0],
+                          clock[0]))
 
         def tick() -> None:  # main thread, every state_interval
             slowest = min(s.t for s in stats.values())
@@ -226,11 +229,11 @@ def _run(folder: Path, n: int, ae: Path, ae_fs: float, vs: Path, paced: bool,
         daemon.run(state_interval=0.5, tick=tick)
     if len(marks) < 2:
         raise RuntimeError(f"the daemon ended before its load was measured ({n} channels)")
-    (w0, t0, c0, b0, h0, k0), (w1, t1, c1, b1, h1, k1) = marks[0], marks[-1]
+    (w0, t0, c0, b0, s0, h0, k0), (w1, t1, c1, b1, s1, h1, k1) = marks[0], marks[-1]
     serial = 1.0 - (k1 - k0) / (h1 - h0) if kernels else None
     return Run(n, lag[0], sum(s.dropped_samples for s in stats.values()),
                (t1 - t0) / (w1 - w0), (c1 - c0) / (w1 - w0),
-               max(0.0, (b1 - b0 - (c1 - c0)) / (w1 - w0)), serial)
+               max(0.0, (b1 - b0 - (c1 - c0)) / (w1 - w0)), (s1 - s0) / (w1 - w0), serial)
 
 
 def _held(folder: Path, ae: Path, ae_fs: float, vs: Path, start: int, top: int,
@@ -270,10 +273,9 @@ def _held_result(ae_fs: float, outputs: str, n: int, tried: list[Run], seconds: 
 
 
 def _note(runs: list[Run]) -> str:
-    return "; ".join(f"N = {r.channels}: lag {r.lag:.2f} s, dropped {r.dropped}, "
-                     f"{r.cpu:.2f} cores, others {r.others:.2f} cores" if r.held else
-                     f"N = {r.channels}: stopped at lag {r.lag:.2f} s, dropped {r.dropped}"
-                     for r in runs)
+    return "; ".join(f"N = {r.channels}: {'' if r.held else 'stopped at '}lag {r.lag:.2f} s, "
+                     f"dropped {r.dropped}, {r.cpu:.2f} cores, others {r.others:.2f}, stolen "
+                     f"{r.stolen:.2f}" for r in runs)
 
 
 FABRIC_RIGS = 50
@@ -459,8 +461,8 @@ def run(quick: bool = False) -> list[Result]:
                     SUITE, f"rate of {load} as fast as possible, {w} worker{'s' * (w > 1)} on "
                     f"{k} core{'s' * (k > 1)}", rate, "× real time", "real time", rate,
                     note=f"median of {len(runs)}: " + ", ".join(
-                        f"{r.rate:.2f}x at {r.cpu:.2f} cores, others {r.others:.2f}"
-                        for r in runs)))
+                        f"{r.rate:.2f}x at {r.cpu:.2f} cores, others {r.others:.2f}, stolen "
+                        f"{r.stolen:.2f}" for r in runs)))
             one, two = rates[1, 1], rates[2, 2]
             pairs = [b.rate / a.rate / 2 for a, b in zip(one, two, strict=True)]
             eff = statistics.median(pairs)
