@@ -25,7 +25,7 @@ from monitor.dsp.pipeline import BandSignals
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.outputs import OutputContext, OutputError, create_output
-from monitor.outputs.rerun import _envelopes, _envelopes_held, minmax_decimate
+from monitor.outputs.rerun import _envelopes, _envelopes_held, _index, _scalars, minmax_decimate
 
 CTX = OutputContext(rig="paper", channels=("vs",))
 
@@ -404,3 +404,15 @@ def test_recordings_rotate_with_stream_time_each_with_its_layout(tmp_path):
         static = {c.entity_path for c in reader.stream() if c.is_static}
         assert {"/vs/features/d1", "/vs/features/d1/limits", "/vs/state/level"} <= static
         assert len(read_back(f)["/vs/features/d1/limits"]["Scalars:scalars"]) == len(t)
+
+
+@pytest.mark.parametrize("shape", [(2000,), (10, 3)])
+def test_columns_built_directly_are_the_ones_rerun_builds(shape):
+    t = 1234.5678 + 1e-3 * np.arange(shape[0])  # a stream time whose nanoseconds round
+    values = np.random.default_rng(0).random(shape)
+    ((ours,), (theirs,)) = (_index(t), [rr.TimeColumn("time", duration=t)])
+    assert ours.timeline_name() == theirs.timeline_name()
+    assert ours.as_arrow_array().equals(theirs.as_arrow_array())
+    ((ours,), (theirs,)) = (_scalars(values), rr.Scalars.columns(scalars=values))
+    assert ours.component_descriptor() == theirs.component_descriptor()
+    assert ours.as_arrow_array().equals(theirs.as_arrow_array())

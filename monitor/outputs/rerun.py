@@ -95,6 +95,22 @@ _ONE = np.ones(1)  # a raw signal's scale
 _MEMORY_LIMIT = re.compile(
     r"\s*(\d+(\.\d+)?\s*(B|kB|KiB|MB|MiB|GB|GiB|TB|TiB)|(?P<percent>\d+(\.\d+)?)%)\s*"
 )
+_SCALARS = rr.Scalars.descriptor_scalars()
+
+
+def _index(t: np.ndarray) -> list[rr.TimeColumn]:
+    """`rerun.RecordingStream.send_columns`' index of stream times ``t``, s."""
+    return [rr.TimeColumn(TIMELINE, duration=np.round(t * 1e9).astype(np.int64).view(
+        "timedelta64[ns]"))]
+
+
+def _scalars(values: np.ndarray) -> list[rr.ComponentColumn]:
+    """`rerun.RecordingStream.send_columns`' column of Scalars rows ``values``, (n,) or
+    (n, k): what `rr.Scalars.columns` makes, built directly, in half its Python (the recorder
+    sends some 900 a second at 16 + 16 channels)."""
+    width = 1 if values.ndim == 1 else values.shape[1]
+    return [rr.ComponentColumn(_SCALARS, rr.components.ScalarBatch(values.ravel()),
+                               offsets=np.arange(0, values.size + 1, width, dtype=np.int32))]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -591,11 +607,8 @@ class RerunOutput(Output):
     def _flush_series(self, path: str) -> None:
         pieces = self._series_pending.pop(path, [])
         if pieces:
-            self.rec.send_columns(
-                path,
-                indexes=[rr.TimeColumn(TIMELINE, duration=np.concatenate([p[0] for p in pieces]))],
-                columns=rr.Scalars.columns(scalars=np.concatenate([p[1] for p in pieces])),
-            )
+            self.rec.send_columns(path, indexes=_index(np.concatenate([p[0] for p in pieces])),
+                                  columns=_scalars(np.concatenate([p[1] for p in pieces])))
 
     # The envelopes are taken on the monitor's side: the recorder gets what it records.
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
@@ -682,21 +695,15 @@ class RerunOutput(Output):
         if not batches:
             return
         t = np.concatenate([t for t, _ in batches])
-        index = [rr.TimeColumn(TIMELINE, duration=t)]
+        index = _index(t)
         values = np.concatenate([v for _, v in batches])  # (n, n_bands, 3)
         limits = self._limits.get(channel, {})
         for i, band in enumerate(self._bands[channel]):
-            self.rec.send_columns(
-                f"{channel}/features/{band}",
-                indexes=index,
-                columns=rr.Scalars.columns(scalars=values[:, i, :]),
-            )
+            self.rec.send_columns(f"{channel}/features/{band}", indexes=index,
+                                  columns=_scalars(values[:, i, :]))
             if band in limits:
-                self.rec.send_columns(
-                    f"{channel}/features/{band}/limits",
-                    indexes=index,
-                    columns=rr.Scalars.columns(scalars=np.tile(limits[band][1], (len(t), 1))),
-                )
+                self.rec.send_columns(f"{channel}/features/{band}/limits", indexes=index,
+                                      columns=_scalars(np.tile(limits[band][1], (len(t), 1))))
 
     # -- alarms, states -------------------------------------------------------------------
 
