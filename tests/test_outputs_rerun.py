@@ -25,6 +25,7 @@ from monitor.dsp.pipeline import BandSignals
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.outputs import OutputContext, OutputError, create_output
+from monitor.outputs.recorder import NICE
 from monitor.outputs.rerun import _envelopes, _envelopes_held, _index, _scalars, minmax_decimate
 
 CTX = OutputContext(rig="paper", channels=("vs",))
@@ -162,6 +163,7 @@ def test_the_recorder_outlives_signals_to_the_process_group_and_a_lost_monitor(t
     with create_output("rerun", {"path": str(path), "batch_seconds": 0.0}, CTX) as out:
         out.publish_features("vs", batch)
         recorder = psutil.Process(out._recorder._process.pid)  # not another test's child
+        assert recorder.nice() == min(19, psutil.Process().nice() + NICE)  # yields the cores
         recorder.send_signal(signal.SIGTERM)
         recorder.send_signal(signal.SIGINT)
         out.publish_features("vs", FeatureBatch(batch.t + 1.0, *(ones,) * 3, bands))

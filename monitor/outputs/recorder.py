@@ -12,12 +12,15 @@ open raises `OutputError` in the monitor, as in-process) and the end (the record
 before `RecorderProcess.close` returns). A recorder that ended early refuses what follows, and
 the alarms it refuses are sent again from the journal when the monitor restarts. The recorder
 ignores SIGINT and SIGTERM, which reach a whole process group: it ends when the monitor closes
-it, or when the pipe closes because the monitor is gone.
+it, or when the pipe closes because the monitor is gone. It runs at a lower priority
+(`NICE`): when the cores are contended the channels' work, which the recorder can lag behind
+by a batch or two, gets them first.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import pickle
 import signal
 import socket
@@ -37,6 +40,10 @@ START_TIMEOUT = 60.0  # s for the recorder to import rerun and open its sinks
 BATCH_CALLS = 256
 BATCH_SECONDS = 0.25
 CLOSE_TIMEOUT = 120.0  # s for it to flush and close its recording
+# Niceness added to the recorder's. At 16 + 16 channels it takes half a core; at the same
+# priority as the workers it took the core a worker waited for while the other one held the
+# interpreter's lock (lag 1.23-1.31 s at 16 + 16; 0.70-1.09 s at 10, and no better at 19).
+NICE = 10
 
 
 class RecorderProcess:
@@ -155,6 +162,8 @@ def _logging() -> tuple[int, logging.Formatter | None]:
 def _serve(conn: Connection) -> None:
     """The recorder process: open the recording, then run the calls the monitor sends."""
     name, key, rig, channels, options, url, (level, formatter) = conn.recv()
+    if hasattr(os, "nice"):
+        os.nice(NICE)
     for sig in (signal.SIGINT, signal.SIGTERM):  # the monitor closes the recorder itself
         signal.signal(sig, signal.SIG_IGN)
     handler = logging.StreamHandler()
