@@ -129,6 +129,8 @@ def test_the_table_fits_100_columns_and_says_what_each_ratio_is(dsp_quick):
     lines = text.splitlines()
     assert max(len(line) for line in lines) <= 100, max(lines, key=len)
     assert sum(line.lstrip().startswith("ratio: ") for line in lines) == len(results)
+    assert sum(line.lstrip().startswith("note: ") for line in lines) == sum(
+        bool(r.note) for r in results) > 0
     for r in results:
         if r.target is not None:
             assert re.search(rf"  {re.escape(r.target_label)} +({'ok' if r.ok else 'MISSED'})$",

@@ -29,7 +29,8 @@ def add_parser(sub) -> None:
 
 
 def table(results: list[Result]) -> str:
-    """The results, one row each (a long name or unit wraps), the ratio's meaning below."""
+    """The results, one row each (a long name or unit wraps), the ratio's meaning and the
+    note (how it was measured, the spread of repeats, the load beside it) below."""
     suite = max([len("suite"), *(len(r.suite) for r in results)])
     head = (f"{'suite':<{suite}}  {'benchmark':<{_NAME}}  {'value':>{_VALUE}}  "
             f"{'ratio':>{_RATIO}}  {'target':<{_TARGET}} ")
@@ -47,10 +48,11 @@ def table(results: list[Result]) -> str:
             if i == 0:
                 row += f"  {ratio:>{_RATIO}}  {r.target_label:<{_TARGET}} {mark}"
             lines.append(row.rstrip())
-        if r.ratio_meaning:
-            lines += textwrap.wrap(f"ratio: {r.ratio_meaning}", len(head) - suite - 2,
-                                   initial_indent=" " * (suite + 4),
-                                   subsequent_indent=" " * (suite + 11))
+        for label, text in (("ratio", r.ratio_meaning), ("note", r.note)):
+            if text:
+                lines += textwrap.wrap(f"{label}: {text}", len(head) - suite - 2,
+                                       initial_indent=" " * (suite + 4),
+                                       subsequent_indent=" " * (suite + 6 + len(label)))
     missed = sum(r.ok is False for r in results)
     lines.append(f"{sum(r.ok is not None for r in results)} figures with a target, "
                  f"{missed} missed" + ("" if not missed else
