@@ -51,6 +51,21 @@ def test_learning_ends_after_the_given_stream_time_and_ignores_later_windows():
     assert ln.result().n_windows == 11
 
 
+def test_windows_with_a_non_finite_feature_are_left_out_of_the_statistics():
+    rng = np.random.default_rng(7)
+    t = 0.2 + 0.1 * np.arange(40)
+    peaks = np.exp(0.1 * rng.standard_normal(t.size))
+    clean, gappy = learner(seconds=10.0), learner(seconds=10.0)
+    keep = np.ones(t.size, bool)
+    keep[[3, 17, 30]] = False
+    clean.push(windows(t[keep], peaks[keep]))
+    peaks[~keep] = np.nan  # windows holding a non-finite sample
+    gappy.push(windows(t, peaks))
+    a, b = clean.result(), gappy.result()
+    for name in ("median", "spread", "tail_up", "tail_down"):
+        assert np.allclose(getattr(a, name), getattr(b, name)), name
+
+
 def test_a_bin_learns_across_visits():
     """Windows need not be contiguous: the rig passes through a bin now and then."""
     ln = learner(seconds=0.5, key=(-3, None), label="1264 rpm")

@@ -403,12 +403,12 @@ class BaselineLearner:
         y[:, dead] = 0.0
         # numpy's nan-functions take a slow path cell by cell (ms per channel, while every
         # channel's worker waits its turn); without a NaN the plain ones give the same
-        median, quantile = ((np.nanmedian, np.nanquantile) if np.isnan(y).any() else
-                            (np.median, np.quantile))
-        med = median(y, axis=0)
+        median_of, quantile_of = ((np.nanmedian, np.nanquantile) if np.isnan(y).any() else
+                                  (np.median, np.quantile))
+        med = median_of(y, axis=0)
         dev = y - med
-        spread = _MAD_TO_STD * median(np.abs(dev), axis=0)
-        q_hi, q_lo = quantile(dev, 0.75, axis=0), quantile(dev, 0.25, axis=0)
+        spread = _MAD_TO_STD * median_of(np.abs(dev), axis=0)
+        q_hi, q_lo = quantile_of(dev, 0.75, axis=0), quantile_of(dev, 0.25, axis=0)
         with np.errstate(invalid="ignore"):
             up, down = _tail_scale(dev - q_hi), _tail_scale(q_lo - dev)
         median = np.where(dead, 0.0, np.exp(med))
