@@ -476,6 +476,39 @@ def test_an_on_demand_source_has_no_lag(tmp_path):
     assert (state.lag, state.health) == (0.0, "ok")
 
 
+def test_a_source_running_ahead_of_real_time_is_not_late(tmp_path):
+    """A replay at 1000 x speed brings 100 s of stream in a tenth of a second, as a file that
+    is written all at once does. Each block is judged by the clock as it stood when the block
+    came in, not by the blocks that came after it: they are further ahead of real time, and
+    would put the queued blocks up to a minute behind it."""
+    path = tmp_path / "fast.npz"
+    np.savez(path, vs=np.random.default_rng(2).standard_normal(2_560_000).astype(np.float32))
+    Path(f"{path}.toml").write_text('fs = 25600.0\n[[channels]]\ncolumn = 0\nname = "vs"\n'
+                                    'kind = "vs"\nunits = "m/s2"\n')
+    daemon = Daemon(from_dict({
+        "rig": {"name": "ahead", "state_dir": str(tmp_path / "state")},
+        "thresholds": {"profile": "baseline", "baseline_seconds": 100.0},
+        "health": {"detect_gaps": False},
+        "sources": {"rec": {"driver": "replay", "options": {
+            "path": str(path), "speed": 1000.0, "block_size": 2560}}},
+        "channels": {"vs": {"source": "rec", "levels": 5, "queue_blocks": 2000}},
+    }))
+    health, lags = set(), []
+
+    def watch():
+        (state,) = daemon.rig.channel_states()
+        health.add(state.health)
+        lags.append(state.lag)
+
+    start = time.monotonic()
+    daemon.run(state_interval=0.01, tick=watch)
+    wall = time.monotonic() - start
+    st = daemon.rig.stats["vs"]
+    assert (st.samples, st.dropped_samples) == (2_560_000, 0)
+    assert health == {"ok"}, (health, max(lags))
+    assert max(lags) < wall  # no block waited longer than the whole run took
+
+
 # -- faults in one source leave the others running ---------------------------------------
 
 def ae_recording(tmp_path: Path, corrupt: bool) -> Path:

@@ -172,6 +172,7 @@ class Daemon:
                 for c in wanted:
                     st = rig.stats[c]
                     st.last_block, st.stalled, st.clock = now, False, None
+                    st.dues.clear()
                 self._open.add(name)
                 feeds = {c: specs[c] for c in rig.operating_channels if c in specs}
                 for block in source:
@@ -267,10 +268,12 @@ class Daemon:
             return
         ahead = now - block.t_end  # where this block puts stream time on the wall clock
         st.clock = ahead if st.clock is None else min(st.clock, ahead)
+        st.dues.append((block.seq, st.clock + block.t_end))
         try:
             self.queues[block.channel].put(block, timeout=1.0)
             self._wake(block.channel)
         except queue.Full:
+            st.dues.pop()  # the worker takes only the blocks queued before it
             with self.rig.lock:
                 st.dropped_samples += block.samples.size
             if block.channel not in self._dropping:

@@ -29,6 +29,7 @@ import json
 import logging
 import threading
 import time
+from collections import deque
 from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -101,6 +102,17 @@ def merge(blocks: list[Block], seconds: float = MERGE_SECONDS) -> list[Block]:
     return [r[0] if len(r) == 1 else _joined(r) for r in out]
 
 
+def _due(st: ChannelStats, block: Block) -> float:
+    """When ``block``'s last sample was due, monotonic s: as its source's clock stood when
+    the block came in. A block that came in later and more punctually moves the clock back;
+    judged by that, the blocks before it in the queue would be late after the fact: a file
+    written all at once runs ahead of real time, and the clock falls by its whole length."""
+    due = None
+    while st.dues and st.dues[0][0] <= block.seq:
+        due = st.dues.popleft()[1]
+    return st.clock + block.t_end if due is None else due
+
+
 def _joined(parts: list[Block]) -> BlockRun:
     first = parts[0]
     return BlockRun(first.channel, first.t0, first.fs,
@@ -127,6 +139,9 @@ class ChannelStats:
     # monotonic s minus stream s of the most punctual block of a real-time source since it
     # opened: where stream time stands on the wall clock; None for an on-demand source
     clock: float | None = None
+    # (seq, due) of its queued blocks: when each block's last sample was due, monotonic s, by
+    # the clock as it stood when the block came in
+    dues: deque = field(default_factory=deque)
     lag: float = 0.0  # how late the last block was processed, behind real time, s
     overload: bool = False  # lag beyond [health] max_lag
 
@@ -421,7 +436,7 @@ class RigMonitor:
             st.samples += block.samples.size
             st.t = block.t_end
             if st.clock is not None:
-                self._lag(block.channel, st, done - st.clock - block.t_end)
+                self._lag(block.channel, st, done - _due(st, block))
             state = self._publish(result.alarms)
             if result.points:
                 self.outputs.publish_operating(result.points[-1])
