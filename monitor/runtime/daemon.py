@@ -49,6 +49,7 @@ from monitor.errors import ConfigError, GearwatchError
 from monitor.outputs import Outputs
 
 from .config import Config
+from .handover import Handover
 from .rig import MERGE_SECONDS, RigMonitor, merge
 from .sdnotify import notify, watchdog_interval
 
@@ -99,7 +100,7 @@ class Daemon:
         self.stop_event = threading.Event()
         self.ready = threading.Event()  # kernels compiled: blocks flow, stall clocks run
         self.fatal: BaseException | None = None  # what stopped the daemon; `run` raises it
-        self.queues = {name: queue.Queue(maxsize=ch["queue_blocks"])
+        self.queues = {name: Handover(ch["queue_blocks"])
                        for name, ch in config.channels.items()}
         self._ready: queue.Queue[str] = queue.Queue()  # channels for the pool
         self._queued: set[str] = set()  # channels in `_ready` or at a worker now
@@ -235,12 +236,9 @@ class Daemon:
         """Queue ``item`` for the channel's worker, waiting for room; False once stopped."""
         q = self.queues[channel]
         while not self.stop_event.is_set():
-            try:
-                q.put(item, timeout=0.5)
-            except queue.Full:
-                continue
-            self._wake(channel)
-            return True
+            if q.put(item, timeout=0.5):
+                self._wake(channel)
+                return True
         return False
 
     def _wake(self, channel: str) -> None:
@@ -269,10 +267,9 @@ class Daemon:
         ahead = now - block.t_end  # where this block puts stream time on the wall clock
         st.clock = ahead if st.clock is None else min(st.clock, ahead)
         st.dues.append((block.seq, st.clock + block.t_end))
-        try:
-            self.queues[block.channel].put(block, timeout=1.0)
+        if self.queues[block.channel].put(block, timeout=1.0):
             self._wake(block.channel)
-        except queue.Full:
+        else:
             st.dues.pop()  # the worker takes only the blocks queued before it
             with self.rig.lock:
                 st.dropped_samples += block.samples.size
@@ -296,14 +293,8 @@ class Daemon:
                     return
                 continue
             q = self.queues[channel]
-            items = [q.get_nowait()]  # queued only with a block waiting, and by one worker
-            if self.rig.mergeable(channel):  # what else waits, up to one run
-                while (isinstance(items[-1], Block)
-                       and items[-1].t_end - items[0].t0 < MERGE_SECONDS):
-                    try:
-                        items.append(q.get_nowait())
-                    except queue.Empty:
-                        break
+            # queued only with a block waiting, and by one worker; what else waits, up to a run
+            items = q.take(MERGE_SECONDS if self.rig.mergeable(channel) else 0.0)
             blocks = [b for b in items if isinstance(b, Block)]
             for block in merge(blocks):
                 try:
@@ -317,7 +308,7 @@ class Daemon:
             elif item is _FAULT:
                 self.rig.fault(channel, "source_error")
             with self._queued_lock:
-                if q.empty():
+                if not q:
                     self._queued.discard(channel)
                 else:
                     self._ready.put(channel)  # behind the channels that wait already
@@ -345,9 +336,7 @@ class Daemon:
                 with rig.lock:
                     rig.source_errors[name] = f"not open after {silent:.1f} s"
             for c in quiet:
-                try:
-                    self.queues[c].put_nowait(_FAULT)
-                except queue.Full:  # blocks wait: the worker is behind, not the source
+                if not self.queues[c].put(_FAULT):  # blocks wait: the worker is behind
                     continue
                 self._wake(c)
                 rig.stats[c].stalled = True

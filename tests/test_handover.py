@@ -1,0 +1,54 @@
+"""The hand-over of a channel's blocks from its reader to the workers."""
+
+import threading
+
+import numpy as np
+
+from drivers import Block
+from monitor.runtime.handover import Handover
+
+END = object()
+
+
+def blocks(n: int, seconds: float = 0.01, fs: float = 1000.0) -> list[Block]:
+    size = round(seconds * fs)
+    return [Block("vs", i * seconds, fs, np.zeros(size), i) for i in range(n)]
+
+
+def test_take_gives_one_item_or_a_run_of_blocks_in_order():
+    q = Handover(100)
+    for b in blocks(10):
+        assert q.put(b)
+    assert [b.seq for b in q.take()] == [0]
+    # 0.05 s of stream from block 1 on: blocks 1-5, the last one ending at 0.06 s
+    assert [b.seq for b in q.take(0.05)] == [1, 2, 3, 4, 5]
+    assert [b.seq for b in q.take(1.0)] == [6, 7, 8, 9]
+    assert q.take(1.0) == [] and len(q) == 0
+
+
+def test_a_sentinel_ends_a_run():
+    q = Handover(100)
+    first, second = blocks(2), blocks(4)[2:]
+    for item in (*first, END, *second):
+        q.put(item)
+    assert q.take(1.0)[-1] is END
+    assert [b.seq for b in q.take(1.0)] == [2, 3]
+    q.put(END)
+    assert q.take(1.0) == [END]
+
+
+def test_a_full_handover_refuses_until_a_take_makes_room():
+    q = Handover(2)
+    a, b, c = blocks(3)
+    assert q.put(a) and q.put(b)
+    assert not q.put(c) and not q.put(c, timeout=0.05)
+    assert len(q) == 2
+    put = []
+    waiting = threading.Thread(target=lambda: put.append(q.put(c, timeout=30.0)))
+    waiting.start()
+    waiting.join(timeout=0.2)
+    assert waiting.is_alive()  # it waits for room
+    assert q.take() == [a]
+    waiting.join(timeout=30.0)
+    assert put == [True]
+    assert q.take(1.0) == [b, c]
