@@ -30,12 +30,21 @@ def test_bench_scale_reports_every_figure():
         "rate of 1 AE at 10 MHz + 1 VS as fast as possible, 2 workers on 2 cores",
         "parallel efficiency, 2 workers on 2 cores against 1 on 1, 1 AE at 10 MHz + 1 VS",
         "gain of a second worker on 2 cores, 1 AE at 10 MHz + 1 VS",
-        "serial share of one worker's time, 1 AE at 10 MHz + 1 VS"}
+        "serial share of one worker's time, 1 AE at 10 MHz + 1 VS",
+        "this machine's ceiling: parallel efficiency of the AE pipeline alone at 2 MHz, 2 "
+        "threads on 2 cores against 1 on 1",
+        "this machine's ceiling: parallel efficiency of the AE pipeline alone at 10 MHz, 2 "
+        "threads on 2 cores against 1 on 1"}
     assert all(r["ratio"] is not None for r in results.values())
     assert results["fleet view of 50 rigs: alarms lost or shown twice across a router "
                    "restart"]["value"] == 0
     assert all(r["value"] > 0 for name, r in results.items() if name.startswith("rate"))
     assert all(0 < r["value"] < 100 for name, r in results.items() if name.startswith("serial"))
+    # the pipeline alone, beside each pair of the efficiency it puts in context
+    ceilings = [r for name, r in results.items() if name.startswith("this machine's ceiling")]
+    assert all(r["value"] > 0 and "median of 1" in r["note"] for r in ceilings)
+    assert all("the machine's ceiling beside them" in r["note"] for name, r in results.items()
+               if name.startswith("parallel efficiency"))
     # each run says what the hypervisor took meanwhile, as well as other processes
     assert all("others" in r["note"] and "stolen" in r["note"] for name, r in results.items()
                if name.startswith(("rate", "AE channels")))

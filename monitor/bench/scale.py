@@ -25,6 +25,11 @@ rerun recording features, alarms and states only).
   The **serial share** P is the part of one worker's time spent outside the DSP kernels that
   release the GIL (timed around each kernel call in a run of its own with one worker): a
   second worker can multiply the rate by at most 2 / (1 + P), whatever the machine's load.
+  The **machine's ceiling** is the same efficiency of the DSP pipeline alone, without the
+  GIL in its way (`KERNEL_PUSH` pushes of the AE recording, one pipeline per thread), measured
+  beside each alternating pair: how much of a second core this machine gives work that
+  parallelises perfectly (two cores share their caches, memory bandwidth and, on a virtual
+  machine, the host).
 
 - **Fabric**: `FABRIC_RIGS` rig publishers (each the monitor's own outputs: an alarm journal
   and a Zenoh client session) send features at 10 Hz and alarms in bursts through one Zenoh
@@ -61,6 +66,7 @@ from monitor.detection import health
 from monitor.dsp import dwt, features
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
+from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import Alarm
 from monitor.fleet.state import Fleet
 from monitor.fleet.watch import Watcher, client_config
@@ -79,6 +85,8 @@ MAX_LAG = 1.0  # s behind real time
 TARGET = 16  # AE channels at 2 MHz, with as many VS
 STEP = 2
 CAN_CHANNELS = 16  # what the CAN frames number: a larger rig runs without CAN
+KERNEL_PUSH = 0.2  # s of stream per push of the machine's ceiling (`_pipeline_rate`)
+KERNEL_SECONDS = 2.0  # wall s of each measure of it
 
 
 @dataclass
@@ -144,6 +152,36 @@ def _on_cores(k: int):
         yield len(chosen)
     finally:
         pin(allowed)
+
+
+def _pipeline_rate(ae: Path, ae_fs: float, threads: int) -> float:
+    """Stream s per wall s of ``threads`` AE pipelines (9 levels, ``coefficients``), each in a
+    thread of its own pushing `KERNEL_PUSH` s of the recording at ``ae`` at a time, for
+    `KERNEL_SECONDS`: the DSP alone, whose kernels release the GIL."""
+    x = np.load(ae).astype(np.float64)
+    step = round(KERNEL_PUSH * ae_fs)
+    pushes = [x[i:i + step] for i in range(0, x.size - step + 1, step)]
+    pipes = [ChannelPipeline(ae_fs, levels=9, mode="coefficients") for _ in range(threads)]
+    for pipe in pipes:  # its first windows and buffers before the clock starts
+        pipe.push(pushes[0])
+    done, start = [0] * threads, threading.Barrier(threads + 1)
+    end = [0.0]
+
+    def run(i: int) -> None:
+        start.wait()
+        while time.monotonic() < end[0]:
+            pipes[i].push(pushes[done[i] % len(pushes)])
+            done[i] += 1
+
+    workers = [threading.Thread(target=run, args=(i,)) for i in range(threads)]
+    for w in workers:
+        w.start()
+    t0 = time.monotonic()
+    end[0] = t0 + KERNEL_SECONDS
+    start.wait()
+    for w in workers:
+        w.join()
+    return sum(done) * KERNEL_PUSH / (time.monotonic() - t0)
 
 
 def _alias(path: Path, channel: str) -> Path:
@@ -450,11 +488,16 @@ def run(quick: bool = False) -> list[Result]:
             # workers, cores: alternating, so that load from others weighs on each
             setups = ((1, 1), (1, 2), (2, 2))
             rates: dict[tuple[int, int], list[Run]] = {s: [] for s in setups}
+            ceiling: list[float] = []  # the pipeline alone on 2 cores against 1
             for _ in range(1 if quick else 3):
                 for w, k in setups:
                     with _on_cores(k):
                         rates[w, k].append(_run(folder, m, ae, ae_fs, vs, paced=False,
                                                 workers=w))
+                with _on_cores(1):
+                    alone = _pipeline_rate(ae, ae_fs, 1)
+                with _on_cores(2):
+                    ceiling.append(_pipeline_rate(ae, ae_fs, 2) / alone / 2)
             for (w, k), runs in rates.items():
                 rate = statistics.median(r.rate for r in runs)
                 results.append(Result(
@@ -472,7 +515,16 @@ def run(quick: bool = False) -> list[Result]:
                 0.8 if ae_fs == 2e6 else None,
                 note=f"median of {len(pairs)} alternating pairs: "
                 f"{', '.join(f'{100 * p:.0f} %' for p in pairs)}; two workers use "
-                f"{statistics.median(r.cpu for r in two):.2f} of the 2 cores"))
+                f"{statistics.median(r.cpu for r in two):.2f} of the 2 cores; the machine's "
+                f"ceiling beside them {statistics.median(ceiling) * 100:.0f} %"))
+            results.append(Result(
+                SUITE, f"this machine's ceiling: parallel efficiency of the AE pipeline alone "
+                f"at {ae_fs / 1e6:g} MHz, 2 threads on 2 cores against 1 on 1",
+                100 * statistics.median(ceiling), "%", "twice the rate of one thread on one core",
+                statistics.median(ceiling),
+                note=f"median of {len(ceiling)}, one beside each pair above: "
+                f"{', '.join(f'{100 * c:.0f} %' for c in ceiling)}; GIL-free kernels, "
+                f"{KERNEL_PUSH:g} s pushes, {KERNEL_SECONDS:g} s each"))
             shared = rates[1, 2]
             gains = [b.rate / a.rate for a, b in zip(shared, two, strict=True)]
             cpu = statistics.median(r.cpu for r in shared)
