@@ -155,7 +155,7 @@ class _Channel:
         self.recent: list[tuple[float, np.ndarray]] = []  # last windows' values, oldest first
         self.history = np.full((RECENT, n, len(FEATURES)), np.nan)  # log values, a ring
         self.spread = np.zeros((n, len(FEATURES)))  # the spread the features show now
-        self._next = 0  # ring position of the next independent window
+        self.next = np.zeros(1, np.int64)  # [0]: independent windows taken into `history`
         self.thresholds: Thresholds | None = None  # the limits in force
         self.fixed: Thresholds | None = None  # set_thresholds: the context without a callable
         self.cusum: Cusum | None = None
@@ -207,13 +207,6 @@ class _Channel:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # a band not in yet
             return np.nanmedian(held, axis=1)
-
-    def follow(self, y: np.ndarray) -> None:
-        """Take the log values of an independent window into the spread they show now."""
-        self.history[self._next % RECENT] = y
-        self._next += 1
-        if self._next >= 4:
-            _spread(self.history, self.spread)
 
     @property
     def band_level(self) -> Level:
@@ -292,6 +285,76 @@ def _window_levels(v, judged, measured, c, alert, danger, alert_low, danger_low,
                     on[test, b, f] = off[test, b, f] = 0
 
 
+@nb.njit(cache=True, error_model="numpy")  # a few µs: releasing the GIL would cost more
+def _judge(v, fresh, floor, independent, history, taken, spread, clear, spreads, alert, danger,
+           alert_low, danger_low, level, on, off, on_delay, off_delay, has_cusum, reference,
+           scale_up, scale_down, k, h, total, signal, since, run, count, t, latch, latched,
+           latched_test, level_before, latched_before) -> bool:
+    """Judge one window ``v`` (n_bands, 3) in place on a `_Channel`'s state: its window
+    tests, its CUSUM if it is an ``independent`` window (``has_cusum``; `Cusum.arrays`), its
+    latches; True when a level or a latch moved from ``level_before``/``latched_before``.
+
+    A value not ``fresh``, or not finite, changes nothing (the rise test does not see it); the
+    fall test sees only values above ``floor``. An independent window's log values go into
+    the ring ``history`` (``taken[0]`` windows so far), and from the fourth on into the
+    ``spread`` that narrows ``clear``: ``c = min(clear, exp(-spreads * spread))``.
+    """
+    n_bands, n_features = v.shape
+    judged = np.empty(v.shape, np.bool_)
+    measured = np.empty(v.shape, np.bool_)
+    y = np.empty(v.shape)  # log values, NaN where not judged or not positive
+    for b in range(n_bands):
+        for f in range(n_features):
+            x = v[b, f]
+            judged[b, f] = fresh[b] and np.isfinite(x)
+            measured[b, f] = judged[b, f] and x > floor
+            y[b, f] = np.log(x) if judged[b, f] and x > 0 else np.nan
+    if independent:
+        history[taken[0] % RECENT] = y
+        taken[0] += 1
+        if taken[0] >= 4:
+            _spread(history, spread)
+    c = np.empty(v.shape)
+    for b in range(n_bands):
+        for f in range(n_features):
+            narrow = np.exp(-spreads * spread[b, f])
+            c[b, f] = (np.nan if np.isnan(clear[b, f]) or np.isnan(narrow)  # numpy's minimum
+                       else min(clear[b, f], narrow))
+    _window_levels(v, judged, measured, c, alert, danger, alert_low, danger_low, level, on, off,
+                   on_delay, off_delay)
+    if has_cusum and independent:
+        n = n_bands * n_features
+        z, mask = np.empty((2, n)), np.empty(n, np.bool_)
+        for b in range(n_bands):
+            for f in range(n_features):
+                i = b * n_features + f
+                d = y[b, f] - np.log(reference[b, f])
+                z[0, i] = d / scale_up[b, f]
+                z[1, i] = (d if measured[b, f] else np.nan) / scale_down[b, f]
+                mask[i] = judged[b, f]
+        sequential._update(z, k.reshape(2, n), h.reshape(2, n), total.reshape(2, n),
+                           signal.reshape(2, n), since.reshape(2, n), run.reshape(2, n),
+                           count.reshape(2, n), mask, t)
+        for b in range(n_bands):
+            for f in range(n_features):
+                level[CUSUM_RISE, b, f] = signal[0, b, f]
+                level[CUSUM_FALL, b, f] = signal[1, b, f]
+    moved = False
+    for b in range(n_bands):
+        for f in range(n_features):
+            live = 0
+            for test in range(level.shape[0]):
+                live = max(live, level[test, b, f])
+                moved |= level[test, b, f] != level_before[test, b, f]
+            if latch and live > latched[b, f]:
+                test = 0  # the first test that holds it: window tests before the CUSUM
+                while level[test, b, f] != live:
+                    test += 1
+                latched_test[b, f], latched[b, f] = test, live
+            moved |= latched[b, f] != latched_before[b, f]
+    return moved
+
+
 @nb.njit(cache=True)  # a few µs: releasing the GIL would cost more
 def _spread(history, out):
     """``out[...] =`` the standard deviation of ``history`` (windows, n_bands, 3) over its
@@ -322,6 +385,14 @@ def prepare() -> None:
     z = np.zeros((4, 1, 1), np.int64)
     _window_levels(a, m, m, a, a, a, a, a, z, z.copy(), z.copy(), 1, 1)
     _spread(np.ones((RECENT, 1, 1)), a)
+    i = np.zeros((1, 1), np.int64)
+    for has_cusum in (False, True):
+        _judge(a, np.ones(1, np.bool_), 0.0, True, np.ones((RECENT, 1, 1)), np.zeros(1, np.int64),
+               a.copy(), a, 1.0, a, a, a, a, z.copy(), z.copy(), z.copy(), 1, 1, has_cusum, a, a,
+               a, *Cusum(a, a).arrays, 0.0, True, i.copy(), i.copy(), z, i)
+
+
+_NO_CUSUM = Cusum(np.zeros((1, 1)), np.full((1, 1), np.nan))  # `_judge`'s arrays without one
 
 
 def _bin_label(th: Thresholds) -> str:
@@ -479,29 +550,14 @@ class Detector:
         """Judge one window; ``held``: the channel's level, latched and latched_test arrays
         before it (and before its limits were armed)."""
         th, s = ch.thresholds, ch.settings
-        judged = fresh[:, None] & np.isfinite(v)  # a missing value changes nothing
-        measured = judged & (v > ch.floor)
-        lv = ch.level
-        independent = round(t / ch.hop) % ch.hops_per_window == 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            y = np.where(judged & (v > 0), np.log(v), np.nan)
-        if independent:
-            ch.follow(y)
-        c = np.minimum(th.clear, np.exp(-th.spreads * ch.spread))
-        _window_levels(v, judged, measured, c, th.alert, th.danger, th.alert_low,
-                       th.danger_low, lv, ch.on, ch.off, s.on_delay, s.off_delay)
-        if ch.cusum is not None and independent:
-            d = y - np.log(th.reference)
-            sig_up, sig_down = ch.cusum.update(d / th.scale_up,
-                                               np.where(measured, d, np.nan) / th.scale_down,
-                                               judged, t)
-            lv[CUSUM_RISE], lv[CUSUM_FALL] = sig_up, sig_down
-        if s.latch:
-            raised = ch.live > ch.latched
-            ch.latched_test = np.where(raised, ch.cause(), ch.latched_test)
-            ch.latched = np.maximum(ch.latched, ch.live)
         level, latched, latched_test = held
-        if np.array_equal(lv, level) and np.array_equal(ch.latched, latched):
+        independent = round(t / ch.hop) % ch.hops_per_window == 0
+        cusum = ch.cusum or _NO_CUSUM
+        if not _judge(v, fresh, ch.floor, independent, ch.history, ch.next, ch.spread, th.clear,
+                      float(th.spreads), th.alert, th.danger, th.alert_low, th.danger_low,
+                      ch.level, ch.on, ch.off, s.on_delay, s.off_delay, ch.cusum is not None,
+                      th.reference, th.scale_up, th.scale_down, *cusum.arrays, t, s.latch,
+                      ch.latched, ch.latched_test, level, latched):
             return []  # the usual window: no level moved
         before = _reported(level, latched)
         cause_before = _cause(level, latched, latched_test)

@@ -85,6 +85,12 @@ class Cusum:
                 mask.reshape(-1), float(t))
         return self.signal[0].copy(), self.signal[1].copy()
 
+    @property
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """``k``, ``h`` and the state, each (2, *shape), in `_update`'s order: for a kernel
+        that steps the test itself (`monitor.detection.detector`)."""
+        return self.k, self.h, self.sum, self.signal, self.since, self._run, self._count
+
     def run_mean(self, side: int) -> np.ndarray:
         """Mean standardised sample of each feature's current run (NaN where none): how far,
         on average, the feature has sat off its baseline while the evidence built up;
