@@ -29,6 +29,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
 from monitor.errors import ConfigError
@@ -136,8 +137,31 @@ def _routes(rec: Recording, reader: Reader) -> list[_Route]:
             units = m.units or col.units or "V"
         spec = ChannelSpec(m.name or col.name, kind, col.fs, units, m.sensitivity,
                            m.input_range, m.adc_bits, m.pulses_per_rev)
-        out.append(_Route(k, spec, col.scale * m.scale / (m.sensitivity or 1.0)))
+        out.append(_Route(k, spec, float(col.scale * m.scale / (m.sensitivity or 1.0))))
     return out
+
+
+#: The file dtypes `_scaled` takes as they are; others are converted to float64 first.
+_SCALED = tuple(np.dtype(t) for t in ("float32", "float64", "int16", "int32"))
+
+
+@nb.njit(cache=True)  # holds the GIL: numpy's casts release it for a few µs a block, and
+def _scaled(values, gain):  # each release costs the workers more than the cast
+    """``values`` as float64 samples times ``gain``, and how many of them are not finite
+    (`drivers.Block.n_nonfinite`): the cast, the scaling and the count in one pass."""
+    out = np.empty(values.size)
+    finite = 0
+    for i in range(values.size):
+        out[i] = np.float64(values[i]) * gain
+        finite += abs(out[i]) < np.inf
+    return out, values.size - finite
+
+
+def _samples(values: np.ndarray, gain: float) -> tuple[np.ndarray, int]:
+    """`_scaled` of a chunk's values, whatever their dtype and layout."""
+    if values.dtype not in _SCALED:
+        values = values.astype(np.float64)
+    return _scaled(np.ascontiguousarray(values), gain)
 
 
 class _Pacer:
@@ -248,6 +272,10 @@ class ReplaySource(Source):
                     str(rec.path))
             self._routes.append(routes)
 
+    def prepare(self) -> None:
+        for dtype in _SCALED:
+            _scaled(np.zeros(1, dtype), 1.0)
+
     def _open_reader(self, rec: Recording) -> Reader:
         fs = rec.fs if rec.fs is not None else self.fs
         return open_reader(rec.path, fs=fs)
@@ -282,12 +310,10 @@ class ReplaySource(Source):
                         route = by_column.get(chunk.column)
                         if route is None:
                             continue
-                        x = chunk.values.astype(np.float64)
-                        if route.gain != 1.0:
-                            x *= route.gain
+                        x, bad = _samples(chunk.values, route.gain)
                         name = route.spec.name
                         block = Block(name, base + chunk.t0, route.spec.fs, x, seq[name],
-                                      chunk.new_segment or chunk.column not in started)
+                                      chunk.new_segment or chunk.column not in started, bad)
                         started.add(chunk.column)
                         samples += x.size
                         seq[name] += 1

@@ -14,7 +14,7 @@ from nptdms import ChannelObject, TdmsWriter
 from drivers import G, open_source
 from drivers.base import SourceConfigError, SourceFormatError
 from drivers.manifest import sidecar_path
-from drivers.replay import ReplaySource
+from drivers.replay import ReplaySource, _samples
 
 FS = 1000.0
 SIGNAL = np.sin(2 * np.pi * 37.0 * np.arange(2500) / FS) * 3.0
@@ -198,3 +198,18 @@ def test_a_recording_of_no_samples_is_an_error_not_an_empty_replay(tmp_path):
     (tmp_path / "e.csv").write_text("# fs = 1000\nvs\n")
     with pytest.raises(SourceFormatError, match=r"e.csv, line 3: no samples"):
         list(ReplaySource(tmp_path / "e.csv"))
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64", "int16", "int32", "uint8", "float16"])
+def test_a_chunk_becomes_float64_samples_scaled_with_its_non_finite_ones_counted(dtype):
+    rng = np.random.default_rng(3)
+    table = (100 * rng.standard_normal((50, 2))).astype(dtype)  # two columns: strided
+    if np.dtype(dtype).kind == "f":
+        table[[4, 9, 30], 1] = [np.nan, np.inf, -np.inf]
+    for column in (0, 1):
+        values = table[:, column]
+        x, bad = _samples(values, 0.25)
+        assert x.dtype == np.float64
+        np.testing.assert_array_equal(x, values.astype(np.float64) * 0.25)
+        assert bad == np.count_nonzero(~np.isfinite(values.astype(np.float64)))
+    assert _samples(table[:, 1], 1.0)[1] == (3 if np.dtype(dtype).kind == "f" else 0)
