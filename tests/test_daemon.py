@@ -417,17 +417,17 @@ def slow_recording(path: Path, fs: float = 200_000.0) -> Path:
 
 
 def test_a_channel_slower_than_real_time_is_overloaded_until_it_catches_up(tmp_path, caplog):
-    """Judging 20 000 windows a second costs the worker more than a second: a real-time
-    replay falls behind, and catches up in the pause of the recording."""
+    """Judging 100 000 windows a second costs the worker some 2.5 s here: a real-time replay
+    falls behind (1.4 s at most here), and catches up in the pause of the recording."""
     bus = f"gw-lag-{os.getpid()}"
     daemon = Daemon(from_dict({
         "rig": {"name": "lag", "state_dir": str(tmp_path / "state")},
         "thresholds": {"profile": "baseline", "baseline_seconds": 0.1},
-        "health": {"max_lag": 0.5, "detect_gaps": False},
+        "health": {"max_lag": 0.25, "detect_gaps": False},
         "sources": {"rec": {"driver": "replay", "options": {
             "path": str(slow_recording(tmp_path / "slow.csv")), "speed": 1.0,
             "block_size": 2000}}},
-        "channels": {"vs": {"source": "rec", "levels": 1, "window": 5e-5, "hop": 5e-5,
+        "channels": {"vs": {"source": "rec", "levels": 1, "window": 5e-5, "hop": 1e-5,
                             "queue_blocks": 1000}},
         "outputs": {"can": {"interface": "virtual", "channel": bus, "cycle": 0.05}},
     }), stall_seconds=60.0)  # the pause is no stall here
@@ -455,7 +455,7 @@ def test_a_channel_slower_than_real_time_is_overloaded_until_it_catches_up(tmp_p
         thread.join(timeout=30)
     assert not thread.is_alive()
     assert health == ["ok", "overload", "ok"], health
-    assert max(lags) > 0.5 and lags[-1] < 0.5
+    assert max(lags) > 0.25 and lags[-1] < 0.25, (max(lags), lags[-1])
     assert "overload" in on_bus  # the CAN state frame, decoded with the shipped DBC
     lines = [r for r in caplog.records if "max_lag" in r.getMessage()]
     assert [r.levelname for r in lines] == ["WARNING", "INFO"], [r.getMessage() for r in lines]
