@@ -175,10 +175,6 @@ class _Channel:
         self.latched_test = np.zeros(shape[1:], dtype=np.int64)  # which test a latch held
 
     @property
-    def live(self) -> np.ndarray:
-        return self.level.max(axis=0)
-
-    @property
     def reported(self) -> np.ndarray:
         return _reported(self.level, self.latched)
 
@@ -379,13 +375,9 @@ def _spread(history, out):
 
 
 def prepare() -> None:
-    """Compile the detector's kernels, its CUSUM's too (or load them from numba's cache)."""
-    sequential.prepare()
-    a, m = np.ones((1, 1)), np.ones((1, 1), np.bool_)
-    z = np.zeros((4, 1, 1), np.int64)
-    _window_levels(a, m, m, a, a, a, a, a, z, z.copy(), z.copy(), 1, 1)
-    _spread(np.ones((RECENT, 1, 1)), a)
-    i = np.zeros((1, 1), np.int64)
+    """Compile the detector's window kernel, and with it the kernels it calls (or load them
+    from numba's cache)."""
+    a, z, i = np.ones((1, 1)), np.zeros((4, 1, 1), np.int64), np.zeros((1, 1), np.int64)
     for has_cusum in (False, True):
         _judge(a, np.ones(1, np.bool_), 0.0, True, np.ones((RECENT, 1, 1)), np.zeros(1, np.int64),
                a.copy(), a, 1.0, a, a, a, a, z.copy(), z.copy(), z.copy(), 1, 1, has_cusum, a, a,

@@ -151,7 +151,3 @@ def _update(z, k, h, total, signal, since, run, count, mask, t):
                 signal[side, i] = False
             total[side, i] = new
 
-
-def prepare() -> None:
-    """Compile the CUSUM's kernel (or load it from numba's cache)."""
-    Cusum(np.zeros(1), np.ones(1)).update(np.zeros(1), np.zeros(1))
