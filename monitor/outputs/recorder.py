@@ -29,6 +29,7 @@ import sys
 import threading
 import time
 from multiprocessing.connection import Connection
+from multiprocessing.reduction import ForkingPickler
 
 from .base import OutputContext, OutputError
 
@@ -38,6 +39,9 @@ START_TIMEOUT = 60.0  # s for the recorder to import rerun and open its sinks
 # Each send costs the monitor a wait for the interpreter's lock after the write: a batch pays
 # it once for many calls.
 BATCH_CALLS = 256
+# Pickle protocol of the batches: numpy pickles an array 5x faster in protocol 5 than in 4,
+# `Connection.send`'s own (44 -> 9 us for a call of two 900-point series); `recv` reads both.
+PROTOCOL = 5
 BATCH_SECONDS = 0.25
 CLOSE_TIMEOUT = 120.0  # s for it to flush and close its recording
 # Niceness added to the recorder's. At 16 + 16 channels it takes half a core; at the same
@@ -112,7 +116,7 @@ class RecorderProcess:
         """Send the calls held (with the lock held)."""
         calls, self._calls = self._calls, []
         try:
-            self._conn.send(calls)
+            self._conn.send_bytes(ForkingPickler.dumps(calls, PROTOCOL))
             return True
         except (OSError, EOFError):
             self._ended = True
