@@ -6,6 +6,7 @@ import numpy as np
 
 from drivers import Block
 from monitor.runtime.handover import Handover
+from monitor.runtime.rig import merge
 
 END = object()
 
@@ -24,6 +25,19 @@ def test_take_gives_one_item_or_a_run_of_blocks_in_order():
     assert [b.seq for b in q.take(0.05)] == [1, 2, 3, 4, 5]
     assert [b.seq for b in q.take(1.0)] == [6, 7, 8, 9]
     assert q.take(1.0) == [] and len(q) == 0
+
+
+def test_a_run_and_its_merge_agree_on_its_length_whatever_the_rounding():
+    # 10 ms blocks of a 2 MHz channel timed as a replay times them: 20 of them span 0.2 s
+    # give or take a rounding error, whichever block they start from; a run of 0.2 s is all
+    # 20, merged into one block
+    for start in range(100):
+        q = Handover(100)
+        for i in range(start, start + 30):
+            q.put(Block("ae", 4.0 + i * 20_000 / 2e6, 2e6, np.zeros(20_000), i))
+        run = q.take(0.2)
+        assert len(run) == 20, start
+        assert len(merge(run, 0.2)) == 1, start
 
 
 def test_a_sentinel_ends_a_run():

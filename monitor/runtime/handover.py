@@ -8,6 +8,13 @@ from collections import deque
 from drivers import Block
 
 
+def within(first: Block, last: Block, seconds: float) -> bool:
+    """Whether the blocks from ``first`` to ``last`` span at most ``seconds`` of stream, to half
+    a sample: their times are sums of floats, and 20 blocks of 10 ms may span 0.2 s plus or
+    minus a rounding error."""
+    return last.t_end - first.t0 <= seconds + 0.5 / last.fs
+
+
 class Handover:
     """A bounded FIFO of a channel's blocks and sentinels, as `queue.Queue` but taken a run at
     a time.
@@ -41,16 +48,18 @@ class Handover:
             return True
 
     def take(self, seconds: float = 0.0) -> list:
-        """The oldest item and, while they are blocks that span less than ``seconds`` of
-        stream together, the blocks after it (a sentinel ends the run); empty if none waits."""
+        """The oldest item and, while they are blocks that span at most ``seconds`` of stream
+        together (`within`), the blocks after it (a sentinel ends the run); empty if none
+        waits."""
         with self._room:
             items = self._items
             if not items:
                 return []
             run = [items.popleft()]
             first = run[0]
-            while (items and isinstance(run[-1], Block)
-                   and run[-1].t_end - first.t0 < seconds):
+            while items and isinstance(run[-1], Block):
+                if isinstance(items[0], Block) and not within(first, items[0], seconds):
+                    break
                 run.append(items.popleft())
             self._room.notify()
             return run

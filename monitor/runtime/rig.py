@@ -53,6 +53,7 @@ from monitor.outputs import Journal, Outputs
 
 from .channel import ChannelMonitor, ChannelResult
 from .config import Config
+from .handover import within
 
 log = logging.getLogger(__name__)
 
@@ -95,7 +96,7 @@ def merge(blocks: list[Block], seconds: float = MERGE_SECONDS) -> list[Block]:
         run = out[-1] if out else None
         if (run is None or b.new_segment or b.fs != run[-1].fs
                 or abs(b.t0 - run[-1].t_end) > 0.5 / b.fs
-                or b.t_end - run[0].t0 > seconds):
+                or not within(run[0], b, seconds)):
             out.append([b])
         else:
             run.append(b)
