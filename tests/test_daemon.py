@@ -509,6 +509,49 @@ def test_a_source_running_ahead_of_real_time_is_not_late(tmp_path):
     assert max(lags) < wall  # no block waited longer than the whole run took
 
 
+@pytest.mark.parametrize("realtime", [False, True])
+def test_on_demand_sources_are_read_in_turns(tmp_path, realtime):
+    """Replays as fast as they are taken are read one at a time, each reader holding the
+    interpreter's lock while it reads; real-time sources are read side by side."""
+    sources = {}
+    for i in range(3):
+        path = tmp_path / f"vs{i}.npz"
+        np.savez(path, vs=np.zeros(25_600, np.float32))
+        Path(f"{path}.toml").write_text(f'fs = 25600.0\n[[channels]]\ncolumn = 0\n'
+                                        f'name = "vs{i}"\nkind = "vs"\nunits = "m/s2"\n')
+        sources[f"rec{i}"] = {"driver": "replay", "options": {
+            "path": str(path), "block_size": 1280, "speed": 50.0 if realtime else None}}
+    daemon = Daemon(from_dict({
+        "rig": {"name": "turns", "state_dir": str(tmp_path / "state")},
+        "thresholds": {"profile": "baseline", "baseline_seconds": 100.0},
+        "sources": sources,
+        "channels": {f"vs{i}": {"source": f"rec{i}", "levels": 3} for i in range(3)},
+    }))
+    lock, reading, most = threading.Lock(), [0], [0]
+
+    def counted(blocks):
+        def read():
+            inner = blocks()
+            while True:
+                with lock:
+                    reading[0] += 1
+                    most[0] = max(most[0], reading[0])
+                time.sleep(0.002)  # a slow read: the other readers run meanwhile
+                block = next(inner, None)
+                with lock:
+                    reading[0] -= 1
+                if block is None:
+                    return
+                yield block
+        return read
+
+    for source in daemon._sources.values():
+        source._blocks = counted(source._blocks)
+    assert daemon.run() == 0
+    assert sum(st.blocks for st in daemon.rig.stats.values()) == 3 * 20
+    assert most[0] > 1 if realtime else most[0] == 1
+
+
 # -- faults in one source leave the others running ---------------------------------------
 
 def ae_recording(tmp_path: Path, corrupt: bool) -> Path:

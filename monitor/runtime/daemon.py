@@ -1,7 +1,9 @@
 """The monitor daemon: a `monitor.runtime.rig.RigMonitor` fed by threads.
 
 One reader thread per source opens it, sets its channels up and hands their blocks to each
-channel's bounded queue; a pool of worker threads, one per core by default, runs the DSP and
+channel's bounded queue (the readers of on-demand sources, replays and simulations that give
+blocks as fast as they are taken, read in turns: each holds the interpreter's lock while it
+reads, and many of them waiting for it beside the workers kept the workers waiting); a pool of worker threads, one per core by default, runs the DSP and
 the detector; the main thread retries undelivered alarms, publishes channel states, feeds the
 systemd watchdog and watches the sources. SIGTERM and SIGINT stop it cleanly, flushing every
 output.
@@ -110,6 +112,7 @@ class Daemon:
                         for name in config.sources}
         self._open: set[str] = set()  # sources open and set up
         self._dropping: set[str] = set()  # channels losing blocks now
+        self._reading = threading.Lock()  # the turn of the on-demand sources' readers
         # Built now so that bad driver options stop the start with a clear message.
         self._sources: dict[str, Source] = {
             name: self._build_source(name, t) for name, t in config.sources.items()}
@@ -176,7 +179,7 @@ class Daemon:
                     st.dues.clear()
                 self._open.add(name)
                 feeds = {c: specs[c] for c in rig.operating_channels if c in specs}
-                for block in source:
+                for block in source if source.realtime else self._in_turn(source):
                     if self.stop_event.is_set():
                         break
                     if block.channel in self.queues:
@@ -208,6 +211,18 @@ class Daemon:
                 wait = min(wait * 2, 30.0)
         for c in wanted:
             self._put(c, _END)
+
+    def _in_turn(self, source: Source):
+        """The blocks of an on-demand source, read by one such source's reader at a time:
+        the others wait for the turn off the interpreter's lock, not for the lock beside the
+        workers."""
+        blocks = iter(source)
+        while True:
+            with self._reading:
+                block = next(blocks, None)
+            if block is None:
+                return
+            yield block
 
     def _set_up(self, name: str, source: Source, wanted: list[str]) -> dict:
         """The open source's channel specs, once every channel configured on it has its
