@@ -3,10 +3,10 @@
 One reader thread per source opens it, sets its channels up and hands their blocks to each
 channel's bounded queue (the readers of on-demand sources, replays and simulations that give
 blocks as fast as they are taken, read in turns: each holds the interpreter's lock while it
-reads, and many of them waiting for it beside the workers kept the workers waiting); a pool of worker threads, one per core by default, runs the DSP and
-the detector; the main thread retries undelivered alarms, publishes channel states, feeds the
-systemd watchdog and watches the sources. SIGTERM and SIGINT stop it cleanly, flushing every
-output.
+reads, and many of them waiting for it beside the workers kept the workers waiting); a pool
+of worker threads, one per core by default, runs the DSP and the detector; the main thread
+retries undelivered alarms, publishes channel states, feeds the systemd watchdog and watches
+the sources. SIGTERM and SIGINT stop it cleanly, flushing every output.
 
 Workers: a channel with blocks waiting is queued once for the pool; the worker that takes it
 runs its next block, then queues it again behind the others if more wait. So a channel's
