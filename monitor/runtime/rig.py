@@ -34,6 +34,7 @@ from contextlib import ExitStack
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
 from drivers import Block, ChannelSpec
@@ -114,10 +115,19 @@ def _due(st: ChannelStats, block: Block) -> float:
     return st.clock + block.t_end if due is None else due
 
 
+@nb.njit(cache=True)  # holds the GIL: numpy's copy of a part lets go of it, and waits for it
+def _copy(out, start, part):  # again while the other worker runs Python, for every part
+    out[start:start + part.size] = part
+
+
 def _joined(parts: list[Block]) -> BlockRun:
     first = parts[0]
-    return BlockRun(first.channel, first.t0, first.fs,
-                    np.concatenate([p.samples for p in parts]), parts[-1].seq,
+    samples = np.empty(sum(p.samples.size for p in parts))
+    start = 0
+    for p in parts:
+        _copy(samples, start, p.samples)
+        start += p.samples.size
+    return BlockRun(first.channel, first.t0, first.fs, samples, parts[-1].seq,
                     first.new_segment, sum(p.n_nonfinite for p in parts), tuple(parts))
 
 
@@ -308,6 +318,7 @@ class RigMonitor:
         ChannelHealth(_WARM_FS, 1.0, 1e-3).update_run(np.zeros(16), np.array([0, 8, 16]),
                                                       [0.0, 0.008])
         prepare_detector()
+        _copy(np.zeros(2), 1, np.zeros(1))
         self.outputs.prepare()
 
     def channel(self, spec: ChannelSpec) -> ChannelMonitor:
