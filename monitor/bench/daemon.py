@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import statistics
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -125,13 +126,17 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
     daemon._enqueue = acquired
     # CPU s (the rerun recorder's with the monitor's), wall s: each second past warm-up
     marks: list[tuple[float, float]] = []
+    # Both workers mark: without the lock they could mark the same second twice, a
+    # share over a few ms of wall time, as much as the cores ran then (up to a whole core)
+    marking = threading.Lock()
 
     def timed(block, spec):
         result = handle(block, spec)
         if block.t_end >= WARM_UP:  # compiled kernels loaded, baseline learned
-            now = time.perf_counter()
-            if not marks or now - marks[-1][1] >= 1.0:
-                marks.append((cpu_seconds(), now))
+            with marking:
+                now = time.perf_counter()
+                if not marks or now - marks[-1][1] >= 1.0:
+                    marks.append((cpu_seconds(), now))
         return result
 
     daemon.rig.handle = timed
