@@ -145,23 +145,35 @@ def _routes(rec: Recording, reader: Reader) -> list[_Route]:
 _SCALED = tuple(np.dtype(t) for t in ("float32", "float64", "int16", "int32"))
 
 
-@nb.njit(cache=True)  # holds the GIL: numpy's casts release it for a few µs a block, and
-def _scaled(values, gain):  # each release costs the workers more than the cast
-    """``values`` as float64 samples times ``gain``, and how many of them are not finite
-    (`drivers.Block.n_nonfinite`): the cast, the scaling and the count in one pass."""
+#: Stream time a replay reads and scales at once, s, and at most this many samples of a
+#: channel (16 MiB as float64): its blocks are views of the one array, so a consumer that
+#: joins consecutive blocks again (the monitor's runs) needs no copy.
+READ_SECONDS = 1.0
+READ_SAMPLES = 1 << 21
+
+
+@nb.njit(cache=True, nogil=True)
+def _scaled(values, gain, block_size):
+    """``values`` as float64 samples times ``gain``, and how many of them are not finite in
+    each block of ``block_size`` (`drivers.Block.n_nonfinite`): the cast, the scaling and
+    the counts in one pass."""
     out = np.empty(values.size)
-    finite = 0
-    for i in range(values.size):
-        out[i] = np.float64(values[i]) * gain
-        finite += abs(out[i]) < np.inf
-    return out, values.size - finite
+    bad = np.zeros(max(1, -(-values.size // block_size)), np.int64)  # 0 samples: 1 block
+    for b in range(bad.size):
+        finite = 0
+        stop = min(values.size, (b + 1) * block_size)
+        for i in range(b * block_size, stop):
+            out[i] = np.float64(values[i]) * gain
+            finite += abs(out[i]) < np.inf
+        bad[b] = stop - b * block_size - finite
+    return out, bad
 
 
-def _samples(values: np.ndarray, gain: float) -> tuple[np.ndarray, int]:
+def _samples(values: np.ndarray, gain: float, block_size: int) -> tuple[np.ndarray, np.ndarray]:
     """`_scaled` of a chunk's values, whatever their dtype and layout."""
     if values.dtype not in _SCALED:
         values = values.astype(np.float64)
-    return _scaled(np.ascontiguousarray(values), gain)
+    return _scaled(np.ascontiguousarray(values), gain, block_size)
 
 
 class _Pacer:
@@ -274,7 +286,7 @@ class ReplaySource(Source):
 
     def prepare(self) -> None:
         for dtype in _SCALED:
-            _scaled(np.zeros(1, dtype), 1.0)
+            _scaled(np.zeros(1, dtype), 1.0, 1)
 
     def _open_reader(self, rec: Recording) -> Reader:
         fs = rec.fs if rec.fs is not None else self.fs
@@ -305,21 +317,27 @@ class ReplaySource(Source):
                 self.timeline.append(span)
                 end, samples = base, 0
                 self._reader = self._open_reader(rec)
+                size = self.block_size
+                fs = max((r.spec.fs for r in routes), default=0.0)
+                rows = size * max(1, int(min(READ_SECONDS * fs, READ_SAMPLES) // size))
                 try:
-                    for chunk in self._reader.chunks(self.block_size):
+                    for chunk in self._reader.chunks(rows):
                         route = by_column.get(chunk.column)
                         if route is None:
                             continue
-                        x, bad = _samples(chunk.values, route.gain)
-                        name = route.spec.name
-                        block = Block(name, base + chunk.t0, route.spec.fs, x, seq[name],
-                                      chunk.new_segment or chunk.column not in started, bad)
+                        x, bad = _samples(chunk.values, route.gain, size)
+                        name, rate = route.spec.name, route.spec.fs
+                        fresh = chunk.new_segment or chunk.column not in started
                         started.add(chunk.column)
                         samples += x.size
-                        seq[name] += 1
-                        end = max(end, block.t_end)
-                        pacer.wait(block.t_end)
-                        yield block
+                        for i in range(bad.size):
+                            block = Block(name, base + chunk.t0 + i * size / rate, rate,
+                                          x[i * size:(i + 1) * size], seq[name],
+                                          fresh and i == 0, int(bad[i]))
+                            seq[name] += 1
+                            end = max(end, block.t_end)
+                            pacer.wait(block.t_end)
+                            yield block
                 finally:
                     self._close()
                 if samples == 0:

@@ -115,6 +115,22 @@ def test_loop_restarts_with_increasing_time(tmp_path):
     assert [b.new_segment for b in blocks] == [True, False, False, True, False, False, True]
 
 
+def test_the_blocks_of_one_read_are_views_of_one_array(tmp_path):
+    # a second of stream is read and scaled at once: the monitor joins a run of its blocks
+    # without a copy (`monitor.runtime.rig.merge`)
+    path = tmp_path / "a.npy"
+    np.save(path, np.arange(2500, dtype=np.float32))
+    with ReplaySource(path, fs=1000.0, block_size=100) as src:
+        blocks = list(src)
+    assert [b.samples.size for b in blocks] == [100] * 25
+    assert [b.t0 for b in blocks[9:12]] == pytest.approx([0.9, 1.0, 1.1])
+    assert [b.new_segment for b in blocks].count(True) == 1
+    reads = [blocks[0].samples.base, blocks[10].samples.base, blocks[20].samples.base]
+    assert len({id(r) for r in reads}) == 3
+    assert all(b.samples.base is reads[b.seq // 10] for b in blocks)
+    np.testing.assert_array_equal(np.concatenate([b.samples for b in blocks]), np.arange(2500))
+
+
 def test_channel_selection_and_non_finite_pass_through(tmp_path):
     path = tmp_path / "two.csv"
     path.write_text("# fs = 10\na,b\n1,nan\n2,inf\n3,4\n")
@@ -201,15 +217,19 @@ def test_a_recording_of_no_samples_is_an_error_not_an_empty_replay(tmp_path):
 
 
 @pytest.mark.parametrize("dtype", ["float32", "float64", "int16", "int32", "uint8", "float16"])
-def test_a_chunk_becomes_float64_samples_scaled_with_its_non_finite_ones_counted(dtype):
+def test_a_chunk_becomes_float64_samples_scaled_with_the_non_finite_ones_of_each_block_counted(
+        dtype):
     rng = np.random.default_rng(3)
     table = (100 * rng.standard_normal((50, 2))).astype(dtype)  # two columns: strided
     if np.dtype(dtype).kind == "f":
         table[[4, 9, 30], 1] = [np.nan, np.inf, -np.inf]
     for column in (0, 1):
         values = table[:, column]
-        x, bad = _samples(values, 0.25)
+        x, bad = _samples(values, 0.25, 20)  # blocks of 20, 20 and 10 samples
         assert x.dtype == np.float64
         np.testing.assert_array_equal(x, values.astype(np.float64) * 0.25)
-        assert bad == np.count_nonzero(~np.isfinite(values.astype(np.float64)))
-    assert _samples(table[:, 1], 1.0)[1] == (3 if np.dtype(dtype).kind == "f" else 0)
+        finite = np.isfinite(values.astype(np.float64))
+        assert bad.tolist() == [np.count_nonzero(~finite[i:i + 20]) for i in (0, 20, 40)]
+    assert _samples(table[:, 1], 1.0, 20)[1].tolist() == (
+        [2, 1, 0] if np.dtype(dtype).kind == "f" else [0, 0, 0])
+    assert _samples(table[:0, 1], 1.0, 20)[1].tolist() == [0]  # no samples: one empty block

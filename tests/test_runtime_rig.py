@@ -1,4 +1,5 @@
-"""`monitor.runtime.rig.RigMonitor`: the detector state file it keeps beside the journal."""
+"""`monitor.runtime.rig`: the runs of blocks it joins, and the detector state file
+`RigMonitor` keeps beside the journal."""
 
 import json
 
@@ -6,9 +7,21 @@ import numpy as np
 
 from drivers import Block, ChannelSpec
 from monitor.runtime.config import from_dict
-from monitor.runtime.rig import RigMonitor
+from monitor.runtime.rig import RigMonitor, merge
 
 FS = 10_000.0
+
+
+def test_a_run_of_blocks_that_lie_one_after_the_other_in_one_array_is_a_view_of_it():
+    x = np.arange(100.0)
+    (run,) = merge([Block("a", i / 100, 1000.0, x[10 * i:10 * i + 10], i) for i in range(10)])
+    assert np.shares_memory(run.samples, x)
+    np.testing.assert_array_equal(run.samples, x)
+    # the same stream from blocks apart in the array, or each an array of its own: a copy
+    for parts in ([x[20 * i:20 * i + 10] for i in range(5)], [x[:10].copy() for _ in range(5)]):
+        (run,) = merge([Block("a", i / 100, 1000.0, p, i) for i, p in enumerate(parts)])
+        assert not np.shares_memory(run.samples, x)
+        np.testing.assert_array_equal(run.samples, np.concatenate(parts))
 
 
 def rig(state) -> RigMonitor:

@@ -120,13 +120,36 @@ def _copy(out, start, part):  # again while the other worker runs Python, for ev
     out[start:start + part.size] = part
 
 
+def _address(a: np.ndarray) -> int:
+    return a.__array_interface__["data"][0]
+
+
+def _adjoining(parts: list[Block]) -> np.ndarray | None:
+    """The parts' samples as one view, when they lie one after the other in one array (a
+    replay reads many blocks at once: `drivers.replay.READ_SECONDS`); else None."""
+    buffer = parts[0].samples.base
+    if not (isinstance(buffer, np.ndarray) and buffer.ndim == 1
+            and buffer.dtype == np.float64 and buffer.flags.c_contiguous):
+        return None
+    start = at = _address(parts[0].samples)
+    for p in parts:
+        if p.samples.base is not buffer or _address(p.samples) != at or (
+                p.samples.size > 1 and p.samples.strides[0] != buffer.itemsize):
+            return None
+        at += p.samples.nbytes
+    first = (start - _address(buffer)) // buffer.itemsize
+    return buffer[first:first + (at - start) // buffer.itemsize]
+
+
 def _joined(parts: list[Block]) -> BlockRun:
     first = parts[0]
-    samples = np.empty(sum(p.samples.size for p in parts))
-    start = 0
-    for p in parts:
-        _copy(samples, start, p.samples)
-        start += p.samples.size
+    samples = _adjoining(parts)
+    if samples is None:
+        samples = np.empty(sum(p.samples.size for p in parts))
+        start = 0
+        for p in parts:
+            _copy(samples, start, p.samples)
+            start += p.samples.size
     return BlockRun(first.channel, first.t0, first.fs, samples, parts[-1].seq,
                     first.new_segment, sum(p.n_nonfinite for p in parts), tuple(parts))
 
