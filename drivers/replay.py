@@ -2,10 +2,11 @@
 
 Formats, by suffix: ``.wav`` (PCM 16/24/32, float), ``.csv``, ``.npy``/``.npz``, ``.tdms``,
 ``.uff``/``.unv`` (type 58) and AEwin ``.dta`` (each waveform a segment); see
-`drivers.formats`. Files are read in blocks, so one larger than memory replays in bounded
-memory. A sidecar ``<file>.toml`` or a manifest ``.toml`` listing several files gives what a
-file lacks (sampling rate, channel names, kinds, units, sensitivity) and the labels of what
-it shows (`drivers.manifest`).
+`drivers.formats`. Files are read a second of stream at a time (`READ_SECONDS`), so one
+larger than memory replays in bounded memory; the blocks of a read are views of one array.
+A sidecar ``<file>.toml`` or a manifest ``.toml`` listing several files gives what a file
+lacks (sampling rate, channel names, kinds, units, sensitivity) and the labels of what it
+shows (`drivers.manifest`).
 
 Stream time: the first recording starts at its own file time (0 s for most formats); each
 further recording, and each pass when looping, starts where the previous one ended. Every
@@ -317,7 +318,7 @@ class ReplaySource(Source):
                 self.timeline.append(span)
                 end, samples = base, 0
                 self._reader = self._open_reader(rec)
-                size = self.block_size
+                size, whole = self.block_size, self._reader.whole
                 fs = max((r.spec.fs for r in routes), default=0.0)
                 rows = size * max(1, int(min(READ_SECONDS * fs, READ_SAMPLES) // size))
                 try:
@@ -325,14 +326,15 @@ class ReplaySource(Source):
                         route = by_column.get(chunk.column)
                         if route is None:
                             continue
-                        x, bad = _samples(chunk.values, route.gain, size)
+                        step = max(chunk.values.size, 1) if whole else size
+                        x, bad = _samples(chunk.values, route.gain, step)
                         name, rate = route.spec.name, route.spec.fs
                         fresh = chunk.new_segment or chunk.column not in started
                         started.add(chunk.column)
                         samples += x.size
                         for i in range(bad.size):
-                            block = Block(name, base + chunk.t0 + i * size / rate, rate,
-                                          x[i * size:(i + 1) * size], seq[name],
+                            block = Block(name, base + chunk.t0 + i * step / rate, rate,
+                                          x[i * step:(i + 1) * step], seq[name],
                                           fresh and i == 0, int(bad[i]))
                             seq[name] += 1
                             end = max(end, block.t_end)

@@ -176,7 +176,7 @@ def test_aewin_file_replays_waveforms_as_segments(shared_data):
     path = shared_data / "mistras-dta" / "210527-CH1-15.DTA"
     with np.load(shared_data / "mistras-dta" / "210527-CH1-15.npz") as ref:
         wfm = ref["wfm"]
-    with ReplaySource(path, channels=["ae5", "ae7"]) as src:
+    with ReplaySource(path, channels=["ae5", "ae7"], block_size=100) as src:  # never split
         assert {c.kind for c in src.channels} == {"ae"}
         blocks = list(src)
     expect = [w for w in wfm if w["CH"] in (5, 7)]

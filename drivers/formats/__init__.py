@@ -98,6 +98,8 @@ class Reader(abc.ABC):
 
     #: The file's channels, in the order `Chunk.column` indexes them.
     columns: tuple[Column, ...] = ()
+    #: Whether each chunk is a whole record, whatever ``block_size`` (an AE hit's waveform).
+    whole = False
 
     def __init__(self, path: str | Path):
         self.path = Path(path)

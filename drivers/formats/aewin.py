@@ -439,6 +439,8 @@ class DTAReader(Reader):
         Where the bytes come from; default: the file read in 1 MiB pieces.
     """
 
+    whole = True
+
     def __init__(self, path: str | Path, fs: float | None = None, on_record=None,
                  pieces: Iterator[bytes] | None = None):
         super().__init__(path)

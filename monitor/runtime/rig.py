@@ -126,19 +126,28 @@ def _address(a: np.ndarray) -> int:
 
 def _adjoining(parts: list[Block]) -> np.ndarray | None:
     """The parts' samples as one view, when they lie one after the other in one array (a
-    replay reads many blocks at once: `drivers.replay.READ_SECONDS`); else None."""
+    replay reads many blocks at once: `drivers.replay.READ_SECONDS`); else None.
+
+    Parts that follow on in time, each contiguous in the same array, lie one after the
+    other when the first's start and the last's end are as far apart as their samples: a
+    gap or an overlap between two of them moves the last one, and only a gap and an overlap
+    of the same size, which a source of the stream in order never makes, would cancel. So
+    only the first and the last part's addresses are taken (1.5 µs each)."""
     buffer = parts[0].samples.base
     if not (isinstance(buffer, np.ndarray) and buffer.ndim == 1
             and buffer.dtype == np.float64 and buffer.flags.c_contiguous):
         return None
-    start = at = _address(parts[0].samples)
+    size = 0
     for p in parts:
-        if p.samples.base is not buffer or _address(p.samples) != at or (
-                p.samples.size > 1 and p.samples.strides[0] != buffer.itemsize):
+        if p.samples.base is not buffer or (p.samples.size > 1
+                                            and p.samples.strides[0] != buffer.itemsize):
             return None
-        at += p.samples.nbytes
+        size += p.samples.size
+    start = _address(parts[0].samples)
+    if _address(parts[-1].samples) + parts[-1].samples.nbytes - start != size * buffer.itemsize:
+        return None
     first = (start - _address(buffer)) // buffer.itemsize
-    return buffer[first:first + (at - start) // buffer.itemsize]
+    return buffer[first:first + size]
 
 
 def _joined(parts: list[Block]) -> BlockRun:
