@@ -44,7 +44,7 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from drivers import Block, Source, SourceConfigError, SourceFormatError, source_class
 from monitor.errors import ConfigError, GearwatchError
@@ -212,7 +212,7 @@ class Daemon:
         for c in wanted:
             self._put(c, _END)
 
-    def _in_turn(self, source: Source):
+    def _in_turn(self, source: Source) -> Iterator[Block]:
         """The blocks of an on-demand source, read by one such source's reader at a time:
         the others wait for the turn off the interpreter's lock, not for the lock beside the
         workers."""
