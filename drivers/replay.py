@@ -153,8 +153,8 @@ READ_SECONDS = 1.0
 READ_SAMPLES = 1 << 21
 
 
-@nb.njit(cache=True, nogil=True)
-def _scaled(values, gain, block_size):
+@nb.njit(cache=True, nogil=True)  # once a read, not once a block: letting go of the GIL
+def _scaled(values, gain, block_size):  # and waiting for it again is paid once a second
     """``values`` as float64 samples times ``gain``, and how many of them are not finite in
     each block of ``block_size`` (`drivers.Block.n_nonfinite`): the cast, the scaling and
     the counts in one pass."""

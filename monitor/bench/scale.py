@@ -87,6 +87,10 @@ STEP = 2
 CAN_CHANNELS = 16  # what the CAN frames number: a larger rig runs without CAN
 KERNEL_PUSH = 0.2  # s of stream per push of the machine's ceiling (`_pipeline_rate`)
 KERNEL_SECONDS = 2.0  # wall s of each measure of it
+# Alternating pairs of runs the efficiency is the median of: one core's speed changes from
+# one run to the next here (one worker on one core 0.70-1.56x real time with the same code),
+# and a single pair's efficiency spread from 51 % to 121 %.
+PAIRS = 5
 
 
 @dataclass
@@ -489,7 +493,7 @@ def run(quick: bool = False) -> list[Result]:
             setups = ((1, 1), (1, 2), (2, 2))
             rates: dict[tuple[int, int], list[Run]] = {s: [] for s in setups}
             ceiling: list[float] = []  # the pipeline alone on 2 cores against 1
-            for _ in range(1 if quick else 3):
+            for _ in range(1 if quick else PAIRS):
                 for w, k in setups:
                     with _on_cores(k):
                         rates[w, k].append(_run(folder, m, ae, ae_fs, vs, paced=False,
