@@ -51,6 +51,24 @@ def test_a_sentinel_ends_a_run():
     assert q.take(1.0) == [END]
 
 
+def test_holds_run_tells_whether_a_take_would_give_a_whole_run():
+    q = Handover(8)
+    assert not q.holds_run(0.05)
+    for b in blocks(4):  # 0.04 s of stream
+        q.put(b)
+    assert not q.holds_run(0.05) and q.holds_run(0.04) and q.holds_run(0.0)
+    q.put(blocks(5)[4])
+    assert q.holds_run(0.05)
+    assert [b.seq for b in q.take(0.05)] == [0, 1, 2, 3, 4]
+    q.put(blocks(1)[0])
+    q.put(END)  # a run that ends here is whole
+    assert q.holds_run(1.0)
+    q.take(1.0)
+    for b in blocks(8):  # full: the reader waits for room, so the run is what there is
+        q.put(b)
+    assert q.holds_run(1.0)
+
+
 def test_a_full_handover_refuses_until_a_take_makes_room():
     q = Handover(2)
     a, b, c = blocks(3)

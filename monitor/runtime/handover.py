@@ -47,6 +47,19 @@ class Handover:
             self._items.append(item)
             return True
 
+    def holds_run(self, seconds: float) -> bool:
+        """Whether `take` would give a whole run now: a sentinel waits, the queue is full, or
+        its blocks span ``seconds`` of stream (to half a sample)."""
+        with self._room:
+            items = self._items
+            if not items:
+                return False
+            first, last = items[0], items[-1]
+            if not (isinstance(first, Block) and isinstance(last, Block)) \
+                    or len(items) >= self.maxsize:
+                return True
+            return last.t_end - first.t0 >= seconds - 0.5 / last.fs
+
     def take(self, seconds: float = 0.0) -> list:
         """The oldest item and, while they are blocks that span at most ``seconds`` of stream
         together (`within`), the blocks after it (a sentinel ends the run); empty if none
