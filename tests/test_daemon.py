@@ -25,7 +25,7 @@ from monitor.outputs.zenoh import peer_config
 from monitor.runtime.config import from_dict, load_config
 from monitor.runtime.daemon import Daemon
 from monitor.runtime.demo import free_port
-from monitor.runtime.rig import RigMonitor
+from monitor.runtime.rig import MERGE_SECONDS, RigMonitor
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
 
@@ -714,3 +714,22 @@ def test_the_alarms_of_each_channel_are_the_same_whatever_the_workers(tmp_path):
         assert daemon.workers == workers
         assert max(merged) > 1, "no blocks waited: nothing was merged"
         assert alarm_sequences(tmp_path / f"workers-{workers}") == reference, workers
+
+
+def test_the_workers_take_an_on_demand_channels_blocks_a_whole_run_at_a_time(tmp_path):
+    """A replay fills its channel's queue as fast as the workers empty it: an idle worker
+    waits for a whole run of its blocks (0.2 s) rather than take a block or two, each paying
+    the detector's and the outputs' work."""
+    daemon = Daemon(from_dict(parallel_rig(tmp_path, "runs")), workers=2)
+    spans, handle = {}, daemon.rig.handle
+
+    def timed(block, spec):
+        spans.setdefault(block.channel, []).append(block.t_end - block.t0)
+        return handle(block, spec)
+
+    daemon.rig.handle = timed
+    assert daemon.run() == 0
+    for channel, runs in spans.items():
+        short = [s for s in runs if s < MERGE_SECONDS - 1e-6]
+        # a run split where the second recording starts a segment, and each recording's end
+        assert len(short) <= 3, (channel, len(runs), short)

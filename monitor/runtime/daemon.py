@@ -9,11 +9,15 @@ retries undelivered alarms, publishes channel states, feeds the systemd watchdog
 the sources. SIGTERM and SIGINT stop it cleanly, flushing every output.
 
 Workers: a channel with blocks waiting is queued once for the pool; the worker that takes it
-runs its next block, then queues it again behind the others if more wait. So a channel's
+runs its next blocks, then queues it again behind the others if more wait. So a channel's
 blocks run one at a time and in order, whatever the number of workers (its alarms come in the
 same sequence), and any idle worker takes whichever channel waits longest. The DSP kernels
 release the GIL (numba ``nogil``), so the workers' transforms, features and health checks run
-on every core at once; the detector and the outputs, in Python, take turns.
+on every core at once; the detector and the outputs, in Python, take turns. A channel of an
+on-demand source is queued only once a whole run of its blocks waits (`Handover.holds_run`):
+its reader fills the queue as fast as the workers empty it, and an idle worker that took a
+block or two at a time paid the detector's and the outputs' work per run that many times
+more.
 
 Start-up: the sources open while the numba kernels of the pipeline and of the sources compile
 (or load from numba's cache); no block flows and no stall clock runs before they are ready, so
@@ -111,6 +115,7 @@ class Daemon:
         self._wanted = {name: [c for c, ch in config.channels.items() if ch["source"] == name]
                         for name in config.sources}
         self._open: set[str] = set()  # sources open and set up
+        self._on_demand: set[str] = set()  # channels of the open on-demand sources
         self._dropping: set[str] = set()  # channels losing blocks now
         self._reading = threading.Lock()  # the turn of the on-demand sources' readers
         # Built now so that bad driver options stop the start with a clear message.
@@ -178,6 +183,8 @@ class Daemon:
                     st.last_block, st.stalled, st.clock = now, False, None
                     st.dues.clear()
                 self._open.add(name)
+                (self._on_demand.difference_update if source.realtime else
+                 self._on_demand.update)(wanted)
                 feeds = {c: specs[c] for c in rig.operating_channels if c in specs}
                 for block in source if source.realtime else self._in_turn(source):
                     if self.stop_event.is_set():
@@ -256,14 +263,28 @@ class Daemon:
                 return True
         return False
 
-    def _wake(self, channel: str) -> None:
-        """Queue ``channel`` for the workers, unless it is queued or at a worker already."""
-        if channel in self._queued:  # its worker sees the block: `_work` looks under the lock
-            return
+    def _run_seconds(self, channel: str) -> float:
+        """The stream time a worker takes of the channel's blocks at once (`merge`)."""
+        return MERGE_SECONDS if self.rig.mergeable(channel) else 0.0
+
+    def _waiting(self, channel: str) -> bool:
+        """Whether the channel has work for a worker: a block, or of an on-demand source a
+        whole run (or a sentinel) until the daemon stops."""
+        q = self.queues[channel]
+        if channel in self._on_demand and not self.stop_event.is_set():
+            return q.holds_run(self._run_seconds(channel))
+        return bool(q)
+
+    def _wake(self, channel: str) -> bool:
+        """Queue ``channel`` for the workers if it has work for them (`_waiting`), unless it
+        is queued or at a worker already; whether it is now."""
+        if channel in self._queued:  # its worker looks again when it lets it go (`_work`)
+            return True
         with self._queued_lock:
-            if channel not in self._queued:
+            if channel not in self._queued and self._waiting(channel):
                 self._queued.add(channel)
                 self._ready.put(channel)
+            return channel in self._queued
 
     def _enqueue(self, block: Block, realtime: bool) -> None:
         """Bounded hand-over to the channel's worker.
@@ -305,11 +326,13 @@ class Daemon:
                 channel = self._ready.get(timeout=0.1)
             except queue.Empty:
                 if self.stop_event.is_set() or all(st.ended for st in self.rig.stats.values()):
-                    return
+                    # stopping: the blocks short of a run go too (`_waiting`)
+                    if not any([self._wake(c) for c in self.queues]):
+                        return
                 continue
             q = self.queues[channel]
             # queued only with a block waiting, and by one worker; what else waits, up to a run
-            items = q.take(MERGE_SECONDS if self.rig.mergeable(channel) else 0.0)
+            items = q.take(self._run_seconds(channel))
             blocks = [b for b in items if isinstance(b, Block)]
             for block in merge(blocks):
                 try:
@@ -323,10 +346,13 @@ class Daemon:
             elif item is _FAULT:
                 self.rig.fault(channel, "source_error")
             with self._queued_lock:
-                if not q:
-                    self._queued.discard(channel)
-                else:
+                again = self._waiting(channel)
+                if again:
                     self._ready.put(channel)  # behind the channels that wait already
+                else:
+                    self._queued.discard(channel)
+            if not again:  # a block put meanwhile found the channel still queued
+                self._wake(channel)
 
     def _watch_sources(self) -> None:
         """Fault the channels of a source that has not opened, or has delivered nothing to
