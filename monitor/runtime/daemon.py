@@ -183,8 +183,10 @@ class Daemon:
                     st.last_block, st.stalled, st.clock = now, False, None
                     st.dues.clear()
                 self._open.add(name)
-                (self._on_demand.difference_update if source.realtime else
-                 self._on_demand.update)(wanted)
+                if source.realtime:
+                    self._on_demand.difference_update(wanted)
+                else:
+                    self._on_demand.update(wanted)
                 feeds = {c: specs[c] for c in rig.operating_channels if c in specs}
                 for block in source if source.realtime else self._in_turn(source):
                     if self.stop_event.is_set():
