@@ -81,6 +81,12 @@ def test_a_state_dir_that_is_a_file_is_refused_on_load(tmp_path):
         assert info.value.key == "rig.state_dir"
 
 
+def test_a_state_dir_with_a_nul_character_is_refused_on_load(tmp_path):
+    with pytest.raises(ConfigError, match="holds a NUL character") as info:
+        from_dict(_table(rig={"name": "r", "state_dir": "st\0ate"}), str(tmp_path / "rig.toml"))
+    assert info.value.key == "rig.state_dir" and "rig.toml" in str(info.value)
+
+
 def test_every_path_is_relative_to_the_config_file(tmp_path, monkeypatch):
     rig = tmp_path / "rig"
     rig.mkdir()

@@ -169,6 +169,9 @@ def _check_wavelet(name: str, file: str | None, key: str) -> None:
 
 def _check_folder(path: Path, file: str | None, key: str) -> None:
     """``path`` is a folder, or one can be made there: no part of it is a file."""
+    if "\0" in str(path):  # no file system takes it; `os.stat` raises a bare ValueError
+        raise ConfigError(f"{str(path)!r} cannot be a folder: it holds a NUL character", file,
+                          key)
     for p in (path, *path.parents):
         try:
             mode = p.stat().st_mode
