@@ -52,6 +52,13 @@ def test_band_index_follows_band_order():
     assert [band_index(b) for b in ("d1", "d6", "a6", "a9", None)] == [0, 5, 6, 9, 15]
 
 
+def test_an_order_channels_indicators_have_band_indices_of_their_own():
+    names = ("fm0", "fm4", "na4", "nb4", "er", "mesh30_1x", "mesh47_3x", "sideband30_2x",
+             "residual_var", "envelope_var", "mesh30_4x")
+    assert [band_index(b) for b in names] == [0, 1, 2, 3, 4, 5, 7, 9, 11, 12, 13]
+    assert "fm4" in database().get_message_by_name("GW_Alarm").get_signal_by_name("Band").comment
+
+
 def test_alarm_frames_decode_with_the_shipped_dbc(channel):
     with can.Bus(interface="virtual", channel=channel) as rx, make(channel) as out:
         assert out.publish_alarm(alarm(70000))

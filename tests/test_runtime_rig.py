@@ -1,13 +1,15 @@
 """`monitor.runtime.rig`: the runs of blocks it joins, and the detector state file
-`RigMonitor` keeps beside the journal."""
+`RigMonitor` keeps beside the journal, and the order channel it runs beside a channel."""
 
 import json
 import subprocess
 
 import numpy as np
+import pytest
 from disks import fill, small_disk
 
 from drivers import Block, ChannelSpec
+from monitor.errors import ConfigError
 from monitor.outputs import journal as journal_module
 from monitor.runtime.config import from_dict
 from monitor.runtime.rig import RigMonitor, merge
@@ -139,3 +141,71 @@ def test_a_damaged_detector_state_is_moved_aside(tmp_path, caplog):
     m.close()
     assert (tmp_path / "detector.json.damaged").read_text() == '{"schema": "gearwatch.detector/'
     assert any("damaged" in r.getMessage() for r in caplog.records)
+
+
+def gear_rig(state) -> RigMonitor:
+    """A vibration channel and its order channel: the TSA of the input shaft of a 30/47 pair."""
+    return RigMonitor(from_dict({
+        "rig": {"name": "r", "state_dir": str(state), "gears": {"stages": [[30, 47]]}},
+        "thresholds": {"profile": "baseline", "baseline_seconds": 20.0},
+        "operating": {"speed": "mesh", "teeth": 30, "nominal_rpm": 1487.0,
+                      "load_estimate": "none"},
+        "sources": {"s": {"driver": "replay"}},
+        "channels": {"vs": {"source": "s", "order": True}},
+    }))
+
+
+def run_gear(monitor: RigMonitor, x: np.ndarray, fs: float) -> None:
+    spec, n = ChannelSpec("vs", "vs", fs, "m/s^2"), int(0.1 * fs)
+    for i in range(0, x.size, n):
+        monitor.handle(Block("vs", i / fs, fs, x[i:i + n], i // n), spec)
+    monitor.close()
+
+
+def test_an_order_channel_learns_its_indicators_and_finds_a_broken_tooth(tmp_path):
+    from gearsignal import GearboxParams, ToothFault, generate
+
+    p = GearboxParams()
+    healthy = generate(p, 60.0, seed=4)
+    m = gear_rig(tmp_path / "healthy")
+    run_gear(m, healthy.vs, p.fs)
+    assert m.journal.history("vs.tsa") == []
+    assert {s.channel: s.mode for s in m.channel_states()} == {"vs": "armed", "vs.tsa": "armed"}
+
+    faulty = generate(p, 60.0, faults=[ToothFault(35.0, 1.0)], seed=4)
+    m = gear_rig(tmp_path / "faulty")
+    run_gear(m, faulty.vs, p.fs)
+    raised = [a for a in m.journal.history("vs.tsa") if a.level == "alert"]
+    assert raised and raised[0].t > 35.0 and raised[0].band in ("fm4", "na4")
+    assert raised[0].reason.startswith(raised[0].band + " ")  # an indicator: no feature named
+    saved = json.loads((tmp_path / "faulty" / "baseline-vs.tsa.json").read_text())
+    assert saved["mode"] == "order" and saved["levels"] == 0
+    assert [b["band"] for b in saved["bins"][0]["bands"]][:5] == ["fm0", "fm4", "na4", "nb4",
+                                                                  "er"]
+    # a restart takes the learned indicators up again, NA4 and NB4 normalised by them
+    again = gear_rig(tmp_path / "faulty")
+    again.channel(ChannelSpec("vs", "vs", p.fs, "m/s^2"))
+    order = again.orders["vs"]
+    assert not order.learning and order.order.tracker.baseline is not None
+    again.close()
+
+
+def test_an_order_channel_needs_its_gear_train(tmp_path):
+    table = {"rig": {"name": "r", "state_dir": str(tmp_path)},
+             "thresholds": {"profile": "baseline"},
+             "sources": {"s": {"driver": "replay"}},
+             "channels": {"vs": {"source": "s", "order": True}}}
+    with pytest.raises(ConfigError, match=r"\[rig.gears\] stages") as exc:
+        from_dict(table)
+    assert exc.value.key == "channels.vs.order"
+    table["rig"]["gears"] = {"stages": [[30, 0]]}
+    with pytest.raises(ConfigError) as exc:
+        from_dict(table)
+    assert exc.value.key == "rig.gears.stages"
+    table["rig"]["gears"] = {"stages": [[30, 47]], "average": 15}
+    with pytest.raises(ConfigError, match="multiple of revolutions") as exc:
+        from_dict(table)
+    table["rig"]["gears"] = {"stages": [[30, 47]]}  # no nominal speed anywhere
+    with pytest.raises(ConfigError, match="nominal speed") as exc:
+        RigMonitor(from_dict(table)).channel(ChannelSpec("vs", "vs", 10_000.0, "m/s^2"))
+    assert exc.value.key == "rig.gears.nominal_rpm"

@@ -49,7 +49,7 @@ from pathlib import Path
 import numpy as np
 
 from monitor import atomic
-from monitor.dsp.bands import band_names, band_table
+from monitor.dsp.bands import band_names, band_table, indicator_bands
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
 from monitor.schema import Field, check, load_json
@@ -93,8 +93,10 @@ _FILE = {
     "schema": Field(str, choices=(SCHEMA,), doc="baseline file schema"),
     "channel": Field(str, doc="channel name"),
     "fs": Field(float, minimum=0, exclusive=True, maximum=1e12, doc="sampling rate, Hz"),
-    "levels": Field(int, minimum=1, maximum=30, doc="decomposition levels"),
-    "mode": Field(str, choices=("reconstructed", "coefficients"), doc="band-signal mode"),
+    "levels": Field(int, minimum=0, maximum=30,
+                    doc="decomposition levels (0: order-domain indicators)"),
+    "mode": Field(str, choices=("reconstructed", "coefficients", "order"),
+                  doc="band-signal mode, or 'order' for the indicators of a TSA"),
     "window": Field(float, minimum=0, exclusive=True, maximum=1e6, doc="feature window, s"),
     "hop": Field(float, minimum=0, exclusive=True, maximum=1e6, doc="feature hop, s"),
     "grid": Field(dict, spec=_GRID, doc="the operating bins the baselines belong to"),
@@ -131,6 +133,9 @@ class Baseline:
         The operating bin (`monitor.detection.operating.Key`).
     label : str
         The bin's label.
+    names : tuple of str, optional
+        The indicators in the bands' place, with mode ``"order"``
+        (`monitor.dsp.indicators`).
     """
 
     channel: str
@@ -149,11 +154,12 @@ class Baseline:
     tail_down: np.ndarray = field(repr=False)
     key: Key = (None, None)
     label: str = "any"
+    names: tuple[str, ...] | None = None
 
     @property
     def bands(self):
         """The `monitor.dsp.bands.Band` s of this configuration, in order."""
-        return band_table(self.fs, self.levels)
+        return _bands(self.fs, self.levels, self.names)
 
     @property
     def n_independent(self) -> float:
@@ -173,11 +179,17 @@ class Baseline:
                 "t_start": self.t_start, "t_end": self.t_end, "bands": bands}
 
 
+def _bands(fs: float, levels: int, names: tuple[str, ...] | None):
+    return band_table(fs, levels) if names is None else indicator_bands(names)
+
+
 def require(learned: Baseline | BaselineSet, channel: str, fs: float, levels: int, mode: str,
-            window: float, file: str | None = None) -> None:
-    """Raise `ConfigError` unless ``learned`` was learned with this channel configuration."""
+            window: float, file: str | None = None,
+            names: tuple[str, ...] | None = None) -> None:
+    """Raise `ConfigError` unless ``learned`` was learned with this channel configuration
+    (with ``names``, the indicators of an order channel)."""
     wanted = {"channel": channel, "fs": float(fs), "levels": int(levels), "mode": mode,
-              "window": float(window)}
+              "window": float(window), "names": None if names is None else tuple(names)}
     for key, value in wanted.items():
         mine = getattr(learned, key)
         same = np.isclose(mine, value, rtol=1e-9) if isinstance(value, float) else mine == value
@@ -186,14 +198,18 @@ def require(learned: Baseline | BaselineSet, channel: str, fs: float, levels: in
                               f"configured with {value!r}; learn it again", file, key)
 
 
-def _stats_of(bands: list, levels: int, file: str | None, key: str) -> dict[str, np.ndarray]:
-    names = band_names(levels)
-    got = tuple(b["band"] if isinstance(b, dict) else repr(b) for b in bands)
+def _stats_of(bands: list, names: tuple[str, ...], file: str | None, key: str
+              ) -> dict[str, np.ndarray]:
+    got = _names_of(bands)
     if got != names:
-        raise ConfigError(f"expected bands {', '.join(names)} for {levels} levels, got "
+        raise ConfigError(f"expected bands {', '.join(names)}, got "
                           f"{', '.join(map(str, got))}", file, key)
     return {k: np.array([[b[f][k] for f in FEATURES] for b in bands])
             for k in ("median", "spread", "tail_up", "tail_down")}
+
+
+def _names_of(bands: list) -> tuple[str, ...]:
+    return tuple(b["band"] if isinstance(b, dict) else repr(b) for b in bands)
 
 
 class BaselineSet:
@@ -206,12 +222,15 @@ class BaselineSet:
         The pipeline configuration the baselines belong to.
     grid : dict
         The operating bins' grid (`monitor.detection.operating.Bins.to_dict`).
+    names : tuple of str, optional
+        The indicators of an order channel (mode ``"order"``).
     """
 
     def __init__(self, channel: str, fs: float, levels: int, mode: str, window: float,
-                 hop: float, grid: dict):
+                 hop: float, grid: dict, names: tuple[str, ...] | None = None):
         self.channel, self.fs, self.levels, self.mode = channel, float(fs), int(levels), mode
         self.window, self.hop, self.grid = float(window), float(hop), dict(grid)
+        self.names = None if names is None else tuple(names)
         self.baselines: dict[Key, Baseline] = {}
 
     def __len__(self) -> int:
@@ -233,9 +252,10 @@ class BaselineSet:
         return int(self.baselines.pop(key, None) is not None)
 
     def require(self, channel: str, fs: float, levels: int, mode: str, window: float,
-                grid: dict, file: str | None = None) -> None:
+                grid: dict, file: str | None = None,
+                names: tuple[str, ...] | None = None) -> None:
         """Raise `ConfigError` unless these baselines were learned with this configuration."""
-        require(self, channel, fs, levels, mode, window, file)
+        require(self, channel, fs, levels, mode, window, file, names)
         if self.baselines and self.grid != grid:
             raise ConfigError(f"baselines were learned in operating bins {self.grid}, but the "
                               f"configuration gives {grid}; learn them again (delete the file)",
@@ -262,19 +282,27 @@ class BaselineSet:
             raise ConfigError(f"baseline schema {d['schema']!r} is not supported; "
                               f"expected {SCHEMA!r}", file, "schema")
         d = check(d, _FILE, file)
+        names = None
+        if d["mode"] == "order":  # the indicators, as the first bin names them
+            first = d["bins"][0]["bands"] if d["bins"] and isinstance(d["bins"][0], dict) \
+                else []
+            names = _names_of(first)
+        elif d["levels"] < 1:
+            raise ConfigError(f"expected at least 1 level, got {d['levels']}", file, "levels")
         out = cls(d["channel"], d["fs"], d["levels"], d["mode"], d["window"], d["hop"],
-                  d["grid"])
+                  d["grid"], names)
         for i, b in enumerate(d["bins"]):
             k = f"bins[{i}]"
             if not isinstance(b, dict):
                 raise ConfigError(f"expected a table, got {b!r}", file, k)
-            stats = _stats_of(b["bands"], d["levels"], file, f"{k}.bands")
+            stats = _stats_of(b["bands"], names or band_names(d["levels"]), file,
+                              f"{k}.bands")
             key = (b["speed_index"], b["load_index"])
             if key in out.baselines:
                 raise ConfigError(f"bin {b['label']!r} is learned twice", file, k)
             out.add(Baseline(d["channel"], d["fs"], d["levels"], d["mode"], d["window"],
                              d["hop"], b["seconds"], b["n_windows"], b["t_start"], b["t_end"],
-                             **stats, key=key, label=b["label"]))
+                             **stats, key=key, label=b["label"], names=names))
         return out
 
     @classmethod
@@ -336,6 +364,8 @@ class BaselineLearner:
         across visits, each visit covering its windows' stretch.
     key, label
         The operating bin learned.
+    names : tuple of str, optional
+        The indicators of an order channel (mode ``"order"``), in the bands' place.
     normalise : bool
         Learn each window over the factor common to its features (the median of their log
         ratios to the features' medians), as a detector that judges them so sees them
@@ -348,7 +378,7 @@ class BaselineLearner:
 
     def __init__(self, channel: str, fs: float, levels: int, mode: str, window: float,
                  hop: float, seconds: float, key: Key = (None, None), label: str = "any",
-                 normalise: bool = False):
+                 normalise: bool = False, names: tuple[str, ...] | None = None):
         if not (math.isfinite(seconds) and seconds >= window):
             raise ConfigError(f"baseline learning time must be at least one window "
                               f"({window:g} s), got {seconds!r}", key="thresholds.baseline_seconds")
@@ -356,7 +386,8 @@ class BaselineLearner:
         self.mode, self.window, self.hop = mode, float(window), float(hop)
         self.seconds, self.key, self.label = float(seconds), key, label
         self.normalise = normalise
-        self.names = band_names(self.levels)
+        self.indicators = None if names is None else tuple(names)
+        self.names = self.indicators or band_names(self.levels)
         self._rows: list[np.ndarray] = []  # (k, n_bands, 3) per push
         self._t: list[np.ndarray] = []
         self._covered = 0.0  # stream time the windows taken cover, s
@@ -420,7 +451,8 @@ class BaselineLearner:
         # value of 0 (a dead band), whose log is not finite.
         with np.errstate(divide="ignore", invalid="ignore"):
             y = np.where(x > 0, np.log(x), np.nan)
-        ok = np.isfinite(x).any(axis=0)
+        # a feature no band measures (an order channel's p2p and rms) is not learned
+        ok = np.isfinite(x).any(axis=0) | ~np.isfinite(x).any(axis=(0, 1))
         if not ok.all():
             b, f = np.argwhere(~ok)[0]
             raise ConfigError(f"no finite {FEATURES[f]} window in band {self.names[b]} of "
@@ -450,7 +482,8 @@ class BaselineLearner:
         return Baseline(self.channel, self.fs, self.levels, self.mode, self.window, self.hop,
                         round(self._covered, 9), int(t.size), float(t.min()), float(t.max()),
                         median, np.where(dead, 0.0, spread), np.where(dead, 0.0, up),
-                        np.where(dead, 0.0, down), key=self.key, label=self.label)
+                        np.where(dead, 0.0, down), key=self.key, label=self.label,
+                        names=self.indicators)
 
 
 def _new_cover(t: np.ndarray, last: float, window: float) -> np.ndarray:

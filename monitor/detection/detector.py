@@ -600,7 +600,8 @@ class Detector:
         ref = float(th.reference[b, f])
         ratio = value / ref if ref > 0 else None
         times = f"×{ratio:.3g} of {what}" if ratio is not None else "a level"
-        name = f"{feature} of {band.name}"
+        # an order channel's indicator is one value per TSA (`monitor.dsp.indicators`)
+        name = band.name if band.level == 0 else f"{feature} of {band.name}"
         if level > previous:
             defect = th.diagnose(ch.signature(t, b))
             if test in (CUSUM_RISE, CUSUM_FALL):

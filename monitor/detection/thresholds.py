@@ -47,7 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from monitor.dsp.bands import Band, band_table
+from monitor.dsp.bands import Band, band_table, indicator_bands
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
 
@@ -272,7 +272,8 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
                      baseline: Baseline | None = None,
                      settings: LimitSettings = LimitSettings(),
                      profile_file: str | None = None, baseline_file: str | None = None,
-                     profile_channel: str | None = None, bin: Bin | None = None) -> Thresholds:
+                     profile_channel: str | None = None, bin: Bin | None = None,
+                     names: tuple[str, ...] | None = None) -> Thresholds:
     """Limits for ``channel``: learned from ``baseline`` if given, else the model's absolute.
 
     Parameters
@@ -293,13 +294,16 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
         ``ae1`` of a Pocket AE-2 under the profile's ``ae``).
     bin : Bin, optional
         The operating bin of the baseline.
+    names : tuple of str, optional
+        The indicators of an order channel (mode ``"order"``, `monitor.dsp.indicators`), in
+        the bands' place: limits from ``baseline`` only (no model predicts them).
 
     Raises
     ------
     ConfigError
         The profile or baseline does not fit the channel's configuration.
     """
-    bands = band_table(fs, levels)
+    bands = band_table(fs, levels) if names is None else indicator_bands(names)
     n = len(bands)
     nan = np.full((n, len(FEATURES)), np.nan)
     mask = _feature_mask(n, settings.features)
@@ -310,7 +314,7 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
             raise ConfigError(f"channel {channel!r} has no profile and no baseline: it must "
                               "learn one first", key=f"channels.{channel}")
         ch = None
-        require(baseline, channel, fs, levels, mode, window, baseline_file)
+        require(baseline, channel, fs, levels, mode, window, baseline_file, names)
         armed = mask & (baseline.median > 0)
     else:
         ch = check_profile(profile, profile_channel or channel, fs=fs, levels=levels,

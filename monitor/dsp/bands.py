@@ -18,7 +18,8 @@ class Band:
     name : str
         ``"d<j>"`` for a detail band, ``"a<L>"`` for the approximation.
     level : int
-        Decomposition level j (1 … L); the approximation carries L.
+        Decomposition level j (1 … L); the approximation carries L. 0 for an order-domain
+        indicator (`indicator_bands`), which a channel's arrays carry in a band's place.
     is_approx : bool
         True for ``aL``.
     f_lo, f_hi : float
@@ -32,6 +33,8 @@ class Band:
     f_hi: float
 
     def __str__(self) -> str:
+        if self.level == 0:  # an indicator (`indicator_bands`): no frequency band
+            return self.name
         return f"{self.name} ({self.f_lo:g}–{self.f_hi:g} Hz)"
 
 
@@ -57,3 +60,15 @@ def band_table(fs: float, levels: int) -> tuple[Band, ...]:
 def band_names(levels: int) -> tuple[str, ...]:
     """Names ``("d1", …, "dL", "aL")`` in the order every array in the package uses."""
     return tuple(f"d{j}" for j in range(1, levels + 1)) + (f"a{levels}",)
+
+
+def indicator_bands(names) -> tuple[Band, ...]:
+    """Order-domain indicators (``fm4``, ``mesh30_1x`` …) as the "bands" of a channel's
+    arrays: level 0, no frequency limits.
+
+    Examples
+    --------
+    >>> [str(b) for b in indicator_bands(["fm0", "fm4"])]
+    ['fm0', 'fm4']
+    """
+    return tuple(Band(str(n), 0, False, 0.0, 0.0) for n in names)

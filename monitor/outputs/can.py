@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import threading
 import time
 from collections.abc import Sequence
@@ -66,13 +67,28 @@ def database() -> cantools.database.can.Database:
     return cantools.database.load_string(dbc_text(), database_format="dbc")
 
 
+#: Band indices of an order channel's indicators (`monitor.dsp.indicators`); the mesh
+#: harmonics h = 1 … 3 of any gear on the shaft are 4 + h, their sidebands 7 + h, a higher
+#: harmonic or its sidebands 13.
+INDICATOR_INDEX = {"fm0": 0, "fm4": 1, "na4": 2, "nb4": 3, "er": 4, "residual_var": 11,
+                   "envelope_var": 12}
+_HARMONIC = re.compile(r"(mesh|sideband)\d+_(\d+)x")
+
+
 def band_index(band: str | None) -> int:
-    """Position of ``band`` in the order ``d1 … dL, aL`` (``"d1"`` → 0, ``"a6"`` → 6).
+    """Position of ``band`` in the order ``d1 … dL, aL`` (``"d1"`` → 0, ``"a6"`` → 6), or an
+    order channel's indicator's `INDICATOR_INDEX`.
 
     None (a channel-wide alarm) gives `CHANNEL_WIDE`.
     """
     if band is None:
         return CHANNEL_WIDE
+    if band in INDICATOR_INDEX:
+        return INDICATOR_INDEX[band]
+    harmonic = _HARMONIC.fullmatch(band)
+    if harmonic is not None:
+        h = int(harmonic[2])
+        return (4 if harmonic[1] == "mesh" else 7) + h if h <= 3 else 13
     level = int(band[1:])
     return level - 1 if band[0] == "d" else level
 

@@ -16,6 +16,14 @@ A new bin's baseline is accepted only when it agrees with the bins learned befor
 A bin not learned says how far its load lies from the learned ones where the load is
 estimated from the mesh line ("unlearned: load about ×1.3 of the learned bins").
 
+An **order channel** (``"<name>.tsa"``, `monitor.dsp.indicators.OrderFeatures` in the
+pipeline's place) is a monitor of the same blocks whose "bands" are a shaft's TSA indicators
+(FM0, FM4, NA4, NB4, energy ratio, mesh harmonics and sidebands): it learns its baselines in
+the same operating bins, whatever the thresholds' mode (no model predicts the indicators),
+judges their values (the ``peak`` column), and once a bin is learned normalises NA4 and NB4
+by that baseline's variances (NA4*, NB4*). It learns over ``baseline_seconds`` or 20 TSAs
+that share no revolution, whichever is longer.
+
 Where the operating point is measured, a window waits until it is known a margin past the
 window's end (`OperatingState.margin`, half the settling time): the features change from the
 first instant of a ramp or a load step, before the estimates do. Its alarms come that much
@@ -24,6 +32,7 @@ later; without a measured operating point nothing waits.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -40,6 +49,7 @@ from monitor.detection.operating import Bin, Key, OperatingState
 from monitor.detection.profile import Profile
 from monitor.detection.thresholds import LimitSettings, Thresholds, build_thresholds, check_profile
 from monitor.dsp.features import FeatureBatch
+from monitor.dsp.indicators import OrderFeatures
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.errors import ConfigError
 from monitor.events import FEATURES, Alarm, OperatingPoint
@@ -90,19 +100,35 @@ class ChannelMonitor:
     level : bool
         This channel's samples feed the operating state's mesh level tracker (the load
         estimated where a tachometer gives the speed).
+    order : OrderFeatures, optional
+        Makes this the order channel of ``spec``'s samples (module docstring): its name is
+        ``spec.name``, its window and hop the indicators'.
     """
 
     def __init__(self, spec: ChannelSpec, settings: dict, detector: Detector,
                  profile: Profile | None, thresholds: dict, limits: LimitSettings,
                  operating: OperatingState, baseline_path: Path, seq: int = 0,
                  health: HealthSettings | None = None, profile_file: str | None = None,
-                 learn: str = "auto", speed: bool = False, level: bool = False):
-        self.spec, self.settings, self.detector = spec, settings, detector
+                 learn: str = "auto", speed: bool = False, level: bool = False,
+                 order: OrderFeatures | None = None):
+        self.spec, self.detector = spec, detector
         self.name = spec.name
-        self.pipeline = ChannelPipeline(spec.fs, levels=settings["levels"],
-                                        wavelet=settings["wavelet"],
-                                        mode=settings["band_signal"], window=settings["window"],
-                                        hop=settings["hop"])
+        self.order = order
+        self._names = None  # the indicators of an order channel
+        if order is None:
+            self.pipeline = ChannelPipeline(spec.fs, levels=settings["levels"],
+                                            wavelet=settings["wavelet"],
+                                            mode=settings["band_signal"],
+                                            window=settings["window"], hop=settings["hop"])
+        else:
+            self.pipeline = order
+            self._names = tuple(b.name for b in order.bands)
+            settings = {**settings, "levels": 0, "band_signal": "order",
+                        "window": order.window, "hop": order.hop, "profile_channel": ""}
+            profile = None
+            limits = dataclasses.replace(limits, features=("peak",))
+            thresholds = {**thresholds, "mode": "learned"}
+        self.settings = settings
         self.health = ChannelHealth(spec.fs, spec.input_range, spec.lsb,
                                     health or HealthSettings())
         self.profile, self.profile_file, self.limits = profile, profile_file, limits
@@ -110,6 +136,9 @@ class ChannelMonitor:
         self.level = level
         self.model = thresholds["mode"] == "model"
         self.seconds = thresholds["baseline_seconds"]
+        if order is not None:
+            # a TSA takes many revolutions: the limits need 20 of them that share none
+            self.seconds = max(self.seconds, 20 * order.window)
         self.baseline_path = Path(baseline_path)
         self._restart = True  # the next block the pipeline sees starts a segment
         self._cache: dict[Key, Thresholds] = {}
@@ -126,13 +155,14 @@ class ChannelMonitor:
         # where the load is estimated from its mesh line, a vibration channel's windows are
         # judged over their common factor, as far as a load change within a bin goes
         self._normalise = (math.log1p(operating.bins.load_bin)
-                           if operating.estimated_load and spec.kind == "vs" else 0.0)
+                           if operating.estimated_load and spec.kind == "vs" and order is None
+                           else 0.0)
         if self.model and profile is None:
             raise ConfigError("absolute levels need a model: mode = 'model' does not go with "
                               "profile = 'baseline'", key="thresholds.mode")
         detector.add_channel(self.name, self.pipeline.bands, settings["window"],
                              settings["hop"], seq=seq, trailing=self.pipeline.trailing,
-                             floor=0.5 * spec.lsb if spec.lsb else 0.0,
+                             floor=0.5 * spec.lsb if spec.lsb and order is None else 0.0,
                              normalise=self._normalise)
         self.baselines = self._load_baselines(thresholds)
 
@@ -150,7 +180,7 @@ class ChannelMonitor:
             check_profile(self.profile, s["profile_channel"] or self.name, **self._config(),
                           wavelet=s["wavelet"], absolute=self.model, file=self.profile_file)
         empty = BaselineSet(self.name, self.spec.fs, s["levels"], s["band_signal"],
-                            s["window"], s["hop"], grid)
+                            s["window"], s["hop"], grid, self._names)
         if self.model:
             return empty
         stored = Path(thresholds["baseline_file"]) if thresholds["baseline_file"] else None
@@ -165,10 +195,23 @@ class ChannelMonitor:
         if bins.floating and found.grid.get("load_scale") == "log" and found.baselines:
             bins.anchor(found.grid["nominal_load"])  # the mesh level the bins were learned on
             grid = bins.to_dict()
-        found.require(self.name, **self._config(), grid=grid, file=str(path))
+        found.require(self.name, **self._config(), grid=grid, file=str(path),
+                      names=self._names)
+        for b in found.baselines.values():
+            self._normalise_by(b)
         log.info("%s: learned baselines loaded from %s (bins: %s)", self.name, path,
                  ", ".join(b.label for b in found.baselines.values()) or "none")
         return found
+
+    def _normalise_by(self, baseline: Baseline) -> None:
+        """An order channel's NA4 and NB4 are normalised by its first learned baseline's
+        residual and envelope variances from then on (NA4*, NB4*)."""
+        if self.order is None or self.order.tracker.baseline is not None:
+            return
+        i, j = (self._names.index(n) for n in ("residual_var", "envelope_var"))
+        res, env = baseline.median[i, 0], baseline.median[j, 0]
+        if res > 0 and env > 0:
+            self.order.set_baseline(res, env)
 
     def _save_baselines(self) -> None:
         """Write the learned baselines; a disk that refuses keeps them in memory only, until
@@ -201,7 +244,8 @@ class ChannelMonitor:
                               wavelet=s["wavelet"], baseline=baseline, settings=self.limits,
                               profile_file=self.profile_file,
                               baseline_file=str(self.baseline_path),
-                              profile_channel=s["profile_channel"] or None, bin=b)
+                              profile_channel=s["profile_channel"] or None, bin=b,
+                              names=self._names)
         self._cache[b.key] = th
         if th.unseen is not None and th.unseen.any():
             names = [f"{th.bands[i].name} {FEATURES[j]}" for i, j in np.argwhere(th.unseen)]
@@ -285,7 +329,7 @@ class ChannelMonitor:
                 ln = self._learners[b.key] = BaselineLearner(
                     self.name, self.spec.fs, s["levels"], s["band_signal"], s["window"],
                     s["hop"], self.seconds, key=b.key, label=b.label,
-                    normalise=self._normalise > 0)
+                    normalise=self._normalise > 0, names=self._names)
             if ln.push_rows(np.array([t]), values[i:i + 1]):
                 baseline = ln.result()
                 del self._learners[b.key]
@@ -296,6 +340,7 @@ class ChannelMonitor:
                     self._refuse(b, t, why)
                     continue
                 self.baselines.add(baseline)
+                self._normalise_by(baseline)
                 self._cache.pop(b.key, None)
                 self._save_baselines()
                 done[b.key] = t

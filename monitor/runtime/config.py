@@ -68,10 +68,27 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES
 from monitor.schema import Field, check, load_toml
 
+GEARS = {
+    "stages": Field(list, default=[],
+                    doc="[driving, driven] teeth of each stage, from the input shaft on"),
+    "shaft": Field(int, default=0, minimum=0, maximum=100,
+                   doc="shaft whose time-synchronous average is taken (0: input)"),
+    "nominal_rpm": Field(float, default=0.0, minimum=0, maximum=1e6,
+                         doc="nominal speed of that shaft, rpm (0 = [operating] nominal_rpm, "
+                             "or the profile's, through the gear ratio)"),
+    "average": Field(int, default=20, minimum=1, maximum=10_000,
+                     doc="revolutions in a TSA"),
+    "revolutions": Field(int, default=10, minimum=1, maximum=10_000,
+                         doc="revolutions between two TSAs; divides average"),
+    "harmonics": Field(int, default=3, minimum=1, maximum=50, doc="mesh harmonics used"),
+}
 RIG = {
     "name": Field(str, doc="rig name, used in Zenoh keys and alarm ids"),
     "state_dir": Field(str, default="gearwatch-state",
                        doc="folder for the journal, baseline and detector state"),
+    "gears": Field(dict, default={}, spec=GEARS,
+                   doc="the gear train, for the order-domain indicators of channels with "
+                       "order = true"),
 }
 THRESHOLDS = {
     "profile": Field(str, default="builtin",
@@ -116,7 +133,13 @@ CHANNEL = {
     "hop": Field(float, default=0.1, minimum=1e-6, maximum=3600.0, doc="s"),
     "queue_blocks": Field(int, default=64, minimum=1, maximum=100_000,
                           doc="bounded queue between source and pipeline, blocks"),
+    "order": Field(bool, default=False,
+                   doc="also watch the TSA indicators of [rig.gears] as channel "
+                       "'<name>.tsa'"),
 }
+
+#: Suffix of the channel that carries a channel's order-domain indicators.
+ORDER_SUFFIX = ".tsa"
 TOP = {
     "rig": Field(dict, spec=RIG),
     "thresholds": Field(dict, default={}, spec=THRESHOLDS),
@@ -205,6 +228,20 @@ class Config:
     outputs: dict[str, dict[str, Any]]
 
     @property
+    def monitored(self) -> tuple[str, ...]:
+        """Every channel the detector watches: the configured ones, each followed by its
+        order channel (``"<name>.tsa"``) where it has ``order = true``."""
+        return tuple(n for name, ch in self.channels.items()
+                     for n in (name, name + ORDER_SUFFIX)[: 1 + ch["order"]])
+
+    def gear_train(self):
+        """The `monitor.dsp.order.GearTrain` of ``[rig.gears]``, None without stages."""
+        from monitor.dsp.order import GearTrain
+
+        stages = self.rig["gears"]["stages"]
+        return GearTrain.from_table(stages, "rig.gears.stages") if stages else None
+
+    @property
     def state_dir(self) -> Path:
         base = Path(self.file).parent if self.file else Path.cwd()
         return base / self.rig["state_dir"]
@@ -255,7 +292,33 @@ def from_dict(table: dict, file: str | None = None) -> Config:
     cfg = Config(file, top["rig"], top["thresholds"], top["detector"], sources, channels,
                  top["health"], op, top["outputs"])
     _check_folder(cfg.state_dir, file, "rig.state_dir")
+    _check_gears(cfg)
     return cfg
+
+
+def _check_gears(cfg: Config) -> None:
+    """``[rig.gears]`` makes a gear train whose shaft exists, wherever a channel needs it."""
+    g, file = cfg.rig["gears"], cfg.file
+    try:
+        train = cfg.gear_train()
+    except ValueError as exc:
+        raise ConfigError(str(exc), file, "rig.gears.stages") from None
+    if g["average"] % g["revolutions"]:
+        raise ConfigError(f"expected a whole multiple of revolutions ({g['revolutions']}), "
+                          f"got {g['average']}", file, "rig.gears.average")
+    for name, ch in cfg.channels.items():
+        if not ch["order"]:
+            continue
+        if train is None:
+            raise ConfigError("the order-domain indicators need the gear train: give "
+                              "[rig.gears] stages = [[driving, driven], …]", file,
+                              f"channels.{name}.order")
+        if name + ORDER_SUFFIX in cfg.channels:
+            raise ConfigError(f"the name {name + ORDER_SUFFIX!r} is that of this channel's "
+                              "order channel", file, f"channels.{name + ORDER_SUFFIX}")
+    if train is not None and not g["shaft"] < train.shafts:
+        raise ConfigError(f"expected a shaft from 0 to {train.shafts - 1}, got {g['shaft']}",
+                          file, "rig.gears.shaft")
 
 
 def load_config(path: str | Path) -> Config:

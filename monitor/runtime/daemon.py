@@ -345,7 +345,7 @@ class Daemon:
                                   block.t0)
             item = items[-1]  # a sentinel comes last: the blocks before it go first
             if item is _END:
-                self.rig.stats[channel].ended = True
+                self.rig.end(channel)
             elif item is _FAULT:
                 self.rig.fault(channel, "source_error")
             with self._queued_lock:

@@ -46,6 +46,7 @@ from monitor.detection.operating import OperatingState, operating_state
 from monitor.detection.profile import Profile, builtin_profile, load_profile
 from monitor.detection.thresholds import LimitSettings
 from monitor.dsp.features import FeatureBatch
+from monitor.dsp.indicators import OrderFeatures
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.dsp.speed import MeshSpeed, TachoSpeed
 from monitor.errors import ConfigError
@@ -53,7 +54,7 @@ from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.outputs import Journal, Outputs
 
 from .channel import ChannelMonitor, ChannelResult
-from .config import Config
+from .config import ORDER_SUFFIX, Config
 from .handover import within
 
 log = logging.getLogger(__name__)
@@ -220,13 +221,14 @@ class RigMonitor:
         self.speed_channel, self.operating = self._operating_state()
         self.journal = Journal(self.state_dir / "alarms.jsonl")
         self.outputs = outputs or Outputs.from_config(
-            config.outputs, rig=self.rig, channels=list(config.channels), journal=self.journal,
+            config.outputs, rig=self.rig, channels=list(config.monitored), journal=self.journal,
             status=self.status, on_ack=self.acknowledge, on_learn=self.learn,
             file=config.file)
         self.lock = threading.RLock()
-        self._busy = {name: threading.Lock() for name in config.channels}
+        self._busy = {name: threading.Lock() for name in config.monitored}
         self.monitors: dict[str, ChannelMonitor] = {}
-        self.stats = {name: ChannelStats() for name in config.channels}
+        self.orders: dict[str, ChannelMonitor] = {}  # order channels, by their channel's name
+        self.stats = {name: ChannelStats() for name in config.monitored}
         self.source_errors: dict[str, str] = {}
         # sensor faults of channels without a monitor yet, as the journal says: health
         self._faults = {c: f for c in config.channels if (f := self._journal_fault(c))}
@@ -405,6 +407,19 @@ class RigMonitor:
                      "learning its baseline" if mon.learning else
                      "absolute levels of the model" if mon.model else
                      f"baselines of {len(mon.baselines)} operating bins")
+            if self.config.channels[spec.name]["order"]:
+                try:
+                    order = self._order_monitor(spec)
+                except ConfigError:
+                    raise
+                except ValueError as exc:  # the gear train against the channel's rate
+                    raise ConfigError(str(exc), self.config.file, "rig.gears") from None
+                self._restore(order.name)
+                self.monitors[order.name] = self.orders[spec.name] = order
+                log.info("%s: TSA indicators of shaft %d every %d revolutions, %s",
+                         order.name, self.config.rig["gears"]["shaft"],
+                         order.order.tracker.revolutions, "learning its baseline"
+                         if order.learning else f"baselines of {len(order.baselines)} bins")
             return mon
 
     def _new_monitor(self, spec: ChannelSpec) -> ChannelMonitor:
@@ -427,6 +442,26 @@ class RigMonitor:
                               profile_file=self.profile_file,
                               learn=self.config.operating["learn"], speed=speed,
                               level=level)
+
+    def _order_monitor(self, spec: ChannelSpec) -> ChannelMonitor:
+        """The order channel of ``spec``'s samples (``[rig.gears]``)."""
+        g, train = self.config.rig["gears"], self.config.gear_train()
+        nominal = g["nominal_rpm"]
+        if not nominal:
+            if not self.operating.bins.nominal_rpm:
+                raise ConfigError("the order-domain indicators need the shaft's nominal speed: "
+                                  "give [rig.gears] nominal_rpm or [operating] nominal_rpm",
+                                  self.config.file, "rig.gears.nominal_rpm")
+            nominal = self.operating.bins.nominal_rpm * train.ratio(g["shaft"])
+        features = OrderFeatures(spec.fs, train, g["shaft"], nominal, average=g["average"],
+                                 revolutions=g["revolutions"], harmonics=g["harmonics"])
+        name = spec.name + ORDER_SUFFIX
+        return ChannelMonitor(replace(spec, name=name),
+                              self.config.channels[spec.name], self.detector, None,
+                              self.config.thresholds, self.limits, self.operating,
+                              self.state_dir / f"baseline-{name}.json",
+                              seq=self.journal.last_seq(name) + 1, health=self.health,
+                              learn=self.config.operating["learn"], order=features)
 
     def _restore(self, channel: str) -> None:
         """Resume the channel's detector: its levels, delays and evidence from
@@ -458,6 +493,12 @@ class RigMonitor:
             mine["fault"] = fault
             self.detector.load_state(state)
 
+    def end(self, channel: str) -> None:
+        """The source of ``channel`` is exhausted: so is its order channel."""
+        for name in (channel, channel + ORDER_SUFFIX):
+            if name in self.stats:
+                self.stats[name].ended = True
+
     def mergeable(self, channel: str) -> bool:
         """Whether the channel's blocks may be handed over merged (`merge`): not those of the
         channel whose samples feed the speed tracker, which takes them one by one."""
@@ -469,6 +510,7 @@ class RigMonitor:
         returns the result of its last part of one health."""
         mon = self.channel(spec)
         with self._busy[block.channel]:
+            order = self.orders.get(block.channel)
             for part, health in self._by_health(mon, block):
                 result = mon.process(part, health)
                 # the channel's own work stays outside the rig's lock, its signals' logging
@@ -476,6 +518,9 @@ class RigMonitor:
                 self.outputs.log_signal(part.channel, part.t0, part.fs, part.samples)
                 self.outputs.log_bands(part.channel, mon.pipeline.band_signals)
                 self._send(part, result)
+                if order is not None:
+                    with self._busy[order.name]:
+                        self._send(part, order.process(part, result.health), order.name)
         return result
 
     @staticmethod
@@ -498,23 +543,24 @@ class RigMonitor:
                 yield (group[0] if len(group) == 1 else whole), healths[start]
                 start = i
 
-    def _send(self, block: Block, result: ChannelResult) -> None:
+    def _send(self, block: Block, result: ChannelResult, channel: str | None = None) -> None:
+        """Count ``block`` and send what it produced, as ``channel`` (default its own)."""
         done = time.monotonic()
+        channel = channel or block.channel
         with self.lock:
-            st = self.stats[block.channel]
+            st = self.stats[channel]
             st.blocks += len(getattr(block, "parts", ())) or 1
             st.samples += block.samples.size
             st.t = block.t_end
             if st.clock is not None:
-                self._lag(block.channel, st, done - _due(st, block))
+                self._lag(channel, st, done - _due(st, block))
             state = self._publish(result.alarms)
             if result.points:
                 self.outputs.publish_operating(result.points[-1])
             if result.armed is not None:
-                self.outputs.set_thresholds(block.channel, result.armed.alert,
-                                            result.armed.danger)
+                self.outputs.set_thresholds(channel, result.armed.alert, result.armed.danger)
             if len(result.batch.t):
-                self.outputs.publish_features(block.channel, result.batch)
+                self.outputs.publish_features(channel, result.batch)
         self._write_state(state)  # outside the rig's lock
 
     def _lag(self, channel: str, st: ChannelStats, lag: float) -> None:
@@ -561,9 +607,12 @@ class RigMonitor:
                     self._faults[channel] = health
                     self.deliver([self._unopened_fault(channel, health, t)])
                 return
-            bands = mon.pipeline.bands
-            empty = FeatureBatch(np.empty(0), *(np.empty((0, len(bands))),) * 3, bands)
-            self.deliver(self.detector.update(channel, empty, health, t=t))
+            for m in (mon, self.orders.get(channel)):
+                if m is None:
+                    continue
+                bands = m.pipeline.bands
+                empty = FeatureBatch(np.empty(0), *(np.empty((0, len(bands))),) * 3, bands)
+                self.deliver(self.detector.update(m.name, empty, health, t=t))
 
     def _unopened_fault(self, channel: str, health: str, t: float) -> Alarm:
         """The sensor fault alarm of a channel whose detector does not exist yet; from the

@@ -447,7 +447,9 @@ class _Scorer:
             if feeds:
                 report.operating.extend(rig.handle_operating(block, specs[block.channel]))
                 continue
-            self.watch(rig.channel(specs[block.channel]))
+            rig.channel(specs[block.channel])
+            for mon in rig.monitors.values():  # with the order channel it brings
+                self.watch(mon)
             result = rig.handle(block, specs[block.channel])
             if features is not None:
                 features.add(block.channel, result.batch)
