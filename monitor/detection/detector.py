@@ -4,6 +4,7 @@ Every band feature of a channel is watched by up to four tests, each with its ow
 its level is the highest of them:
 
 - **rise** and **fall**: one window beyond a limit (`monitor.detection.thresholds`), with
+
   - *on-delay / off-delay*: a level rises only after ``on_delay`` consecutive windows beyond
     its limit, and falls only after ``off_delay`` consecutive windows back past its clear level;
   - *hysteresis*: the clear level lies back from the limit by the feature's own spread

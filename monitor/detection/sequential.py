@@ -87,7 +87,7 @@ class Cusum:
 
     @property
     def arrays(self) -> tuple[np.ndarray, ...]:
-        """``k``, ``h`` and the state, each (2, *shape), in `_update`'s order: for a kernel
+        """``k``, ``h`` and the state, each ``(2, *shape)``, in `_update`'s order: for a kernel
         that steps the test itself (`monitor.detection.detector`)."""
         return self.k, self.h, self.sum, self.signal, self.since, self._run, self._count
 
