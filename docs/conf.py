@@ -7,6 +7,7 @@ docstrings (autosummary over every module).
 """
 
 import re
+import shutil
 import sys
 import types
 from pathlib import Path
@@ -86,6 +87,12 @@ def _skip_aliases(app, what, name, obj, skip, options):
     return None
 
 
+def _fresh_stubs(app):
+    """The API pages are made anew each build: a module moved or removed leaves no page."""
+    shutil.rmtree(HERE / "_autosummary", ignore_errors=True)
+
+
 def setup(app):
+    app.connect("builder-inited", _fresh_stubs, priority=400)  # before autosummary writes
     app.connect("autodoc-process-docstring", _escape_bars, priority=600)  # after numpydoc
     app.connect("autodoc-skip-member", _skip_aliases)
