@@ -66,6 +66,8 @@ def _default(field: Field | None, default=inspect.Parameter.empty) -> str:
         return f'`"{value}"`'
     if isinstance(value, dict) and not value:
         return "`{}`"
+    if isinstance(value, float) and len(repr(value)) > 10:
+        return f"`{value:.6g}`"  # 0.0101972, not 0.010197162129779284
     return f"`{value!r}`"
 
 
