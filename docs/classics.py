@@ -37,6 +37,10 @@ c. the phenomenological generator's (``tests/gearsignal.py``, one 30/47 stage at
    30 % mesh-stiffness loss of one tooth from 52 s; 40 s at the nominal point whose d1 band
    (2.5–5 kHz) Peak median rises by 15 % from 20 s on. The first 8 s are learned.
 
+The monitor is also replayed with its order channel on (``order = true``, ``[rig.gears]``
+from the case's gear data; with the case's first bins where it has them): the column
+"order channel" holds that channel's own alarms, scored after its own learned span.
+
 The monitor is also replayed with speed bins, as a config's ``[operating]`` table sets them:
 the speed from the mesh line (30 teeth at 1487 rpm; the paper rig's and the generator's
 gearbox) and, where the recording has a tachometer, from its pulses with the same teeth (the
@@ -91,6 +95,7 @@ CLASSICS = ("kurtosis", "crest factor", "RMS")
 TSA = {"FM0 on TSA": "fm0", "FM4 on TSA": "fm4", "NA4* on TSA": "na4"}
 AVERAGE, EVERY = 20, 10  # revolutions in a TSA, a row every this many
 NOMINAL_RPM, TEETH = 1487.0, 30  # the paper rig's, and the generator's default gearbox
+ORDER = "order channel"  # the monitor's TSA indicators (channel vs.tsa), their own alarms
 
 
 @dataclass(frozen=True)
@@ -131,14 +136,14 @@ class Method:
     judging: tuple[np.ndarray, np.ndarray] | None = None
 
 
-def judging(report: ReplayReport) -> tuple[np.ndarray, np.ndarray] | None:
+def judging(report: ReplayReport, channel: str = "vs") -> tuple[np.ndarray, np.ndarray] | None:
     """Times of a binned replay's operating points, and whether the monitor judged its
     windows there: the point steady, in a bin whose baseline was learned by then. None for a
     replay without bins, which judges every window after its learned span."""
     if not report.operating:
         return None
     ready = {}
-    for learned in report.learning["vs"]:
+    for learned in report.learning[channel]:
         if learned.done:
             ready.setdefault(learned.bin, learned.t_end)
     t = np.array([o.t for o in report.operating])
@@ -146,9 +151,9 @@ def judging(report: ReplayReport) -> tuple[np.ndarray, np.ndarray] | None:
                         for o in report.operating])
 
 
-def first_span(report: ReplayReport) -> tuple[float, float]:
-    """Stream time (start, end) of the first baseline the replay learned, s."""
-    first = next(b for b in report.learning["vs"] if b.done)
+def first_span(report: ReplayReport, channel: str = "vs") -> tuple[float, float]:
+    """Stream time (start, end) of the first baseline the replay learned on ``channel``, s."""
+    first = next(b for b in report.learning[channel] if b.done)
     return first.t_start, first.t_end
 
 
@@ -248,12 +253,22 @@ def vibration(path: Path, tacho: bool = False) -> tuple[list, list[Signal]]:
                    for i in range(len(spans))]
 
 
-def run_monitor(case: Case, state: Path, operating: dict | None = None) -> ReplayReport:
+def run_monitor(case: Case, state: Path, operating: dict | None = None,
+                order: bool = False) -> ReplayReport:
+    """``case`` replayed as ``gearwatch replay --profile baseline`` does; with ``order``, the
+    vibration's order channel on too (``[rig.gears]`` from the case's gears)."""
     with ReplaySource(case.path) as src:
         cfg = default_config("baseline", src.channels, None, case.baseline_seconds,
                              str(state))
-    table = {"rig": cfg.rig, "thresholds": cfg.thresholds, "sources": cfg.sources,
-             "channels": cfg.channels, "operating": operating or cfg.operating,
+    rig, channels = cfg.rig, cfg.channels
+    if order:
+        g = case.gears
+        rig = {**rig, "gears": {**rig["gears"], "stages": [list(s) for s in g.train.stages],
+                                "shaft": g.shaft,
+                                "nominal_rpm": g.rpm * g.train.ratio(g.shaft)}}
+        channels = {**channels, "vs": {**channels["vs"], "order": True}}
+    table = {"rig": rig, "thresholds": cfg.thresholds, "sources": cfg.sources,
+             "channels": channels, "operating": operating or cfg.operating,
              "detector": {**cfg.detector, "false_alarms_per_hour": RATE}}
     return replay([case.path], from_dict(table))
 
@@ -278,6 +293,15 @@ def classics(case: Case, tmp: Path, result: Result, signals: list[Signal]) -> No
     report = run_monitor(case, tmp / "state" / case.name)
     learned = first_span(report)
     result.methods = {"monitor": Method("monitor", report.alarms, learned), **result.methods}
+    # the order channel's own alarms, with the first bins the case has (as a rig would run)
+    op = next(iter(case.bins.values()), None)
+    both = run_monitor(case, tmp / "state" / f"{case.name}-tsa", op, order=True)
+    if any(b.done for b in both.learning["vs.tsa"]):
+        result.methods[ORDER] = Method(
+            ORDER, [a for a in both.alarms if a.channel == "vs.tsa"],
+            first_span(both, "vs.tsa"), judging=judging(both, "vs.tsa"))
+    else:
+        print(f"{case.name}: the order channel learned no baseline", file=sys.stderr)
     parts = [(span.t_start + t, v, span.t_end)
              for span, sig in zip(result.spans, signals, strict=True)
              for t, v in [windows(sig.vs, sig.fs)]]

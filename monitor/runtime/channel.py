@@ -21,8 +21,8 @@ pipeline's place) is a monitor of the same blocks whose "bands" are a shaft's TS
 (FM0, FM4, NA4, NB4, energy ratio, mesh harmonics and sidebands): it learns its baselines in
 the same operating bins, whatever the thresholds' mode (no model predicts the indicators),
 judges their values (the ``peak`` column), and once a bin is learned normalises NA4 and NB4
-by that baseline's variances (NA4*, NB4*). It learns over ``baseline_seconds`` or 20 TSAs
-that share no revolution, whichever is longer.
+by that baseline's variances (NA4*, NB4*). It learns over ``baseline_seconds`` as the bands
+do; fewer than 20 TSAs that share no revolution make wide limits (a warning says so).
 
 Where the operating point is measured, a window waits until it is known a margin past the
 window's end (`OperatingState.margin`, half the settling time): the features change from the
@@ -136,9 +136,6 @@ class ChannelMonitor:
         self.level = level
         self.model = thresholds["mode"] == "model"
         self.seconds = thresholds["baseline_seconds"]
-        if order is not None:
-            # a TSA takes many revolutions: the limits need 20 of them that share none
-            self.seconds = max(self.seconds, 20 * order.window)
         self.baseline_path = Path(baseline_path)
         self._restart = True  # the next block the pipeline sees starts a segment
         self._cache: dict[Key, Thresholds] = {}
