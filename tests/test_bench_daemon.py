@@ -15,9 +15,13 @@ def test_bench_daemon_reports_every_figure():
     results = {r["name"].split(":")[0]: r for r in figures}
     assert set(results) == {"rated load CPU", "rated load dropped samples",
                             "alarm latency window end → Zenoh, median",
+                            "rated load CPU with the VS order channel (TSA indicators)",
+                            "alarm latency with the VS order channel, median",
                             "resident memory growth over 5 min of daemon run, Zenoh + CAN",
                             "resident memory growth over 5 min of daemon run, Zenoh + CAN + "
                             "rerun rotated every 600 s"}
     assert 0 < results["rated load CPU"]["value"] < 200  # % of a core
     assert results["alarm latency window end → Zenoh, median"]["value"] > 0  # alarms arrived
+    # with the order channel on, the bands' alarms arrive all the same
+    assert results["alarm latency with the VS order channel, median"]["value"] > 0
     assert all(r["ratio"] is not None and r["target"] is not None for r in results.values())

@@ -12,6 +12,11 @@ to noise with bursts of impacts half-way, so alarms are raised and cleared again
 - Latency: from the moment the last sample of the window that crossed a threshold was
   acquired (real-time pacing maps stream time to wall time) to the alarm's arrival at a second
   Zenoh session, median (target ≤ 20 ms).
+- The order channel: the same rated load with the VS channel's TSA indicators on (``order =
+  true``, one 30/30 pair at 1487 rpm, the angle from the mesh phase), its CPU share and
+  latency each as a ratio to the run without (target ≤ 1.2); the VS recording carries that
+  gear's mesh (three harmonics, modulated at the shaft speed) under its noise, so the TSA
+  tracks and averages as on a rig.
 - Memory: resident set growth of the daemon over one hour of stream time, its sources
   looping the recordings as fast as it takes them, after a warm-up (target < 5 MB;
   ``--quick``: five minutes); with Zenoh and CAN, then also with a rerun recording of
@@ -25,6 +30,7 @@ import statistics
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +49,7 @@ SUITE = "daemon"
 VS_FS, AE_FS = 25_600.0, 2e6
 BLOCK_SECONDS = 0.01
 WARM_UP = 1.5  # stream s before the CPU share is measured: kernels loaded, baseline learned
+TEETH, RPM = 30, 1487.0  # the VS recording's gear mesh: the paper rig's pair
 
 
 def _recording(folder: Path, name: str, kind: str, fs: float, seconds: float, seed: int) -> Path:
@@ -51,6 +58,11 @@ def _recording(folder: Path, name: str, kind: str, fs: float, seconds: float, se
     rng = np.random.default_rng(seed)
     n = int(seconds * fs)
     x = rng.standard_normal(n).astype(np.float32)
+    if kind == "vs":  # a gear's mesh, for the order channel to track
+        turns = RPM / 60.0 * np.arange(n) / fs
+        am = 1.0 + 0.1 * np.cos(2 * np.pi * turns)
+        for h, a in enumerate((2.0, 1.0, 0.5), start=1):
+            x += (a * am * np.sin(2 * np.pi * h * TEETH * turns)).astype(np.float32)
     period = int(fs / 25.0)
     ring = (
         8.0
@@ -77,10 +89,12 @@ def _healthy_levels(path: Path, fs: float, levels: int) -> np.ndarray:
     return np.stack([np.median(getattr(batch, f), axis=0) for f in FEATURES], axis=1)
 
 
-def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None) -> dict:
+def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None,
+            order: bool = False) -> dict:
     block = {"vs": int(VS_FS * BLOCK_SECONDS), "ae": int(AE_FS * BLOCK_SECONDS)}
     return {
-        "rig": {"name": "bench", "state_dir": str(folder / "state")},
+        "rig": {"name": "bench", "state_dir": str(folder / f"state{'-order' * order}"),
+                "gears": {"stages": [[TEETH, TEETH]], "nominal_rpm": RPM}},
         "thresholds": {
             "profile": str(folder / "profile.json"),
             "mode": "learned",
@@ -94,7 +108,8 @@ def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None) ->
             for n, p in (("vs", vs), ("ae", ae))
         },
         "channels": {
-            "vs": {"source": "vs", "levels": 6, "band_signal": "coefficients"},
+            "vs": {"source": "vs", "levels": 6, "band_signal": "coefficients",
+                   "order": order},
             "ae": {"source": "ae", "levels": 9, "band_signal": "coefficients"},
         },
         "outputs": {
@@ -105,6 +120,26 @@ def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None) ->
     }
 
 
+@dataclass
+class _Run:
+    """What one rated-load run measured."""
+
+    shares: list[float]  # process CPU / wall, per second past the warm-up
+    mean: float  # over the whole measured span
+    dropped: int
+    total: int  # samples acquired
+    latencies: dict[str, list[float]]  # per channel, s
+
+    @property
+    def share(self) -> float:
+        return statistics.median(self.shares)
+
+    @property
+    def latency(self) -> float:
+        every = [x for v in self.latencies.values() for x in v]
+        return statistics.median(every) if every else float("nan")
+
+
 def _rated_load(folder: Path, seconds: float) -> list[Result]:
     vs = _recording(folder, "vs", "vs", VS_FS, seconds, 1)
     ae = _recording(folder, "ae", "ae", AE_FS, seconds, 2)
@@ -112,8 +147,14 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
                for name, path, fs, levels in (("vs", vs, VS_FS, 6), ("ae", ae, AE_FS, 9))}
     uniform_profile(healthy, seconds=seconds / 2, alert_ratio=1.5, danger_ratio=2.5,
                     band_signal="coefficients", window=0.2, hop=0.1).save(folder / "profile.json")
+    plain = _rated_run(folder, vs, ae, order=False)
+    order = _rated_run(folder, vs, ae, order=True)
+    return _rated_results(plain) + _order_results(plain, order)
+
+
+def _rated_run(folder: Path, vs: Path, ae: Path, order: bool) -> _Run:
     port = free_port()
-    daemon = Daemon(from_dict(_config(folder, vs, ae, port, speed=1.0)))
+    daemon = Daemon(from_dict(_config(folder, vs, ae, port, speed=1.0, order=order)))
     # channel -> (wall s, stream s) of its first block as the source delivered it: the
     # replay paces every later block from that moment
     first: dict[str, tuple[float, float]] = {}
@@ -155,18 +196,24 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
     # outlier second rather than shifting the figure; the mean is in the note.
     shares = [(c1 - c0) / (w1 - w0)
               for (c0, w0), (c1, w1) in zip(marks, marks[1:], strict=False)]
-    share = statistics.median(shares)
     mean = (marks[-1][0] - marks[0][0]) / (marks[-1][1] - marks[0][1])
-    total = sum(s.samples for s in daemon.rig.stats.values())
-    dropped = sum(s.dropped_samples for s in daemon.rig.stats.values())
+    sensors = ("vs", "ae")  # the samples acquired: an order channel's are the VS channel's
+    total = sum(daemon.rig.stats[c].samples for c in sensors)
+    dropped = sum(daemon.rig.stats[c].dropped_samples for c in sensors)
     latencies: dict[str, list[float]] = {"vs": [], "ae": []}
     for wall_rx, a in arrivals:
+        # the bands' alarms: the order channel's come a TSA (20 revolutions) late by design
         if a["band"] is None or a["level"] not in ("alert", "danger") or a["channel"] not in first:
             continue
         w0, t0 = first[a["channel"]]
         latencies[a["channel"]].append(wall_rx - (w0 + a["t"] - t0))
-    every = latencies["vs"] + latencies["ae"]
-    median = statistics.median(every) if every else float("nan")
+    return _Run(shares, mean, dropped, total, latencies)
+
+
+def _rated_results(run: _Run) -> list[Result]:
+    shares, share, mean, median = run.shares, run.share, run.mean, run.latency
+    dropped, total, latencies = run.dropped, run.total, run.latencies
+    every = [x for v in latencies.values() for x in v]
     per_channel = ", ".join(f"{ch} {1e3 * statistics.median(v):.1f} ms" for ch, v in
                             latencies.items() if v)
     return [
@@ -210,6 +257,39 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
             meaning="÷ 20 ms",
             note=f"{len(every)} alarms; median {per_channel}; each band is judged once its "
             "filter has seen the window's end (VS a6 17.5 ms, d2 0.3 ms past it)",
+        ),
+    ]
+
+
+def _order_results(plain: _Run, order: _Run) -> list[Result]:
+    """The rated load with the VS order channel on, against the run without."""
+    return [
+        Result(
+            SUITE,
+            "rated load CPU with the VS order channel (TSA indicators)",
+            100 * order.share,
+            "% of a core",
+            "the same load without it",
+            order.share / plain.share,
+            1.2,
+            higher_is_better=False,
+            target_text="≤ 1.2× without",
+            meaning="× without",
+            note=f"median of {len(order.shares)} one-second shares, against "
+            f"{100 * plain.share:.1f} % without; {order.dropped} samples dropped",
+        ),
+        Result(
+            SUITE,
+            "alarm latency with the VS order channel, median",
+            1e3 * order.latency,
+            "ms",
+            "the same load without it",
+            order.latency / plain.latency,
+            1.2,
+            higher_is_better=False,
+            target_text="≤ 1.2× without",
+            meaning="× without",
+            note=f"the bands' alarms, against {1e3 * plain.latency:.1f} ms without",
         ),
     ]
 

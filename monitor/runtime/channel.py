@@ -145,6 +145,7 @@ class ChannelMonitor:
         self._notices: list[Alarm] = []  # refusals not yet handed out
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
+        self._health = ""  # the health of the last block handed to the detector
         self._unsaved = False  # the last write of the baselines failed
         #: end of every window judged by limits, s, when a list (a replay's false alarms are
         #: per hour judged); None keeps none (a daemon runs for months)
@@ -438,6 +439,10 @@ class ChannelMonitor:
                                        new_segment=block.new_segment or self._restart)
             self._restart = False
         result = ChannelResult(batch, health=health, points=points)
+        if (health == self._health == "ok" and not self._waiting and not len(batch.t)
+                and batch.lead is None):
+            return result  # no window, no change of health: nothing for the detector
+        self._health = health
         self._waiting.append((batch, health, block.t0))
         result.alarms = self._judge(self.operating.covered - self.operating.margin)
         armed = self.detector.thresholds(self.name)
