@@ -214,15 +214,15 @@ def test_an_estimated_load_s_bins_survive_a_restart_on_their_anchor(tmp_path):
 
 def test_a_load_change_within_a_bin_is_taken_out_and_a_defect_is_not(tmp_path):
     """10 % more load lifts the mesh line and its harmonics by 10 %: too little to leave the
-    bin, and taken out as the factor common to every band, so nothing is raised; a knock that
-    rings in one band is no common factor, and is found."""
+    bin, and taken out as the factor common to every band with what it allows each band, so
+    nothing is raised; a knock that rings in one band is no common factor, and is found."""
     m, g = mesh_rig(tmp_path), LoadedGear()
     g.run(m, 6.0)
     assert [a for a in g.run(m, 8.0, load=1.1) if a.level != "normal"] == []
     assert len(m.monitors["vs"].baselines) == 1  # the same bin all along
     found = [a for a in g.run(m, 4.0, load=1.1, broken=True) if a.level != "normal"]
     assert any(a.band == "d1" and a.direction == "rise" for a in found)
-    assert all("over the factor common to every band" in a.reason for a in found)
+    assert all("beyond what the factor common to every band" in a.reason for a in found)
     m.close()
 
 

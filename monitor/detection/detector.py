@@ -446,9 +446,10 @@ class Detector:
             evidence of a fall: a sensor that goes dead is the health check's to report.
         normalise : float
             Judge each window's features over their common factor (`_common`), up to this
-            far from 1 (log units; 0: not at all): what a load the rig does not measure does
-            to every band at once is taken out, what a defect does to some bands and not
-            others is left. A common factor beyond it is no load change within an operating
+            far from 1 (log units; 0: not at all), less the allowance a load change of that
+            factor makes each band (`_allowed`): what a load the rig does not measure does
+            to every band is taken out, what a defect does to some bands and not others is
+            left. A common factor beyond it is no load change within an operating
             bin (the bin would change), so no more than it is taken out.
         """
         if name in self._channels:
@@ -545,7 +546,7 @@ class Detector:
             if ch.normalise and th is not None and th.source != "model":
                 if whole:  # a lead row's bands alone would take a defect in them for load
                     ch.common = min(max(_common(v, th.reference), -ch.normalise), ch.normalise)
-                v = v * math.exp(-ch.common)
+                v = _allowed(v, th.reference, ch.common)
             ch.remember(tw, v, fresh)
             if th is None:
                 continue
@@ -594,7 +595,8 @@ class Detector:
                   "load": point.load if point else None}
         what = "baseline" if th.source != "model" else "the model's healthy level"
         if ch.normalise and th.source != "model":
-            what += f" over the factor common to every band (×{math.exp(ch.common):.3g})"
+            what += (f" beyond what the factor common to every band (×{math.exp(ch.common):.3g})"
+                     " allows")
         if v is None:
             return self._alarm(ch, t, level, previous, reason="acknowledged", **common)
         value = float(v[b, f])
@@ -791,6 +793,23 @@ class Detector:
             ch.latched[b, f] = max(ch.latched[b, f], min(int(Level.parse(a.level)), 2))
             test = (CUSUM_RISE if a.test == "cusum" else RISE) + (a.direction == "fall")
             ch.latched_test[b, f] = test
+
+
+def _allowed(v: np.ndarray, reference: np.ndarray, common: float) -> np.ndarray:
+    """``v`` with the share of its log ratios to ``reference`` that a load change of common
+    factor ``exp(common)`` can explain taken out: each is moved toward the reference by up
+    to ``|common|``, and by no more than puts it there.
+
+    A load change does not scale every band alike (a shaft's unbalance line does not follow
+    the torque, a resonance rung by the mesh follows it more than the median): over a change
+    of ``c`` in log, a healthy band moves by anything from 0 to about ``2c``, so that much of
+    its ratio is allowed it. At a steady load the allowance is nil and the features are
+    judged as they are; a defect moves some bands further than any load change would."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.log(v / reference) - common
+        shrunk = np.sign(d) * np.maximum(np.abs(d) - abs(common), 0.0)
+        out = reference * np.exp(shrunk)
+    return np.where(np.isfinite(out) & (v > 0), out, v)
 
 
 def _common(v: np.ndarray, reference: np.ndarray) -> float:

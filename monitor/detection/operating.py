@@ -27,11 +27,11 @@ grows with the torque it carries, and so does the amplitude of its mesh line
 wide as a ratio, 15 %), so a load step moves the rig to another bin, learned on its own,
 instead of raising alarms against the baseline of the load it left. A real mesh line's level
 scatters by some 10 % from one half second to the next (the shaft's modulation, the other
-stage), so the level binned is the median of the last `LEVEL_SPAN` seconds of estimates, and
-it leaves its bin only once it lies a whole bin from the centre: a load step of 20 % moves the
-mesh line by about as much and leaves it, a tooth defect's few per cent and the scatter keep
-it. Its scatter does not make the point unsteady (only its bin changing does): a speed that
-holds is steady.
+stage), so the level binned is the median of the last `LEVEL_SPAN` seconds of estimates. A
+load step moves the mesh line by some 10–20 % per 20 % of load (the line grows as a power of
+the load from about 0.5 to 1): a large step leaves the bin, a smaller one stays and is judged
+within it over the factor common to the bands (`monitor.detection.detector`). Its scatter
+does not make the point unsteady (only its bin changing does): a speed that holds is steady.
 Otherwise the load is unknown (one load bin).
 
 Bins are ``speed_bin`` of the nominal speed wide (default 5 %) and ``load_bin`` of the nominal
@@ -160,15 +160,11 @@ class Bins:
         ``"log"``: load bins are ratios ``1 + load_bin`` apart around ``nominal_load`` (a load
         estimated from the mesh level, whose scale is the signal's, not the rig's); with no
         ``nominal_load`` yet the grid is anchored by the first load it meets (`anchor`).
-    load_hold : float
-        A load keeps its bin until it lies this many bin widths from the bin's centre (a
-        speed: three quarters of one).
     """
 
     def __init__(self, nominal_rpm: float | None = None, speed_bin: float = 0.05,
                  nominal_load: float | None = None, load_bin: float = 0.1,
-                 load_units: str = "N·m", load_scale: str = "linear",
-                 load_hold: float = 0.75):
+                 load_units: str = "N·m", load_scale: str = "linear"):
         if load_scale not in LOAD_SCALES:
             raise ValueError(f"load_scale must be one of {LOAD_SCALES}, got {load_scale!r}")
         self.nominal_rpm = nominal_rpm if nominal_rpm and speed_bin > 0 else None
@@ -178,7 +174,7 @@ class Bins:
         self.floating = load_scale == "log" and not nominal_load and load_bin > 0
         self.nominal_load = nominal_load if nominal_load and load_bin > 0 else None
         self.load_bin = load_bin if self.nominal_load or self.floating else 0.0
-        self.load_units, self.load_hold = load_units, load_hold
+        self.load_units = load_units
 
     def anchor(self, load: float) -> None:
         """Centre a floating log grid's bin 0 on ``load`` (the first load estimated, or the
@@ -212,13 +208,11 @@ class Bins:
     def key(self, speed_rpm: float | None, load: float | None,
             current: Key | None = None) -> Key:
         """The bin of an operating point; ``current`` (the point's last bin) is kept while
-        the point stays within three quarters of a width of its centre (``load_hold`` widths
-        on the load axis)."""
+        the point stays within three quarters of a width of its centre."""
         cs, cl = current if current is not None else (None, None)
-        return tuple(None if u is None else c if c is not None and abs(u - c) <= hold
+        return tuple(None if u is None else c if c is not None and abs(u - c) <= 0.75
                      else round(u)
-                     for u, c, hold in zip(self.coordinates(speed_rpm, load), (cs, cl),
-                                           (0.75, self.load_hold), strict=True))
+                     for u, c in zip(self.coordinates(speed_rpm, load), (cs, cl), strict=True))
 
     def bin(self, key: Key) -> Bin:
         """The bin of ``key``, with its centre and label."""
@@ -574,7 +568,7 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
                           "goes without them", file, "operating.load_estimate")
     if estimate == "mesh":
         bins = Bins(nominal_rpm, table["speed_bin"], None, table["load_estimate_bin"],
-                    MESH_LEVEL, "log", load_hold=1.0)
+                    MESH_LEVEL, "log")
     else:
         bins = Bins(nominal_rpm if source != "none" else None, table["speed_bin"],
                     nominal_load if has_load else None, table["load_bin"], table["load_units"])
