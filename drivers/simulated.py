@@ -44,6 +44,7 @@ from typing import NamedTuple
 import numpy as np
 
 from monitor.errors import ConfigError
+from monitor.kernels import announce_compile
 from monitor.schema import Field, check
 from offline_model.defects import CASES
 from offline_model.rig import Rig, load_rig
@@ -299,8 +300,9 @@ class SimulatedSource(Source):
         # the model's kernels compile on their first call: one step of each is enough
         rates = {name: s["fs"] for name, s in self._settings.items()}
         tacho = self._settings.get("tacho", {}).get("pulses_per_rev", 1)
-        Simulator(self._model_rig(), rates=rates, dt=self.dt, transient=self.dt,
-                  pulses_per_rev=tacho).advance(1 / self._base)
+        with announce_compile("gear model"):
+            Simulator(self._model_rig(), rates=rates, dt=self.dt, transient=self.dt,
+                      pulses_per_rev=tacho).advance(1 / self._base)
 
     def _open(self) -> None:
         rates = {name: s["fs"] for name, s in self._settings.items()}

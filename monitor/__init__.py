@@ -10,3 +10,7 @@
 """
 
 __version__ = "0.1.0"
+
+from monitor.kernels import use_user_cache
+
+use_user_cache()  # before numba is first imported: it reads NUMBA_CACHE_DIR once

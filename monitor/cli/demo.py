@@ -30,8 +30,8 @@ def run(args) -> int:
     duration = check_duration(DURATION if args.duration is None else args.duration)
     console = Console()
     steps = ", ".join(f"{case} from {t:.3g} s" for t, case in schedule(duration))
-    console.print(f"[bold]gearwatch demo[/]: simulated paper rig for {duration:g} s, {steps}; "
-                  "compiling the model and the DSP kernels on first run …", soft_wrap=True)
+    console.print(f"[bold]gearwatch demo[/]: simulated paper rig for {duration:g} s, {steps}",
+                  soft_wrap=True)
     summary = run_demo(Path(args.out), duration, console, web=args.web)
     console.print(
         f"{summary['band_alarms']} band alarms raised ({summary['alarms']} journal entries); "

@@ -50,6 +50,7 @@ from monitor.dsp.pipeline import ChannelPipeline
 from monitor.dsp.speed import MeshSpeed, TachoSpeed
 from monitor.errors import ConfigError
 from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
+from monitor.kernels import announce_compile
 from monitor.outputs import Journal, Outputs
 
 from .channel import ChannelMonitor, ChannelResult
@@ -359,18 +360,19 @@ class RigMonitor:
         """Compile the numba kernels every configured channel and output runs (or load them
         from numba's cache), so that no block waits for them. Kernels depend on the band-signal
         mode, not on the rate, levels or window: a small pipeline of each mode in use compiles
-        them all."""
-        for wavelet, mode in sorted({(ch["wavelet"], ch["band_signal"])
-                                     for ch in self.config.channels.values()}):
-            pipe = ChannelPipeline(_WARM_FS, levels=2, wavelet=wavelet, mode=mode)
-            second = np.zeros(round(_WARM_FS))
-            pipe.push(second, 0.0, new_segment=True)
-            pipe.push(second, 1.0)
-        ChannelHealth(_WARM_FS, 1.0, 1e-3).update_run(np.zeros(16), np.array([0, 8, 16]),
-                                                      [0.0, 0.008])
-        prepare_detector()
-        _copy(np.zeros(2), 1, np.zeros(1))
-        self.outputs.prepare()
+        them all. A cold numba cache is announced on stderr (`monitor.kernels`)."""
+        with announce_compile("signal"):
+            for wavelet, mode in sorted({(ch["wavelet"], ch["band_signal"])
+                                         for ch in self.config.channels.values()}):
+                pipe = ChannelPipeline(_WARM_FS, levels=2, wavelet=wavelet, mode=mode)
+                second = np.zeros(round(_WARM_FS))
+                pipe.push(second, 0.0, new_segment=True)
+                pipe.push(second, 1.0)
+            ChannelHealth(_WARM_FS, 1.0, 1e-3).update_run(np.zeros(16), np.array([0, 8, 16]),
+                                                          [0.0, 0.008])
+            prepare_detector()
+            _copy(np.zeros(2), 1, np.zeros(1))
+            self.outputs.prepare()
 
     def channel(self, spec: ChannelSpec) -> ChannelMonitor:
         """The monitor of ``spec``'s channel, created (and its state restored) on first use.

@@ -383,6 +383,7 @@ def replay(paths: Sequence[str | Path], config: Config, outputs: Outputs | None 
     offset = 0.0
     rig.outputs.open()
     try:
+        rig.prepare()  # compiled before the first block, and announced when the cache is cold
         for path in paths:
             with ReplaySource(path, block_size=block_size, **(source or {})) as src:
                 offset = scorer.run(src, offset, None if progress is None else
