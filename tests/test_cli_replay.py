@@ -168,3 +168,21 @@ def test_a_baseline_kept_from_an_earlier_replay_is_named_as_such(tmp_path):
             "learned before this replay") in again.stdout and "learned over" not in again.stdout
     # judged from the first steady window on: no learning this time
     assert "(0 in 5.9 s judged of 8.0 s of healthy gear)" in again.stdout
+
+
+def test_a_short_baseline_is_a_note_while_the_cusum_watches_and_a_warning_without(tmp_path):
+    healthy = str(REPLAY_DATA / "healthy.npz")
+    watched = gearwatch("-v", "replay", healthy, "--baseline-seconds", "4")
+    assert watched.returncode == 0, watched.stderr
+    assert " WARNING " not in watched.stderr, watched.stderr
+    note = next(line for line in watched.stderr.splitlines() if "d3 peak, widened" in line)
+    assert " INFO " in note and "the CUSUM sees them" in note
+    assert "a baseline of 70 s or more (thresholds.baseline_seconds)" in note
+    config = tmp_path / "rig.toml"
+    config.write_text('[rig]\nname = "bench"\n[detector]\ncusum = false\n'
+                      '[sources.rec]\ndriver = "replay"\n[channels.vs]\nsource = "rec"\n')
+    alone = gearwatch("replay", healthy, "--config", str(config), "--baseline-seconds", "4")
+    assert alone.returncode == 0, alone.stderr
+    warned = [line for line in alone.stderr.splitlines() if " WARNING " in line]
+    assert warned and all("nothing sees them (detector.cusum = true would)" in w
+                          for w in warned), alone.stderr

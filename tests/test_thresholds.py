@@ -9,7 +9,12 @@ import pytest
 
 from monitor.detection.baseline import Baseline
 from monitor.detection.profile import ProfileError, builtin_profile, from_dict, load_profile
-from monitor.detection.thresholds import LimitSettings, build_thresholds, check_profile
+from monitor.detection.thresholds import (
+    LONGEST_BASELINE,
+    LimitSettings,
+    build_thresholds,
+    check_profile,
+)
 from monitor.dsp.bands import band_table
 from monitor.errors import ConfigError
 
@@ -71,6 +76,23 @@ def test_a_scatter_wider_than_the_model_danger_is_said(tiny_profile_dict):
     th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=wide)
     assert th.alert[0, PEAK] == th.danger[0, PEAK] > 0.15  # its own scatter sets the limit
     assert th.unseen[:2, PEAK].all() and not th.unseen[:, P2P].any()
+
+
+def test_what_a_longer_baseline_would_see_is_told_from_what_none_would(tiny_profile_dict):
+    profile = from_dict(tiny_profile_dict)  # d1 peak: danger ×1.5, a log distance of 0.405
+    # 3 % of scatter learned over 2 s: widened for its uncertainty past ×1.5, not once longer
+    short = build_thresholds(profile, "vs", **CONFIG,
+                             baseline=baseline((0.1, 0.2, 0.05), (0.03, 0.001, 0.001), 20))
+    assert short.unseen[0, PEAK]
+    assert 2.0 < short.unseen_until[0, PEAK] < LONGEST_BASELINE
+    longer = build_thresholds(profile, "vs", **CONFIG, baseline=baseline(
+        (0.1, 0.2, 0.05), (0.03, 0.001, 0.001), round(10 * short.unseen_until[0, PEAK])))
+    assert not longer.unseen[0, PEAK]  # learned that long, one window sees ×1.5
+    # 20 % of scatter: no baseline narrows it to ×1.5
+    wide = build_thresholds(profile, "vs", **CONFIG,
+                            baseline=baseline((0.1, 0.2, 0.05), (0.2, 0.001, 0.001), 20))
+    assert wide.unseen[0, PEAK] and np.isinf(wide.unseen_until[0, PEAK])
+    assert np.isnan(wide.unseen_until[0, P2P])  # seen: nothing to say
 
 
 def test_statistical_limits_widen_for_a_short_baseline_and_a_heavy_tail():

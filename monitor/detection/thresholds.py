@@ -142,6 +142,11 @@ class Thresholds:
     scatter : ndarray or None
         Log spread of one healthy window about `reference` (learned limits only): how far a
         window's ratio strays by itself, which the defect guess weighs each feature by.
+    unseen_until : ndarray or None
+        Where `unseen`: the baseline, s of stream, whose limit of the same scatter would come
+        within the model's danger ratio (a short baseline's limits are widened for their
+        uncertainty); inf where even `LONGEST_BASELINE` s would not (the scatter itself is
+        too wide); NaN elsewhere.
     """
 
     channel: str
@@ -164,6 +169,7 @@ class Thresholds:
     bin: Bin | None = None
     unseen: np.ndarray | None = field(default=None, repr=False)
     scatter: np.ndarray | None = field(default=None, repr=False)
+    unseen_until: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def armed(self) -> np.ndarray:
@@ -267,6 +273,26 @@ def _statistical(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
     return out
 
 
+#: The longest healthy baseline, s of stream, a rig may be asked to learn over.
+LONGEST_BASELINE = 3600.0
+
+
+def _baseline_to_see(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
+                     hop: float, ratio: np.ndarray) -> np.ndarray:
+    """Stream time, s, a baseline of this scatter needs for its window limit to lie within
+    ``ratio`` × its median (inf past `LONGEST_BASELINE`): the baseline doubled until it does."""
+    rate = limits.per_test_rate(settings.false_alarms_per_hour, int(armed.sum()))
+    p = rate * hop / 3600.0
+    target = np.log(ratio)
+    out = np.full(np.shape(ratio), np.inf)
+    seconds = max(baseline.seconds, baseline.window)
+    while seconds < LONGEST_BASELINE:
+        seconds = min(2.0 * seconds, LONGEST_BASELINE)
+        up = limits.window_limit(p, baseline.spread, baseline.tail_up, seconds / baseline.window)
+        out = np.where(np.isinf(out) & (up <= target), seconds, out)
+    return out
+
+
 def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels: int,
                      mode: str, window: float, hop: float, wavelet: str = "db5",
                      baseline: Baseline | None = None,
@@ -339,7 +365,11 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
     else:
         source = "learned"
         model_danger = m * _grid(ch, ch.threshold_array("danger_ratio", **at))
-        unseen = armed & (high > model_danger)
+        # a channel whose ratios the model does not predict has no defect size to miss
+        unseen = armed & (high > model_danger) & ch.predicted
+        with np.errstate(divide="ignore", invalid="ignore"):
+            until = np.where(unseen, _baseline_to_see(baseline, armed, settings, hop,
+                                                      model_danger / m), np.nan)
         alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio", **at)), high)
         danger = np.maximum(model_danger, alert)
     danger_low = np.minimum(low, m / settings.danger_ratio)
@@ -352,4 +382,5 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
                       settings.hysteresis_spreads,
                       stat["scale_up"], stat["scale_down"], stat["k_up"], stat["k_down"],
                       stat["h_up"], stat["h_down"], ch, bin,
-                      unseen if ch is not None else None, stat["spread"])
+                      unseen if ch is not None else None, stat["spread"],
+                      until if ch is not None else None)

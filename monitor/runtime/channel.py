@@ -204,17 +204,37 @@ class ChannelMonitor:
                               profile_channel=s["profile_channel"] or None, bin=b)
         self._cache[b.key] = th
         if th.unseen is not None and th.unseen.any():
-            names = [f"{th.bands[i].name} {FEATURES[j]}" for i, j in np.argwhere(th.unseen)]
-            log.warning("%s, %s: %s scatter%s so much in the learned baseline that one window "
-                        "of the defects the model predicts stays within it: only the CUSUM "
-                        "sees them there, or a longer baseline_seconds", self.name, b.label,
-                        ", ".join(names), "" if len(names) > 1 else "s")
+            self._say_unseen(th, b)
         if baseline is not None and baseline.n_independent < 20:
             log.warning("%s, %s: a baseline of %d windows that share no sample is short: its "
                         "limits are wide and its false-alarm rate uncertain; 20 or more (%g s "
                         "of stream) hold the setting", self.name, b.label,
                         baseline.n_independent, 20 * s["window"])
         return th
+
+    def _say_unseen(self, th: Thresholds, b: Bin) -> None:
+        """Name the band features one window of a predicted defect does not lift past their
+        limit, and what would: a longer baseline, where one would narrow the limits enough.
+        A note while the CUSUM watches them (it sees those defects, later); a warning when
+        it does not, for then nothing does."""
+        def names(where):
+            return ", ".join(f"{th.bands[i].name} {FEATURES[j]}" for i, j in np.argwhere(where))
+
+        watched = self.limits.cusum
+        say = log.info if watched else log.warning
+        then = ("the CUSUM sees them, over several windows" if watched else
+                "nothing sees them (detector.cusum = true would)")
+        curable = th.unseen & np.isfinite(th.unseen_until)
+        if curable.any():
+            need = 10.0 * math.ceil(np.nanmax(np.where(curable, th.unseen_until, np.nan)) / 10)
+            say("%s, %s: one window of the defects the model predicts stays within the limits "
+                "of %s, widened for a short baseline: %s; a baseline of %g s or more "
+                "(thresholds.baseline_seconds) sees them in one window", self.name, b.label,
+                names(curable), then, need)
+        inherent = th.unseen & ~curable
+        if inherent.any():
+            say("%s, %s: %s scatter more on the healthy gear than the defects the model "
+                "predicts lift them: %s", self.name, b.label, names(inherent), then)
 
     @property
     def learning(self) -> bool:
