@@ -81,6 +81,19 @@ def _store(args):
     return store, rig
 
 
+#: The options that give each parameter of a trend request (`monitor.trends.query`).
+OPTIONS = {"from": "--since", "to": "--until", "feature": "--feature", "level": "--level",
+           "points": "--points"}
+
+
+def _written(option: str, path: str, binary: bool = False):
+    """``path`` opened to write for ``option``; a one-line error naming both where it fails."""
+    try:
+        return open(path, "wb") if binary else open(path, "w", newline="", encoding="utf-8")
+    except OSError as exc:
+        raise GearwatchError(f"{option} {path}: {exc.strerror}") from None
+
+
 def _when(t: float) -> str:
     return datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
 
@@ -90,7 +103,7 @@ def run(args) -> int:
 
     now = time.time()
     request = TrendRequest.make(args.channel, args.band, args.feature, args.since, args.until,
-                                args.level, args.points, now)
+                                args.level, args.points, now, names=OPTIONS)
     store, rig = _store(args)
     with store:
         latest = store.last_times(rig).get(request.channel)
@@ -104,8 +117,7 @@ def run(args) -> int:
         alarms = (store.alarms(rig, request.channel, request.start, request.end)
                   if request.band else [])
     if args.csv:
-        out = sys.stdout if args.csv == "-" else open(args.csv, "w", newline="",
-                                                      encoding="utf-8")
+        out = sys.stdout if args.csv == "-" else _written("--csv", args.csv)
         try:
             w = csv.writer(out)
             w.writerow(["time", "unix_s", "n", "min", "mean", "max"])
@@ -119,7 +131,8 @@ def run(args) -> int:
     if args.plot:
         from monitor.trends.plot import plot_trend
 
-        plot_trend(trend, limits if limits is not None else ((), (), ()), alarms, args.plot)
+        with _written("--plot", args.plot, binary=True) as out:
+            plot_trend(trend, limits if limits is not None else ((), (), ()), alarms, out)
     if args.csv != "-":
         print(_summary(trend, request, limits, alarms))
     return 0

@@ -75,5 +75,6 @@ def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
     ax.set_ylabel(trend.column)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper left", fontsize="small")
-    fig.savefig(path, dpi=110)
+    name = getattr(path, "name", path)  # a file opened to write has its format in its name
+    fig.savefig(path, dpi=110, format=Path(str(name)).suffix.lstrip(".") or None)
     plt.close(fig)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from datetime import datetime
 
@@ -99,9 +100,15 @@ class TrendRequest:
     @classmethod
     def make(cls, channel: str | None, band: str | None, feature: str | None,
              start: str | float = "1d", end: str | float = "now", level: str | None = None,
-             points: int | str = 1000, now: float | None = None) -> TrendRequest:
-        """Check a request; `TrendError` says what is wrong."""
+             points: int | str = 1000, now: float | None = None,
+             names: Mapping[str, str] | None = None) -> TrendRequest:
+        """Check a request; `TrendError` says what is wrong, naming each parameter by
+        ``names`` (`PARAMETERS` to what the user typed: ``{"from": "--since"}``)."""
         now = time.time() if now is None else now
+
+        def name(parameter: str) -> str:
+            return (names or {}).get(parameter, parameter)
+
         feature = feature or ("speed_rpm" if channel == OPERATING else "peak")
         if feature in OPERATING_COLUMNS:
             if channel not in (None, OPERATING) or band is not None:
@@ -115,17 +122,18 @@ class TrendRequest:
             if not band:
                 raise TrendError(f"the band feature {feature!r} needs a band, e.g. d2")
         else:
-            raise TrendError(f"feature must be one of {', '.join(FEATURES + OPERATING_COLUMNS)}"
-                             f", got {feature!r}")
+            raise TrendError(f"{name('feature')} must be one of "
+                             f"{', '.join(FEATURES + OPERATING_COLUMNS)}, got {feature!r}")
         if level is not None and level not in NAMES:
-            raise TrendError(f"level must be one of {', '.join(NAMES)}, got {level!r}")
+            raise TrendError(f"{name('level')} must be one of {', '.join(NAMES)}, got {level!r}")
         if isinstance(points, str):
             if not points.isdigit():
-                raise TrendError(f"points must be a whole number, got {points!r}")
+                raise TrendError(f"{name('points')} must be a whole number, got {points!r}")
             points = int(points)
-        t0, t1 = parse_time(start, now, "from"), parse_time(end, now, "to")
+        t0, t1 = parse_time(start, now, name("from")), parse_time(end, now, name("to"))
         if not t0 < t1:
-            raise TrendError(f"the span must end after it starts: from {t0:.0f} to {t1:.0f}")
+            raise TrendError(f"the span must end after it starts: {name('from')} {t0:.0f}, "
+                             f"{name('to')} {t1:.0f} (Unix s)")
         return cls(channel, band, feature, t0, t1, level, max(1, points))
 
     @classmethod
