@@ -364,11 +364,12 @@ def grid_points(rig: Rig) -> tuple[tuple[float, float], ...]:
                  for t in rig.grid_load_torque or (rig.load_torque,))
 
 
-def case_defects(case: str) -> tuple:
-    """The defects of a case name of `offline_model.defects.CASES`."""
+def case_defects(case: str, key: str = "case") -> tuple:
+    """The defects of a case name of `offline_model.defects.CASES`; a `ConfigError` naming
+    ``key`` (where the name was given) for another."""
     if case not in CASES:
         raise ConfigError(f"unknown defect case {case!r}; expected one of {', '.join(CASES)}",
-                          key="case")
+                          key=key)
     return CASES[case]
 
 

@@ -186,3 +186,16 @@ def test_a_short_baseline_is_a_note_while_the_cusum_watches_and_a_warning_withou
     warned = [line for line in alone.stderr.splitlines() if " WARNING " in line]
     assert warned and all("nothing sees them (detector.cusum = true would)" in w
                           for w in warned), alone.stderr
+
+
+def test_a_rate_given_with_fs_is_named_as_the_option(tmp_path):
+    csv = tmp_path / "run3.csv"
+    csv.write_text("a\n" + "0.5\n" * 6000)
+    other = gearwatch("replay", str(csv), "--channel", "vs", "--fs", "5000")
+    assert other.returncode == 2
+    assert other.stderr.startswith(f"gearwatch: error: {csv}: channel 'vs' at --fs 5000: the "
+                                   "profile's sampling rate (Hz) is 10000.0")
+    recorded = gearwatch("replay", str(REPLAY_DATA / "healthy.npz"), "--fs", "5000")
+    assert recorded.returncode == 2
+    assert recorded.stderr.endswith("the file says fs = 10000 Hz but 5000 Hz was given (--fs, "
+                                    "or the replay source's fs option)\n")

@@ -149,8 +149,8 @@ def resolve_fs(file_fs: float | None, given: float | None, where: str,
         raise SourceFormatError(f"sample rate {file_fs:g} Hz is not a rate (expected "
                                 f"{MIN_FS:g} to {MAX_FS:g} Hz)", where, offset)
     if given is not None and abs(given - file_fs) > 1e-9 * file_fs:
-        raise SourceConfigError(f"the file says fs = {file_fs:g} Hz but fs = {given:g} Hz "
-                                "was given", where)
+        raise SourceConfigError(f"the file says fs = {file_fs:g} Hz but {given:g} Hz was given "
+                                "(--fs, or the replay source's fs option)", where)
     return float(file_fs)
 
 

@@ -459,7 +459,8 @@ class DTAReader(Reader):
         wf = self.parser.setup.waveforms
         if fs is not None and any(abs(w.fs - fs) > 1e-9 * w.fs for w in wf.values()):
             raise SourceConfigError(f"the file records at {sorted({w.fs for w in wf.values()})}"
-                                    f" Hz, fs = {fs:g} Hz was given", str(self.path))
+                                    f" Hz, but {fs:g} Hz was given (--fs, or the source's "
+                                    "fs option)", str(self.path))
         self._cids = sorted(wf)
         self.columns = tuple(Column(channel_name(c), wf[c].fs, "V", "ae") for c in self._cids)
 

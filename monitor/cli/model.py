@@ -173,7 +173,7 @@ def _study(args, grid: bool = True, cases=None, channels=None):
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-    from offline_model.diagnostics import DEFAULT_CASES, Settings, run_study
+    from offline_model.diagnostics import DEFAULT_CASES, Settings, case_defects, run_study
 
     _check_common(args)
     if not args.grid_duration > 0:
@@ -187,6 +187,8 @@ def _study(args, grid: bool = True, cases=None, channels=None):
     settings = Settings(duration=args.duration, transient=args.transient, seed=args.seed,
                         dt=args.dt, **extra)
     cases = cases or (tuple(args.case) if args.case else DEFAULT_CASES)
+    for case in getattr(args, "case", None) or ():  # named as typed, before any case runs
+        case_defects(case, "--case")
     with Progress("[progress.description]{task.description}", BarColumn(),
                   MofNCompleteColumn(), TimeElapsedColumn(), transient=True,
                   console=Console(stderr=True), disable=args.quiet) as bar:
@@ -325,7 +327,7 @@ def run_regimes(args) -> int:
     cases = tuple(args.case or ("healthy", "tip_1mm", "tip_2mm", "crack", "pitting",
                                 "imbalance"))
     for c in cases:
-        case_defects(c)
+        case_defects(c, "--case")
     if not args.duration > 0:
         raise ConfigError(f"must be > 0, got {args.duration!r}", key="--duration")
     for key, values in (("--load", args.load), ("--speed", args.speed),
@@ -392,7 +394,7 @@ def run_simulate(args) -> int:
     (name, setup), *more = parse_channels(args.channel or ["vs"]).items()
     if more:
         raise ConfigError("simulate writes one channel per file", key="--channel")
-    defects = case_defects(args.case)
+    defects = case_defects(args.case, "--case")
     if not 0 <= args.onset < args.duration:
         raise ConfigError(f"must be in [0, --duration) s, got {args.onset!r}", key="--onset")
     if args.out.suffix != ".npz":

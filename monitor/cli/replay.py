@@ -168,12 +168,14 @@ def _channel_error(exc: ConfigError, args) -> ConfigError:
     --config), in the terms of the command line: the channel, and the profile to change."""
     if args.config or not (exc.key or "").startswith("channels.") or exc.file is not None:
         return exc
-    name = exc.key.removeprefix("channels.").split(".")[0]
+    name, _, key = exc.key.removeprefix("channels.").partition(".")
+    # the recording's rate came from --fs: the mismatch is that option's
+    rate = f" at --fs {args.fs:g}" if key == "fs" and args.fs is not None else ""
     fix = ("" if args.profile == "baseline" else
            f"; the {'built-in' if not args.profile else repr(args.profile)} profile does not "
            "fit this recording: give --profile baseline (no model) or a profile made for it "
            "('gearwatch model thresholds --channel NAME:FS:LEVELS')")
-    return ConfigError(f"channel {name!r}: {exc.message}{fix}", args.files[0])
+    return ConfigError(f"channel {name!r}{rate}: {exc.message}{fix}", args.files[0])
 
 
 def _duration(seconds: float) -> str:

@@ -397,7 +397,8 @@ class RigMonitor:
             except ConfigError as exc:
                 if exc.file is not None:  # a profile or baseline file: it names itself
                     raise
-                raise ConfigError(exc.message, self.config.file, key) from None
+                inner = exc.key if (exc.key or "").startswith(f"{key}.") else key
+                raise ConfigError(exc.message, self.config.file, inner) from None
             except ValueError as exc:  # the DSP's own checks of levels and window against fs
                 raise ConfigError(str(exc), self.config.file, key) from None
             self._restore(spec.name)
