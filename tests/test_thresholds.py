@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -231,3 +232,20 @@ def test_a_bin_takes_the_profiles_ratios_at_its_operating_point():
     assert armed.any() and not np.allclose(want[armed], nominal[armed])  # the grid matters
     assert (th.alert[armed] >= want[armed] - 1e-12).all()  # never below the ratio there …
     assert np.isclose(th.alert[armed], want[armed]).any()  # … and at it where it rules
+
+
+def test_a_band_louder_on_the_rig_than_in_the_model_has_its_ratios_undiluted(
+        tiny_profile_dict):
+    profile = from_dict(tiny_profile_dict)  # tip_2mm lifts d1 and d2 ×1.6, a crack d1 alone
+    # d2 carries a background the model lacks: the rig's healthy d2 is 4× the model's
+    median = np.array([[1.0, 2.0, 0.5], [4.0, 8.0, 2.0], [1.0, 2.0, 0.5]])
+    learned = dataclasses.replace(baseline((1.0, 2.0, 0.5), (0.01, 0.01, 0.01), 2000),
+                                  median=median)
+    th = build_thresholds(profile, "vs", **CONFIG, baseline=learned)
+    model = np.array([[1.0, 2.0, 0.5]] * 3)
+    window = median + 0.6 * model * np.array([[1, 1, 0], [1, 1, 0], [0, 0, 0]])
+    # the 2 mm tip's added amplitude lifts d2 by ×1.15 only on this rig, yet it is named
+    assert window[1, PEAK] / median[1, PEAK] == pytest.approx(1.15)
+    assert th.diagnose(window)["case"] == "tip_2mm"
+    crack = median + 0.6 * model * np.array([[1, 1, 0], [0, 0, 0], [0, 0, 0]])
+    assert th.diagnose(crack)["case"] == "crack"

@@ -195,11 +195,31 @@ class Thresholds:
         at = {} if self.bin is None else {"speed_rpm": self.bin.speed_rpm,
                                           "load": self.bin.torque}
         scatter = None if self.scatter is None else self.scatter[:, cols]
+        if self.source == "learned":
+            ratios, scatter = self._undiluted(ratios, scatter, cols, at)
         d = self.profile.classify(ratios, **at, scatter=scatter)
         if d is None:
             return None
         unit = next((s.unit for s in self.profile.signatures if s.case == d.case), "")
         return {**d.to_dict(), "unit": unit}
+
+
+    def _undiluted(self, ratios: np.ndarray, scatter: np.ndarray | None, cols: list[int],
+                   at: dict) -> tuple[np.ndarray, np.ndarray | None]:
+        """Learned ratios as the model would see them, where the rig's healthy level lies
+        above the model's: that band carries a background the model lacks (sensor noise,
+        other machines), which a defect's added amplitude does not lift, so its ratio on the
+        rig is diluted to ``1 + (r − 1) × model level / rig level``; undone here, with the
+        window's scatter grown alike, before the signatures (the model's ratios) compare."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            louder = self.reference[:, cols] / self.profile.healthy_array(**at)
+        louder = np.where(np.isfinite(louder), np.maximum(louder, 1.0), 1.0)
+        ratios = np.maximum(1.0 + (ratios - 1.0) * louder, MIN_RATIO)
+        return ratios, None if scatter is None else scatter * louder
+
+
+#: Least ratio an undiluted fall is taken at (a fall deeper than the background allows).
+MIN_RATIO = 0.01
 
 
 def _grid(ch: ChannelProfile, array: np.ndarray) -> np.ndarray:
