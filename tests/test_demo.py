@@ -35,8 +35,18 @@ def test_demo_raises_alarms_and_writes_a_recording(tmp_path):
             assert a["defect"]["case"] in cases and 0 < a["defect"]["confidence"] <= 1
         else:
             assert a["defect"] is None
-    guesses = text.rsplit("Likely defect:", 1)[1].split(".")[0]
-    assert {g.strip() for g in guesses.split(",")} <= cases
+    # the guesses in the order named, beside what the rig really had; every frame counted
+    named = re.findall(r"(\w+) by (\d+) \(", text.split("as the VS alarms named it:", 1)[1])
+    assert {case for case, _ in named} <= cases and named
+    assert sum(int(n) for _, n in named) == sum(a["channel"] == "vs" for a in
+                                               (r["alarm"] for r in rising))
+    assert "the rig had healthy from 0 s, tip_1mm from 14 s, tip_2mm from 22 s." in text
+    # the rig had a tip removal: what the alarms named for sure is one, never another defect
+    assert {case for case, _ in named} - {UNKNOWN} <= {"tip_1mm", "tip_2mm"}
+    total = int(re.search(r"alarm frames among (\d+) frames \(", text).group(1))
+    kinds = re.search(r"alarm frames among \d+ frames \(([^)]*)\)", text).group(1)
+    assert sum(int(part.split()[0]) for part in kinds.split(", ")) == total
+    assert f"{frames} GW_Alarm" in kinds
 
     import rerun as rr
 

@@ -33,11 +33,19 @@ def run(args) -> int:
     console.print(f"[bold]gearwatch demo[/]: simulated paper rig for {duration:g} s, {steps}",
                   soft_wrap=True)
     summary = run_demo(Path(args.out), duration, console, web=args.web)
+    frames = ", ".join(f"{n} {name}" for name, n in sorted(summary["can_frames"].items(),
+                                                         key=lambda kv: -kv[1]))
     console.print(
         f"{summary['band_alarms']} band alarms raised ({summary['alarms']} journal entries); "
         f"a separate Zenoh session received {summary['zenoh_received']}, the CAN bus carried "
-        f"{summary['can_alarm_frames']} alarm frames. Likely defect: "
-        f"{', '.join(summary['defect_guesses']) or 'none'}.", soft_wrap=True)
+        f"{summary['can_alarm_frames']} alarm frames among {sum(summary['can_frames'].values())} "
+        f"frames ({frames}).", soft_wrap=True)
+    named = "; ".join(
+        f"{g['case']} by {g['alarms']} ({g['t_first']:.1f}–{g['t_last']:.1f} s)"
+        if g["alarms"] > 1 else f"{g['case']} by 1 ({g['t_first']:.1f} s)"
+        for g in summary["defect_guesses"])
+    console.print(f"Likely defect, as the VS alarms named it: {named or 'none'} — the rig had "
+                  f"{steps}.", soft_wrap=True)
     display = has_desktop()
     console.print(f"Recording: [bold]{summary['recording']}[/] — open it with "
                   f"'gearwatch view {'' if display else '--web '}{summary['recording']}'"

@@ -89,6 +89,7 @@ class Received:
     zenoh_alarms: list[dict] = field(default_factory=list)
     can_alarm_frames: int = 0
     can_frames: int = 0
+    can_frames_by_name: dict[str, int] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
 
@@ -119,7 +120,7 @@ def _view(daemon: Daemon, received: Received) -> Group:
     with received.lock:
         counts = (f"received by a separate Zenoh session: {len(received.zenoh_alarms)} alarms; "
                   f"on the virtual CAN bus: {received.can_alarm_frames} alarm frames "
-                  f"of {received.can_frames}")
+                  f"among {received.can_frames} frames of every kind")
     return Group(table, alarms, counts)
 
 
@@ -139,11 +140,14 @@ def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None 
     received = Received()
     db = database()
     alarm_id = db.get_message_by_name("GW_Alarm").frame_id
+    names = {m.frame_id: m.name for m in db.messages}
 
     def on_frame(msg: can.Message) -> None:
+        name = names.get(msg.arbitration_id, hex(msg.arbitration_id))
         with received.lock:
             received.can_frames += 1
             received.can_alarm_frames += msg.arbitration_id == alarm_id
+            received.can_frames_by_name[name] = received.can_frames_by_name.get(name, 0) + 1
 
     def on_alarm(sample) -> None:
         with received.lock:
@@ -181,6 +185,19 @@ def run_demo(out_dir: Path, duration: float = DURATION, console: Console | None 
             "zenoh_received": len(received.zenoh_alarms),
             "can_alarm_frames": received.can_alarm_frames,
             "recording": str(out_dir / "gearwatch-demo.rrd"),
-            "defect_guesses": sorted(
-                {a.defect["case"] for a in raised if a.defect})}
+            "can_frames": dict(received.can_frames_by_name),
+            "defect_guesses": defect_guesses(raised)}
+
+
+def defect_guesses(alarms) -> list[dict]:
+    """What the rising alarms named as the likely defect, in the order first named:
+    ``{"case", "alarms", "t_first", "t_last"}`` (t in stream s)."""
+    out: dict[str, dict] = {}
+    for a in alarms:
+        if a.defect and a.previous == "normal":
+            g = out.setdefault(a.defect["case"], {"case": a.defect["case"], "alarms": 0,
+                                                  "t_first": a.t, "t_last": a.t})
+            g["alarms"] += 1
+            g["t_last"] = a.t
+    return list(out.values())
 
