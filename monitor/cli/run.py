@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import sys
 
 from monitor.runtime.config import load_config
 
@@ -25,6 +26,10 @@ def run(args) -> int:
 
     if not args.verbose:
         logging.getLogger().setLevel(logging.INFO)
-    daemon = Daemon(load_config(args.config))
+    config = load_config(args.config)
+    daemon = Daemon(config)
     daemon.install_signal_handlers()
-    return daemon.run(until_sources_end=not args.forever)
+    status = daemon.run(until_sources_end=not args.forever)
+    print(f"gearwatch: the run ended: {daemon.end_reason()}; journal and baselines in "
+          f"{config.state_dir}", file=sys.stderr)
+    return status

@@ -50,7 +50,8 @@ Layout::
 
 Every error names the file, the key and what was expected. Every path in the file is relative
 to the file's folder: the state dir, the profile and baseline files, the driver options of
-`PATH_OPTIONS`, the outputs' files (`OUTPUT_PATHS`, and the Zenoh output's own).
+`PATH_OPTIONS`, the outputs' files (`OUTPUT_PATHS`, and the Zenoh output's own). A path that
+begins with ``{user_data}`` lies in the user's data folder instead (`USER_DATA`).
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import platformdirs
 import pywt
 
 from monitor.detection.health import SETTINGS_SPEC as HEALTH
@@ -136,11 +138,27 @@ PATH_OPTIONS = {"replay": ("path",), "pocket_ae2": ("path",), "mtx1054": ("comma
 OUTPUT_PATHS = {"rerun": ("path",), "can": ("log",)}
 
 
+#: A path's start that stands for the user's data folder: ``~/.local/share/gearwatch`` on
+#: Linux, ``%LOCALAPPDATA%\\gearwatch`` on Windows, ``~/Library/Application Support/gearwatch``
+#: on macOS (an example's state kept out of the folder it is read from).
+USER_DATA = "{user_data}"
+
+
+def _user_data(value: str) -> str:
+    """``value`` with a leading `USER_DATA` replaced by the user's data folder."""
+    if value.startswith(USER_DATA):
+        home = platformdirs.user_data_dir("gearwatch", appauthor=False)
+        return str(Path(home, value[len(USER_DATA):].lstrip("/\\")))
+    return value
+
+
 def _resolve(base: Path, value):
     """``value`` taken relative to ``base`` when it is a relative path (other values as
     they are)."""
-    if isinstance(value, str | Path) and str(value) and not Path(value).is_absolute():
-        return str(base / value)
+    if isinstance(value, str | Path) and str(value):
+        value = _user_data(str(value)) if isinstance(value, str) else value
+        if not Path(value).is_absolute():
+            return str(base / value)
     return value
 
 
@@ -207,7 +225,7 @@ class Config:
     @property
     def state_dir(self) -> Path:
         base = Path(self.file).parent if self.file else Path.cwd()
-        return base / self.rig["state_dir"]
+        return base / _user_data(self.rig["state_dir"])
 
 
 def from_dict(table: dict, file: str | None = None) -> Config:

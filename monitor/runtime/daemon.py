@@ -107,6 +107,7 @@ class Daemon:
         self.stop_event = threading.Event()
         self.ready = threading.Event()  # kernels compiled: blocks flow, stall clocks run
         self.fatal: BaseException | None = None  # what stopped the daemon; `run` raises it
+        self.ended_by = "stopped"  # why `run` returned (`end_reason`)
         self.queues = {name: Handover(ch["queue_blocks"])
                        for name, ch in config.channels.items()}
         self._ready: queue.Queue[str] = queue.Queue()  # channels for the pool
@@ -390,7 +391,23 @@ class Daemon:
     def install_signal_handlers(self) -> None:
         """SIGTERM, SIGINT and Ctrl-Break stop the daemon cleanly (call from the main
         thread)."""
-        on_stop(lambda *_: self.stop_event.set())
+        def stop(*_) -> None:
+            self.ended_by = "stopped by a signal"
+            self.stop_event.set()
+
+        on_stop(stop)
+
+    def end_reason(self) -> str:
+        """Why the last `run` ended: every source ended (and after what, where a source's
+        options set its length), or a stop signal."""
+        if self.ended_by != "sources":
+            return self.ended_by
+        ends = []
+        for name, table in self.config.sources.items():
+            seconds = table["options"].get("duration")
+            ends.append(f"{name} after its configured duration of {seconds:g} s"
+                        if isinstance(seconds, int | float) else f"{name} at its end")
+        return f"every source ended ({', '.join(ends)})"
 
     def run(self, until_sources_end: bool = True, state_interval: float = 1.0,
             tick: Callable[[], None] | None = None) -> int:
@@ -431,6 +448,7 @@ class Daemon:
                     notify("WATCHDOG=1")
                     last_dog = now
                 if until_sources_end and not any(t.is_alive() for t in workers):
+                    self.ended_by = "sources"
                     break
         finally:
             notify("STOPPING=1")
