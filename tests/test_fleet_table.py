@@ -39,3 +39,23 @@ def test_a_bin_not_learned_says_how_far_its_load_lies():
     console.print(fleet_table(fleet.snapshot()))
     (row,) = [line for line in console.export_text().splitlines() if "rig-a" in line]
     assert "waiting at 1487 rpm, mesh level 0.2 — unlearned: load about ×1.2" in row
+
+
+def test_an_80_column_terminal_shows_every_word_of_every_cell():
+    fleet = Fleet()
+    fleet.alive("rig-a", True)
+    fleet.status({"rig": "rig-a", "operating": {"speed_rpm": 1100.2, "bin": "1115 rpm"},
+                  "channels": {"vs": {"level": "danger", "health": "ok", "mode": "armed",
+                                      "bin": "1115 rpm", "lag": 0.41, "storage": "disk full",
+                                      "note": "unlearned: load about ×1.2 of the learned bins"}}})
+    fleet.alarm(alarm(0, "danger", band="d4", rig="rig-a"))
+    fleet.alarm(alarm(1, "alert", band="d2", rig="rig-a"))
+    console = Console(record=True, width=80)
+    console.print(fleet_table(fleet.snapshot()))
+    text = console.export_text()
+    assert max(len(line) for line in text.splitlines()) <= 80 and "…" not in text
+    words = text.split()
+    for word in ("rig", "seen", "operating", "channel", "state", "health", "mode", "lag",
+                 "alarms", "rig-a", "alive", "danger", "0.41", "1115", "learned", "bins",
+                 "d4", "d2", "alert", "×1.80;", "×1.80"):
+        assert word in words, word

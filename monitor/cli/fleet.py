@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import threading
 from pathlib import Path
 
@@ -79,7 +80,8 @@ def run(args) -> int:
             except OSError as exc:
                 raise GearwatchError(f"--web {args.web}: cannot serve on 127.0.0.1: "
                                      f"{exc.strerror}") from None
-        console = Console()
+        # the terminal's width (or $COLUMNS) where rich cannot see one: a pipe, a service
+        console = Console(width=shutil.get_terminal_size().columns)
         if server is not None:
             console.print(f"fleet page: {server.url}")
         if args.no_table:
