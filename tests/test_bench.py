@@ -138,3 +138,24 @@ def test_the_table_fits_100_columns_and_says_what_each_ratio_is(dsp_quick):
             assert re.fullmatch(r"[≥≤] \d+(\.\d+)?×", r.target_label)
     missed = sum(r.ok is False for r in results)
     assert lines[-1].startswith(f"6 figures with a target, {missed} missed")
+
+
+def test_the_measured_runs_log_lines_are_held_back_and_counted(capsys):
+    import logging
+
+    from monitor.cli import main  # noqa: F401  (the command's logging, as gearwatch sets it)
+    from monitor.cli.bench import held_back
+
+    handler = logging.StreamHandler()
+    root = logging.getLogger()
+    root.addHandler(handler)
+    try:
+        with held_back() as held:
+            logging.getLogger("monitor.runtime.channel").warning("a short baseline")
+            logging.getLogger("monitor.runtime.daemon").error("a source failed")
+        logging.getLogger("monitor.runtime.channel").warning("after the bench")
+    finally:
+        root.removeHandler(handler)
+    err = capsys.readouterr().err
+    assert held.count == 1 and "a short baseline" not in err
+    assert "a source failed" in err and "after the bench" in err

@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import importlib
 import json
+import logging
 import sys
 import textwrap
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 
 from monitor.bench import SUITES, Result
 from monitor.errors import GearwatchError
@@ -60,6 +63,38 @@ def table(results: list[Result]) -> str:
     return "\n".join(lines)
 
 
+class _HeldBack(logging.Filter):
+    """Keeps the log lines below ERROR of the measured runs out of the output, counting them:
+    the daemons measured log what a rig's would (a short baseline, a lagging channel), which
+    says nothing of the figures."""
+
+    def __init__(self):
+        super().__init__()
+        self.count = 0
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.levelno >= logging.ERROR:
+            return True
+        if not getattr(record, "held_back", False):  # once, whatever the handlers
+            record.held_back = True
+            self.count += 1
+        return False
+
+
+@contextmanager
+def held_back() -> Iterator[_HeldBack]:
+    """Within: the log handlers of the root logger pass errors only; yields the counter."""
+    held = _HeldBack()
+    handlers = list(logging.getLogger().handlers)
+    for h in handlers:
+        h.addFilter(held)
+    try:
+        yield held
+    finally:
+        for h in handlers:
+            h.removeFilter(held)
+
+
 def run(args) -> int:
     unknown = sorted(set(args.suites) - set(SUITES))
     if unknown:
@@ -72,10 +107,14 @@ def run(args) -> int:
             raise GearwatchError(f"bench suite {name!r} measures against {exc.name}, which is "
                                  "not installed: pip install 'gearwatch[bench]'") from None
     results: list[Result] = []
-    for name, mod in modules.items():
-        if not args.json:
-            print(f"running {name} …", file=sys.stderr, flush=True)
-        results += mod.run(quick=args.quick)
+    with held_back() if not args.verbose else nullcontext() as held:
+        for name, mod in modules.items():
+            if not args.json:
+                print(f"running {name} …", file=sys.stderr, flush=True)
+            results += mod.run(quick=args.quick)
+    if held is not None and held.count:
+        print(f"{held.count} log lines of the measured runs left out (gearwatch -v bench "
+              "shows them)", file=sys.stderr)
     if args.json:
         json.dump([r.as_dict() for r in results], sys.stdout, indent=2)
         print()
