@@ -4,8 +4,10 @@ tooth tip breaks half-way: the summary, the CSV, the plot, and mistakes in one l
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import sqlite3
+import time
 from pathlib import Path
 
 import matplotlib.image
@@ -71,9 +73,41 @@ def test_the_plot_draws_the_series_its_levels_and_alarms(store, tmp_path):
         colour = np.array([int(rgb[i:i + 2], 16) / 255 for i in (0, 2, 4)])
         return int((np.abs(image - colour).max(axis=-1) < 0.1).sum())  # antialiased
 
-    assert pixels("1f77b4") > 200  # the series (tab:blue)
-    assert pixels("d62728") > 100  # the danger level (tab:red)
-    assert pixels("ff7f0e") > 100  # the alert level and the alert alarms (tab:orange)
+    from monitor import plotstyle
+
+    assert pixels(plotstyle.VALUE[1:]) > 200  # the series
+    assert pixels(plotstyle.COLOURS["danger"][1:]) > 100  # the danger level
+    assert pixels(plotstyle.COLOURS["alert"][1:]) > 100  # the alert level, the alert alarms
+
+
+def test_the_plot_zooms_to_the_data_at_the_finest_level_that_fills_them(store):
+    """Over the default day the summary reads minutes; the picture, the replay's 8 s of
+    windows, with the limits and every alarm of the span."""
+    from monitor.cli.trend import OPTIONS, _pictured
+    from monitor.trends.query import TrendRequest
+
+    request = TrendRequest.make("vs", "d4", "peak", "1d", "now", names=OPTIONS)
+    with open_store(store) as s:
+        latest = s.last_times("replay")["vs"]
+        request = dataclasses.replace(request, end=max(request.end, latest + 1e-3))
+        day = s.trend("replay", "vs", "d4.peak", request.start, request.end)
+        trend, limits, alarms = _pictured(s, "replay", request, time.time())
+        everything = s.alarms("replay", "vs", 0, 1e12)
+    assert day.level.name == "1m" and len(day) <= 2  # what the picture used to be
+    assert trend.level.raw and len(trend) == 76
+    assert trend.t[-1] - trend.t[0] == pytest.approx(7.5, abs=0.01)
+    assert len(limits[0]) >= 1 and len(alarms) == len(everything)
+
+
+def test_a_pause_in_the_data_breaks_the_line_where_they_resume():
+    from monitor.trends.levels import LEVELS
+    from monitor.trends.plot import resumes
+    from monitor.trends.store import Trend
+
+    t = np.r_[np.arange(0.0, 8.0, 0.1), 600.0 + np.arange(0.0, 8.0, 0.1)]
+    ones = np.ones(len(t))
+    trend = Trend("rig", "vs", "d4.peak", LEVELS[0], t, ones.astype(int), ones, ones, ones)
+    assert resumes(trend).tolist() == [80]
 
 
 def test_the_operating_point_and_a_configuration_file(store, tmp_path, capsys):

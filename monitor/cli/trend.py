@@ -94,6 +94,23 @@ def _written(option: str, path: str, binary: bool = False):
         raise GearwatchError(f"{option} {path}: {exc.strerror}") from None
 
 
+def _pictured(store, rig: str, request, now: float) -> tuple:
+    """``(trend, limits, alarms)`` to draw: without ``--level``, over the part of the span
+    that holds data, at the level `monitor.trends.levels.choose_level` picks for that part
+    (a replay's 30 s are its windows, not one point of a day's minutes)."""
+    start, end = request.start, request.end
+    if request.level is None:
+        extent = store.extent(rig, request.channel, request.column, start, end)
+        if extent is not None:
+            start, end = extent[0], extent[1] + 1e-3  # the last window ends the span
+    trend = store.trend(rig, request.channel, request.column, start, end, request.level, now,
+                        request.points)
+    if not request.band:
+        return trend, ((), (), ()), []
+    return (trend, store.limits(rig, request.channel, request.column, start, end),
+            store.alarms(rig, request.channel, start, end))
+
+
 def _when(t: float) -> str:
     return datetime.fromtimestamp(t, UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
 
@@ -116,6 +133,7 @@ def run(args) -> int:
                                request.end) if request.band else None)
         alarms = (store.alarms(rig, request.channel, request.start, request.end)
                   if request.band else [])
+        pictured = _pictured(store, rig, request, now) if args.plot else None
     if args.csv:
         out = sys.stdout if args.csv == "-" else _written("--csv", args.csv)
         try:
@@ -132,7 +150,7 @@ def run(args) -> int:
         from monitor.trends.plot import plot_trend
 
         with _written("--plot", args.plot, binary=True) as out:
-            plot_trend(trend, limits if limits is not None else ((), (), ()), alarms, out)
+            plot_trend(*pictured, out)
     if args.csv != "-":
         print(_summary(trend, request, limits, alarms))
     return 0

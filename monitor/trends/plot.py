@@ -1,9 +1,14 @@
-"""A trend as a PNG: the series, its alert and danger levels over time, and its alarms.
+"""A trend as a picture: the series, the limits in force and those each alarm used, and its
+alarms, in the convention of `monitor.plotstyle`.
 
 Aggregates are drawn as their mean with the min–max band around it, each at the middle of its
-bucket; windows (``raw``) as a line. The levels in force are step lines; an alarm of this band
-feature is a marker at its value in the colour of its level (green: back to normal), a sensor
-fault a grey line across the plot.
+bucket; windows (``raw``) as a line. Where the data pause for longer than `GAP_STEPS` points
+(a new recording, the daemon restarted) the line breaks and a dotted line marks where they
+resume. The store's levels in force (rises) are step lines; each alarm of this band feature
+is a marker at its value, with the limit it was judged against drawn from it to the next
+change of that feature (a fall's dashed); a CUSUM alarm says so in the legend, since it may
+lie inside a limit one window would have to cross. A sensor fault is a grey line across the
+plot.
 """
 
 from __future__ import annotations
@@ -16,19 +21,56 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from monitor import plotstyle as style  # noqa: E402
+
 from .store import Trend  # noqa: E402
 
-COLOURS = {"normal": "tab:green", "alert": "tab:orange", "danger": "tab:red",
-           "sensor_fault": "0.5"}
+#: A pause longer than this many points' spacing breaks the line and is marked.
+GAP_STEPS = 10.0
 
 
 def _dates(t: np.ndarray) -> np.ndarray:
     return (np.asarray(t) * 1e6).astype("datetime64[us]")
 
 
+def resumes(trend: Trend) -> np.ndarray:
+    """Indices of the points where the data resume after a pause (`GAP_STEPS`)."""
+    if len(trend) < 2:
+        return np.empty(0, np.int64)
+    dt = np.diff(trend.t)
+    spacing = trend.level.step or float(np.median(dt))
+    return np.flatnonzero(dt > GAP_STEPS * spacing) + 1
+
+
+def _broken(x: np.ndarray, *ys: np.ndarray, at: np.ndarray):
+    """``x`` and ``ys`` with a NaN before each index of ``at``: the line breaks there."""
+    x = np.insert(x, at, x[at] if len(at) else x[:0])
+    return (x, *(np.insert(np.asarray(y, float), at, np.nan) for y in ys))
+
+
+def _alarm_limits(ax, alarms, band: str, feature: str, t_end: float) -> set[str]:
+    """Each alarm's limit, from it to the next change of the same band feature; returns the
+    legend labels drawn."""
+    mine = [(t, a) for t, a in alarms if a.get("band") == band and a.get("feature") == feature
+            and a.get("threshold") is not None]
+    labels = set()
+    for k, (t, a) in enumerate(mine):
+        if a["level"] == "normal":
+            continue
+        until = mine[k + 1][0] if k + 1 < len(mine) else t_end
+        direction = a.get("direction") or "rise"
+        label = style.limit_label(a["level"], direction) + ", as the alarm used"
+        ax.plot(_dates(np.array([t, max(until, t)])), [a["threshold"]] * 2,
+                **{**style.limit_style(a["level"], direction), "lw": 2.2, "alpha": 0.6},
+                label=None if label in labels else label)
+        labels.add(label)
+    return labels
+
+
 def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
-               alarms: list[tuple[float, dict]], path: str | Path) -> None:
-    """Write ``trend`` to the PNG ``path``.
+               alarms: list[tuple[float, dict]], path) -> None:
+    """Write ``trend`` as a picture to ``path`` (a file name, or a binary file opened to
+    write, whose name gives the format).
 
     Parameters
     ----------
@@ -37,38 +79,47 @@ def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
         The levels in force from each ``t`` on (`monitor.trends.store.TrendStore.limits`).
     alarms : list of (t, alarm dict)
         The channel's alarms over the span; those of other band features are left out.
-    path : path
+    path : path or file
     """
     fig, ax = plt.subplots(figsize=(11, 4.5), layout="constrained")
     step = trend.level.step
-    x = _dates(trend.t + step / 2)
+    gaps = resumes(trend)
+    x = trend.t + step / 2
     if trend.level.raw:
-        ax.plot(x, trend.mean, lw=0.8, color="tab:blue", label="each window")
+        xb, mean = _broken(x, trend.mean, at=gaps)
+        ax.plot(_dates(xb), mean, lw=0.8, color=style.VALUE, label="each window")
     else:
-        ax.fill_between(x, trend.min, trend.max, color="tab:blue", alpha=0.25, lw=0,
-                        label="min – max")
-        ax.plot(x, trend.mean, lw=0.9, color="tab:blue", label="mean")
+        xb, lo, mean, hi = _broken(x, trend.min, trend.mean, trend.max, at=gaps)
+        ax.fill_between(_dates(xb), lo, hi, color=style.VALUE, alpha=0.2, lw=0,
+                        label="min – max of each bucket")
+        ax.plot(_dates(xb), mean, lw=0.9, color=style.VALUE, label="mean of each bucket")
+    for k, i in enumerate(gaps):
+        ax.axvline(_dates(np.array([trend.t[i]]))[0], **style.BOUNDARY,
+                   label="data resume (a new recording or run)" if k == 0 else None)
     t, alert, danger = limits
+    end = trend.t[-1] + step if len(trend) else 0.0
     if len(t) and len(trend):  # over the data: the first levels from its start on
-        edges = _dates(np.r_[max(t[0], trend.t[0]), t[1:], trend.t[-1] + step])
-        for values, level, style in ((danger, "danger", "-"), (alert, "alert", "--")):
+        edges = _dates(np.r_[max(t[0], trend.t[0]), t[1:], end])
+        for values, level in ((danger, "danger"), (alert, "alert")):
             if np.isfinite(values).any():
-                ax.step(edges, np.r_[values, values[-1]], where="post", lw=1.2, ls=style,
-                        color=COLOURS[level], label=f"{level} level")
+                ax.step(edges, np.r_[values, values[-1]], where="post",
+                        **style.limit_style(level), label=style.limit_label(level))
     band, _, feature = trend.column.partition(".")
+    _alarm_limits(ax, alarms, band, feature, end)
     shown = set()
     for ta, a in alarms:
         level = a["level"]
         if a.get("band") is None:
-            ax.axvline(_dates(np.array([ta]))[0], color=COLOURS["sensor_fault"], lw=0.8,
+            ax.axvline(_dates(np.array([ta]))[0], color=style.COLOURS["sensor_fault"], lw=0.8,
                        label=None if "fault" in shown else "sensor fault")
             shown.add("fault")
         elif a.get("band") == band and a.get("feature") == feature and \
                 a.get("value") is not None:
-            ax.plot(_dates(np.array([ta])), [a["value"]], marker="v" if level == "normal"
-                    else "^", ms=8, ls="none", color=COLOURS.get(level, "k"),
-                    label=None if level in shown else f"alarm: {level}")
-            shown.add(level)
+            label = style.alarm_label(level, a.get("direction"), a.get("test"))
+            ax.plot(_dates(np.array([ta])), [a["value"]],
+                    **style.alarm_style(level, a.get("direction"), a.get("test")),
+                    label=None if label in shown else label)
+            shown.add(label)
     what = "each window" if trend.level.raw else f"{trend.level.name} aggregates"
     ax.set_title(f"{trend.rig} · {trend.group} · {trend.column}  ({what}, {len(trend)} points)")
     ax.set_xlabel("time (UTC)")

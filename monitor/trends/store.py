@@ -465,6 +465,23 @@ class TrendStore(abc.ABC):
         return Trend(rig, group, column, chosen, t[order], n[order], lo[order], mean[order],
                      hi[order])
 
+    def extent(self, rig: str, group: str, column: str, start: float, end: float
+               ) -> tuple[float, float] | None:
+        """First and last time, Unix s, a level holds ``column`` of ``group`` in
+        ``[start, end)`` (an aggregate: its bucket's end), over every level; None if none."""
+        first, last = math.inf, -math.inf
+        span = (self._time(start), self._time(end))
+        with self._guarded():
+            for gid, _ in self._holding(rig, group, column):
+                for level in self.levels:
+                    (lo, hi), = self._fetch(
+                        f"SELECT min(t), max(t) FROM {self.table(level, gid)} WHERE "
+                        f"t >= {self.TIME_IN} AND t < {self.TIME_IN}", span)
+                    if lo is not None:
+                        lo, hi = self._times([lo, hi])
+                        first, last = min(first, lo), max(last, hi + level.step)
+        return None if first > last else (float(first), float(min(last, end)))
+
     def limits(self, rig: str, group: str, column: str, start: float, end: float
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(t, alert, danger)`` of one column: the levels in force at ``start`` and every
