@@ -126,3 +126,56 @@ labels = {{ condition = "defect", defect = "tip", size = 0.001 }}
     page = (out / "index.html").read_text(encoding="utf-8")
     assert warning in page and "<b>missed</b>" in page
     assert (out / "00-tip_1mm-vs.png").is_file()
+
+
+@pytest.fixture(scope="module")
+def manifest_replay(tmp_path_factory):
+    """The shipped recordings at the nominal point, the baseline learned on healthy.npz."""
+    manifest = REPLAY_DATA / "manifest.toml"
+    with ReplaySource(manifest) as src:
+        specs = src.channels
+    cfg = default_config("builtin", specs, builtin_profile(), baseline_seconds=4.0,
+                         state_dir=str(tmp_path_factory.mktemp("state")))
+    features = FeatureLog()
+    report = replay([manifest], cfg, features=features)
+    out = tmp_path_factory.mktemp("report")
+    return report, features, write_report(report, features, out, ["peak", "p2p"])
+
+
+def _figure(manifest_replay, name: str):
+    from monitor.runtime.report import figure
+
+    report, features, _ = manifest_replay
+    r = next(r for r in report.recordings if r.file.endswith(name))
+    return figure(report, features, r, "vs", ["peak", "p2p"])
+
+
+def test_a_detected_recording_is_titled_with_what_happened(manifest_replay):
+    import matplotlib.pyplot as plt
+
+    fig = _figure(manifest_replay, "tip_1mm.npz")
+    title = fig.texts[0].get_text()
+    plt.close(fig)
+    assert title.startswith("tip_1mm.npz, tip 1 mm, 1487 rpm")
+    assert re.search(r"detected after [0-9.]+ s — \d+ alarms( \(\d+ by the CUSUM\))?; limits "
+                     r"learned over 1\.9–5\.9 s of healthy\.npz$", title), title
+    assert "never armed" not in title
+
+
+def test_each_panel_has_its_units_baseline_limits_and_the_healthy_recording(manifest_replay):
+    import matplotlib.pyplot as plt
+
+    _, features, _ = manifest_replay
+    assert features.units["vs"] == "m/s^2"
+    for name, beside in (("tip_1mm.npz", True), ("healthy.npz", False)):
+        fig = _figure(manifest_replay, name)
+        panels = [ax for ax in fig.axes if ax.get_visible() and ax.get_title(loc="left")]
+        assert panels
+        for ax in panels:
+            labels = {h.get_label() for h in ax.get_children()}
+            assert ax.get_ylabel() == "m/s^2"
+            assert "baseline: median ± 2 spreads" in labels
+            assert {"alert limit (rise)", "danger limit (rise)", "alert limit (fall)",
+                    "danger limit (fall)"} <= labels
+            assert ("healthy.npz (healthy)" in labels) is beside, (name, ax.get_title())
+        plt.close(fig)

@@ -18,15 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from monitor import plotstyle as style
 from monitor.detection.thresholds import Thresholds
 from monitor.dsp.features import FeatureBatch
 from monitor.events import FEATURES, OperatingPoint
 
 from .rig import RigMonitor
 from .validation import RecordingScore, ReplayReport, describe
-
-#: colours of the limits and levels, as in the rerun recording
-_ALERT, _DANGER, _LEARN = "#ffa500", "#dc1e1e", "#9e9e9e"
 
 
 class FeatureLog:
@@ -49,6 +47,8 @@ class FeatureLog:
         self.bands: dict[str, tuple[str, ...]] = {}
         #: channel -> [(stream time, limits in force from then, None: none)], in order
         self.limits: dict[str, list[tuple[float, Thresholds | None]]] = {}
+        #: channel -> the units of its band features (its signal's)
+        self.units: dict[str, str] = {}
 
     def add(self, channel: str, batch: FeatureBatch) -> None:
         """The windows one block completed."""
@@ -76,6 +76,7 @@ class FeatureLog:
         steady point's bin has its limits once its baseline is learned (the model's at once),
         a moving one none."""
         for name, mon in rig.monitors.items():
+            self.units[name] = mon.spec.units
             bins, steps, key = mon.operating.bins, [], None
             keys = {b.label: k for k, b in mon.baselines.baselines.items()}
             for p in points if not mon.operating.fixed else [OperatingPoint(-math.inf)]:
@@ -148,17 +149,65 @@ def _segments(limits: list[tuple[float, Thresholds | None]], t0: float, t1: floa
             yield a, b, th
 
 
+def _healthy_beside(report: ReplayReport, r: RecordingScore) -> RecordingScore | None:
+    """The recording labelled healthy to draw beside a defect recording ``r`` (the first)."""
+    if r.labels is None or r.labels.condition != "defect":
+        return None
+    return next((h for h in report.recordings
+                 if h.labels is not None and h.labels.condition == "healthy"), None)
+
+
+def _title(report: ReplayReport, r: RecordingScore, channel: str, armed: bool,
+           limits: list) -> str:
+    """What happened to ``r`` on ``channel``: its labels and result, its alarms and by what
+    limits it was judged."""
+    raised = [a for a in report.alarms if a.channel == channel and r.t_start <= a.t < r.t_end
+              and a.band is not None and a.previous == "normal"]
+    cusum = sum(a.test == "cusum" for a in raised)
+    alarms = (f"{len(raised)} alarm{'s' if len(raised) != 1 else ''}"
+              + (f" ({cusum} by the CUSUM)" if cusum else ""))
+    sources = sorted({th.source for _, _, th in limits})
+    learned = [x.text(channel).split(" learned over ", 1)[1]
+               for x in report.learning.get(channel, ()) if x.done]
+    by = ("" if not sources else
+          f"; limits learned over {', '.join(learned)}" if "learned" in sources and learned
+          else "; the model's absolute levels" if sources == ["model"]
+          else f"; limits: {', '.join(sources)}")
+    if not armed and not raised:
+        by = "; never armed: no limits were in force"
+    return f"{Path(r.file).name}, {describe(r)} — {alarms}{by}"
+
+
 def _plot(report: ReplayReport, features: FeatureLog, r: RecordingScore, channel: str,
           path: Path, detector_features: Sequence[str]) -> bool:
-    """One recording's band features of ``channel``, one panel each; False: no window."""
+    """One recording's band features of ``channel`` as the PNG ``path``; False: no window."""
+    import matplotlib.pyplot as plt
+
+    fig = figure(report, features, r, channel, detector_features)
+    if fig is None:
+        return False
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return True
+
+
+def figure(report: ReplayReport, features: FeatureLog, r: RecordingScore, channel: str,
+           detector_features: Sequence[str]):
+    """One recording's band features of ``channel``, one panel each, as a matplotlib
+    figure; None without a window."""
     import matplotlib.pyplot as plt
 
     t, values = features.series(channel)
     inside = (t >= r.t_start) & (t < r.t_end)
     if not inside.any():
-        return False
+        return None
+    healthy = _healthy_beside(report, r)
+    beside = (t >= healthy.t_start) & (t < healthy.t_end) if healthy else None
+    ht, hvalues = ((t[beside] - healthy.t_start, values[beside]) if healthy is not None
+                   else (None, None))
     t, values = t[inside] - r.t_start, values[inside]
     names = features.bands[channel]
+    units = features.units.get(channel, "")
     armed = features.armed(channel)
     panels = armed or [(i, FEATURES.index(f)) for i in range(len(names))
                        for f in detector_features]
@@ -172,38 +221,47 @@ def _plot(report: ReplayReport, features: FeatureLog, r: RecordingScore, channel
              else None)
     cols = 2 if len(panels) > 3 else 1
     rows = -(-len(panels) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(7.5 * cols, 1.9 * rows + 0.9), sharex=True,
+    fig, axes = plt.subplots(rows, cols, figsize=(7.5 * cols, 1.9 * rows + 1.1), sharex=True,
                              squeeze=False)
     for ax in axes.flat[len(panels):]:
         ax.set_visible(False)
     for ax, (i, j) in zip(axes.flat, panels, strict=False):
         band, feature = names[i], FEATURES[j]
-        ax.plot(t, values[:, i, j], color="#1f4e79", lw=0.9, label=feature)
+        if ht is not None and len(ht):
+            ax.plot(ht, hvalues[:, i, j], **style.HEALTHY_RECORDING,
+                    label=f"{Path(healthy.file).name} (healthy)")
+        ax.plot(t, values[:, i, j], color=style.VALUE, lw=0.9, label=feature)
         for k, (a, b) in enumerate(learned):
-            ax.axvspan(a, b, color=_LEARN, alpha=0.25, lw=0,
-                       label="baseline learned" if k == 0 else None)
+            ax.axvspan(a, b, **style.LEARNING, label="baseline learned" if k == 0 else None)
         for a, b, th in limits:
-            for arr, colour, style, name in ((th.alert, _ALERT, "-", "alert"),
-                                             (th.danger, _DANGER, "-", "danger"),
-                                             (th.alert_low, _ALERT, "--", "alert (fall)"),
-                                             (th.danger_low, _DANGER, "--", "danger (fall)")):
+            x = [a - r.t_start, b - r.t_start]
+            ref = th.reference[i, j] if i < len(th.reference) else math.nan
+            if np.isfinite(ref) and th.scatter is not None and np.isfinite(th.scatter[i, j]):
+                wide = math.exp(style.BAND_SPREADS * th.scatter[i, j])
+                ax.fill_between(x, ref / wide, ref * wide, **style.BASELINE_BAND,
+                                label=f"baseline: median ± {style.BAND_SPREADS:g} spreads")
+                ax.plot(x, [ref] * 2, **style.BASELINE_MEDIAN)
+            elif np.isfinite(ref):
+                ax.plot(x, [ref] * 2, **style.BASELINE_MEDIAN, label="the model's healthy level")
+            for arr, level, direction in ((th.alert, "alert", "rise"),
+                                          (th.danger, "danger", "rise"),
+                                          (th.alert_low, "alert", "fall"),
+                                          (th.danger_low, "danger", "fall")):
                 if i < len(arr) and np.isfinite(arr[i, j]):
-                    ax.plot([a - r.t_start, b - r.t_start], [arr[i, j]] * 2, color=colour,
-                            ls=style, lw=1.6, label=name)
+                    ax.plot(x, [arr[i, j]] * 2, **style.limit_style(level, direction),
+                            label=style.limit_label(level, direction))
         if onset is not None:
-            ax.axvline(onset, color="black", ls=":", lw=1.2, label="labelled onset")
+            ax.axvline(onset, **style.ONSET, label="labelled onset")
         for a in alarms:
             if a.band == band and a.feature == feature and a.value is not None:
-                back = a.level == "normal"
-                ax.plot(a.t - r.t_start, a.value,
-                        marker="o" if back else "v" if a.direction == "fall" else "^",
-                        color={"alert": _ALERT, "danger": _DANGER}.get(a.level, "green"),
-                        ms=5 if back else 8, mec="black", ls="none",
-                        label="back to normal" if back else f"{a.level} raised")
+                ax.plot(a.t - r.t_start, a.value, **style.alarm_style(a.level, a.direction,
+                                                                      a.test),
+                        label=style.alarm_label(a.level, a.direction, a.test))
         positive = values[:, i, j][values[:, i, j] > 0]
         if positive.size:
             ax.set_yscale("log")
         ax.set_title(f"{channel} {band} {feature}", fontsize=9, loc="left")
+        ax.set_ylabel(units, fontsize=8)
         ax.tick_params(labelsize=8)
     legend: dict = {}
     for ax in axes.flat[:len(panels)]:
@@ -211,14 +269,11 @@ def _plot(report: ReplayReport, features: FeatureLog, r: RecordingScore, channel
             legend.setdefault(label if label not in FEATURES else "feature", h)
     for ax in axes[-1]:
         ax.set_xlabel("time in the recording, s")
-    state = ("" if armed else " — never armed: no limits were in force")
-    fig.suptitle(f"{Path(r.file).name}, {describe(r)}{state}", fontsize=11)
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.75 / fig.get_figheight()))
-    fig.legend(legend.values(), legend.keys(), loc="upper center", ncol=min(len(legend), 6),
+    fig.suptitle(_title(report, r, channel, bool(armed), limits), fontsize=11)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 1.0 / fig.get_figheight()))
+    fig.legend(legend.values(), legend.keys(), loc="upper center", ncol=min(len(legend), 5),
                fontsize=8, bbox_to_anchor=(0.5, 1 - 0.3 / fig.get_figheight()), frameon=False)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return True
+    return fig
 
 
 def _fmt(v, f: str = "{:.3g}") -> str:
@@ -260,10 +315,11 @@ sensor faults {s['sensor_faults']}.</p>
 <table><tr><th>recording</th><th>labels, operating point</th><th>alarms</th>
 <th>false alarms</th><th>healthy, s</th><th>judged, s</th><th>result</th></tr>
 {''.join(rows)}</table>
-<p>Each plot: a band feature over the recording's time, with the alert and danger limits in
-force (solid: rises, dashed: falls; they step where the operating bin changes), the labelled
-onset (dotted), the alarms raised (triangles) and, shaded, the windows the baseline was
-learned from.</p>
+<p>Each plot: a band feature over the recording's time (a defect recording beside the first
+healthy one, grey), with the learned baseline (green: median ± two spreads of a window), the
+alert and danger limits in force (solid: rises, dashed: falls; they step where the operating
+bin changes), the labelled onset (dotted), the alarms raised (▲ ▼ a window past a limit,
+◆ the CUSUM, ● back to normal) and, shaded, the windows the baseline was learned from.</p>
 {''.join(plots)}
 </body></html>
 """
