@@ -73,7 +73,8 @@ from monitor.schema import Field, check, load_toml
 RIG = {
     "name": Field(str, doc="rig name, used in Zenoh keys and alarm ids"),
     "state_dir": Field(str, default="gearwatch-state",
-                       doc="folder for the journal, baseline and detector state"),
+                       doc="folder for the journal, baseline and detector state (relative to "
+                           "the file; '{user_data}/…' in the user's data folder)"),
 }
 THRESHOLDS = {
     "profile": Field(str, default="builtin",
