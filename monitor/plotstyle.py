@@ -7,7 +7,8 @@
 - the feature is dark blue, a healthy recording beside it grey;
 - an alarm is a marker at its value in its level's colour: ▲ a window past a rise limit,
   ▼ past a fall limit, ◆ the CUSUM (a sustained shift: it may lie inside the limits, which
-  one window alone would have to cross), a small green ● back to normal;
+  one window alone would have to cross; its reference, dotted, is what the windows added up
+  above), a small ● back down (green: back to normal);
 - the windows a baseline was learned from are shaded grey; a labelled onset, a dotted black
   line; the start of a recording (or of a run after a gap), a dotted grey line.
 """
@@ -36,19 +37,43 @@ def limit_label(level: str, direction: str = "rise") -> str:
     return f"{level} limit ({direction})"
 
 
-def alarm_style(level: str, direction: str | None, test: str | None) -> dict:
-    """Marker keywords of an alarm that changed to ``level``."""
-    if level == "normal":
-        return {"marker": "o", "ms": 5, "color": COLOURS["normal"], "mec": "black", "ls": "none"}
+#: Levels in order of severity.
+RANK = {"normal": 0, "alert": 1, "danger": 2}
+
+
+def raised(level: str, previous: str | None) -> bool:
+    """Whether an alarm changed to a more severe level (not back down)."""
+    return RANK.get(level, 0) > RANK.get(previous or "normal", 0)
+
+
+def cusum_style(level: str) -> dict:
+    """Line keywords of the reference a CUSUM alarm accumulated above (or below)."""
+    return {"color": COLOURS[level], "ls": ":", "lw": 1.8}
+
+
+def cusum_label(direction: str = "rise") -> str:
+    return (f"CUSUM reference ({direction}): windows {'above' if direction == 'rise' else 'below'}"
+            " it add up")
+
+
+def alarm_style(level: str, previous: str | None, direction: str | None,
+                test: str | None) -> dict:
+    """Marker keywords of an alarm that changed from ``previous`` to ``level``."""
+    if not raised(level, previous):
+        return {"marker": "o", "ms": 5, "color": COLOURS.get(level, "black"), "mec": "black",
+                "ls": "none"}
     marker = "D" if test == "cusum" else "v" if direction == "fall" else "^"
     return {"marker": marker, "ms": 7 if test == "cusum" else 8,
             "color": COLOURS.get(level, "black"), "mec": "black", "ls": "none"}
 
 
-def alarm_label(level: str, direction: str | None, test: str | None) -> str:
-    """Legend text of an alarm: its level and what raised it."""
+def alarm_label(level: str, previous: str | None, direction: str | None,
+                test: str | None) -> str:
+    """Legend text of an alarm: its level and what raised it, or that it came back down."""
     if level == "normal":
         return "back to normal"
+    if not raised(level, previous):
+        return f"back down to {level}"
     how = (f"CUSUM: a sustained {direction or 'rise'}" if test == "cusum" else
            f"a window past the {direction or 'rise'} limit")
     return f"{level} ({how})"

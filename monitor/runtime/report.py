@@ -254,9 +254,9 @@ def figure(report: ReplayReport, features: FeatureLog, r: RecordingScore, channe
             ax.axvline(onset, **style.ONSET, label="labelled onset")
         for a in alarms:
             if a.band == band and a.feature == feature and a.value is not None:
-                ax.plot(a.t - r.t_start, a.value, **style.alarm_style(a.level, a.direction,
-                                                                      a.test),
-                        label=style.alarm_label(a.level, a.direction, a.test))
+                how = (a.level, a.previous, a.direction, a.test)
+                ax.plot(a.t - r.t_start, a.value, **style.alarm_style(*how),
+                        label=style.alarm_label(*how))
         positive = values[:, i, j][values[:, i, j] > 0]
         if positive.size:
             ax.set_yscale("log")

@@ -3,12 +3,13 @@ alarms, in the convention of `monitor.plotstyle`.
 
 Aggregates are drawn as their mean with the min–max band around it, each at the middle of its
 bucket; windows (``raw``) as a line. Where the data pause for longer than `GAP_STEPS` points
-(a new recording, the daemon restarted) the line breaks and a dotted line marks where they
-resume. The store's levels in force (rises) are step lines; each alarm of this band feature
-is a marker at its value, with the limit it was judged against drawn from it to the next
-change of that feature (a fall's dashed); a CUSUM alarm says so in the legend, since it may
-lie inside a limit one window would have to cross. A sensor fault is a grey line across the
-plot.
+the line breaks and a dotted line marks where they resume: a recording of a replay starts its
+pipeline afresh (its filters settle for half a second before its first window), a daemon
+restarts, a source delivers again after a gap. The store's levels in force (rises) are step
+lines. Each alarm of this band feature is a marker at its value; one that raised the level
+has the limit it crossed drawn from it to the next change of that feature (a fall's dashed),
+or for the CUSUM the reference its windows added up above, since a CUSUM alarm may lie
+inside a limit one window would have to cross. A sensor fault is a grey line across the plot.
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ from monitor import plotstyle as style  # noqa: E402
 
 from .store import Trend  # noqa: E402
 
-#: A pause longer than this many points' spacing breaks the line and is marked.
-GAP_STEPS = 10.0
+#: A pause longer than this many points' spacing breaks the line and is marked (windows
+#: follow each other at the hop within a segment of stream).
+GAP_STEPS = 3.0
 
 
 def _dates(t: np.ndarray) -> np.ndarray:
@@ -55,13 +57,17 @@ def _alarm_limits(ax, alarms, band: str, feature: str, t_end: float) -> set[str]
             and a.get("threshold") is not None]
     labels = set()
     for k, (t, a) in enumerate(mine):
-        if a["level"] == "normal":
+        if not style.raised(a["level"], a.get("previous")):  # its threshold: a clearance
             continue
         until = mine[k + 1][0] if k + 1 < len(mine) else t_end
         direction = a.get("direction") or "rise"
-        label = style.limit_label(a["level"], direction) + ", as the alarm used"
-        ax.plot(_dates(np.array([t, max(until, t)])), [a["threshold"]] * 2,
-                **{**style.limit_style(a["level"], direction), "lw": 2.2, "alpha": 0.6},
+        if a.get("test") == "cusum":
+            line, label = style.cusum_style(a["level"]), style.cusum_label(direction)
+        else:
+            line = {**style.limit_style(a["level"], direction), "lw": 2.2, "alpha": 0.6}
+            label = style.limit_label(a["level"], direction)
+        label += ", as the alarm used"
+        ax.plot(_dates(np.array([t, max(until, t)])), [a["threshold"]] * 2, **line,
                 label=None if label in labels else label)
         labels.add(label)
     return labels
@@ -95,7 +101,7 @@ def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
         ax.plot(_dates(xb), mean, lw=0.9, color=style.VALUE, label="mean of each bucket")
     for k, i in enumerate(gaps):
         ax.axvline(_dates(np.array([trend.t[i]]))[0], **style.BOUNDARY,
-                   label="data resume (a new recording or run)" if k == 0 else None)
+                   label="a recording or segment starts" if k == 0 else None)
     t, alert, danger = limits
     end = trend.t[-1] + step if len(trend) else 0.0
     if len(t) and len(trend):  # over the data: the first levels from its start on
@@ -115,9 +121,9 @@ def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
             shown.add("fault")
         elif a.get("band") == band and a.get("feature") == feature and \
                 a.get("value") is not None:
-            label = style.alarm_label(level, a.get("direction"), a.get("test"))
-            ax.plot(_dates(np.array([ta])), [a["value"]],
-                    **style.alarm_style(level, a.get("direction"), a.get("test")),
+            how = (level, a.get("previous"), a.get("direction"), a.get("test"))
+            label = style.alarm_label(*how)
+            ax.plot(_dates(np.array([ta])), [a["value"]], **style.alarm_style(*how),
                     label=None if label in shown else label)
             shown.add(label)
     what = "each window" if trend.level.raw else f"{trend.level.name} aggregates"
@@ -125,7 +131,7 @@ def plot_trend(trend: Trend, limits: tuple[np.ndarray, np.ndarray, np.ndarray],
     ax.set_xlabel("time (UTC)")
     ax.set_ylabel(trend.column)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", fontsize="small")
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")  # off the data
     name = getattr(path, "name", path)  # a file opened to write has its format in its name
     fig.savefig(path, dpi=110, format=Path(str(name)).suffix.lstrip(".") or None)
     plt.close(fig)

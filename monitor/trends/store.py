@@ -467,20 +467,24 @@ class TrendStore(abc.ABC):
 
     def extent(self, rig: str, group: str, column: str, start: float, end: float
                ) -> tuple[float, float] | None:
-        """First and last time, Unix s, a level holds ``column`` of ``group`` in
-        ``[start, end)`` (an aggregate: its bucket's end), over every level; None if none."""
-        first, last = math.inf, -math.inf
+        """First and last time, Unix s, of ``column`` of ``group`` in ``[start, end)``, read
+        from the finest level that holds any of it (an aggregate: its buckets' start and
+        end); None if none does."""
         span = (self._time(start), self._time(end))
+        holding = self._holding(rig, group, column)
         with self._guarded():
-            for gid, _ in self._holding(rig, group, column):
-                for level in self.levels:
+            for level in self.levels:
+                first, last = math.inf, -math.inf
+                for gid, _ in holding:
                     (lo, hi), = self._fetch(
                         f"SELECT min(t), max(t) FROM {self.table(level, gid)} WHERE "
                         f"t >= {self.TIME_IN} AND t < {self.TIME_IN}", span)
                     if lo is not None:
                         lo, hi = self._times([lo, hi])
                         first, last = min(first, lo), max(last, hi + level.step)
-        return None if first > last else (float(first), float(min(last, end)))
+                if first <= last:
+                    return float(first), float(min(last, end))
+        return None
 
     def limits(self, rig: str, group: str, column: str, start: float, end: float
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
