@@ -465,6 +465,27 @@ class TrendStore(abc.ABC):
         return Trend(rig, group, column, chosen, t[order], n[order], lo[order], mean[order],
                      hi[order])
 
+    def extent(self, rig: str, group: str, column: str, start: float, end: float
+               ) -> tuple[float, float] | None:
+        """First and last time, Unix s, of ``column`` of ``group`` in ``[start, end)``, read
+        from the finest level that holds any of it (an aggregate: its buckets' start and
+        end); None if none does."""
+        span = (self._time(start), self._time(end))
+        holding = self._holding(rig, group, column)
+        with self._guarded():
+            for level in self.levels:
+                first, last = math.inf, -math.inf
+                for gid, _ in holding:
+                    (lo, hi), = self._fetch(
+                        f"SELECT min(t), max(t) FROM {self.table(level, gid)} WHERE "
+                        f"t >= {self.TIME_IN} AND t < {self.TIME_IN}", span)
+                    if lo is not None:
+                        lo, hi = self._times([lo, hi])
+                        first, last = min(first, lo), max(last, hi + level.step)
+                if first <= last:
+                    return float(first), float(min(last, end))
+        return None
+
     def limits(self, rig: str, group: str, column: str, start: float, end: float
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(t, alert, danger)`` of one column: the levels in force at ``start`` and every
