@@ -88,8 +88,27 @@ def test_dsp_suite_reports_every_figure_as_a_positive_ratio(dsp_quick):
         if r["reference"] is not None:
             assert r["ratio"] > 0
     targeted = [r for r in dsp_quick if r["target"] is not None]
-    assert len(targeted) == 6  # DWT ≥4×, two pipelines ≥3×, three real-time figures
+    # DWT ≥ 2× and ≥ 5×, two pipelines ≥ 3×, three real-time figures, the roofline's share
+    assert len(targeted) == 8
     assert all(isinstance(r["ok"], bool) for r in targeted)
+
+
+def test_dsp_suite_measures_the_roofline_and_each_kernels_share_of_it(dsp_quick):
+    by_name = {r["name"]: r for r in dsp_quick}
+    peak = by_name["FMA roofline, float64, one core"]
+    assert peak["unit"] == "GFMA/s" and peak["value"] > 0.1
+    share = by_name["streaming DWT L=9, 4096-sample blocks, roofline"]
+    assert share["target"] == 0.30 and share["ok"] is (share["ratio"] >= 0.30)
+    assert share["value"] == pytest.approx(100 * share["ratio"])
+    # the share is the DWT's rate times the FMAs it needs per sample, over the roofline
+    dwt = by_name["streaming DWT L=9, 4096-sample blocks"]
+    per_sample = float(re.search(r"needs ([\d.]+) multiply-adds", peak["note"]).group(1))
+    assert share["ratio"] == pytest.approx(dwt["value"] * 1e6 * per_sample
+                                           / (peak["value"] * 1e9), rel=1e-3)
+    for block in (256, 4096, 65536):
+        for what in ("streaming DWT", "pipeline coefficients"):
+            assert re.search(r"; [\d.]+ % of the FMA roofline$",
+                             by_name[f"{what} L=9, {block}-sample blocks"]["note"])
 
 
 def test_an_unknown_suite_is_a_one_line_error():
@@ -128,13 +147,14 @@ def test_the_table_fits_100_columns_and_says_what_each_ratio_is(dsp_quick):
     text = table(results)
     lines = text.splitlines()
     assert max(len(line) for line in lines) <= 100, max(lines, key=len)
-    assert sum(line.lstrip().startswith("ratio: ") for line in lines) == len(results)
+    # every figure but the roofline itself is a ratio
+    assert sum(line.lstrip().startswith("ratio: ") for line in lines) == len(results) - 1
     assert sum(line.lstrip().startswith("note: ") for line in lines) == sum(
         bool(r.note) for r in results) > 0
     for r in results:
         if r.target is not None:
             assert re.search(rf"  {re.escape(r.target_label)} +({'ok' if r.ok else 'MISSED'})$",
                              text, re.M), r.name
-            assert re.fullmatch(r"[≥≤] \d+(\.\d+)?×", r.target_label)
+            assert re.fullmatch(r"[≥≤] \d+(\.\d+)?( %|×)", r.target_label)
     missed = sum(r.ok is False for r in results)
-    assert lines[-1].startswith(f"6 figures with a target, {missed} missed")
+    assert lines[-1].startswith(f"8 figures with a target, {missed} missed")
