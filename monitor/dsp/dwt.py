@@ -34,6 +34,8 @@ from monitor.dsp import lifting
 
 #: Input samples per internal chunk (a power of two).
 CHUNK = 4096
+#: Leading integers of an encoded program (`_encode`, layout in `_analysis`).
+_HEADER = 10
 
 
 class DWTOutput(NamedTuple):
@@ -88,10 +90,19 @@ def _nonfinite_error(x: np.ndarray) -> ValueError:
 def _encode(prog: lifting.Program) -> tuple[np.ndarray, np.ndarray]:
     """The program as (int64, float64) arrays for the kernel; layout in `_analysis`."""
     before, after = prog.support()
-    ints = [prog.n_channels, len(prog.steps), before, after]
+    steps, margins = prog.steps, prog.margins()
+    s0, sn = steps[0], steps[-1]
+    # A first step x[2n+t] += c·x[2n+1−t] runs as the input is split into pairs, and a last
+    # step into the detail channel as the details are scaled: two passes over memory fewer.
+    first = int(len(steps) > 1 and {s0.target, s0.source} == {0, 1}
+                and s0.offsets == (0,) and margins[0] == (0, 0))
+    last = int(len(steps) > 1 + first and sn.target == prog.detail.channel
+               and sn.target != prog.approx.channel and len(sn.offsets) <= 2)
+    ints = [prog.n_channels, len(steps), before, after]
     ints += [prog.approx.channel, prog.approx.offset, prog.detail.channel, prog.detail.offset]
+    ints += [first * (1 + s0.target), last]
     offsets, coefs, start = [], [prog.approx.scale, prog.detail.scale], 0
-    for s, (lo, hi) in zip(prog.steps, prog.margins(), strict=True):
+    for s, (lo, hi) in zip(steps, margins, strict=True):
         ints += [s.target, s.source, len(s.offsets), start, lo, hi]
         offsets += s.offsets
         coefs += s.coefs
@@ -109,11 +120,62 @@ def _all_finite(x):
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
+def _steps(work, size, pi, pf):
+    """The lifting steps in place on ``work[:, :size]``, each over its valid range, but a
+    first and a last step that `_level` fuses with its other passes."""
+    nsteps = pi[1]
+    taps0 = _HEADER + 6 * nsteps
+    for s in range(int(pi[8] > 0), nsteps - pi[9]):
+        b = _HEADER + 6 * s
+        tgt = work[pi[b]]
+        srcc = work[pi[b + 1]]
+        lo = pi[b + 4]
+        hi = size - pi[b + 5]
+        # Zero-based views keep every index provably non-negative (no wraparound checks),
+        # which lets the loops vectorise.
+        tv = tgt[lo:hi]
+        first = pi[b + 3]
+        ntaps = pi[b + 2]
+        t = 0
+        while t + 1 < ntaps:  # two taps per pass: half the memory traffic
+            c0 = pf[2 + first + t]
+            c1 = pf[3 + first + t]
+            s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
+            s1 = srcc[lo + pi[taps0 + first + t + 1] : hi + pi[taps0 + first + t + 1]]
+            for i in range(hi - lo):
+                tv[i] += c0 * s0[i] + c1 * s1[i]
+            t += 2
+        if t < ntaps:
+            c0 = pf[2 + first + t]
+            s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
+            for i in range(hi - lo):
+                tv[i] += c0 * s0[i]
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
+def _split_pairs(src, en, on, n, fused, c):
+    """en[p], on[p] = src[2p], src[2p + 1] for p < n, with the program's first step
+    en += c·on (fused = 1) or on += c·en (fused = 2) applied on the way."""
+    if fused == 1:
+        for p in range(n):
+            en[p] = src[2 * p] + c * src[2 * p + 1]
+            on[p] = src[2 * p + 1]
+    elif fused == 2:
+        for p in range(n):
+            en[p] = src[2 * p]
+            on[p] = src[2 * p + 1] + c * src[2 * p]
+    else:
+        for p in range(n):  # one loop: the two loads of a pair vectorise as one
+            en[p] = src[2 * p]
+            on[p] = src[2 * p + 1]
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
 def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     """One level on ``m`` new input samples; returns the number of new coefficient pairs.
 
-    hist[j] holds the last H raw input pairs (even, odd) and the pending odd-count sample;
-    the pending flag lives in hist[j, 2H + 1].
+    hist[j] holds the last H input pairs (even, odd; after a fused first step) and the
+    pending odd-count sample; the pending flag lives in hist[j, 2H + 1].
     """
     nch, nsteps, h, r = pi[0], pi[1], pi[2], pi[3]
     pend = int(hist[j, 2 * h + 1])
@@ -135,61 +197,59 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             o[i] = hv[h + i]
         en = e[h : h + npairs]
         on = o[h : h + npairs]
+        fused = pi[8]
+        c = pf[2]  # the first step's tap
         if pend == 1:
-            en[0] = hv[2 * h]
-            on[0] = src[0]
-            s1 = src[1:]
-            for p in range(1, npairs):
-                en[p] = s1[2 * p - 2]
-            for p in range(1, npairs):
-                on[p] = s1[2 * p - 1]
+            a = hv[2 * h]
+            b = src[0]
+            en[0] = a + c * b if fused == 1 else a
+            on[0] = b + c * a if fused == 2 else b
+            _split_pairs(src[1:], en[1:], on[1:], npairs - 1, fused, c)
         else:
-            for p in range(npairs):
-                en[p] = src[2 * p]
-            for p in range(npairs):
-                on[p] = src[2 * p + 1]
-        # Read-ahead of the steps meets zeros: those inputs carry no net weight.
-        e[h + npairs : size] = 0.0
-        o[h + npairs : size] = 0.0
-        for c in range(2, nch):
-            work[c, :size] = 0.0
+            _split_pairs(src, en, on, npairs, fused, c)
+        # Read-ahead of the steps meets zeros: those inputs carry no net weight. (Loops, not
+        # slice assignments: numba's cost about 50 ns each, as much as a deep level's work.)
+        for i in range(h + npairs, size):
+            e[i] = 0.0
+            o[i] = 0.0
+        for ch in range(2, nch):
+            wc = work[ch]
+            for i in range(size):
+                wc[i] = 0.0
         for i in range(h):
             hv[i] = e[npairs + i]
             hv[h + i] = o[npairs + i]
-        taps0 = 8 + 6 * nsteps
-        for s in range(nsteps):
-            b = 8 + 6 * s
-            tgt = work[pi[b]]
-            srcc = work[pi[b + 1]]
-            lo = pi[b + 4]
-            hi = size - pi[b + 5]
-            tv = tgt[lo:hi]
-            first = pi[b + 3]
-            ntaps = pi[b + 2]
-            t = 0
-            while t + 1 < ntaps:  # two taps per pass: half the memory traffic
-                c0 = pf[2 + first + t]
-                c1 = pf[3 + first + t]
-                s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
-                s1 = srcc[lo + pi[taps0 + first + t + 1] : hi + pi[taps0 + first + t + 1]]
-                for i in range(hi - lo):
-                    tv[i] += c0 * s0[i] + c1 * s1[i]
-                t += 2
-            if t < ntaps:
-                c0 = pf[2 + first + t]
-                s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
-                for i in range(hi - lo):
-                    tv[i] += c0 * s0[i]
-        av = work[pi[4], h + pi[5] : h + pi[5] + npairs]
-        dv = work[pi[6], h + pi[7] : h + pi[7] + npairs]
+        _steps(work, size, pi, pf)
+        a0 = h + pi[5]
+        d0_ = h + pi[7]
+        av = work[pi[4], a0 : a0 + npairs]
         ov = dst_d[d0 : d0 + npairs]
         sa = pf[0]
         sd = pf[1]
         # One stream per loop: fewer aliasing checks stand in the way of vectorising.
         for p in range(npairs):
             dst_a[p] = sa * av[p]
-        for p in range(npairs):
-            ov[p] = sd * dv[p]
+        dv = work[pi[6], d0_ : d0_ + npairs]
+        if pi[9] == 0:
+            for p in range(npairs):
+                ov[p] = sd * dv[p]
+        else:
+            # The last step, into the detail channel, with the scaling (the same expression
+            # as `_steps` would evaluate, so the same result to the bit).
+            b = _HEADER + 6 * (nsteps - 1)
+            taps0 = _HEADER + 6 * nsteps
+            sv = work[pi[b + 1]]
+            first = pi[b + 3]
+            c0 = pf[2 + first]
+            s0 = sv[d0_ + pi[taps0 + first] : d0_ + pi[taps0 + first] + npairs]
+            if pi[b + 2] == 2:
+                c1 = pf[3 + first]
+                s1 = sv[d0_ + pi[taps0 + first + 1] : d0_ + pi[taps0 + first + 1] + npairs]
+                for p in range(npairs):
+                    ov[p] = sd * (dv[p] + (c0 * s0[p] + c1 * s1[p]))
+            else:
+                for p in range(npairs):
+                    ov[p] = sd * (dv[p] + c0 * s0[p])
     hist[j, 2 * h] = last
     hist[j, 2 * h + 1] = total % 2
     return npairs
@@ -206,8 +266,9 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     has a non-finite sample.
 
     Program layout (`_encode`): pi = [n_channels, n_steps, before, after, approx channel,
-    approx offset, detail channel, detail offset, then per step (target, source, n_taps,
-    first tap, lo, hi), then the tap offsets]; pf = [approx scale, detail scale, taps...].
+    approx offset, detail channel, detail offset, first step fused (0: no, 1 + its target
+    channel), last step fused (0, 1), then per step (target, source, n_taps, first tap, lo,
+    hi), then the tap offsets]; pf = [approx scale, detail scale, taps...].
     """
     if not _all_finite(x):
         return False
