@@ -59,15 +59,20 @@ def _check_levels(levels) -> int:
     return int(levels)
 
 
+#: The sample types the kernels take as they are (native byte order).
+_FLOATS = (np.dtype(np.float64), np.dtype(np.float32))
+
+
+def _is_block(x) -> bool:
+    """x is a block the kernels take as it is. `StreamingDWT.push_flat` inlines this test:
+    at 256-sample blocks each Python call weighs against the transform's own time."""
+    return (type(x) is np.ndarray and x.ndim == 1 and x.dtype in _FLOATS
+            and x.flags.c_contiguous)
+
+
 def _as_block(x) -> np.ndarray:
     """x as a contiguous 1-D float32/float64 array, or a ValueError saying what is wrong."""
-    if (
-        type(x) is np.ndarray
-        and x.ndim == 1
-        and x.dtype.char in "fd"
-        and x.dtype.isnative
-        and x.flags.c_contiguous
-    ):
+    if _is_block(x):
         return x
     x = np.asarray(x)
     if x.ndim != 1:
@@ -262,8 +267,8 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     ``pos`` (int64, 2L + 4): pos[0] counts the samples so far; the kernel writes the bounds
     of the block's coefficients in ``out`` to pos[1 : L + 3] (level-j details between
     pos[j] and pos[j + 1], the approximation between pos[L + 1] and pos[L + 2]); the rest is
-    scratch. ``out`` needs len(x) + L + 1 elements. Returns False, touching nothing, if x
-    has a non-finite sample.
+    scratch. ``out`` needs len(x) + L + 1 elements. Returns the number of coefficients
+    written, or −1, touching nothing, if x has a non-finite sample.
 
     Program layout (`_encode`): pi = [n_channels, n_steps, before, after, approx channel,
     approx offset, detail channel, detail offset, first step fused (0: no, 1 + its target
@@ -271,7 +276,7 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     hi), then the tap offsets]; pf = [approx scale, detail scale, taps...].
     """
     if not _all_finite(x):
-        return False
+        return -1
     levels = hist.shape[0]
     n = x.shape[0]
     n0 = pos[0]
@@ -298,7 +303,7 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
             dst[i] = last[i]
         at[levels] += k
     pos[0] = n1
-    return True
+    return bounds[levels + 1]
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
@@ -425,10 +430,10 @@ def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
 @njit(cache=True, nogil=True, _nrt=False)
 def _split(x, out, pos, hist, work, abuf, pi, pf, bands, spos, fir, fifo, sig, ext, u, filt):
     """`_analysis` then `_synthesis` of its coefficients: one call per block for both."""
-    if not _analysis(x, out, pos, hist, work, abuf, pi, pf):
-        return False
-    _synthesis(out, pos[2] - pos[1], bands, spos, fir, fifo, sig, ext, u, filt)
-    return True
+    k = _analysis(x, out, pos, hist, work, abuf, pi, pf)
+    if k >= 0:
+        _synthesis(out, pos[2] - pos[1], bands, spos, fir, fifo, sig, ext, u, filt)
+    return k
 
 
 class StreamingDWT:
@@ -500,7 +505,7 @@ class StreamingDWT:
         """
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
-        if not _analysis(x, out, *self._args):
+        if _analysis(x, out, *self._args) < 0:
             raise _nonfinite_error(x)
         return self._output(out)
 
@@ -529,17 +534,16 @@ class StreamingDWT:
         ValueError
             As `push`.
         """
-        x = _as_block(x)
-        out = self.flat_buffer(len(x))
-        if not _analysis(x, out, *self._args):
+        if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype in _FLOATS
+                and x.flags.c_contiguous):  # `_is_block`, inline
+            x = _as_block(x)
+        out = self._flat
+        if out.shape[0] < x.shape[0] + self.levels + 1:
+            out = self._flat = np.empty(x.shape[0] + self.levels + 1)
+        k = _analysis(x, out, *self._args)
+        if k < 0:
             raise _nonfinite_error(x)
-        return out[: self._bounds[-1]], self._bounds_view
-
-    def flat_buffer(self, n: int) -> np.ndarray:
-        """The `push_flat` buffer, grown if needed to hold the coefficients of n samples."""
-        if self._flat.shape[0] < n + self.levels + 1:
-            self._flat = np.empty(n + self.levels + 1)
-        return self._flat
+        return out[:k], self._bounds_view
 
     def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()
@@ -662,6 +666,6 @@ class BandSynthesis:
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
         bands = np.empty((self.levels + 1, 2 * (((n0 + len(x)) >> 1) - (n0 >> 1))))
-        if not _split(x, out, *dwt._args, bands, *self._args):
+        if _split(x, out, *dwt._args, bands, *self._args) < 0:
             raise _nonfinite_error(x)
         return dwt._output(out), bands
