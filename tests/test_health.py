@@ -163,3 +163,18 @@ def test_a_run_of_blocks_is_judged_as_each_block_one_after_the_other(lsb):
                                    (i + np.arange(run)) * size / fs, i == 0)
             assert (many.state, many.detail, many.t) == after[i + run - 1]
         assert got == expected
+
+
+def test_float32_blocks_are_judged_as_their_float64_values():
+    x = np.random.default_rng(4).normal(0, 0.1, 6000).astype(np.float32)
+    x[100] = np.nan
+    x[700:720] = 0.999  # clipped
+    x[1500:] = 0.0  # dead
+    size = 50
+    ref, f32 = ChannelHealth(FS, RANGE, LSB), ChannelHealth(FS, RANGE, LSB)
+    states = []
+    for i in range(0, x.size, size):
+        states.append(ref.update(x[i:i + size].astype(np.float64), i / FS))
+        assert f32.update(x[i:i + size], i / FS) == states[-1]
+        assert (f32.state, f32.detail) == (ref.state, ref.detail)
+    assert {"nonfinite", "clipping", "flatline", "ok"} <= set(states)

@@ -132,7 +132,7 @@ class ChannelHealth:
         new_segment : bool
             The block does not continue the previous one.
         """
-        x = np.asarray(samples, dtype=np.float64).ravel()
+        x = _samples(samples)
         stats = _run_stats(x, np.array([0, x.size]), self._clip_level())
         return self._judge(*(v[0].item() for v in stats), x.size, t0, new_segment)
 
@@ -152,7 +152,7 @@ class ChannelHealth:
         new_segment : bool
             The first block does not continue the previous one (the others do).
         """
-        x = np.asarray(samples, dtype=np.float64).ravel()
+        x = _samples(samples)
         bounds = np.asarray(bounds, dtype=np.int64)
         s = self.settings
         stats = _run_stats(x, bounds, self._clip_level())
@@ -260,31 +260,44 @@ class ChannelHealth:
         self._pool, self._pool_t = (0, 0.0, 0.0), 0.0
 
 
-@nb.njit(cache=True, nogil=True)
+def _samples(samples) -> np.ndarray:
+    """Samples as the kernel takes them: 1-D float32 or float64 as they come (a float32
+    source's blocks are not copied to float64 first), anything else as float64."""
+    x = np.asarray(samples)
+    if x.dtype not in (np.float32, np.float64):
+        x = x.astype(np.float64)
+    return x.ravel()
+
+
+@nb.njit(cache=True, nogil=True, fastmath={"reassoc"})
 def _run_stats(x: np.ndarray, bounds: np.ndarray, level: float):
     """Of each block ``x[bounds[i]:bounds[i + 1]]``: its non-finite samples, its finite ones
     with ``|x| >= level``, its finite ones, their mean and sum of squared deviations (two
-    passes over the block), as arrays."""
+    passes over the block), as arrays. x: float32 or float64, summed in float64.
+
+    Branch-free, and the sums free to be reassociated: the loops vectorise (a scalar loop
+    here cost as much as the whole wavelet transform of the block).
+    """
     k = bounds.size - 1
     n_bad, n_clip, n = np.zeros(k, np.int64), np.zeros(k, np.int64), np.zeros(k, np.int64)
     mean, m2 = np.zeros(k), np.zeros(k)
     for i in range(k):
-        bad = clip = count = 0
+        xb = x[bounds[i]:bounds[i + 1]]
+        clip = count = 0
         total = 0.0
-        for v in x[bounds[i]:bounds[i + 1]]:
-            if not np.isfinite(v):
-                bad += 1
-                continue
-            count += 1
-            total += v
-            if abs(v) >= level:
-                clip += 1
+        for j in range(xb.size):
+            v = np.float64(xb[j])
+            finite = np.isfinite(v)
+            count += finite
+            clip += finite & (abs(v) >= level)
+            total += v if finite else 0.0
         mu = total / count if count else 0.0
         dev = 0.0
-        for v in x[bounds[i]:bounds[i + 1]]:
-            if np.isfinite(v):
-                dev += (v - mu) * (v - mu)
-        n_bad[i], n_clip[i], n[i], mean[i], m2[i] = bad, clip, count, mu, dev
+        for j in range(xb.size):
+            v = np.float64(xb[j])
+            d = v - mu
+            dev += d * d if np.isfinite(v) else 0.0
+        n_bad[i], n_clip[i], n[i], mean[i], m2[i] = xb.size - count, clip, count, mu, dev
     return n_bad, n_clip, n, mean, m2
 
 
