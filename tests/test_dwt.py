@@ -69,6 +69,37 @@ def test_long_block_crosses_internal_chunks_like_small_blocks():
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("size", [256, 255, 257, 3])
+def test_small_and_odd_blocks_give_the_first_coefficients_of_wavedec(size):
+    # small blocks leave the deep levels a coefficient or none per push; odd ones carry a
+    # pending sample into the next push at every level
+    x = np.random.default_rng(size).standard_normal(20 * size + 1)
+    dwt = StreamingDWT("db5", 9)
+    details, approx = push_all(dwt, [x[i : i + size] for i in range(0, len(x), size)])
+    assert_matches_pywt(x, details, approx, "db5", 9)
+    flat = StreamingDWT("db5", 9)
+    coef = np.concatenate([flat.push_flat(x[i : i + size])[0].copy()
+                           for i in range(0, len(x), size)])
+    assert coef.size == sum(len(d) for d in details) + len(approx)
+
+
+# db2, db3 and db5: the first and last step fused with the other passes (the first into the
+# even or the odd samples); db1: the first only; sym4: the filter bank, neither. (A program
+# that reads ahead, as db6's, is equal to rounding only: the zeros it reads ahead of the data
+# cancel algebraically, not to the bit.)
+@pytest.mark.parametrize("wavelet", ["db1", "db2", "db3", "db5", "sym4"])
+def test_every_block_cut_gives_the_same_coefficients_to_the_bit(wavelet):
+    x = np.random.default_rng(11).standard_normal(5001)
+    whole = StreamingDWT(wavelet, 7).push(x)
+    rng = np.random.default_rng(12)
+    for blocks in (np.array_split(x, 19), random_blocks(rng, x), [x[i : i + 1] for i in
+                                                                  range(300)] + [x[300:]]):
+        details, approx = push_all(StreamingDWT(wavelet, 7), blocks)
+        for a, b in zip(whole.details + (whole.approx,), details + [approx], strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert_matches_pywt(x, whole.details, whole.approx, wavelet, 7)
+
+
 def test_single_samples_and_empty_blocks():
     x = np.random.default_rng(3).standard_normal(70)
     dwt = StreamingDWT("db3", 3)

@@ -98,11 +98,12 @@ def _encode(prog: lifting.Program) -> tuple[np.ndarray, np.ndarray]:
     steps, margins = prog.steps, prog.margins()
     s0, sn = steps[0], steps[-1]
     # A first step x[2n+t] += c·x[2n+1−t] runs as the input is split into pairs, and a last
-    # step into the detail channel as the details are scaled: two passes over memory fewer.
+    # one-tap step into the detail channel as the details are scaled: two passes over memory
+    # fewer (both for db2–db5 and db7, the first only for db1, db6 and db8–db10).
     first = int(len(steps) > 1 and {s0.target, s0.source} == {0, 1}
                 and s0.offsets == (0,) and margins[0] == (0, 0))
     last = int(len(steps) > 1 + first and sn.target == prog.detail.channel
-               and sn.target != prog.approx.channel and len(sn.offsets) <= 2)
+               and sn.target != prog.approx.channel and len(sn.offsets) == 1)
     ints = [prog.n_channels, len(steps), before, after]
     ints += [prog.approx.channel, prog.approx.offset, prog.detail.channel, prog.detail.offset]
     ints += [first * (1 + s0.target), last]
@@ -239,22 +240,15 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             for p in range(npairs):
                 ov[p] = sd * dv[p]
         else:
-            # The last step, into the detail channel, with the scaling (the same expression
-            # as `_steps` would evaluate, so the same result to the bit).
+            # The last step (one tap, into the detail channel) with the scaling: the same
+            # expression as `_steps` would evaluate, so the same result to the bit.
             b = _HEADER + 6 * (nsteps - 1)
-            taps0 = _HEADER + 6 * nsteps
-            sv = work[pi[b + 1]]
             first = pi[b + 3]
             c0 = pf[2 + first]
-            s0 = sv[d0_ + pi[taps0 + first] : d0_ + pi[taps0 + first] + npairs]
-            if pi[b + 2] == 2:
-                c1 = pf[3 + first]
-                s1 = sv[d0_ + pi[taps0 + first + 1] : d0_ + pi[taps0 + first + 1] + npairs]
-                for p in range(npairs):
-                    ov[p] = sd * (dv[p] + (c0 * s0[p] + c1 * s1[p]))
-            else:
-                for p in range(npairs):
-                    ov[p] = sd * (dv[p] + c0 * s0[p])
+            at = d0_ + pi[_HEADER + 6 * nsteps + first]
+            s0 = work[pi[b + 1], at : at + npairs]
+            for p in range(npairs):
+                ov[p] = sd * (dv[p] + c0 * s0[p])
     hist[j, 2 * h] = last
     hist[j, 2 * h + 1] = total % 2
     return npairs
