@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pywt
-from numba import njit, typeof, types
+from numba import njit
 
 from monitor.dsp import lifting
 
@@ -82,19 +82,6 @@ def _as_block(x) -> np.ndarray:
             raise ValueError(f"samples must be real numbers, got dtype {x.dtype}")
         x = x.astype(np.float64)
     return np.ascontiguousarray(x)
-
-
-def _compiled(kernel, x: np.ndarray, args: tuple):
-    """``kernel``'s machine code for a block like ``x`` followed by ``args``, as a function
-    called without numba's dispatch.
-
-    Dispatch types every argument on every call: about 0.25 µs with a transform's state
-    arrays, a tenth of the transform of a 256-sample block. The function takes the block
-    typed read-only (so it takes any block of that float type) and exactly the types of
-    ``args``; callers pass only blocks `_is_block` accepts and the arrays ``args`` were.
-    """
-    block = types.Array(typeof(x).dtype, 1, "C", readonly=True)
-    return kernel.compile((block, *(typeof(a) for a in args)))
 
 
 def _nonfinite_error(x: np.ndarray) -> ValueError:
@@ -478,7 +465,6 @@ class StreamingDWT:
         self._bounds = self._pos[1 : self.levels + 3]
         self._args = (self._pos, self._hist, self._work, self._abuf, self._pi, self._pf)
         self._flat = np.empty(CHUNK + self.levels + 1)  # `push_flat`'s buffer, grown on demand
-        self._kernels: dict = {}  # block itemsize -> `_analysis` compiled (`_compiled`)
         bounds = self._bounds.view()
         bounds.flags.writeable = False
         self._bounds_view = bounds
@@ -513,7 +499,7 @@ class StreamingDWT:
         """
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
-        if self._kernel(x, out)(x, out, *self._args) < 0:
+        if _analysis(x, out, *self._args) < 0:
             raise _nonfinite_error(x)
         return self._output(out)
 
@@ -548,18 +534,10 @@ class StreamingDWT:
         out = self._flat
         if out.shape[0] < x.shape[0] + self.levels + 1:
             out = self._flat = np.empty(x.shape[0] + self.levels + 1)
-        kernel = self._kernels.get(x.itemsize) or self._kernel(x, out)
-        k = kernel(x, out, *self._args)
+        k = _analysis(x, out, *self._args)
         if k < 0:
             raise _nonfinite_error(x)
         return out[:k], self._bounds_view
-
-    def _kernel(self, x: np.ndarray, out: np.ndarray):
-        """`_analysis` for blocks of x's type (`_compiled`), made on first use."""
-        kernel = self._kernels.get(x.itemsize)
-        if kernel is None:
-            kernel = self._kernels[x.itemsize] = _compiled(_analysis, x, (out, *self._args))
-        return kernel
 
     def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()
@@ -616,7 +594,6 @@ class BandSynthesis:
         self._u = np.zeros(2 * cpairs + 2)
         self._spos = np.zeros(2 * self.levels + 3, dtype=np.int64)
         self._args = (self._spos, self._fir, self._fifo, self._sig, self._ext, self._u, self._filt)
-        self._kernels: dict = {}  # block itemsize -> `_split` compiled (`_compiled`)
         self.reset()
 
     def reset(self) -> None:
@@ -683,10 +660,6 @@ class BandSynthesis:
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
         bands = np.empty((self.levels + 1, 2 * (((n0 + len(x)) >> 1) - (n0 >> 1))))
-        args = (*dwt._args, bands, *self._args)
-        kernel = self._kernels.get(x.itemsize)
-        if kernel is None:
-            kernel = self._kernels[x.itemsize] = _compiled(_split, x, (out, *args))
-        if kernel(x, out, *args) < 0:
+        if _split(x, out, *dwt._args, bands, *self._args) < 0:
             raise _nonfinite_error(x)
         return dwt._output(out), bands
