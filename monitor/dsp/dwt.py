@@ -18,6 +18,12 @@ coefficients mode). The kernels allocate nothing and run without numba's
 reference counting (``_nrt=False``): on every array view it costs atomic operations, which
 at 9 levels per block weighed as much as the arithmetic of the deep levels.
 
+A level runs its lifting program as passes over the level's pairs laid out contiguously
+(even and odd samples in two arrays), one vectorised loop per step; the first step rides on
+the split of the input into pairs and a one-tap last step on the scaling of the details.
+Every coefficient is the same expression whatever the block sizes, so a stream gives the
+same coefficients to the bit however it is cut (for programs that do not read ahead).
+
 Non-finite samples are rejected (`ValueError`, state untouched): upstream health checks
 flag them, and one NaN would otherwise poison every band for the filter's memory.
 """
@@ -226,16 +232,16 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             hv[i] = e[npairs + i]
             hv[h + i] = o[npairs + i]
         _steps(work, size, pi, pf)
-        a0 = h + pi[5]
-        d0_ = h + pi[7]
-        av = work[pi[4], a0 : a0 + npairs]
+        ra = h + pi[5]  # where the outputs read their channels
+        rd = h + pi[7]
+        av = work[pi[4], ra : ra + npairs]
         ov = dst_d[d0 : d0 + npairs]
         sa = pf[0]
         sd = pf[1]
         # One stream per loop: fewer aliasing checks stand in the way of vectorising.
         for p in range(npairs):
             dst_a[p] = sa * av[p]
-        dv = work[pi[6], d0_ : d0_ + npairs]
+        dv = work[pi[6], rd : rd + npairs]
         if pi[9] == 0:
             for p in range(npairs):
                 ov[p] = sd * dv[p]
@@ -245,7 +251,7 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             b = _HEADER + 6 * (nsteps - 1)
             first = pi[b + 3]
             c0 = pf[2 + first]
-            at = d0_ + pi[_HEADER + 6 * nsteps + first]
+            at = rd + pi[_HEADER + 6 * nsteps + first]
             s0 = work[pi[b + 1], at : at + npairs]
             for p in range(npairs):
                 ov[p] = sd * (dv[p] + c0 * s0[p])
