@@ -261,15 +261,25 @@ class ChannelHealth:
 
 
 def _samples(samples) -> np.ndarray:
-    """Samples as the kernel takes them: 1-D float32 or float64 as they come (a float32
-    source's blocks are not copied to float64 first), anything else as float64."""
+    """Samples as the kernel takes them: contiguous 1-D float32 or float64 as they come (a
+    float32 source's blocks are not copied to float64 first), anything else as float64."""
     x = np.asarray(samples)
     if x.dtype not in (np.float32, np.float64):
         x = x.astype(np.float64)
-    return x.ravel()
+    return np.ascontiguousarray(x).ravel()
 
 
-@nb.njit(cache=True, nogil=True, fastmath={"reassoc"})
+def _stats_signature(dtype):
+    """`_run_stats`' argument types for samples of ``dtype``, taken read-only: so the kernel
+    takes a read-only block (a memory-mapped recording) as it takes any other, without a
+    compilation of its own in the middle of a run."""
+    def vector(t):
+        return nb.types.Array(t, 1, "C", readonly=True)
+    return vector(dtype), vector(nb.types.int64), nb.types.float64
+
+
+@nb.njit([_stats_signature(nb.types.float64), _stats_signature(nb.types.float32)],
+         cache=True, nogil=True, fastmath={"reassoc"})
 def _run_stats(x: np.ndarray, bounds: np.ndarray, level: float):
     """Of each block ``x[bounds[i]:bounds[i + 1]]``: its non-finite samples, its finite ones
     with ``|x| >= level``, its finite ones, their mean and sum of squared deviations (two

@@ -366,9 +366,8 @@ class RigMonitor:
             second = np.zeros(round(_WARM_FS))
             pipe.push(second, 0.0, new_segment=True)
             pipe.push(second, 1.0)
-        for dtype in (np.float64, np.float32):  # the health kernel takes either as it comes
-            ChannelHealth(_WARM_FS, 1.0, 1e-3).update_run(
-                np.zeros(16, dtype), np.array([0, 8, 16]), [0.0, 0.008])
+        ChannelHealth(_WARM_FS, 1.0, 1e-3).update_run(np.zeros(16), np.array([0, 8, 16]),
+                                                      [0.0, 0.008])
         prepare_detector()
         _copy(np.zeros(2), 1, np.zeros(1))
         self.outputs.prepare()
