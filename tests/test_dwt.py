@@ -74,13 +74,14 @@ def test_small_and_odd_blocks_give_the_first_coefficients_of_wavedec(size):
     # small blocks leave the deep levels a coefficient or none per push; odd ones carry a
     # pending sample into the next push at every level
     x = np.random.default_rng(size).standard_normal(20 * size + 1)
-    dwt = StreamingDWT("db5", 9)
-    details, approx = push_all(dwt, [x[i : i + size] for i in range(0, len(x), size)])
+    blocks = [x[i : i + size] for i in range(0, len(x), size)]
+    details, approx = push_all(StreamingDWT("db5", 9), blocks)
     assert_matches_pywt(x, details, approx, "db5", 9)
-    flat = StreamingDWT("db5", 9)
-    coef = np.concatenate([flat.push_flat(x[i : i + size])[0].copy()
-                           for i in range(0, len(x), size)])
-    assert coef.size == sum(len(d) for d in details) + len(approx)
+    dwt, flat = StreamingDWT("db5", 9), StreamingDWT("db5", 9)
+    for block in blocks:  # the pipeline's way: the same coefficients, back to back
+        out = dwt.push(block)
+        np.testing.assert_array_equal(flat.push_flat(block)[0],
+                                      np.concatenate([*out.details, out.approx]))
 
 
 # db2, db3 and db5: the first and last step fused with the other passes (the first into the
