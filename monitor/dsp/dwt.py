@@ -18,6 +18,12 @@ coefficients mode). The kernels allocate nothing and run without numba's
 reference counting (``_nrt=False``): on every array view it costs atomic operations, which
 at 9 levels per block weighed as much as the arithmetic of the deep levels.
 
+A level runs its lifting program as passes over the level's pairs laid out contiguously
+(even and odd samples in two arrays), one vectorised loop per step; the first step rides on
+the split of the input into pairs and a one-tap last step on the scaling of the details.
+Every coefficient is the same expression whatever the block sizes, so a stream gives the
+same coefficients to the bit however it is cut (for programs that do not read ahead).
+
 Non-finite samples are rejected (`ValueError`, state untouched): upstream health checks
 flag them, and one NaN would otherwise poison every band for the filter's memory.
 """
@@ -34,6 +40,8 @@ from monitor.dsp import lifting
 
 #: Input samples per internal chunk (a power of two).
 CHUNK = 4096
+#: Leading integers of an encoded program (`_encode`, layout in `_analysis`).
+_HEADER = 10
 
 
 class DWTOutput(NamedTuple):
@@ -57,15 +65,20 @@ def _check_levels(levels) -> int:
     return int(levels)
 
 
+#: The sample types the kernels take as they are (native byte order).
+_FLOATS = (np.dtype(np.float64), np.dtype(np.float32))
+
+
+def _is_block(x) -> bool:
+    """x is a block the kernels take as it is. `StreamingDWT.push_flat` inlines this test:
+    at 256-sample blocks each Python call weighs against the transform's own time."""
+    return (type(x) is np.ndarray and x.ndim == 1 and x.dtype in _FLOATS
+            and x.flags.c_contiguous)
+
+
 def _as_block(x) -> np.ndarray:
     """x as a contiguous 1-D float32/float64 array, or a ValueError saying what is wrong."""
-    if (
-        type(x) is np.ndarray
-        and x.ndim == 1
-        and x.dtype.char in "fd"
-        and x.dtype.isnative
-        and x.flags.c_contiguous
-    ):
+    if _is_block(x):
         return x
     x = np.asarray(x)
     if x.ndim != 1:
@@ -88,10 +101,20 @@ def _nonfinite_error(x: np.ndarray) -> ValueError:
 def _encode(prog: lifting.Program) -> tuple[np.ndarray, np.ndarray]:
     """The program as (int64, float64) arrays for the kernel; layout in `_analysis`."""
     before, after = prog.support()
-    ints = [prog.n_channels, len(prog.steps), before, after]
+    steps, margins = prog.steps, prog.margins()
+    s0, sn = steps[0], steps[-1]
+    # A first step x[2n+t] += c·x[2n+1−t] runs as the input is split into pairs, and a last
+    # one-tap step into the detail channel as the details are scaled: two passes over memory
+    # fewer (both for db2–db5 and db7, the first only for db1, db6 and db8–db10).
+    first = int(len(steps) > 1 and {s0.target, s0.source} == {0, 1}
+                and s0.offsets == (0,) and margins[0] == (0, 0))
+    last = int(len(steps) > 1 + first and sn.target == prog.detail.channel
+               and sn.target != prog.approx.channel and len(sn.offsets) == 1)
+    ints = [prog.n_channels, len(steps), before, after]
     ints += [prog.approx.channel, prog.approx.offset, prog.detail.channel, prog.detail.offset]
+    ints += [first * (1 + s0.target), last]
     offsets, coefs, start = [], [prog.approx.scale, prog.detail.scale], 0
-    for s, (lo, hi) in zip(prog.steps, prog.margins(), strict=True):
+    for s, (lo, hi) in zip(steps, margins, strict=True):
         ints += [s.target, s.source, len(s.offsets), start, lo, hi]
         offsets += s.offsets
         coefs += s.coefs
@@ -109,11 +132,62 @@ def _all_finite(x):
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
+def _steps(work, size, pi, pf):
+    """The lifting steps in place on ``work[:, :size]``, each over its valid range, but a
+    first and a last step that `_level` fuses with its other passes."""
+    nsteps = pi[1]
+    taps0 = _HEADER + 6 * nsteps
+    for s in range(int(pi[8] > 0), nsteps - pi[9]):
+        b = _HEADER + 6 * s
+        tgt = work[pi[b]]
+        srcc = work[pi[b + 1]]
+        lo = pi[b + 4]
+        hi = size - pi[b + 5]
+        # Zero-based views keep every index provably non-negative (no wraparound checks),
+        # which lets the loops vectorise.
+        tv = tgt[lo:hi]
+        first = pi[b + 3]
+        ntaps = pi[b + 2]
+        t = 0
+        while t + 1 < ntaps:  # two taps per pass: half the memory traffic
+            c0 = pf[2 + first + t]
+            c1 = pf[3 + first + t]
+            s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
+            s1 = srcc[lo + pi[taps0 + first + t + 1] : hi + pi[taps0 + first + t + 1]]
+            for i in range(hi - lo):
+                tv[i] += c0 * s0[i] + c1 * s1[i]
+            t += 2
+        if t < ntaps:
+            c0 = pf[2 + first + t]
+            s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
+            for i in range(hi - lo):
+                tv[i] += c0 * s0[i]
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
+def _split_pairs(src, en, on, n, fused, c):
+    """en[p], on[p] = src[2p], src[2p + 1] for p < n, with the program's first step
+    en += c·on (fused = 1) or on += c·en (fused = 2) applied on the way."""
+    if fused == 1:
+        for p in range(n):
+            en[p] = src[2 * p] + c * src[2 * p + 1]
+            on[p] = src[2 * p + 1]
+    elif fused == 2:
+        for p in range(n):
+            en[p] = src[2 * p]
+            on[p] = src[2 * p + 1] + c * src[2 * p]
+    else:
+        for p in range(n):  # one loop: the two loads of a pair vectorise as one
+            en[p] = src[2 * p]
+            on[p] = src[2 * p + 1]
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
 def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     """One level on ``m`` new input samples; returns the number of new coefficient pairs.
 
-    hist[j] holds the last H raw input pairs (even, odd) and the pending odd-count sample;
-    the pending flag lives in hist[j, 2H + 1].
+    hist[j] holds the last H input pairs (even, odd; after a fused first step) and the
+    pending odd-count sample; the pending flag lives in hist[j, 2H + 1].
     """
     nch, nsteps, h, r = pi[0], pi[1], pi[2], pi[3]
     pend = int(hist[j, 2 * h + 1])
@@ -135,61 +209,52 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             o[i] = hv[h + i]
         en = e[h : h + npairs]
         on = o[h : h + npairs]
+        fused = pi[8]
+        c = pf[2]  # the first step's tap
         if pend == 1:
-            en[0] = hv[2 * h]
-            on[0] = src[0]
-            s1 = src[1:]
-            for p in range(1, npairs):
-                en[p] = s1[2 * p - 2]
-            for p in range(1, npairs):
-                on[p] = s1[2 * p - 1]
+            a = hv[2 * h]
+            b = src[0]
+            en[0] = a + c * b if fused == 1 else a
+            on[0] = b + c * a if fused == 2 else b
+            _split_pairs(src[1:], en[1:], on[1:], npairs - 1, fused, c)
         else:
-            for p in range(npairs):
-                en[p] = src[2 * p]
-            for p in range(npairs):
-                on[p] = src[2 * p + 1]
-        # Read-ahead of the steps meets zeros: those inputs carry no net weight.
-        e[h + npairs : size] = 0.0
-        o[h + npairs : size] = 0.0
-        for c in range(2, nch):
-            work[c, :size] = 0.0
+            _split_pairs(src, en, on, npairs, fused, c)
+        # Read-ahead of the steps meets zeros: those inputs carry no net weight. (Loops, not
+        # slice assignments: numba's cost about 50 ns each, as much as a deep level's work.)
+        for i in range(h + npairs, size):
+            e[i] = 0.0
+            o[i] = 0.0
+        for ch in range(2, nch):
+            wc = work[ch]
+            for i in range(size):
+                wc[i] = 0.0
         for i in range(h):
             hv[i] = e[npairs + i]
             hv[h + i] = o[npairs + i]
-        taps0 = 8 + 6 * nsteps
-        for s in range(nsteps):
-            b = 8 + 6 * s
-            tgt = work[pi[b]]
-            srcc = work[pi[b + 1]]
-            lo = pi[b + 4]
-            hi = size - pi[b + 5]
-            tv = tgt[lo:hi]
-            first = pi[b + 3]
-            ntaps = pi[b + 2]
-            t = 0
-            while t + 1 < ntaps:  # two taps per pass: half the memory traffic
-                c0 = pf[2 + first + t]
-                c1 = pf[3 + first + t]
-                s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
-                s1 = srcc[lo + pi[taps0 + first + t + 1] : hi + pi[taps0 + first + t + 1]]
-                for i in range(hi - lo):
-                    tv[i] += c0 * s0[i] + c1 * s1[i]
-                t += 2
-            if t < ntaps:
-                c0 = pf[2 + first + t]
-                s0 = srcc[lo + pi[taps0 + first + t] : hi + pi[taps0 + first + t]]
-                for i in range(hi - lo):
-                    tv[i] += c0 * s0[i]
-        av = work[pi[4], h + pi[5] : h + pi[5] + npairs]
-        dv = work[pi[6], h + pi[7] : h + pi[7] + npairs]
+        _steps(work, size, pi, pf)
+        ra = h + pi[5]  # where the outputs read their channels
+        rd = h + pi[7]
+        av = work[pi[4], ra : ra + npairs]
         ov = dst_d[d0 : d0 + npairs]
         sa = pf[0]
         sd = pf[1]
         # One stream per loop: fewer aliasing checks stand in the way of vectorising.
         for p in range(npairs):
             dst_a[p] = sa * av[p]
-        for p in range(npairs):
-            ov[p] = sd * dv[p]
+        dv = work[pi[6], rd : rd + npairs]
+        if pi[9] == 0:
+            for p in range(npairs):
+                ov[p] = sd * dv[p]
+        else:
+            # The last step (one tap, into the detail channel) with the scaling: the same
+            # expression as `_steps` would evaluate, so the same result to the bit.
+            b = _HEADER + 6 * (nsteps - 1)
+            first = pi[b + 3]
+            c0 = pf[2 + first]
+            at = rd + pi[_HEADER + 6 * nsteps + first]
+            s0 = work[pi[b + 1], at : at + npairs]
+            for p in range(npairs):
+                ov[p] = sd * (dv[p] + c0 * s0[p])
     hist[j, 2 * h] = last
     hist[j, 2 * h + 1] = total % 2
     return npairs
@@ -202,15 +267,16 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
     ``pos`` (int64, 2L + 4): pos[0] counts the samples so far; the kernel writes the bounds
     of the block's coefficients in ``out`` to pos[1 : L + 3] (level-j details between
     pos[j] and pos[j + 1], the approximation between pos[L + 1] and pos[L + 2]); the rest is
-    scratch. ``out`` needs len(x) + L + 1 elements. Returns False, touching nothing, if x
-    has a non-finite sample.
+    scratch. ``out`` needs len(x) + L + 1 elements. Returns the number of coefficients
+    written, or −1, touching nothing, if x has a non-finite sample.
 
     Program layout (`_encode`): pi = [n_channels, n_steps, before, after, approx channel,
-    approx offset, detail channel, detail offset, then per step (target, source, n_taps,
-    first tap, lo, hi), then the tap offsets]; pf = [approx scale, detail scale, taps...].
+    approx offset, detail channel, detail offset, first step fused (0: no, 1 + its target
+    channel), last step fused (0, 1), then per step (target, source, n_taps, first tap, lo,
+    hi), then the tap offsets]; pf = [approx scale, detail scale, taps...].
     """
     if not _all_finite(x):
-        return False
+        return -1
     levels = hist.shape[0]
     n = x.shape[0]
     n0 = pos[0]
@@ -237,7 +303,7 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
             dst[i] = last[i]
         at[levels] += k
     pos[0] = n1
-    return True
+    return bounds[levels + 1]
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
@@ -364,10 +430,10 @@ def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
 @njit(cache=True, nogil=True, _nrt=False)
 def _split(x, out, pos, hist, work, abuf, pi, pf, bands, spos, fir, fifo, sig, ext, u, filt):
     """`_analysis` then `_synthesis` of its coefficients: one call per block for both."""
-    if not _analysis(x, out, pos, hist, work, abuf, pi, pf):
-        return False
-    _synthesis(out, pos[2] - pos[1], bands, spos, fir, fifo, sig, ext, u, filt)
-    return True
+    k = _analysis(x, out, pos, hist, work, abuf, pi, pf)
+    if k >= 0:
+        _synthesis(out, pos[2] - pos[1], bands, spos, fir, fifo, sig, ext, u, filt)
+    return k
 
 
 class StreamingDWT:
@@ -439,7 +505,7 @@ class StreamingDWT:
         """
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
-        if not _analysis(x, out, *self._args):
+        if _analysis(x, out, *self._args) < 0:
             raise _nonfinite_error(x)
         return self._output(out)
 
@@ -468,17 +534,16 @@ class StreamingDWT:
         ValueError
             As `push`.
         """
-        x = _as_block(x)
-        out = self.flat_buffer(len(x))
-        if not _analysis(x, out, *self._args):
+        if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype in _FLOATS
+                and x.flags.c_contiguous):  # `_is_block`, inline
+            x = _as_block(x)
+        out = self._flat
+        if out.shape[0] < x.shape[0] + self.levels + 1:
+            out = self._flat = np.empty(x.shape[0] + self.levels + 1)
+        k = _analysis(x, out, *self._args)
+        if k < 0:
             raise _nonfinite_error(x)
-        return out[: self._bounds[-1]], self._bounds_view
-
-    def flat_buffer(self, n: int) -> np.ndarray:
-        """The `push_flat` buffer, grown if needed to hold the coefficients of n samples."""
-        if self._flat.shape[0] < n + self.levels + 1:
-            self._flat = np.empty(n + self.levels + 1)
-        return self._flat
+        return out[:k], self._bounds_view
 
     def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()
@@ -601,6 +666,6 @@ class BandSynthesis:
         x = _as_block(x)
         out = np.empty(len(x) + self.levels + 1)
         bands = np.empty((self.levels + 1, 2 * (((n0 + len(x)) >> 1) - (n0 >> 1))))
-        if not _split(x, out, *dwt._args, bands, *self._args):
+        if _split(x, out, *dwt._args, bands, *self._args) < 0:
             raise _nonfinite_error(x)
         return dwt._output(out), bands
