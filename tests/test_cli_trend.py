@@ -134,7 +134,7 @@ def test_a_file_that_is_no_trend_store_is_left_alone(tmp_path, capsys):
 
 def test_a_server_that_does_not_answer_is_one_line(capsys):
     pytest.importorskip("psycopg")
-    from monitor.runtime.demo import free_port
+    from monitor.net import free_port
 
     url = f"postgresql://gearwatch@127.0.0.1:{free_port()}/postgres"  # nobody listens
     assert trend("--store", url, "--channel", "vs", "--band", "d2") == 2

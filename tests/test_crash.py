@@ -23,11 +23,11 @@ from pathlib import Path
 import zenoh
 
 from drivers.replay import ReplaySource
+from monitor.net import free_port
 from monitor.outputs import Journal
 from monitor.outputs.zenoh import peer_config
 from monitor.runtime.config import load_config
 from monitor.runtime.daemon import Daemon
-from monitor.runtime.demo import free_port
 from monitor.runtime.rig import RigMonitor
 
 TESTS = Path(__file__).resolve().parent

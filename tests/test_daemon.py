@@ -21,11 +21,11 @@ from disks import fill, small_disk
 from scpi_server import ScopeServer
 
 from drivers import source_class
+from monitor.net import free_port
 from monitor.outputs.can import database
 from monitor.outputs.zenoh import peer_config
 from monitor.runtime.config import from_dict, load_config
 from monitor.runtime.daemon import Daemon
-from monitor.runtime.demo import free_port
 from monitor.runtime.rig import MERGE_SECONDS, RigMonitor
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"

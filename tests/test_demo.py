@@ -62,7 +62,8 @@ def test_a_first_run_compiles_before_the_clock_starts(tmp_path):
 
 
 def test_the_schedule_and_baseline_scale_with_the_duration(tmp_path):
-    from monitor.runtime.demo import demo_config, free_port
+    from monitor.net import free_port
+    from monitor.runtime.demo import demo_config
 
     cfg = demo_config(tmp_path, free_port(), duration=6.0)
     assert cfg.sources["rig"]["options"]["schedule"] == [[0.0, "healthy"], [2.8, "tip_1mm"],

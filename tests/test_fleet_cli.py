@@ -12,8 +12,8 @@ from alarms import make_alarm
 from test_daemon import wait_for
 from test_fleet_watch import start_router, stop
 
+from monitor.net import free_port
 from monitor.outputs import Journal, Outputs
-from monitor.runtime.demo import free_port
 
 
 def test_the_fleet_command_shows_a_rig_through_a_router_until_sigterm(tmp_path):

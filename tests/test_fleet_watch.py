@@ -14,7 +14,7 @@ from test_daemon import wait_for
 
 from monitor.fleet.state import Fleet
 from monitor.fleet.watch import Watcher, client_config
-from monitor.runtime.demo import free_port
+from monitor.net import free_port
 
 RIGS = ("rig-a", "rig-b")
 DURATION = 17.0  # stream s: healthy 5 s (learning from about 2 s on), then 2 mm tip removal

@@ -13,7 +13,7 @@ import zenoh
 from test_daemon import wait_for
 
 from monitor.cli.router import router_config
-from monitor.runtime.demo import free_port
+from monitor.net import free_port
 
 LAB = Path(__file__).resolve().parents[1] / "examples" / "lab-router.json5"
 

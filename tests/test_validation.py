@@ -231,8 +231,8 @@ def test_cli_replay_of_a_missing_file_is_one_line(tmp_path):
 def test_cli_replay_publishes_every_alarm_on_zenoh(tmp_path):
     import zenoh
 
+    from monitor.net import free_port
     from monitor.outputs.zenoh import peer_config
-    from monitor.runtime.demo import free_port
 
     port, out = free_port(), tmp_path / "out.json"
     received: list[dict] = []

@@ -26,8 +26,8 @@ from PIL import Image
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.events import ChannelState
+from monitor.net import free_port
 from monitor.outputs import OutputContext, create_output
-from monitor.runtime.demo import free_port
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
 

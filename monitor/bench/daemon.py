@@ -34,10 +34,10 @@ from monitor.bench import Result, cpu_seconds, resident_bytes
 from monitor.detection.profile import uniform_profile
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import FEATURES
+from monitor.net import free_port
 from monitor.outputs.zenoh import peer_config
 from monitor.runtime.config import from_dict
 from monitor.runtime.daemon import Daemon
-from monitor.runtime.demo import free_port
 
 SUITE = "daemon"
 VS_FS, AE_FS = 25_600.0, 2e6

@@ -70,10 +70,10 @@ from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import Alarm
 from monitor.fleet.state import Fleet
 from monitor.fleet.watch import Watcher, client_config
+from monitor.net import free_port
 from monitor.outputs import Journal, Outputs, rerun
 from monitor.runtime.config import from_dict
 from monitor.runtime.daemon import Daemon
-from monitor.runtime.demo import free_port
 
 SUITE = "scale"
 VS_FS = 25_600.0

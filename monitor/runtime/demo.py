@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import socket
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +22,7 @@ from rich.live import Live
 from rich.table import Table
 
 from monitor.errors import ConfigError
+from monitor.net import free_port
 from monitor.outputs.can import database
 from monitor.outputs.zenoh import peer_config
 
@@ -48,13 +48,6 @@ def check_duration(duration: float) -> float:
 def schedule(duration: float = DURATION) -> list[list]:
     """`SCHEDULE` scaled to a demo of ``duration`` s: the same share of it for each case."""
     return [[t * duration / DURATION, case] for t, case in SCHEDULE]
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 nobody listens on now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def demo_config(out_dir: Path, port: int, duration: float = DURATION, seed: int = 0,

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from monitor import portable
 from monitor.errors import GearwatchError
-from monitor.runtime.demo import free_port
+from monitor.net import free_port
 
 #: Seconds any start or stop may take.
 TIMEOUT = 60
