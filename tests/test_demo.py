@@ -86,7 +86,7 @@ def test_a_duration_too_short_is_a_one_line_error(tmp_path):
 def test_demo_web_serves_the_live_monitor_while_it_runs(tmp_path):
     import pytest
 
-    from monitor.outputs.rerun import port_in_use
+    from monitor.net import port_in_use
 
     if port_in_use("127.0.0.1", 9090) or port_in_use("127.0.0.1", 9876):
         pytest.skip("ports 9090 and 9876, which the demo's web viewer takes, are in use")

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from monitor import atomic, portable
-from monitor.outputs.rerun import port_check_option, port_in_use
+from monitor.net import port_check_option, port_in_use
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -147,7 +147,7 @@ ALLOWED = {
     ("monitor/portable.py", "os.fchmod"): "owner_only: where it exists, and not on Windows",
     ("monitor/portable.py", "os.pread"): "pread: where it exists, else seek and read",
     ("monitor/outputs/rerun.py", "DISPLAY"): "docs and the message of has_desktop's False",
-    ("monitor/outputs/rerun.py", "SO_REUSEADDR"): "port_check_option: off Windows",
+    ("monitor/net.py", "SO_REUSEADDR"): "port_check_option: off Windows",
     ("monitor/outputs/rerun.py", "preexec_fn"): "only with sys.platform == 'linux'",
     ("monitor/outputs/rerun.py", "ctypes.CDLL(None)"): "_die_with_parent: Linux's preexec_fn",
     ("monitor/cli/view.py", "DISPLAY"): "the message of has_desktop's False",

@@ -85,7 +85,8 @@ def open_native(path: Path, app: str) -> int:
 
 def serve_web(args, app: str) -> int:
     """Serve the web viewer with ``args.file`` loaded until Ctrl-C."""
-    from monitor.outputs.rerun import WebViewer, check_bind, port_in_use
+    from monitor.net import check_bind, port_in_use
+    from monitor.outputs.rerun import WebViewer
 
     try:
         loopback = check_bind(args.bind)
