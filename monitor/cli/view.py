@@ -57,7 +57,7 @@ def run(args) -> int:
 
 def open_native(path: Path, app: str) -> int:
     """Start the native viewer on ``path`` as its own process."""
-    from monitor.outputs.rerun import rerun_command
+    from monitor.outputs.viewer import rerun_command
 
     if not portable.has_desktop():
         raise GearwatchError(f"no display for the rerun viewer (DISPLAY and WAYLAND_DISPLAY are "
@@ -86,7 +86,7 @@ def open_native(path: Path, app: str) -> int:
 def serve_web(args, app: str) -> int:
     """Serve the web viewer with ``args.file`` loaded until Ctrl-C."""
     from monitor.net import check_bind, port_in_use
-    from monitor.outputs.rerun import WebViewer
+    from monitor.outputs.viewer import WebViewer
 
     try:
         loopback = check_bind(args.bind)
