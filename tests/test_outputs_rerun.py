@@ -26,7 +26,8 @@ from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.outputs import OutputContext, OutputError, create_output
 from monitor.outputs.envelope import _envelopes, _envelopes_held, minmax_decimate
-from monitor.outputs.recorder import NICE, TOKEN_BYTES, _proves
+from monitor.outputs.recorder import TOKEN_BYTES, _proves
+from monitor.outputs.recorder_main import NICE
 from monitor.outputs.rerun import _index, _scalars
 
 CTX = OutputContext(rig="paper", channels=("vs",))

@@ -161,7 +161,7 @@ ALLOWED = {
     ("monitor/trends/server.py", "os.geteuid"): "where it exists (no root on Windows)",
     ("monitor/trends/server.py", "import pwd"): "only under a POSIX root",
     ("monitor/trends/server.py", "os.chown"): "only under a POSIX root",
-    ("monitor/outputs/recorder.py", "os.nice"): "_lower_priority: where it exists",
+    ("monitor/outputs/recorder_main.py", "os.nice"): "_lower_priority: where it exists",
     ("monitor/runtime/sdnotify.py", "AF_UNIX"): "only under systemd, with NOTIFY_SOCKET set",
 }
 

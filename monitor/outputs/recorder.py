@@ -6,7 +6,7 @@ process of its own that work runs beside the channels instead of between them. T
 side reduces each signal to its envelope first (`monitor.outputs.rerun.RerunOutput.log_signal`),
 so what crosses the pipe is the recording's own points, some 2000 per second and series.
 
-The recorder is a program of its own (``python -m monitor.outputs.recorder``), not a fork of
+The recorder is a program of its own (``python -m monitor.outputs.recorder_main``), not a fork of
 a threaded monitor nor a re-run of its script, and alike on Linux and Windows: it connects
 back to a socket the monitor listens on at 127.0.0.1, proves itself with a one-time token that
 it read from its standard input, and that connection is the pipe (Windows passes a child no
@@ -19,27 +19,25 @@ before `RecorderProcess.close` returns). A recorder that ended early refuses wha
 the alarms it refuses are sent again from the journal when the monitor restarts. The recorder
 ignores SIGINT, SIGTERM and Ctrl-Break, which reach a whole process group or console: it ends
 when the monitor closes it, or when the pipe closes because the monitor is gone. It runs at a
-lower priority (`NICE`; on Windows the below-normal class): when the cores are contended the
-channels' work, which the recorder can lag behind by a batch or two, gets them first.
+lower priority (`monitor.outputs.recorder_main.NICE`; on Windows the below-normal class): when
+the cores are contended the channels' work, which the recorder can lag behind by a batch or
+two, gets them first.
 """
 
 from __future__ import annotations
 
 import hmac
 import logging
-import os
 import pickle
 import secrets
-import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 from multiprocessing.connection import Connection
 from multiprocessing.reduction import ForkingPickler
 
-from monitor.portable import STOP_SIGNALS, python
+from monitor.portable import python
 
 from .base import OutputContext, OutputError
 
@@ -55,10 +53,6 @@ BATCH_CALLS = 256
 PROTOCOL = 5
 BATCH_SECONDS = 0.25
 CLOSE_TIMEOUT = 120.0  # s for it to flush and close its recording
-# Niceness added to the recorder's. At 16 + 16 channels it takes half a core; at the same
-# priority as the workers it took the core a worker waited for while the other one held the
-# interpreter's lock (lag 1.23-1.31 s at 16 + 16; 0.70-1.09 s at 10, and no better at 19).
-NICE = 10
 
 
 class RecorderProcess:
@@ -163,7 +157,8 @@ def _start(key: str) -> tuple[subprocess.Popen, Connection]:
     token = secrets.token_bytes(TOKEN_BYTES)
     with socket.create_server(("127.0.0.1", 0)) as listener:
         listener.settimeout(0.5)
-        process = subprocess.Popen([python(), "-m", __name__, str(listener.getsockname()[1])],
+        process = subprocess.Popen([python(), "-m", "monitor.outputs.recorder_main",
+                                    str(listener.getsockname()[1])],
                                    stdin=subprocess.PIPE)
         try:
             # not in its arguments, which every user of the machine can list
@@ -204,25 +199,6 @@ def _proves(sock: socket.socket, token: bytes) -> bool:
     return hmac.compare_digest(got, token)
 
 
-def _connect(port: int, token: bytes) -> Connection:
-    """In the recorder: connect back to the monitor and prove to be its recorder."""
-    sock = socket.create_connection(("127.0.0.1", port))
-    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    sock.sendall(token)
-    return Connection(sock.detach())
-
-
-def _lower_priority() -> None:
-    """Let the monitor's channels have the cores first (`NICE`)."""
-    if hasattr(os, "nice"):
-        os.nice(NICE)
-    else:  # Windows: priority classes, not niceness
-        import psutil
-
-        if hasattr(psutil, "BELOW_NORMAL_PRIORITY_CLASS"):
-            psutil.Process().nice(psutil.BELOW_NORMAL_PRIORITY_CLASS)
-
-
 def _logging() -> tuple[int, logging.Formatter | None]:
     """The monitor's log level and format, for the recorder's lines to read as its own."""
     root = logging.getLogger()
@@ -232,56 +208,3 @@ def _logging() -> tuple[int, logging.Formatter | None]:
     except Exception:  # noqa: BLE001 - a formatter of the embedding program's own
         formatter = None
     return root.getEffectiveLevel(), formatter
-
-
-def _serve(conn: Connection) -> None:
-    """The recorder process: open the recording, then run the calls the monitor sends."""
-    name, key, rig, channels, options, url, (level, formatter) = conn.recv()
-    _lower_priority()
-    for sig in STOP_SIGNALS:  # the monitor closes the recorder itself
-        signal.signal(sig, signal.SIG_IGN)
-    handler = logging.StreamHandler()
-    if formatter is not None:
-        handler.setFormatter(formatter)
-    logging.basicConfig(level=level, handlers=[handler])
-    from .rerun import RerunOutput  # here: the monitor's side needs no recording
-
-    out = RerunOutput(name, OutputContext(rig, channels), key=key,
-                      **{**options, "process": False})
-    out.url = url
-    try:
-        out._start(options["path"])
-    except OutputError as exc:
-        conn.send(("error", str(exc)))
-        return
-    conn.send(("open",))
-    try:
-        while True:
-            try:
-                calls = conn.recv()
-            except EOFError:  # the monitor is gone: keep what was recorded
-                break
-            if _run(out, calls):
-                break
-    finally:
-        out._end()
-    try:
-        conn.send(("closed",))
-    except OSError:
-        pass
-
-
-def _run(out, calls: list[tuple[str, tuple]]) -> bool:
-    """Run a batch of calls on the output; True at the close."""
-    for method, args in calls:
-        if method == "close":
-            return True
-        try:
-            getattr(out, method)(*args)
-        except Exception:  # noqa: BLE001 - one bad call must not end the recording
-            log.exception("%s failed", method)
-    return False
-
-
-if __name__ == "__main__":
-    _serve(_connect(int(sys.argv[1]), bytes.fromhex(sys.stdin.readline())))
