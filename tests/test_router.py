@@ -12,7 +12,7 @@ import pytest
 import zenoh
 from test_daemon import wait_for
 
-from monitor.cli.router import router_config
+from monitor.fleet.router import router_config
 from monitor.net import free_port
 
 LAB = Path(__file__).resolve().parents[1] / "examples" / "lab-router.json5"

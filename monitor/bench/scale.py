@@ -61,13 +61,13 @@ import zenoh
 
 from monitor.bench import Result, cpu_seconds
 from monitor.bench.daemon import _recording
-from monitor.cli.router import router_config
 from monitor.detection import health
 from monitor.dsp import dwt, features
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import Alarm
+from monitor.fleet.router import router_config
 from monitor.fleet.state import Fleet
 from monitor.fleet.watch import Watcher, client_config
 from monitor.net import free_port

@@ -37,9 +37,8 @@ def session_config(connect: list[str] | None, file: Path | None):
     """The fleet's Zenoh configuration: ``file``'s, or a client of ``connect``."""
     import json
 
+    from monitor.fleet.router import zenoh_file
     from monitor.fleet.watch import client_config
-
-    from .router import zenoh_file
 
     if file is None:
         return client_config(connect or [DEFAULT_CONNECT])
@@ -54,12 +53,11 @@ def run(args) -> int:
     from rich.console import Console
     from rich.live import Live
 
+    from monitor.fleet.router import zenoh_error
     from monitor.fleet.state import Fleet
     from monitor.fleet.table import fleet_table
     from monitor.fleet.watch import Watcher
     from monitor.fleet.web import FleetServer
-
-    from .router import zenoh_error
 
     if args.poll <= 0:
         raise GearwatchError(f"--poll must be positive, got {args.poll:g}")

@@ -5,4 +5,5 @@
   queries, the catch-up from each rig's alarms queryable);
 - `monitor.fleet.table`: the live terminal table;
 - `monitor.fleet.web`: the page on 127.0.0.1, updated live by server-sent events.
+- `monitor.fleet.router`: the configuration of the Zenoh router rigs and fleet views meet at.
 """
