@@ -16,7 +16,8 @@ from drivers.replay import ReplaySource
 from monitor.detection.profile import builtin_profile
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
-from monitor.runtime.report import FeatureLog, write_report
+from monitor.runtime.featurelog import FeatureLog
+from monitor.runtime.report import write_report
 from monitor.runtime.validation import default_config, replay
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"

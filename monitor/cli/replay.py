@@ -251,7 +251,8 @@ def _print(report, cfg, args) -> None:
 def run(args) -> int:
     from rich.progress import Progress, TextColumn, TimeElapsedColumn
 
-    from monitor.runtime.report import FeatureLog, write_report
+    from monitor.runtime.featurelog import FeatureLog
+    from monitor.runtime.report import write_report
     from monitor.runtime.validation import replay
 
     features = FeatureLog() if args.report else None

@@ -17,7 +17,7 @@ recording ends before a bin's learning time is up, what it took is dropped and r
 (`Learned`). A baseline learned over a stretch labelled as a defect is warned about: the
 defect is then the healthy reference.
 
-With a `monitor.runtime.report.FeatureLog`, the replay also keeps every window's features and
+With a `monitor.runtime.featurelog.FeatureLog`, the replay also keeps every window's features and
 the limits in force, for the plots of ``gearwatch replay --report``.
 """
 
@@ -49,7 +49,7 @@ from .config import Config, from_dict
 from .rig import RigMonitor
 
 if TYPE_CHECKING:
-    from .report import FeatureLog
+    from .featurelog import FeatureLog
 
 log = logging.getLogger(__name__)
 
