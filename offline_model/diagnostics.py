@@ -53,7 +53,7 @@ Thresholds (ratios to a learned baseline; absolute = healthy level × ratio)
 Signatures
     Each defect case's vector of log-ratios (at the nominal values) over the monitored band
     features; the monitor names the nearest one when it alarms, with a confidence, or
-    ``unknown`` (`monitor.detection.profile.ChannelProfile.classify`, the model's error per
+    ``unknown`` (`monitor.detection.channel_profile.ChannelProfile.classify`, the model's error per
     log ratio `SIGNATURE_ERROR`). A channel the model does not predict has none.
 
 Operating grid
@@ -78,19 +78,17 @@ import numpy as np
 from scipy.stats import qmc
 
 from monitor import __version__
-from monitor.detection.profile import (
+from monitor.detection.channel_profile import (
     SIGNATURE_ERROR,
     ChannelProfile,
     OperatingGrid,
     OperatingPoint,
-    Operation,
-    Profile,
-    Provenance,
     RatioEnvelope,
     Sensitivity,
     Signature,
     Threshold,
 )
+from monitor.detection.profile import Operation, Profile, Provenance
 from monitor.dsp.bands import Band, band_names, band_table
 from monitor.dsp.features import BandFeatures
 from monitor.dsp.pipeline import ChannelPipeline

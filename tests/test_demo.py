@@ -23,7 +23,8 @@ def test_demo_raises_alarms_and_writes_a_recording(tmp_path):
     assert zenoh == journal and frames == journal
     # every rising VS alarm names the nearest defect or says it is unsure; AE names none
     # (its ratios are not predicted)
-    from monitor.detection.profile import UNKNOWN, builtin_profile
+    from monitor.detection.channel_profile import UNKNOWN
+    from monitor.detection.profile import builtin_profile
 
     cases = {s.case for s in builtin_profile().channel("vs").signatures} | {UNKNOWN}
     rising = [a for a in map(json.loads, (out / "state" / "alarms.jsonl").open())

@@ -10,20 +10,22 @@ import math
 import numpy as np
 import pytest
 
-from monitor.detection.profile import (
-    SCHEMA,
+from monitor.detection.channel_profile import (
     SIGNATURE_ERROR,
     ChannelProfile,
     OperatingGrid,
     OperatingPoint,
-    Operation,
-    Profile,
-    ProfileError,
-    Provenance,
     RatioEnvelope,
     Sensitivity,
     Signature,
     Threshold,
+)
+from monitor.detection.profile import (
+    SCHEMA,
+    Operation,
+    Profile,
+    ProfileError,
+    Provenance,
     builtin_profile,
     from_dict,
     load_profile,

@@ -7,7 +7,7 @@ the nearest bin learned before it at the same speed or the next speed bin (a loa
 speed that moved by one bin):
 
 - its medians are predicted from that bin's, scaled by the model's healthy levels at the two
-  operating points where a profile gives them (`monitor.detection.profile.ChannelProfile.
+  operating points where a profile gives them (`monitor.detection.channel_profile.ChannelProfile.
   healthy_array`);
 - the common factor of every feature's ratio to its prediction is taken out: a load or speed
   change the model does not foresee lifts or lowers the mesh-driven features together, while

@@ -53,8 +53,9 @@ from monitor.events import FEATURES
 
 from . import limits
 from .baseline import Baseline, require
+from .channel_profile import ChannelProfile
 from .operating import Bin
-from .profile import ChannelProfile, Profile, ProfileError
+from .profile import Profile, ProfileError
 
 
 @dataclass(frozen=True)
@@ -177,7 +178,7 @@ class Thresholds:
         model signature (size in ``unit``: ``"m"``, or ``""`` for a fraction; distance in
         log-ratio space; confidence its probability among the signatures), case
         ``"unknown"`` when it is not clearly nearer than the next
-        (`monitor.detection.profile.Diagnosis`), or None without a profile or signatures.
+        (`monitor.detection.channel_profile.Diagnosis`), or None without a profile or signatures.
         """
         if self.profile is None:
             return None
