@@ -113,7 +113,7 @@ class Run:
 
 #: The DSP kernels that release the GIL, by module: what two workers can run at once.
 KERNELS = ((dwt, "_analysis"), (dwt, "_split"), (features, "_advance"),
-           (health, "_run_stats"), (rerun, "_envelopes"))
+           (health, "_run_stats"), (rerun, "envelopes"))
 
 
 @contextlib.contextmanager

@@ -37,8 +37,8 @@ def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.nd
 
 
 @nb.njit(cache=True, nogil=True)
-def _envelopes(samples: np.ndarray, bounds: np.ndarray, scales: np.ndarray, t0: np.ndarray,
-               fs: np.ndarray, factors: np.ndarray):
+def envelopes(samples: np.ndarray, bounds: np.ndarray, scales: np.ndarray, t0: np.ndarray,
+              fs: np.ndarray, factors: np.ndarray):
     """Signals as logged, back to back: signal ``k`` is ``samples[bounds[k]:bounds[k+1]] *
     scales[k]`` from stream time ``t0[k]`` s at ``fs[k]`` Hz, reduced to its min/max envelope
     over groups of ``factors[k]`` samples when that is over 2.
@@ -69,6 +69,6 @@ def _envelopes(samples: np.ndarray, bounds: np.ndarray, scales: np.ndarray, t0: 
 
 # The same, holding the GIL: on short signals, letting go of the interpreter's lock and
 # waiting for it again costs more than the work, and slows the other channels' workers too.
-_envelopes_held = nb.njit(cache=True)(_envelopes.py_func)
+envelopes_held = nb.njit(cache=True)(envelopes.py_func)
 #: Samples from which signals' envelopes are taken with the GIL released.
 NOGIL_SAMPLES = 20_000

@@ -69,7 +69,7 @@ from monitor.net import check_bind, port_in_use, url_host
 from monitor.schema import Field
 
 from .base import Output, OutputContext, OutputError
-from .envelope import NOGIL_SAMPLES, _envelopes, _envelopes_held
+from .envelope import NOGIL_SAMPLES, envelopes, envelopes_held
 from .recorder import RecorderProcess
 from .viewer import WebViewer
 
@@ -374,15 +374,15 @@ class RerunOutput(Output):
 
     def prepare(self) -> None:
         x, bounds, ones = np.zeros(8), np.array([0, 4, 8]), np.ones(2)
-        for envelopes in (_envelopes, _envelopes_held):
-            envelopes(x, bounds, ones, ones, ones, np.array([4, 1]))
+        for kernel in (envelopes, envelopes_held):
+            kernel(x, bounds, ones, ones, ones, np.array([4, 1]))
 
     def _log_series(self, paths: list[str], samples: np.ndarray, bounds: np.ndarray,
                     scales: np.ndarray, t0: np.ndarray, fs: np.ndarray) -> None:
-        """Log signals laid out as `_envelopes` takes them, one per path, as logged."""
+        """Log signals laid out as `envelopes` takes them, one per path, as logged."""
         factors = np.ceil(2.0 * fs / self.options["signal_rate"]).astype(np.int64)
-        envelopes = _envelopes if samples.size >= NOGIL_SAMPLES else _envelopes_held
-        times, values, ends = envelopes(samples, bounds, scales, t0, fs, factors)
+        kernel = envelopes if samples.size >= NOGIL_SAMPLES else envelopes_held
+        times, values, ends = kernel(samples, bounds, scales, t0, fs, factors)
         # three arrays cross to the recorder, not two per signal: each costs its pickling
         self._add_series(paths, ends.tolist(), times, values)
 
