@@ -24,18 +24,13 @@ from monitor.dsp.features import FeatureBatch
 from monitor.dsp.pipeline import BandSignals
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
+from monitor.net import free_port
 from monitor.outputs import OutputContext, OutputError, create_output
 from monitor.outputs.recorder import TOKEN_BYTES, _proves
 from monitor.outputs.recorder_main import NICE
 from monitor.outputs.rerun import _index, _scalars
 
 CTX = OutputContext(rig="paper", channels=("vs",))
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def read_back(path) -> dict[str, dict[str, list]]:

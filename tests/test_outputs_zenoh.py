@@ -27,16 +27,11 @@ from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
+from monitor.net import free_port
 from monitor.outputs import Journal, OutputContext, Outputs, create_output
 from monitor.outputs.zenoh import beyond_loopback, peer_config
 from monitor.runtime.config import from_dict, load_config
 from monitor.runtime.rig import RigMonitor
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def zenoh_table(port: int) -> dict:

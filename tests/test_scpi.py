@@ -2,26 +2,19 @@
 
 from __future__ import annotations
 
-import socket
-
 import numpy as np
 import pytest
 from scpi_server import ScopeServer
 
 from drivers.base import SourceConnectionError, SourceFormatError
 from drivers.scpi import SocketTransport, VisaTransport, open_transport
+from monitor.net import free_port
 
 
 @pytest.fixture
 def scope():
     with ScopeServer() as server:
         yield server
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.mark.parametrize("kind", ["socket", "visa"])
@@ -82,7 +75,7 @@ def test_connection_closed_by_instrument(scope):
 @pytest.mark.parametrize("resource", ["tcp://127.0.0.1:{port}",
                                       "TCPIP0::127.0.0.1::{port}::SOCKET"])
 def test_connection_refused(resource):
-    resource = resource.format(port=_free_port())
+    resource = resource.format(port=free_port())
     link = None
     with pytest.raises(SourceConnectionError) as err:
         # pyvisa-py connects on first use, the raw socket at once: both fail by then.
