@@ -14,6 +14,7 @@ def test_a_free_port_takes_a_server_and_is_in_use_while_it_listens():
     assert not port_in_use("127.0.0.1", port)
     with socket.create_server(("127.0.0.1", port)):
         assert port_in_use("127.0.0.1", port)
+    assert not port_in_use("127.0.0.1", port)  # free again once closed
 
 
 @pytest.mark.parametrize("bind, loopback", [

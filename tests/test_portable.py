@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from monitor import atomic, portable
-from monitor.net import port_check_option, port_in_use
+from monitor.net import port_check_option
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -121,13 +121,6 @@ def test_the_port_check_takes_the_exclusive_option_on_windows(monkeypatch):
     monkeypatch.setattr(portable, "WINDOWS", True)
     monkeypatch.setattr(socket, "SO_EXCLUSIVEADDRUSE", -5, raising=False)  # winsock2.h: ~4
     assert port_check_option() == -5
-
-
-def test_a_listening_port_is_in_use_and_a_closed_one_is_free():
-    with socket.create_server(("127.0.0.1", 0)) as busy:
-        port = busy.getsockname()[1]
-        assert port_in_use("127.0.0.1", port)
-    assert not port_in_use("127.0.0.1", port)
 
 
 # -- no POSIX-only call outside a branch for Windows -----------------------------------------
