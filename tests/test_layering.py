@@ -88,15 +88,16 @@ GRAPH = {m: imports(m) for m in MODULES}
 
 def layer(module: str) -> int:
     """Index in `LAYERS` of ``module``'s layer; -1 when no layer names it."""
-    for i, names in enumerate(LAYERS):
-        for name in names:
-            package = name.removesuffix(".*")
-            if module == package or (name.endswith(".*") and module.startswith(package + ".")):
+    for i, entries in enumerate(LAYERS):
+        for entry in entries:
+            package = entry.removesuffix(".*")
+            if module == package or (entry.endswith(".*") and module.startswith(package + ".")):
                 return i
     return -1
 
 
 def name(rank: int) -> str:
+    """What a message calls the layer at index ``rank`` of `LAYERS`."""
     return LAYERS[rank][0].removesuffix(".*")
 
 
@@ -104,8 +105,9 @@ def where(module: str, line: int) -> str:
     return f"{MODULES[module].relative_to(ROOT).as_posix()}:{line}"
 
 
-def circles() -> list[list[str]]:
-    """Every strongly connected group of more than one module (Tarjan's algorithm)."""
+def circles(graph: dict[str, list[tuple[str, int]]] = GRAPH) -> list[list[str]]:
+    """Every strongly connected group of more than one module of ``graph`` (Tarjan's
+    algorithm)."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -116,7 +118,7 @@ def circles() -> list[list[str]]:
         index[v] = low[v] = len(index)
         stack.append(v)
         on_stack.add(v)
-        for w, _ in GRAPH[v]:
+        for w, _ in graph.get(v, ()):
             if w not in index:
                 visit(w)
                 low[v] = min(low[v], low[w])
@@ -133,7 +135,7 @@ def circles() -> list[list[str]]:
             if len(group) > 1:
                 groups.append(sorted(group))
 
-    for v in sorted(GRAPH):
+    for v in sorted(graph):
         if v not in index:
             visit(v)
     return groups
@@ -175,3 +177,15 @@ def test_imports_are_read_as_python_resolves_them(tmp_path, monkeypatch, source,
     file.write_text(source, encoding="utf-8")
     monkeypatch.setitem(MODULES, "monitor.outputs.probe", file)
     assert imports("monitor.outputs.probe") == expected
+
+
+def test_a_circle_is_found_through_any_number_of_modules():
+    graph = {"a": [("b", 1)], "b": [("c", 4)], "c": [("a", 9), ("d", 2)], "d": [("e", 3)],
+             "e": [("d", 5)], "f": [("a", 1)]}
+    assert sorted(circles(graph)) == [["a", "b", "c"], ["d", "e"]]
+
+
+def test_a_package_takes_every_module_in_it_and_a_plain_name_only_itself():
+    assert layer("monitor.dsp.dwt") < layer("monitor.net") < layer("monitor.detection.profile")
+    assert layer("monitor.fleet.router") < layer("monitor.bench.scale") < layer("monitor.cli")
+    assert layer("monitor.somewhere_new") == -1
