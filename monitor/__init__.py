@@ -8,8 +8,8 @@ and those below it; ``tests/test_layering.py`` holds the order and checks every 
 - `monitor.detection`: profile, channel profile, baseline, thresholds, health, detector;
 - the packages `offline_model` (the paper's model, which writes profiles) and `drivers` (whose
   simulated rig runs it);
-- `monitor.outputs`: the alarm journal, Zenoh, CAN, rerun;
-- `monitor.trends`: the trend history, an output with its store and queries;
+- `monitor.trends`: the trend history, its stores and queries;
+- `monitor.outputs`: the alarm journal, Zenoh, CAN, rerun, and the trend history's writer;
 - `monitor.runtime`: configuration, channel, rig, daemon, replay validation, demo;
 - `monitor.fleet`: the fleet view and the Zenoh router rigs and fleet views meet at;
 - `monitor.bench`, then `monitor.cli`: the benchmarks and the command line.

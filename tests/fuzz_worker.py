@@ -152,7 +152,7 @@ def serve() -> None:
     for name in ("drivers.replay", "drivers.pocket_ae2", "drivers.mtx1054", "nptdms",
                  "pyuff", "monitor.runtime.daemon", "offline_model.rig",
                  "monitor.detection.profile", "monitor.detection.baseline",
-                 "monitor.outputs.journal", "monitor.trends.output"):
+                 "monitor.outputs.journal", "monitor.outputs.trends"):
         __import__(name)
     size = _status_kb("VmSize") * 1024
     resource.setrlimit(resource.RLIMIT_AS, (size + LIMIT_BYTES, resource.RLIM_INFINITY))

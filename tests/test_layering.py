@@ -27,9 +27,9 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     # the paper's model writes profiles; the simulated driver runs it
     ("offline_model.*",),
     ("drivers.*",),
-    ("monitor.outputs.*",),
-    # the trend history is an output of its own, with its store and queries
+    # the trend history: its levels, stores and queries (its writer is an output)
     ("monitor.trends.*",),
+    ("monitor.outputs.*",),
     ("monitor.runtime.*",),
     ("monitor.fleet.*",),
     ("monitor.bench.*",),

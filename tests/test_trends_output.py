@@ -18,9 +18,9 @@ from monitor.dsp.features import FeatureBatch
 from monitor.errors import ConfigError
 from monitor.events import ChannelState, OperatingPoint
 from monitor.outputs import Journal, Output, OutputContext, OutputError, Outputs, create_output
+from monitor.outputs.trends import TrendOutput
 from monitor.runtime.validation import default_config, replay
 from monitor.trends import open_store
-from monitor.trends.output import TrendOutput
 
 RECORDING = Path(__file__).resolve().parents[1] / "replay_data" / "onset_tip_2mm.npz"
 
@@ -173,7 +173,7 @@ def test_a_damaged_store_is_moved_aside_and_a_fresh_one_started(tmp_path, damage
 def test_a_full_disk_is_told_once_and_its_end_once(tmp_path, caplog):
     state = tmp_path / "state"
     unmount = small_disk(state, "1m")
-    caplog.set_level("INFO", logger="monitor.trends.output")
+    caplog.set_level("INFO", logger="monitor.outputs.trends")
     context = OutputContext(rig="rig", channels=("vs",), state_dir=state)
     out = TrendOutput.from_config("trends", {"interval": 60.0, "retry_initial": 0.01,
                                              "retry_max": 0.02}, context).open()

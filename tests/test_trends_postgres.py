@@ -13,7 +13,7 @@ from alarms import make_alarm
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.outputs.base import OutputContext
-from monitor.trends.output import TrendOutput
+from monitor.outputs.trends import TrendOutput
 from monitor.trends.records import Batch, Rows, band_columns
 
 psycopg = pytest.importorskip("psycopg")
@@ -77,7 +77,7 @@ def held(pg, rig: str, feeder: Feeder) -> None:
 
 
 def test_a_server_restart_mid_run_loses_nothing(pg, tmp_path, caplog):
-    caplog.set_level(logging.INFO, "monitor.trends.output")
+    caplog.set_level(logging.INFO, "monitor.outputs.trends")
     out = output(pg, "restarted", tmp_path / "state").open()
     feeder = Feeder(out, "restarted")
     try:

@@ -22,7 +22,7 @@ from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.events import ChannelState
 from monitor.outputs.base import OutputContext
-from monitor.trends.output import TrendOutput
+from monitor.outputs.trends import TrendOutput
 
 
 def main(state_dir: str, seed: int) -> None:

@@ -39,8 +39,8 @@ from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.events import ChannelState, OperatingPoint
 from monitor.outputs.base import OutputContext
+from monitor.outputs.trends import TrendOutput
 from monitor.trends import LEVELS, TrendStore, open_store
-from monitor.trends.output import TrendOutput
 from monitor.trends.records import OPERATING, OPERATING_COLUMNS, Batch, Rows, band_columns
 
 SUITE = "trends"

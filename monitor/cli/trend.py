@@ -44,10 +44,10 @@ def add_parser(sub) -> None:
 
 def _store(args):
     """The store, its levels and the rig named by the options."""
+    from monitor.outputs.trends import TrendOutput, store_location
     from monitor.schema import check
     from monitor.trends import LEVELS, open_store
     from monitor.trends.levels import with_retention
-    from monitor.trends.output import TrendOutput, store_location
 
     rig = args.rig
     if args.config:

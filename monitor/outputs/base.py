@@ -33,7 +33,7 @@ BUILTIN: dict[str, str] = {
     "zenoh": "monitor.outputs.zenoh:ZenohOutput",
     "can": "monitor.outputs.can:CanOutput",
     "rerun": "monitor.outputs.rerun:RerunOutput",
-    "trends": "monitor.trends.output:TrendOutput",
+    "trends": "monitor.outputs.trends:TrendOutput",
 }
 
 
@@ -69,7 +69,7 @@ class OutputContext:
         The monitor's state folder (journal, baselines): where an output keeps its files.
     trend : callable, optional
         ``trend(parameters) -> dict``: one series of the trend history for the selector
-        parameters of ``gearwatch/<rig>/trend`` (`monitor.trends.output.TrendOutput.query`);
+        parameters of ``gearwatch/<rig>/trend`` (`monitor.outputs.trends.TrendOutput.query`);
         raises ValueError for a bad request.
     """
 

@@ -1,6 +1,6 @@
 """Trend history: every band feature of every channel, kept for months and queried back.
 
-The daemon's ``[outputs.trends]`` (`monitor.trends.output.TrendOutput`) writes each window's
+The daemon's ``[outputs.trends]`` (`monitor.outputs.trends.TrendOutput`) writes each window's
 band features, with the rig's operating point and the channel's state, once a second into a
 store: hop rate for a day, then count/min/mean/max per second for a week, per minute for a
 year and per hour for ten years (`monitor.trends.levels`), with the limits in force and the

@@ -31,14 +31,12 @@ import numpy as np
 
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
-from monitor.outputs.base import Output, OutputContext, OutputError
 from monitor.schema import Field
-
-from . import is_url, open_store
-from .clock import StreamClock
-from .levels import with_retention
-from .query import TrendRequest, reply
-from .records import (
+from monitor.trends import is_url, open_store
+from monitor.trends.clock import StreamClock
+from monitor.trends.levels import with_retention
+from monitor.trends.query import TrendRequest, reply
+from monitor.trends.records import (
     OPERATING,
     OPERATING_COLUMNS,
     STATE,
@@ -49,8 +47,10 @@ from .records import (
     limit_columns,
     state_codes,
 )
-from .spool import Spool
-from .store import StoreUnavailable, TrendStore
+from monitor.trends.spool import Spool
+from monitor.trends.store import StoreUnavailable, TrendStore
+
+from .base import Output, OutputContext, OutputError
 
 log = logging.getLogger(__name__)
 
