@@ -2,18 +2,23 @@
 
 Every import statement of every module counts, those inside functions and under
 ``TYPE_CHECKING`` too: a circle through a function-level import still ties two modules
-together, and a type-only import still says one layer knows of another.
+together, and a type-only import still says one layer knows of another. A registry's
+``"package.module:Name"`` (the outputs', the drivers') is imported by name when used: it must
+not point up the layers either, though it may name the modules that import the registry.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("monitor", "drivers", "offline_model")
+#: ``"package.module:Name"``, as a registry names what it imports when asked for it
+BY_NAME = re.compile(rf"({'|'.join(PACKAGES)})(\.\w+)*:\w+")
 
 #: The layers, lowest first; a module may import its own layer and those below it. A name
 #: ending in ``.*`` is a package with every module in it; any other name is one module.
@@ -83,7 +88,21 @@ def imports(module: str) -> list[tuple[str, int]]:
     return list(dict.fromkeys(found))  # one per module and line
 
 
+def named(module: str) -> list[tuple[str, int]]:
+    """``(module, line)`` of every ``"package.module:Name"`` string in ``module``."""
+    file = MODULES[module]
+    found = []
+    for node in ast.walk(ast.parse(file.read_text(encoding="utf-8"), str(file))):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) \
+                and BY_NAME.fullmatch(node.value):
+            imported = _module_of(node.value.partition(":")[0])
+            if imported is not None:
+                found.append((imported, node.lineno))
+    return found
+
+
 GRAPH = {m: imports(m) for m in MODULES}
+NAMED = {m: named(m) for m in MODULES}
 
 
 def layer(module: str) -> int:
@@ -149,7 +168,7 @@ def test_every_module_has_a_layer():
 def test_no_module_imports_a_higher_layer():
     upward = [f"{where(m, line)}: {m} (layer {name(layer(m))}) imports {t} "
               f"(layer {name(layer(t))})"
-              for m, edges in GRAPH.items() for t, line in edges if layer(t) > layer(m)]
+              for m in MODULES for t, line in GRAPH[m] + NAMED[m] if layer(t) > layer(m)]
     assert not upward, "imports up the layers:\n" + "\n".join(upward)
 
 
@@ -189,3 +208,11 @@ def test_a_package_takes_every_module_in_it_and_a_plain_name_only_itself():
     assert layer("monitor.dsp.dwt") < layer("monitor.net") < layer("monitor.detection.profile")
     assert layer("monitor.fleet.router") < layer("monitor.bench.scale") < layer("monitor.cli")
     assert layer("monitor.somewhere_new") == -1
+
+
+def test_a_registry_names_modules_by_their_import_path(tmp_path, monkeypatch):
+    file = tmp_path / "probe.py"
+    file.write_text('KINDS = {"x": "monitor.cli.router:run",\n         "y": "not a path:x"}\n',
+                    encoding="utf-8")
+    monkeypatch.setitem(MODULES, "monitor.outputs.probe", file)
+    assert named("monitor.outputs.probe") == [("monitor.cli.router", 1)]
