@@ -23,7 +23,8 @@ def test_demo_raises_alarms_and_writes_a_recording(tmp_path):
     assert zenoh == journal and frames == journal
     # every rising VS alarm names the nearest defect or says it is unsure; AE names none
     # (its ratios are not predicted)
-    from monitor.detection.profile import UNKNOWN, builtin_profile
+    from monitor.detection.channel_profile import UNKNOWN
+    from monitor.detection.profile import builtin_profile
 
     cases = {s.case for s in builtin_profile().channel("vs").signatures} | {UNKNOWN}
     rising = [a for a in map(json.loads, (out / "state" / "alarms.jsonl").open())
@@ -72,7 +73,8 @@ def test_a_first_run_compiles_before_the_clock_starts(tmp_path):
 
 
 def test_the_schedule_and_baseline_scale_with_the_duration(tmp_path):
-    from monitor.runtime.demo import demo_config, free_port
+    from monitor.net import free_port
+    from monitor.runtime.demo import demo_config
 
     cfg = demo_config(tmp_path, free_port(), duration=6.0)
     assert cfg.sources["rig"]["options"]["schedule"] == [[0.0, "healthy"], [2.8, "tip_1mm"],
@@ -95,7 +97,7 @@ def test_a_duration_too_short_is_a_one_line_error(tmp_path):
 def test_demo_web_serves_the_live_monitor_while_it_runs(tmp_path):
     import pytest
 
-    from monitor.outputs.rerun import port_in_use
+    from monitor.net import port_in_use
 
     if port_in_use("127.0.0.1", 9090) or port_in_use("127.0.0.1", 9876):
         pytest.skip("ports 9090 and 9876, which the demo's web viewer takes, are in use")

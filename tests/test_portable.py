@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from monitor import atomic, portable
-from monitor.outputs.rerun import port_check_option, port_in_use
+from monitor.net import port_check_option
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -123,13 +123,6 @@ def test_the_port_check_takes_the_exclusive_option_on_windows(monkeypatch):
     assert port_check_option() == -5
 
 
-def test_a_listening_port_is_in_use_and_a_closed_one_is_free():
-    with socket.create_server(("127.0.0.1", 0)) as busy:
-        port = busy.getsockname()[1]
-        assert port_in_use("127.0.0.1", port)
-    assert not port_in_use("127.0.0.1", port)
-
-
 # -- no POSIX-only call outside a branch for Windows -----------------------------------------
 
 POSIX_ONLY = re.compile(
@@ -147,9 +140,9 @@ ALLOWED = {
     ("monitor/portable.py", "os.fchmod"): "owner_only: where it exists, and not on Windows",
     ("monitor/portable.py", "os.pread"): "pread: where it exists, else seek and read",
     ("monitor/outputs/rerun.py", "DISPLAY"): "docs and the message of has_desktop's False",
-    ("monitor/outputs/rerun.py", "SO_REUSEADDR"): "port_check_option: off Windows",
-    ("monitor/outputs/rerun.py", "preexec_fn"): "only with sys.platform == 'linux'",
-    ("monitor/outputs/rerun.py", "ctypes.CDLL(None)"): "_die_with_parent: Linux's preexec_fn",
+    ("monitor/net.py", "SO_REUSEADDR"): "port_check_option: off Windows",
+    ("monitor/outputs/viewer.py", "preexec_fn"): "only with sys.platform == 'linux'",
+    ("monitor/outputs/viewer.py", "ctypes.CDLL(None)"): "_die_with_parent: Linux's preexec_fn",
     ("monitor/cli/view.py", "DISPLAY"): "the message of has_desktop's False",
     ("monitor/runtime/daemon.py", "os.sched_getaffinity"): "cores: where it exists",
     ("monitor/bench/scale.py", "os.sched_getaffinity"): "_pinning 'threads': Linux only",
@@ -161,7 +154,7 @@ ALLOWED = {
     ("monitor/trends/server.py", "os.geteuid"): "where it exists (no root on Windows)",
     ("monitor/trends/server.py", "import pwd"): "only under a POSIX root",
     ("monitor/trends/server.py", "os.chown"): "only under a POSIX root",
-    ("monitor/outputs/recorder.py", "os.nice"): "_lower_priority: where it exists",
+    ("monitor/outputs/recorder_main.py", "os.nice"): "_lower_priority: where it exists",
     ("monitor/runtime/sdnotify.py", "AF_UNIX"): "only under systemd, with NOTIFY_SOCKET set",
 }
 

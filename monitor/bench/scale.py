@@ -61,19 +61,19 @@ import zenoh
 
 from monitor.bench import Result, cpu_seconds
 from monitor.bench.daemon import _recording
-from monitor.cli.router import router_config
 from monitor.detection import health
 from monitor.dsp import dwt, features
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import Alarm
+from monitor.fleet.router import router_config
 from monitor.fleet.state import Fleet
 from monitor.fleet.watch import Watcher, client_config
+from monitor.net import free_port
 from monitor.outputs import Journal, Outputs, rerun
 from monitor.runtime.config import from_dict
 from monitor.runtime.daemon import Daemon
-from monitor.runtime.demo import free_port
 
 SUITE = "scale"
 VS_FS = 25_600.0
@@ -113,7 +113,7 @@ class Run:
 
 #: The DSP kernels that release the GIL, by module: what two workers can run at once.
 KERNELS = ((dwt, "_analysis"), (dwt, "_split"), (features, "_advance"),
-           (health, "_run_stats"), (rerun, "_envelopes"))
+           (health, "_run_stats"), (rerun, "envelopes"))
 
 
 @contextlib.contextmanager

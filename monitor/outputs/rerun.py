@@ -33,7 +33,7 @@ viewer needs a desktop (on Linux ``DISPLAY`` or ``WAYLAND_DISPLAY``); without on
 refuses to start, ``serve`` lets a viewer elsewhere connect (``rerun --connect
 rerun+http://127.0.0.1:<port>/proxy``, over an SSH tunnel from another host), and
 ``serve_web`` adds rerun's web viewer, served over HTTP on ``web_port``, so that a browser is
-all it takes (`WebViewer`).
+all it takes (`monitor.outputs.viewer.WebViewer`).
 
 By default (``process = true``) the recording is made by a process of its own
 (`monitor.outputs.recorder`): the rerun SDK's encoding, mostly Python, then runs beside the
@@ -49,24 +49,13 @@ so a monitor that runs for weeks must not keep one recording open.
 
 from __future__ import annotations
 
-import ctypes
 import functools
-import ipaddress
 import logging
 import math
-import os
 import re
-import signal
-import socket
-import subprocess
-import sys
-import tempfile
-import time
 from collections.abc import Sequence
 from pathlib import Path
-from urllib.parse import quote
 
-import numba as nb
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
@@ -76,10 +65,13 @@ from monitor.dsp.bands import band_names
 from monitor.dsp.pipeline import BandSignals
 from monitor.errors import ConfigError, GearwatchError
 from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
+from monitor.net import check_bind, port_in_use, url_host
 from monitor.schema import Field
 
 from .base import Output, OutputContext, OutputError
+from .envelope import NOGIL_SAMPLES, envelopes, envelopes_held
 from .recorder import RecorderProcess
+from .viewer import WebViewer
 
 log = logging.getLogger(__name__)
 
@@ -112,210 +104,6 @@ def _scalars(values: np.ndarray) -> list[rr.ComponentColumn]:
     width = 1 if values.ndim == 1 else values.shape[1]
     return [rr.ComponentColumn(_SCALARS, rr.components.ScalarBatch(values.ravel()),
                                offsets=np.arange(0, values.size + 1, width, dtype=np.int32))]
-
-
-@nb.njit(cache=True, nogil=True)
-def minmax_decimate(samples: np.ndarray, factor: int) -> tuple[np.ndarray, np.ndarray]:
-    """The minimum and maximum of each group of ``factor`` samples.
-
-    Returns
-    -------
-    index : ndarray of float
-        Position of each output point in input samples (group start for the minimum,
-        group middle for the maximum).
-    values : ndarray
-        ``min, max`` of every group (the last group may be shorter), interleaved.
-    """
-    n = samples.shape[0]
-    groups = -(-n // factor)
-    index = np.empty(2 * groups)
-    values = np.empty(2 * groups, samples.dtype)
-    for g in range(groups):
-        lo = g * factor
-        mn = mx = samples[lo]
-        for i in range(lo + 1, min(n, lo + factor)):
-            v = samples[i]
-            mn = min(mn, v)
-            mx = max(mx, v)
-        index[2 * g], index[2 * g + 1] = lo, lo + factor / 2
-        values[2 * g], values[2 * g + 1] = mn, mx
-    return index, values
-
-
-@nb.njit(cache=True, nogil=True)
-def _envelopes(samples: np.ndarray, bounds: np.ndarray, scales: np.ndarray, t0: np.ndarray,
-               fs: np.ndarray, factors: np.ndarray):
-    """Signals as logged, back to back: signal ``k`` is ``samples[bounds[k]:bounds[k+1]] *
-    scales[k]`` from stream time ``t0[k]`` s at ``fs[k]`` Hz, reduced to its min/max envelope
-    over groups of ``factors[k]`` samples when that is over 2.
-
-    Returns stream times (s), values, and where each signal's points end.
-    """
-    n = scales.shape[0]
-    ends = np.empty(n, np.int64)
-    total = 0
-    for k in range(n):
-        m = bounds[k + 1] - bounds[k]
-        total += 2 * -(-m // factors[k]) if factors[k] > 2 else m
-        ends[k] = total
-    times, values = np.empty(total), np.empty(total)
-    start = 0
-    for k in range(n):
-        x = samples[bounds[k] : bounds[k + 1]]
-        if factors[k] > 2:
-            index, v = minmax_decimate(x, factors[k])
-        else:
-            index, v = np.arange(x.shape[0]) * 1.0, x
-        # scales are > 0: the envelope of the scaled signal is the scaled envelope
-        times[start : ends[k]] = t0[k] + index / fs[k]
-        values[start : ends[k]] = v * scales[k]
-        start = ends[k]
-    return times, values, ends
-
-
-# The same, holding the GIL: on short signals, letting go of the interpreter's lock and
-# waiting for it again costs more than the work, and slows the other channels' workers too.
-_envelopes_held = nb.njit(cache=True)(_envelopes.py_func)
-#: Samples from which signals' envelopes are taken with the GIL released.
-NOGIL_SAMPLES = 20_000
-
-
-def check_bind(bind: str) -> bool:
-    """Whether ``bind`` is a loopback address; a `ValueError` if it is no IP address."""
-    return ipaddress.ip_address(bind).is_loopback
-
-
-def port_check_option() -> int:
-    """The socket option under which a trial bind fails exactly when a server could not
-    listen: SO_REUSEADDR on POSIX, as the servers set it (a port left in TIME_WAIT is free);
-    SO_EXCLUSIVEADDRUSE on Windows, where SO_REUSEADDR lets a bind succeed over a listening
-    socket and so takes a used port for free."""
-    return socket.SO_EXCLUSIVEADDRUSE if portable.WINDOWS else socket.SO_REUSEADDR
-
-
-def port_in_use(bind: str, port: int) -> bool:
-    """Whether a server could not listen on ``bind``:``port`` now."""
-    family = socket.AF_INET6 if ":" in bind else socket.AF_INET
-    with socket.socket(family) as s:
-        s.setsockopt(socket.SOL_SOCKET, port_check_option(), 1)
-        try:
-            s.bind((bind, port))
-        except OSError:
-            return True
-    return False
-
-
-def url_host(bind: str) -> str:
-    """How a browser names a server listening on ``bind``: the machine's name for every
-    interface, else the address itself."""
-    host = socket.getfqdn() if bind in ("0.0.0.0", "::") else bind
-    return f"[{host}]" if ":" in host else host
-
-
-def rerun_command() -> list[str]:
-    """The ``rerun`` program of the installed rerun-sdk, which reads what this version writes:
-    its binary itself where found, so that a signal reaches the server and not a wrapper."""
-    import rerun_cli
-
-    name = "rerun.exe" if portable.WINDOWS else "rerun"
-    binary = Path(os.environ.get("RERUN_CLI_PATH") or Path(rerun_cli.__file__).with_name(name))
-    return [str(binary)] if binary.is_file() else [portable.python(), "-m", "rerun"]
-
-
-def _die_with_parent() -> None:
-    """In a child process: be sent SIGTERM when the thread that started it ends (Linux's
-    PR_SET_PDEATHSIG), so a monitor killed outright leaves no server holding its ports."""
-    ctypes.CDLL(None).prctl(1, signal.SIGTERM)
-
-
-class WebViewer:
-    """rerun's web viewer served over HTTP by a rerun process of its own, until `stop`.
-
-    The SDK's own ``rr.serve_web_viewer`` listens on every interface; the ``rerun`` command
-    takes ``--bind``.
-
-    Parameters
-    ----------
-    source : str
-        An ``.rrd`` file, loaded into a gRPC server on ``grpc_port`` that the page reads, or
-        the URL of a gRPC server (``rerun+http://…/proxy``) that the page connects to.
-    bind : str
-        IP address both servers listen on; 127.0.0.1 keeps them to this machine.
-    web_port, grpc_port : int
-    timeout : float
-        How long the servers may take to listen, s.
-
-    Attributes
-    ----------
-    url : str
-        The page to open: the viewer with ``source`` loaded.
-
-    Raises
-    ------
-    GearwatchError
-        The rerun process ended before it listened (its last message says why), or it did not
-        listen within ``timeout``.
-    """
-
-    def __init__(self, source: str, bind: str = "127.0.0.1", web_port: int = 9090,
-                 grpc_port: int = 9876, timeout: float = 30.0):
-        host = url_host(bind)
-        cmd = [*rerun_command(), "--serve-web", "--bind", bind, "--web-viewer-port",
-               str(web_port)]
-        ports = [web_port]
-        if source.startswith("rerun"):
-            proxy = source
-        else:
-            ports.append(grpc_port)
-            cmd += ["--port", str(grpc_port)]
-            proxy = f"rerun+http://{host}:{grpc_port}/proxy"
-        if not check_bind(bind):  # rerun's gRPC server answers pages from localhost only
-            cmd += ["--cors-allow-origin", f"http://{host}:{web_port}"]
-        self.url = f"http://{host}:{web_port}/?url={quote(proxy, safe='')}"
-        self._log = tempfile.TemporaryFile()
-        self.process = subprocess.Popen(
-            [*cmd, source], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=self._log, env={**os.environ, "RUST_LOG": "warn"},
-            preexec_fn=_die_with_parent if sys.platform == "linux" else None)
-        try:
-            self._wait("127.0.0.1" if bind == "0.0.0.0" else "::1" if bind == "::" else bind,
-                       ports, timeout)
-        except BaseException:
-            self.stop()
-            raise
-
-    def _wait(self, host: str, ports: list[int], timeout: float) -> None:
-        deadline = time.monotonic() + timeout
-        waiting = list(ports)
-        while waiting:
-            if self.process.poll() is not None:
-                self._log.seek(0)
-                lines = self._log.read().decode(errors="replace").strip().splitlines()
-                raise GearwatchError(f"the rerun web viewer ended at start: "
-                                     f"{lines[-1] if lines else f'exit {self.process.returncode}'}")
-            try:
-                socket.create_connection((host, waiting[0]), timeout=1.0).close()
-                waiting.pop(0)
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise GearwatchError(f"the rerun web viewer did not listen on port "
-                                         f"{waiting[0]} within {timeout:g} s") from None
-                time.sleep(0.1)
-
-    def wait(self) -> int:
-        """Until the rerun process ends; its exit status."""
-        return self.process.wait()
-
-    def stop(self) -> None:
-        """End the rerun process (safe to call twice)."""
-        if self.process.poll() is None:
-            self.process.terminate()
-            try:
-                self.process.wait(10)
-            except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
-        self._log.close()
 
 
 def _recorded(method):
@@ -586,15 +374,15 @@ class RerunOutput(Output):
 
     def prepare(self) -> None:
         x, bounds, ones = np.zeros(8), np.array([0, 4, 8]), np.ones(2)
-        for envelopes in (_envelopes, _envelopes_held):
-            envelopes(x, bounds, ones, ones, ones, np.array([4, 1]))
+        for kernel in (envelopes, envelopes_held):
+            kernel(x, bounds, ones, ones, ones, np.array([4, 1]))
 
     def _log_series(self, paths: list[str], samples: np.ndarray, bounds: np.ndarray,
                     scales: np.ndarray, t0: np.ndarray, fs: np.ndarray) -> None:
-        """Log signals laid out as `_envelopes` takes them, one per path, as logged."""
+        """Log signals laid out as `envelopes` takes them, one per path, as logged."""
         factors = np.ceil(2.0 * fs / self.options["signal_rate"]).astype(np.int64)
-        envelopes = _envelopes if samples.size >= NOGIL_SAMPLES else _envelopes_held
-        times, values, ends = envelopes(samples, bounds, scales, t0, fs, factors)
+        kernel = envelopes if samples.size >= NOGIL_SAMPLES else envelopes_held
+        times, values, ends = kernel(samples, bounds, scales, t0, fs, factors)
         # three arrays cross to the recorder, not two per signal: each costs its pickling
         self._add_series(paths, ends.tolist(), times, values)
 
