@@ -25,9 +25,11 @@ BY_NAME = re.compile(rf"({'|'.join(PACKAGES)})(\.\w+)*:\w+")
 LAYERS: tuple[tuple[str, ...], ...] = (
     # the streaming DSP core imports nothing else of the project
     ("monitor.dsp.*",),
-    # shared by every layer: the error family, configuration schema, events, files, network
+    # shared by every layer: the error family, configuration schema, events, files, network,
+    # the kernels' cache, the plots' visual convention
     ("monitor", "monitor.errors", "monitor.schema", "monitor.events", "monitor.atomic",
-     "monitor.portable", "monitor.writes", "monitor.net"),
+     "monitor.portable", "monitor.writes", "monitor.net", "monitor.kernels",
+     "monitor.plotstyle"),
     ("monitor.detection.*",),
     # the paper's model writes profiles; the simulated driver runs it
     ("offline_model.*",),
