@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -199,3 +200,32 @@ def test_a_rate_given_with_fs_is_named_as_the_option(tmp_path):
     assert recorded.returncode == 2
     assert recorded.stderr.endswith("the file says fs = 10000 Hz but 5000 Hz was given (--fs, "
                                     "or the replay source's fs option)\n")
+
+
+def test_gears_add_each_vibration_channels_order_channel(tmp_path):
+    import gearsignal as gs
+
+    p = gs.GearboxParams()
+    sig = gs.generate(p, 36.0, faults=[gs.ToothFault(24.0, 3.0)], seed=4)
+    path = gs.write_recording(sig, tmp_path / "impacts.npz",
+                              {"condition": "defect", "defect": "tip", "onset": 24.0})
+    run = gearwatch("replay", str(path), "--profile", "baseline", "--baseline-seconds", "20",
+                    "--gears", "30:47", "--rpm", "1487", "--json", "-")
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)
+    assert [x["done"] for x in report["learning"]["vs.tsa"]] == [True]
+    tsa = [a for a in report["alarms"] if a["channel"] == "vs.tsa" and a["level"] == "alert"]
+    assert tsa and min(a["t"] for a in tsa) > 24.0  # the impacts, seen in the TSA
+
+
+def test_gear_mistakes_name_the_option():
+    wav = str(REPLAY_DATA / "healthy.npz")
+    for args, message in ((["--gears", "30"], "key '--gears': expected the teeth of each "
+                                              "stage as DRIVING:DRIVEN"),
+                          (["--gears", "30:0"], "key '--gears'"),
+                          (["--rpm", "1487"], "key '--rpm': a nominal speed is for the gear "
+                                              "train: give --gears too"),
+                          (["--gears", "30:30", "--rpm", "-5"], "key '--rpm': expected a "
+                                                               "speed in rpm > 0")):
+        run = gearwatch("replay", wav, *args)
+        assert run.returncode == 2 and message in run.stderr, (args, run.stderr)

@@ -36,6 +36,13 @@ def add_parser(sub) -> None:
                    help="learn each operating bin's healthy baseline over its first S s of "
                         "steady stream, within one recording (default without --config: the "
                         "profile's absolute levels)")
+    p.add_argument("--gears", metavar="Z:Z[,Z:Z]",
+                   help="the gear train, driving:driven teeth of each stage from the input on "
+                        "(e.g. 32:80,48:64): every vibration channel's TSA indicators are also "
+                        "watched, as channel '<name>.tsa'")
+    p.add_argument("--rpm", type=float, metavar="RPM",
+                   help="nominal speed of the input shaft, for --gears (default: the "
+                        "profile's or the config's)")
     p.add_argument("--json", metavar="OUT", help="write alarms and scores as JSON ('-': stdout)")
     p.add_argument("--report", metavar="DIR",
                    help="write plots of every armed band feature with its limits, onset, alarms "
@@ -127,8 +134,71 @@ def _config(args, state_dir: str):
         raise ConfigError(exc.message, key="--baseline-seconds") from None
 
 
+def _gears(args) -> dict | None:
+    """``[rig.gears]`` as --gears and --rpm give it, None without --gears."""
+    if args.rpm is not None and not (math.isfinite(args.rpm) and args.rpm > 0):
+        raise ConfigError(f"expected a speed in rpm > 0, got {args.rpm:g}", key="--rpm")
+    if args.gears is None:
+        if args.rpm is not None:
+            raise ConfigError("a nominal speed is for the gear train: give --gears too",
+                              key="--rpm")
+        return None
+    stages = []
+    for stage in args.gears.split(","):
+        driving, colon, driven = stage.strip().partition(":")
+        if not (colon and driving.isdigit() and driven.isdigit()
+                and int(driving) > 0 and int(driven) > 0):
+            raise ConfigError(f"expected the teeth of each stage as DRIVING:DRIVEN, stages "
+                              f"separated by commas (e.g. 32:80,48:64), got {args.gears!r}",
+                              key="--gears")
+        stages.append([int(driving), int(driven)])
+    return {"stages": stages, "nominal_rpm": args.rpm or 0.0}
+
+
+def _with_gears(cfg, args, specs):
+    """``cfg`` with --gears: the gear train, and every vibration channel's order channel."""
+    from monitor.runtime.config import from_dict
+
+    gears = _gears(args)
+    if gears is None:
+        return cfg
+    kinds = {s.name: s.kind for s in specs}
+    channels = {n: {**ch, "order": ch["order"] or kinds.get(n) == "vs"}
+                for n, ch in cfg.channels.items()}
+    if not any(ch["order"] for ch in channels.values()):
+        raise ConfigError("--gears is for the vibration channels' TSA: the replay monitors "
+                          "none", key="--gears")
+    gears["nominal_rpm"] = (gears["nominal_rpm"] or cfg.operating["nominal_rpm"]
+                            or _profile_rpm(cfg.thresholds["profile"]))
+    if not gears["nominal_rpm"]:
+        raise ConfigError("the TSA needs the input shaft's nominal speed, which neither the "
+                          "profile nor the configuration gives: give --rpm", key="--rpm")
+    return from_dict({"rig": {**cfg.rig, "gears": {**cfg.rig["gears"], **gears}},
+                      "thresholds": cfg.thresholds, "detector": cfg.detector,
+                      "sources": cfg.sources, "channels": channels, "health": cfg.health,
+                      "operating": cfg.operating, "outputs": cfg.outputs}, cfg.file)
+
+
+def _profile_rpm(name: str) -> float:
+    """The input shaft's nominal speed the profile ``name`` knows, rpm (0: none)."""
+    from monitor.detection.profile import builtin_profile, load_profile
+
+    if name == "baseline":
+        return 0.0
+    profile = builtin_profile() if name == "builtin" else load_profile(name)
+    return profile.operation.speed_rpm if profile.operation is not None else 0.0
+
+
 def _make_config(args, state_dir: str):
     from drivers.replay import ReplaySource
+
+    _gears(args)  # as typed, before any file is read
+    with ReplaySource(args.files[0], **source_options(args)) as src:
+        specs = src.channels
+    return _with_gears(_plain_config(args, state_dir, specs), args, specs)
+
+
+def _plain_config(args, state_dir: str, specs):
     from monitor.detection.profile import builtin_profile, load_profile
     from monitor.runtime.config import from_dict, load_config
     from monitor.runtime.validation import default_config
@@ -154,8 +224,6 @@ def _make_config(args, state_dir: str):
         name, profile = str(Path(args.profile).resolve()), load_profile(args.profile)
     else:
         name, profile = "builtin", builtin_profile()
-    with ReplaySource(args.files[0], **source_options(args)) as src:
-        specs = src.channels
     try:
         cfg = default_config(name, specs, profile, args.baseline_seconds, state_dir)
     except ConfigError as exc:

@@ -66,6 +66,7 @@ class ChannelResult:
     health: str = "ok"
     armed: Thresholds | None = None  # set on the block whose windows changed the limits
     points: list[OperatingPoint] = field(default_factory=list)  # speed estimates it gave
+    order: ChannelResult | None = None  # what the channel's order channel made of the block
 
 
 class ChannelMonitor:

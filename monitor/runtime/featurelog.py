@@ -36,6 +36,8 @@ class FeatureLog:
         self.bands: dict[str, tuple[str, ...]] = {}
         #: channel -> [(stream time, limits in force from then, None: none)], in order
         self.limits: dict[str, list[tuple[float, Thresholds | None]]] = {}
+        #: channel -> the units of its band features (its signal's)
+        self.units: dict[str, str] = {}
 
     def add(self, channel: str, batch: FeatureBatch) -> None:
         """The windows one block completed."""
@@ -63,6 +65,7 @@ class FeatureLog:
         steady point's bin has its limits once its baseline is learned (the model's at once),
         a moving one none."""
         for name, mon in rig.monitors.items():
+            self.units[name] = mon.spec.units
             bins, steps, key = mon.operating.bins, [], None
             keys = {b.label: k for k, b in mon.baselines.baselines.items()}
             for p in points if not mon.operating.fixed else [OperatingPoint(-math.inf)]:

@@ -124,8 +124,13 @@ def figure(report: ReplayReport, features: FeatureLog, r: RecordingScore, channe
     names = features.bands[channel]
     units = features.units.get(channel, "")
     armed = features.armed(channel)
-    panels = armed or [(i, FEATURES.index(f)) for i in range(len(names))
-                       for f in detector_features]
+    # nothing armed: the features the detector would watch, where they were measured (an
+    # order channel measures its indicators' values only)
+    panels = armed or [(i, j) for i in range(len(names)) for j, f in enumerate(FEATURES)
+                       if (f in detector_features or not detector_features)
+                       and np.isfinite(values[:, i, j]).any()]
+    if not panels:
+        return None
     limits = list(_segments(features.limits.get(channel, []), r.t_start, r.t_end))
     learned = [(max(x.t_start, r.t_start) - r.t_start, min(x.t_end, r.t_end) - r.t_start)
                for x in report.learning.get(channel, ())

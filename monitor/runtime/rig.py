@@ -459,7 +459,8 @@ class RigMonitor:
         features = OrderFeatures(spec.fs, train, g["shaft"], nominal, average=g["average"],
                                  revolutions=g["revolutions"], harmonics=g["harmonics"])
         name = spec.name + ORDER_SUFFIX
-        return ChannelMonitor(replace(spec, name=name),
+        # its indicators are ratios, amplitudes and energies: no one unit of the signal's
+        return ChannelMonitor(replace(spec, name=name, units=""),
                               self.config.channels[spec.name], self.detector, None,
                               self.config.thresholds, self.limits, self.operating,
                               self.state_dir / f"baseline-{name}.json",
@@ -509,8 +510,9 @@ class RigMonitor:
         return mon is not None and not mon.speed
 
     def handle(self, block: Block, spec: ChannelSpec) -> ChannelResult:
-        """Run one block (or a `BlockRun`) through its channel and send what it produced;
-        returns the result of its last part of one health."""
+        """Run one block (or a `BlockRun`) through its channel (and its order channel) and
+        send what it produced; returns the result of its last part of one health, with the
+        order channel's in its ``order``."""
         mon = self.channel(spec)
         with self._busy[block.channel]:
             order = self.orders.get(block.channel)
@@ -523,7 +525,8 @@ class RigMonitor:
                 self._send(part, result)
                 if order is not None:
                     with self._busy[order.name]:
-                        self._send(part, order.process(part, result.health), order.name)
+                        result.order = order.process(part, result.health)
+                    self._send(part, result.order, order.name)
         return result
 
     @staticmethod

@@ -45,7 +45,7 @@ from monitor.events import Alarm, Level, OperatingPoint
 from monitor.outputs import Outputs
 
 from .channel import ChannelMonitor
-from .config import Config, from_dict
+from .config import ORDER_SUFFIX, Config, from_dict
 from .rig import RigMonitor
 
 if TYPE_CHECKING:
@@ -452,9 +452,13 @@ class _Scorer:
             for mon in rig.monitors.values():  # with the order channel it brings
                 self.watch(mon)
             result = rig.handle(block, specs[block.channel])
-            if features is not None:
-                features.add(block.channel, result.batch)
-            report.alarms.extend(result.alarms)
+            for name, r in ((block.channel, result), (block.channel + ORDER_SUFFIX,
+                                                      result.order)):
+                if r is None:
+                    continue
+                if features is not None:
+                    features.add(name, r.batch)
+                report.alarms.extend(r.alarms)
             report.operating.extend(result.points)
             if progress is not None:
                 progress(block.t_end)
