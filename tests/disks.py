@@ -20,11 +20,11 @@ def small_disk(path: Path, size: str = "2m") -> list[str]:
 
 
 def fill(path: Path) -> None:
-    """Write ``path`` until the disk it is on is full."""
-    with open(path, "wb") as fh:
-        try:
-            while True:
-                fh.write(b"\0" * 65536)
-                fh.flush()
-        except OSError:
-            pass
+    """Write ``path`` until the disk it is on is full, to the last byte it takes."""
+    with open(path, "wb", buffering=0) as fh:
+        for size in (65536, 4096, 512, 1):
+            try:
+                while True:
+                    fh.write(b"\0" * size)
+            except OSError:
+                pass

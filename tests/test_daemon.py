@@ -829,9 +829,9 @@ def test_a_start_on_a_full_state_disk_says_so_in_one_line_and_protects(tmp_path)
     unmount = small_disk(state, "1m")
     port = free_port()
     config = tmp_path / "rig.toml"
-    config.write_text(DISK_FULL_RIG.format(state=state, port=port, duration=14.0))
 
-    def run() -> tuple[subprocess.CompletedProcess, list[dict]]:
+    def run(duration: float = 14.0) -> tuple[subprocess.CompletedProcess, list[dict]]:
+        config.write_text(DISK_FULL_RIG.format(state=state, port=port, duration=duration))
         received: list[dict] = []
         with client(port) as session:
             session.declare_subscriber(
@@ -851,7 +851,7 @@ def test_a_start_on_a_full_state_disk_says_so_in_one_line_and_protects(tmp_path)
         run()  # an earlier run, on a disk with room
         before = journaled()
         fill(state / "filler")
-        full, received = run()
+        full, received = run(40.0)  # more alarms than the journal's last page holds
         lines = full.stderr.splitlines()
         assert sum("alarms.jsonl: disk full" in x for x in lines) == 1, full.stderr
         assert band_alarms(received), full.stderr  # it protected all the same
