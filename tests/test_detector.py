@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import json
 import time
-import warnings
 from collections import Counter
 
 import numpy as np
 import pytest
 
 from monitor.detection.baseline import BaselineLearner
-from monitor.detection.detector import RECENT, Context, Detector, DetectorSettings, _spread
+from monitor.detection.detector import Context, Detector, DetectorSettings
 from monitor.detection.profile import builtin_profile, from_dict
 from monitor.detection.thresholds import LimitSettings, build_thresholds
 from monitor.dsp.bands import band_table
@@ -513,16 +512,3 @@ def test_latches_come_back_from_the_journal_whatever_the_saved_state(thresholds)
     (ack,) = again.acknowledge()
     assert (ack.previous, ack.level, ack.direction, ack.test) == ("alert", "normal", "rise",
                                                                   "window")
-
-
-def test_the_spread_a_feature_shows_now_is_numpys_nanstd_to_the_bit():
-    rng = np.random.default_rng(7)
-    history = rng.normal(0.0, 0.3, (RECENT, 10, 3))
-    history[rng.random(history.shape) < 0.3] = np.nan
-    history[:, 0, 0] = np.nan  # a feature with no value yet
-    out = np.empty((10, 3))
-    _spread(history, out)
-    with np.errstate(invalid="ignore"), warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        assert np.array_equal(out, np.nan_to_num(np.nanstd(history, axis=0)))
-    assert out[0, 0] == 0.0

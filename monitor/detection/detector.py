@@ -67,7 +67,6 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 
 from monitor.dsp.bands import Band
@@ -75,20 +74,17 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES, HEALTH, MODES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field, check
 
-from . import sequential
+from .common_factor import allowed, common_factor
 from .sequential import Cusum
 from .thresholds import Thresholds
+from .window_tests import CUSUM_FALL, CUSUM_RISE, NO_CUSUM, RECENT, RISE, cause, judge, reported
 
 STATE_SCHEMA = "gearwatch.detector/2"
 
-#: Independent windows the spread a feature shows now is measured over.
-RECENT = 32
 #: Windows whose median a defect guess takes: one window alone strays too far in a deep band
 #: (a few cycles of it per window).
 GUESS_WINDOWS = 2
 
-# the tests of a band feature, in the order of the state arrays' first axis
-RISE, FALL, CUSUM_RISE, CUSUM_FALL = range(4)
 _DIRECTION = ("rise", "fall", "rise", "fall")
 _TEST = ("window", "window", "cusum", "cusum")
 
@@ -182,11 +178,11 @@ class _Channel:
 
     @property
     def reported(self) -> np.ndarray:
-        return _reported(self.level, self.latched)
+        return reported(self.level, self.latched)
 
     def cause(self) -> np.ndarray:
         """Which test holds each band feature's reported level (a latch: the one it held)."""
-        return _cause(self.level, self.latched, self.latched_test)
+        return cause(self.level, self.latched, self.latched_test)
 
     def remember(self, t: float, v: np.ndarray, fresh: np.ndarray) -> None:
         """Keep the newly finished band values of the window ending at ``t``."""
@@ -243,154 +239,6 @@ class _Channel:
         else:
             self.level[CUSUM_RISE] = self.cusum.signal[0]
             self.level[CUSUM_FALL] = self.cusum.signal[1]
-
-
-def _reported(level: np.ndarray, latched: np.ndarray) -> np.ndarray:
-    """Each band feature's reported level, of these arrays (`_Channel`): its live level, or
-    the latched one above it."""
-    return np.maximum(level.max(axis=0), latched)
-
-
-def _cause(level: np.ndarray, latched: np.ndarray, latched_test: np.ndarray) -> np.ndarray:
-    """Which test holds each band feature's reported level, of these arrays (`_Channel`)."""
-    live = level.max(axis=0)
-    test = np.argmax(level == live[None], axis=0)  # window tests before the CUSUM
-    return np.where(latched > live, latched_test, test)
-
-
-@nb.njit(cache=True)  # a few µs: releasing the GIL would cost more
-def _window_levels(v, judged, measured, c, alert, danger, alert_low, danger_low, level, on,
-                   off, on_delay, off_delay):
-    """One window's rise and fall tests of every band feature, in place: its target level
-    against the limits (a raised level holds down to its limit × ``c``), then the on- and
-    off-delays that let ``level`` move to it; ``judged``/``measured``: the band features the
-    rise/fall test sees."""
-    for b in range(v.shape[0]):
-        for f in range(v.shape[1]):
-            x, cb = v[b, f], c[b, f]
-            cur = level[RISE, b, f]
-            up = (2 if x >= danger[b, f] or (cur == 2 and x >= danger[b, f] * cb) else
-                  1 if x >= alert[b, f] or (cur >= 1 and x >= alert[b, f] * cb) else 0)
-            cur = level[FALL, b, f]
-            down = (2 if x <= danger_low[b, f] or (cur == 2 and x <= danger_low[b, f] / cb)
-                    else 1 if x <= alert_low[b, f] or (cur >= 1 and x <= alert_low[b, f] / cb)
-                    else 0)
-            for test, target, seen in ((RISE, up, judged[b, f]), (FALL, down, measured[b, f])):
-                if not seen:
-                    continue
-                cur = level[test, b, f]
-                on[test, b, f] = on[test, b, f] + 1 if target > cur else 0
-                off[test, b, f] = off[test, b, f] + 1 if target < cur else 0
-                if ((target > cur and on[test, b, f] >= on_delay)
-                        or (target < cur and off[test, b, f] >= off_delay)):
-                    level[test, b, f] = target
-                    on[test, b, f] = off[test, b, f] = 0
-
-
-@nb.njit(cache=True, error_model="numpy")  # a few µs: releasing the GIL would cost more
-def _judge(v, fresh, floor, independent, history, taken, spread, clear, spreads, alert, danger,
-           alert_low, danger_low, level, on, off, on_delay, off_delay, has_cusum, reference,
-           scale_up, scale_down, k, h, total, signal, since, run, count, t, latch, latched,
-           latched_test, level_before, latched_before) -> bool:
-    """Judge one window ``v`` (n_bands, 3) in place on a `_Channel`'s state: its window
-    tests, its CUSUM if it is an ``independent`` window (``has_cusum``; `Cusum.arrays`), its
-    latches; True when a level or a latch moved from ``level_before``/``latched_before``.
-
-    A value not ``fresh``, or not finite, changes nothing (the rise test does not see it); the
-    fall test sees only values above ``floor``. An independent window's log values go into
-    the ring ``history`` (``taken[0]`` windows so far), and from the fourth on into the
-    ``spread`` that narrows ``clear``: ``c = min(clear, exp(-spreads * spread))``.
-    """
-    n_bands, n_features = v.shape
-    judged = np.empty(v.shape, np.bool_)
-    measured = np.empty(v.shape, np.bool_)
-    y = np.empty(v.shape)  # log values, NaN where not judged or not positive
-    for b in range(n_bands):
-        for f in range(n_features):
-            x = v[b, f]
-            judged[b, f] = fresh[b] and np.isfinite(x)
-            measured[b, f] = judged[b, f] and x > floor
-            y[b, f] = np.log(x) if judged[b, f] and x > 0 else np.nan
-    if independent:
-        history[taken[0] % RECENT] = y
-        taken[0] += 1
-        if taken[0] >= 4:
-            _spread(history, spread)
-    c = np.empty(v.shape)
-    for b in range(n_bands):
-        for f in range(n_features):
-            narrow = np.exp(-spreads * spread[b, f])
-            c[b, f] = (np.nan if np.isnan(clear[b, f]) or np.isnan(narrow)  # numpy's minimum
-                       else min(clear[b, f], narrow))
-    _window_levels(v, judged, measured, c, alert, danger, alert_low, danger_low, level, on, off,
-                   on_delay, off_delay)
-    if has_cusum and independent:
-        n = n_bands * n_features
-        z, mask = np.empty((2, n)), np.empty(n, np.bool_)
-        for b in range(n_bands):
-            for f in range(n_features):
-                i = b * n_features + f
-                d = y[b, f] - np.log(reference[b, f])
-                z[0, i] = d / scale_up[b, f]
-                z[1, i] = (d if measured[b, f] else np.nan) / scale_down[b, f]
-                mask[i] = judged[b, f]
-        sequential._update(z, k.reshape(2, n), h.reshape(2, n), total.reshape(2, n),
-                           signal.reshape(2, n), since.reshape(2, n), run.reshape(2, n),
-                           count.reshape(2, n), mask, t)
-        for b in range(n_bands):
-            for f in range(n_features):
-                level[CUSUM_RISE, b, f] = signal[0, b, f]
-                level[CUSUM_FALL, b, f] = signal[1, b, f]
-    moved = False
-    for b in range(n_bands):
-        for f in range(n_features):
-            live = 0
-            for test in range(level.shape[0]):
-                live = max(live, level[test, b, f])
-                moved |= level[test, b, f] != level_before[test, b, f]
-            if latch and live > latched[b, f]:
-                test = 0  # the first test that holds it: window tests before the CUSUM
-                while level[test, b, f] != live:
-                    test += 1
-                latched_test[b, f], latched[b, f] = test, live
-            moved |= latched[b, f] != latched_before[b, f]
-    return moved
-
-
-@nb.njit(cache=True)  # a few µs: releasing the GIL would cost more
-def _spread(history, out):
-    """``out[...] =`` the standard deviation of ``history`` (windows, n_bands, 3) over its
-    windows, NaN ignored, 0 where it holds none: numpy's ``nanstd`` (sums in the same order),
-    without its cost per call."""
-    for b in range(history.shape[1]):
-        for f in range(history.shape[2]):
-            total, count = 0.0, 0
-            for x in history[:, b, f]:
-                if not np.isnan(x):
-                    total += x
-                    count += 1
-            if count == 0:
-                out[b, f] = 0.0
-                continue
-            mean = total / count
-            squares = 0.0
-            for x in history[:, b, f]:
-                if not np.isnan(x):
-                    squares += (x - mean) * (x - mean)
-            out[b, f] = np.sqrt(squares / count)
-
-
-def prepare() -> None:
-    """Compile the detector's window kernel, and with it the kernels it calls (or load them
-    from numba's cache)."""
-    a, z, i = np.ones((1, 1)), np.zeros((4, 1, 1), np.int64), np.zeros((1, 1), np.int64)
-    for has_cusum in (False, True):
-        _judge(a, np.ones(1, np.bool_), 0.0, True, np.ones((RECENT, 1, 1)), np.zeros(1, np.int64),
-               a.copy(), a, 1.0, a, a, a, a, z.copy(), z.copy(), z.copy(), 1, 1, has_cusum, a, a,
-               a, *Cusum(a, a).arrays, 0.0, True, i.copy(), i.copy(), z, i)
-
-
-_NO_CUSUM = Cusum(np.zeros((1, 1)), np.full((1, 1), np.nan))  # `_judge`'s arrays without one
 
 
 def _bin_label(th: Thresholds) -> str:
@@ -545,8 +393,9 @@ class Detector:
             th = ctx.thresholds
             if ch.normalise and th is not None and th.source != "model":
                 if whole:  # a lead row's bands alone would take a defect in them for load
-                    ch.common = min(max(_common(v, th.reference), -ch.normalise), ch.normalise)
-                v = _allowed(v, th.reference, ch.common)
+                    ch.common = min(max(common_factor(v, th.reference), -ch.normalise),
+                                    ch.normalise)
+                v = allowed(v, th.reference, ch.common)
             ch.remember(tw, v, fresh)
             if th is None:
                 continue
@@ -563,15 +412,15 @@ class Detector:
         th, s = ch.thresholds, ch.settings
         level, latched, latched_test = held
         independent = round(t / ch.hop) % ch.hops_per_window == 0
-        cusum = ch.cusum or _NO_CUSUM
-        if not _judge(v, fresh, ch.floor, independent, ch.history, ch.next, ch.spread, th.clear,
+        cusum = ch.cusum or NO_CUSUM
+        if not judge(v, fresh, ch.floor, independent, ch.history, ch.next, ch.spread, th.clear,
                       float(th.spreads), th.alert, th.danger, th.alert_low, th.danger_low,
                       ch.level, ch.on, ch.off, s.on_delay, s.off_delay, ch.cusum is not None,
                       th.reference, th.scale_up, th.scale_down, *cusum.arrays, t, s.latch,
                       ch.latched, ch.latched_test, level, latched):
             return []  # the usual window: no level moved
-        before = _reported(level, latched)
-        cause_before = _cause(level, latched, latched_test)
+        before = reported(level, latched)
+        cause_before = cause(level, latched, latched_test)
         after = ch.reported
         cause_after = ch.cause()
         alarms = []
@@ -793,34 +642,6 @@ class Detector:
             ch.latched[b, f] = max(ch.latched[b, f], min(int(Level.parse(a.level)), 2))
             test = (CUSUM_RISE if a.test == "cusum" else RISE) + (a.direction == "fall")
             ch.latched_test[b, f] = test
-
-
-def _allowed(v: np.ndarray, reference: np.ndarray, common: float) -> np.ndarray:
-    """``v`` with the share of its log ratios to ``reference`` that a load change of common
-    factor ``exp(common)`` can explain taken out: each is moved toward the reference by up
-    to ``|common|``, and by no more than puts it there.
-
-    A load change does not scale every band alike (a shaft's unbalance line does not follow
-    the torque, a resonance rung by the mesh follows it more than the median): over a change
-    of ``c`` in log, a healthy band moves by anything from 0 to about ``2c``, so that much of
-    its ratio is allowed it. At a steady load the allowance is nil and the features are
-    judged as they are; a defect moves some bands further than any load change would."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d = np.log(v / reference) - common
-        shrunk = np.sign(d) * np.maximum(np.abs(d) - abs(common), 0.0)
-        out = reference * np.exp(shrunk)
-    return np.where(np.isfinite(out) & (v > 0), out, v)
-
-
-def _common(v: np.ndarray, reference: np.ndarray) -> float:
-    """Log of the common factor of a window's features over their reference: the median of
-    their log ratios (0 when none is measured). A load change lifts or lowers the mesh and
-    everything it excites together; a tooth defect moves some bands and not others, which
-    the median of all of them does not follow."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        d = np.log(v / reference)
-    d = d[np.isfinite(d)]
-    return float(np.median(d)) if d.size else 0.0
 
 
 def _windows(batch) -> list[tuple[float, np.ndarray, np.ndarray, bool]]:

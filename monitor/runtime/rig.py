@@ -40,11 +40,11 @@ import numpy as np
 from drivers import Block, ChannelSpec
 from monitor import atomic
 from monitor.detection.detector import Detector, DetectorSettings
-from monitor.detection.detector import prepare as prepare_detector
 from monitor.detection.health import ChannelHealth, HealthSettings
 from monitor.detection.operating import OperatingState, operating_state
 from monitor.detection.profile import Profile, builtin_profile, load_profile
 from monitor.detection.thresholds import LimitSettings
+from monitor.detection.window_tests import prepare as prepare_detector
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.indicators import OrderFeatures
 from monitor.dsp.pipeline import ChannelPipeline
