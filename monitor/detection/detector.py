@@ -146,7 +146,7 @@ class _Channel:
                  floor: float, normalise: float = 0.0):
         self.name, self.bands, self.window, self.settings = name, tuple(bands), window, settings
         self.hop, self.floor, self.normalise = hop, floor, normalise
-        self.common = 0.0  # log of the last whole window's common factor (`_common`)
+        self.common = 0.0  # log of the last whole window's common factor (`common_factor`)
         self.hops_per_window = max(1, round(window / hop))
         n = len(self.bands)
         self.trailing = np.zeros((n, n), np.int64) if trailing is None else np.asarray(
@@ -293,12 +293,12 @@ class Detector:
             Feature values at or below it (half an ADC step: nothing measured) are no
             evidence of a fall: a sensor that goes dead is the health check's to report.
         normalise : float
-            Judge each window's features over their common factor (`_common`), up to this
-            far from 1 (log units; 0: not at all), less the allowance a load change of that
-            factor makes each band (`_allowed`): what a load the rig does not measure does
-            to every band is taken out, what a defect does to some bands and not others is
-            left. A common factor beyond it is no load change within an operating
-            bin (the bin would change), so no more than it is taken out.
+            Judge each window's features over their common factor
+            (`monitor.detection.common_factor`), up to this far from 1 (log units; 0: not at
+            all), less the allowance a load change of that factor makes each band: what a
+            load the rig does not measure does to every band is taken out, what a defect does
+            to some bands and not others is left. A common factor beyond it is no load change
+            within an operating bin (the bin would change), so no more than it is taken out.
         """
         if name in self._channels:
             raise ConfigError(f"channel {name!r} is already watched", key="channels")
