@@ -32,7 +32,7 @@ def test_the_fleet_command_shows_a_rig_through_a_router_until_sigterm(tmp_path):
 
         def shown():
             try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/fleet.json",
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/fleet",
                                             timeout=2) as reply:
                     rigs = json.load(reply)["rigs"]
             except (urllib.error.URLError, OSError):

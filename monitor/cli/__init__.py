@@ -13,7 +13,7 @@ from monitor.errors import GearwatchError
 
 #: Subcommand modules of this package, in the order ``--help`` lists them.
 COMMANDS = ("demo", "run", "replay", "trend", "model", "bench", "view", "dbc", "router",
-            "fleet")
+            "fleet", "console")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,4 +1,4 @@
-"""``gearwatch fleet``: every rig on a Zenoh network, in a live table and a web page."""
+"""``gearwatch fleet``: every rig on a Zenoh network, in a live table and the console's pages."""
 
 from __future__ import annotations
 
@@ -18,14 +18,15 @@ def add_parser(sub) -> None:
         description="Subscribe to gearwatch/** through a Zenoh router (or a rig's peer) and "
         "show every rig and channel: state, operating point, active alarms, lag and when it "
         "was last seen. Alarms a rig raised while the link was down are fetched from its "
-        "history when it is seen again; none is shown twice. The page is served on "
-        "127.0.0.1 only. Ctrl-C stops it.")
+        "history when it is seen again; none is shown twice. The pages of the console "
+        "(gearwatch console), without logins, are served on 127.0.0.1 only. Ctrl-C stops it.")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
                    help=f"router or peer to reach (repeatable; default {DEFAULT_CONNECT})")
     p.add_argument("--config", type=Path, metavar="FILE.json5",
                    help="Zenoh configuration to start from (TLS, login: see the README)")
     p.add_argument("--web", type=int, default=DEFAULT_WEB_PORT, metavar="PORT",
-                   help=f"port of the page on 127.0.0.1 (default {DEFAULT_WEB_PORT}; 0: none)")
+                   help=f"port of the console's pages on 127.0.0.1, view only (default "
+                        f"{DEFAULT_WEB_PORT}; 0: none)")
     p.add_argument("--no-table", action="store_true",
                    help="no terminal table (only the page)")
     p.add_argument("--poll", type=float, default=1.0, metavar="S",
@@ -54,10 +55,10 @@ def run(args) -> int:
     from rich.console import Console
     from rich.live import Live
 
+    from monitor.console.server import Console as WebConsole
     from monitor.fleet.state import Fleet
     from monitor.fleet.table import fleet_table
     from monitor.fleet.watch import Watcher
-    from monitor.fleet.web import FleetServer
 
     from .router import zenoh_error
 
@@ -75,10 +76,9 @@ def run(args) -> int:
     try:
         if args.web:
             try:
-                server = FleetServer(fleet, args.web).start()
-            except OSError as exc:
-                raise GearwatchError(f"--web {args.web}: cannot serve on 127.0.0.1: "
-                                     f"{exc.strerror}") from None
+                server = WebConsole(fleet, watcher.session, port=args.web).start()
+            except GearwatchError as exc:
+                raise GearwatchError(f"--web {args.web}: {exc}") from None
         console = Console()
         if server is not None:
             console.print(f"fleet page: {server.url}")

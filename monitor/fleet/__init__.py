@@ -4,5 +4,5 @@
 - `monitor.fleet.watch`: the Zenoh session that feeds it (``gearwatch/**``, liveliness, status
   queries, the catch-up from each rig's alarms queryable);
 - `monitor.fleet.table`: the live terminal table;
-- `monitor.fleet.web`: the page on 127.0.0.1, updated live by server-sent events.
+- the pages in the browser are the console's, `monitor.console`).
 """

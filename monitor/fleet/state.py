@@ -70,6 +70,9 @@ class Rig:
     since: float = 0.0  # Unix s: when it last appeared (alive) or vanished
     operating: dict | None = None
     channels: dict[str, dict] = field(default_factory=dict)  # channel -> its status entry
+    # channel -> band -> feature -> [alert, danger] limits, and the baseline they stand on
+    thresholds: dict[str, dict] = field(default_factory=dict)
+    baselines: dict[str, dict] = field(default_factory=dict)
     active: dict[tuple[str, str | None, str | None], dict] = field(default_factory=dict)
     seen: dict[str, Seen] = field(default_factory=dict)
     latest: dict[tuple[str, str | None, str | None], int] = field(default_factory=dict)
@@ -170,6 +173,8 @@ class Fleet:
         with self.lock:
             r = self._rig(status["rig"])
             r.channels = {ch: dict(st) for ch, st in (status.get("channels") or {}).items()}
+            r.thresholds = status.get("thresholds") or {}
+            r.baselines = status.get("baselines") or {}
             if status.get("operating") is not None:
                 r.operating = status["operating"]
             self._bump()
@@ -178,6 +183,15 @@ class Fleet:
         with self.lock:
             self._rig(rig).operating = point
             self._bump()
+
+    def detail(self, rig: str) -> dict[str, Any] | None:
+        """One rig as in `snapshot`, with its limits and baselines; None when never seen."""
+        with self.lock:
+            r = self.rigs.get(rig)
+            if r is None:
+                return None
+            return {**r.to_dict(self.clock()), "version": self.version,
+                    "thresholds": r.thresholds, "baselines": r.baselines}
 
     def snapshot(self) -> dict[str, Any]:
         """Every rig, sorted by name, as plain JSON data."""

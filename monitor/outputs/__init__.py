@@ -272,9 +272,10 @@ class Outputs:
         for out in self.outputs:
             self._guard(out, "publish_operating", point)
 
-    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
+    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray,
+                       reference: np.ndarray | None = None) -> None:
         for out in self.outputs:
-            self._guard(out, "set_thresholds", channel, alert, danger)
+            self._guard(out, "set_thresholds", channel, alert, danger, reference)
 
     def log_signal(self, channel: str, t0: float, fs: float, samples: np.ndarray) -> None:
         for out in self.outputs:

@@ -102,6 +102,8 @@ ACK_SPEC = {
     "feature": Field(
         (str, type(None)), default=None, choices=("peak", "p2p", "rms", None), doc="band feature"
     ),
+    "ref": Field((str, type(None)), default=None,
+                 doc="the sender's reference, echoed in the command's outcome"),
 }
 
 
@@ -112,6 +114,8 @@ LEARN_SPEC = {
     "channel": Field((str, type(None)), default=None, doc="channel name (None: every one)"),
     "bin": Field((str, type(None)), default=None, doc="bin label, e.g. '1115 rpm'"),
     "forget": Field(bool, default=False, doc="drop the baselines instead of learning"),
+    "ref": Field((str, type(None)), default=None,
+                 doc="the sender's reference, echoed in the command's outcome"),
 }
 
 
@@ -184,8 +188,10 @@ class Output(abc.ABC):
     def publish_operating(self, point: OperatingPoint) -> None:  # noqa: B027 (no-op default)
         """Send the rig's operating point (speed, load, bin), at most once per hop."""
 
-    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:  # noqa: B027 (no-op default)
-        """Record the limits now in force: ``(n_bands, 3)`` arrays, NaN where unmonitored.
+    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray,  # noqa: B027 (no-op default)
+                       reference: np.ndarray | None = None) -> None:
+        """Record the limits now in force: ``(n_bands, 3)`` arrays, NaN where unmonitored,
+        and the healthy level they stand on (the learned baseline or the model's level).
 
         Rows in band order, columns in `monitor.events.FEATURES` order, band-signal units.
         """

@@ -665,7 +665,8 @@ class RerunOutput(Output):
         )
 
     @_recorded
-    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
+    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray,
+                       reference: np.ndarray | None = None) -> None:
         self._flush_features(channel)
         names = band_names(len(alert) - 1)
         self._declare_bands(channel, names)

@@ -7,8 +7,9 @@ Keys, with ``<rig>`` the rig name:
   "p2p", "rms"}`` (``t`` in s of stream time, values in the band signal's units);
 - ``gearwatch/<rig>/operating`` — the rig's `OperatingPoint` as JSON, at most once per hop;
 - ``gearwatch/<rig>/status`` — queryable: ``{"rig", "uptime", "operating", "channels": {name:
-  state}, "thresholds": {name: {band: {feature: [alert, danger]}}}, ...}`` plus the daemon's
-  figures;
+  state}, "thresholds": {name: {band: {feature: [alert, danger]}}}, "baselines": {name: {band:
+  {feature: level}}}, ...}`` plus the daemon's figures (``baselines``: the healthy level the
+  limits stand on, learned or the model's);
 - ``gearwatch/<rig>/alarms`` — queryable: the journal's alarm history, oldest first. Selector
   parameters, separated by ``;`` as in every Zenoh selector: ``channel``; ``since`` (alarms
   whose seq is greater: what a receiver missed); ``limit`` (the last N, or with ``since`` the
@@ -22,6 +23,11 @@ Keys, with ``<rig>`` the rig name:
 - ``gearwatch/<rig>/learn/<operator>`` — subscriber: a JSON learn request (`LEARN_SPEC`:
   ``{"channel": "vs"}`` learns the bin the rig is in now, ``{"forget": true}`` drops every
   learned baseline) by ``<operator>``;
+- ``gearwatch/<rig>/commands`` — each command's outcome as it is carried out or refused
+  (`monitor.outputs.commands`: ``{"rig", "command", "by", "request", "outcome": "done" |
+  "refused", "detail", "wall_time"}``, the request with the ``ref`` its sender gave), after it
+  is written to the command log (``<output>-commands.jsonl`` in the state folder); and a
+  queryable of that log, oldest first (``limit``: the last N);
 - ``gearwatch/<rig>/alive`` — liveliness token while the monitor runs.
 
 By default the session is a peer on ``tcp/127.0.0.1:7447`` without multicast scouting: only
@@ -67,6 +73,7 @@ from monitor.schema import Field, check
 
 from .audit import Audit
 from .base import ACK_SPEC, LEARN_SPEC, Output, OutputContext, OutputError
+from .commands import CommandLog
 
 log = logging.getLogger(__name__)
 
@@ -286,6 +293,10 @@ class ZenohOutput(Output):
         self._entities: list = []
         self._states: dict[str, dict] = {}
         self._thresholds: dict[str, dict] = {}
+        self._baselines: dict[str, dict] = {}
+        self._outcome_pub: zenoh.Publisher | None = None
+        state = context.state_dir
+        self.commands = CommandLog(state / f"{name}-commands.jsonl" if state else None)
         self._operating: dict | None = None
         self._opened = 0.0
         self.audit = Audit(log)
@@ -412,9 +423,13 @@ class ZenohOutput(Output):
                 )
                 self._feature_pubs[ch] = s.declare_publisher(f"{p}/{ch}/features", encoding=_JSON)
             self._operating_pub = s.declare_publisher(f"{p}/operating", encoding=_JSON)
+            self._outcome_pub = s.declare_publisher(
+                f"{p}/commands", encoding=_JSON, reliability=zenoh.Reliability.RELIABLE,
+                congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             self._entities = [
                 s.declare_queryable(f"{p}/status", self._on_status),
                 s.declare_queryable(f"{p}/alarms", self._on_alarms),
+                s.declare_queryable(f"{p}/commands", self._on_commands),
                 s.declare_subscriber(f"{p}/ack/*", self._on_ack),
                 s.declare_subscriber(f"{p}/learn/*", self._on_learn),
                 s.liveliness().declare_token(f"{p}/alive"),
@@ -462,22 +477,23 @@ class ZenohOutput(Output):
     def publish_state(self, states: Sequence[ChannelState]) -> None:
         self._states = self._states | {s.channel: s.to_dict() for s in states}
 
-    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
-        table = {}
-        for band, a_row, d_row in zip(
-            band_names(len(alert) - 1),
-            np.asarray(alert).tolist(),
-            np.asarray(danger).tolist(),
+    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray,
+                       reference: np.ndarray | None = None) -> None:
+        alert, danger = np.asarray(alert), np.asarray(danger)
+        ref = np.full(alert.shape, np.nan) if reference is None else np.asarray(reference)
+        table, bases = {}, {}
+        for band, a_row, d_row, r_row in zip(
+            band_names(len(alert) - 1), alert.tolist(), danger.tolist(), ref.tolist(),
             strict=True,
         ):
-            limits = {
-                f: [a, d]
-                for f, a, d in zip(FEATURES, a_row, d_row, strict=True)
-                if math.isfinite(a) or math.isfinite(d)
-            }
-            if limits:
-                table[band] = limits
+            watched = [(f, a, d, r) for f, a, d, r in zip(FEATURES, a_row, d_row, r_row,
+                                                         strict=True)
+                       if math.isfinite(a) or math.isfinite(d)]
+            if watched:
+                table[band] = {f: [a, d] for f, a, d, _ in watched}
+                bases[band] = {f: r for f, _, _, r in watched if math.isfinite(r)}
         self._thresholds = self._thresholds | {channel: table}
+        self._baselines = self._baselines | {channel: bases}
 
     # -- callbacks (Zenoh threads) ----------------------------------------------------------
 
@@ -489,6 +505,7 @@ class ZenohOutput(Output):
             "operating": self._operating,
             "channels": {ch: dict(st) for ch, st in self._states.items()},
             "thresholds": self._thresholds,
+            "baselines": self._baselines,
         }
         extra = self.context.status() if self.context.status is not None else {}
         for key, value in extra.items():
@@ -548,72 +565,115 @@ class ZenohOutput(Output):
             return [a.to_dict() for a in history]
         self._answer(query, "alarms", answer)
 
+    def _on_commands(self, query: zenoh.Query) -> None:
+        def answer() -> list[dict]:
+            parameters = dict(query.parameters)
+            unknown = sorted(set(parameters) - {"limit"})
+            if unknown:
+                raise ValueError(f"unknown parameter {unknown[0]!r}: the parameter is limit")
+            limit = parameters.get("limit")
+            if limit is not None and not limit.isdigit():
+                raise ValueError(f"limit must be a whole number, got {limit!r}")
+            return self.commands.history(int(limit) if limit else None)
+        self._answer(query, "commands", answer)
+
+    def _outcome(self, sample: zenoh.Sample, request: dict, outcome: str, detail: str) -> None:
+        """Log a command's outcome and publish it (a refusal is audited as well)."""
+        key = str(sample.key_expr)
+        parts = key.split("/")
+        by = request.pop("by", parts[-1])
+        if outcome == "refused":
+            what = {"ack": "acknowledge"}.get(parts[-2], parts[-2])
+            self.audit.refused(by or _peer(sample), key, what, detail)
+        entry = {"rig": self.context.rig, "command": parts[-2], "by": by, "request": request,
+                 "outcome": outcome, "detail": " ".join(detail.split())[:300],
+                 "wall_time": time.time()}
+        self.commands.append(entry)
+        try:
+            self._outcome_pub.put(_json(entry))
+        except (zenoh.ZError, AttributeError) as exc:  # closing: the log has it
+            log.debug("Zenoh output %s: outcome not sent: %s", self.name, exc)
+
     def _on_trend(self, query: zenoh.Query) -> None:
         # a bad request, an unknown series, a store down: each a GearwatchError
         self._answer(query, "trend", lambda: self.context.trend(dict(query.parameters)))
 
-    def _command(self, sample: zenoh.Sample, what: str, spec: dict) -> dict | None:
-        """The validated request of a command put, with ``by`` its operator; None (and a
-        warning) when it names no operator or is not a valid request."""
+    def _command(self, sample: zenoh.Sample, spec: dict) -> tuple[dict | None, dict]:
+        """The validated request of a command put, with ``by`` its operator (None, its refusal
+        logged and published, when it names no operator or is not a valid request), and
+        ``{"ref": …}`` where the sender gave one."""
         key = str(sample.key_expr)
         operator = key.rpartition("/")[2]
+        try:
+            text = sample.payload.to_bytes().decode() or "{}"
+            raw = json.loads(text)
+        except ValueError as exc:
+            raw, error = {}, f"not JSON: {exc}"
+        else:
+            error = None
+        # the sender's reference, so that it learns of the refusal too
+        said = {"ref": raw.get("ref")} if isinstance(raw, dict) and isinstance(
+            raw.get("ref"), str) else {}
         # a put on a wildcard (ack/*) reaches this subscriber too: it names nobody
         if _NOT_AN_OPERATOR.search(operator) or (
             self.options["operators"] and operator not in self.options["operators"]
         ):
-            self.audit.refused(operator or _peer(sample), key, what, "not an operator")
-            return None
+            self._outcome(sample, {**said, "by": operator}, "refused", "not an operator")
+            return None, said
         try:
-            text = sample.payload.to_bytes().decode() or "{}"
-            request = check(json.loads(text), spec, file=key)
+            if error is not None:
+                raise ValueError(error)
+            request = check(raw, spec, file=key)
         except (ValueError, ConfigError) as exc:
-            self.audit.refused(operator, key, what, str(exc))
-            return None
-        return {**request, "by": operator}
+            self._outcome(sample, {**said, "by": operator}, "refused", str(exc))
+            return None, said
+        return {**request, "by": operator}, said
+
+    def _carry_out(self, sample: zenoh.Sample, spec: dict, handler, done) -> None:
+        """Validate a command, hand it to ``handler`` and publish the outcome (``done(result)``
+        says what was done)."""
+        request, said = self._command(sample, spec)
+        if request is None:
+            return
+        request.pop("ref")  # the sender's, for its outcome: none of the handler's business
+        shown = {k: v for k, v in request.items() if v not in (None, False)} | said
+        if handler is None:
+            self._outcome(sample, shown, "refused", "this monitor takes no such command")
+            return
+        try:
+            result = handler(dict(request))
+        except ConfigError as exc:  # an alarm, a bin or a channel the monitor does not have
+            self._outcome(sample, shown, "refused", str(exc))
+        except Exception as exc:  # noqa: BLE001 - one line: a peer may send it again and again
+            self._outcome(sample, shown, "refused", f"failed ({type(exc).__name__}: {exc})")
+        else:
+            self._outcome(sample, shown, "done", done(result))
 
     def _on_ack(self, sample: zenoh.Sample) -> None:
-        request = self._command(sample, "acknowledge", ACK_SPEC)
-        if request is None:
-            return
-        if self.context.on_ack is None:
-            log.warning(
-                "Zenoh output %s: acknowledge request %s but nobody handles it", self.name, request
-            )
-            return
-        try:
-            self.context.on_ack(request)
-        except ConfigError as exc:  # an alarm the monitor does not have
-            self.audit.refused(request["by"], str(sample.key_expr), "acknowledge", str(exc))
-        except Exception as exc:  # noqa: BLE001 - one line: a peer may send it again and again
-            self.audit.refused(request["by"], str(sample.key_expr), "acknowledge",
-                               f"failed ({type(exc).__name__}: {exc})")
+        def done(alarms) -> str:
+            n = len(alarms or ())
+            return f"{n} latched level{'s' * (n != 1)} released"
+        self._carry_out(sample, ACK_SPEC, self.context.on_ack, done)
 
     def _on_learn(self, sample: zenoh.Sample) -> None:
-        request = self._command(sample, "learn", LEARN_SPEC)
-        if request is None:
-            return
-        if self.context.on_learn is None:
-            log.warning("Zenoh output %s: learn request %s but nobody handles it", self.name,
-                        request)
-            return
-        try:
-            for line in self.context.on_learn(request):
-                log.info("learn request by %s: %s", request["by"], line)
-        except ConfigError as exc:  # a bin or channel the monitor does not have
-            self.audit.refused(request["by"], str(sample.key_expr), "learn", str(exc))
-        except Exception as exc:  # noqa: BLE001 - one line: a peer may send it again and again
-            self.audit.refused(request["by"], str(sample.key_expr), "learn",
-                               f"failed ({type(exc).__name__}: {exc})")
+        by = str(sample.key_expr).rpartition("/")[2]
+
+        def done(lines) -> str:
+            for line in lines or ():
+                log.info("learn request by %s: %s", by, line)
+            return "; ".join(lines or ())
+        self._carry_out(sample, LEARN_SPEC, self.context.on_learn, done)
 
     def close(self) -> None:
         if self.session is None:
             return
-        pubs = [*self._alarm_pubs.values(), *self._feature_pubs.values(), self._operating_pub]
+        pubs = [*self._alarm_pubs.values(), *self._feature_pubs.values(), self._operating_pub,
+                self._outcome_pub]
         for entity in [*self._entities, *pubs]:
             if entity is not None:
                 entity.undeclare()
         self._entities, self._alarm_pubs, self._feature_pubs = [], {}, {}
-        self._operating_pub = None
+        self._operating_pub = self._outcome_pub = None
         # closing the session is what lets the interpreter exit with callbacks declared
         self.session.close()
         self.session = None

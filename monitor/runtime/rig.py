@@ -512,7 +512,7 @@ class RigMonitor:
                 self.outputs.publish_operating(result.points[-1])
             if result.armed is not None:
                 self.outputs.set_thresholds(block.channel, result.armed.alert,
-                                            result.armed.danger)
+                                            result.armed.danger, result.armed.reference)
             if len(result.batch.t):
                 self.outputs.publish_features(block.channel, result.batch)
         self._write_state(state)  # outside the rig's lock

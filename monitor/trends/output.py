@@ -257,7 +257,8 @@ class TrendOutput(Output):
         for s in states:
             self._states[s.channel] = state_codes(s.level, s.health, s.mode)
 
-    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray) -> None:
+    def set_thresholds(self, channel: str, alert: np.ndarray, danger: np.ndarray,
+                       reference: np.ndarray | None = None) -> None:
         # rows bands, columns features -> the channel's columns: every band's peak, p2p, rms
         flat = [np.asarray(a, np.float32).T.reshape(-1) for a in (alert, danger)]
         self._hand(("limits", channel, limit_columns(len(alert)), self._stream.get(channel),

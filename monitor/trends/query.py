@@ -28,6 +28,9 @@ from .store import TrendError, TrendStore
 PARAMETERS = ("channel", "band", "feature", "from", "to", "level", "points")
 
 
+#: Most alarms a reply carries (the latest of the span).
+ALARMS = 1000
+
 #: Latest time a request may name, Unix s: the end of the year 9999.
 LATEST = 253402300799.0
 
@@ -148,13 +151,18 @@ def _numbers(a) -> list:
 
 def reply(store: TrendStore, rig: str, request: TrendRequest, now: float | None = None
           ) -> dict:
-    """The series and its limits as JSON-ready lists (NaN as None)."""
+    """The series, its limits and the channel's alarms over the span (at most `ALARMS`, the
+    latest) as JSON-ready lists (NaN as None)."""
     r = request
     trend = store.trend(rig, r.channel, r.column, r.start, r.end, r.level, now, r.points)
     t, alert, danger = (store.limits(rig, r.channel, r.column, r.start, r.end)
                         if r.band is not None else (np.empty(0),) * 3)
+    alarms = store.alarms(rig, r.channel, r.start, r.end)[-ALARMS:] if r.band is not None \
+        else []
     return {"rig": rig, "channel": r.channel, "band": r.band, "feature": r.feature,
             "from": r.start, "to": r.end, "level": trend.level.name, "step": trend.level.step,
             "t": trend.t.tolist(), "n": trend.n.tolist(), "min": _numbers(trend.min),
             "mean": _numbers(trend.mean), "max": _numbers(trend.max),
-            "limits": {"t": t.tolist(), "alert": _numbers(alert), "danger": _numbers(danger)}}
+            "limits": {"t": t.tolist(), "alert": _numbers(alert), "danger": _numbers(danger)},
+            "alarms": [{"t": ta, **{k: a.get(k) for k in ("id", "level", "band", "feature")}}
+                       for ta, a in alarms]}
