@@ -47,7 +47,7 @@ def chromium() -> str:
 
 def rig_toml(state: Path, router: str) -> str:
     """A simulated gear: healthy (learned from about 2 s on), then a 2 mm tip removal from
-    5 s; its alarms are latched until acknowledged."""
+    5 s to 8 s, healthy again to 12 s; its alarms are latched until acknowledged."""
     return f"""
 [rig]
 name = "{RIG}"
@@ -63,7 +63,7 @@ latch = true
 driver = "simulated"
 
 [sources.sim.options]
-schedule = [[0.0, "healthy"], [5.0, "tip_2mm"]]
+schedule = [[0.0, "healthy"], [5.0, "tip_2mm"], [8.0, "healthy"]]
 duration = 12.0
 realtime = true
 seed = 0

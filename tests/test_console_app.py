@@ -13,7 +13,7 @@ import urllib.request
 
 import pytest
 from alarms import make_alarm
-from console_lab import RIG, SCREENSHOTS, TIMEOUT_MS, YEAR, chromium, start_lab, stop_lab
+from console_lab import RIG, SCREENSHOTS, TIMEOUT_MS, YEAR, chromium, log_in, start_lab, stop_lab
 from test_daemon import wait_for
 
 
@@ -125,9 +125,13 @@ def test_the_history_pages_and_filters_the_rigs_alarms(lab, page):
     assert {a["rig"] for a in alarms} == {"rig-a", "rig-b", "rig-c"}
     times = [i["wall_time"] for i in every["items"]]
     assert times == sorted(times, reverse=True)
-    two = fetch(f"{lab.url}api/history?rig={RIG}&size=2&page=1")
-    assert two["pages"] >= 2 and len(two["items"]) == 2
-    assert all(i["rig"] == RIG for i in two["items"])
+    first, second = (fetch(f"{lab.url}api/history?rig={RIG}&size=2&page={n}") for n in (0, 1))
+    assert first["pages"] >= 2 and len(first["items"]) == 2
+    assert len(second["items"]) == min(2, first["total"] - 2)
+    pages = first["items"] + second["items"]
+    assert all(i["rig"] == RIG for i in pages)
+    assert len({i["id"] for i in pages}) == len(pages)  # no entry on two pages
+    assert pages[1]["wall_time"] >= pages[2]["wall_time"]
     with pytest.raises(urllib.error.HTTPError) as err:
         urllib.request.urlopen(f"{lab.url}api/history?level=worse", timeout=10)
     assert err.value.code == 400
@@ -145,3 +149,64 @@ def test_the_history_pages_and_filters_the_rigs_alarms(lab, page):
     page.click("#filters button[type=submit]")
     page.wait_for_function("document.body.dataset.loaded === '3'")
     page.screenshot(path=SCREENSHOTS / "alarms.png", full_page=True)
+
+
+def test_an_acknowledge_from_the_page_reaches_the_rig_its_journal_and_the_other_console(
+        lab, browser, page):
+    def latched():
+        return [a for ch in lab.fleets[0].detail(RIG)["channels"] for a in ch["active"]]
+
+    # the defect from 5 s to 8 s raised levels that stay latched after it, to the stream's end
+    assert wait_for(lambda: lab.fleets[0].rigs[RIG].channels["vs"].get("t", 0.0) >= 11.5, 60,
+                    lab.daemon)
+    assert latched(), "no latched alarm to acknowledge"
+    other = browser.new_context().new_page()  # the second console, logged in as nobody
+    other.set_default_timeout(TIMEOUT_MS)
+    try:
+        other.goto(lab.consoles[1].url)
+        other.wait_for_selector("body[data-ready='1']")
+        log_in(page, lab.url, "alice")
+        page.goto(f"{lab.url}rig/{RIG}")
+        first = page.locator("tr[data-alarm] button[data-cmd='ack-alarm']").first
+        alarm_id = page.locator("tr[data-alarm]").first.get_attribute("data-alarm")
+        clicked = time.monotonic()
+        first.click()
+        page.wait_for_selector("#feed .item[data-outcome='done']")
+        other.wait_for_selector("#feed .item[data-outcome='done']")
+        print(f"acknowledge of {alarm_id}: on the other console's page "
+              f"{1e3 * (time.monotonic() - clicked):.0f} ms after the click")
+        assert f"acknowledge {alarm_id} by alice: done" in other.inner_text("#feed")
+        assert [(a["id"], a["by"]) for a in lab.journal_acks()] == [(alarm_id, "alice")]
+        # the whole rig (its levels stay while the CUSUM still holds them raised)
+        page.click("button[data-cmd='ack-rig']")
+        page.wait_for_selector("#feed .item:has-text('acknowledge everything by alice: done')")
+        assert [(a["id"], a["by"]) for a in lab.journal_acks()] == [(alarm_id, "alice"),
+                                                                    (None, "alice")]
+
+        # an alarm the rig does not have: refused, and shown so
+        page.evaluate(f"command('{RIG}', 'ack', {{id: '{RIG}/vs/999999'}})")
+        page.wait_for_selector("#feed .item[data-outcome='refused']")
+        assert "no alarm 'rig-a/vs/999999'" in page.inner_text("#feed")
+
+        # forget the learned bins, confirmed in the dialog
+        page.once("dialog", lambda d: d.accept())
+        page.click("section[data-channel='vs'] button[data-cmd='forget']")
+        page.wait_for_selector("#feed .item:has-text('forgot 1 bin')")
+
+        # the history shows the commands with their operator and outcome
+        page.goto(f"{lab.url}alarms?rig={RIG}")
+        page.wait_for_function("document.body.dataset.loaded === '1'")
+        rows = page.locator("tr[data-kind='command']").evaluate_all(
+            "rs => rs.map(r => [r.dataset.outcome, r.cells[5].textContent])")
+        assert [o for o, _ in rows] == ["done", "refused", "done", "done"]
+        assert all(by.startswith("alice") for _, by in rows)
+        page.screenshot(path=SCREENSHOTS / "history-commands.png", full_page=True)
+    finally:
+        other.context.close()
+
+    # without a login the console gives no command
+    request = urllib.request.Request(f"{lab.url}api/command", method="POST",
+                                     data=json.dumps({"rig": RIG, "command": "ack"}).encode())
+    with pytest.raises(urllib.error.HTTPError) as err:
+        urllib.request.urlopen(request, timeout=10)
+    assert err.value.code == 401

@@ -48,7 +48,7 @@ class Collector(Output):
     def publish_operating(self, point) -> None:
         self.points.append(point)
 
-    def set_thresholds(self, channel, alert, danger) -> None:
+    def set_thresholds(self, channel, alert, danger, reference=None) -> None:
         self.limits.append((np.array(alert), np.array(danger)))
 
     def close(self) -> None:
