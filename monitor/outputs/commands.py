@@ -10,7 +10,8 @@ outcome a line, each written whole and synced before the outcome is published::
 holds the last `CommandLog.keep` outcomes in memory (what the ``commands`` queryable pages);
 once the file has twice that many lines it is rewritten with them (beside it, synced, renamed
 over it), so it stays bounded however long the rig runs. A file that cannot be written (a full
-disk) leaves the outcome in memory and logs one line: commands go on.
+disk) leaves the outcome in memory and logs one line: commands go on. A line a crash cut
+short is dropped when the log is opened.
 """
 
 from __future__ import annotations
@@ -49,12 +50,17 @@ class CommandLog:
         self._lines = 0
         self._failing = False
         if self.path is not None and self.path.exists():
+            torn = False
             for line in self.path.read_text(encoding="utf-8", errors="replace").splitlines():
                 try:
                     self._recent.append(json.loads(line))
                 except ValueError:  # a line a crash cut short: the ones before it stand
+                    torn = True
                     continue
                 self._lines += 1
+            if torn:  # cut out, so that the next line starts a line of its own
+                write_text(self.path, "".join(json.dumps(o) + "\n" for o in self._recent))
+                self._lines = len(self._recent)
 
     def append(self, outcome: dict) -> None:
         """Record ``outcome`` (on disk first, where there is a file)."""
