@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass
 import psutil
 
 #: suite name -> module in this package
-SUITES = ("dsp", "model", "drivers", "daemon", "trends", "scale")
+SUITES = ("dsp", "model", "drivers", "daemon", "trends", "scale", "console")
 
 
 @dataclass

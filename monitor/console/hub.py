@@ -184,7 +184,11 @@ class Hub:
         with self.lock:
             self._awaited[ref] = answered
         try:
-            (session or self.session).put(f"{PREFIX}/{rig}/{key}/{operator}", json.dumps(body))
+            # ahead of the features that fill the links, as the rigs send their alarms
+            (session or self.session).put(
+                f"{PREFIX}/{rig}/{key}/{operator}", json.dumps(body),
+                priority=zenoh.Priority.INTERACTIVE_HIGH,
+                congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             sent = time.time()
             if answered.wait(self.timeout):
                 with self.lock:
