@@ -118,8 +118,9 @@ def test_with_operator_sessions_a_router_lets_through_the_commands_of_the_operat
             opener = urllib.request.build_opener(urllib.request.HTTPCookieProcessor())
 
             def post(path: str, body: dict, opener=opener):
-                request = urllib.request.Request(url + path, data=json.dumps(body).encode(),
-                                                 method="POST")
+                request = urllib.request.Request(
+                    url + path, data=json.dumps(body).encode(), method="POST",
+                    headers={"Content-Type": "application/json"})
                 with opener.open(request, timeout=10) as reply:
                     return json.load(reply)
 

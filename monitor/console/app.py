@@ -55,6 +55,12 @@ def _page(name: str):
     return page
 
 
+def _json_body(request: Request) -> bool:
+    """Whether a post says it carries JSON: what a form of another site cannot send without
+    the browser asking this server first (which it does not allow)."""
+    return request.headers.get("content-type", "").split(";")[0].strip() == "application/json"
+
+
 def _time(value: str | None, name: str) -> float | None:
     if not value:
         return None
@@ -141,6 +147,8 @@ def console_app(hub: Hub, logins: Logins | None = None, secure: bool = False,
         if logins is None:
             return _error("this console has no users: it only shows (start it with --users)",
                           403)
+        if not _json_body(request):
+            return _error("a login is posted as application/json", 415)
         try:
             form = orjson.loads(await request.body())
             user, password = str(form["user"]), str(form["password"])
@@ -173,6 +181,8 @@ def console_app(hub: Hub, logins: Logins | None = None, secure: bool = False,
         login = login_of(request)
         if login is None:
             return _error("log in to give commands", 401)
+        if not _json_body(request):
+            return _error("a command is posted as application/json", 415)
         try:
             body = orjson.loads(await request.body())
             rig, kind = body.pop("rig"), body.pop("command")

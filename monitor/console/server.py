@@ -46,6 +46,7 @@ class ConsoleServer:
         try:
             self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             self._socket.bind((host, port))
+            self._socket.listen(128)  # connections wait from now on, before uvicorn serves
         except OSError as exc:
             self._socket.close()
             raise GearwatchError(f"cannot serve the console on {host}:{port}: "
