@@ -103,7 +103,7 @@ def test_an_unknown_suite_is_a_one_line_error():
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         "gearwatch: error: unknown bench suite 'nosuch'; choose from dsp, model, drivers, "
-        "daemon, trends, scale"
+        "daemon, trends, scale, console"
     ]
 
 

@@ -37,7 +37,7 @@ def test_user_mistakes_are_one_line():
     assert proc.returncode == 2
     assert proc.stderr.strip() == ("gearwatch: error: unknown bench suite 'nosuchsuite'; "
                                    "choose from dsp, model, drivers, daemon, trends, "
-                                   "scale")
+                                   "scale, console")
 
 
 def _parsers(parser, prefix=("gearwatch",)):
