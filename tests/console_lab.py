@@ -13,23 +13,21 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import pytest
 from alarms import make_alarm
 from test_daemon import wait_for
 from test_fleet_watch import start_router, stop
 
+from monitor.bench.console import year_of_history
 from monitor.console.server import Console
 from monitor.console.users import Logins, hash_password, load_users
 from monitor.fleet.state import Fleet
 from monitor.fleet.watch import Watcher, client_config
 from monitor.outputs import Journal, Outputs
 from monitor.runtime.demo import free_port
-from monitor.trends.records import band_columns
 from monitor.trends.sqlite import SqliteStore
 
 RIG = "rig-a"
-YEAR = 365 * 86400.0
 BANDS = ("d1", "d2", "d3", "d4", "d5", "d6", "a6")
 PASSWORDS = {"alice": "alice-secret", "bob": "bob-secret"}
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "docs" / "_static" / "console"
@@ -82,24 +80,9 @@ listen = []
 
 
 def write_year(path: Path, now: float) -> int:
-    """A year of hourly aggregates of channel ``vs`` up to an hour ago, and its last 30 days
-    by the minute too (as the store's rollup would have kept them): a slow rise of every band
-    with a daily swing. Returns the hourly buckets written."""
-    columns = band_columns(list(BANDS))
-    start = np.floor((now - YEAR) / 3600.0) * 3600.0
-
-    def buckets(step: float, first: float) -> tuple[np.ndarray, ...]:
-        t = np.arange(first, now - 3600.0, step)
-        mean = (1.0 + 0.3 * (t - start) / YEAR + 0.05 * np.sin(2 * np.pi * t / 86400.0))
-        mean = mean[:, None] * np.ones(len(columns))
-        return (t, np.full(len(t), int(step * 10)), 0.9 * mean, mean, 1.1 * mean,
-                np.zeros((len(t), 3), np.int64))
-
-    hours = buckets(3600.0, start)
+    """A year of channel ``vs``'s history in a SQLite store (`year_of_history`)."""
     with SqliteStore(path) as store:
-        store.put_buckets(RIG, "vs", columns, "1h", hours)
-        store.put_buckets(RIG, "vs", columns, "1m", buckets(60.0, now - 30 * 86400.0))
-    return len(hours[0])
+        return year_of_history(store, RIG, "vs", list(BANDS), now)
 
 
 @dataclass

@@ -13,8 +13,10 @@ import urllib.request
 
 import pytest
 from alarms import make_alarm
-from console_lab import RIG, SCREENSHOTS, TIMEOUT_MS, YEAR, chromium, log_in, start_lab, stop_lab
+from console_lab import RIG, SCREENSHOTS, TIMEOUT_MS, chromium, log_in, start_lab, stop_lab
 from test_daemon import wait_for
+
+from monitor.bench.console import YEAR
 
 
 @pytest.fixture(scope="module")

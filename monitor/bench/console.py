@@ -158,8 +158,8 @@ class _Rigs:
 def _console(endpoint: str, port: int, users: Path | None, log: Path) -> subprocess.Popen:
     args = [sys.executable, "-m", "monitor", "console", "--connect", endpoint, "--port",
             str(port)] + (["--users", str(users)] if users else [])
-    proc = subprocess.Popen(args, stdout=log.open("w"), stderr=subprocess.STDOUT)
-    return proc
+    with log.open("w") as out:  # the console's own copy stays open
+        return subprocess.Popen(args, stdout=out, stderr=subprocess.STDOUT)
 
 
 def _wait_http(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> None:

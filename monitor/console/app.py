@@ -110,6 +110,8 @@ def console_app(hub: Hub, logins: Logins | None = None, secure: bool = False,
                       "level": p.get("level"), "points": p.get("points", "1000")}
         try:
             body = await run_in_threadpool(hub.trend, request.path_params["rig"], parameters)
+        except ValueError as exc:
+            return _error(str(exc))
         except QueryError as exc:
             return _error(str(exc), 502)
         return Response(body, media_type="application/json",
@@ -194,6 +196,8 @@ def console_app(hub: Hub, logins: Logins | None = None, secure: bool = False,
                                               login.session)
         except (ValueError, KeyError, TypeError, AttributeError) as exc:
             return _error(f"not a command: {exc}")
+        except QueryError as exc:
+            return _error(str(exc), 502)
         return _json(outcome)
 
     async def events(request: Request) -> EventSourceResponse:

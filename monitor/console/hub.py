@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import secrets
 import threading
 import time
@@ -38,6 +39,8 @@ COMMANDS = {"ack": ("ack", {}), "learn": ("learn", {}), "forget": ("learn", {"fo
 FIELDS = {"ack": ("id", "channel", "band", "feature"), "learn": ("channel", "bin"),
           "forget": ("channel", "bin")}
 OUTCOMES_KEPT = 200
+_NOT_IN_A_KEY = re.compile(r"[/*$?#\s]")
+_NOT_IN_A_VALUE = re.compile(r"[;=?#*]")
 
 
 class QueryError(Exception):
@@ -92,7 +95,12 @@ class Hub:
         return ok
 
     def trend(self, rig: str, parameters: dict[str, str]) -> bytes:
-        """The trend queryable's reply for one series, as the rig sent it (JSON)."""
+        """The trend queryable's reply for one series, as the rig sent it (JSON); ValueError
+        for a name or value that would change the selector."""
+        _name(rig, "rig")
+        for key, value in parameters.items():
+            if value and _NOT_IN_A_VALUE.search(value):
+                raise ValueError(f"{key} cannot hold ';', '=', '?', '#' or '*': {value[:40]!r}")
         selector = f"{PREFIX}/{rig}/trend?" + ";".join(f"{k}={v}" for k, v in
                                                        parameters.items() if v)
         return self.replies(selector, one=True)[0]
@@ -106,7 +114,9 @@ class Hub:
         ``level`` keeps alarms of that level and leaves out the commands; ``start`` and
         ``end`` (Unix s) bound the time they were raised or given.
         """
-        where = rig or "*"
+        if channel is not None:
+            _name(channel, "channel")
+        where = _name(rig, "rig") if rig else "*"
         selector = f"{PREFIX}/{where}/alarms" + (f"?channel={channel}" if channel else "")
         items = [{"kind": "alarm", **a} for p in self.replies(selector, one=rig is not None)
                  for a in orjson.loads(p)]
@@ -174,6 +184,7 @@ class Hub:
         ``session``: the operator's own Zenoh session (logged in as them), else the console's.
         """
         key, fixed = COMMANDS[command]
+        _name(rig, "rig")
         unknown = sorted(set(request) - set(FIELDS[command]))
         if unknown:
             raise ValueError(f"{command} takes {', '.join(FIELDS[command])}; "
@@ -185,11 +196,14 @@ class Hub:
             self._awaited[ref] = answered
         try:
             # ahead of the features that fill the links, as the rigs send their alarms
-            (session or self.session).put(
-                f"{PREFIX}/{rig}/{key}/{operator}", json.dumps(body),
-                priority=zenoh.Priority.INTERACTIVE_HIGH,
-                congestion_control=zenoh.CongestionControl.BLOCK, express=True)
             sent = time.time()
+            try:
+                (session or self.session).put(
+                    f"{PREFIX}/{rig}/{key}/{operator}", json.dumps(body),
+                    priority=zenoh.Priority.INTERACTIVE_HIGH,
+                    congestion_control=zenoh.CongestionControl.BLOCK, express=True)
+            except zenoh.ZError as exc:
+                raise QueryError(f"the command was not sent: {exc}") from None
             if answered.wait(self.timeout):
                 with self.lock:
                     return self._answers.pop(ref)
@@ -230,6 +244,14 @@ class Hub:
         for entry in entries:
             entry.subscriber.undeclare()
         self._subscriber.undeclare()
+
+
+def _name(text: str, what: str) -> str:
+    """``text`` where it can be part of a Zenoh key; ValueError naming ``what`` otherwise."""
+    if not text or _NOT_IN_A_KEY.search(text):
+        raise ValueError(f"{what} {text[:40]!r} cannot be part of a Zenoh key (no '/', '*', "
+                         "'$', '?', '#' or spaces)")
+    return text
 
 
 def _error_text(payload: bytes) -> str:

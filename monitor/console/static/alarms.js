@@ -54,4 +54,4 @@ async function show() {
 form.addEventListener("submit", e => { e.preventDefault(); page = 0; show(); });
 document.getElementById("prev").addEventListener("click", () => { if (page > 0) { page--; show(); } });
 document.getElementById("next").addEventListener("click", () => { if (page + 1 < pages) { page++; show(); } });
-header("alarms").then(() => { live("?view=commands", {command: () => show()}); show(); });
+header().then(() => { live("?view=commands", {command: () => show()}); show(); });

@@ -88,7 +88,7 @@ async function command(rig, kind, fields) {
   }
 }
 
-async function header(active) {
+async function header() {
   const nav = el("header", {},
     el("a", {class: "brand", href: "/"}, "gearwatch console"),
     el("a", {href: "/"}, "hall"), el("a", {href: "/alarms"}, "alarm history"),

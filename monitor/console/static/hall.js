@@ -32,4 +32,4 @@ function renderHall(fleet) {
   document.body.dataset.version = fleet.version;
 }
 
-header("hall").then(() => live("", {fleet: renderHall}));
+header().then(() => live("", {fleet: renderHall}));

@@ -1,7 +1,7 @@
 // the login form: the console's users file decides, the cookie carries the login
 "use strict";
 
-header("login");
+header();
 document.getElementById("login").addEventListener("submit", async e => {
   e.preventDefault();
   const error = document.getElementById("error");

@@ -98,4 +98,4 @@ document.title = "gearwatch console: " + RIG;
 document.getElementById("rigbar").append(
   el("button", {class: "cmd", "data-cmd": "ack-rig", onclick: () => command(RIG, "ack", {})}, "acknowledge every alarm of the rig"),
   el("a", {href: "/alarms?rig=" + encodeURIComponent(RIG)}, "alarm history"));
-header("rig").then(() => live("?rig=" + encodeURIComponent(RIG), {rig: renderRig}));
+header().then(() => live("?rig=" + encodeURIComponent(RIG), {rig: renderRig}));

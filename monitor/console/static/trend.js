@@ -105,4 +105,4 @@ function toolbar() {
 
 document.getElementById("title").textContent = `${RIG} · ${CHANNEL}`;
 toolbar();
-header("trend").then(() => { live("?view=commands", {}); load(); });
+header().then(() => { live("?view=commands", {}); load(); });
