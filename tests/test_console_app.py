@@ -62,7 +62,12 @@ def test_the_hall_shows_every_rig_coloured_by_its_worst_state_and_follows_it_liv
     page.wait_for_selector(".tile[data-rig='rig-c'][data-state='danger']")
     tile = page.locator(".tile[data-rig='rig-c']")
     assert "d3 rms danger" in tile.inner_text()
-    assert page.locator(".tile[data-rig='rig-a']").get_attribute("data-seen") == "alive"
+    rig_a = page.locator(".tile[data-rig='rig-a']")
+    assert rig_a.get_attribute("data-seen") == "alive"
+    # what the fleet's table showed: operating point, and per channel state, mode, health, lag
+    page.wait_for_selector(".tile[data-rig='rig-a'] .line:has-text('lag ')")
+    assert "1487 rpm" in rig_a.inner_text()
+    assert "vs · " in rig_a.inner_text() and " · ok · " in rig_a.inner_text()
     # only the page's event stream can bring this
     lab.rigs[0].publish_alarm(make_alarm(0, rig="rig-b", id="rig-b/vs/0", level="alert",
                                          wall_time=time.time()))

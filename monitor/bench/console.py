@@ -36,9 +36,11 @@ from pathlib import Path
 import numpy as np
 import psutil
 import zenoh
+from playwright.sync_api import sync_playwright
 
 from monitor.bench import Result
 from monitor.cli.router import router_config
+from monitor.console.users import hash_password
 from monitor.dsp.bands import band_table
 from monitor.dsp.features import FeatureBatch
 from monitor.errors import GearwatchError
@@ -46,6 +48,7 @@ from monitor.events import Alarm, ChannelState
 from monitor.outputs import Journal, Outputs
 from monitor.runtime.demo import free_port
 from monitor.trends.records import band_columns
+from monitor.trends.sqlite import SqliteStore
 
 SUITE = "console"
 RIGS = 50
@@ -179,11 +182,6 @@ def _wait_http(url: str, proc: subprocess.Popen, timeout: float = 60.0) -> None:
 
 def measure(folder: Path, rigs: int = RIGS, cpu_seconds: float = CPU_SECONDS) -> Figures:
     """Every figure of the suite, on ``rigs`` rigs (see the module)."""
-    from playwright.sync_api import sync_playwright
-
-    from monitor.console.users import hash_password
-    from monitor.trends.sqlite import SqliteStore
-
     browser_path = chromium()
     figures = Figures()
     endpoint = f"tcp/127.0.0.1:{free_port()}"

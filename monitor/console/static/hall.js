@@ -22,7 +22,7 @@ function renderHall(fleet) {
     tile.dataset.rig = rig.rig; tile.dataset.state = state; tile.dataset.seen = seen;
     for (const ch of rig.channels) {
       active += ch.active.length;
-      tile.append(el("div", {class: "line", title: ch.note || ""}, channelLine(ch)));
+      tile.append(el("div", {class: "line wrap", title: ch.note || ""}, channelLine(ch)));
       for (const a of ch.active) tile.append(el("div", {class: "line"}, "▲ " + ch.channel + " " + a.text));
     }
     tiles.append(tile);
