@@ -199,13 +199,16 @@ def test_an_acknowledge_from_the_page_reaches_the_rig_its_journal_and_the_other_
         page.once("dialog", lambda d: d.accept())
         page.click("section[data-channel='vs'] button[data-cmd='forget']")
         page.wait_for_selector("#feed .item:has-text('forgot 1 bin')")
+        # and learn the bin the rig is in again
+        page.click("section[data-channel='vs'] button[data-cmd='learn']")
+        page.wait_for_selector("#feed .item:has-text('learn vs by alice: done (vs: ')")
 
         # the history shows the commands with their operator and outcome
         page.goto(f"{lab.url}alarms?rig={RIG}")
         page.wait_for_function("document.body.dataset.loaded === '1'")
         rows = page.locator("tr[data-kind='command']").evaluate_all(
             "rs => rs.map(r => [r.dataset.outcome, r.cells[5].textContent])")
-        assert [o for o, _ in rows] == ["done", "refused", "done", "done"]
+        assert [o for o, _ in rows] == ["done", "done", "refused", "done", "done"]
         assert all(by.startswith("alice") for _, by in rows)
         page.screenshot(path=SCREENSHOTS / "history-commands.png", full_page=True)
     finally:
