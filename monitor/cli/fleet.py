@@ -15,7 +15,7 @@ DEFAULT_WEB_PORT = 8470
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "fleet", help="watch every rig of a Zenoh network: a live table and a web page",
-        description="Subscribe to gearwatch/** through a Zenoh router (or a rig's peer) and "
+        description="Subscribe to the rigs' alarms through a Zenoh router (or a rig's peer) and "
         "show every rig and channel: state, operating point, active alarms, lag and when it "
         "was last seen. Alarms a rig raised while the link was down are fetched from its "
         "history when it is seen again; none is shown twice. The pages of the console "

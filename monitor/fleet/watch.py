@@ -1,8 +1,9 @@
-"""The fleet view's Zenoh session: everything under ``gearwatch/**`` into a `Fleet`.
+"""The fleet view's Zenoh session: the rigs' alarms, operating points and states into a
+`Fleet`.
 
-- one subscriber on ``gearwatch/**`` takes each rig's alarms (``<rig>/<channel>/alarm``), its
-  operating point (``<rig>/operating``) and its features (``<rig>/<channel>/features``: they
-  only say the channel is alive, the table shows levels);
+- subscribers take each rig's alarms (``gearwatch/*/*/alarm``) and its operating point
+  (``gearwatch/*/operating``); not its features, which every channel sends every hop and the
+  fleet has no use for (a console subscribes to one rig's while a page shows them);
 - a liveliness subscriber on ``gearwatch/*/alive`` (with history) tells when a rig appears and
   vanishes; each time one appears (at start, after its restart, after a router or link
   outage) the fleet asks its ``alarms`` queryable for what came after the last seq it has of
@@ -64,7 +65,8 @@ class Watcher:
         self.session = zenoh.open(config)
         try:
             self._entities = [
-                self.session.declare_subscriber(f"{PREFIX}/**", self._on_sample),
+                self.session.declare_subscriber(f"{PREFIX}/*/*/alarm", self._on_sample),
+                self.session.declare_subscriber(f"{PREFIX}/*/operating", self._on_sample),
                 self.session.liveliness().declare_subscriber(
                     f"{PREFIX}/*/alive", self._on_alive, history=True),
             ]
