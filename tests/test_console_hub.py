@@ -109,3 +109,14 @@ def test_a_command_names_its_operator_and_a_rig_away_leaves_it_unanswered(net):
     rigs["rig-2"].close()
     away = hub.command("rig-2", "ack", {}, "bob")
     assert away["outcome"] == "unanswered" and "no answer from rig-2" in away["detail"]
+
+
+def test_a_name_that_would_widen_a_key_is_refused(net):
+    hub, _, _ = net
+    for bad in ("*", "paper/vs", "pa per", "**"):
+        with pytest.raises(ValueError, match="cannot be part of a Zenoh key"):
+            hub.watch_features(bad)
+        with pytest.raises(ValueError, match="cannot be part of a Zenoh key"):
+            hub.history(bad)
+    with pytest.raises(ValueError, match="band cannot hold"):
+        hub.trend("paper", {"channel": "vs", "band": "d2;level=raw"})

@@ -31,7 +31,7 @@ from starlette.responses import FileResponse, Response
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
-from .hub import COMMANDS, Hub, QueryError
+from .hub import COMMANDS, Hub, QueryError, key_part
 from .users import Logins
 
 STATIC = Path(__file__).parent / "static"
@@ -200,9 +200,14 @@ def console_app(hub: Hub, logins: Logins | None = None, secure: bool = False,
             return _error(str(exc), 502)
         return _json(outcome)
 
-    async def events(request: Request) -> EventSourceResponse:
+    async def events(request: Request) -> Response:
         rig_name = request.query_params.get("rig")
         only_commands = request.query_params.get("view") == "commands"
+        if rig_name:
+            try:
+                key_part(rig_name, "rig")
+            except ValueError as exc:
+                return _error(str(exc))
 
         async def stream():
             sent, heard = -1, hub.recent(0)[0]

@@ -97,7 +97,7 @@ class Hub:
     def trend(self, rig: str, parameters: dict[str, str]) -> bytes:
         """The trend queryable's reply for one series, as the rig sent it (JSON); ValueError
         for a name or value that would change the selector."""
-        _name(rig, "rig")
+        key_part(rig, "rig")
         for key, value in parameters.items():
             if value and _NOT_IN_A_VALUE.search(value):
                 raise ValueError(f"{key} cannot hold ';', '=', '?', '#' or '*': {value[:40]!r}")
@@ -115,8 +115,8 @@ class Hub:
         ``end`` (Unix s) bound the time they were raised or given.
         """
         if channel is not None:
-            _name(channel, "channel")
-        where = _name(rig, "rig") if rig else "*"
+            key_part(channel, "channel")
+        where = key_part(rig, "rig") if rig else "*"
         selector = f"{PREFIX}/{where}/alarms" + (f"?channel={channel}" if channel else "")
         items = [{"kind": "alarm", **a} for p in self.replies(selector, one=rig is not None)
                  for a in orjson.loads(p)]
@@ -137,7 +137,9 @@ class Hub:
     # -- live features of the rigs with a page open ---------------------------------------
 
     def watch_features(self, rig: str) -> None:
-        """A page of ``rig`` opened: subscribe to its features (once for every page)."""
+        """A page of ``rig`` opened: subscribe to its features (once for every page);
+        ValueError for a name that is no rig's (a wildcard would bring every rig's)."""
+        key_part(rig, "rig")
         with self.lock:
             entry = self._features.get(rig)
             if entry is not None:
@@ -184,7 +186,7 @@ class Hub:
         ``session``: the operator's own Zenoh session (logged in as them), else the console's.
         """
         key, fixed = COMMANDS[command]
-        _name(rig, "rig")
+        key_part(rig, "rig")
         unknown = sorted(set(request) - set(FIELDS[command]))
         if unknown:
             raise ValueError(f"{command} takes {', '.join(FIELDS[command])}; "
@@ -246,7 +248,7 @@ class Hub:
         self._subscriber.undeclare()
 
 
-def _name(text: str, what: str) -> str:
+def key_part(text: str, what: str) -> str:
     """``text`` where it can be part of a Zenoh key; ValueError naming ``what`` otherwise."""
     if not text or _NOT_IN_A_KEY.search(text):
         raise ValueError(f"{what} {text[:40]!r} cannot be part of a Zenoh key (no '/', '*', "
