@@ -39,6 +39,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("monitor.outputs.*",),
     ("monitor.runtime.*",),
     ("monitor.fleet.*",),
+    # the operator's console in the browser: the fleet's state on pages, commands from them
+    ("monitor.console.*",),
     ("monitor.bench.*",),
     ("monitor.cli.*", "monitor.__main__"),
 )

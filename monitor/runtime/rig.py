@@ -564,7 +564,8 @@ class RigMonitor:
             if result.points:
                 self.outputs.publish_operating(result.points[-1])
             if result.armed is not None:
-                self.outputs.set_thresholds(channel, result.armed.alert, result.armed.danger)
+                self.outputs.set_thresholds(channel, result.armed.alert, result.armed.danger,
+                                            result.armed.reference)
             if len(result.batch.t):
                 self.outputs.publish_features(channel, result.batch)
         self._write_state(state)  # outside the rig's lock
