@@ -35,7 +35,7 @@ def add_parser(sub) -> None:
     p.add_argument("--port", type=int, default=DEFAULT_PORT,
                    help=f"port to serve on (default {DEFAULT_PORT})")
     p.add_argument("--users", type=Path, metavar="FILE.toml",
-                   help="who may log in and give commands (see docs/console.md); without it "
+                   help="who may log in and give commands (see docs/guide/console.md); without it "
                         "the console only shows")
     p.add_argument("--operator-sessions", action="store_true",
                    help="open a Zenoh session for each login, as its operator with the "
@@ -77,7 +77,8 @@ def _check(args) -> None:
             raise GearwatchError(f"{option} {path}: no such file")
     if not loopback(args.host) and (args.tls_cert is None or args.users is None):
         raise GearwatchError(f"--host {args.host} serves beyond this machine: give --tls-cert "
-                             "and --tls-key (HTTPS) and --users (logins), see docs/console.md")
+                             "and --tls-key (HTTPS) and --users (logins), see "
+                             "docs/guide/console.md")
     if args.operator_sessions and args.users is None:
         raise GearwatchError("--operator-sessions needs --users (the operators who log in)")
 
