@@ -186,7 +186,8 @@ def measure(folder: Path, rigs: int = RIGS, cpu_seconds: float = CPU_SECONDS) ->
     figures = Figures()
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     users = folder / "users.toml"
-    users.write_text(f'[users.alice]\npassword = "{hash_password(PASSWORD)}"\n')
+    users.write_text(f'[users.alice]\npassword = "{hash_password(PASSWORD)}"\n',
+                     encoding="utf-8")
     bands = [b.name for b in band_table(25_600.0, 6)]
     with ExitStack() as stack:
         router = zenoh.open(router_config([endpoint]))

@@ -13,6 +13,7 @@ from pathlib import Path
 import uvicorn
 
 from monitor.errors import GearwatchError
+from monitor.net import port_check_option
 
 
 def loopback(host: str) -> bool:
@@ -44,7 +45,8 @@ class ConsoleServer:
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
         self._socket = socket.socket(family, socket.SOCK_STREAM)
         try:
-            self._socket.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            # as every server here: a port in TIME_WAIT is free, a listening one is not
+            self._socket.setsockopt(socket.SOL_SOCKET, port_check_option(), 1)
             self._socket.bind((host, port))
             self._socket.listen(128)  # connections wait from now on, before uvicorn serves
         except OSError as exc:

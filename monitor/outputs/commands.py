@@ -23,13 +23,13 @@ import threading
 from collections import deque
 from pathlib import Path
 
-from monitor.atomic import write_text
+from monitor import atomic, portable
 
 log = logging.getLogger(__name__)
 
 OUTCOMES = ("done", "refused")
 # binary on Windows too, where os.open's default text mode would turn the newlines
-_APPEND = os.O_WRONLY | os.O_APPEND | os.O_CREAT | getattr(os, "O_BINARY", 0)
+_APPEND = os.O_WRONLY | os.O_APPEND | os.O_CREAT
 
 
 class CommandLog:
@@ -59,7 +59,8 @@ class CommandLog:
                     continue
                 self._lines += 1
             if torn:  # cut out, so that the next line starts a line of its own
-                write_text(self.path, "".join(json.dumps(o) + "\n" for o in self._recent))
+                atomic.write_text(self.path,
+                                  "".join(json.dumps(o) + "\n" for o in self._recent))
                 self._lines = len(self._recent)
 
     def append(self, outcome: dict) -> None:
@@ -70,10 +71,11 @@ class CommandLog:
                 return
             try:
                 if self._lines >= 2 * self.keep:
-                    write_text(self.path, "".join(json.dumps(o) + "\n" for o in self._recent))
+                    atomic.write_text(self.path,
+                                      "".join(json.dumps(o) + "\n" for o in self._recent))
                     self._lines = len(self._recent)
                 else:
-                    fd = os.open(self.path, _APPEND, 0o600)
+                    fd = os.open(self.path, _APPEND | portable.BINARY, 0o600)
                     try:
                         os.write(fd, (json.dumps(outcome) + "\n").encode())
                         os.fsync(fd)
