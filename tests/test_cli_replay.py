@@ -9,13 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import scipy.io.wavfile
+from notices import errors
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
 
 
 def gearwatch(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "monitor", *args], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "monitor", *args], capture_output=True,
                           text=True, timeout=300)
+    proc.stderr = errors(proc.stderr)  # the same on a machine's first run as on later ones
+    return proc
 
 
 def vibration() -> tuple[np.ndarray, float]:

@@ -8,6 +8,8 @@ import re
 import subprocess
 import sys
 
+from notices import errors
+
 
 def test_demo_raises_alarms_and_writes_a_recording(tmp_path):
     out = tmp_path / "demo"
@@ -89,7 +91,8 @@ def test_a_duration_too_short_is_a_one_line_error(tmp_path):
                                str(tmp_path / "demo"), "--duration", value],
                               capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2
-        assert proc.stderr == ("gearwatch: error: key '--duration': expected at least 3 s of "
+        assert errors(proc.stderr) == ("gearwatch: error: key '--duration': expected at least "
+                                       "3 s of "
                                f"simulated rig (a baseline, then two defects), got {value}\n")
         assert not (tmp_path / "demo").exists(), "nothing is made for a demo that cannot run"
 

@@ -15,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from notices import errors
 
 ROOT = Path(__file__).resolve().parents[1]
 STANDIN = Path(__file__).resolve().parent / "windows_standin"
@@ -117,7 +118,7 @@ def test_trend_of_the_replay(replayed):
 def test_dbc(tmp_path):
     proc = standin("-m", "monitor", "dbc", "-o", "gearwatch.dbc", cwd=tmp_path)
     assert (tmp_path / "gearwatch.dbc").read_text(encoding="utf-8").startswith("VERSION")
-    assert proc.stderr == ""
+    assert errors(proc.stderr) == ""
 
 
 def test_run(tmp_path):
