@@ -11,9 +11,8 @@ from pathlib import Path
 from monitor.errors import GearwatchError
 from monitor.portable import on_stop
 
-from .fleet import DEFAULT_CONNECT, session_config
-
-DEFAULT_PORT = 8470
+from .fleet import DEFAULT_WEB_PORT as DEFAULT_PORT
+from .fleet import add_session_options, session_config
 
 
 def add_parser(sub) -> None:
@@ -25,10 +24,7 @@ def add_parser(sub) -> None:
         "and forget from the page, sent over Zenoh in the operator's name. Served on "
         "127.0.0.1 unless --host says otherwise, which needs TLS and a users file. "
         "Ctrl-C stops it.")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"router or peer to reach (repeatable; default {DEFAULT_CONNECT})")
-    p.add_argument("--config", type=Path, metavar="FILE.json5",
-                   help="Zenoh configuration to start from (TLS, login: see the README)")
+    add_session_options(p)
     p.add_argument("--host", default="127.0.0.1",
                    help="address to serve on (default 127.0.0.1; another needs --tls-cert, "
                         "--tls-key and --users)")

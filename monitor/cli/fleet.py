@@ -13,6 +13,15 @@ DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
 DEFAULT_WEB_PORT = 8470
 
 
+def add_session_options(p) -> None:
+    """``--connect`` and ``--config``: the Zenoh session of a view of the rigs
+    (`session_config`)."""
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help=f"router or peer to reach (repeatable; default {DEFAULT_CONNECT})")
+    p.add_argument("--config", type=Path, metavar="FILE.json5",
+                   help="Zenoh configuration to start from (TLS, login: see the README)")
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "fleet", help="watch every rig of a Zenoh network: a live table and a web page",
@@ -21,10 +30,7 @@ def add_parser(sub) -> None:
         "was last seen. Alarms a rig raised while the link was down are fetched from its "
         "history when it is seen again; none is shown twice. The pages of the console "
         "(gearwatch console), without logins, are served on 127.0.0.1 only. Ctrl-C stops it.")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help=f"router or peer to reach (repeatable; default {DEFAULT_CONNECT})")
-    p.add_argument("--config", type=Path, metavar="FILE.json5",
-                   help="Zenoh configuration to start from (TLS, login: see the README)")
+    add_session_options(p)
     p.add_argument("--web", type=int, default=DEFAULT_WEB_PORT, metavar="PORT",
                    help=f"port of the console's pages on 127.0.0.1, view only (default "
                         f"{DEFAULT_WEB_PORT}; 0: none)")
