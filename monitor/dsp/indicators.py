@@ -56,6 +56,7 @@ class OrderFeatures:
         self.window = self.tracker.average / shaft_hz
         self.hop = self.tracker.revolutions / shaft_hz
         self.trailing = np.zeros((len(self.bands),) * 2, np.int64)
+        self._empty: FeatureBatch | None = None
 
     @property
     def state_bytes(self) -> int:
@@ -74,5 +75,12 @@ class OrderFeatures:
         return self._batch(self.tracker.flush())
 
     def _batch(self, rows) -> FeatureBatch:
+        if not len(rows.t) and self._empty is not None:
+            return self._empty  # most pushes complete no TSA
         unmeasured = np.full(rows.values.shape, np.nan)
-        return FeatureBatch(rows.t, rows.values, unmeasured, unmeasured.copy(), self.bands)
+        batch = FeatureBatch(rows.t, rows.values, unmeasured, unmeasured.copy(), self.bands)
+        if not len(rows.t):
+            for a in batch[1:4]:
+                a.flags.writeable = False
+            self._empty = batch
+        return batch

@@ -77,6 +77,10 @@ _HALF, _BETA = 8, 8.0
 _TAPS = np.arange(-_HALF + 1, _HALF + 1)
 # Samples between two knots of the angle taken from the mesh phase.
 _KNOT = 8
+#: Stream time a push queues before the tracker takes it in, s: its fixed cost (a speed
+#: estimate, the demodulation, the resampling) is paid once per this much of any block size,
+#: and a TSA row (ten revolutions, 0.4 s at 1500 rpm) waits no more than it for its samples.
+CHUNK_SECONDS = 0.25
 
 
 # ---------------------------------------------------------------------------------------
@@ -895,7 +899,8 @@ class OrderTracker:
             self._carrier0 = driving * rpm_driving / 60.0
             self._n_hop = round(self._tracker.hop * fs)
             self._half_span = 0.5 * self._tracker.n * self._tracker.step  # samples
-        self.chunk = max(1, round(0.1 * fs))
+        self.chunk = max(1, round(CHUNK_SECONDS * fs))
+        self._empty: OrderBatch | None = None
         self._var_sum, self._var_n = np.zeros(2), 0
         n, z, h, so = self.samples_per_rev, self.teeth, self.harmonics, self.shaft_orders
         # what each signal keeps of a TSA's orders, and the orders of the mesh harmonics
@@ -956,8 +961,12 @@ class OrderTracker:
         self._count = self._since = 0  # revolutions in the average, since the last row
 
     def empty(self) -> OrderBatch:
-        """A batch of no rows."""
-        return OrderBatch(np.empty(0), np.empty((0, len(self.names))), self.names)
+        """A batch of no rows (the same one each time: most pushes complete no TSA)."""
+        if self._empty is None:
+            t, values = np.empty(0), np.empty((0, len(self.names)))
+            t.flags.writeable = values.flags.writeable = False
+            self._empty = OrderBatch(t, values, self.names)
+        return self._empty
 
     # -- streaming ----------------------------------------------------------------------
 
@@ -966,8 +975,8 @@ class OrderTracker:
         """Add samples of the vibration (and, with a tachometer, the same stretch of its
         channel); return the rows of the TSAs they complete.
 
-        Blocks are taken in once ``chunk`` samples (0.1 s) have come: the rows of shorter
-        blocks come with a later push (their times are the same), or with `flush`.
+        Blocks are taken in once ``chunk`` samples (`CHUNK_SECONDS`) have come: the rows of
+        shorter blocks come with a later push (their times are the same), or with `flush`.
 
         Parameters
         ----------
