@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 import scipy.io.wavfile
 from notices import errors
 
@@ -221,13 +223,54 @@ def test_gears_add_each_vibration_channels_order_channel(tmp_path):
     assert tsa and min(a["t"] for a in tsa) > 24.0  # the impacts, seen in the TSA
 
 
+def test_a_replay_without_gear_data_finds_the_mesh_and_watches_its_tsa(tmp_path):
+    import gearsignal as gs
+
+    p = gs.GearboxParams()  # one 30/47 stage, the input at 1487 rpm
+    sig = gs.generate(p, 36.0, faults=[gs.ToothFault(24.0, 3.0)], seed=4)
+    path = gs.write_recording(sig, tmp_path / "impacts.npz",
+                              {"condition": "defect", "defect": "tip", "onset": 24.0})
+    run = gearwatch("replay", str(path), "--profile", "baseline", "--baseline-seconds", "20",
+                    "--json", "-")
+    assert run.returncode == 0, run.stderr
+    found = re.search(r"vs: a gear mesh at ([\d.]+) Hz in the first 8 s of impacts.npz, 30 "
+                      r"teeth on a shaft at ([\d.]+) Hz", run.stderr)
+    assert found, run.stderr
+    mesh, shaft = map(float, found.groups())
+    assert mesh == pytest.approx(30 * 1487 / 60, rel=2e-3)
+    assert shaft == pytest.approx(1487 / 60, rel=2e-3)
+    report = json.loads(run.stdout)
+    assert [x["done"] for x in report["learning"]["vs.tsa"]] == [True]
+    tsa = [a for a in report["alarms"] if a["channel"] == "vs.tsa" and a["level"] == "alert"]
+    assert tsa and min(a["t"] for a in tsa) > 24.0  # the impacts, seen in the TSA
+    plain = gearwatch("replay", str(path), "--profile", "baseline", "--baseline-seconds", "20",
+                      "--gears", "none", "--json", "-")
+    assert plain.returncode == 0 and "gear mesh" not in plain.stderr, plain.stderr
+    assert list(json.loads(plain.stdout)["learning"]) == ["vs"]
+
+
+def test_a_replay_says_when_no_gear_mesh_stands_out(tmp_path):
+    rng = np.random.default_rng(0)
+    path = tmp_path / "noise.npz"
+    np.savez(path, vs=rng.standard_normal(60_000), fs=np.float64(10_000.0))
+    run = gearwatch("replay", str(path), "--profile", "baseline", "--baseline-seconds", "2",
+                    "--json", "-")
+    assert run.returncode == 0, run.stderr
+    assert ("no gear mesh stands out in the first 2 s of noise.npz: the bands alone are "
+            "watched") in run.stderr
+    assert list(json.loads(run.stdout)["learning"]) == ["vs"]
+
+
 def test_gear_mistakes_name_the_option():
     wav = str(REPLAY_DATA / "healthy.npz")
     for args, message in ((["--gears", "30"], "key '--gears': expected the teeth of each "
                                               "stage as DRIVING:DRIVEN"),
                           (["--gears", "30:0"], "key '--gears'"),
                           (["--rpm", "1487"], "key '--rpm': a nominal speed is for the gear "
-                                              "train: give --gears too"),
+                                              "train: give it with --gears Z:Z[,Z:Z]"),
+                          (["--gears", "auto", "--rpm", "1487"], "key '--rpm': --gears auto "
+                                                                 "takes the speed from the "
+                                                                 "recording"),
                           (["--gears", "30:30", "--rpm", "-5"], "key '--rpm': expected a "
                                                                "speed in rpm > 0")):
         run = gearwatch("replay", wav, *args)

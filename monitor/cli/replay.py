@@ -36,10 +36,12 @@ def add_parser(sub) -> None:
                    help="learn each operating bin's healthy baseline over its first S s of "
                         "steady stream, within one recording (default without --config: the "
                         "profile's absolute levels)")
-    p.add_argument("--gears", metavar="Z:Z[,Z:Z]",
+    p.add_argument("--gears", metavar="Z:Z[,Z:Z]|auto|none",
                    help="the gear train, driving:driven teeth of each stage from the input on "
                         "(e.g. 32:80,48:64): every vibration channel's TSA indicators are also "
-                        "watched, as channel '<name>.tsa'")
+                        "watched, as channel '<name>.tsa'; 'auto': the gear mesh that stands "
+                        "out in the learned span of the first recording, if one does (the "
+                        "default with --profile baseline); 'none': no TSA")
     p.add_argument("--rpm", type=float, metavar="RPM",
                    help="nominal speed of the input shaft, for --gears (default: the "
                         "profile's or the config's)")
@@ -134,23 +136,29 @@ def _config(args, state_dir: str):
         raise ConfigError(exc.message, key="--baseline-seconds") from None
 
 
-def _gears(args) -> dict | None:
-    """``[rig.gears]`` as --gears and --rpm give it, None without --gears."""
+def _gears(args) -> dict | str | None:
+    """``[rig.gears]`` as --gears and --rpm give it; ``"auto"`` to find the mesh in the
+    recording; None for no TSA."""
     if args.rpm is not None and not (math.isfinite(args.rpm) and args.rpm > 0):
         raise ConfigError(f"expected a speed in rpm > 0, got {args.rpm:g}", key="--rpm")
-    if args.gears is None:
+    gears = args.gears
+    if gears is None:  # a replay that knows nothing of the rig looks for its gear
+        gears = "auto" if args.profile == "baseline" and not args.config else "none"
+    if gears in ("auto", "none"):
         if args.rpm is not None:
-            raise ConfigError("a nominal speed is for the gear train: give --gears too",
-                              key="--rpm")
-        return None
+            raise ConfigError("a nominal speed is for the gear train: give it with --gears "
+                              "Z:Z[,Z:Z]" if gears == "none" else
+                              "--gears auto takes the speed from the recording: give the gear "
+                              "train with --gears Z:Z[,Z:Z] for --rpm", key="--rpm")
+        return "auto" if gears == "auto" else None
     stages = []
     for stage in args.gears.split(","):
         driving, colon, driven = stage.strip().partition(":")
         if not (colon and driving.isdigit() and driven.isdigit()
                 and int(driving) > 0 and int(driven) > 0):
             raise ConfigError(f"expected the teeth of each stage as DRIVING:DRIVEN, stages "
-                              f"separated by commas (e.g. 32:80,48:64), got {args.gears!r}",
-                              key="--gears")
+                              f"separated by commas (e.g. 32:80,48:64), or auto or none, got "
+                              f"{args.gears!r}", key="--gears")
         stages.append([int(driving), int(driven)])
     return {"stages": stages, "nominal_rpm": args.rpm or 0.0}
 
@@ -160,10 +168,13 @@ def _with_gears(cfg, args, specs):
     from monitor.runtime.config import from_dict
 
     gears = _gears(args)
+    kinds = {s.name: s.kind for s in specs}
+    vibration = [n for n in cfg.channels if kinds.get(n) == "vs"]
+    if gears == "auto":
+        gears = _found_gears(args, cfg, vibration)
     if gears is None:
         return cfg
-    kinds = {s.name: s.kind for s in specs}
-    channels = {n: {**ch, "order": ch["order"] or kinds.get(n) == "vs"}
+    channels = {n: {**ch, "order": ch["order"] or n in vibration}
                 for n, ch in cfg.channels.items()}
     if not any(ch["order"] for ch in channels.values()):
         raise ConfigError("--gears is for the vibration channels' TSA: the replay monitors "
@@ -177,6 +188,48 @@ def _with_gears(cfg, args, specs):
                       "thresholds": cfg.thresholds, "detector": cfg.detector,
                       "sources": cfg.sources, "channels": channels, "health": cfg.health,
                       "operating": cfg.operating, "outputs": cfg.outputs}, cfg.file)
+
+
+#: The longest stretch of the learned span a gear mesh is looked for in, s.
+MESH_SEARCH_SECONDS = 8.0
+
+
+def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
+    """``[rig.gears]`` of the gear mesh that stands out most in the learned span of the
+    first recording's vibration channels (`monitor.dsp.mesh_search`), said on stderr; None
+    where none does."""
+    import numpy as np
+
+    from drivers.replay import ReplaySource
+    from monitor.dsp.mesh_search import find_mesh
+
+    if not vibration:
+        return None
+    seconds = min(cfg.thresholds["baseline_seconds"], MESH_SEARCH_SECONDS)
+    parts: dict[str, list[np.ndarray]] = {n: [] for n in vibration}
+    with ReplaySource(args.files[0], channels=vibration, **source_options(args)) as src:
+        fs = {c.name: c.fs for c in src.channels}
+        first = None
+        for block in src:
+            if len(src.timeline) > 1 or block.t0 >= seconds:
+                break
+            first = first or Path(src.timeline[0].recording.path).name
+            parts[block.channel].append(block.samples[: max(0, round((seconds - block.t0)
+                                                                     * fs[block.channel]))])
+    found = [(find_mesh(np.concatenate(p), fs[n]), n) for n, p in parts.items() if p]
+    found = [(m, n) for m, n in found if m is not None]
+    if not found:
+        print(f"no gear mesh stands out in the first {seconds:g} s of {first or args.files[0]}:"
+              " the bands alone are watched (--gears Z:Z[,Z:Z] --rpm RPM: the TSA too)",
+              file=sys.stderr)
+        return None
+    mesh, name = max(found, key=lambda f: f[0].sidebands * f[0].contrast)
+    print(f"{name}: a gear mesh at {mesh.mesh_hz:.1f} Hz in the first {seconds:g} s of {first}"
+          f", {mesh.teeth} teeth on a shaft at {mesh.shaft_hz:.2f} Hz "
+          f"({60 * mesh.shaft_hz:.0f} rpm): every vibration channel's TSA of that shaft is "
+          "watched too, as '<name>.tsa' (--gears none: not; --gears Z:Z[,Z:Z] --rpm RPM: the "
+          "gear train as it is)", file=sys.stderr)
+    return {"stages": [[mesh.teeth, mesh.teeth]], "nominal_rpm": 60.0 * mesh.shaft_hz}
 
 
 def _profile_rpm(name: str) -> float:

@@ -1,0 +1,112 @@
+"""How small a change of the measured broken tooth the monitor and the classics still find;
+the table of docs/validation.md, section "A weaker break".
+
+    python3 docs/weakened.py            # about five minutes on two cores
+
+The measured SpectraQuest pair (``replay_data/spectraquest.toml``) differs mostly in how its
+energy lies between the octave bands. Each case here keeps the healthy recording and replaces
+the broken one by the same recording with every band's level moved back towards the healthy
+one's, so that only a fraction ``f`` of the measured change in each band is left: the broken
+file's db5 bands (d1 … d6, a6, reconstructed with pywt) are each scaled by ``(healthy RMS /
+broken RMS) ** (1 − f)`` and summed again. ``f = 1`` is the measured broken file, ``f = 0``
+the broken file with the healthy file's band levels (what is left is its shape within each
+band, and its time structure). Every detector of ``docs/classics.py`` then runs on each case
+as it does there: the first half of the healthy file learned, the classics' limits mean ±
+4.69 std of that span, the monitor as ``gearwatch replay --profile baseline``.
+
+What this measures is the detection limit on one real gearbox and sensor position for a
+change of this kind; a weaker break at another position or load may change the bands in
+other proportions.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pywt
+from scipy.io import wavfile
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import classics as cl  # noqa: E402
+
+from monitor.errors import GearwatchError  # noqa: E402
+
+FRACTIONS = (1.0, 0.5, 0.3, 0.2, 0.15, 0.1, 0.05, 0.0)
+LEVELS = 6  # the monitor's bands at 12.8 kHz: d1 … d6, a6
+SQ = cl.Gears(cl.GearTrain(((32, 80), (48, 64))), 1776.0)  # as classics.py takes them
+
+
+def bands(x: np.ndarray) -> list[np.ndarray]:
+    """The db5 band signals of ``x`` (aL, dL … d1), each reconstructed at the input rate."""
+    c = pywt.wavedec(x, "db5", level=LEVELS)
+    out = []
+    for i in range(len(c)):
+        keep = [a if j == i else np.zeros_like(a) for j, a in enumerate(c)]
+        out.append(pywt.waverec(keep, "db5")[: x.size])
+    return out
+
+
+def weakened(healthy: np.ndarray, broken: np.ndarray, f: float) -> np.ndarray:
+    """``broken`` with a fraction ``f`` of its band levels' change from ``healthy`` left."""
+    h, b = bands(healthy), bands(broken)
+    return sum(y * (np.std(x) / np.std(y)) ** (1.0 - f) for x, y in zip(h, b, strict=True))
+
+
+def cases(folder: Path) -> list[tuple[float, cl.Case]]:
+    """One case per fraction: a manifest of the healthy file and the weakened broken one."""
+    spans, signals = cl.vibration(cl.DATA / "spectraquest.toml")
+    (healthy_span, broken_span), (healthy, broken) = spans, signals
+    fs = healthy.fs
+    out = []
+    for f in FRACTIONS:
+        wav = folder / f"broken_{f:g}.wav"
+        wavfile.write(wav, int(fs), weakened(healthy.vs, broken.vs, f).astype(np.float32))
+        manifest = folder / f"weakened_{f:g}.toml"
+        manifest.write_text(
+            f'fs = {fs!r}\n[[channels]]\ncolumn = 0\nname = "vs"\nkind = "vs"\n'
+            f'units = "unknown"\n\n[[recordings]]\n'
+            f'file = "{Path(healthy_span.recording.path).as_posix()}"\n'
+            'labels = { condition = "healthy" }\n\n[[recordings]]\n'
+            f'file = "{wav.as_posix()}"\n'
+            'labels = { condition = "defect", defect = "broken tooth", onset = 0.0 }\n',
+            encoding="utf-8")
+        half = (healthy_span.t_end - healthy_span.t_start) / 2
+        out.append((f, cl.Case(f"weakened_{f:g}", f"{f:g} of the measured change", manifest,
+                               half, SQ, figure=False)))
+    return out
+
+
+def main() -> int:
+    tmp = Path(tempfile.mkdtemp(prefix="gearwatch-weakened-"))
+    try:
+        runs = cases(tmp)
+    except GearwatchError as exc:  # the SpectraQuest files live outside the repository
+        print(f"left out: {exc}", file=sys.stderr)
+        return 1
+    rows, names = [], None
+    for f, case in runs:
+        r = cl.measure(case, tmp)
+        names = names or cl.ordered(r.methods)
+        healthy, broken = r.spans
+        scores = {n: (cl.score_one(m, healthy), cl.score_one(m, broken))
+                  for n, m in r.methods.items()}
+        rows.append((f, scores))
+    print("| change left | " + " | ".join(names) + " |")
+    print("|---" * (1 + len(names)) + "|")
+    for f, scores in rows:
+        cells = []
+        for n in names:
+            healthy, broken = scores[n]
+            found = f"{broken.delay:.1f} s" if broken.detected else "missed"
+            false = "" if not healthy.false_alarms else f" · {healthy.false_alarms} FA"
+            cells.append(found + false)
+        print(f"| {f:g} | " + " | ".join(cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
