@@ -394,6 +394,10 @@ def test_the_measured_gearbox_without_a_model(shared_data, tmp_path):
     alarms = [a for a in json.loads(out.read_text())["alarms"] if a["level"] != "normal"]
     assert alarms and all(a["source"] == "baseline" and a["defect"] is None for a in alarms)
     assert any("fell to" in a["reason"] or "sustained fall" in a["reason"] for a in alarms)
+    # no gear data given: the 32-tooth input pinion found in the learned span, its TSA watched
+    assert "a gear mesh at 947.8 Hz in the first 4 s" in proc.stderr
+    assert "32 teeth on a shaft at 29.62 Hz" in proc.stderr
+    assert any(a["channel"] == "vs.tsa" and a["t"] > 8.3 for a in alarms)  # in the broken file
 
 
 def test_a_bare_wav_with_a_sidecar_replays_as_before(tmp_path):
