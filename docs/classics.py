@@ -106,6 +106,7 @@ class Gears:
     train: GearTrain
     rpm: float  # input shaft, rpm
     shaft: int = 0
+    tsa: dict = field(default_factory=dict)  # more keys of [rig.gears]: average, harmonics …
 
 
 @dataclass
@@ -265,7 +266,7 @@ def run_monitor(case: Case, state: Path, operating: dict | None = None,
         g = case.gears
         rig = {**rig, "gears": {**rig["gears"], "stages": [list(s) for s in g.train.stages],
                                 "shaft": g.shaft,
-                                "nominal_rpm": g.rpm * g.train.ratio(g.shaft)}}
+                                "nominal_rpm": g.rpm * g.train.ratio(g.shaft), **g.tsa}}
         channels = {**channels, "vs": {**channels["vs"], "order": True}}
     table = {"rig": rig, "thresholds": cfg.thresholds, "sources": cfg.sources,
              "channels": channels, "operating": operating or cfg.operating,

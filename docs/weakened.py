@@ -16,7 +16,8 @@ as it does there: the first half of the healthy file learned, the classics' limi
 --gears none`` and its order channel with the gearbox's data (32:80, 48:64 at 1776 rpm).
 The column "monitor, gear found" is ``gearwatch replay --profile baseline`` as it runs by
 default: the bands, and the TSA of the gear mesh `monitor.dsp.mesh_search.find_mesh`
-finds in the learned span (a 32-tooth gear at 29.6 Hz), every channel's alarms scored.
+finds in the learned span (a 32-tooth gear at 29.6 Hz; TSAs of 4 revolutions, the first mesh
+harmonic, as `monitor.cli.replay.found_gears` sets them), every channel's alarms scored.
 
 What this measures is the detection limit on one real gearbox and sensor position for a
 change of this kind; a weaker break at another position or load may change the bands in
@@ -38,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import classics as cl  # noqa: E402
 
+from monitor.cli.replay import found_gears  # noqa: E402
 from monitor.dsp.mesh_search import find_mesh  # noqa: E402
 from monitor.errors import GearwatchError  # noqa: E402
 
@@ -97,7 +99,9 @@ def main() -> int:
     _, (healthy, _) = cl.vibration(cl.DATA / "spectraquest.toml")
     mesh = find_mesh(healthy.vs[: int(runs[0][1].baseline_seconds * healthy.fs)], healthy.fs)
     print(f"found in the learned span: {mesh}", file=sys.stderr)
-    found = cl.Gears(cl.GearTrain(((mesh.teeth, mesh.teeth),)), 60.0 * mesh.shaft_hz)
+    table = found_gears(mesh, runs[0][1].baseline_seconds)  # as the replay takes it
+    found = cl.Gears(cl.GearTrain(tuple(map(tuple, table.pop("stages")))),
+                     table.pop("nominal_rpm"), tsa=table)
     rows, names = [], None
     for f, case in runs:
         r = cl.measure(case, tmp)

@@ -249,6 +249,32 @@ def test_a_replay_without_gear_data_finds_the_mesh_and_watches_its_tsa(tmp_path)
     assert list(json.loads(plain.stdout)["learning"]) == ["vs"]
 
 
+def test_the_found_gears_tsa_is_as_short_as_the_learned_span_needs():
+    from monitor.cli.replay import found_gears
+    from monitor.dsp.mesh_search import Mesh
+
+    pinion = Mesh(32, 29.62, 947.8, 30.0, 8.0, 4.0)  # the SpectraQuest input: 118 turns in 4 s
+    assert found_gears(pinion, 4.0) == {"stages": [[32, 32]], "nominal_rpm": 60 * 29.62,
+                                        "average": 4, "revolutions": 2, "harmonics": 1}
+    assert found_gears(pinion, 60.0)["average"] == 20  # the default TSA's, at most
+    assert found_gears(pinion._replace(shaft_hz=9.18), 4.0) is None  # 37 turns: too few
+
+
+def test_a_replay_says_when_the_found_shaft_turns_too_few_times_to_learn(tmp_path):
+    import gearsignal as gs
+
+    params = gs.GearboxParams(stages=((41, 67), (19, 53)), nominal_rpm=900.0, fs=20_000.0)
+    path = gs.write_recording(gs.generate(params, 6.0, seed=0), tmp_path / "slow.npz",
+                              {"condition": "healthy"})
+    run = gearwatch("replay", str(path), "--profile", "baseline", "--baseline-seconds", "4",
+                    "--json", "-")
+    assert run.returncode == 0, run.stderr
+    assert ("19 teeth on a shaft at 9.18 Hz, but the 4 s learned hold 37 revolutions, too few "
+            "TSAs of 4 for a baseline (20): the bands alone are watched (a --baseline-seconds "
+            "of 9 or more: the TSA too)") in run.stderr
+    assert list(json.loads(run.stdout)["learning"]) == ["vs"]
+
+
 def test_a_replay_says_when_no_gear_mesh_stands_out(tmp_path):
     rng = np.random.default_rng(0)
     path = tmp_path / "noise.npz"

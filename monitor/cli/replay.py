@@ -192,6 +192,13 @@ def _with_gears(cfg, args, specs):
 
 #: The longest stretch of the learned span a gear mesh is looked for in, s.
 MESH_SEARCH_SECONDS = 8.0
+#: TSAs that share no revolution a learned span must hold for the found gear's TSA to be
+#: watched: as many as a baseline needs to hold its false-alarm setting
+#: (`monitor.runtime.channel`'s warning).
+LEARNED_TSAS = 20
+#: Revolutions in a TSA of the found gear: the fewest, and the most (the default TSA's);
+#: an even number, half of it between two TSAs.
+FOUND_AVERAGE = (4, 20)
 
 
 def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
@@ -205,7 +212,8 @@ def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
 
     if not vibration:
         return None
-    seconds = min(cfg.thresholds["baseline_seconds"], MESH_SEARCH_SECONDS)
+    learned = cfg.thresholds["baseline_seconds"]
+    seconds = min(learned, MESH_SEARCH_SECONDS)
     parts: dict[str, list[np.ndarray]] = {n: [] for n in vibration}
     with ReplaySource(args.files[0], channels=vibration, **source_options(args)) as src:
         fs = {c.name: c.fs for c in src.channels}
@@ -224,12 +232,38 @@ def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
               file=sys.stderr)
         return None
     mesh, name = max(found, key=lambda f: f[0].sidebands * f[0].contrast)
-    print(f"{name}: a gear mesh at {mesh.mesh_hz:.1f} Hz in the first {seconds:g} s of {first}"
-          f", {mesh.teeth} teeth on a shaft at {mesh.shaft_hz:.2f} Hz "
-          f"({60 * mesh.shaft_hz:.0f} rpm): every vibration channel's TSA of that shaft is "
-          "watched too, as '<name>.tsa' (--gears none: not; --gears Z:Z[,Z:Z] --rpm RPM: the "
-          "gear train as it is)", file=sys.stderr)
-    return {"stages": [[mesh.teeth, mesh.teeth]], "nominal_rpm": 60.0 * mesh.shaft_hz}
+    where = (f"{name}: a gear mesh at {mesh.mesh_hz:.1f} Hz in the first {seconds:g} s of "
+             f"{first}, {mesh.teeth} teeth on a shaft at {mesh.shaft_hz:.2f} Hz")
+    gears = found_gears(mesh, learned)
+    if gears is None:
+        print(f"{where}, but the {learned:g} s learned hold {learned * mesh.shaft_hz:.0f} "
+              f"revolutions, too few TSAs of "
+              f"{FOUND_AVERAGE[0]} for a baseline ({LEARNED_TSAS}): the bands alone are "
+              f"watched (a --baseline-seconds of "
+              f"{math.ceil(LEARNED_TSAS * FOUND_AVERAGE[0] / mesh.shaft_hz):g} or more: the TSA "
+              "too)", file=sys.stderr)
+        return None
+    print(f"{where} ({60 * mesh.shaft_hz:.0f} rpm): every vibration channel's TSA of that "
+          f"shaft is watched too, as '<name>.tsa', {gears['average']} revolutions each "
+          "(--gears none: not; --gears Z:Z[,Z:Z] --rpm RPM: the gear train as it is)",
+          file=sys.stderr)
+    return gears
+
+
+def found_gears(mesh, seconds: float) -> dict | None:
+    """``[rig.gears]`` for the TSA of a found gear mesh (`monitor.dsp.mesh_search.Mesh`)
+    learned over ``seconds``; None where that span holds too few revolutions.
+
+    Its TSAs are as short as the span needs to hold `LEARNED_TSAS` of them that share no
+    revolution, from `FOUND_AVERAGE` revolutions; its indicators take the first mesh
+    harmonic only: a phase tracked from the mesh line itself smears the higher ones of a
+    short TSA now and then, which would be taken for a change.
+    """
+    average = min(FOUND_AVERAGE[1], int(seconds * mesh.shaft_hz / LEARNED_TSAS) // 2 * 2)
+    if average < FOUND_AVERAGE[0]:
+        return None
+    return {"stages": [[mesh.teeth, mesh.teeth]], "nominal_rpm": 60.0 * mesh.shaft_hz,
+            "average": average, "revolutions": average // 2, "harmonics": 1}
 
 
 def _profile_rpm(name: str) -> float:
