@@ -4,13 +4,18 @@
 
 `manifest.toml` lists five recordings at the rig's one operating point: each is the VS channel
 (housing acceleration, m/s², 10 kHz, float32) of the simulated paper rig
-(`drivers.simulated`), with sensor noise, as a compressed ``.npz`` with its sampling rate.
+(`drivers.simulated`), with the sensor noise of the rig file (``vs_noise_rms``) and no more,
+as a compressed ``.npz`` with its sampling rate.
 
 `operating.toml` lists four at other operating points, on the rig's speed-controlled drive:
 VS, ``tacho`` (gear 1, one 0/5 V pulse per turn) and ``torque`` (output shaft, N·m), all at
 10 kHz. VS and torque pass a 16-bit digitiser (±8 m/s², ±8 N·m: steps of 2⁻¹² well below
 the noise), which keeps the files small; each schedule is written beside its recording in
 the manifest.
+
+Each recording also gets a sidecar ``<file>.toml`` with its channels and labels, so that
+``gearwatch replay replay_data/load_120.npz`` alone reads the tacho and the torque as the
+manifest does (a file's own columns say no kind).
 """
 
 from __future__ import annotations
@@ -25,7 +30,6 @@ from offline_model.rig import load_rig
 
 HERE = Path(__file__).resolve().parent
 SECONDS = 8.0
-NOISE = 0.01  # m/s² RMS added by the channel, on top of the model's own sensor noise
 
 #: file -> (defect schedule, labels)
 RECORDINGS = {
@@ -43,7 +47,7 @@ RIG = load_rig()
 SPEED, LOAD = RIG.speed_rpm, RIG.load_torque  # the nominal point: 1487 rpm, 1.26 N·m
 RANGE, BITS = 8.0, 16
 OPERATING_CHANNELS = {
-    "vs": {"noise": NOISE, "input_range": RANGE, "adc_bits": BITS},
+    "vs": {"input_range": RANGE, "adc_bits": BITS},
     "tacho": {"pulses_per_rev": 1},
     "torque": {"input_range": RANGE, "adc_bits": BITS},
 }
@@ -90,7 +94,7 @@ def source(name: str, seconds: float | None = None) -> SimulatedSource:
     seed = [*RECORDINGS, *OPERATING].index(name)
     if name in RECORDINGS:
         schedule, _ = RECORDINGS[name]
-        return SimulatedSource(schedule=schedule, channels={"vs": {"noise": NOISE}}, seed=seed,
+        return SimulatedSource(schedule=schedule, channels=["vs"], seed=seed,
                                duration=SECONDS if seconds is None else seconds)
     duration, operation, schedule, _, _ = OPERATING[name]
     return SimulatedSource(schedule=schedule, operation=operation, channels=OPERATING_CHANNELS,
@@ -111,11 +115,21 @@ def _labels(labels: dict) -> str:
     return f"labels = {{ {fields} }}"
 
 
+#: the [[channels]] table of a recording at the nominal point, and of one with tacho and torque
+NOMINAL_TABLE = ["[[channels]]", 'column = "vs"', 'name = "vs"', 'kind = "vs"',
+                 'units = "m/s^2"', ""]
+OPERATING_TABLE = ["[[channels]]", 'column = "vs"', 'name = "vs"', 'kind = "vs"',
+                   'units = "m/s^2"', f"input_range = {RANGE!r}", f"adc_bits = {BITS}", "",
+                   "[[channels]]", 'column = "tacho"', 'name = "tacho"', 'kind = "tacho"',
+                   'units = "V"', "pulses_per_rev = 1", "",
+                   "[[channels]]", 'column = "torque"', 'name = "torque"', 'kind = "load"',
+                   'units = "N.m"', f"input_range = {RANGE!r}", f"adc_bits = {BITS}", ""]
+
+
 def manifest() -> str:
     lines = ["# Validation recordings made by make.py from the offline model (paper rig, VS).",
              "# gearwatch replay replay_data/manifest.toml --baseline-seconds 4", "",
-             "[[channels]]", 'column = "vs"', 'name = "vs"', 'kind = "vs"', 'units = "m/s^2"',
-             ""]
+             *NOMINAL_TABLE]
     for name, (_, labels) in RECORDINGS.items():
         lines += ["[[recordings]]", f'file = "{name}"', _labels(labels), ""]
     return "\n".join(lines)
@@ -129,12 +143,7 @@ def operating_manifest() -> str:
              f"output torque (16-bit, ±{RANGE:g} N·m),",
              "# all at 10 kHz. The operating point of each is its schedule below (the",
              "# SimulatedSource 'operation' option).",
-             "", "[[channels]]", 'column = "vs"', 'name = "vs"', 'kind = "vs"',
-             'units = "m/s^2"', f"input_range = {RANGE!r}", f"adc_bits = {BITS}", "",
-             "[[channels]]", 'column = "tacho"', 'name = "tacho"', 'kind = "tacho"',
-             'units = "V"', "pulses_per_rev = 1", "",
-             "[[channels]]", 'column = "torque"', 'name = "torque"', 'kind = "load"',
-             'units = "N.m"', f"input_range = {RANGE!r}", f"adc_bits = {BITS}", ""]
+             "", *OPERATING_TABLE]
     for name, (seconds, operation, _, labels, what) in OPERATING.items():
         lines += textwrap.wrap(f"{what}; {seconds:g} s", 92, initial_indent="# ",
                                subsequent_indent="# ")
@@ -145,9 +154,19 @@ def operating_manifest() -> str:
     return "\n".join(lines)
 
 
+def sidecar(name: str) -> str:
+    """The sidecar of recording ``name``: its channels and labels, as its manifest gives them."""
+    labels = RECORDINGS[name][1] if name in RECORDINGS else OPERATING[name][3]
+    table = NOMINAL_TABLE if name in RECORDINGS else OPERATING_TABLE
+    listed = "manifest.toml" if name in RECORDINGS else "operating.toml"
+    return "\n".join([f"# {name}, made by make.py; listed in {listed} with the same channels",
+                      "", _labels(labels), "", *table])
+
+
 if __name__ == "__main__":
     for name in (*RECORDINGS, *OPERATING):
         record(name)
-        print("wrote", HERE / name)
+        (HERE / f"{name}.toml").write_text(sidecar(name), encoding="utf-8")
+        print("wrote", HERE / name, "and its sidecar")
     (HERE / "manifest.toml").write_text(manifest(), encoding="utf-8")
     (HERE / "operating.toml").write_text(operating_manifest(), encoding="utf-8")

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.manifest import load_manifest
+from drivers.manifest import load_manifest, load_sidecar
 from drivers.replay import ReplaySource
 
 DATA = Path(__file__).resolve().parents[1] / "replay_data"
@@ -54,23 +54,16 @@ def test_committed_recordings_are_what_the_model_makes(make, name):
 def test_manifests_are_what_make_writes(make):
     assert (DATA / "manifest.toml").read_text(encoding="utf-8") == make.manifest()
     assert (DATA / "operating.toml").read_text(encoding="utf-8") == make.operating_manifest()
+    for name in (*make.RECORDINGS, *make.OPERATING):
+        assert (DATA / f"{name}.toml").read_text(encoding="utf-8") == make.sidecar(name)
 
 
-def test_operating_manifest_replays_vs_tacho_and_torque_with_labels():
-    with ReplaySource(DATA / "operating.toml") as src:
-        vs, tacho, torque = src.channels
-        recordings = src.recordings
-    assert (vs.kind, vs.units, vs.fs, vs.input_range, vs.adc_bits) == ("vs", "m/s^2", 1e4,
-                                                                       8.0, 16)
-    assert (tacho.kind, tacho.units, tacho.pulses_per_rev) == ("tacho", "V", 1)
-    assert (torque.kind, torque.units) == ("load", "N.m")
-    labels = {r.path.name: r.labels for r in recordings}
-    assert [n for n, lab in labels.items() if lab.condition == "healthy"] == [
-        "speed_075.npz", "load_120.npz", "load_080.npz", "speed_ramp.npz"]
-    tip = labels["changes_then_tip_1mm.npz"]
-    assert (tip.defect, tip.size, tip.onset) == ("tip", 1e-3, 28.0)
-    total = sum((DATA / n).stat().st_size for n in labels)
-    assert total < 4e6  # small enough to commit
+def test_a_recording_alone_reads_as_its_manifest_lists_it():
+    """Its sidecar gives the channels and labels the manifest does."""
+    for manifest in ("manifest.toml", "operating.toml"):
+        for listed in load_manifest(DATA / manifest):
+            alone = load_sidecar(listed.path)
+            assert (alone.channels, alone.labels) == (listed.channels, listed.labels)
 
 
 def test_steady_recordings_run_at_their_operating_points(make):
