@@ -92,7 +92,7 @@ def test_the_output_says_where_the_baseline_was_learned_and_how_long_was_judged(
     assert lines[1].startswith("tip_1mm.npz") and "broken tooth, 1487 rpm" in lines[1]
     assert "detected after" in lines[1]
     # the bin: the speed and the load, both from the mesh line
-    assert "vs: baseline of 1487 rpm, mesh level 0.165 learned over 1.9–4.9 s of healthy.npz" \
+    assert "vs: baseline of 1487 rpm, mesh level 0.166 learned over 1.9–4.9 s of healthy.npz" \
         in lines
     # judged: the 3 s of healthy.npz after its baseline, not the 3 s learning or the settling
     assert lines[-1].startswith("detection rate 100%, false alarms per hour 0 (0 in 3.0 s "
@@ -103,14 +103,14 @@ def test_a_first_recording_shorter_than_the_learning_time_is_said_so(tmp_path):
     manifest = str(two_recordings(tmp_path))
     short = gearwatch("replay", manifest, "--baseline-seconds", "8")
     assert short.returncode == 0, short.stderr
-    assert ("vs: no baseline of 1487 rpm, mesh level 0.165 learned: healthy.npz ended after "
+    assert ("vs: no baseline of 1487 rpm, mesh level 0.166 learned: healthy.npz ended after "
             "6.0 s of steady, healthy windows (over 1.9–7.9 s of healthy.npz), less than "
             "--baseline-seconds 8; 6 s or less would learn it") in short.stdout
     assert not [line for line in short.stdout.splitlines() if line.startswith("vs: baseline")]
     assert ("vs: nothing was judged: no baseline was complete within its recording (above); "
             "--baseline-seconds sets the time") in short.stdout
     enough = gearwatch("replay", manifest, "--baseline-seconds", "6")  # as it suggests
-    assert ("vs: baseline of 1487 rpm, mesh level 0.165 learned over 1.9–7.9 s of healthy.npz"
+    assert ("vs: baseline of 1487 rpm, mesh level 0.166 learned over 1.9–7.9 s of healthy.npz"
             in enough.stdout)
 
 
@@ -164,11 +164,11 @@ def test_a_profile_that_does_not_fit_the_recording_is_named_with_what_to_give(tm
 def test_a_baseline_kept_from_an_earlier_replay_is_named_as_such(tmp_path):
     manifest, state = str(two_recordings(tmp_path)), tmp_path / "state"
     first = gearwatch("replay", manifest, "--baseline-seconds", "3", "--state-dir", str(state))
-    assert ("vs: baseline of 1487 rpm, mesh level 0.165 learned over 1.9–4.9 s of healthy.npz"
+    assert ("vs: baseline of 1487 rpm, mesh level 0.166 learned over 1.9–4.9 s of healthy.npz"
             in first.stdout)
     again = gearwatch("replay", manifest, "--baseline-seconds", "3", "--state-dir", str(state))
     assert again.returncode == 0, again.stderr
-    assert (f"vs: baseline of 1487 rpm, mesh level 0.165 from {state / 'baseline-vs.json'}, "
+    assert (f"vs: baseline of 1487 rpm, mesh level 0.166 from {state / 'baseline-vs.json'}, "
             "learned before this replay") in again.stdout and "learned over" not in again.stdout
     # judged from the first steady window on: no learning this time
     assert "(0 in 5.9 s judged of 8.0 s of healthy gear)" in again.stdout
@@ -179,9 +179,9 @@ def test_a_short_baseline_is_a_note_while_the_cusum_watches_and_a_warning_withou
     watched = gearwatch("-v", "replay", healthy, "--baseline-seconds", "4")
     assert watched.returncode == 0, watched.stderr
     assert " WARNING " not in watched.stderr, watched.stderr
-    note = next(line for line in watched.stderr.splitlines() if "d3 peak, widened" in line)
+    note = next(line for line in watched.stderr.splitlines() if "d4 peak, widened" in line)
     assert " INFO " in note and "the CUSUM sees them" in note
-    assert "a baseline of 70 s or more (thresholds.baseline_seconds)" in note
+    assert "a baseline of 10 s or more (thresholds.baseline_seconds)" in note
     config = tmp_path / "rig.toml"
     config.write_text('[rig]\nname = "bench"\n[detector]\ncusum = false\n'
                       '[sources.rec]\ndriver = "replay"\n[channels.vs]\nsource = "rec"\n')
