@@ -32,9 +32,16 @@ Uncertainty
     envelope lies below its ratio.
 
 Thresholds (ratios to a learned baseline; absolute = healthy level × ratio)
-    ``floor = max(noise_margin, largest healthy window / healthy median)``: no threshold lies
-    where the healthy gear itself goes. A band feature of a resolved band is monitored when at
-    least one defect lifts it above the floor (at the rig file's values). With ``l_min``,
+    ``floor = max(noise_margin, healthy extreme)``: no threshold lies where the healthy gear
+    itself goes. The healthy extreme is the level a healthy window reaches about once an hour
+    (`healthy_extreme`): the healthy run's windows reduced as a learned baseline reduces them
+    (`monitor.detection.baseline`: log median, spread, upper tail) and extrapolated to one
+    window of an hour's by the monitor's own window limit
+    (`monitor.detection.limits.window_limit`, widened for the run's few windows). It
+    estimates the tail of a long run, not the largest of a short run's windows, so a band of
+    noise, whose Peak has a heavy tail, gets a floor no defect reaches and is not monitored.
+    A band feature of a resolved band is monitored when at least one defect lifts it above
+    the floor (at the rig file's values). With ``l_min``,
     ``l_max`` the smallest and largest log-ratio of the defects above the floor, and
     ``l_low`` the smallest of their `lower_ratios` in log,
 
@@ -78,6 +85,7 @@ import numpy as np
 from scipy.stats import qmc
 
 from monitor import __version__
+from monitor.detection.baseline import BaselineLearner
 from monitor.detection.channel_profile import (
     SIGNATURE_ERROR,
     ChannelProfile,
@@ -88,9 +96,10 @@ from monitor.detection.channel_profile import (
     Signature,
     Threshold,
 )
+from monitor.detection.limits import window_limit
 from monitor.detection.profile import Operation, Profile, Provenance
 from monitor.dsp.bands import Band, band_names, band_table
-from monitor.dsp.features import BandFeatures
+from monitor.dsp.features import BandFeatures, FeatureBatch
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.errors import ConfigError
 from monitor.events import FEATURES
@@ -205,8 +214,9 @@ class CaseRun:
     case : str
     levels : dict of str to ndarray
         Channel -> ``(n_bands, 3)`` aggregated X1, X2, X3 in the channel's units.
-    spread : dict of str to ndarray
-        Channel -> ``(n_bands, 3)`` largest window value / median.
+    extreme : dict of str to ndarray
+        Channel -> ``(n_bands, 3)`` level a window reaches about once an hour / median
+        (`healthy_extreme`; of the healthy run, the floor of its thresholds).
     signal_rms : dict of str to float
         Channel -> RMS of the whole analysed signal, in the channel's units.
     signals : dict of str to ndarray
@@ -217,7 +227,7 @@ class CaseRun:
 
     case: str
     levels: dict[str, np.ndarray]
-    spread: dict[str, np.ndarray]
+    extreme: dict[str, np.ndarray]
     signal_rms: dict[str, float]
     signals: dict[str, np.ndarray]
     raw: dict[str, np.ndarray] = field(default_factory=dict)
@@ -383,7 +393,7 @@ def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup], s: Setting
     sim = simulate(rig, case_defects(case), duration=duration,
                    rates={name: ch.fs for name, ch in channels.items()}, seed=s.seed,
                    dt=s.dt, transient=s.transient)
-    levels, spread, rms, signals, raw = {}, {}, {}, {}, {}
+    levels, extreme, rms, signals, raw = {}, {}, {}, {}, {}
     for name, ch in channels.items():
         x = np.asarray(sim.signals[name], dtype=float)
         pipe = ChannelPipeline(ch.fs, levels=ch.levels, wavelet="db5", mode=s.mode,
@@ -395,13 +405,38 @@ def _run_case(rig_path, case: str, channels: dict[str, ChannelSetup], s: Setting
         values = np.stack([batch.peak, batch.p2p, batch.rms], axis=-1)  # (n, bands, 3)
         med = np.median(values, axis=0)
         levels[name] = med
-        spread[name] = np.max(values, axis=0) / np.where(med > 0, med, np.inf)
+        extreme[name] = healthy_extreme(batch, name, ch, s, duration)
         rms[name] = float(np.sqrt(np.mean(x**2)))
         signals[name] = x[: int(round(s.excerpt * ch.fs))].copy()
         whole = BandFeatures(ch.fs, [RAW], s.window, s.hop).push([x])
         raw[name] = np.median(np.stack([whole.peak[:, 0], whole.p2p[:, 0], whole.rms[:, 0]],
                                        axis=-1), axis=0)
-    return CaseRun(case, levels, spread, rms, signals, raw)
+    return CaseRun(case, levels, extreme, rms, signals, raw)
+
+
+def healthy_extreme(batch: FeatureBatch, name: str, ch: ChannelSetup, s: Settings,
+                    duration: float) -> np.ndarray:
+    """The level a window of a run reaches about once an hour, as a multiple of the run's
+    median: ``(n_bands, 3)`` for X1, X2, X3.
+
+    The run's windows are reduced as a baseline learned over them is (log median, spread,
+    exponential upper tail), and the monitor's window limit is taken at one window in an
+    hour's (one every ``hop``): the extreme of a long run estimated from a short one, widened
+    for its few independent windows.
+
+    Parameters
+    ----------
+    batch : FeatureBatch
+        The run's feature windows on channel ``name``.
+    ch : ChannelSetup
+    s : Settings
+    duration : float
+        Analysed time of the run, s.
+    """
+    learner = BaselineLearner(name, ch.fs, ch.levels, s.mode, s.window, s.hop, duration)
+    learner.push(batch)
+    b = learner.result()
+    return np.exp(window_limit(s.hop / 3600.0, b.spread, b.tail_up, b.n_independent))
 
 
 def _draw(rig: Rig, samples: int, seed: int) -> list[dict[str, float]]:
@@ -574,7 +609,7 @@ def thresholds(study: Study, channel: str, noise_margin: float = NOISE_MARGIN,
     if not study.channels[channel].predicted:
         return learned_thresholds(study, channel, noise_margin, dynamic_range_db)
     healthy = study.levels(channel)
-    floor = np.maximum(noise_margin, study.runs[HEALTHY].spread[channel])
+    floor = np.maximum(noise_margin, study.runs[HEALTHY].extreme[channel])
     names = band_names(study.channels[channel].levels)
     shown = resolved(study, channel, dynamic_range_db)
     nominal = np.array([study.ratios(channel, c) for c in study.cases])

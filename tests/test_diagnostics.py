@@ -56,16 +56,16 @@ def handmade_study() -> Study:
     """A two-level study whose levels are written out, to check the threshold rule."""
     ones = np.ones((3, 3))
     healthy = 2.0 * ones
-    spread = np.full((3, 3), 1.05)
-    spread[1, 2] = 1.3  # the healthy d2 RMS wanders by 30 % between windows
+    extreme = np.full((3, 3), 1.05)
+    extreme[1, 2] = 1.3  # the healthy d2 RMS wanders by 30 % between windows
     tip1, tip2 = healthy.copy(), healthy.copy()
     tip1[0, 0], tip2[0, 0] = 2.0 * 1.44, 2.0 * 1.69  # d1 peak sees both defects
     tip1[1, 1], tip2[1, 1] = 2.0 * 1.05, 2.0 * 1.15  # d2 p2p sees only the larger
-    tip1[1, 2], tip2[1, 2] = 2.0 * 1.2, 2.0 * 1.25   # d2 rms rises, but within its spread
+    tip1[1, 2], tip2[1, 2] = 2.0 * 1.2, 2.0 * 1.25   # d2 rms rises, but within its extreme
     healthy[2] = 1e-3  # a2 lies 72 dB below the signal: no digitiser would show it
     tip1[2], tip2[2] = 5e-3, 8e-3
     raw = {HEALTHY: [4.0, 8.0, 1.0], "tip_1mm": [4.4, 8.8, 1.0], "tip_2mm": [5.0, 10.0, 1.0]}
-    runs = {c: CaseRun(c, {"vs": lv}, {"vs": spread}, {"vs": 4.0}, {"vs": np.zeros(10)},
+    runs = {c: CaseRun(c, {"vs": lv}, {"vs": extreme}, {"vs": 4.0}, {"vs": np.zeros(10)},
                        {"vs": np.array(raw[c])})
             for c, lv in ((HEALTHY, healthy), ("tip_1mm", tip1), ("tip_2mm", tip2))}
     return Study("hand rig", "0" * 64, {"vs": ChannelSetup("vs", 10_000.0, 2)},
@@ -249,7 +249,7 @@ def test_the_envelope_spans_the_rigs_drawn_from_the_ranges(uncertain_study):
 def test_alerts_rest_on_the_lower_envelope(uncertain_study, tmp_path):
     study = uncertain_study
     low, nominal = study.envelope.low["vs"]["tip_2mm"], study.ratios("vs", "tip_2mm")
-    floor = np.maximum(1.2, study.runs[HEALTHY].spread["vs"])
+    floor = np.maximum(1.2, study.runs[HEALTHY].extreme["vs"])
     names = ["d1", "d2", "d3", "d4", "d5", "d6", "a6"]
     th = thresholds(study, "vs")
     assert {(t.band, t.feature) for t in th} == {
