@@ -9,8 +9,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drivers import ChannelSpec
 from drivers.manifest import load_manifest, load_sidecar
 from drivers.replay import ReplaySource
+from monitor.detection.profile import builtin_profile
+from monitor.runtime.validation import default_config, replay
 
 DATA = Path(__file__).resolve().parents[1] / "replay_data"
 SPECTRAQUEST = DATA / "spectraquest.toml"
@@ -64,6 +67,58 @@ def test_a_recording_alone_reads_as_its_manifest_lists_it():
         for listed in load_manifest(DATA / manifest):
             alone = load_sidecar(listed.path)
             assert (alone.channels, alone.labels) == (listed.channels, listed.labels)
+
+
+def replay_alone(path: Path, state: Path, baseline_seconds: float | None = None):
+    """``gearwatch replay <path>``: the built-in profile, its model thresholds unless a
+    baseline is learned."""
+    with ReplaySource(path) as src:
+        cfg = default_config("builtin", src.channels, builtin_profile(), baseline_seconds,
+                             str(state))
+    return replay([path], cfg)
+
+
+@pytest.mark.parametrize("name", ["healthy.npz", "speed_075.npz", "load_120.npz",
+                                  "load_080.npz", "speed_ramp.npz"])
+def test_a_healthy_recording_raises_no_alarm_under_the_models_thresholds(name, tmp_path):
+    report = replay_alone(DATA / name, tmp_path)
+    (run,) = report.recordings
+    raised = [(a.t, a.band, a.feature, a.level, a.reason) for a in report.alarms
+              if a.level != "normal"]
+    assert run.labels.condition == "healthy" and run.alarms == 0, raised
+    assert run.judged_seconds > 5.0  # its windows were judged, not skipped as unsteady
+
+
+def test_the_defect_recordings_are_caught_under_the_models_thresholds(tmp_path):
+    nominal = replay([DATA / "manifest.toml"],
+                     default_config("builtin", [ChannelSpec("vs", "vs", 1e4, "m/s^2")],
+                                    builtin_profile(), None, str(tmp_path / "nominal")))
+    with ReplaySource(DATA / "operating.toml") as src:
+        cfg = default_config("builtin", src.channels, builtin_profile(), None,
+                             str(tmp_path / "operating"))
+    operating = replay([DATA / "operating.toml"], cfg)
+    runs = {Path(r.file).name: r for r in (*nominal.recordings, *operating.recordings)}
+    assert {n for n, r in runs.items() if r.detected} == {
+        "tip_1mm.npz", "tip_2mm.npz", "crack.npz", "onset_tip_2mm.npz",
+        "changes_then_tip_1mm.npz"}
+    assert {n: r.false_alarms for n, r in runs.items() if r.false_alarms} == {}
+
+
+def test_operating_manifest_replays_vs_tacho_and_torque_with_labels():
+    with ReplaySource(DATA / "operating.toml") as src:
+        vs, tacho, torque = src.channels
+        recordings = src.recordings
+    assert (vs.kind, vs.units, vs.fs, vs.input_range, vs.adc_bits) == ("vs", "m/s^2", 1e4,
+                                                                       8.0, 16)
+    assert (tacho.kind, tacho.units, tacho.pulses_per_rev) == ("tacho", "V", 1)
+    assert (torque.kind, torque.units) == ("load", "N.m")
+    labels = {r.path.name: r.labels for r in recordings}
+    assert [n for n, lab in labels.items() if lab.condition == "healthy"] == [
+        "speed_075.npz", "load_120.npz", "load_080.npz", "speed_ramp.npz"]
+    tip = labels["changes_then_tip_1mm.npz"]
+    assert (tip.defect, tip.size, tip.onset) == ("tip", 1e-3, 28.0)
+    total = sum((DATA / n).stat().st_size for n in labels)
+    assert total < 4e6  # small enough to commit
 
 
 def test_steady_recordings_run_at_their_operating_points(make):
