@@ -38,8 +38,9 @@ Thresholds (ratios to a learned baseline; absolute = healthy level × ratio)
     (`monitor.detection.baseline`: log median, spread, upper tail) and extrapolated to one
     window of an hour's by the monitor's own window limit
     (`monitor.detection.limits.window_limit`, widened for the run's few windows). It
-    estimates the tail of a long run, not the largest of a short run's windows, so a band of
-    noise, whose Peak has a heavy tail, gets a floor no defect reaches and is not monitored.
+    estimates the tail of a long run, not the largest of a short run's windows, so a band
+    whose Peak scatters widely with a heavy tail (the paper rig's VS d5) gets a floor no
+    defect reaches and is not monitored.
     A band feature of a resolved band is monitored when at least one defect lifts it above
     the floor (at the rig file's values). With ``l_min``,
     ``l_max`` the smallest and largest log-ratio of the defects above the floor, and
