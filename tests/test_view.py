@@ -79,9 +79,9 @@ def assert_drawn(png: Path) -> None:
 
 def test_view_web_serves_a_replayed_recording_to_a_browser(tmp_path):
     chromium_path()
-    rrd = tmp_path / "healthy.rrd"
+    rrd = tmp_path / "onset.rrd"  # healthy, then the 2 mm tip: alarms to show
     made = subprocess.run([sys.executable, "-m", "monitor", "replay",
-                           str(REPLAY_DATA / "healthy.npz"), "--rrd", str(rrd)],
+                           str(REPLAY_DATA / "onset_tip_2mm.npz"), "--rrd", str(rrd)],
                           capture_output=True, text=True, timeout=300)
     assert made.returncode == 0, made.stderr
     port, grpc = free_port(), free_port()
