@@ -275,6 +275,22 @@ def test_a_replay_says_when_the_found_shaft_turns_too_few_times_to_learn(tmp_pat
     assert list(json.loads(run.stdout)["learning"]) == ["vs"]
 
 
+def test_a_channel_without_the_mesh_line_says_why_its_tsa_judged_nothing(tmp_path):
+    import gearsignal as gs
+
+    sig = gs.generate(gs.GearboxParams(), 8.0, seed=1)
+    path = tmp_path / "two.npz"  # the gearbox's accelerometer, and one that hears only noise
+    np.savez(path, gear=sig.vs, noise=np.random.default_rng(0).standard_normal(sig.vs.size),
+             fs=np.float64(sig.fs))
+    run = gearwatch("replay", str(path), "--channel", "gear:vs", "--channel", "noise:vs",
+                    "--profile", "baseline", "--baseline-seconds", "4")
+    assert run.returncode == 0, run.stderr
+    assert "gear: a gear mesh at" in run.stderr
+    assert ("noise.tsa: nothing was judged: its TSA had no revolution to average: noise showed "
+            "no mesh line to take the shaft's angle from") in run.stdout
+    assert "gear.tsa: baseline learned over" in run.stdout
+
+
 def test_a_replay_says_when_no_gear_mesh_stands_out(tmp_path):
     rng = np.random.default_rng(0)
     path = tmp_path / "noise.npz"

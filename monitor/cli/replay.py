@@ -352,6 +352,8 @@ def _learning_time(args, cfg) -> tuple[str, str]:
 
 def _not_judged(report, channel: str, cfg, args) -> str:
     """Why ``channel`` judged no window, in words that say what to change."""
+    from monitor.runtime.config import ORDER_SUFFIX
+
     _, fix = _learning_time(args, cfg)
     spans = report.learning.get(channel, [])
     if cfg.operating["learn"] == "command" and not spans:
@@ -365,6 +367,10 @@ def _not_judged(report, channel: str, cfg, args) -> str:
         return f"no baseline was complete within its recording (above); {fix} sets the time"
     faults = sorted({a.reason for a in report.alarms
                      if a.channel == channel and a.level == "sensor_fault"})
+    vibration = channel.removesuffix(ORDER_SUFFIX)
+    if vibration != channel and vibration in cfg.channels and not faults:
+        return (f"its TSA had no revolution to average: {vibration} showed no mesh line to "
+                "take the shaft's angle from")
     moving = report.operating and not any(p.steady for p in report.operating)
     causes = ([f"the sensor was faulty ({', '.join(faults)})"] if faults else []) + (
         ["the operating point never held steady"] if moving else [])
