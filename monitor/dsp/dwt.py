@@ -260,25 +260,63 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     return npairs
 
 
+#: Leading integers of an analysis state (`_analysis_state`): levels, history row length,
+#: work channels, work row length, pairs per chunk, program floats.
+_STATE = 6
+
+
+def _analysis_state(levels: int, pi: np.ndarray, pf: np.ndarray, before: int, after: int,
+                    n_channels: int) -> tuple[np.ndarray, np.ndarray]:
+    """An analysis's whole state as one int64 and one float64 array (`_analysis` carves
+    them): every array a kernel takes costs numba's dispatcher a fixed time per call, which
+    at 256-sample blocks weighed as much as a deep level."""
+    cpairs = CHUNK // 2
+    h2, width = 2 * before + 2, before + cpairs + after
+    head = [levels, h2, n_channels, width, cpairs, pf.shape[0]]
+    ints = np.concatenate([np.array(head, np.int64), np.zeros(2 * levels + 4, np.int64), pi])
+    floats = np.zeros(levels * h2 + n_channels * width + 2 * cpairs + pf.shape[0])
+    floats[floats.shape[0] - pf.shape[0] :] = pf
+    return ints, floats
+
+
 @njit(cache=True, nogil=True, _nrt=False)
-def _analysis(x, out, pos, hist, work, abuf, pi, pf):
+def _carve(ints, floats):
+    """The views (pos, hist, work, abuf, pi, pf) of an `_analysis_state`."""
+    levels, h2, nch, width, cpairs, npf = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
+    pos = ints[_STATE : _STATE + 2 * levels + 4]
+    pi = ints[_STATE + 2 * levels + 4 :]
+    a = levels * h2
+    b = a + nch * width
+    c = b + 2 * cpairs
+    hist = floats[:a].reshape((levels, h2))
+    work = floats[a:b].reshape((nch, width))
+    abuf = floats[b:c].reshape((2, cpairs))
+    return pos, hist, work, abuf, pi, floats[c : c + npf]
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _analysis(x, out, ints, floats):
     """Push block x through all levels, writing the new coefficients into ``out``.
 
-    ``pos`` (int64, 2L + 4): pos[0] counts the samples so far; the kernel writes the bounds
-    of the block's coefficients in ``out`` to pos[1 : L + 3] (level-j details between
-    pos[j] and pos[j + 1], the approximation between pos[L + 1] and pos[L + 2]); the rest is
-    scratch. ``out`` needs len(x) + L + 1 elements. Returns the number of coefficients
-    written, or −1, touching nothing, if x has a non-finite sample.
+    ``ints``, ``floats``: the state (`_analysis_state`). Its ``pos`` (int64, 2L + 4):
+    pos[0] counts the samples so far; the kernel writes the bounds of the block's
+    coefficients in ``out`` to pos[1 : L + 3] (level-j details between pos[j] and
+    pos[j + 1], the approximation between pos[L + 1] and pos[L + 2]); the rest is scratch.
+    Returns the number of coefficients written; touching nothing, −1 if x has a non-finite
+    sample and −2 if ``out`` is shorter than len(x) + L + 1.
 
     Program layout (`_encode`): pi = [n_channels, n_steps, before, after, approx channel,
     approx offset, detail channel, detail offset, first step fused (0: no, 1 + its target
     channel), last step fused (0, 1), then per step (target, source, n_taps, first tap, lo,
     hi), then the tap offsets]; pf = [approx scale, detail scale, taps...].
     """
-    if not _all_finite(x):
-        return -1
+    pos, hist, work, abuf, pi, pf = _carve(ints, floats)
     levels = hist.shape[0]
     n = x.shape[0]
+    if out.shape[0] < n + levels + 1:
+        return -2
+    if not _all_finite(x):
+        return -1
     n0 = pos[0]
     n1 = n0 + n
     bounds = pos[1 : levels + 3]
@@ -376,17 +414,47 @@ def _emit(u, cnt, dst, need, slot):
         slot[1] = 0.0
 
 
+def _synthesis_state(levels: int, filt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A synthesis's whole state as one int64 and one float64 array (`_synthesis_views`
+    carves them), for the reason `_analysis_state` gives."""
+    nb, taps, cpairs = levels + 1, filt.shape[1], CHUNK // 2
+    half = taps // 2 - 1
+    ints = np.zeros(4 + 2 * levels + 3, np.int64)
+    ints[:4] = levels, half, taps, cpairs
+    sizes = [nb * levels * half, nb * levels * 2, 2 * nb * (cpairs + 1), taps // 2 + cpairs,
+             2 * cpairs + 2, 2 * taps]
+    floats = np.zeros(sum(sizes))
+    floats[floats.shape[0] - 2 * taps :] = filt.reshape(-1)
+    return ints, floats
+
+
 @njit(cache=True, nogil=True, _nrt=False)
-def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
+def _synthesis_views(ints, floats):
+    """The views (spos, fir, fifo, sig, ext, u, filt) of a `_synthesis_state`."""
+    levels, half, taps, cpairs = ints[0], ints[1], ints[2], ints[3]
+    nb = levels + 1
+    a = nb * levels * half
+    b = a + nb * levels * 2
+    c = b + 2 * nb * (cpairs + 1)
+    d = c + taps // 2 + cpairs
+    e = d + 2 * cpairs + 2
+    return (ints[4:], floats[:a].reshape((nb, levels, half)),
+            floats[a:b].reshape((nb, levels, 2)), floats[b:c].reshape((2, nb, cpairs + 1)),
+            floats[c:d], floats[d:e], floats[e : e + 2 * taps].reshape((2, taps)))
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _synthesis(coef, n1, bands, ints, floats):
     """Single-band signals of a block's coefficients, written to bands[:, :2·n1].
 
     coef holds the block's d1 … dL then aL back to back (as `_analysis` writes them) with n1
-    level-1 coefficients. spos (int64, 2L + 3): spos[0] counts level-1 coefficients so far,
-    the rest is scratch. fir (L + 1, L, F/2 − 1) is each band's FIR history per stage,
-    fifo (L + 1, L, 2) its one-sample delay per stage, sig (2, L + 1, C + 1), ext and
-    u (2·C + 2) are work space for chunks of C = u.shape[0]/2 − 1 level-1 coefficients,
-    filt = [rec_lo, rec_hi].
+    level-1 coefficients. ``ints``, ``floats``: the state (`_synthesis_state`), whose views
+    are: spos (int64, 2L + 3): spos[0] counts level-1 coefficients so far, the rest is
+    scratch. fir (L + 1, L, F/2 − 1) is each band's FIR history per stage, fifo (L + 1, L, 2)
+    its one-sample delay per stage, sig (2, L + 1, C + 1), ext and u (2·C + 2) are work space
+    for chunks of C = u.shape[0]/2 − 1 level-1 coefficients, filt = [rec_lo, rec_hi].
     """
+    spos, fir, fifo, sig, ext, u, filt = _synthesis_views(ints, floats)
     levels = fir.shape[1]
     c1 = u.shape[0] // 2 - 1
     k1 = spos[0]
@@ -428,11 +496,12 @@ def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _split(x, out, pos, hist, work, abuf, pi, pf, bands, spos, fir, fifo, sig, ext, u, filt):
+def _split(x, out, ints, floats, bands, sints, sfloats):
     """`_analysis` then `_synthesis` of its coefficients: one call per block for both."""
-    k = _analysis(x, out, pos, hist, work, abuf, pi, pf)
+    k = _analysis(x, out, ints, floats)
     if k >= 0:
-        _synthesis(out, pos[2] - pos[1], bands, spos, fir, fifo, sig, ext, u, filt)
+        pos = _carve(ints, floats)[0]
+        _synthesis(out, pos[2] - pos[1], bands, sints, sfloats)
     return k
 
 
@@ -461,19 +530,17 @@ class StreamingDWT:
         self.levels = _check_levels(levels)
         self.program = lifting.program(wavelet)
         self.wavelet = wavelet
-        self._pi, self._pf = _encode(self.program)
+        pi, pf = _encode(self.program)
         before, after = self.program.support()
-        cpairs = CHUNK // 2
-        self._hist = np.zeros((self.levels, 2 * before + 2))
-        self._work = np.zeros((self.program.n_channels, before + cpairs + after))
-        self._abuf = np.zeros((2, cpairs))
-        self._pos = np.zeros(2 * self.levels + 4, dtype=np.int64)
-        self._bounds = self._pos[1 : self.levels + 3]
-        self._args = (self._pos, self._hist, self._work, self._abuf, self._pi, self._pf)
+        self._ints, self._floats = _analysis_state(self.levels, pi, pf, before, after,
+                                                   self.program.n_channels)
+        # numpy views of the state, for `reset` and `n_samples`
+        self._pos = self._ints[_STATE : _STATE + 2 * self.levels + 4]
+        self._hist = self._floats[: self.levels * (2 * before + 2)]
         self._flat = np.empty(CHUNK + self.levels + 1)  # `push_flat`'s buffer, grown on demand
-        bounds = self._bounds.view()
+        bounds = self._pos[1 : self.levels + 3].view()
         bounds.flags.writeable = False
-        self._bounds_view = bounds
+        self._bounds = bounds
 
     @property
     def n_samples(self) -> int:
@@ -504,8 +571,8 @@ class StreamingDWT:
             x is not 1-D, not real, or holds a non-finite sample (the state is then unchanged).
         """
         x = _as_block(x)
-        out = np.empty(len(x) + self.levels + 1)
-        if _analysis(x, out, *self._args) < 0:
+        out = np.empty(x.shape[0] + self.levels + 1)
+        if _analysis(x, out, self._ints, self._floats) == -1:
             raise _nonfinite_error(x)
         return self._output(out)
 
@@ -534,22 +601,24 @@ class StreamingDWT:
         ValueError
             As `push`.
         """
-        if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype in _FLOATS
+        # The common case costs one test and one compiled call: at 256-sample blocks each
+        # Python step weighs against the transform's own time. The kernel checks the
+        # buffer's length and the samples, and changes nothing when it refuses.
+        if not (type(x) is np.ndarray and x.dtype in _FLOATS and x.ndim == 1
                 and x.flags.c_contiguous):  # `_is_block`, inline
             x = _as_block(x)
-        out = self._flat
-        if out.shape[0] < x.shape[0] + self.levels + 1:
-            out = self._flat = np.empty(x.shape[0] + self.levels + 1)
-        k = _analysis(x, out, *self._args)
+        k = _analysis(x, self._flat, self._ints, self._floats)
         if k < 0:
-            raise _nonfinite_error(x)
-        return out[:k], self._bounds_view
+            if k == -1:
+                raise _nonfinite_error(x)
+            self._flat = np.empty(x.shape[0] + self.levels + 1)
+            k = _analysis(x, self._flat, self._ints, self._floats)
+        return self._flat[:k], self._bounds
 
     def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()
-        return DWTOutput(
-            tuple([out[b[j] : b[j + 1]] for j in range(self.levels)]), out[b[-2] : b[-1]]
-        )
+        return DWTOutput(tuple([out[b[j] : b[j + 1]] for j in range(self.levels)]),
+                         out[b[-2] : b[-1]])
 
 
 class BandSynthesis:
@@ -590,16 +659,14 @@ class BandSynthesis:
         depth = np.array(list(range(1, self.levels + 1)) + [self.levels])
         self.delays = (taps - 1) * (2**depth - 1) - 1
         self.delays.flags.writeable = False
-        cpairs = CHUNK // 2
-        nb = self.levels + 1
-        self._filt = np.array([w.rec_lo, w.rec_hi], dtype=np.float64)
-        self._fir = np.zeros((nb, self.levels, taps // 2 - 1))
-        self._fifo = np.zeros((nb, self.levels, 2))
-        self._sig = np.zeros((2, nb, cpairs + 1))
-        self._ext = np.zeros(taps // 2 + cpairs)
-        self._u = np.zeros(2 * cpairs + 2)
-        self._spos = np.zeros(2 * self.levels + 3, dtype=np.int64)
-        self._args = (self._spos, self._fir, self._fifo, self._sig, self._ext, self._u, self._filt)
+        self._ints, self._floats = _synthesis_state(
+            self.levels, np.array([w.rec_lo, w.rec_hi], dtype=np.float64))
+        # numpy views of the state, for `reset` and the checks of `push_samples`
+        nb, half = self.levels + 1, taps // 2 - 1
+        self._spos = self._ints[4:]
+        self._fir = self._floats[: nb * self.levels * half]
+        self._fifo = self._floats[self._fir.shape[0] : self._fir.shape[0]
+                                  + nb * self.levels * 2].reshape(nb, self.levels, 2)
         self.reset()
 
     def reset(self) -> None:
@@ -631,7 +698,7 @@ class BandSynthesis:
             )
         coef = np.concatenate([*details, approx]).astype(np.float64, copy=False)
         bands = np.empty((self.levels + 1, 2 * n1))
-        _synthesis(coef, n1, bands, *self._args)
+        _synthesis(coef, n1, bands, self._ints, self._floats)
         return tuple(bands)
 
     def push_samples(self, dwt: StreamingDWT, x) -> tuple[DWTOutput, np.ndarray]:
@@ -664,8 +731,8 @@ class BandSynthesis:
                 f"StreamingDWT {n0 >> 1}: reset both together"
             )
         x = _as_block(x)
-        out = np.empty(len(x) + self.levels + 1)
-        bands = np.empty((self.levels + 1, 2 * (((n0 + len(x)) >> 1) - (n0 >> 1))))
-        if _split(x, out, *dwt._args, bands, *self._args) < 0:
+        out = np.empty(x.shape[0] + self.levels + 1)
+        bands = np.empty((self.levels + 1, 2 * (((n0 + x.shape[0]) >> 1) - (n0 >> 1))))
+        if _split(x, out, dwt._ints, dwt._floats, bands, self._ints, self._floats) == -1:
             raise _nonfinite_error(x)
         return dwt._output(out), bands
