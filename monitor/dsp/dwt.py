@@ -40,6 +40,9 @@ from monitor.dsp import lifting
 
 #: Input samples per internal chunk (a power of two).
 CHUNK = 4096
+#: Results `StreamingDWT.push_flat` keeps for reuse, one per coefficient count (a stream of
+#: equal blocks takes one or two).
+_VIEWS = 16
 #: Leading integers of an encoded program (`_encode`, layout in `_analysis`).
 _HEADER = 10
 
@@ -538,6 +541,7 @@ class StreamingDWT:
         self._pos = self._ints[_STATE : _STATE + 2 * self.levels + 4]
         self._hist = self._floats[: self.levels * (2 * before + 2)]
         self._flat = np.empty(CHUNK + self.levels + 1)  # `push_flat`'s buffer, grown on demand
+        self._views: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # `push_flat`'s results
         bounds = self._pos[1 : self.levels + 3].view()
         bounds.flags.writeable = False
         self._bounds = bounds
@@ -601,9 +605,10 @@ class StreamingDWT:
         ValueError
             As `push`.
         """
-        # The common case costs one test and one compiled call: at 256-sample blocks each
-        # Python step weighs against the transform's own time. The kernel checks the
-        # buffer's length and the samples, and changes nothing when it refuses.
+        # The common case costs one test, one compiled call and one dictionary look-up: at
+        # 256-sample blocks each Python step weighs against the transform's own time. The
+        # kernel checks the buffer's length and the samples, and changes nothing when it
+        # refuses.
         if not (type(x) is np.ndarray and x.dtype in _FLOATS and x.ndim == 1
                 and x.flags.c_contiguous):  # `_is_block`, inline
             x = _as_block(x)
@@ -612,8 +617,14 @@ class StreamingDWT:
             if k == -1:
                 raise _nonfinite_error(x)
             self._flat = np.empty(x.shape[0] + self.levels + 1)
+            self._views.clear()
             k = _analysis(x, self._flat, self._ints, self._floats)
-        return self._flat[:k], self._bounds
+        got = self._views.get(k)
+        if got is None:
+            if len(self._views) >= _VIEWS:  # blocks of ever new sizes
+                self._views.clear()
+            got = self._views[k] = (self._flat[:k], self._bounds)
+        return got
 
     def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()
