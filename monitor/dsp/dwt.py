@@ -20,7 +20,9 @@ at 9 levels per block weighed as much as the arithmetic of the deep levels.
 
 A level runs its lifting program as passes over the level's pairs laid out contiguously
 (even and odd samples in two arrays), one vectorised loop per step; the first step rides on
-the split of the input into pairs and a one-tap last step on the scaling of the details.
+the split of the input into pairs, a one-tap last step on the scaling of the details, and the
+scaling of the approximation on the next level's split (which reads it from the level's work
+channel: two sets of work channels, for even and odd levels).
 Every coefficient is the same expression whatever the block sizes, so a stream gives the
 same coefficients to the bit however it is cut (for programs that do not read ahead).
 
@@ -168,36 +170,46 @@ def _steps(work, size, pi, pf):
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
-def _split_pairs(src, en, on, n, fused, c):
-    """en[p], on[p] = src[2p], src[2p + 1] for p < n, with the program's first step
-    en += c·on (fused = 1) or on += c·en (fused = 2) applied on the way."""
+def _split_pairs(src, scale, en, on, n, fused, c):
+    """en[p], on[p] = scale·src[2p], scale·src[2p + 1] for p < n, with the program's first
+    step en += c·on (fused = 1) or on += c·en (fused = 2) applied on the way.
+
+    The scaling is the previous level's (1 for the input): its approximation comes straight
+    from its work channel, not through a pass of its own. The product ``c·b`` comes first
+    so that it, not the scaling, fuses with the sum: ``fma(c, b, a)`` of the scaled a, b,
+    as `_level` computes a pair that straddles two blocks.
+    """
     if fused == 1:
         for p in range(n):
-            en[p] = src[2 * p] + c * src[2 * p + 1]
-            on[p] = src[2 * p + 1]
+            b = scale * src[2 * p + 1]
+            en[p] = c * b + scale * src[2 * p]
+            on[p] = b
     elif fused == 2:
         for p in range(n):
-            en[p] = src[2 * p]
-            on[p] = src[2 * p + 1] + c * src[2 * p]
+            a = scale * src[2 * p]
+            en[p] = a
+            on[p] = c * a + scale * src[2 * p + 1]
     else:
         for p in range(n):  # one loop: the two loads of a pair vectorise as one
-            en[p] = src[2 * p]
-            on[p] = src[2 * p + 1]
+            en[p] = scale * src[2 * p]
+            on[p] = scale * src[2 * p + 1]
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
-def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
-    """One level on ``m`` new input samples; returns the number of new coefficient pairs.
+def _level(src, m, scale, j, hist, work, pi, pf, dst_d, d0):
+    """One level on ``m`` new input samples ``scale·src``; returns the number of new
+    coefficient pairs. Their details go to dst_d[d0:]; their approximation, unscaled,
+    stays in ``work[pi[4], H + pi[5]:][:npairs]`` for the next level or the output.
 
     hist[j] holds the last H input pairs (even, odd; after a fused first step) and the
-    pending odd-count sample; the pending flag lives in hist[j, 2H + 1].
+    pending odd-count sample (scaled); the pending flag lives in hist[j, 2H + 1].
     """
     nch, nsteps, h, r = pi[0], pi[1], pi[2], pi[3]
     pend = int(hist[j, 2 * h + 1])
     total = pend + m
     npairs = total // 2
     if total % 2 == 1 and m > 0:
-        last = src[m - 1]
+        last = scale * src[m - 1]
     else:
         last = hist[j, 2 * h]
     if npairs > 0:
@@ -216,12 +228,12 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
         c = pf[2]  # the first step's tap
         if pend == 1:
             a = hv[2 * h]
-            b = src[0]
-            en[0] = a + c * b if fused == 1 else a
-            on[0] = b + c * a if fused == 2 else b
-            _split_pairs(src[1:], en[1:], on[1:], npairs - 1, fused, c)
+            b = scale * src[0]
+            en[0] = c * b + a if fused == 1 else a
+            on[0] = c * a + b if fused == 2 else b
+            _split_pairs(src[1:], scale, en[1:], on[1:], npairs - 1, fused, c)
         else:
-            _split_pairs(src, en, on, npairs, fused, c)
+            _split_pairs(src, scale, en, on, npairs, fused, c)
         # Read-ahead of the steps meets zeros: those inputs carry no net weight. (Loops, not
         # slice assignments: numba's cost about 50 ns each, as much as a deep level's work.)
         for i in range(h + npairs, size):
@@ -235,15 +247,9 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             hv[i] = e[npairs + i]
             hv[h + i] = o[npairs + i]
         _steps(work, size, pi, pf)
-        ra = h + pi[5]  # where the outputs read their channels
-        rd = h + pi[7]
-        av = work[pi[4], ra : ra + npairs]
+        rd = h + pi[7]  # where the details read their channel
         ov = dst_d[d0 : d0 + npairs]
-        sa = pf[0]
         sd = pf[1]
-        # One stream per loop: fewer aliasing checks stand in the way of vectorising.
-        for p in range(npairs):
-            dst_a[p] = sa * av[p]
         dv = work[pi[6], rd : rd + npairs]
         if pi[9] == 0:
             for p in range(npairs):
@@ -277,24 +283,23 @@ def _analysis_state(levels: int, pi: np.ndarray, pf: np.ndarray, before: int, af
     h2, width = 2 * before + 2, before + cpairs + after
     head = [levels, h2, n_channels, width, cpairs, pf.shape[0]]
     ints = np.concatenate([np.array(head, np.int64), np.zeros(2 * levels + 4, np.int64), pi])
-    floats = np.zeros(levels * h2 + n_channels * width + 2 * cpairs + pf.shape[0])
+    floats = np.zeros(levels * h2 + 2 * n_channels * width + pf.shape[0])
     floats[floats.shape[0] - pf.shape[0] :] = pf
     return ints, floats
 
 
 @njit(cache=True, nogil=True, _nrt=False)
 def _carve(ints, floats):
-    """The views (pos, hist, work, abuf, pi, pf) of an `_analysis_state`."""
-    levels, h2, nch, width, cpairs, npf = ints[0], ints[1], ints[2], ints[3], ints[4], ints[5]
+    """The views (pos, hist, work, pi, pf) of an `_analysis_state`; work holds two sets of
+    channels, for levels of even and odd j (a level reads its input from the other's)."""
+    levels, h2, nch, width, npf = ints[0], ints[1], ints[2], ints[3], ints[5]
     pos = ints[_STATE : _STATE + 2 * levels + 4]
     pi = ints[_STATE + 2 * levels + 4 :]
     a = levels * h2
-    b = a + nch * width
-    c = b + 2 * cpairs
+    b = a + 2 * nch * width
     hist = floats[:a].reshape((levels, h2))
-    work = floats[a:b].reshape((nch, width))
-    abuf = floats[b:c].reshape((2, cpairs))
-    return pos, hist, work, abuf, pi, floats[c : c + npf]
+    work = floats[a:b].reshape((2, nch, width))
+    return pos, hist, work, pi, floats[b : b + npf]
 
 
 @njit(cache=True, nogil=True, _nrt=False)
@@ -313,7 +318,7 @@ def _analysis(x, out, ints, floats):
     channel), last step fused (0, 1), then per step (target, source, n_taps, first tap, lo,
     hi), then the tap offsets]; pf = [approx scale, detail scale, taps...].
     """
-    pos, hist, work, abuf, pi, pf = _carve(ints, floats)
+    pos, hist, work, pi, pf = _carve(ints, floats)
     levels = hist.shape[0]
     n = x.shape[0]
     if out.shape[0] < n + levels + 1:
@@ -330,18 +335,21 @@ def _analysis(x, out, ints, floats):
         bounds[j + 1] = bounds[j] + (n1 >> (j + 1)) - (n0 >> (j + 1))
     at[levels] = bounds[levels]
     bounds[levels + 1] = bounds[levels] + (n1 >> levels) - (n0 >> levels)
-    cpairs = abuf.shape[1]
+    cpairs = ints[4]
+    sa = pf[0]
+    ach, ra = pi[4], pi[2] + pi[5]  # where a level leaves its approximation
     for c0 in range(0, n, 2 * cpairs):
         m = min(2 * cpairs, n - c0)
-        k = _level(x[c0 : c0 + m], m, 0, hist, work, pi, pf, abuf[0], out, at[0])
+        k = _level(x[c0 : c0 + m], m, 1.0, 0, hist, work[0], pi, pf, out, at[0])
         at[0] += k
         for j in range(1, levels):
-            k = _level(abuf[(j - 1) % 2], k, j, hist, work, pi, pf, abuf[j % 2], out, at[j])
+            src = work[(j - 1) % 2, ach, ra : ra + k]
+            k = _level(src, k, sa, j, hist, work[j % 2], pi, pf, out, at[j])
             at[j] += k
         dst = out[at[levels] : at[levels] + k]
-        last = abuf[(levels - 1) % 2]
+        last = work[(levels - 1) % 2, ach, ra : ra + k]
         for i in range(k):
-            dst[i] = last[i]
+            dst[i] = sa * last[i]
         at[levels] += k
     pos[0] = n1
     return bounds[levels + 1]
