@@ -171,6 +171,20 @@ def test_push_flat_gives_the_coefficients_of_push_back_to_back(wavelet, levels):
     assert_matches_pywt(x, details, np.concatenate([p[-1] for p in parts]), wavelet, levels)
 
 
+def test_push_flat_of_sizes_seen_before_and_new_ones_gives_push():
+    # A size met again after the buffer grew, and more sizes than push_flat keeps results for.
+    rng = np.random.default_rng(11)
+    sizes = [300, 301, 300, 5000, 300, 301] + list(range(1, 40)) + [300, 9000, 1, 300]
+    x = rng.standard_normal(sum(sizes))
+    flat_dwt, dwt = StreamingDWT("db5", 9), StreamingDWT("db5", 9)
+    for block in np.split(x, np.cumsum(sizes)[:-1]):
+        coef, bounds = flat_dwt.push_flat(block)
+        out = dwt.push(block)
+        np.testing.assert_array_equal(coef, np.concatenate([*out.details, out.approx]))
+        assert bounds.tolist() == np.cumsum([0] + [len(c) for c in (*out.details,
+                                                                     out.approx)]).tolist()
+
+
 def test_push_flat_reuses_one_buffer_and_keeps_its_bounds_read_only():
     dwt = StreamingDWT("db5", 6)
     x = np.random.default_rng(7).standard_normal(8192)
