@@ -7,9 +7,11 @@ All figures come from one white-noise signal, timed in this run:
 - the streaming DWT alone and the pipeline (DWT + band features) in both band-signal modes, at
   block sizes 256, 4096 and 65536, as ratios of samples/s to a reference timed alongside
   (its rate is in the note): ``pywt.wavedec`` (L = 9) on the whole array, or for band signals
-  ``wavedec`` + one ``waverec`` per band, the offline way to get them. The streaming DWT is
-  timed through ``push_flat`` (the coefficients into a reused buffer, as the pipeline takes
-  them); ``push``, which returns a new array per level, once more at 256-sample blocks;
+  ``wavedec`` + one ``waverec`` per band, the offline way to get them; each reference runs
+  once before any figure, so that all of them meet it in one state of the allocator. The
+  streaming DWT is timed through ``push_flat`` (the coefficients into a reused buffer, as the
+  pipeline takes them); ``push``, which returns a new array per level, once more at
+  256-sample blocks;
 - the streaming DWT's multiply-adds per second (those its lifting program needs) as a share of
   the roofline, in the notes and as a figure of its own at 4096-sample blocks;
 - a 2 MHz acoustic-emission channel and a 25.6 kHz vibration channel as multiples of real time
@@ -73,6 +75,12 @@ def run(quick: bool = False) -> list[Result]:
         "pywt.wavedec + waverec per band": lambda: _wavedec_waverec(x),
     }
     dec, rec = references
+    # pywt's speed depends on the allocator's state: glibc maps its large arrays afresh
+    # (page faults on every call) until a larger one has been freed, so wavedec alone in a
+    # fresh process ran at 48 MS/s here and at 115 MS/s once waverec had run. One call of
+    # each reference first, so that every figure meets pywt in the same, faster, state.
+    for ref in references.values():
+        ref()
     results = []
     peak = roofline.fma_rate(quick)
     fmas = roofline.dwt_fmas_per_sample(StreamingDWT(WAVELET, LEVELS).program, LEVELS)
