@@ -11,8 +11,9 @@ band signal of ``dj`` (or ``aL``) alone, as ``pywt.waverec`` gives it with all o
 zeroed, delayed by a known whole number of samples per band (`BandSynthesis.delays`).
 
 Both run one compiled call per block for all levels (numba, ``cache=True``) and keep their
-state in arrays allocated once; a long block is processed in chunks of `CHUNK` samples so
-the working set stays in cache. `StreamingDWT.push_flat` writes the coefficients into a
+state in two arrays allocated once, one of int64 and one of float64 (numba's dispatcher
+costs some 25 ns per array argument); a long block is processed in chunks of `CHUNK`
+samples so the working set stays in cache. `StreamingDWT.push_flat` writes the coefficients into a
 buffer reused from block to block, for callers that consume them at once (the pipeline's
 coefficients mode). The kernels allocate nothing and run without numba's
 reference counting (``_nrt=False``): on every array view it costs atomic operations, which
