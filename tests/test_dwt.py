@@ -1,5 +1,8 @@
 """The streaming DWT and band synthesis against pywt on random signals and block sizes."""
 
+import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -99,6 +102,35 @@ def test_every_block_cut_gives_the_same_coefficients_to_the_bit(wavelet):
         for a, b in zip(whole.details + (whole.approx,), details + [approx], strict=True):
             np.testing.assert_array_equal(a, b)
     assert_matches_pywt(x, whole.details, whole.approx, wavelet, 7)
+
+
+_SYNTHESIS_FIRST = """
+import numpy as np
+from monitor.dsp.dwt import BandSynthesis, StreamingDWT
+BandSynthesis("db5", 3).push_samples(StreamingDWT("db5", 3), np.zeros(100))
+"""
+_CUTS = """
+import numpy as np
+from monitor.dsp.dwt import StreamingDWT
+x = np.random.default_rng(11).standard_normal(5001)
+whole = StreamingDWT("db5", 7).push(x)
+dwt = StreamingDWT("db5", 7)
+parts = [dwt.push(b) for b in np.array_split(x, 19)]
+cut = [np.concatenate([p.details[j] for p in parts]) for j in range(7)]
+print(all(np.array_equal(a, b) for a, b in zip(whole.details, cut, strict=True)))
+"""
+
+
+def test_the_coefficients_do_not_depend_on_which_kernel_compiled_first(tmp_path):
+    # Compiled into numba's cache first as part of the band synthesis, the analysis once
+    # fused a product into a multiply-add in one of its loops and not in another: loaded
+    # from that cache, its coefficients depended on the cuts in the last bit.
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    for code in (_SYNTHESIS_FIRST, _CUTS):
+        proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "True"
 
 
 def test_single_samples_and_empty_blocks():

@@ -21,9 +21,9 @@ at 9 levels per block weighed as much as the arithmetic of the deep levels.
 
 A level runs its lifting program as passes over the level's pairs laid out contiguously
 (even and odd samples in two arrays), one vectorised loop per step; the first step rides on
-the split of the input into pairs, a one-tap last step on the scaling of the details, and the
-scaling of the approximation on the next level's split (which reads it from the level's work
-channel: two sets of work channels, for even and odd levels).
+the split of the input into pairs and a one-tap last step on the scaling of the details; a
+level's approximation is the next level's input unscaled, straight from its work channels
+(two sets, for even and odd levels), its scaling carried into the deeper levels' outputs.
 Every coefficient is the same expression whatever the block sizes, so a stream gives the
 same coefficients to the bit however it is cut (for programs that do not read ahead).
 
@@ -171,46 +171,42 @@ def _steps(work, size, pi, pf):
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
-def _split_pairs(src, scale, en, on, n, fused, c):
-    """en[p], on[p] = scale·src[2p], scale·src[2p + 1] for p < n, with the program's first
-    step en += c·on (fused = 1) or on += c·en (fused = 2) applied on the way.
-
-    The scaling is the previous level's (1 for the input): its approximation comes straight
-    from its work channel, not through a pass of its own. The product ``c·b`` comes first
-    so that it, not the scaling, fuses with the sum: ``fma(c, b, a)`` of the scaled a, b,
-    as `_level` computes a pair that straddles two blocks.
-    """
+def _split_pairs(src, en, on, n, fused, c):
+    """en[p], on[p] = src[2p], src[2p + 1] for p < n, with the program's first step
+    en += c·on (fused = 1) or on += c·en (fused = 2) applied on the way."""
     if fused == 1:
         for p in range(n):
-            b = scale * src[2 * p + 1]
-            en[p] = c * b + scale * src[2 * p]
-            on[p] = b
+            en[p] = src[2 * p] + c * src[2 * p + 1]
+            on[p] = src[2 * p + 1]
     elif fused == 2:
         for p in range(n):
-            a = scale * src[2 * p]
-            en[p] = a
-            on[p] = c * a + scale * src[2 * p + 1]
+            en[p] = src[2 * p]
+            on[p] = src[2 * p + 1] + c * src[2 * p]
     else:
         for p in range(n):  # one loop: the two loads of a pair vectorise as one
-            en[p] = scale * src[2 * p]
-            on[p] = scale * src[2 * p + 1]
+            en[p] = src[2 * p]
+            on[p] = src[2 * p + 1]
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
-def _level(src, m, scale, j, hist, work, pi, pf, dst_d, d0):
-    """One level on ``m`` new input samples ``scale·src``; returns the number of new
-    coefficient pairs. Their details go to dst_d[d0:]; their approximation, unscaled,
-    stays in ``work[pi[4], H + pi[5]:][:npairs]`` for the next level or the output.
+def _level(src, m, j, hist, work, pi, pf, dst_d, d0, sd):
+    """One level on ``m`` new input samples; returns the number of new coefficient pairs.
+
+    Their details, scaled by ``sd``, go to dst_d[d0:]; their approximation stays unscaled
+    in ``work[pi[4], H + pi[5]:][:npairs]``, the next level's input as it is. The lifting is
+    linear, so the scalings of the levels above are carried in ``sd`` (`_analysis`) rather
+    than applied to the samples: no pass of their own, and no product that could fuse with
+    a step's sum in one place and not in another.
 
     hist[j] holds the last H input pairs (even, odd; after a fused first step) and the
-    pending odd-count sample (scaled); the pending flag lives in hist[j, 2H + 1].
+    pending odd-count sample; the pending flag lives in hist[j, 2H + 1].
     """
     nch, nsteps, h, r = pi[0], pi[1], pi[2], pi[3]
     pend = int(hist[j, 2 * h + 1])
     total = pend + m
     npairs = total // 2
     if total % 2 == 1 and m > 0:
-        last = scale * src[m - 1]
+        last = src[m - 1]
     else:
         last = hist[j, 2 * h]
     if npairs > 0:
@@ -229,12 +225,12 @@ def _level(src, m, scale, j, hist, work, pi, pf, dst_d, d0):
         c = pf[2]  # the first step's tap
         if pend == 1:
             a = hv[2 * h]
-            b = scale * src[0]
-            en[0] = c * b + a if fused == 1 else a
-            on[0] = c * a + b if fused == 2 else b
-            _split_pairs(src[1:], scale, en[1:], on[1:], npairs - 1, fused, c)
+            b = src[0]
+            en[0] = a + c * b if fused == 1 else a
+            on[0] = b + c * a if fused == 2 else b
+            _split_pairs(src[1:], en[1:], on[1:], npairs - 1, fused, c)
         else:
-            _split_pairs(src, scale, en, on, npairs, fused, c)
+            _split_pairs(src, en, on, npairs, fused, c)
         # Read-ahead of the steps meets zeros: those inputs carry no net weight. (Loops, not
         # slice assignments: numba's cost about 50 ns each, as much as a deep level's work.)
         for i in range(h + npairs, size):
@@ -250,7 +246,6 @@ def _level(src, m, scale, j, hist, work, pi, pf, dst_d, d0):
         _steps(work, size, pi, pf)
         rd = h + pi[7]  # where the details read their channel
         ov = dst_d[d0 : d0 + npairs]
-        sd = pf[1]
         dv = work[pi[6], rd : rd + npairs]
         if pi[9] == 0:
             for p in range(npairs):
@@ -341,16 +336,19 @@ def _analysis(x, out, ints, floats):
     ach, ra = pi[4], pi[2] + pi[5]  # where a level leaves its approximation
     for c0 in range(0, n, 2 * cpairs):
         m = min(2 * cpairs, n - c0)
-        k = _level(x[c0 : c0 + m], m, 1.0, 0, hist, work[0], pi, pf, out, at[0])
+        above = 1.0  # the scalings of the approximations above the level
+        k = _level(x[c0 : c0 + m], m, 0, hist, work[0], pi, pf, out, at[0], pf[1])
         at[0] += k
         for j in range(1, levels):
+            above *= sa
             src = work[(j - 1) % 2, ach, ra : ra + k]
-            k = _level(src, k, sa, j, hist, work[j % 2], pi, pf, out, at[j])
+            k = _level(src, k, j, hist, work[j % 2], pi, pf, out, at[j], pf[1] * above)
             at[j] += k
+        above *= sa
         dst = out[at[levels] : at[levels] + k]
         last = work[(levels - 1) % 2, ach, ra : ra + k]
         for i in range(k):
-            dst[i] = sa * last[i]
+            dst[i] = above * last[i]
         at[levels] += k
     pos[0] = n1
     return bounds[levels + 1]
