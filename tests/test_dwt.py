@@ -1,5 +1,8 @@
 """The streaming DWT and band synthesis against pywt on random signals and block sizes."""
 
+import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -101,6 +104,35 @@ def test_every_block_cut_gives_the_same_coefficients_to_the_bit(wavelet):
     assert_matches_pywt(x, whole.details, whole.approx, wavelet, 7)
 
 
+_SYNTHESIS_FIRST = """
+import numpy as np
+from monitor.dsp.dwt import BandSynthesis, StreamingDWT
+BandSynthesis("db5", 3).push_samples(StreamingDWT("db5", 3), np.zeros(100))
+"""
+_CUTS = """
+import numpy as np
+from monitor.dsp.dwt import StreamingDWT
+x = np.random.default_rng(11).standard_normal(5001)
+whole = StreamingDWT("db5", 7).push(x)
+dwt = StreamingDWT("db5", 7)
+parts = [dwt.push(b) for b in np.array_split(x, 19)]
+cut = [np.concatenate([p.details[j] for p in parts]) for j in range(7)]
+print(all(np.array_equal(a, b) for a, b in zip(whole.details, cut, strict=True)))
+"""
+
+
+def test_the_coefficients_do_not_depend_on_which_kernel_compiled_first(tmp_path):
+    # Compiled into numba's cache first as part of the band synthesis, the analysis once
+    # fused a product into a multiply-add in one of its loops and not in another: loaded
+    # from that cache, its coefficients depended on the cuts in the last bit.
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    for code in (_SYNTHESIS_FIRST, _CUTS):
+        proc = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                              text=True, timeout=600)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.strip() == "True"
+
+
 def test_single_samples_and_empty_blocks():
     x = np.random.default_rng(3).standard_normal(70)
     dwt = StreamingDWT("db3", 3)
@@ -169,6 +201,20 @@ def test_push_flat_gives_the_coefficients_of_push_back_to_back(wavelet, levels):
         parts.append([c.copy() for c in levels_out])  # the next push reuses the buffer
     details = [np.concatenate([p[j] for p in parts]) for j in range(levels)]
     assert_matches_pywt(x, details, np.concatenate([p[-1] for p in parts]), wavelet, levels)
+
+
+def test_push_flat_of_sizes_seen_before_and_new_ones_gives_push():
+    # A size met again after the buffer grew, and more sizes than push_flat keeps results for.
+    rng = np.random.default_rng(11)
+    sizes = [300, 301, 300, 5000, 300, 301] + list(range(1, 40)) + [300, 9000, 1, 300]
+    x = rng.standard_normal(sum(sizes))
+    flat_dwt, dwt = StreamingDWT("db5", 9), StreamingDWT("db5", 9)
+    for block in np.split(x, np.cumsum(sizes)[:-1]):
+        coef, bounds = flat_dwt.push_flat(block)
+        out = dwt.push(block)
+        np.testing.assert_array_equal(coef, np.concatenate([*out.details, out.approx]))
+        assert bounds.tolist() == np.cumsum([0] + [len(c) for c in (*out.details,
+                                                                     out.approx)]).tolist()
 
 
 def test_push_flat_reuses_one_buffer_and_keeps_its_bounds_read_only():

@@ -11,8 +11,9 @@ band signal of ``dj`` (or ``aL``) alone, as ``pywt.waverec`` gives it with all o
 zeroed, delayed by a known whole number of samples per band (`BandSynthesis.delays`).
 
 Both run one compiled call per block for all levels (numba, ``cache=True``) and keep their
-state in arrays allocated once; a long block is processed in chunks of `CHUNK` samples so
-the working set stays in cache. `StreamingDWT.push_flat` writes the coefficients into a
+state in two arrays allocated once, one of int64 and one of float64 (numba's dispatcher
+costs some 25 ns per array argument); a long block is processed in chunks of `CHUNK`
+samples so the working set stays in cache. `StreamingDWT.push_flat` writes the coefficients into a
 buffer reused from block to block, for callers that consume them at once (the pipeline's
 coefficients mode). The kernels allocate nothing and run without numba's
 reference counting (``_nrt=False``): on every array view it costs atomic operations, which
@@ -20,7 +21,9 @@ at 9 levels per block weighed as much as the arithmetic of the deep levels.
 
 A level runs its lifting program as passes over the level's pairs laid out contiguously
 (even and odd samples in two arrays), one vectorised loop per step; the first step rides on
-the split of the input into pairs and a one-tap last step on the scaling of the details.
+the split of the input into pairs and a one-tap last step on the scaling of the details; a
+level's approximation is the next level's input unscaled, straight from its work channels
+(two sets, for even and odd levels), its scaling carried into the deeper levels' outputs.
 Every coefficient is the same expression whatever the block sizes, so a stream gives the
 same coefficients to the bit however it is cut (for programs that do not read ahead).
 
@@ -40,6 +43,9 @@ from monitor.dsp import lifting
 
 #: Input samples per internal chunk (a power of two).
 CHUNK = 4096
+#: Results `StreamingDWT.push_flat` keeps for reuse, one per coefficient count (a stream of
+#: equal blocks takes one or two).
+_VIEWS = 16
 #: Leading integers of an encoded program (`_encode`, layout in `_analysis`).
 _HEADER = 10
 
@@ -183,8 +189,14 @@ def _split_pairs(src, en, on, n, fused, c):
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"}, _nrt=False)
-def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
+def _level(src, m, j, hist, work, pi, pf, dst_d, d0, sd):
     """One level on ``m`` new input samples; returns the number of new coefficient pairs.
+
+    Their details, scaled by ``sd``, go to dst_d[d0:]; their approximation stays unscaled
+    in ``work[pi[4], H + pi[5]:][:npairs]``, the next level's input as it is. The lifting is
+    linear, so the scalings of the levels above are carried in ``sd`` (`_analysis`) rather
+    than applied to the samples: no pass of their own, and no product that could fuse with
+    a step's sum in one place and not in another.
 
     hist[j] holds the last H input pairs (even, odd; after a fused first step) and the
     pending odd-count sample; the pending flag lives in hist[j, 2H + 1].
@@ -232,15 +244,8 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
             hv[i] = e[npairs + i]
             hv[h + i] = o[npairs + i]
         _steps(work, size, pi, pf)
-        ra = h + pi[5]  # where the outputs read their channels
-        rd = h + pi[7]
-        av = work[pi[4], ra : ra + npairs]
+        rd = h + pi[7]  # where the details read their channel
         ov = dst_d[d0 : d0 + npairs]
-        sa = pf[0]
-        sd = pf[1]
-        # One stream per loop: fewer aliasing checks stand in the way of vectorising.
-        for p in range(npairs):
-            dst_a[p] = sa * av[p]
         dv = work[pi[6], rd : rd + npairs]
         if pi[9] == 0:
             for p in range(npairs):
@@ -260,25 +265,62 @@ def _level(src, m, j, hist, work, pi, pf, dst_a, dst_d, d0):
     return npairs
 
 
+#: Leading integers of an analysis state (`_analysis_state`): levels, history row length,
+#: work channels, work row length, pairs per chunk, program floats.
+_STATE = 6
+
+
+def _analysis_state(levels: int, pi: np.ndarray, pf: np.ndarray, before: int, after: int,
+                    n_channels: int) -> tuple[np.ndarray, np.ndarray]:
+    """An analysis's whole state as one int64 and one float64 array (`_analysis` carves
+    them): every array a kernel takes costs numba's dispatcher a fixed time per call, which
+    at 256-sample blocks weighed as much as a deep level."""
+    cpairs = CHUNK // 2
+    h2, width = 2 * before + 2, before + cpairs + after
+    head = [levels, h2, n_channels, width, cpairs, pf.shape[0]]
+    ints = np.concatenate([np.array(head, np.int64), np.zeros(2 * levels + 4, np.int64), pi])
+    floats = np.zeros(levels * h2 + 2 * n_channels * width + pf.shape[0])
+    floats[floats.shape[0] - pf.shape[0] :] = pf
+    return ints, floats
+
+
 @njit(cache=True, nogil=True, _nrt=False)
-def _analysis(x, out, pos, hist, work, abuf, pi, pf):
+def _carve(ints, floats):
+    """The views (pos, hist, work, pi, pf) of an `_analysis_state`; work holds two sets of
+    channels, for levels of even and odd j (a level reads its input from the other's)."""
+    levels, h2, nch, width, npf = ints[0], ints[1], ints[2], ints[3], ints[5]
+    pos = ints[_STATE : _STATE + 2 * levels + 4]
+    pi = ints[_STATE + 2 * levels + 4 :]
+    a = levels * h2
+    b = a + 2 * nch * width
+    hist = floats[:a].reshape((levels, h2))
+    work = floats[a:b].reshape((2, nch, width))
+    return pos, hist, work, pi, floats[b : b + npf]
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _analysis(x, out, ints, floats):
     """Push block x through all levels, writing the new coefficients into ``out``.
 
-    ``pos`` (int64, 2L + 4): pos[0] counts the samples so far; the kernel writes the bounds
-    of the block's coefficients in ``out`` to pos[1 : L + 3] (level-j details between
-    pos[j] and pos[j + 1], the approximation between pos[L + 1] and pos[L + 2]); the rest is
-    scratch. ``out`` needs len(x) + L + 1 elements. Returns the number of coefficients
-    written, or −1, touching nothing, if x has a non-finite sample.
+    ``ints``, ``floats``: the state (`_analysis_state`). Its ``pos`` (int64, 2L + 4):
+    pos[0] counts the samples so far; the kernel writes the bounds of the block's
+    coefficients in ``out`` to pos[1 : L + 3] (level-j details between pos[j] and
+    pos[j + 1], the approximation between pos[L + 1] and pos[L + 2]); the rest is scratch.
+    Returns the number of coefficients written; touching nothing, −1 if x has a non-finite
+    sample and −2 if ``out`` is shorter than len(x) + L + 1.
 
     Program layout (`_encode`): pi = [n_channels, n_steps, before, after, approx channel,
     approx offset, detail channel, detail offset, first step fused (0: no, 1 + its target
     channel), last step fused (0, 1), then per step (target, source, n_taps, first tap, lo,
     hi), then the tap offsets]; pf = [approx scale, detail scale, taps...].
     """
-    if not _all_finite(x):
-        return -1
+    pos, hist, work, pi, pf = _carve(ints, floats)
     levels = hist.shape[0]
     n = x.shape[0]
+    if out.shape[0] < n + levels + 1:
+        return -2
+    if not _all_finite(x):
+        return -1
     n0 = pos[0]
     n1 = n0 + n
     bounds = pos[1 : levels + 3]
@@ -289,18 +331,24 @@ def _analysis(x, out, pos, hist, work, abuf, pi, pf):
         bounds[j + 1] = bounds[j] + (n1 >> (j + 1)) - (n0 >> (j + 1))
     at[levels] = bounds[levels]
     bounds[levels + 1] = bounds[levels] + (n1 >> levels) - (n0 >> levels)
-    cpairs = abuf.shape[1]
+    cpairs = ints[4]
+    sa = pf[0]
+    ach, ra = pi[4], pi[2] + pi[5]  # where a level leaves its approximation
     for c0 in range(0, n, 2 * cpairs):
         m = min(2 * cpairs, n - c0)
-        k = _level(x[c0 : c0 + m], m, 0, hist, work, pi, pf, abuf[0], out, at[0])
+        above = 1.0  # the scalings of the approximations above the level
+        k = _level(x[c0 : c0 + m], m, 0, hist, work[0], pi, pf, out, at[0], pf[1])
         at[0] += k
         for j in range(1, levels):
-            k = _level(abuf[(j - 1) % 2], k, j, hist, work, pi, pf, abuf[j % 2], out, at[j])
+            above *= sa
+            src = work[(j - 1) % 2, ach, ra : ra + k]
+            k = _level(src, k, j, hist, work[j % 2], pi, pf, out, at[j], pf[1] * above)
             at[j] += k
+        above *= sa
         dst = out[at[levels] : at[levels] + k]
-        last = abuf[(levels - 1) % 2]
+        last = work[(levels - 1) % 2, ach, ra : ra + k]
         for i in range(k):
-            dst[i] = last[i]
+            dst[i] = above * last[i]
         at[levels] += k
     pos[0] = n1
     return bounds[levels + 1]
@@ -376,17 +424,47 @@ def _emit(u, cnt, dst, need, slot):
         slot[1] = 0.0
 
 
+def _synthesis_state(levels: int, filt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A synthesis's whole state as one int64 and one float64 array (`_synthesis_views`
+    carves them), for the reason `_analysis_state` gives."""
+    nb, taps, cpairs = levels + 1, filt.shape[1], CHUNK // 2
+    half = taps // 2 - 1
+    ints = np.zeros(4 + 2 * levels + 3, np.int64)
+    ints[:4] = levels, half, taps, cpairs
+    sizes = [nb * levels * half, nb * levels * 2, 2 * nb * (cpairs + 1), taps // 2 + cpairs,
+             2 * cpairs + 2, 2 * taps]
+    floats = np.zeros(sum(sizes))
+    floats[floats.shape[0] - 2 * taps :] = filt.reshape(-1)
+    return ints, floats
+
+
 @njit(cache=True, nogil=True, _nrt=False)
-def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
+def _synthesis_views(ints, floats):
+    """The views (spos, fir, fifo, sig, ext, u, filt) of a `_synthesis_state`."""
+    levels, half, taps, cpairs = ints[0], ints[1], ints[2], ints[3]
+    nb = levels + 1
+    a = nb * levels * half
+    b = a + nb * levels * 2
+    c = b + 2 * nb * (cpairs + 1)
+    d = c + taps // 2 + cpairs
+    e = d + 2 * cpairs + 2
+    return (ints[4:], floats[:a].reshape((nb, levels, half)),
+            floats[a:b].reshape((nb, levels, 2)), floats[b:c].reshape((2, nb, cpairs + 1)),
+            floats[c:d], floats[d:e], floats[e : e + 2 * taps].reshape((2, taps)))
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _synthesis(coef, n1, bands, ints, floats):
     """Single-band signals of a block's coefficients, written to bands[:, :2·n1].
 
     coef holds the block's d1 … dL then aL back to back (as `_analysis` writes them) with n1
-    level-1 coefficients. spos (int64, 2L + 3): spos[0] counts level-1 coefficients so far,
-    the rest is scratch. fir (L + 1, L, F/2 − 1) is each band's FIR history per stage,
-    fifo (L + 1, L, 2) its one-sample delay per stage, sig (2, L + 1, C + 1), ext and
-    u (2·C + 2) are work space for chunks of C = u.shape[0]/2 − 1 level-1 coefficients,
-    filt = [rec_lo, rec_hi].
+    level-1 coefficients. ``ints``, ``floats``: the state (`_synthesis_state`), whose views
+    are: spos (int64, 2L + 3): spos[0] counts level-1 coefficients so far, the rest is
+    scratch. fir (L + 1, L, F/2 − 1) is each band's FIR history per stage, fifo (L + 1, L, 2)
+    its one-sample delay per stage, sig (2, L + 1, C + 1), ext and u (2·C + 2) are work space
+    for chunks of C = u.shape[0]/2 − 1 level-1 coefficients, filt = [rec_lo, rec_hi].
     """
+    spos, fir, fifo, sig, ext, u, filt = _synthesis_views(ints, floats)
     levels = fir.shape[1]
     c1 = u.shape[0] // 2 - 1
     k1 = spos[0]
@@ -428,11 +506,12 @@ def _synthesis(coef, n1, bands, spos, fir, fifo, sig, ext, u, filt):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _split(x, out, pos, hist, work, abuf, pi, pf, bands, spos, fir, fifo, sig, ext, u, filt):
+def _split(x, out, ints, floats, bands, sints, sfloats):
     """`_analysis` then `_synthesis` of its coefficients: one call per block for both."""
-    k = _analysis(x, out, pos, hist, work, abuf, pi, pf)
+    k = _analysis(x, out, ints, floats)
     if k >= 0:
-        _synthesis(out, pos[2] - pos[1], bands, spos, fir, fifo, sig, ext, u, filt)
+        pos = _carve(ints, floats)[0]
+        _synthesis(out, pos[2] - pos[1], bands, sints, sfloats)
     return k
 
 
@@ -461,19 +540,18 @@ class StreamingDWT:
         self.levels = _check_levels(levels)
         self.program = lifting.program(wavelet)
         self.wavelet = wavelet
-        self._pi, self._pf = _encode(self.program)
+        pi, pf = _encode(self.program)
         before, after = self.program.support()
-        cpairs = CHUNK // 2
-        self._hist = np.zeros((self.levels, 2 * before + 2))
-        self._work = np.zeros((self.program.n_channels, before + cpairs + after))
-        self._abuf = np.zeros((2, cpairs))
-        self._pos = np.zeros(2 * self.levels + 4, dtype=np.int64)
-        self._bounds = self._pos[1 : self.levels + 3]
-        self._args = (self._pos, self._hist, self._work, self._abuf, self._pi, self._pf)
+        self._ints, self._floats = _analysis_state(self.levels, pi, pf, before, after,
+                                                   self.program.n_channels)
+        # numpy views of the state, for `reset` and `n_samples`
+        self._pos = self._ints[_STATE : _STATE + 2 * self.levels + 4]
+        self._hist = self._floats[: self.levels * (2 * before + 2)]
         self._flat = np.empty(CHUNK + self.levels + 1)  # `push_flat`'s buffer, grown on demand
-        bounds = self._bounds.view()
+        self._views: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # `push_flat`'s results
+        bounds = self._pos[1 : self.levels + 3].view()
         bounds.flags.writeable = False
-        self._bounds_view = bounds
+        self._bounds = bounds
 
     @property
     def n_samples(self) -> int:
@@ -504,8 +582,8 @@ class StreamingDWT:
             x is not 1-D, not real, or holds a non-finite sample (the state is then unchanged).
         """
         x = _as_block(x)
-        out = np.empty(len(x) + self.levels + 1)
-        if _analysis(x, out, *self._args) < 0:
+        out = np.empty(x.shape[0] + self.levels + 1)
+        if _analysis(x, out, self._ints, self._floats) == -1:
             raise _nonfinite_error(x)
         return self._output(out)
 
@@ -534,22 +612,31 @@ class StreamingDWT:
         ValueError
             As `push`.
         """
-        if not (type(x) is np.ndarray and x.ndim == 1 and x.dtype in _FLOATS
+        # The common case costs one test, one compiled call and one dictionary look-up: at
+        # 256-sample blocks each Python step weighs against the transform's own time. The
+        # kernel checks the buffer's length and the samples, and changes nothing when it
+        # refuses.
+        if not (type(x) is np.ndarray and x.dtype in _FLOATS and x.ndim == 1
                 and x.flags.c_contiguous):  # `_is_block`, inline
             x = _as_block(x)
-        out = self._flat
-        if out.shape[0] < x.shape[0] + self.levels + 1:
-            out = self._flat = np.empty(x.shape[0] + self.levels + 1)
-        k = _analysis(x, out, *self._args)
+        k = _analysis(x, self._flat, self._ints, self._floats)
         if k < 0:
-            raise _nonfinite_error(x)
-        return out[:k], self._bounds_view
+            if k == -1:
+                raise _nonfinite_error(x)
+            self._flat = np.empty(x.shape[0] + self.levels + 1)
+            self._views.clear()
+            k = _analysis(x, self._flat, self._ints, self._floats)
+        got = self._views.get(k)
+        if got is None:
+            if len(self._views) >= _VIEWS:  # blocks of ever new sizes
+                self._views.clear()
+            got = self._views[k] = (self._flat[:k], self._bounds)
+        return got
 
     def _output(self, out: np.ndarray) -> DWTOutput:
         b = self._bounds.tolist()
-        return DWTOutput(
-            tuple([out[b[j] : b[j + 1]] for j in range(self.levels)]), out[b[-2] : b[-1]]
-        )
+        return DWTOutput(tuple([out[b[j] : b[j + 1]] for j in range(self.levels)]),
+                         out[b[-2] : b[-1]])
 
 
 class BandSynthesis:
@@ -590,16 +677,14 @@ class BandSynthesis:
         depth = np.array(list(range(1, self.levels + 1)) + [self.levels])
         self.delays = (taps - 1) * (2**depth - 1) - 1
         self.delays.flags.writeable = False
-        cpairs = CHUNK // 2
-        nb = self.levels + 1
-        self._filt = np.array([w.rec_lo, w.rec_hi], dtype=np.float64)
-        self._fir = np.zeros((nb, self.levels, taps // 2 - 1))
-        self._fifo = np.zeros((nb, self.levels, 2))
-        self._sig = np.zeros((2, nb, cpairs + 1))
-        self._ext = np.zeros(taps // 2 + cpairs)
-        self._u = np.zeros(2 * cpairs + 2)
-        self._spos = np.zeros(2 * self.levels + 3, dtype=np.int64)
-        self._args = (self._spos, self._fir, self._fifo, self._sig, self._ext, self._u, self._filt)
+        self._ints, self._floats = _synthesis_state(
+            self.levels, np.array([w.rec_lo, w.rec_hi], dtype=np.float64))
+        # numpy views of the state, for `reset` and the checks of `push_samples`
+        nb, half = self.levels + 1, taps // 2 - 1
+        self._spos = self._ints[4:]
+        self._fir = self._floats[: nb * self.levels * half]
+        self._fifo = self._floats[self._fir.shape[0] : self._fir.shape[0]
+                                  + nb * self.levels * 2].reshape(nb, self.levels, 2)
         self.reset()
 
     def reset(self) -> None:
@@ -631,7 +716,7 @@ class BandSynthesis:
             )
         coef = np.concatenate([*details, approx]).astype(np.float64, copy=False)
         bands = np.empty((self.levels + 1, 2 * n1))
-        _synthesis(coef, n1, bands, *self._args)
+        _synthesis(coef, n1, bands, self._ints, self._floats)
         return tuple(bands)
 
     def push_samples(self, dwt: StreamingDWT, x) -> tuple[DWTOutput, np.ndarray]:
@@ -664,8 +749,8 @@ class BandSynthesis:
                 f"StreamingDWT {n0 >> 1}: reset both together"
             )
         x = _as_block(x)
-        out = np.empty(len(x) + self.levels + 1)
-        bands = np.empty((self.levels + 1, 2 * (((n0 + len(x)) >> 1) - (n0 >> 1))))
-        if _split(x, out, *dwt._args, bands, *self._args) < 0:
+        out = np.empty(x.shape[0] + self.levels + 1)
+        bands = np.empty((self.levels + 1, 2 * (((n0 + x.shape[0]) >> 1) - (n0 >> 1))))
+        if _split(x, out, dwt._ints, dwt._floats, bands, self._ints, self._floats) == -1:
             raise _nonfinite_error(x)
         return dwt._output(out), bands
