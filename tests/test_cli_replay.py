@@ -291,6 +291,28 @@ def test_a_channel_without_the_mesh_line_says_why_its_tsa_judged_nothing(tmp_pat
     assert "gear.tsa: baseline learned over" in run.stdout
 
 
+def test_a_replay_of_several_sensors_says_which_found_the_defect(tmp_path):
+    import gearsignal as gs
+
+    sig = gs.generate(gs.GearboxParams(), 16.0, faults=[gs.ToothFault(8.0, 3.0)], seed=2)
+    path = tmp_path / "two.npz"  # the gearbox's accelerometer, and one that hears only noise
+    np.savez(path, gear=sig.vs, noise=np.random.default_rng(0).standard_normal(sig.vs.size),
+             fs=np.float64(sig.fs))
+    Path(f"{path}.toml").write_text(
+        '[labels]\ncondition = "defect"\ndefect = "tip"\nonset = 8.0\n', encoding="utf-8")
+    run = gearwatch("replay", str(path), "--channel", "gear:vs", "--channel", "noise:vs",
+                    "--profile", "baseline", "--baseline-seconds", "4", "--json", "-")
+    assert run.returncode == 0, run.stderr
+    (rec,) = json.loads(run.stdout)["recordings"]
+    gear, noise = rec["sensors"]["gear"], rec["sensors"]["noise"]
+    assert gear["detected"] and gear["delay"] < 3.0 and gear["false_alarms"] == 0
+    assert noise["detected"] is False and noise["alarms"] == 0
+    assert rec["alarms"] == gear["alarms"] + noise["alarms"]  # the TSA's are its sensor's
+    text = gearwatch("replay", str(path), "--channel", "gear:vs", "--channel", "noise:vs",
+                     "--profile", "baseline", "--baseline-seconds", "4")
+    assert f"  per sensor: gear {gear['delay']:.2f} s · noise missed\n" in text.stdout
+
+
 def test_a_replay_says_when_no_gear_mesh_stands_out(tmp_path):
     rng = np.random.default_rng(0)
     path = tmp_path / "noise.npz"

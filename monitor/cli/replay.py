@@ -387,6 +387,8 @@ def _print(report, cfg, args) -> None:
         print(f"{Path(r.file).name:<28} {describe(r, result=False):<48} alarms {r.alarms:<4} "
               f"false {r.false_alarms:<3} "
               f"{'' if r.detected is None else describe(r).rsplit(': ', 1)[1]}".rstrip())
+        if len(r.sensors) > 1 and (r.detected is not None or r.false_alarms):
+            print("  per sensor: " + " · ".join(_sensor(name, x) for name, x in r.sensors.items()))
     given, _ = _learning_time(args, cfg)
     for channel, spans in report.learning.items():
         for label, file in report.loaded.get(channel, []):
@@ -409,6 +411,16 @@ def _print(report, cfg, args) -> None:
     print(f"detection rate {fmt(s['detection_rate'], '{:.0%}')}, false alarms per hour "
           f"{fmt(s['false_alarms_per_hour'])}{judged}, median delay "
           f"{fmt(s['median_delay'])} s, sensor faults {s['sensor_faults']}")
+
+
+def _sensor(name: str, x: dict) -> str:
+    """``"a1 0.70 s"``, ``"a3 missed"``, ``"a2 0.70 s, 1 false"``, ``"a4 0 false"``: one
+    sensor position's share of a recording's score."""
+    parts = [] if x["detected"] is None else [f"{x['delay']:.2f} s" if x["detected"]
+                                                else "missed"]
+    if x["false_alarms"] or not parts:
+        parts.append(f"{x['false_alarms']} false")
+    return f"{name} {', '.join(parts)}"
 
 
 def run(args) -> int:

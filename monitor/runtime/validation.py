@@ -80,6 +80,9 @@ class RecordingScore:
     operating : str
         The speed and load it ran at steadily (``"1115 rpm, 4.8–5.2 N·m"``; 5th to 95th
         percentile), ``""`` where unknown.
+    sensors : dict
+        Per acquisition channel, with its order channel's alarms: ``alarms``, ``detected``,
+        ``delay`` and ``false_alarms`` as above (which sensor position found the defect).
     """
 
     file: str
@@ -93,6 +96,7 @@ class RecordingScore:
     healthy_seconds: float = 0.0
     judged_seconds: float = 0.0
     operating: str = ""
+    sensors: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -505,6 +509,11 @@ class _Scorer:
         s = score(file, t0, t1, span.labels, report.alarms,
                   np.concatenate(judged) if judged else None)
         s.operating = operating_text(report.operating, t0, t1)
+        for sensor in dict.fromkeys(n.removesuffix(ORDER_SUFFIX) for n in self.rig.monitors):
+            own = [a for a in report.alarms if a.channel.removesuffix(ORDER_SUFFIX) == sensor]
+            x = score(file, t0, t1, span.labels, own)
+            s.sensors[sensor] = {"alarms": x.alarms, "detected": x.detected, "delay": x.delay,
+                                 "false_alarms": x.false_alarms}
         report.recordings.append(s)
 
 
