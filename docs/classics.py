@@ -3,9 +3,13 @@ docs/validation.md, section "The monitor against the classic indicators".
 
     python3 docs/classics.py            # under a minute on two cores
 
-Each case is replayed through the monitor as ``gearwatch replay --profile baseline`` does
-(`monitor.runtime.validation.replay` with `default_config`: every band feature armed from the
-baseline learned at the start, the default 0.1 false alarms per hour). Over the same 0.2 s
+Each case is replayed through the monitor's bands as ``gearwatch replay --profile baseline
+--gears none`` does (`monitor.runtime.validation.replay` with `default_config`: every band
+feature armed from the baseline learned at the start, the default 0.1 false alarms per hour),
+and as ``gearwatch replay --profile baseline`` does by default (column "monitor, gear
+found"): the bands, and the TSA of the gear mesh `monitor.dsp.mesh_search.find_mesh` finds
+in the first recording's learned span (`monitor.cli.replay.found_gears`), every channel's
+alarms scored; where it finds none, the bands alone. Over the same 0.2 s
 windows every 0.1 s of the raw vibration the classic indicators are computed: kurtosis
 (fourth central moment over the squared variance, 3 for Gaussian noise), crest factor (peak
 over RMS) and RMS. On a time-synchronous average of the input shaft
@@ -78,6 +82,8 @@ import gearsignal as gs  # noqa: E402
 
 from drivers.manifest import Labels  # noqa: E402
 from drivers.replay import ReplaySource  # noqa: E402
+from monitor.cli.replay import MESH_SEARCH_SECONDS, found_gears  # noqa: E402
+from monitor.dsp.mesh_search import find_mesh  # noqa: E402
 from monitor.dsp.order import GearTrain, OrderBatch, OrderTracker  # noqa: E402
 from monitor.errors import GearwatchError  # noqa: E402
 from monitor.events import Alarm  # noqa: E402
@@ -96,6 +102,7 @@ TSA = {"FM0 on TSA": "fm0", "FM4 on TSA": "fm4", "NA4* on TSA": "na4"}
 AVERAGE, EVERY = 20, 10  # revolutions in a TSA, a row every this many
 NOMINAL_RPM, TEETH = 1487.0, 30  # the paper rig's, and the generator's default gearbox
 ORDER = "order channel"  # the monitor's TSA indicators (channel vs.tsa), their own alarms
+FOUND = "monitor, gear found"  # the bands and the found gear's TSA: the replay's default
 
 
 @dataclass(frozen=True)
@@ -303,6 +310,7 @@ def classics(case: Case, tmp: Path, result: Result, signals: list[Signal]) -> No
             first_span(both, "vs.tsa"), judging=judging(both, "vs.tsa"))
     else:
         print(f"{case.name}: the order channel learned no baseline", file=sys.stderr)
+    result.methods[FOUND] = found_gear(case, tmp, report, signals[0])
     parts = [(span.t_start + t, v, span.t_end)
              for span, sig in zip(result.spans, signals, strict=True)
              for t, v in [windows(sig.vs, sig.fs)]]
@@ -316,6 +324,23 @@ def classics(case: Case, tmp: Path, result: Result, signals: list[Signal]) -> No
         _, signals = vibration(case.angle_from, tacho=True)
     for name, method in tsa_indicators(case.gears, result.spans, signals, learned).items():
         result.methods[name] = method
+
+
+def found_gear(case: Case, tmp: Path, plain: ReplayReport, first: Signal) -> Method:
+    """The monitor as ``gearwatch replay --profile baseline`` runs by default: the bands and
+    the TSA of the gear mesh found in the first recording's learned span, or the bands
+    (``plain``) alone where none is found or its shaft turns too few times."""
+    seconds = min(case.baseline_seconds, MESH_SEARCH_SECONDS)
+    mesh = find_mesh(first.vs[: int(seconds * first.fs)], first.fs)
+    table = None if mesh is None else found_gears(mesh, case.baseline_seconds)
+    print(f"{case.name}: found {mesh}" + ("" if table else ", not watched"), file=sys.stderr)
+    if table is None:
+        return Method(FOUND, plain.alarms, first_span(plain))
+    gears = Gears(GearTrain(tuple(map(tuple, table.pop("stages")))), table.pop("nominal_rpm"),
+                  tsa=table)
+    report = run_monitor(dataclasses.replace(case, gears=gears),
+                         tmp / "state" / f"{case.name}-found", order=True)
+    return Method(FOUND, report.alarms, first_span(report))
 
 
 def thresholded(name: str, parts: list[tuple[np.ndarray, np.ndarray, float]],

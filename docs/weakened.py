@@ -15,9 +15,8 @@ as it does there: the first half of the healthy file learned, the classics' limi
 4.69 std of that span, the monitor's bands as ``gearwatch replay --profile baseline
 --gears none`` and its order channel with the gearbox's data (32:80, 48:64 at 1776 rpm).
 The column "monitor, gear found" is ``gearwatch replay --profile baseline`` as it runs by
-default: the bands, and the TSA of the gear mesh `monitor.dsp.mesh_search.find_mesh`
-finds in the learned span (a 32-tooth gear at 29.6 Hz; TSAs of 4 revolutions, the first mesh
-harmonic, as `monitor.cli.replay.found_gears` sets them), every channel's alarms scored.
+default (`classics.found_gear`): the bands, and the TSA of the 32-tooth gear at 29.6 Hz it
+finds in the learned span.
 
 What this measures is the detection limit on one real gearbox and sensor position for a
 change of this kind; a weaker break at another position or load may change the bands in
@@ -26,7 +25,6 @@ other proportions.
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import tempfile
 from pathlib import Path
@@ -39,11 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import classics as cl  # noqa: E402
 
-from monitor.cli.replay import found_gears  # noqa: E402
-from monitor.dsp.mesh_search import find_mesh  # noqa: E402
 from monitor.errors import GearwatchError  # noqa: E402
 
-FOUND = "monitor, gear found"  # the bands and the TSA of the mesh replay finds by default
 FRACTIONS = (1.0, 0.5, 0.3, 0.2, 0.15, 0.1, 0.05, 0.0)
 LEVELS = 6  # the monitor's bands at 12.8 kHz: d1 … d6, a6
 SQ = cl.Gears(cl.GearTrain(((32, 80), (48, 64))), 1776.0)  # as classics.py takes them
@@ -96,20 +91,10 @@ def main() -> int:
     except GearwatchError as exc:  # the SpectraQuest files live outside the repository
         print(f"left out: {exc}", file=sys.stderr)
         return 1
-    _, (healthy, _) = cl.vibration(cl.DATA / "spectraquest.toml")
-    mesh = find_mesh(healthy.vs[: int(runs[0][1].baseline_seconds * healthy.fs)], healthy.fs)
-    print(f"found in the learned span: {mesh}", file=sys.stderr)
-    table = found_gears(mesh, runs[0][1].baseline_seconds)  # as the replay takes it
-    found = cl.Gears(cl.GearTrain(tuple(map(tuple, table.pop("stages")))),
-                     table.pop("nominal_rpm"), tsa=table)
     rows, names = [], None
     for f, case in runs:
         r = cl.measure(case, tmp)
-        # as `gearwatch replay --profile baseline` runs by default: every channel's alarms
-        report = cl.run_monitor(dataclasses.replace(case, gears=found),
-                                tmp / "state" / f"{case.name}-found", order=True)
-        r.methods[FOUND] = cl.Method(FOUND, report.alarms, cl.first_span(report))
-        names = names or [FOUND, *cl.ordered(set(r.methods) - {FOUND})]
+        names = names or cl.ordered(r.methods)
         healthy, broken = r.spans
         scores = {n: (cl.score_one(m, healthy), cl.score_one(m, broken))
                   for n, m in r.methods.items()}

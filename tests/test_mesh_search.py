@@ -64,6 +64,25 @@ def test_no_mesh_where_nothing_is_modulated_by_a_shaft(what):
     assert find_mesh(x, fs) is None
 
 
+def test_sidebands_too_faint_beside_the_line_are_not_taken_for_a_mesh():
+    fs, shaft = 10_000.0, 24.8
+    t = np.arange(int(4 * fs)) / fs
+    x = (1 + 0.002 * np.cos(2 * np.pi * shaft * t)) * np.sin(2 * np.pi * 30 * shaft * t)
+    x += 1e-4 * np.random.default_rng(2).standard_normal(t.size)  # sidebands −60 dB
+    assert find_mesh(x, fs) is None
+
+
+def test_the_offline_models_gear_where_a_defect_modulates_it():
+    # the paper rig's 30/30 pair at 1487 rpm: its ideal healthy gear barely modulates the mesh
+    replay_data = Path(__file__).resolve().parents[1] / "replay_data"
+    for name, expected in (("healthy.npz", None), ("tip_1mm.npz", 30), ("crack.npz", 30)):
+        d = np.load(replay_data / name)
+        mesh = find_mesh(d["vs"][:40_000].astype(np.float64), float(d["fs"]))
+        assert (mesh and mesh.teeth) == expected, (name, mesh)
+        if mesh:
+            assert mesh.shaft_hz == pytest.approx(1487.0 / 60.0, rel=1e-3)
+
+
 def test_too_short_a_stretch_finds_nothing():
     assert find_mesh(np.ones(999), 1000.0) is None
     with pytest.raises(ValueError, match="1-D"):

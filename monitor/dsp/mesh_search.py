@@ -16,13 +16,14 @@ gear by eye that way; `find_mesh` does it on a stretch of healthy signal:
    above each of the two nearest): the harmonics of a shaft also form lines spaced by the
    shaft rate, but as a comb of like lines, none of which stands out from its neighbours;
    its sidebands must stand above the floor (`MIN_SIDEBANDS`, and so must one of the two
-   nearest) and be lines of their own,
+   nearest), not far below the line (`SIDEBANDS_OF_LINE`), and be lines of their own,
    above the spectrum halfway between them (`MIN_CONTRAST`), not the skirt of a broad line;
    of the whole fractions of the best shaft rate that explain them about as well
    (`SUBHARMONIC`), the slowest: the sidebands of every shaft harmonic are also spaced by a
    multiple of its rate;
 5. a mesh found at its second (third, fourth) harmonic is taken at its fundamental where
-   that is a line of its own at a whole fraction of the tooth count (`FUNDAMENTAL`);
+   that is a line of its own (`FUNDAMENTAL`), at a whole fraction of the tooth count; where
+   the count has no such fraction it is wrong, and the line is no mesh found;
 6. of the lines that pass, the one whose sidebands stand out most (level times contrast).
 
 Tooth counts below ``teeth[0]`` are not searched: such a "mesh" is a low harmonic of a
@@ -70,6 +71,9 @@ MIN_CONTRAST = 1.5
 MESH_OVER_SIDEBANDS = 2.0
 #: and this far above each of the two nearest.
 MESH_OVER_NEAREST = 1.5
+#: Sidebands fainter than this share of the line (−40 dB) cannot be told from the skirt of a
+#: line that stands far above the floor, nor its tooth count from its neighbours'.
+SIDEBANDS_OF_LINE = 0.01
 #: The shortest stretch searched, s: a line must be resolved from sidebands of a slow shaft.
 MIN_SECONDS = 1.0
 
@@ -184,18 +188,24 @@ def find_mesh(x, fs: float, teeth: tuple[int, int] = (15, 200),
         line = float(prominence[i])
         if line < MESH_OVER_SIDEBANDS * level[j] or line < MESH_OVER_NEAREST * side[j, 2:4].max():
             continue
+        if level[j] < SIDEBANDS_OF_LINE * line:
+            continue  # too faint beside the line to be told from its own skirt
         teeth_j = int(z[ok][j])
         # a mesh whose second (third …) harmonic is its strongest line: the fundamental
-        # is a line that stands above its own sidebands, at a whole fraction of the teeth,
-        # and not far below the harmonic (not one of the shaft's many harmonics)
+        # is a line that stands above its own sidebands and not far below the harmonic (not
+        # one of the shaft's many harmonics), at a whole fraction of the teeth; where the
+        # teeth do not divide, they are wrong, and so is the shaft rate
+        harmonic = None
         for h in (4, 3, 2):
-            if teeth_j % h or teeth_j // h < teeth[0]:
-                continue
             sub = float(near(np.array([f_mesh / h]))[0])
             around = float(_geometric_mean(near(f_mesh / h + rate[j] * k)))
             if sub >= max(MIN_LINE, MESH_OVER_SIDEBANDS * around, FUNDAMENTAL * line):
-                f_mesh, teeth_j, line = f_mesh / h, teeth_j // h, sub
+                harmonic = h
                 break
+        if harmonic is not None:
+            if teeth_j % harmonic or teeth_j // harmonic < teeth[0]:
+                continue
+            f_mesh, teeth_j, line = f_mesh / harmonic, teeth_j // harmonic, sub
         found = Mesh(teeth_j, float(rate[j, 0]), float(f_mesh), line, float(level[j]),
                      float(contrast[j]))
         if best is None or (found.sidebands * found.contrast
