@@ -22,6 +22,7 @@ def test_bench_scale_reports_every_figure():
         "fleet view of 50 rigs: alarm latency raise → fleet, median",
         "fleet view of 50 rigs: alarms lost or shown twice across a router restart",
         "AE channels at 2 MHz (+ as many VS at 25.6 kHz) held in real time, all outputs",
+        "CPU of 2 AE at 2 MHz + 2 VS at real time, all outputs",
         "AE channels at 2 MHz (+ as many VS at 25.6 kHz) held in real time, rerun without "
         "signals",
         "AE channels at 10 MHz (+ as many VS at 25.6 kHz) held in real time, all outputs",

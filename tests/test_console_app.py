@@ -66,6 +66,9 @@ def test_the_hall_shows_every_rig_coloured_by_its_worst_state_and_follows_it_liv
     assert rig_a.get_attribute("data-seen") == "alive"
     # what the fleet's table showed: operating point, and per channel state, mode, health, lag
     page.wait_for_selector(".tile[data-rig='rig-a'] .line:has-text('lag ')")
+    # the speed is known once the mesh line has been tracked for a while, which a busy
+    # machine may take longer for than the first status
+    page.wait_for_selector(".tile[data-rig='rig-a'] .line:has-text(' rpm')")
     assert "1487 rpm" in rig_a.inner_text()
     assert "vs · " in rig_a.inner_text() and " · ok · " in rig_a.inner_text()
     # only the page's event stream can bring this

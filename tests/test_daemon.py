@@ -662,10 +662,10 @@ def test_watchdog_pings_reach_systemd_socket(tmp_path):
 PARALLEL = ("tip_2mm", "tip_1mm", "crack", "healthy")
 
 
-def parallel_rig(tmp_path: Path, run: str) -> dict:
+def parallel_rig(tmp_path: Path, run: str, speed: float | None = None) -> dict:
     """One channel per recording of `PARALLEL` (vs0 …) after a healthy one, each its own
-    source replayed as fast as the workers take it, at a fixed operating point: every channel
-    is on its own."""
+    source replayed as fast as the workers take it (or paced at ``speed`` × real time), at a
+    fixed operating point: every channel is on its own."""
     sources, channels = {}, {}
     for i, name in enumerate(PARALLEL):
         manifest = tmp_path / f"vs{i}.toml"
@@ -675,7 +675,8 @@ def parallel_rig(tmp_path: Path, run: str) -> dict:
                                     f'[[recordings]]\nfile = "{REPLAY_DATA / f}.npz"\n'
                                     for f in ("healthy", name)))
         sources[f"vs{i}"] = {"driver": "replay",
-                             "options": {"path": str(manifest), "block_size": 250}}
+                             "options": {"path": str(manifest), "block_size": 250,
+                                         "speed": speed}}
         channels[f"vs{i}"] = {"source": f"vs{i}", "profile_channel": "vs"}
     return {"rig": {"name": "par", "state_dir": str(tmp_path / run)},
             "thresholds": {"baseline_seconds": 2.0}, "operating": {"speed": "none"},
@@ -689,8 +690,9 @@ def alarm_sequences(state: Path) -> dict[str, list[dict]]:
     return out
 
 
-def test_the_alarms_of_each_channel_are_the_same_whatever_the_workers(tmp_path):
-    # block by block, one channel after the other: what `gearwatch replay` computes
+def one_by_one(tmp_path: Path) -> dict[str, list[dict]]:
+    """The alarms of `parallel_rig` block by block, one channel after the other: what
+    `gearwatch replay` computes."""
     rig = RigMonitor(from_dict(parallel_rig(tmp_path, "one-by-one")))
     rig.outputs.open()
     for table in rig.config.sources.values():
@@ -699,7 +701,11 @@ def test_the_alarms_of_each_channel_are_the_same_whatever_the_workers(tmp_path):
             for block in source:
                 rig.handle(block, spec)
     rig.close()
-    reference = alarm_sequences(tmp_path / "one-by-one")
+    return alarm_sequences(tmp_path / "one-by-one")
+
+
+def test_the_alarms_of_each_channel_are_the_same_whatever_the_workers(tmp_path):
+    reference = one_by_one(tmp_path)
     assert set(reference) == {"vs0", "vs1", "vs2"}  # the healthy recording raises nothing
     for workers in (1, 2, 4):
         daemon = Daemon(from_dict(parallel_rig(tmp_path, f"workers-{workers}")),
@@ -734,6 +740,32 @@ def test_the_workers_take_an_on_demand_channels_blocks_a_whole_run_at_a_time(tmp
         short = [s for s in runs if s < MERGE_SECONDS - 1e-6]
         # a run split where the second recording starts a segment, and each recording's end
         assert len(short) <= 3, (channel, len(runs), short)
+
+
+def test_a_real_time_channels_blocks_wait_for_the_next_row_and_go_through_as_one(tmp_path):
+    """Blocks of 10 ms from a real-time source: a worker takes them when they reach the
+    stream time of the channel's next feature row (a band's window end past its filter's
+    delay), merged, not one by one; the alarms are those of the blocks one by one."""
+    reference = one_by_one(tmp_path)
+    config = parallel_rig(tmp_path, "paced", speed=4.0)
+    for source in config["sources"].values():
+        source["options"]["block_size"] = 100  # 10 ms at 10 kHz: ten blocks a hop
+    daemon = Daemon(from_dict(config), workers=2)
+    runs, handle = {}, daemon.rig.handle
+
+    def counted(block, spec):
+        runs[block.channel] = runs.get(block.channel, 0) + 1
+        return handle(block, spec)
+
+    daemon.rig.handle = counted
+    assert daemon.run() == 0
+    for channel, st in daemon.rig.stats.items():
+        assert st.dropped_samples == 0
+        hops = st.t / 0.1
+        # the bands' rows come at a window's end and its deepest band's delay (two or three
+        # moments per 0.1 s hop); blocks one by one would be ten per hop
+        assert runs[channel] < 5 * hops < st.blocks, (channel, runs[channel], st.blocks)
+    assert alarm_sequences(tmp_path / "paced") == reference
 
 
 DISK_FULL_RIG = """

@@ -69,6 +69,15 @@ def test_holds_run_tells_whether_a_take_would_give_a_whole_run():
     assert q.holds_run(1.0)
 
 
+def test_holds_run_up_to_a_stream_time_takes_what_reaches_it():
+    q = Handover(8)
+    for b in blocks(3):  # 0.03 s of stream
+        q.put(b)
+    assert not q.holds_run(0.2, until=0.035)
+    assert q.holds_run(0.2, until=0.03) and q.holds_run(0.2, until=-np.inf)
+    assert q.holds_run(0.02, until=1.0)  # a whole run comes first
+
+
 def test_a_full_handover_refuses_until_a_take_makes_room():
     q = Handover(2)
     a, b, c = blocks(3)

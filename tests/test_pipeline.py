@@ -307,3 +307,32 @@ def test_trailing_names_windows_already_finished_whatever_the_blocks(mode):
                 assert earlier[0] <= n
             else:  # only before the first window of the stream
                 assert t - trailing[a, c] * hop < min(tt for tt, _ in seen) + 1e-9
+
+
+@pytest.mark.parametrize("mode", ["coefficients", "reconstructed"])
+def test_no_block_ending_before_next_row_at_hands_out_a_row(mode):
+    # what lets a real-time channel's blocks wait and go through as one
+    # (`monitor.runtime.daemon`): a block that ends before the time gives no row, and one
+    # that ends a sample past it does
+    fs = 1000.0
+    pipe = ChannelPipeline(fs, levels=4, mode=mode, window=0.2, hop=0.05)
+    rng = np.random.default_rng(7)
+    x = rng.standard_normal(6000)
+    assert pipe.next_row_at == -np.inf  # nothing known before the first block
+    pos, rows, due = 0, 0, None
+    for size in rng.integers(1, 40, 250):  # 5000 samples at most
+        block = x[pos : pos + size]
+        if due is not None:
+            last_due = pipe.next_row_at
+        batch = pipe.push(block)
+        pos += size
+        out = len(batch.t) + (0 if batch.lead is None else len(batch.lead.t))
+        if due is not None:
+            end = pos / fs
+            if end < last_due - 0.5 / fs:
+                assert out == 0, (pos, last_due)
+            elif end >= last_due + 1.5 / fs:
+                assert out > 0, (pos, last_due)
+        rows += out
+        due = pipe.next_row_at
+    assert rows > 50

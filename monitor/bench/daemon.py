@@ -8,7 +8,7 @@ the first half (`monitor.detection.profile.uniform_profile`); the recordings tur
 to noise with bursts of impacts half-way, so alarms are raised and cleared again.
 
 - CPU: process CPU time / wall time while the daemon keeps pace, the median over one-second
-  windows (target ≤ 0.25 of one core), and the dropped-samples counter (target 0).
+  windows (target ≤ 10 % of one core), and the dropped-samples counter (target 0).
 - Latency: from the moment the last sample of the window that crossed a threshold was
   acquired (real-time pacing maps stream time to wall time) to the alarm's arrival at a second
   Zenoh session, median (target ≤ 20 ms).
@@ -224,9 +224,9 @@ def _rated_results(run: _Run) -> list[Result]:
             "% of a core",
             "one core at real time",
             share,
-            0.25,
+            0.10,
             higher_is_better=False,
-            target_text="≤ 25 % of a core",
+            target_text="≤ 10 % of a core",
             meaning="share of one core",
             note=f"median of {len(shares)} one-second shares of process CPU after a "
             f"{WARM_UP:g} s warm-up (mean {100 * mean:.1f} %, {100 * min(shares):.1f}–"

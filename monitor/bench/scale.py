@@ -12,6 +12,9 @@ rerun recording features, alarms and states only).
   run for `RUN_SECONDS` of stream with no sample dropped and no channel more than `MAX_LAG`
   behind real time after a `WARM_UP`; as a ratio to the 16 channels of each kind the project
   promises at 2 MHz.
+- **CPU at the promised load**: the cores the monitor's process and its rerun recorder
+  take while 16 + 16 channels run at real time (``--quick``: 2 + 2, no target), the same
+  run as the held figure's (target 0.5 cores, with the channels held).
 - **Rate**: the same load replayed as fast as it is taken, in stream seconds per wall second
   (a ratio to real time, every channel together) over `RUN_SECONDS` after the same warm-up:
   a daemon's steady state, its baselines learned. With one worker on one core (the whole
@@ -83,6 +86,7 @@ WARM_UP = 3.0  # stream s before lag counts: sources open, baselines learned
 RUN_SECONDS = 12.0
 MAX_LAG = 1.0  # s behind real time
 TARGET = 16  # AE channels at 2 MHz, with as many VS
+CPU_TARGET = 0.5  # cores that TARGET + TARGET channels held at real time may take
 STEP = 2
 CAN_CHANNELS = 16  # what the CAN frames number: a larger rig runs without CAN
 KERNEL_PUSH = 0.2  # s of stream per push of the machine's ceiling (`_pipeline_rate`)
@@ -340,6 +344,20 @@ def _held_result(ae_fs: float, outputs: str, n: int, tried: list[Run], seconds: 
         f"CAN only up to {CAN_CHANNELS} channels; {_note(tried)}")
 
 
+def _cpu_result(r: Run, seconds: float, quick: bool) -> Result:
+    """The CPU of N + N channels at 2 MHz held at real time (the promised 16 + 16 but in
+    ``quick``), in cores: the target holds with the channels held."""
+    held = (f"held: lag {r.lag:.2f} s, 0 dropped" if r.held else
+            f"NOT held: lag {r.lag:.2f} s, dropped {r.dropped}")
+    return Result(
+        SUITE, f"CPU of {r.channels} AE at 2 MHz + {r.channels} VS at real time, all outputs",
+        r.cpu, "cores", "one core", r.cpu, None if quick else CPU_TARGET,
+        higher_is_better=False, target_text=f"≤ {CPU_TARGET:g} cores",
+        meaning="cores taken", note=f"{held} over {seconds:g} s after {WARM_UP:g} s; the "
+        f"monitor's process and its rerun recorder's; others {r.others:.2f}, stolen "
+        f"{r.stolen:.2f}")
+
+
 def _note(runs: list[Run]) -> str:
     return "; ".join(f"N = {r.channels}: {'' if r.held else 'stopped at '}lag {r.lag:.2f} s, "
                      f"dropped {r.dropped}, {r.cpu:.2f} cores, others {r.others:.2f}, stolen "
@@ -509,6 +527,8 @@ def run(quick: bool = False) -> list[Result]:
             n = best.channels if best else 0
             results.append(_held_result(ae_fs, "all outputs", n, tried, seconds))
             if ae_fs == 2e6:
+                promised = next(r for r in tried if r.channels == start)
+                results.append(_cpu_result(promised, seconds, quick))
                 features = _held(folder, ae, ae_fs, vs, start, top, seconds, signals=False)
                 results.append(_held_result(
                     ae_fs, "rerun without signals", features[0].channels if features[0] else 0,

@@ -208,6 +208,18 @@ class BandFeatures:
         return float(self._clock[0])
 
     @property
+    def next_row_at(self) -> float:
+        """Stream time, s, from which a push hands out a row (or a lead row) not handed out
+        yet: a push whose samples end before it hands out none."""
+        if self._next_row is None:  # asked for every block a source hands over
+            band, hop = self._band, self._grid[_H]
+            # a band finishes its next window once it covers the window's end (`_advance`)
+            need = (band[:, _LEAD] + 1) * hop + band[:, _DELAY]
+            need = -(-need // band[:, _STEP]) * band[:, _STEP]
+            self._next_row = float(self._clock[0] + need.min() / self._clock[1])
+        return self._next_row
+
+    @property
     def counts(self) -> np.ndarray:
         """Band samples pushed in the current segment, per band."""
         return self._band[:, _NEXT].copy()
@@ -228,6 +240,7 @@ class BandFeatures:
         The windows of the previous segment that were not complete are dropped.
         """
         self._clock[0] = t0
+        self._next_row = None
         first = self._grid[_FIRST]
         self._band[:, _NEXT] = 0
         self._band[:, _HOP] = first - 1
@@ -276,6 +289,7 @@ class BandFeatures:
             k, r = _advance(samples, bounds, *self._state, *self._rows, *self._leads)
         if k == 0 and r == 0:
             return self._none
+        self._next_row = None  # a band handed out a row: its next is further on
         lead = self._batch(self._leads, r, None) if r else None
         return self._batch(self._rows, k, lead)
 

@@ -15,6 +15,8 @@ revolutions`` hops apart, as two band windows share no sample.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .bands import indicator_bands
@@ -61,6 +63,12 @@ class OrderFeatures:
     @property
     def state_bytes(self) -> int:
         return self.tracker.state_bytes
+
+    @property
+    def next_row_at(self) -> float:
+        """inf: a TSA's row comes when its revolutions are in, which no stream time foretells;
+        the blocks of its vibration channel come at the pace the bands' rows set."""
+        return math.inf
 
     def set_baseline(self, residual_variance: float, envelope_variance: float) -> None:
         """Normalise NA4 and NB4 by a healthy baseline's variances from now on (NA4*)."""

@@ -216,6 +216,12 @@ class ChannelPipeline:
                     out[a, c] += 1
         return out
 
+    @property
+    def next_row_at(self) -> float:
+        """Stream time, s, before which a block hands out no feature row
+        (`BandFeatures.next_row_at`); −inf before the first block."""
+        return self._features.next_row_at if self._started else -math.inf
+
     def _window_ends(self) -> np.ndarray:
         """Window ends (input samples from a segment's start) over one period of the band
         sample grids: every residue the ends take."""

@@ -438,6 +438,19 @@ class ChannelMonitor:
 
     # -- blocks -------------------------------------------------------------------------------
 
+    @property
+    def due(self) -> float:
+        """Stream time, s, before which a block gives the detector nothing new to judge: no
+        feature row (`ChannelPipeline.next_row_at`), and the oldest waiting batch not yet
+        judgeable (its operating point known `OperatingState.margin` past it). A real-time
+        source's blocks may wait for it and go through as one (`monitor.runtime.rig.merge`).
+        """
+        due = self.pipeline.next_row_at
+        if self._waiting:
+            batch, _, t0 = self._waiting[0]
+            due = min(due, _last_end(batch, t0) + self.operating.margin)
+        return due
+
     def process(self, block: Block, health: str | None = None) -> ChannelResult:
         """Judge, transform and evaluate one block of this channel.
 
@@ -477,8 +490,7 @@ class ChannelMonitor:
         alarms = []
         while self._waiting:
             batch, health, t0 = self._waiting[0]
-            ends = np.concatenate([batch.t, batch.lead.t if batch.lead is not None else []])
-            last = float(ends.max()) if ends.size else t0
+            last = _last_end(batch, t0)
             newest = self._waiting[-1][2]
             if last > until and newest - t0 < self.operating.stale + self.operating.margin:
                 break
@@ -494,3 +506,10 @@ class ChannelMonitor:
         """Judge every waiting batch with what is known of the operating point (the stream
         ended)."""
         return self._judge(np.inf)
+
+
+def _last_end(batch: FeatureBatch, t0: float) -> float:
+    """Stream time of the last window end a waiting batch holds, s (its block's start when it
+    holds none: a change of health only)."""
+    ends = np.concatenate([batch.t, batch.lead.t if batch.lead is not None else []])
+    return float(ends.max()) if ends.size else t0

@@ -272,12 +272,21 @@ class Daemon:
         return MERGE_SECONDS if self.rig.mergeable(channel) else 0.0
 
     def _waiting(self, channel: str) -> bool:
-        """Whether the channel has work for a worker: a block, or of an on-demand source a
-        whole run (or a sentinel) until the daemon stops."""
+        """Whether the channel has work for a worker.
+
+        Once the daemon stops: anything queued. Of an on-demand source: a whole run (or a
+        sentinel). Of a real-time source: a block; where its blocks merge, the blocks up to
+        the stream time of the next one that gives its detectors something to judge
+        (`RigMonitor.due`), at most a run. Each block alone cost the detector's and the
+        outputs' work again: at 10 ms blocks, ten runs per 0.1 s feature hop instead of
+        one to three."""
         q = self.queues[channel]
-        if channel in self._on_demand and not self.stop_event.is_set():
+        if self.stop_event.is_set():
+            return bool(q)
+        if channel in self._on_demand:
             return q.holds_run(self._run_seconds(channel))
-        return bool(q)
+        seconds = self._run_seconds(channel)
+        return q.holds_run(seconds, self.rig.due(channel)) if seconds else bool(q)
 
     def _wake(self, channel: str) -> bool:
         """Queue ``channel`` for the workers if it has work for them (`_waiting`), unless it

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import deque
 
@@ -47,9 +48,10 @@ class Handover:
             self._items.append(item)
             return True
 
-    def holds_run(self, seconds: float) -> bool:
+    def holds_run(self, seconds: float, until: float = math.inf) -> bool:
         """Whether `take` would give a whole run now: a sentinel waits, the queue is full, or
-        its blocks span ``seconds`` of stream (to half a sample)."""
+        its blocks span ``seconds`` of stream or reach stream time ``until`` (to half a
+        sample)."""
         with self._room:
             items = self._items
             if not items:
@@ -58,7 +60,7 @@ class Handover:
             if not (isinstance(first, Block) and isinstance(last, Block)) \
                     or len(items) >= self.maxsize:
                 return True
-            return last.t_end - first.t0 >= seconds - 0.5 / last.fs
+            return last.t_end >= min(first.t0 + seconds, until) - 0.5 / last.fs
 
     def take(self, seconds: float = 0.0) -> list:
         """The oldest item and, while they are blocks that span at most ``seconds`` of stream

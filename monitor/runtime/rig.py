@@ -27,6 +27,7 @@ from __future__ import annotations
 import itertools
 import json
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -508,6 +509,15 @@ class RigMonitor:
         channel whose samples feed the speed tracker, which takes them one by one."""
         mon = self.monitors.get(channel)
         return mon is not None and not mon.speed
+
+    def due(self, channel: str) -> float:
+        """Stream time, s, before which the channel's blocks give its detectors nothing to
+        judge (`ChannelMonitor.due`, its order channel's too); −inf before its first block."""
+        mon = self.monitors.get(channel)
+        if mon is None:
+            return -math.inf
+        order = self.orders.get(channel)
+        return mon.due if order is None else min(mon.due, order.due)
 
     def handle(self, block: Block, spec: ChannelSpec) -> ChannelResult:
         """Run one block (or a `BlockRun`) through its channel (and its order channel) and
