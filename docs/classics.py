@@ -281,6 +281,17 @@ def run_monitor(case: Case, state: Path, operating: dict | None = None,
     return replay([case.path], from_dict(table))
 
 
+def cases_in_folder(prefix: str, make) -> tuple[Path, list] | None:
+    """A new temporary folder and the cases ``make(folder)`` writes into it; None, said on
+    stderr, where the SpectraQuest files (outside the repository) are absent."""
+    tmp = Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        return tmp, make(tmp)
+    except GearwatchError as exc:
+        print(f"left out: {exc}", file=sys.stderr)
+        return None
+
+
 def measure(case: Case, tmp: Path) -> Result:
     """The monitor (plain and binned), the classics and the TSA's on ``case``."""
     started = time.monotonic()
@@ -397,6 +408,9 @@ def tsa_indicators(gears: Gears, spans: list, signals: list[Signal],
         return out
 
     inside = [r for r in rows(tracker(), a, b) if len(r.t)]
+    if not inside:  # the mesh phase never locked in the learned span: no TSA to judge by
+        print("the TSA classics: no TSA in the learned span", file=sys.stderr)
+        return {}
     names = inside[0].names
     var = np.concatenate([r.values for r in inside])[
         :, [names.index("residual_var"), names.index("envelope_var")]]

@@ -26,7 +26,6 @@ other proportions.
 from __future__ import annotations
 
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +35,6 @@ from scipy.io import wavfile
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import classics as cl  # noqa: E402
-
-from monitor.errors import GearwatchError  # noqa: E402
 
 FRACTIONS = (1.0, 0.5, 0.3, 0.2, 0.15, 0.1, 0.05, 0.0)
 LEVELS = 6  # the monitor's bands at 12.8 kHz: d1 … d6, a6
@@ -60,6 +57,19 @@ def weakened(healthy: np.ndarray, broken: np.ndarray, f: float) -> np.ndarray:
     return sum(y * (np.std(x) / np.std(y)) ** (1.0 - f) for x, y in zip(h, b, strict=True))
 
 
+def pair_manifest(path: Path, fs: float, healthy: Path, broken: Path) -> Path:
+    """A manifest at ``path`` of one vibration channel: ``healthy``, then ``broken`` (the
+    broken tooth from its start)."""
+    path.write_text(
+        f'fs = {fs!r}\n[[channels]]\ncolumn = 0\nname = "vs"\nkind = "vs"\n'
+        f'units = "unknown"\n\n[[recordings]]\nfile = "{healthy.as_posix()}"\n'
+        'labels = { condition = "healthy" }\n\n[[recordings]]\n'
+        f'file = "{broken.as_posix()}"\n'
+        'labels = { condition = "defect", defect = "broken tooth", onset = 0.0 }\n',
+        encoding="utf-8")
+    return path
+
+
 def cases(folder: Path) -> list[tuple[float, cl.Case]]:
     """One case per fraction: a manifest of the healthy file and the weakened broken one."""
     spans, signals = cl.vibration(cl.DATA / "spectraquest.toml")
@@ -69,15 +79,8 @@ def cases(folder: Path) -> list[tuple[float, cl.Case]]:
     for f in FRACTIONS:
         wav = folder / f"broken_{f:g}.wav"
         wavfile.write(wav, int(fs), weakened(healthy.vs, broken.vs, f).astype(np.float32))
-        manifest = folder / f"weakened_{f:g}.toml"
-        manifest.write_text(
-            f'fs = {fs!r}\n[[channels]]\ncolumn = 0\nname = "vs"\nkind = "vs"\n'
-            f'units = "unknown"\n\n[[recordings]]\n'
-            f'file = "{Path(healthy_span.recording.path).as_posix()}"\n'
-            'labels = { condition = "healthy" }\n\n[[recordings]]\n'
-            f'file = "{wav.as_posix()}"\n'
-            'labels = { condition = "defect", defect = "broken tooth", onset = 0.0 }\n',
-            encoding="utf-8")
+        manifest = pair_manifest(folder / f"weakened_{f:g}.toml", fs,
+                                 Path(healthy_span.recording.path), wav)
         half = (healthy_span.t_end - healthy_span.t_start) / 2
         out.append((f, cl.Case(f"weakened_{f:g}", f"{f:g} of the measured change", manifest,
                                half, SQ, figure=False)))
@@ -85,12 +88,10 @@ def cases(folder: Path) -> list[tuple[float, cl.Case]]:
 
 
 def main() -> int:
-    tmp = Path(tempfile.mkdtemp(prefix="gearwatch-weakened-"))
-    try:
-        runs = cases(tmp)
-    except GearwatchError as exc:  # the SpectraQuest files live outside the repository
-        print(f"left out: {exc}", file=sys.stderr)
+    made = cl.cases_in_folder("gearwatch-weakened-", cases)
+    if made is None:
         return 1
+    tmp, runs = made
     rows, names = [], None
     for f, case in runs:
         r = cl.measure(case, tmp)

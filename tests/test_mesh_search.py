@@ -8,6 +8,7 @@ from pathlib import Path
 import gearsignal as gs
 import numpy as np
 import pytest
+from scipy import signal
 from scipy.io import wavfile
 
 from monitor.dsp.mesh_search import find_mesh
@@ -98,3 +99,18 @@ def test_the_first_stage_of_the_measured_spectraquest_gearbox(state, seconds):
     mesh = find_mesh(x[: int(seconds * fs)].astype(np.float64), float(fs))
     assert mesh.teeth == 32
     assert mesh.shaft_hz == pytest.approx(29.61, abs=0.03)
+
+
+@pytest.mark.skipif(not SHARED.is_dir(), reason="the shared SpectraQuest recordings are absent")
+@pytest.mark.parametrize("resonance_hz", [860.0, 874.0, 1010.0])
+@pytest.mark.parametrize("direct", [0.1, 0.3])
+def test_a_housing_resonance_that_lifts_a_sideband_above_the_line_leaves_the_mesh(
+        resonance_hz, direct):
+    # a sensor elsewhere on the housing hears the gear through a resonance: at 860 Hz it
+    # lifts the third lower sideband (29 × 29.6 Hz) above the mesh line, which the mesh's
+    # harmonics (2 and 3 × 947.8 Hz) still tell apart
+    fs, x = wavfile.read(SHARED / "gfd_healthy_30hz_load90_a1.wav")
+    x = x[: int(4 * fs)].astype(np.float64)
+    b, a = signal.iirpeak(resonance_hz, 22.0, fs)
+    mesh = find_mesh(direct * x + 0.6 * signal.lfilter(b, a, x), float(fs))
+    assert (mesh.teeth, round(mesh.shaft_hz, 1)) == (32, 29.6)

@@ -24,7 +24,11 @@ gear by eye that way; `find_mesh` does it on a stretch of healthy signal:
 5. a mesh found at its second (third, fourth) harmonic is taken at its fundamental where
    that is a line of its own (`FUNDAMENTAL`), at a whole fraction of the tooth count; where
    the count has no such fraction it is wrong, and the line is no mesh found;
-6. of the lines that pass, the one whose sidebands stand out most (level times contrast).
+6. of a line's family (itself and its sidebands out to ±3), the one whose second and third
+   harmonics stand out most (`HARMONICS_OVER` times further than the line's): a resonance of
+   the housing near a sideband can lift it above the mesh line, at a sensor position that
+   hears the gear through it, but the mesh's harmonics are the mesh's;
+7. of the lines that pass, the one whose sidebands stand out most (level times contrast).
 
 Tooth counts below ``teeth[0]`` are not searched: such a "mesh" is a low harmonic of a
 shaft. The shaft rate is exact to the line's frequency resolution over the tooth count
@@ -74,6 +78,11 @@ MESH_OVER_NEAREST = 1.5
 #: Sidebands fainter than this share of the line (−40 dB) cannot be told from the skirt of a
 #: line that stands far above the floor, nor its tooth count from its neighbours'.
 SIDEBANDS_OF_LINE = 0.01
+#: A sideband is the mesh instead where its harmonics stand out this many times further
+#: than the line's (`_family_centre`).
+HARMONICS_OVER = 2.0
+#: Sidebands measured, orders of the shaft rate either side of a line.
+_ORDERS = np.array([-3.0, -2.0, -1.0, 1.0, 2.0, 3.0])
 #: The shortest stretch searched, s: a line must be resolved from sidebands of a slow shaft.
 MIN_SECONDS = 1.0
 
@@ -155,7 +164,6 @@ def find_mesh(x, fs: float, teeth: tuple[int, int] = (15, 200),
 
     best: Mesh | None = None
     z = np.arange(teeth[0], teeth[1] + 1)
-    k = np.array([-3.0, -2.0, -1.0, 1.0, 2.0, 3.0])
     for i in lines:
         f_mesh = _refined(amplitude, int(i)) * df
         rate = f_mesh / z
@@ -163,12 +171,7 @@ def find_mesh(x, fs: float, teeth: tuple[int, int] = (15, 200),
         if not ok.any():
             continue
         rate = rate[ok, None]
-        side = near(f_mesh + rate * k)  # (tooth counts, 6)
-        # a sideband is a line of its own: it stands above the spectrum halfway to its
-        # neighbours (the skirt of a broad mesh line falls steadily instead)
-        halfway = np.maximum(at(f_mesh + rate * (k - 0.5)), at(f_mesh + rate * (k + 0.5)))
-        level = _geometric_mean(side)
-        contrast = _geometric_mean(side / np.maximum(halfway, 1e-3))
+        side, level, contrast = _sidebands(f_mesh, rate, near, at)  # per tooth count
         # the nearest sidebands above all: those further out may be another shaft's lines
         good = ((level >= MIN_SIDEBANDS) & (contrast >= MIN_CONTRAST)
                 & (side[:, 2:4].max(axis=1) >= MIN_SIDEBANDS))
@@ -198,7 +201,7 @@ def find_mesh(x, fs: float, teeth: tuple[int, int] = (15, 200),
         harmonic = None
         for h in (4, 3, 2):
             sub = float(near(np.array([f_mesh / h]))[0])
-            around = float(_geometric_mean(near(f_mesh / h + rate[j] * k)))
+            around = float(_geometric_mean(near(f_mesh / h + rate[j] * _ORDERS)))
             if sub >= max(MIN_LINE, MESH_OVER_SIDEBANDS * around, FUNDAMENTAL * line):
                 harmonic = h
                 break
@@ -206,12 +209,48 @@ def find_mesh(x, fs: float, teeth: tuple[int, int] = (15, 200),
             if teeth_j % harmonic or teeth_j // harmonic < teeth[0]:
                 continue
             f_mesh, teeth_j, line = f_mesh / harmonic, teeth_j // harmonic, sub
-        found = Mesh(teeth_j, float(rate[j, 0]), float(f_mesh), line, float(level[j]),
-                     float(contrast[j]))
+        found = _family_centre(Mesh(teeth_j, float(rate[j, 0]), float(f_mesh), line,
+                                    float(level[j]), float(contrast[j])), near, at,
+                               teeth[0])
         if best is None or (found.sidebands * found.contrast
                             > best.sidebands * best.contrast):
             best = found
     return best
+
+
+def _sidebands(f_mesh: float, rate, near, at):
+    """The sidebands at ±1, 2, 3 × ``rate`` (Hz; an array of rates along its first axis) of
+    a line at ``f_mesh``: their prominences, geometric mean and contrast. A sideband is a
+    line of its own: it stands above the spectrum halfway to its neighbours (the skirt of a
+    broad mesh line falls steadily instead). ``near``, ``at``: `find_mesh`'s look-ups of the
+    spectrum's prominence."""
+    side = near(f_mesh + rate * _ORDERS)
+    halfway = np.maximum(at(f_mesh + rate * (_ORDERS - 0.5)),
+                         at(f_mesh + rate * (_ORDERS + 0.5)))
+    return side, _geometric_mean(side), _geometric_mean(side / np.maximum(halfway, 1e-3))
+
+
+def _family_centre(mesh: Mesh, near, at, least: int) -> Mesh:
+    """The line of ``mesh``'s family (itself and its sidebands out to ±3, of ``least`` teeth
+    or more) whose second and third harmonics stand out most (their geometric mean): a
+    resonance of the housing near a sideband can lift it above the mesh line, but the
+    mesh's harmonics are the mesh's, not the sideband's. ``mesh`` itself unless another's
+    harmonics stand out `HARMONICS_OVER` times further. ``near``, ``at``: `find_mesh`'s
+    look-ups of the spectrum's prominence."""
+    r, offsets = mesh.shaft_hz, np.arange(-3, 4)
+    members = mesh.mesh_hz + r * offsets
+    # both harmonics: a sideband's double or triple may meet a sideband of the mesh's
+    # harmonic that the shaft's second order lifts, seldom both
+    support = np.sqrt(near(2 * members) * near(3 * members))
+    # a family member that is no line of its own, or has too few teeth, is no mesh
+    support[(near(members) < MIN_LINE) | (mesh.teeth + offsets < least)] = 0.0
+    m = int(np.argmax(support))
+    if m == 3 or support[m] < max(MIN_LINE, HARMONICS_OVER * support[3]):
+        return mesh
+    teeth = mesh.teeth + int(offsets[m])
+    f = float(members[m])
+    _, level, contrast = _sidebands(f, r, near, at)
+    return Mesh(teeth, r, f, float(near(np.array([f]))[0]), float(level), float(contrast))
 
 
 def _geometric_mean(ratios: np.ndarray) -> np.ndarray:
