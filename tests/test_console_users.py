@@ -33,7 +33,7 @@ def test_the_users_file_maps_users_to_operators(tmp_path):
     (f'[users.alice]\npassword = "{hash_password("a")}"\nrole = "admin"\n',
      "users.alice.role", "unknown key"),
     ('[people.alice]\n', "people", "unknown table"),
-])
+], ids=["plain password", "operator", "unknown key", "unknown table"])  # a hash is salted
 def test_a_mistake_in_the_users_file_names_the_file_and_key(tmp_path, text, key, message):
     path = tmp_path / "users.toml"
     path.write_text(text)
