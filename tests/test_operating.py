@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -145,4 +147,24 @@ def test_a_load_given_or_no_known_mesh_leaves_the_load_unestimated():
     assert e.value.key == "operating.load_estimate"
     with pytest.raises(ConfigError, match="goes without them"):
         operating_state(table(load_estimate="mesh", load_channel="torque"), **known,
+                        speed_kind="vs")
+
+
+def test_without_a_known_mesh_the_bands_common_factor_stands_for_the_load():
+    """No load channel, no mesh line to read: nothing is binned by load, and each vibration
+    window is judged over its bands' common factor as far as a 15 % load change goes."""
+    state = operating_state(table(), teeth=None, nominal_rpm=None, nominal_load=None,
+                            speed_kind="vs")
+    assert not state.estimated_load and state.bins.load_units != "mesh level"
+    assert state.common_bound == pytest.approx(math.log(1.15))
+    wide = operating_state(table(load_estimate="common", load_estimate_bin=0.3), teeth=30,
+                           nominal_rpm=1487.0, nominal_load=None, speed_kind="vs")
+    assert not wide.estimated_load and wide.common_bound == pytest.approx(math.log(1.3))
+    # a load measured or given is the load: nothing is taken out
+    known = {"teeth": 30, "nominal_rpm": 1487.0, "nominal_load": 1.26}
+    assert operating_state(table(load=1.26), **known, speed_kind="vs").common_bound == 0.0
+    assert operating_state(table(load_estimate="none"), **known,
+                           speed_kind="vs").common_bound == 0.0
+    with pytest.raises(ConfigError, match="'common' goes without them"):
+        operating_state(table(load_estimate="common", load_channel="torque"), **known,
                         speed_kind="vs")

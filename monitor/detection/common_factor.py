@@ -1,34 +1,67 @@
-"""The factor common to a window's band features, and what it allows each band: how a
-channel is judged where the load is estimated from its own mesh line, not measured (a load
-change lifts or lowers every band at once; a defect moves some and not others)."""
+"""The factor common to a window's features, and what it allows each feature: how a channel is
+judged where the load is estimated, not measured (a load change lifts or lowers every band
+at once; a defect moves some and not others)."""
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
 
-def allowed(v: np.ndarray, reference: np.ndarray, common: float) -> np.ndarray:
+@dataclass(frozen=True)
+class LoadResponse:
+    """How a channel's features follow a load change whose common factor is ``exp(c)``.
+
+    Attributes
+    ----------
+    powers : ndarray, shape (n_features,)
+        Each feature follows the load as ``exp(powers * c)``: 1 for an amplitude (a band, a
+        mesh harmonic), 2 for a variance, 4 for a fourth moment over a fixed variance (NA4*),
+        0 for a ratio of amplitudes (FM0, FM4, the energy ratio).
+    carriers : ndarray of bool, shape (n_features,)
+        The features whose median log ratio is ``c``: those a local defect moves least.
+    """
+
+    powers: np.ndarray
+    carriers: np.ndarray
+
+
+def allowed(v: np.ndarray, reference: np.ndarray, common: float,
+            response: LoadResponse | None = None) -> np.ndarray:
     """``v`` with the share of its log ratios to ``reference`` that a load change of common
     factor ``exp(common)`` can explain taken out: each is moved toward the reference by up
-    to ``|common|``, and by no more than puts it there.
+    to ``max(power, 1) * |common|`` from ``power * common``, and by no more than puts it
+    there (``response`` None: every power 1, the bands of a channel).
 
     A load change does not scale every band alike (a shaft's unbalance line does not follow
     the torque, a resonance rung by the mesh follows it more than the median): over a change
     of ``c`` in log, a healthy band moves by anything from 0 to about ``2c``, so that much of
-    its ratio is allowed it. At a steady load the allowance is nil and the features are
-    judged as they are; a defect moves some bands further than any load change would."""
+    its ratio is allowed it; a ratio of two mesh harmonics, which grow with the load as
+    powers of their own, moves by up to ``±c``. At a steady load the allowance is nil and the
+    features are judged as they are; a defect moves some features further than any load
+    change would."""
+    k = 1.0 if response is None else response.powers[:, None]
     with np.errstate(divide="ignore", invalid="ignore"):
-        d = np.log(v / reference) - common
-        shrunk = np.sign(d) * np.maximum(np.abs(d) - abs(common), 0.0)
+        d = np.log(v / reference) - k * common
+        shrunk = np.sign(d) * np.maximum(np.abs(d) - np.maximum(k, 1.0) * abs(common), 0.0)
         out = reference * np.exp(shrunk)
     return np.where(np.isfinite(out) & (v > 0), out, v)
 
 
-def common_factor(v: np.ndarray, reference: np.ndarray) -> float:
+def common_factor(v: np.ndarray, reference: np.ndarray,
+                  response: LoadResponse | None = None) -> float:
     """Log of the common factor of a window's features over their reference: the median of
-    their log ratios (0 when none is measured). A load change lifts or lowers the mesh and
-    everything it excites together; a tooth defect moves some bands and not others, which
-    the median of all of them does not follow."""
+    the carriers' log ratios (where ``response`` is None, every band's Peak and
+    Peak-to-Peak, the first two columns; 0 when none is measured). A load change lifts or
+    lowers the mesh and everything it excites together; a tooth defect moves some bands and
+    not others, which the median of all of them does not follow. A band's RMS is left out:
+    it is a sum whose last bit follows how the stream was cut into blocks, and the factor
+    must not (a window is judged alike whatever run of blocks brought it)."""
+    if response is None:
+        v, reference = v[:, :2], reference[:, :2]
+    else:
+        v, reference = v[response.carriers], reference[response.carriers]
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.log(v / reference)
     d = d[np.isfinite(d)]

@@ -74,7 +74,7 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES, HEALTH, MODES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.schema import Field, check
 
-from .common_factor import allowed, common_factor
+from .common_factor import LoadResponse, allowed, common_factor
 from .sequential import Cusum
 from .thresholds import Thresholds
 from .window_tests import CUSUM_FALL, CUSUM_RISE, NO_CUSUM, RECENT, RISE, cause, judge, reported
@@ -143,9 +143,9 @@ class _Channel:
 
     def __init__(self, name: str, bands: tuple[Band, ...], window: float, hop: float,
                  settings: DetectorSettings, seq: int, trailing: np.ndarray | None,
-                 floor: float, normalise: float = 0.0):
+                 floor: float, normalise: float = 0.0, response: LoadResponse | None = None):
         self.name, self.bands, self.window, self.settings = name, tuple(bands), window, settings
-        self.hop, self.floor, self.normalise = hop, floor, normalise
+        self.hop, self.floor, self.normalise, self.response = hop, floor, normalise, response
         self.common = 0.0  # log of the last whole window's common factor (`common_factor`)
         self.hops_per_window = max(1, round(window / hop))
         n = len(self.bands)
@@ -271,7 +271,7 @@ class Detector:
                     thresholds: Thresholds | None = None, seq: int = 0,
                     settings: DetectorSettings | None = None,
                     trailing: np.ndarray | None = None, floor: float = 0.0,
-                    normalise: float = 0.0) -> None:
+                    normalise: float = 0.0, response: LoadResponse | None = None) -> None:
         """Watch channel ``name``.
 
         Parameters
@@ -299,11 +299,14 @@ class Detector:
             load the rig does not measure does to every band is taken out, what a defect does
             to some bands and not others is left. A common factor beyond it is no load change
             within an operating bin (the bin would change), so no more than it is taken out.
+        response : LoadResponse, optional
+            How the features follow the load (an order channel's indicators); default: as
+            bands do, each with power 1 and all of them carriers of the common factor.
         """
         if name in self._channels:
             raise ConfigError(f"channel {name!r} is already watched", key="channels")
         ch = _Channel(name, tuple(bands), float(window), float(hop), settings or self.settings,
-                      seq, trailing, float(floor), float(normalise))
+                      seq, trailing, float(floor), float(normalise), response)
         self._channels[name] = ch
         if thresholds is not None:
             self.set_thresholds(name, thresholds)
@@ -391,17 +394,23 @@ class Detector:
                 raise ValueError(f"mode must be one of {MODES}, got {ctx.mode!r}")
             ch.context = ctx
             th = ctx.thresholds
+            common = None
             if ch.normalise and th is not None and th.source != "model":
-                if whole:  # a lead row's bands alone would take a defect in them for load
-                    ch.common = min(max(common_factor(v, th.reference), -ch.normalise),
-                                    ch.normalise)
-                v = allowed(v, th.reference, ch.common)
+                # over the common factor of the whole window before: a lead row's bands,
+                # judged before the slower bands are in, see the factor the whole row of a
+                # longer run of blocks sees; and they alone would take a defect for load
+                if whole:
+                    common = min(max(common_factor(v, th.reference, ch.response),
+                                     -ch.normalise), ch.normalise)
+                v = allowed(v, th.reference, ch.common, ch.response)
             ch.remember(tw, v, fresh)
             if th is None:
                 continue
             held = ch.level.copy(), ch.latched.copy(), ch.latched_test.copy()
             ch.arm(ctx.thresholds)
             alarms.extend(self._step(ch, tw, v, fresh, ctx.point, held))
+            if common is not None:
+                ch.common = common
         return alarms
 
     def _step(self, ch: _Channel, t: float, v: np.ndarray, fresh: np.ndarray,
@@ -444,8 +453,8 @@ class Detector:
                   "load": point.load if point else None}
         what = "baseline" if th.source != "model" else "the model's healthy level"
         if ch.normalise and th.source != "model":
-            what += (f" beyond what the factor common to every band (×{math.exp(ch.common):.3g})"
-                     " allows")
+            of = "every band" if ch.response is None else "its mesh harmonics"
+            what += f" beyond what the factor common to {of} (×{math.exp(ch.common):.3g}) allows"
         if v is None:
             return self._alarm(ch, t, level, previous, reason="acknowledged", **common)
         value = float(v[b, f])

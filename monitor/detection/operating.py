@@ -32,7 +32,9 @@ load step moves the mesh line by some 10–20 % per 20 % of load (the line grows
 the load from about 0.5 to 1): a large step leaves the bin, a smaller one stays and is judged
 within it over the factor common to the bands (`monitor.detection.detector`). Its scatter
 does not make the point unsteady (only its bin changing does): a speed that holds is steady.
-Otherwise the load is unknown (one load bin).
+Where no mesh line can be read, or with ``load_estimate = "common"``, the load is not binned
+(one load bin) and each vibration window is judged over its bands' common factor just the
+same (`common_bound`); with a load channel or a constant load, as it is.
 
 Bins are ``speed_bin`` of the nominal speed wide (default 5 %) and ``load_bin`` of the nominal
 load; a point stays in its bin until it is three quarters of a bin width from its centre, so a
@@ -63,7 +65,7 @@ from monitor.schema import Field
 SPEED_SOURCES = ("auto", "tacho", "mesh", "none")
 #: Stream time whose mesh levels' median is an estimated load, s.
 LEVEL_SPAN = 2.0
-LOAD_ESTIMATES = ("auto", "mesh", "none")
+LOAD_ESTIMATES = ("auto", "mesh", "common", "none")
 LEARN = ("auto", "command")
 LOAD_SCALES = ("linear", "log")
 #: Units of a load estimated from the mesh line's level.
@@ -94,15 +96,18 @@ SPEC = {
     "load_units": Field(str, default="N·m", doc="units of the load"),
     "load_estimate": Field(str, default="auto", choices=LOAD_ESTIMATES,
                            doc="without a load channel or constant load: 'mesh' bins the load "
-                               "by the mesh line's level in the vibration; 'auto' = 'mesh' "
-                               "where the speed is measured and the teeth known"),
+                               "by the mesh line's level in the vibration; 'common' bins "
+                               "none and judges each vibration window over the factor common "
+                               "to its bands; 'auto' = 'mesh' where the speed is measured and "
+                               "the teeth known, else 'common'"),
     "speed_bin": Field(float, default=0.05, minimum=0, maximum=1,
                        doc="speed bin width, fraction of nominal (0 = no speed bins)"),
     "load_bin": Field(float, default=0.1, minimum=0, maximum=10,
                       doc="load bin width, fraction of nominal load (0 = no load bins)"),
     "load_estimate_bin": Field(float, default=0.15, minimum=0, maximum=10,
                                doc="bin width of an estimated load, as a ratio of mesh levels "
-                                   "− 1 (0 = no load bins)"),
+                                   "− 1 (0 = no load bins); with 'common', the largest "
+                                   "common factor of the bands taken for a load change"),
     "settle": Field(float, default=1.0, minimum=0.1, maximum=600,
                     doc="the operating point must hold within half a bin this long, s"),
     "learn": Field(str, default="auto", choices=LEARN,
@@ -284,6 +289,10 @@ class OperatingState:
         self.bins, self.speed_source, self.settle, self.hop = bins, speed_source, settle, hop
         self.min_speed, self.constant_load = min_speed, load
         self.estimated_load = estimated_load
+        #: a vibration window is judged over the factor common to its bands up to this far
+        #: from 1, log units (`monitor.detection.detector`; 0: as it is): where the load is
+        #: estimated, not measured (`operating_state` sets it)
+        self.common_bound = 0.0
         #: nothing measures the operating point: every window falls in one bin
         self.fixed = speed_source == "none" and not measured_load
         self.measured_load = measured_load
@@ -558,14 +567,14 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
     estimate = table["load_estimate"]
     measured = source == "mesh" or (source == "tacho" and bool(teeth))
     if estimate == "auto":
-        estimate = "mesh" if measured and not has_load else "none"
+        estimate = "none" if has_load else "mesh" if measured else "common"
     if estimate == "mesh" and not measured:
         raise ConfigError("the load is estimated from the mesh line at teeth × the shaft "
                           "speed: load_estimate = 'mesh' needs speed = 'mesh', or a "
                           "tachometer and teeth", file, "operating.load_estimate")
-    if estimate == "mesh" and has_load:
-        raise ConfigError("the load is given (load_channel or load): load_estimate = 'mesh' "
-                          "goes without them", file, "operating.load_estimate")
+    if estimate in ("mesh", "common") and has_load:
+        raise ConfigError(f"the load is given (load_channel or load): load_estimate = "
+                          f"{estimate!r} goes without them", file, "operating.load_estimate")
     if estimate == "mesh":
         bins = Bins(nominal_rpm, table["speed_bin"], None, table["load_estimate_bin"],
                     MESH_LEVEL, "log")
@@ -579,5 +588,7 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
                            measured_load=bool(table["load_channel"]),
                            estimated_load=estimate == "mesh" and bins.floating,
                            hop=hop)
+    if estimate in ("mesh", "common"):
+        state.common_bound = math.log1p(table["load_estimate_bin"])
     state.teeth, state.search = teeth, (float(search[0]), float(search[1]))
     return state

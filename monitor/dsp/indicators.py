@@ -23,6 +23,11 @@ from .bands import indicator_bands
 from .features import FeatureBatch
 from .order import GearTrain, OrderTracker
 
+#: The power of the mesh's scale each indicator follows (`OrderFeatures.load_powers`); the
+#: mesh harmonics and sidebands not named follow it as amplitudes.
+_LOAD_POWERS = {"fm0": 0.0, "fm4": 0.0, "er": 0.0, "na4": 4.0, "nb4": 4.0,
+                "residual_var": 2.0, "envelope_var": 2.0}
+
 
 class OrderFeatures:
     """The TSA indicators of one shaft of a channel, block by block.
@@ -47,6 +52,14 @@ class OrderFeatures:
         Revolutions of a TSA, and between two rows, at nominal speed, s.
     trailing : ndarray
         Zeros: every indicator of a row is finished with it.
+    load_powers : ndarray
+        How each indicator follows a load change that scales the mesh by a factor ``a``: as
+        ``a ** power`` (`monitor.detection.common_factor.LoadResponse`): the mesh harmonics
+        and their sidebands as amplitudes (1), the variances as their squares (2), NA4* and
+        NB4* as fourth moments over fixed variances (4), FM0, FM4 and the energy ratio as
+        ratios (0).
+    load_carriers : ndarray of bool
+        The mesh harmonics: a load change moves them all, a local defect little of them.
     """
 
     def __init__(self, fs: float, gears: GearTrain, shaft: int, nominal_rpm: float,
@@ -58,6 +71,9 @@ class OrderFeatures:
         self.window = self.tracker.average / shaft_hz
         self.hop = self.tracker.revolutions / shaft_hz
         self.trailing = np.zeros((len(self.bands),) * 2, np.int64)
+        names = self.tracker.names
+        self.load_powers = np.array([_LOAD_POWERS.get(n, 1.0) for n in names])
+        self.load_carriers = np.array([n.startswith("mesh") for n in names])
         self._empty: FeatureBatch | None = None
 
     @property

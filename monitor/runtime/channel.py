@@ -43,6 +43,7 @@ import numpy as np
 from drivers import Block, ChannelSpec
 from monitor.detection.acceptance import disagreement, nearest
 from monitor.detection.baseline import Baseline, BaselineLearner, BaselineSet, load_baselines
+from monitor.detection.common_factor import LoadResponse
 from monitor.detection.detector import Context, Detector
 from monitor.detection.health import ChannelHealth, HealthSettings
 from monitor.detection.operating import Bin, Key, OperatingState
@@ -151,18 +152,20 @@ class ChannelMonitor:
         #: end of every window judged by limits, s, when a list (a replay's false alarms are
         #: per hour judged); None keeps none (a daemon runs for months)
         self.judged: list[float] | None = None
-        # where the load is estimated from its mesh line, a vibration channel's windows are
-        # judged over their common factor, as far as a load change within a bin goes
-        self._normalise = (math.log1p(operating.bins.load_bin)
-                           if operating.estimated_load and spec.kind == "vs" and order is None
-                           else 0.0)
+        # where the load is estimated, not measured, a vibration channel's windows are judged
+        # over their common factor, as far as a load change within a bin goes
+        self._normalise = operating.common_bound if spec.kind == "vs" else 0.0
+        # an order channel's few mesh harmonics carry its common factor: learned over it, their
+        # own scatter would be taken out, so its baseline is learned as the windows come
+        self._response = (None if order is None else
+                          LoadResponse(self.order.load_powers, self.order.load_carriers))
         if self.model and profile is None:
             raise ConfigError("absolute levels need a model: mode = 'model' does not go with "
                               "profile = 'baseline'", key="thresholds.mode")
         detector.add_channel(self.name, self.pipeline.bands, settings["window"],
                              settings["hop"], seq=seq, trailing=self.pipeline.trailing,
                              floor=0.5 * spec.lsb if spec.lsb and order is None else 0.0,
-                             normalise=self._normalise)
+                             normalise=self._normalise, response=self._response)
         self.baselines = self._load_baselines(thresholds)
 
     # -- baselines and limits -----------------------------------------------------------------
@@ -348,7 +351,8 @@ class ChannelMonitor:
                 ln = self._learners[b.key] = BaselineLearner(
                     self.name, self.spec.fs, s["levels"], s["band_signal"], s["window"],
                     s["hop"], self.seconds, key=b.key, label=b.label,
-                    normalise=self._normalise > 0, names=self._names)
+                    normalise=self._normalise > 0 and self._response is None,
+                    names=self._names)
             if ln.push_rows(np.array([t]), values[i:i + 1]):
                 baseline = ln.result()
                 del self._learners[b.key]
