@@ -82,7 +82,7 @@ import gearsignal as gs  # noqa: E402
 
 from drivers.manifest import Labels  # noqa: E402
 from drivers.replay import ReplaySource  # noqa: E402
-from monitor.cli.replay import MESH_SEARCH_SECONDS, found_gears, found_operating  # noqa: E402
+from monitor.cli.replay import MESH_SEARCH_SECONDS, found_gears  # noqa: E402
 from monitor.dsp.mesh_search import find_mesh  # noqa: E402
 from monitor.dsp.order import GearTrain, OrderBatch, OrderTracker  # noqa: E402
 from monitor.errors import GearwatchError  # noqa: E402
@@ -347,12 +347,10 @@ def found_gear(case: Case, tmp: Path, plain: ReplayReport, first: Signal) -> Met
     print(f"{case.name}: found {mesh}" + ("" if table else ", not watched"), file=sys.stderr)
     if table is None:
         return Method(FOUND, plain.alarms, first_span(plain))
-    with ReplaySource(case.path) as src:
-        operating = found_operating(table, "vs", src.channels)
     gears = Gears(GearTrain(tuple(map(tuple, table.pop("stages")))), table.pop("nominal_rpm"),
                   tsa=table)
     report = run_monitor(dataclasses.replace(case, gears=gears),
-                         tmp / "state" / f"{case.name}-found", operating, order=True)
+                         tmp / "state" / f"{case.name}-found", order=True)
     return Method(FOUND, report.alarms, first_span(report))
 
 

@@ -170,15 +170,8 @@ def _with_gears(cfg, args, specs):
     gears = _gears(args)
     kinds = {s.name: s.kind for s in specs}
     vibration = [n for n in cfg.channels if kinds.get(n) == "vs"]
-    operating = cfg.operating
     if gears == "auto":
-        gears, heard_on = _found_gears(args, cfg, vibration)
-        found = {} if gears is None else found_operating(gears, heard_on, specs)
-        if found:
-            operating = {**operating, **found}
-            print(f"{heard_on}: the speed is tracked on that mesh line and binned, the load "
-                  "taken as the factor common to the bands (no tachometer or load channel)",
-                  file=sys.stderr)
+        gears = _found_gears(args, cfg, vibration)
     if gears is None:
         return cfg
     channels = {n: {**ch, "order": ch["order"] or n in vibration}
@@ -194,7 +187,7 @@ def _with_gears(cfg, args, specs):
     return from_dict({"rig": {**cfg.rig, "gears": {**cfg.rig["gears"], **gears}},
                       "thresholds": cfg.thresholds, "detector": cfg.detector,
                       "sources": cfg.sources, "channels": channels, "health": cfg.health,
-                      "operating": operating, "outputs": cfg.outputs}, cfg.file)
+                      "operating": cfg.operating, "outputs": cfg.outputs}, cfg.file)
 
 
 #: The longest stretch of the learned span a gear mesh is looked for in, s.
@@ -210,15 +203,15 @@ FOUND_AVERAGE = (4, 20)
 
 def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
     """``[rig.gears]`` of the gear mesh that stands out most in the learned span of the
-    first recording's vibration channels (`monitor.dsp.mesh_search`), said on stderr, and
-    the channel it was heard on; None and None where none stands out."""
+    first recording's vibration channels (`monitor.dsp.mesh_search`), said on stderr; None
+    where none does."""
     import numpy as np
 
     from drivers.replay import ReplaySource
     from monitor.dsp.mesh_search import find_mesh
 
     if not vibration:
-        return None, None
+        return None
     learned = cfg.thresholds["baseline_seconds"]
     seconds = min(learned, MESH_SEARCH_SECONDS)
     parts: dict[str, list[np.ndarray]] = {n: [] for n in vibration}
@@ -237,7 +230,7 @@ def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
         print(f"no gear mesh stands out in the first {seconds:g} s of {first or args.files[0]}:"
               " the bands alone are watched (--gears Z:Z[,Z:Z] --rpm RPM: the TSA too)",
               file=sys.stderr)
-        return None, None
+        return None
     mesh, name = max(found, key=lambda f: f[0].sidebands * f[0].contrast)
     where = (f"{name}: a gear mesh at {mesh.mesh_hz:.1f} Hz in the first {seconds:g} s of "
              f"{first}, {mesh.teeth} teeth on a shaft at {mesh.shaft_hz:.2f} Hz")
@@ -249,12 +242,12 @@ def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
               f"watched (a --baseline-seconds of "
               f"{math.ceil(LEARNED_TSAS * FOUND_AVERAGE[0] / mesh.shaft_hz):g} or more: the TSA "
               "too)", file=sys.stderr)
-        return None, None
+        return None
     print(f"{where} ({60 * mesh.shaft_hz:.0f} rpm): every vibration channel's TSA of that "
           f"shaft is watched too, as '<name>.tsa', {gears['average']} revolutions each "
           "(--gears none: not; --gears Z:Z[,Z:Z] --rpm RPM: the gear train as it is)",
           file=sys.stderr)
-    return gears, name
+    return gears
 
 
 def found_gears(mesh, seconds: float) -> dict | None:
@@ -271,19 +264,6 @@ def found_gears(mesh, seconds: float) -> dict | None:
         return None
     return {"stages": [[mesh.teeth, mesh.teeth]], "nominal_rpm": 60.0 * mesh.shaft_hz,
             "average": average, "revolutions": average // 2, "harmonics": 1}
-
-
-def found_operating(gears: dict, channel: str, specs) -> dict:
-    """``[operating]`` from the found gear's ``[rig.gears]`` (`found_gears`) for a recording
-    of channels ``specs`` (`drivers.base.ChannelSpec`): its mesh line on ``channel`` gives
-    the speed and the speed bins; the load is the factor common to the bands
-    (``load_estimate = "common"``), not the line's level: the line found may be a sideband
-    or a harmonic, and a broken tooth can lower the mesh as much as a load change does.
-    Empty where the recording has a tachometer or a load channel."""
-    if any(s.kind in ("tacho", "load") for s in specs):
-        return {}
-    return {"speed": "mesh", "speed_channel": channel, "teeth": gears["stages"][0][0],
-            "nominal_rpm": gears["nominal_rpm"], "load_estimate": "common"}
 
 
 def _profile_rpm(name: str) -> float:
