@@ -467,9 +467,8 @@ class BaselineLearner:
         if self.normalise:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", RuntimeWarning)  # a window of dead bands only
-                # over Peak and Peak-to-Peak, as the detector takes it (`common_factor`)
-                common = np.nanmedian(np.where(dead, np.nan, y - med)[:, :, :2]
-                                      .reshape(len(y), -1), axis=1)
+                common = np.nanmedian(np.where(dead, np.nan, y - med).reshape(len(y), -1),
+                                      axis=1)
             y = np.where(dead, 0.0, y - np.nan_to_num(common)[:, None, None])
             med = median_of(y, axis=0)
         dev = y - med

@@ -52,15 +52,11 @@ def allowed(v: np.ndarray, reference: np.ndarray, common: float,
 def common_factor(v: np.ndarray, reference: np.ndarray,
                   response: LoadResponse | None = None) -> float:
     """Log of the common factor of a window's features over their reference: the median of
-    the carriers' log ratios (where ``response`` is None, every band's Peak and
-    Peak-to-Peak, the first two columns; 0 when none is measured). A load change lifts or
-    lowers the mesh and everything it excites together; a tooth defect moves some bands and
-    not others, which the median of all of them does not follow. A band's RMS is left out:
-    it is a sum whose last bit follows how the stream was cut into blocks, and the factor
-    must not (a window is judged alike whatever run of blocks brought it)."""
-    if response is None:
-        v, reference = v[:, :2], reference[:, :2]
-    else:
+    the carriers' log ratios (every feature's where ``response`` is None; 0 when none is
+    measured). A load change lifts or lowers the mesh and everything it excites together; a
+    tooth defect moves some bands and not others, which the median of all of them does not
+    follow."""
+    if response is not None:
         v, reference = v[response.carriers], reference[response.carriers]
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.log(v / reference)

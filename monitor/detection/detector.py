@@ -294,11 +294,12 @@ class Detector:
             evidence of a fall: a sensor that goes dead is the health check's to report.
         normalise : float
             Judge each window's features over their common factor
-            (`monitor.detection.common_factor`), up to this far from 1 (log units; 0: not at
-            all), less the allowance a load change of that factor makes each band: what a
-            load the rig does not measure does to every band is taken out, what a defect does
-            to some bands and not others is left. A common factor beyond it is no load change
-            within an operating bin (the bin would change), so no more than it is taken out.
+            (`monitor.detection.common_factor`; that of the whole window before it), up to
+            this far from 1 (log units; 0: not at all), less the allowance a load change of
+            that factor makes each band: what a load the rig does not measure does to every
+            band is taken out, what a defect does to some bands and not others is left. A
+            common factor beyond it is no load change within an operating bin (the bin would
+            change), so no more than it is taken out.
         response : LoadResponse, optional
             How the features follow the load (an order channel's indicators); default: as
             bands do, each with power 1 and all of them carriers of the common factor.

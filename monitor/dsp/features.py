@@ -37,10 +37,8 @@ import numpy as np
 from monitor.dsp.bands import Band
 
 # The kernels allocate nothing, so they run without numba's reference counting (``_nrt=False``),
-# which would otherwise cost atomic operations on every array view per call and band.
-# Reassociation lets the per-hop reductions vectorise; NaN and Inf keep their IEEE meaning
-# so a non-finite sample still shows in Σx².
-_FASTMATH = {"reassoc", "contract", "nsz", "arcp"}
+# which would otherwise cost atomic operations on every array view per call and band. No
+# fast-math: a hop's Σx² must not depend on where the pushes cut it (`_hop_reduce`).
 
 # Per-band integers (columns of ``BandFeatures._band``): samples per band sample, delay in
 # input samples, index of the next band sample in the segment, hop being aggregated, samples
@@ -165,7 +163,7 @@ class BandFeatures:
         # (a push ends on a band-sample boundary); the ring holds that lead besides the window.
         lead = int(delays.max() - delays.min() + steps.max())
         ring = m + 2 + -(-lead // n_hop)
-        self._agg = np.empty((3, n, ring))  # max, min, Σx² of each hop
+        self._agg = np.empty((6, n, ring))  # max, min, Σx² in four lanes of each hop
         self._cnt = np.empty((n, ring), np.int64)
         self._band = np.zeros((n, 6), np.int64)
         self._band[:, _STEP], self._band[:, _DELAY] = steps, delays
@@ -306,25 +304,43 @@ class BandFeatures:
                             np.empty((0, n), np.bool_))
 
 
-@nb.njit(cache=True, nogil=True, fastmath=_FASTMATH, _nrt=False)
-def _hop_reduce(x, lo, hi):
-    """max, min and Σx² of ``x[lo:hi]``; four independent lanes let the loop vectorise."""
-    a0 = a1 = a2 = a3 = -np.inf
-    b0 = b1 = b2 = b3 = np.inf
-    s0 = s1 = s2 = s3 = 0.0
+@nb.njit(cache=True, nogil=True, _nrt=False)
+def _hop_reduce(x, lo, hi, first, agg, b, s):
+    """max and min of ``x[lo:hi]``, and its squares added to hop slot ``s``'s four lane sums:
+    a sample's lane is its index in the band's stream (``first``, that of ``x[lo]``) mod 4,
+    so a hop that the pushes cut anywhere sums to the last bit alike; four independent lanes
+    let the loop vectorise without reordering a sum."""
+    mx, mn = -np.inf, np.inf
     i = lo
+    while i < hi and (first + i - lo) & 3:  # up to a lane-0 sample
+        v = x[i]
+        mx, mn = max(mx, v), min(mn, v)
+        agg[2 + ((first + i - lo) & 3), b, s] += v * v
+        i += 1
+    a0 = a1 = a2 = a3 = mx
+    b0 = b1 = b2 = b3 = mn
+    s0, s1, s2, s3 = agg[2, b, s], agg[3, b, s], agg[4, b, s], agg[5, b, s]
     while i + 4 <= hi:
         v0, v1, v2, v3 = x[i], x[i + 1], x[i + 2], x[i + 3]
         a0, a1, a2, a3 = max(a0, v0), max(a1, v1), max(a2, v2), max(a3, v3)
         b0, b1, b2, b3 = min(b0, v0), min(b1, v1), min(b2, v2), min(b3, v3)
         s0, s1, s2, s3 = s0 + v0 * v0, s1 + v1 * v1, s2 + v2 * v2, s3 + v3 * v3
         i += 4
-    mx, mn, sq = max(max(a0, a1), max(a2, a3)), min(min(b0, b1), min(b2, b3)), s0 + s1 + s2 + s3
-    while i < hi:
+    mx, mn = max(max(a0, a1), max(a2, a3)), min(min(b0, b1), min(b2, b3))
+    k = 0
+    while i < hi:  # lanes 0, 1, 2 of a last, partial group
         v = x[i]
-        mx, mn, sq = max(mx, v), min(mn, v), sq + v * v
+        mx, mn = max(mx, v), min(mn, v)
+        if k == 0:
+            s0 += v * v
+        elif k == 1:
+            s1 += v * v
+        else:
+            s2 += v * v
+        k += 1
         i += 1
-    return mx, mn, sq
+    agg[2, b, s], agg[3, b, s], agg[4, b, s], agg[5, b, s] = s0, s1, s2, s3
+    return mx, mn
 
 
 @nb.njit(cache=True, nogil=True, _nrt=False)
@@ -335,7 +351,7 @@ def _open_hops(b, h, agg, cnt, band):
         s = hh % ring
         agg[0, b, s] = -np.inf
         agg[1, b, s] = np.inf
-        agg[2, b, s] = 0.0
+        agg[2, b, s] = agg[3, b, s] = agg[4, b, s] = agg[5, b, s] = 0.0
         cnt[b, s] = 0
     band[b, _HOP] = max(band[b, _HOP], h)
 
@@ -365,11 +381,10 @@ def _consume(x, b, used, bound, band, grid, agg, cnt):
             _open_hops(b, h, agg, cnt, band)
         end = min((h + 1) * hop, bound)
         stop = min(n, -(-(end + delay) // step) - base)
-        mx, mn, sq = _hop_reduce(x, used, stop)
         s = h % ring
+        mx, mn = _hop_reduce(x, used, stop, base + used, agg, b, s)
         agg[0, b, s] = max(agg[0, b, s], mx)
         agg[1, b, s] = min(agg[1, b, s], mn)
-        agg[2, b, s] += sq
         cnt[b, s] += stop - used
         used = stop
     return used
@@ -386,7 +401,7 @@ def _window(b, last, m, agg, cnt, band, scales, out, k):
         s = hh % ring
         mx = max(mx, agg[0, b, s])
         mn = min(mn, agg[1, b, s])
-        sq += agg[2, b, s]
+        sq += (agg[2, b, s] + agg[3, b, s]) + (agg[4, b, s] + agg[5, b, s])
         c += cnt[b, s]
     g = scales[b]
     if c == 0 or not np.isfinite(sq):
