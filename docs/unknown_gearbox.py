@@ -1,18 +1,18 @@
-"""Gearboxes nobody described, through speed and load changes; the table of
+"""Gearboxes nobody described, through load steps and a speed ramp; the table of
 docs/validation.md, section "A gearbox nobody described".
 
-    python3 docs/unknown_gearbox.py     # about five minutes on two cores
+    python3 docs/unknown_gearbox.py     # about two minutes on two cores
 
 For each gearbox of `found_gear.GEARBOXES` (the phenomenological generator's, one or two
-stages, 17 to 41 teeth on the input, 900 to 3000 rpm, 10 to 25.6 kHz) four recordings
+stages, 17 to 41 teeth on the input, 900 to 3000 rpm, 10 to 25.6 kHz) five recordings
 without a tachometer or load channel are written and replayed as a user without gear data
 or a model replays them: ``gearwatch replay FILE --profile baseline --baseline-seconds 8``.
-Three run the schedule of docs/classics.py (60 s: a ramp to 0.7 × speed and back, load
-steps to 1.2 ×, 0.8 × and 1 ×), healthy, then with a tooth's impacts (severity 1) or a
-tooth losing 30 % of its mesh from 52 s; the fourth holds the nominal point for 40 s with
-its d1 band's Peak median lifted 15 % from 20 s. The table gives, per gearbox, the false
-alarms of the four over their judged healthy time (before each onset, after the learned 8 s)
-and each fault's detection delay.
+Three hold the nominal speed through load steps to 1.2 ×, 0.8 × and back to 1 × (`LOAD`,
+44 s), healthy, then with a tooth's impacts (severity 1) or a tooth losing 30 % of its mesh
+from 36 s; one ramps the speed to 0.7 × and back (`SPEED`, 40 s); one holds the nominal
+point for 40 s with its d1 band's Peak median lifted 15 % from 20 s. The table gives, per
+gearbox, the false alarms over each schedule's judged healthy time (after the learned 8 s,
+before an onset) and each fault's detection delay.
 """
 
 from __future__ import annotations
@@ -29,22 +29,28 @@ sys.path.insert(0, str(ROOT / "tests"))  # the generator lives with the tests th
 sys.path.insert(0, str(ROOT / "docs"))
 
 import gearsignal as gs  # noqa: E402
-from classics import LOAD, ONSET, SPEED  # noqa: E402
-from found_gear import GEARBOXES  # noqa: E402
+from found_gear import FOUND, GEARBOXES  # noqa: E402
 
 LEARNED = 8.0
 SEED = 5
+# a brake's torque takes a moment to change: steps of 0.2 s, 8 s apart
+LOAD = [gs.Change(14.0, 1.2, ramp=0.2), gs.Change(22.0, 0.8, ramp=0.2),
+        gs.Change(30.0, 1.0, ramp=0.2)]
+SPEED = [gs.Change(12.0, 0.7, ramp=6.0), gs.Change(24.0, 1.0, ramp=6.0)]
+ONSET = 36.0  # s, 6 s after the last load step
 FAULTS = {"impacts": ([gs.ToothFault(ONSET, 1.0)], {"defect": "tip"}),
           "stiffness": ([gs.ToothFault(ONSET, 0.3, kind="stiffness")], {"defect": "crack"})}
 
 
 def recordings(params: gs.GearboxParams, folder: Path) -> dict[str, Path]:
-    """The four recordings of one gearbox, by name."""
-    out = {"healthy": gs.write_recording(
-        gs.generate(params, 60.0, speed=SPEED, load=LOAD, seed=SEED),
-        folder / "healthy.npz", {"condition": "healthy"})}
+    """The five recordings of one gearbox, by name."""
+    healthy = {"condition": "healthy"}
+    out = {"load steps": gs.write_recording(
+        gs.generate(params, 44.0, load=LOAD, seed=SEED), folder / "load.npz", healthy)}
+    out["speed ramp"] = gs.write_recording(gs.generate(params, 40.0, speed=SPEED, seed=SEED),
+                                           folder / "speed.npz", healthy)
     for name, (faults, labels) in FAULTS.items():
-        sig = gs.generate(params, 60.0, speed=SPEED, load=LOAD, faults=faults, seed=SEED)
+        sig = gs.generate(params, 44.0, load=LOAD, faults=faults, seed=SEED)
         out[name] = gs.write_recording(sig, folder / f"{name}.npz",
                                        {"condition": "defect", "onset": ONSET, **labels})
     steady = gs.generate(params, 40.0, seed=SEED + 1)
@@ -67,28 +73,28 @@ def replayed(path: Path) -> tuple[dict, str]:
 
 def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="gearwatch-unknown-"))
-    names = ["healthy", *FAULTS, "d1 +15 %"]
-    rows = ["| gearbox | speed from | false alarms | judged healthy | "
-            + " | ".join(n for n in names[1:]) + " |",
-            "|---|---|---|---|" + "---|" * (len(names) - 1)]
+    rows = ["| gearbox | mesh found | load steps, healthy | speed ramp, healthy | "
+            "impacts after the steps | stiffness loss after the steps | d1 +15 % |",
+            "|---|---|---|---|---|---|---|"]
     for stages, rpm, fs in GEARBOXES:
         params = dataclasses.replace(gs.GearboxParams(), stages=stages, nominal_rpm=rpm, fs=fs)
         folder = tmp / f"{stages[0][0]}_{rpm:g}"
         folder.mkdir()
-        fa, judged, healthy, cells, how = 0, 0.0, 0.0, [], "–"
+        cells, found = [], "–"
         for name, path in recordings(params, folder).items():
             rec, said = replayed(path)
-            fa += rec["false_alarms"]
-            judged += rec["judged_seconds"]
-            healthy += rec["healthy_seconds"]
-            if name == "healthy":
-                how = ("the mesh found" if "speed is tracked on that mesh line" in said
-                       else "none (no mesh found)")
+            if name == "load steps":
+                m = FOUND.search(said)
+                found = f"{m.group(2)} @ {float(m.group(3)):.2f} Hz" if m else "none"
+            fa = f"{rec['false_alarms']} FA"
+            if rec["labels"]["condition"] == "healthy":
+                cells.append(f"{fa} in {rec['judged_seconds']:.0f} s")
             else:
-                cells.append(f"{rec['delay']:.1f} s" if rec["delay"] is not None else "missed")
+                hit = f"{rec['delay']:.1f} s" if rec["delay"] is not None else "missed"
+                cells.append(hit + (f" · {fa}" if rec["false_alarms"] else ""))
         text = ", ".join(f"{a}:{b}" for a, b in stages)
-        rows.append(f"| {text} at {rpm:g} rpm, {fs / 1000:g} kHz | {how} | {fa} | "
-                    f"{judged:.0f} s of {healthy:.0f} s | " + " | ".join(cells) + " |")
+        rows.append(f"| {text} at {rpm:g} rpm, {fs / 1000:g} kHz | {found} | "
+                    + " | ".join(cells) + " |")
         print(rows[-1], file=sys.stderr)
     print("\n".join(rows))
     return 0
