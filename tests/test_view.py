@@ -35,10 +35,21 @@ RECORDING = ("(() => { try { return window._handle.save_recording(); } "
              "catch (e) { return null; } })()")
 
 
+def listeners(port: int) -> list[psutil._common.sconn]:
+    """The sockets listening on ``port``, with the process of each."""
+    return [c for c in psutil.net_connections("inet")
+            if c.status == psutil.CONN_LISTEN and c.laddr.port == port]
+
+
 def listening(port: int) -> set[str]:
     """The addresses something listens on at ``port``."""
-    return {c.laddr.ip for c in psutil.net_connections("inet")
-            if c.status == psutil.CONN_LISTEN and c.laddr.port == port}
+    return {c.laddr.ip for c in listeners(port)}
+
+
+def still_serving(servers: set[int], *ports: int) -> set[int]:
+    """Which of the processes ``servers`` still listen on any of ``ports``: a freed port
+    that another test's server took since (the suite runs in parallel) is not theirs."""
+    return {c.pid for port in ports for c in listeners(port)} & servers
 
 
 def shown(browser: Browser, url: str, tmp_path: Path, wanted: set[str], timeout: float = 150.0):
@@ -94,6 +105,7 @@ def test_view_web_serves_a_replayed_recording_to_a_browser(tmp_path):
         assert url == (f"http://127.0.0.1:{port}/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A{grpc}"
                        "%2Fproxy"), lines
         assert listening(port) == listening(grpc) == {"127.0.0.1"}
+        servers = {c.pid for c in listeners(port) + listeners(grpc)}
         with Browser() as browser:
             held, views, png = shown(browser, url, tmp_path,
                                      {"/vs/signal", "/vs/features/d1", "/vs/alarms"})
@@ -108,7 +120,7 @@ def test_view_web_serves_a_replayed_recording_to_a_browser(tmp_path):
         if view.poll() is None:
             view.kill()
             view.wait()
-    assert not listening(port) and not listening(grpc), "the servers ended with the command"
+    assert not still_serving(servers, port, grpc), "the servers ended with the command"
 
 
 def test_serve_web_shows_the_live_monitor_in_a_browser(tmp_path):
@@ -123,6 +135,7 @@ def test_serve_web_shows_the_live_monitor_in_a_browser(tmp_path):
     with out:
         assert out.web.url.startswith(f"http://127.0.0.1:{web}/?url=")
         assert listening(port) == listening(web) == {"127.0.0.1"}
+        servers = {c.pid for c in listeners(web)}
         out.set_thresholds("vs", np.full((len(bands), 3), 2.0), np.full((len(bands), 3), 3.0))
         out.publish_features("vs", FeatureBatch(t, ones, 2 * ones, 0.5 * ones, bands))
         out.log_signal("vs", 0.0, 1000.0, np.sin(np.arange(700) * 0.3))
@@ -132,7 +145,8 @@ def test_serve_web_shows_the_live_monitor_in_a_browser(tmp_path):
                                 {"/vs/signal", "/vs/features/d1", "/vs/features/d1/limits"})
         assert {"vs signal", "vs d1 features", "vs a2 features"} <= views
         child = out.web.process
-    assert child.poll() is not None and not listening(web), "the web server ended with the output"
+    assert child.poll() is not None and not still_serving(servers, web), \
+        "the web server ended with the output"
 
 
 def test_view_without_a_display_names_the_web_viewer(tmp_path):
