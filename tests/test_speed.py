@@ -1,4 +1,5 @@
-"""Shaft speed from a tachometer's pulses and from the mesh line of a vibration."""
+"""Shaft speed from a tachometer's pulses, from the mesh line of a vibration, and from the
+lines of its spectrum against a reference."""
 
 from __future__ import annotations
 
@@ -6,9 +7,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import signal
 from scipy.io import wavfile
 
-from monitor.dsp.speed import MeshSpeed, TachoSpeed
+from monitor.dsp.speed import MeshSpeed, SpectrumSpeed, TachoSpeed
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
 
@@ -118,6 +120,81 @@ def test_the_measured_spectraquest_gearbox_turns_at_29_6_hz(shared_data):
     assert np.nanstd(out.rpm) < 2.0
 
 
+def machine(rpm, fs=12_800.0, seed=0, mesh_from=None):
+    """A machine whose speed follows ``rpm`` (one per sample): shaft harmonics 1–4, a
+    27-tooth mesh and two harmonics with their ±1 shaft-order sidebands, a structural
+    resonance at 2.2 kHz that does not move, and noise. ``mesh_from``: from that sample on
+    the mesh line itself is gone (a broken tooth spreads it into its sidebands)."""
+    rpm = np.asarray(rpm, dtype=float)
+    phase = 2 * np.pi * np.cumsum(rpm / 60.0 / fs)
+    rng = np.random.default_rng(seed)
+    x = sum(0.5 / k * np.sin(k * phase + k) for k in range(1, 5))
+    for h in (1, 2, 3):
+        mesh = np.sin(27 * h * phase + h) / h
+        if mesh_from is not None:
+            mesh[mesh_from:] = 0.0
+        x = x + mesh + 0.3 / h * (np.sin((27 * h - 1) * phase) + np.sin((27 * h + 1) * phase))
+    b, a = signal.iirpeak(2200.0, 8.0, fs)
+    return x + 3.0 * signal.lfilter(b, a, rng.standard_normal(rpm.size)) \
+        + 0.3 * rng.standard_normal(rpm.size)
+
+
+def test_the_spectrum_lines_follow_a_speed_ramp_in_blocks_of_any_size():
+    fs = 12_800.0
+    t = np.arange(int(16 * fs)) / fs
+    rpm = np.interp(t, [0, 4, 10, 16], [1500.0, 1500.0, 1050.0, 1050.0])
+    x = machine(rpm, fs)
+    one = SpectrumSpeed(fs, nominal_rpm=1500.0).push(x, 0.0)
+    times, est = push_in_blocks(SpectrumSpeed(fs, nominal_rpm=1500.0), x, fs, [1000, 17, 4096])
+    assert np.array_equal(times, one.t) and np.array_equal(est, one.rpm)
+    # from the first whole 2 s on, each estimate stands for its middle
+    assert one.t[0] == pytest.approx(1.0) and not np.isnan(est).any()
+    error = np.abs(est / np.interp(times, t, rpm) - 1.0)
+    assert error[(times < 3.0) | (times > 11.0)].max() < 0.003
+    # on the ramp, within the 7.5 % a 2 s span of it sweeps; at its bends, half of that
+    assert error.max() < 0.04
+
+
+def test_the_speed_holds_when_the_mesh_line_itself_is_lost():
+    fs = 12_800.0
+    n = int(8 * fs)
+    x = machine(np.full(n, 1500.0), fs, mesh_from=n // 2)
+    est = SpectrumSpeed(fs, nominal_rpm=1500.0).push(x, 0.0)
+    assert np.abs(est.rpm - 1500.0).max() < 3.0
+
+
+def test_a_kept_reference_measures_a_new_stream_against_the_first():
+    fs = 12_800.0
+    first = SpectrumSpeed(fs, nominal_rpm=1500.0)
+    first.push(machine(np.full(int(3 * fs), 1500.0), fs), 0.0)
+    # started again on a rig already at 0.8 × speed: that is not the nominal
+    again = SpectrumSpeed(fs, nominal_rpm=1500.0, reference=first.reference)
+    est = again.push(machine(np.full(int(3 * fs), 1200.0), fs, seed=1), 0.0)
+    assert np.abs(est.rpm - 1200.0).max() < 4.0
+    fresh = SpectrumSpeed(fs, nominal_rpm=1500.0).push(machine(np.full(int(3 * fs), 1200.0), fs))
+    assert np.abs(fresh.rpm - 1500.0).max() < 4.0  # without it, the first span is the nominal
+    with pytest.raises(ValueError, match="reference must be"):
+        SpectrumSpeed(10_000.0, nominal_rpm=1500.0, reference=first.reference)
+
+
+def test_silence_has_no_spectrum_speed():
+    assert np.isnan(SpectrumSpeed(10_000.0, 1500.0).push(np.zeros(30_000)).rpm).all()
+
+
+def test_the_broken_spectraquest_gear_turns_as_fast_as_the_healthy_one(shared_data):
+    folder = shared_data / "spectraquest-gfd"
+    if not (folder / "gfd_broken_30hz_load90_a1.wav").exists():
+        pytest.skip(f"{folder} is not here")
+    fs, healthy = wavfile.read(folder / "gfd_healthy_30hz_load90_a1.wav")
+    _, broken = wavfile.read(folder / "gfd_broken_30hz_load90_a1.wav")
+    est = SpectrumSpeed(float(fs), nominal_rpm=1776.0)
+    est.push(healthy.astype(np.float64))
+    est.reset()  # the next recording: the reference stays
+    out = est.push(broken.astype(np.float64))
+    # the same 29.6 Hz drive under the broken tooth, whose mesh line the break spreads
+    assert len(out.rpm) > 50 and np.abs(out.rpm / 1776.0 - 1.0).max() < 0.003
+
+
 def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="pulses_per_rev"):
         TachoSpeed(10_000.0, pulses_per_rev=0)
@@ -127,6 +204,10 @@ def test_bad_settings_are_refused():
         MeshSpeed(1000.0, 30, 1487.0)
     with pytest.raises(ValueError, match="1-D"):
         TachoSpeed(10_000.0).push(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="hold 1|0 < lo < 1"):
+        SpectrumSpeed(10_000.0, 1500.0, search=(1.05, 1.5))
+    with pytest.raises(ValueError, match="two octaves"):
+        SpectrumSpeed(500.0, 1500.0)
 
 
 def test_a_gap_starts_the_pulses_afresh_and_the_hops_follow_stream_time():

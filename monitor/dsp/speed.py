@@ -41,7 +41,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from scipy import fft
+from scipy import fft, ndimage, signal
 
 
 class SpeedEstimate(NamedTuple):
@@ -98,6 +98,29 @@ class _Hops:
 
     def time(self, index) -> np.ndarray:
         return self.t0 + (np.asarray(index, dtype=np.float64) + 1) / self.fs
+
+
+class _Recent:
+    """The last ``n`` samples of a stream."""
+
+    def __init__(self, n: int):
+        self.samples = np.zeros(n)
+        self._filled = 0
+
+    @property
+    def full(self) -> bool:
+        return self._filled >= self.samples.size
+
+    def push(self, x: np.ndarray) -> None:
+        n, k = self.samples.size, x.size
+        if k == 0:
+            return
+        if k >= n:
+            self.samples[:] = x[-n:]
+        else:
+            self.samples[:-k] = self.samples[k:]
+            self.samples[-k:] = x
+        self._filled = min(n, self._filled + k)
 
 
 class RisingEdges:
@@ -316,8 +339,7 @@ class MeshSpeed:
     def reset(self) -> None:
         """Forget the signal: the next push starts a new stream (a gap, a new recording)."""
         self._hops = _Hops(self.fs, self.hop)
-        self._buffer = np.zeros(self.n)
-        self._filled = 0
+        self._recent = _Recent(self.n)
         self._partial = np.empty(0)  # samples not yet averaged into one
 
     def push(self, x, t0: float | None = None, new_segment: bool = False) -> SpeedEstimate:
@@ -335,7 +357,7 @@ class MeshSpeed:
         for i, end in enumerate(ends):
             self._append(x[start - before: end + 1 - before])
             start = end + 1
-            rpm[i], level[i] = self._estimate() if self._filled >= self.n else (np.inf, np.nan)
+            rpm[i], level[i] = self._estimate() if self._recent.full else (np.inf, np.nan)
         self._append(x[start - before:])
         t = self._hops.time(ends) - 0.5 * self.n * self.step / self.fs
         full = rpm != np.inf  # no estimate at all until a whole span is in
@@ -347,19 +369,11 @@ class MeshSpeed:
             whole = x.size // self.step * self.step
             self._partial = x[whole:]
             x = x[:whole].reshape(-1, self.step).mean(axis=1)
-        k = x.size
-        if k == 0:
-            return
-        if k >= self.n:
-            self._buffer[:] = x[-self.n:]
-        else:
-            self._buffer[:-k] = self._buffer[k:]
-            self._buffer[-k:] = x
-        self._filled = min(self.n, self._filled + k)
+        self._recent.push(x)
 
     def _estimate(self) -> tuple[float, float]:
         """Shaft speed (rpm) and mesh level of the span in the buffer; NaN where no line."""
-        seg = self._buffer
+        seg = self._recent.samples
         if not np.all(np.isfinite(seg)):
             return math.nan, math.nan
         spec = np.abs(fft.rfft((seg - seg.mean()) * self._window, self.nfft))
@@ -390,3 +404,153 @@ class MeshSpeed:
             lo, hi = max(int(math.floor(k - 1.0)), 0), min(int(math.ceil(k + 1.0)), spec.size - 1)
             amps.append(spec[lo:hi + 1].max())
         return float(2.0 * math.sqrt(sum(a * a for a in amps)) / self._window.sum())
+
+
+class SpectrumSpeed:
+    """Shaft speed relative to a reference spectrum: where no tooth count is known.
+
+    Every line a rotating machine makes — shaft harmonics, mesh harmonics, their sidebands,
+    bearing tones — moves in proportion to its speed, so at ``r`` × the speed the spectrum's
+    lines are the reference's stretched by ``r`` along the frequency axis: shifted by
+    ``ln r`` on a log-frequency axis. Every hop the last ``span`` seconds are averaged into a
+    Welch spectrum (``segment``-long Hann segments, half overlapping: the noise's scatter
+    falls, the lines stay), its log-magnitude resampled on a log-frequency grid (each cell
+    the largest bin in it), and its lines kept: what stands more than ``floor`` above the
+    running median over a third of an octave (a structural resonance's hump, which does not
+    move with the speed, is taken out with the floor). The speed ratio is the shift, within
+    ``search``, that best correlates these lines with the reference's (normalised over the
+    overlap, refined by a parabola), times the nominal speed. Where one line is lost (a
+    broken tooth spreads the mesh into its sidebands) the others still hold the pattern.
+
+    The reference is the first whole span the estimator sees, taken for the nominal speed,
+    unless one is given (`reference`, kept with the baselines learned against it).
+
+    Parameters
+    ----------
+    fs : float
+        Sampling rate of the vibration channel, Hz.
+    nominal_rpm : float
+        The speed of the reference, rpm.
+    search : (float, float)
+        Speed ratios searched, fractions of the nominal.
+    hop : float
+        Reporting interval, s.
+    span : float
+        Stream time analysed per estimate, s; the estimate stands for its middle.
+    segment : float
+        Length of a Welch segment, s: its inverse is the frequency resolution, Hz.
+    f_lo : float
+        Lowest frequency of the lines compared, Hz; the highest is 0.4 ``fs``.
+    floor : float
+        How far a line must stand above the running median, natural log units.
+    reference : ndarray, optional
+        The lines of a reference spectrum on this estimator's grid (`reference` of one
+        built with the same parameters).
+    """
+
+    #: Log-frequency grid step (0.2 %) and the running median's width, octaves.
+    STEP, MEDIAN_OCTAVES = 0.002, 1.0 / 3.0
+
+    def __init__(self, fs: float, nominal_rpm: float, search: tuple[float, float] = (0.6, 1.15),
+                 hop: float = 0.1, span: float = 2.0, segment: float = 0.5,
+                 f_lo: float = 100.0, floor: float = 0.2, reference: np.ndarray | None = None):
+        _check(fs, hop, span)
+        if not (math.isfinite(nominal_rpm) and nominal_rpm > 0):
+            raise ValueError(f"nominal_rpm must be a positive number, got {nominal_rpm!r}")
+        lo, hi = (float(s) for s in search)
+        if not 0 < lo < 1 < hi:
+            raise ValueError(f"search must be (lo, hi) with 0 < lo < 1 < hi, got {search!r}")
+        if not 0 < segment <= span:
+            raise ValueError(f"segment must be in (0, span], got {segment!r}")
+        if not 0.4 * fs > 4.0 * f_lo > 0:
+            raise ValueError(f"lines from {f_lo:g} Hz to 0.4 of the sampling rate {fs:g} Hz "
+                             "span less than two octaves")
+        self.fs, self.nominal_rpm, self.search, self.hop = fs, nominal_rpm, (lo, hi), hop
+        self.floor = floor
+        self.n, self.nseg = round(span * fs), round(segment * fs)
+        freqs = fft.rfftfreq(self.nseg, 1.0 / fs)
+        self._u = np.arange(math.log(f_lo), math.log(0.4 * fs), self.STEP)
+        edges = np.searchsorted(freqs, np.exp(np.append(self._u - 0.5 * self.STEP,
+                                                        self._u[-1] + 0.5 * self.STEP)))
+        # cells wider than a bin take their largest bin; narrower ones, the interpolation
+        self._starts, self._end = edges[:-1], edges[-1]
+        self._wide = np.flatnonzero(np.diff(edges) > 1)
+        self._log_f = np.log(np.maximum(freqs, freqs[1] * 1e-3))
+        self._median = int(round(self.MEDIAN_OCTAVES * math.log(2) / self.STEP)) | 1
+        self._lags = np.arange(math.floor(math.log(lo) / self.STEP),
+                               math.ceil(math.log(hi) / self.STEP) + 1)
+        self._nfft = fft.next_fast_len(2 * self._u.size)
+        #: cells of the log-frequency grid: the length of a reference
+        self.cells = self._u.size
+        self.reference = None
+        if reference is not None:
+            self.set_reference(reference)
+        self.reset()
+
+    def set_reference(self, lines: np.ndarray) -> None:
+        """Take ``lines`` (another estimator's `reference`, same parameters) as the nominal."""
+        lines = np.asarray(lines, dtype=np.float64)
+        if lines.shape != self._u.shape or not np.all(np.isfinite(lines)):
+            raise ValueError(f"a reference must be {self._u.size} finite values on this grid, "
+                             f"got shape {lines.shape}")
+        self.reference = lines
+        self._ref_fft = np.conj(fft.rfft(lines, self._nfft))
+        self._ref_energy = np.concatenate([[0.0], np.cumsum(lines * lines)])
+
+    def reset(self) -> None:
+        """Forget the signal (a gap, a new recording); the reference stays: it is the rig's."""
+        self._hops = _Hops(self.fs, self.hop)
+        self._recent = _Recent(self.n)
+
+    def push(self, x, t0: float | None = None, new_segment: bool = False) -> SpeedEstimate:
+        """Add samples; return the speed of every hop the block completes (as `MeshSpeed`)."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 1:
+            raise ValueError(f"samples must be 1-D, got shape {x.shape}")
+        before, ends = self._hops.push(x.size, t0)
+        rpm = np.empty(ends.size)
+        start = before
+        for i, end in enumerate(ends):
+            self._recent.push(x[start - before: end + 1 - before])
+            start = end + 1
+            rpm[i] = self._estimate() if self._recent.full else np.inf
+        self._recent.push(x[start - before:])
+        t = self._hops.time(ends) - 0.5 * self.n / self.fs
+        full = rpm != np.inf
+        return SpeedEstimate(t[full], rpm[full])
+
+    def lines(self, x: np.ndarray) -> np.ndarray:
+        """The lines of ``x`` on the log-frequency grid (what is compared), log units."""
+        _, psd = signal.welch(x, self.fs, nperseg=self.nseg)
+        level = 0.5 * np.log(psd + 1e-30 * (psd.max() + 1e-300))
+        cells = np.interp(self._u, self._log_f, level)
+        if self._wide.size:
+            cells[self._wide] = np.maximum.reduceat(level[: self._end],
+                                                    self._starts)[self._wide]
+        hump = ndimage.median_filter(cells, self._median, mode="nearest")
+        return np.maximum(cells - hump - self.floor, 0.0)
+
+    def _estimate(self) -> float:
+        seg = self._recent.samples
+        if not np.all(np.isfinite(seg)) or not np.any(seg != seg[0]):
+            return math.nan
+        lines = self.lines(seg)
+        if self.reference is None:
+            self.set_reference(lines)
+        n, k = lines.size, self._lags
+        # Σ_u ref[u] · lines[u + k], over the cells both cover
+        corr = fft.irfft(fft.rfft(lines, self._nfft) * self._ref_fft, self._nfft)[k % self._nfft]
+        energy = np.concatenate([[0.0], np.cumsum(lines * lines)])
+        a, b = np.maximum(0, -k), np.minimum(n, n - k)
+        norm = np.sqrt((self._ref_energy[b] - self._ref_energy[a]) * (energy[b + k] - energy[a + k]))
+        score = np.divide(corr, norm, out=np.zeros_like(corr), where=norm > 0)
+        best = int(np.argmax(score))
+        if score[best] <= 0:
+            return math.nan  # no line to follow: a stopped rig, a disconnected sensor
+        shift = float(k[best])
+        if 0 < best < score.size - 1:
+            lo, mid, hi = score[best - 1], score[best], score[best + 1]
+            denom = lo - 2 * mid + hi
+            if denom < 0:
+                shift += 0.5 * (lo - hi) / denom
+        return self.nominal_rpm * math.exp(shift * self.STEP)
