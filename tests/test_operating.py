@@ -83,6 +83,12 @@ def test_the_speed_source_follows_what_the_rig_has():
     none = operating_state(table(), teeth=None, nominal_rpm=None, nominal_load=None,
                            speed_kind="vs")
     assert none.speed_source == "none" and none.fixed
+    # the nominal speed but no teeth: the spectrum's lines give the speed, and the load is
+    # the bands' common factor
+    lines = operating_state(table(), teeth=None, nominal_rpm=1776.0, nominal_load=None,
+                            speed_kind="vs")
+    assert lines.speed_source == "spectrum" and lines.bins.nominal_rpm == 1776.0
+    assert lines.common_bound > 0 and not lines.fixed
     const = operating_state(table(load=1.5, nominal_load=1.26), **known, speed_kind="vs")
     assert const.constant_load == 1.5 and const.bins.nominal_load == 1.26
 
@@ -95,6 +101,9 @@ def test_the_speed_source_follows_what_the_rig_has():
     ({"speed": "mesh"}, {}, None, "operating.speed_channel", "needs a speed channel"),
     ({"load_channel": "torque"}, {}, "vs", "operating.nominal_load", "nominal load"),
     ({"search": [0.5, 1.2]}, {}, "vs", "operating.search", "0 < lo < hi < 2 lo"),
+    ({"speed": "spectrum"}, {}, "tacho", "operating.speed_channel", "vibration channel"),
+    ({"speed": "spectrum"}, {"nominal_rpm": None}, "vs", "operating.nominal_rpm", "nominal"),
+    ({"speed": "spectrum", "search": [1.05, 1.5]}, {}, "vs", "operating.search", "hold 1"),
 ])
 def test_a_setup_that_cannot_work_is_refused_with_its_key(kw, known, kind, key, message):
     known = {"teeth": 30, "nominal_rpm": 1487.0, "nominal_load": None, **known}

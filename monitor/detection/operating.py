@@ -12,9 +12,15 @@ Where the speed comes from (``[operating] speed``):
 - ``"mesh"``: the mesh line of a vibration channel, tracked near teeth × the nominal speed
   (`monitor.dsp.speed.MeshSpeed`); teeth and nominal speed come from the config, or from the
   profile (the built-in one knows the paper rig's 30 teeth and 1487 rpm);
+- ``"spectrum"``: the lines of a vibration channel's spectrum, compared with those of its
+  first seconds, taken for the nominal speed (`monitor.dsp.speed.SpectrumSpeed`): every
+  line moves with the speed, so no tooth count is needed, and the loss of one line (a broken
+  tooth spreads the mesh into sidebands) does not lose the speed; the reference is kept in
+  the state folder with the baselines learned against it;
 - ``"none"``: no speed, one speed bin;
 - ``"auto"`` (default): ``"tacho"`` if the speed channel is a tachometer, else ``"mesh"`` if
-  teeth and nominal speed are known, else ``"none"``.
+  teeth and nominal speed are known, else ``"spectrum"`` if the nominal speed is, else
+  ``"none"``.
 
 The load is the mean of a load channel (torque, motor current) over each block, or a constant
 from the config. Where neither is given and the mesh line can be found (the speed tracked
@@ -57,12 +63,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from monitor.dsp.speed import MeshSpeed, SpeedEstimate, TachoSpeed
+from monitor.dsp.speed import MeshSpeed, SpectrumSpeed, SpeedEstimate, TachoSpeed
 from monitor.errors import ConfigError
 from monitor.events import OperatingPoint
 from monitor.schema import Field
 
-SPEED_SOURCES = ("auto", "tacho", "mesh", "none")
+SPEED_SOURCES = ("auto", "tacho", "mesh", "spectrum", "none")
 #: Stream time whose mesh levels' median is an estimated load, s.
 LEVEL_SPAN = 2.0
 LOAD_ESTIMATES = ("auto", "mesh", "common", "none")
@@ -85,7 +91,8 @@ SPEC = {
     "nominal_rpm": Field(float, default=0.0, minimum=0, maximum=1e6,
                          doc="nominal shaft speed, rpm (0 = the profile's)"),
     "search": Field(list, default=[0.6, 1.15],
-                    doc="mesh tracking: speeds searched, fractions of nominal (lo, hi)"),
+                    doc="mesh or spectrum tracking: speeds searched, fractions of nominal "
+                        "(lo, hi)"),
     "min_speed": Field(float, default=0.3, minimum=0, maximum=1,
                        doc="below this fraction of nominal the rig is stopped"),
     "load_channel": Field(str, default="", doc="channel of the load (torque, current)"),
@@ -296,7 +303,7 @@ class OperatingState:
         #: nothing measures the operating point: every window falls in one bin
         self.fixed = speed_source == "none" and not measured_load
         self.measured_load = measured_load
-        self.tracker: TachoSpeed | MeshSpeed | None = None
+        self.tracker: TachoSpeed | MeshSpeed | SpectrumSpeed | None = None
         #: the mesh line's level where the speed comes from a tachometer (`feed_level`)
         self.level_tracker: MeshSpeed | None = None
         self.teeth: int | None = None  # of the gear whose mesh line a tracker follows
@@ -540,8 +547,10 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
     nominal_load = table["nominal_load"] or nominal_load
     source = table["speed"]
     if source == "auto":
+        vibration = speed_kind in ("vs", "ae")
         source = ("tacho" if speed_kind == "tacho" else
-                  "mesh" if speed_kind in ("vs", "ae") and teeth and nominal_rpm else "none")
+                  "mesh" if vibration and teeth and nominal_rpm else
+                  "spectrum" if vibration and nominal_rpm else "none")
     if source != "none" and not nominal_rpm:
         raise ConfigError("a speed needs the nominal speed its bins are relative to: give "
                           "nominal_rpm (the profile has none)", file, "operating.nominal_rpm")
@@ -554,8 +563,8 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
     if source == "tacho" and speed_kind != "tacho":
         raise ConfigError(f"speed = 'tacho' needs a tachometer channel, not a {speed_kind} "
                           "channel", file, "operating.speed_channel")
-    if source == "mesh" and speed_kind not in ("vs", "ae"):
-        raise ConfigError(f"mesh tracking needs a vibration channel, not a {speed_kind} "
+    if source in ("mesh", "spectrum") and speed_kind not in ("vs", "ae"):
+        raise ConfigError(f"speed = {source!r} needs a vibration channel, not a {speed_kind} "
                           "channel", file, "operating.speed_channel")
     search = table["search"]
     if (len(search) != 2 or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
@@ -563,6 +572,9 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
             or not 0 < search[0] < search[1] < 2 * search[0]):
         raise ConfigError(f"expected [lo, hi] with 0 < lo < hi < 2 lo, got {search!r}", file,
                           "operating.search")
+    if source == "spectrum" and not search[0] < 1 < search[1]:
+        raise ConfigError(f"speed = 'spectrum' finds the speed relative to the nominal: the "
+                          f"search must hold 1, got {search!r}", file, "operating.search")
     has_load = bool(table["load_channel"]) or table["load"] is not None
     estimate = table["load_estimate"]
     measured = source == "mesh" or (source == "tacho" and bool(teeth))

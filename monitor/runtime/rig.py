@@ -13,8 +13,9 @@ and a load channel's blocks feed it directly (`RigMonitor.handle_operating`); ev
 goes to the outputs.
 
 State that survives a restart, in ``state_dir``: the alarm journal (``alarms.jsonl``), the
-learned baselines per operating bin (``baseline-<channel>.json``) and the detector's levels,
-delays and CUSUM evidence (``detector.json``). The journal is written before anything else
+learned baselines per operating bin (``baseline-<channel>.json``), the spectrum their speed
+bins are measured against where the speed comes from it (``speed-reference.json``) and the
+detector's levels, delays and CUSUM evidence (``detector.json``). The journal is written before anything else
 (an alarm is journaled before it is sent, and before the detector's state is saved), so it is
 the truth: latched levels and each channel's alarm sequence are restored from it, and
 ``detector.json`` is a cache a crash may leave a step behind. So is a channel's sensor fault:
@@ -49,7 +50,7 @@ from monitor.detection.window_tests import prepare as prepare_detector
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.indicators import OrderFeatures
 from monitor.dsp.pipeline import ChannelPipeline
-from monitor.dsp.speed import MeshSpeed, TachoSpeed
+from monitor.dsp.speed import MeshSpeed, SpectrumSpeed, TachoSpeed
 from monitor.errors import ConfigError
 from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.kernels import announce_compile
@@ -58,6 +59,8 @@ from monitor.outputs import Journal, Outputs
 from .channel import ChannelMonitor, ChannelResult
 from .config import ORDER_SUFFIX, Config
 from .handover import within
+from .speed_reference import NAME as SPEED_REFERENCE
+from .speed_reference import SpeedReference
 
 log = logging.getLogger(__name__)
 
@@ -230,6 +233,7 @@ class RigMonitor:
         self._busy = {name: threading.Lock() for name in config.monitored}
         self.monitors: dict[str, ChannelMonitor] = {}
         self.orders: dict[str, ChannelMonitor] = {}  # order channels, by their channel's name
+        self._reference: SpeedReference | None = None  # a spectrum speed tracker's, kept
         self.stats = {name: ChannelStats() for name in config.monitored}
         self.source_errors: dict[str, str] = {}
         # sensor faults of channels without a monitor yet, as the journal says: health
@@ -433,6 +437,10 @@ class RigMonitor:
         if speed and op.speed_source == "mesh":
             op.tracker = MeshSpeed(spec.fs, op.teeth, op.bins.nominal_rpm, op.search,
                                    hop=table["hop"])
+        elif speed and op.speed_source == "spectrum":
+            op.tracker = SpectrumSpeed(spec.fs, op.bins.nominal_rpm, op.search, hop=table["hop"])
+            self._reference = SpeedReference(self.state_dir / SPEED_REFERENCE, op.tracker,
+                                             spec.name)
         # with a tachometer, the first vibration channel's mesh line gives the load
         level = (op.estimated_load and op.speed_source == "tacho" and op.level_tracker is None
                  and spec.kind == "vs")
@@ -528,6 +536,8 @@ class RigMonitor:
             order = self.orders.get(block.channel)
             for part, health in self._by_health(mon, block):
                 result = mon.process(part, health)
+                if mon.speed and self._reference is not None:
+                    self._reference.keep()
                 # the channel's own work stays outside the rig's lock, its signals' logging
                 # too (an output reduces them first): other workers run meanwhile
                 self.outputs.log_signal(part.channel, part.t0, part.fs, part.samples)
