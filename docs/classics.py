@@ -82,7 +82,7 @@ import gearsignal as gs  # noqa: E402
 
 from drivers.manifest import Labels  # noqa: E402
 from drivers.replay import ReplaySource  # noqa: E402
-from monitor.cli.replay import MESH_SEARCH_SECONDS, found_gears  # noqa: E402
+from monitor.cli.replay import MESH_SEARCH_SECONDS, found_gears, found_operating  # noqa: E402
 from monitor.dsp.mesh_search import find_mesh  # noqa: E402
 from monitor.dsp.order import GearTrain, OrderBatch, OrderTracker  # noqa: E402
 from monitor.errors import GearwatchError  # noqa: E402
@@ -338,19 +338,28 @@ def classics(case: Case, tmp: Path, result: Result, signals: list[Signal]) -> No
 
 
 def found_gear(case: Case, tmp: Path, plain: ReplayReport, first: Signal) -> Method:
-    """The monitor as ``gearwatch replay --profile baseline`` runs by default: the bands and
-    the TSA of the gear mesh found in the first recording's learned span, or the bands
-    (``plain``) alone where none is found or its shaft turns too few times."""
+    """The monitor as ``gearwatch replay --profile baseline`` runs by default: the speed
+    followed by the spectrum's lines and binned around the shaft of the gear mesh found in
+    the first recording's learned span, the bands and that gear's TSA (the bands alone where
+    its shaft turns too few times), or the bands as they are (``plain``) where none is
+    found."""
     seconds = min(case.baseline_seconds, MESH_SEARCH_SECONDS)
     mesh = find_mesh(first.vs[: int(seconds * first.fs)], first.fs)
     table = None if mesh is None else found_gears(mesh, case.baseline_seconds)
     print(f"{case.name}: found {mesh}" + ("" if table else ", not watched"), file=sys.stderr)
-    if table is None:
+    if mesh is None:
         return Method(FOUND, plain.alarms, first_span(plain))
+    with ReplaySource(case.path) as src:
+        cfg = default_config("baseline", src.channels, None, case.baseline_seconds, "")
+        operating = {**cfg.operating, **found_operating(60.0 * mesh.shaft_hz, "vs",
+                                                        src.channels, cfg.operating)}
+    if table is None:
+        report = run_monitor(case, tmp / "state" / f"{case.name}-found", operating)
+        return Method(FOUND, report.alarms, first_span(report))
     gears = Gears(GearTrain(tuple(map(tuple, table.pop("stages")))), table.pop("nominal_rpm"),
                   tsa=table)
     report = run_monitor(dataclasses.replace(case, gears=gears),
-                         tmp / "state" / f"{case.name}-found", order=True)
+                         tmp / "state" / f"{case.name}-found", operating, order=True)
     return Method(FOUND, report.alarms, first_span(report))
 
 

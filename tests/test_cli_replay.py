@@ -293,7 +293,41 @@ def test_a_channel_without_the_mesh_line_says_why_its_tsa_judged_nothing(tmp_pat
     assert "gear: a gear mesh at" in run.stderr
     assert ("noise.tsa: nothing was judged: its TSA had no revolution to average: noise showed "
             "no mesh line to take the shaft's angle from") in run.stdout
-    assert "gear.tsa: baseline learned over" in run.stdout
+    # its bin: the speed followed by the spectrum's lines, around the found shaft's
+    assert re.search(r"gear\.tsa: baseline of 14\d\d rpm learned over", run.stdout), run.stdout
+
+
+def test_a_replay_into_a_kept_state_folder_takes_the_gear_found_by_the_first(tmp_path):
+    """Learn on a healthy recording, then replay a faulty one of the same gearbox into the
+    same state folder: the second finds its shaft a little faster, but takes the gear (its
+    TSA's revolutions, the speed bins' nominal) the baselines were learned with."""
+    import gearsignal as gs
+
+    p = dataclasses.replace(gs.GearboxParams(), stages=((23, 61),), nominal_rpm=1800.0,
+                            fs=12800.0)
+    healthy = gs.write_recording(gs.generate(p, 12.0, seed=1), tmp_path / "healthy.npz",
+                                 {"condition": "healthy"})
+    faulty = gs.write_recording(gs.generate(p, 12.0, faults=[gs.ToothFault(4.0, 1.0)], seed=2),
+                                tmp_path / "faulty.npz",
+                                {"condition": "defect", "defect": "tip", "onset": 4.0})
+    state = tmp_path / "state"
+    first = gearwatch("replay", str(healthy), "--profile", "baseline", "--baseline-seconds",
+                      "8", "--state-dir", str(state))
+    assert first.returncode == 0, first.stderr
+    kept = json.loads((state / "found-gear.json").read_text())
+    assert kept["gears"]["stages"] == [[23, 23]] and (state / "speed-reference.json").exists()
+    second = gearwatch("replay", str(faulty), "--profile", "baseline", "--state-dir",
+                       str(state), "--json", "-")
+    assert second.returncode == 0, second.stderr
+    assert "the gear found by the replay that learned the baselines" in second.stderr
+    assert "against the reference kept with those baselines" in second.stderr
+    (rec,) = json.loads(second.stdout)["recordings"]
+    assert rec["detected"] and rec["delay"] <= 3.0, rec
+    (state / "found-gear.json").write_text('{"channel": "vs"')  # damaged
+    broken = gearwatch("replay", str(faulty), "--profile", "baseline", "--state-dir",
+                       str(state))
+    assert broken.returncode == 2 and "found-gear.json" in broken.stderr
+    assert "Traceback" not in broken.stderr
 
 
 def test_a_replay_of_several_sensors_says_which_found_the_defect(tmp_path):
@@ -372,3 +406,23 @@ def test_a_gearbox_nobody_described_keeps_quiet_through_load_steps(tmp_path):
             assert rec["alarms"] == 0, run.stdout
         else:
             assert rec["false_alarms"] == 0 and rec["delay"] <= 3.0, rec
+
+
+def test_a_gearbox_nobody_described_keeps_quiet_through_a_speed_ramp(tmp_path):
+    """The same gearbox down to 0.7 × speed and back, no tacho: the replay bins the speed by
+    the lines of the spectrum, so the ramp raises nothing (the slow bin is not learned, so
+    not judged), and a tooth's impacts once back at speed are found within 3 s."""
+    import gearsignal as gs
+
+    p = dataclasses.replace(gs.GearboxParams(), stages=((23, 61),), nominal_rpm=1800.0,
+                            fs=12800.0)
+    speed = [gs.Change(12.0, 0.7, ramp=6.0), gs.Change(24.0, 1.0, ramp=6.0)]
+    sig = gs.generate(p, 40.0, speed=speed, faults=[gs.ToothFault(34.0, 1.0)], seed=3)
+    path = gs.write_recording(sig, tmp_path / "ramp.npz",
+                              {"condition": "defect", "defect": "tip", "onset": 34.0})
+    run = gearwatch("replay", str(path), "--profile", "baseline", "--baseline-seconds", "8",
+                    "--json", "-")
+    assert run.returncode == 0, run.stderr
+    assert "followed by the lines of its spectrum" in run.stderr
+    (rec,) = json.loads(run.stdout)["recordings"]
+    assert rec["false_alarms"] == 0 and rec["delay"] <= 3.0, rec

@@ -9,6 +9,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from monitor import atomic
 from monitor.errors import ConfigError
 
 
@@ -170,10 +171,23 @@ def _with_gears(cfg, args, specs):
     gears = _gears(args)
     kinds = {s.name: s.kind for s in specs}
     vibration = [n for n in cfg.channels if kinds.get(n) == "vs"]
+    table = {"rig": cfg.rig, "thresholds": cfg.thresholds, "detector": cfg.detector,
+             "sources": cfg.sources, "channels": cfg.channels, "health": cfg.health,
+             "operating": cfg.operating, "outputs": cfg.outputs}
     if gears == "auto":
-        gears = _found_gears(args, cfg, vibration)
+        kept = _kept_gear(cfg.state_dir)
+        found = kept or _found_gears(args, cfg, vibration)
+        gears = found["gears"]
+        speed = {} if found["rpm"] is None else found_operating(found["rpm"], found["channel"],
+                                                                specs, cfg.operating)
+        if speed:
+            table["operating"] = {**cfg.operating, **speed}
+            print(f"{found['channel']}: the speed is followed by the lines of its spectrum and "
+                  "binned, " + ("against the reference kept with those baselines" if kept else
+                                f"{found['rpm']:.0f} rpm at the start") + " (no tachometer)",
+                  file=sys.stderr)
     if gears is None:
-        return cfg
+        return from_dict(table, cfg.file) if table["operating"] is not cfg.operating else cfg
     channels = {n: {**ch, "order": ch["order"] or n in vibration}
                 for n, ch in cfg.channels.items()}
     if not any(ch["order"] for ch in channels.values()):
@@ -184,10 +198,8 @@ def _with_gears(cfg, args, specs):
     if not gears["nominal_rpm"]:
         raise ConfigError("the TSA needs the input shaft's nominal speed, which neither the "
                           "profile nor the configuration gives: give --rpm", key="--rpm")
-    return from_dict({"rig": {**cfg.rig, "gears": {**cfg.rig["gears"], **gears}},
-                      "thresholds": cfg.thresholds, "detector": cfg.detector,
-                      "sources": cfg.sources, "channels": channels, "health": cfg.health,
-                      "operating": cfg.operating, "outputs": cfg.outputs}, cfg.file)
+    return from_dict({**table, "rig": {**cfg.rig, "gears": {**cfg.rig["gears"], **gears}},
+                      "channels": channels}, cfg.file)
 
 
 #: The longest stretch of the learned span a gear mesh is looked for in, s.
@@ -201,17 +213,54 @@ LEARNED_TSAS = 20
 FOUND_AVERAGE = (4, 20)
 
 
-def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
-    """``[rig.gears]`` of the gear mesh that stands out most in the learned span of the
-    first recording's vibration channels (`monitor.dsp.mesh_search`), said on stderr; None
-    where none does."""
+#: What a replay found of the gear, in its state folder: the next replay into that folder
+#: takes it again, as the baselines there were learned on it.
+FOUND_GEAR = "found-gear.json"
+
+
+def _kept_gear(folder: Path) -> dict | None:
+    """What a replay into the state folder ``folder`` found before (`_found_gears`), said on
+    stderr; None where nothing was kept."""
+    path = Path(folder) / FOUND_GEAR
+    if not path.exists():
+        return None
+    try:
+        kept = json.loads(path.read_text(encoding="utf-8"))
+        kept = {k: kept[k] for k in ("channel", "rpm", "gears")}
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ConfigError(f"not what a replay found of the gear ({exc}); remove it, and the "
+                          "baselines learned with it, to search again", str(path)) from None
+    print(f"{kept['channel']}: the gear found by the replay that learned the baselines in "
+          f"{folder} ({path.name}), {kept['rpm']:.0f} rpm" if kept["rpm"] else
+          f"no gear mesh stood out for the replay that learned the baselines in {folder} "
+          f"({path.name}): the bands alone are watched", file=sys.stderr)
+    return kept
+
+
+def _found_gears(args, cfg, vibration: list[str]) -> dict:
+    """The gear mesh that stands out most in the learned span of the first recording's
+    vibration channels (`monitor.dsp.mesh_search`), said on stderr and kept in the state
+    folder (`FOUND_GEAR`): ``channel`` it was heard on, its shaft's ``rpm`` and the ``gears``
+    (``[rig.gears]``) of its TSA; None for each where none stands out, and no ``gears`` where
+    the learned span holds too few of its revolutions."""
+    found = _search_gears(args, cfg, vibration)
+    try:
+        Path(cfg.state_dir).mkdir(parents=True, exist_ok=True)
+        atomic.write_text(Path(cfg.state_dir) / FOUND_GEAR, json.dumps(found))
+    except OSError as exc:
+        print(f"{Path(cfg.state_dir) / FOUND_GEAR}: not written ({exc.strerror or exc}): a "
+              "later replay into that folder searches again", file=sys.stderr)
+    return found
+
+
+def _search_gears(args, cfg, vibration: list[str]) -> dict:
     import numpy as np
 
     from drivers.replay import ReplaySource
     from monitor.dsp.mesh_search import find_mesh
 
     if not vibration:
-        return None
+        return None, None
     learned = cfg.thresholds["baseline_seconds"]
     seconds = min(learned, MESH_SEARCH_SECONDS)
     parts: dict[str, list[np.ndarray]] = {n: [] for n in vibration}
@@ -230,7 +279,7 @@ def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
         print(f"no gear mesh stands out in the first {seconds:g} s of {first or args.files[0]}:"
               " the bands alone are watched (--gears Z:Z[,Z:Z] --rpm RPM: the TSA too)",
               file=sys.stderr)
-        return None
+        return {"channel": None, "rpm": None, "gears": None}
     mesh, name = max(found, key=lambda f: f[0].sidebands * f[0].contrast)
     where = (f"{name}: a gear mesh at {mesh.mesh_hz:.1f} Hz in the first {seconds:g} s of "
              f"{first}, {mesh.teeth} teeth on a shaft at {mesh.shaft_hz:.2f} Hz")
@@ -242,12 +291,12 @@ def _found_gears(args, cfg, vibration: list[str]) -> dict | None:
               f"watched (a --baseline-seconds of "
               f"{math.ceil(LEARNED_TSAS * FOUND_AVERAGE[0] / mesh.shaft_hz):g} or more: the TSA "
               "too)", file=sys.stderr)
-        return None
+        return {"channel": name, "rpm": 60.0 * mesh.shaft_hz, "gears": None}
     print(f"{where} ({60 * mesh.shaft_hz:.0f} rpm): every vibration channel's TSA of that "
           f"shaft is watched too, as '<name>.tsa', {gears['average']} revolutions each "
           "(--gears none: not; --gears Z:Z[,Z:Z] --rpm RPM: the gear train as it is)",
           file=sys.stderr)
-    return gears
+    return {"channel": name, "rpm": 60.0 * mesh.shaft_hz, "gears": gears}
 
 
 def found_gears(mesh, seconds: float) -> dict | None:
@@ -264,6 +313,19 @@ def found_gears(mesh, seconds: float) -> dict | None:
         return None
     return {"stages": [[mesh.teeth, mesh.teeth]], "nominal_rpm": 60.0 * mesh.shaft_hz,
             "average": average, "revolutions": average // 2, "harmonics": 1}
+
+
+def found_operating(rpm: float, channel: str, specs, operating: dict) -> dict:
+    """``[operating]`` for a recording of channels ``specs`` (`drivers.base.ChannelSpec`)
+    whose gear mesh was found on ``channel``, on a shaft at ``rpm``: the speed from the lines
+    of that channel's spectrum, binned around ``rpm`` (``speed = "spectrum"``),
+    not from the mesh line alone, which a broken tooth spreads into its sidebands. Empty
+    where the recording has a tachometer, or ``operating`` (the configuration's table) says
+    where the speed comes from."""
+    if any(s.kind == "tacho" for s in specs) or operating["speed"] != "auto" \
+            or operating["nominal_rpm"]:
+        return {}
+    return {"speed": "spectrum", "speed_channel": channel, "nominal_rpm": rpm}
 
 
 def _profile_rpm(name: str) -> float:
