@@ -330,8 +330,13 @@ def _memory(folder: Path, hours: float, rotate: float | None) -> Result:
 
     daemon.rig.handle = sampled
     daemon.run()
-    warm = next(r for t, r in rss if t >= 0.05 * end)
-    growth = (max(r for _, r in rss) - warm) / 2**20
+    # what the daemon holds for good: the median RSS of the last tenth of the run over that
+    # of the tenth after the warm-up, so that a transient peak (a buffer allocated and freed
+    # between two samples, which glibc may hand back to the system at once) is not growth
+    warm = statistics.median(r for t, r in rss if 0.05 * end <= t < 0.15 * end)
+    last = statistics.median(r for t, r in rss if t >= 0.9 * end)
+    peak = (max(r for _, r in rss) - warm) / 2**20
+    growth = (last - warm) / 2**20
     raised = sum(daemon.rig.journal.last_seq(c) + 1 for c in ("vs", "ae"))
     what = "Zenoh + CAN" if rotate is None else f"Zenoh + CAN + rerun rotated every {rotate:g} s"
     return Result(
@@ -345,9 +350,11 @@ def _memory(folder: Path, hours: float, rotate: float | None) -> Result:
         higher_is_better=False,
         target_text="≤ 5 MiB",
         meaning="÷ 5 MiB",
-        note=f"{raised} alarms raised; rerun logs features, alarms and states; without "
-        "rotation the rerun SDK grows with what one recording logged (rerun-io/rerun#12623)"
-        if rotate is not None else f"{raised} alarms raised, {len(daemon.rig.journal)} held",
+        note=f"median of the last tenth over that of 5–15 % of the run (the highest sample "
+        f"{peak:.1f} MiB above it); {raised} alarms raised, "
+        + (f"{len(daemon.rig.journal)} held" if rotate is None else
+           "rerun logs features, alarms and states; without rotation the rerun SDK grows "
+           "with what one recording logged (rerun-io/rerun#12623)"),
     )
 
 
