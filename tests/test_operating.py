@@ -89,6 +89,15 @@ def test_the_speed_source_follows_what_the_rig_has():
                             speed_kind="vs")
     assert lines.speed_source == "spectrum" and lines.bins.nominal_rpm == 1776.0
     assert lines.common_bound > 0 and not lines.fixed
+    # and without it, asked for: ratios to the first seconds' speed, wherever in the
+    # search range the rig started
+    ratio = operating_state(table(speed="spectrum"), teeth=None, nominal_rpm=None,
+                            nominal_load=None, speed_kind="vs")
+    assert ratio.bins.relative_speed and ratio.bins.bin((-5, None)).label == "×0.75 speed"
+    assert ratio.search == pytest.approx((0.6 / 1.15, 1.15 / 0.6))
+    assert ratio.bins.to_dict()["speed"] == "relative"
+    point = ratio.add_speed(SpeedEstimate(np.array([1.0, 1.1, 1.2]), np.full(3, 0.75)))[-1]
+    assert point.speed_rpm is None and point.bin == "×0.75 speed"  # no rpm to tell
     const = operating_state(table(load=1.5, nominal_load=1.26), **known, speed_kind="vs")
     assert const.constant_load == 1.5 and const.bins.nominal_load == 1.26
 
@@ -102,7 +111,6 @@ def test_the_speed_source_follows_what_the_rig_has():
     ({"load_channel": "torque"}, {}, "vs", "operating.nominal_load", "nominal load"),
     ({"search": [0.5, 1.2]}, {}, "vs", "operating.search", "0 < lo < hi < 2 lo"),
     ({"speed": "spectrum"}, {}, "tacho", "operating.speed_channel", "vibration channel"),
-    ({"speed": "spectrum"}, {"nominal_rpm": None}, "vs", "operating.nominal_rpm", "nominal"),
     ({"speed": "spectrum", "search": [1.05, 1.5]}, {}, "vs", "operating.search", "hold 1"),
 ])
 def test_a_setup_that_cannot_work_is_refused_with_its_key(kw, known, kind, key, message):

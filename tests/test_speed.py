@@ -207,7 +207,7 @@ def test_bad_settings_are_refused():
     with pytest.raises(ValueError, match="hold 1|0 < lo < 1"):
         SpectrumSpeed(10_000.0, 1500.0, search=(1.05, 1.5))
     with pytest.raises(ValueError, match="two octaves"):
-        SpectrumSpeed(500.0, 1500.0)
+        SpectrumSpeed(500.0, 1500.0, f_lo=100.0)
 
 
 def test_a_gap_starts_the_pulses_afresh_and_the_hops_follow_stream_time():

@@ -16,7 +16,8 @@ Where the speed comes from (``[operating] speed``):
   first seconds, taken for the nominal speed (`monitor.dsp.speed.SpectrumSpeed`): every
   line moves with the speed, so no tooth count is needed, and the loss of one line (a broken
   tooth spreads the mesh into sidebands) does not lose the speed; the reference is kept in
-  the state folder with the baselines learned against it;
+  the state folder with the baselines learned against it. Without a nominal speed the
+  speeds are ratios to the first seconds' (bins ``"×0.70 speed"``, no rpm reported);
 - ``"none"``: no speed, one speed bin;
 - ``"auto"`` (default): ``"tacho"`` if the speed channel is a tachometer, else ``"mesh"`` if
   teeth and nominal speed are known, else ``"spectrum"`` if the nominal speed is, else
@@ -172,11 +173,16 @@ class Bins:
         ``"log"``: load bins are ratios ``1 + load_bin`` apart around ``nominal_load`` (a load
         estimated from the mesh level, whose scale is the signal's, not the rig's); with no
         ``nominal_load`` yet the grid is anchored by the first load it meets (`anchor`).
+    relative_speed : bool
+        The speeds are ratios to a reference speed nobody gave in rpm (`SpectrumSpeed`
+        against the stream's first seconds): ``nominal_rpm`` is 1 and a bin reads
+        ``"×0.70 speed"``.
     """
 
     def __init__(self, nominal_rpm: float | None = None, speed_bin: float = 0.05,
                  nominal_load: float | None = None, load_bin: float = 0.1,
-                 load_units: str = "N·m", load_scale: str = "linear"):
+                 load_units: str = "N·m", load_scale: str = "linear",
+                 relative_speed: bool = False):
         if load_scale not in LOAD_SCALES:
             raise ValueError(f"load_scale must be one of {LOAD_SCALES}, got {load_scale!r}")
         self.nominal_rpm = nominal_rpm if nominal_rpm and speed_bin > 0 else None
@@ -187,6 +193,7 @@ class Bins:
         self.nominal_load = nominal_load if nominal_load and load_bin > 0 else None
         self.load_bin = load_bin if self.nominal_load or self.floating else 0.0
         self.load_units = load_units
+        self.relative_speed = relative_speed and self.nominal_rpm is not None
 
     def anchor(self, load: float) -> None:
         """Centre a floating log grid's bin 0 on ``load`` (the first load estimated, or the
@@ -200,9 +207,10 @@ class Bins:
 
     def to_dict(self) -> dict:
         """What a learned bin depends on (stored with the baselines)."""
-        return {"nominal_rpm": self.nominal_rpm, "speed_bin": self.speed_bin,
+        grid = {"nominal_rpm": self.nominal_rpm, "speed_bin": self.speed_bin,
                 "nominal_load": self.nominal_load, "load_bin": self.load_bin,
                 "load_units": self.load_units, "load_scale": self.load_scale}
+        return {**grid, "speed": "relative"} if self.relative_speed else grid
 
     def coordinates(self, speed_rpm: float | None, load: float | None
                     ) -> tuple[float | None, float | None]:
@@ -232,7 +240,8 @@ class Bins:
         speed = None if i is None else self.nominal_rpm * (1.0 + i * self.speed_bin)
         load = None if j is None else self.nominal_load * (
             (1.0 + self.load_bin) ** j if self.load_scale == "log" else 1.0 + j * self.load_bin)
-        parts = [f"{speed:.0f} rpm"] if speed is not None else []
+        parts = [] if speed is None else [f"×{speed:.2f} speed" if self.relative_speed
+                                          else f"{speed:.0f} rpm"]
         if load is not None:
             parts.append(f"{MESH_LEVEL} {load:.3g}" if self.load_units == MESH_LEVEL
                          else f"{load:.3g} {self.load_units}".rstrip())
@@ -444,7 +453,9 @@ class OperatingState:
             self._key = key
         steady = running and self._steady(t, key)
         b = self.bins.bin(key) if key is not None else None
-        point = OperatingPoint(t, speed, load, self.bins.load_units if load is not None else "",
+        # a speed relative to the stream's start is no rpm: the point's bin says it
+        point = OperatingPoint(t, None if self.bins.relative_speed else speed, load,
+                               self.bins.load_units if load is not None else "",
                                self.speed_source if speed is not None else "none", steady,
                                b.label if b is not None and self.bins.binned else "")
         self._points.append(point)
@@ -551,6 +562,9 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
         source = ("tacho" if speed_kind == "tacho" else
                   "mesh" if vibration and teeth and nominal_rpm else
                   "spectrum" if vibration and nominal_rpm else "none")
+    relative = source == "spectrum" and not nominal_rpm
+    if relative:
+        nominal_rpm = 1.0  # the speed of the reference spectrum, whatever it is in rpm
     if source != "none" and not nominal_rpm:
         raise ConfigError("a speed needs the nominal speed its bins are relative to: give "
                           "nominal_rpm (the profile has none)", file, "operating.nominal_rpm")
@@ -592,7 +606,8 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
                     MESH_LEVEL, "log")
     else:
         bins = Bins(nominal_rpm if source != "none" else None, table["speed_bin"],
-                    nominal_load if has_load else None, table["load_bin"], table["load_units"])
+                    nominal_load if has_load else None, table["load_bin"], table["load_units"],
+                    relative_speed=relative)
     if has_load and table["load_bin"] > 0 and not nominal_load:
         raise ConfigError("load bins need the nominal load they are relative to: give "
                           "nominal_load, or load_bin = 0", file, "operating.nominal_load")
@@ -602,5 +617,7 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
                            hop=hop)
     if estimate in ("mesh", "common"):
         state.common_bound = math.log1p(table["load_estimate_bin"])
-    state.teeth, state.search = teeth, (float(search[0]), float(search[1]))
+    lo, hi = float(search[0]), float(search[1])
+    # a speed relative to the first seconds': they may lie anywhere from lo to hi × nominal
+    state.teeth, state.search = teeth, ((lo / hi, hi / lo) if relative else (lo, hi))
     return state

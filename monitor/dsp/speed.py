@@ -439,8 +439,9 @@ class SpectrumSpeed:
         Stream time analysed per estimate, s; the estimate stands for its middle.
     segment : float
         Length of a Welch segment, s: its inverse is the frequency resolution, Hz.
-    f_lo : float
-        Lowest frequency of the lines compared, Hz; the highest is 0.4 ``fs``.
+    f_lo : float, optional
+        Lowest frequency of the lines compared, Hz (default 100 Hz, or ``fs`` / 40 for a
+        slower channel); the highest is 0.4 ``fs``.
     floor : float
         How far a line must stand above the running median, natural log units.
     reference : ndarray, optional
@@ -453,7 +454,8 @@ class SpectrumSpeed:
 
     def __init__(self, fs: float, nominal_rpm: float, search: tuple[float, float] = (0.6, 1.15),
                  hop: float = 0.1, span: float = 2.0, segment: float = 0.5,
-                 f_lo: float = 100.0, floor: float = 0.2, reference: np.ndarray | None = None):
+                 f_lo: float | None = None, floor: float = 0.2,
+                 reference: np.ndarray | None = None):
         _check(fs, hop, span)
         if not (math.isfinite(nominal_rpm) and nominal_rpm > 0):
             raise ValueError(f"nominal_rpm must be a positive number, got {nominal_rpm!r}")
@@ -462,6 +464,7 @@ class SpectrumSpeed:
             raise ValueError(f"search must be (lo, hi) with 0 < lo < 1 < hi, got {search!r}")
         if not 0 < segment <= span:
             raise ValueError(f"segment must be in (0, span], got {segment!r}")
+        f_lo = min(100.0, fs / 40.0) if f_lo is None else f_lo
         if not 0.4 * fs > 4.0 * f_lo > 0:
             raise ValueError(f"lines from {f_lo:g} Hz to 0.4 of the sampling rate {fs:g} Hz "
                              "span less than two octaves")
@@ -482,6 +485,8 @@ class SpectrumSpeed:
         self._nfft = fft.next_fast_len(2 * self._u.size)
         #: cells of the log-frequency grid: the length of a reference
         self.cells = self._u.size
+        #: how well the last estimate's lines matched the reference's, 0 to 1 (1: the same)
+        self.match = math.nan
         self.reference = None
         if reference is not None:
             self.set_reference(reference)
@@ -545,6 +550,7 @@ class SpectrumSpeed:
         norm = np.sqrt((self._ref_energy[b] - self._ref_energy[a]) * (energy[b + k] - energy[a + k]))
         score = np.divide(corr, norm, out=np.zeros_like(corr), where=norm > 0)
         best = int(np.argmax(score))
+        self.match = float(score[best])
         if score[best] <= 0:
             return math.nan  # no line to follow: a stopped rig, a disconnected sensor
         shift = float(k[best])
@@ -554,3 +560,16 @@ class SpectrumSpeed:
             if denom < 0:
                 shift += 0.5 * (lo - hi) / denom
         return self.nominal_rpm * math.exp(shift * self.STEP)
+
+
+def lines_hold(x: np.ndarray, fs: float, span: float = 2.0, least: float = 0.5) -> bool:
+    """Whether ``x`` (at least two spans, at a steady speed) has lines a `SpectrumSpeed`
+    can follow: the lines of its second span match those of its first, at the same speed,
+    by ``least`` or better (pure noise matches by 0.1–0.25; a machine's lines by 0.8–1)."""
+    n = round(span * fs)
+    if x.size < 2 * n:
+        return False
+    est = SpectrumSpeed(fs, 1.0, span=span)
+    est.push(x[:n])
+    ratio = est.push(x[n: 2 * n]).rpm
+    return bool(ratio.size and abs(ratio[-1] - 1.0) < 0.01 and est.match >= least)

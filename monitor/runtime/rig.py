@@ -460,7 +460,7 @@ class RigMonitor:
         g, train = self.config.rig["gears"], self.config.gear_train()
         nominal = g["nominal_rpm"]
         if not nominal:
-            if not self.operating.bins.nominal_rpm:
+            if not self.operating.bins.nominal_rpm or self.operating.bins.relative_speed:
                 raise ConfigError("the order-domain indicators need the shaft's nominal speed: "
                                   "give [rig.gears] nominal_rpm or [operating] nominal_rpm",
                                   self.config.file, "rig.gears.nominal_rpm")
