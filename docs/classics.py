@@ -84,6 +84,7 @@ from drivers.manifest import Labels  # noqa: E402
 from drivers.replay import ReplaySource  # noqa: E402
 from monitor.cli.replay import MESH_SEARCH_SECONDS, found_gears, found_operating  # noqa: E402
 from monitor.dsp.mesh_search import find_mesh  # noqa: E402
+from monitor.dsp.speed import lines_hold  # noqa: E402
 from monitor.dsp.order import GearTrain, OrderBatch, OrderTracker  # noqa: E402
 from monitor.errors import GearwatchError  # noqa: E402
 from monitor.events import Alarm  # noqa: E402
@@ -321,7 +322,7 @@ def classics(case: Case, tmp: Path, result: Result, signals: list[Signal]) -> No
             first_span(both, "vs.tsa"), judging=judging(both, "vs.tsa"))
     else:
         print(f"{case.name}: the order channel learned no baseline", file=sys.stderr)
-    result.methods[FOUND] = found_gear(case, tmp, report, signals[0])
+    result.methods[FOUND] = found_gear(case, tmp, signals[0])
     parts = [(span.t_start + t, v, span.t_end)
              for span, sig in zip(result.spans, signals, strict=True)
              for t, v in [windows(sig.vs, sig.fs)]]
@@ -337,22 +338,22 @@ def classics(case: Case, tmp: Path, result: Result, signals: list[Signal]) -> No
         result.methods[name] = method
 
 
-def found_gear(case: Case, tmp: Path, plain: ReplayReport, first: Signal) -> Method:
+def found_gear(case: Case, tmp: Path, first: Signal) -> Method:
     """The monitor as ``gearwatch replay --profile baseline`` runs by default: the speed
-    followed by the spectrum's lines and binned around the shaft of the gear mesh found in
-    the first recording's learned span, the bands and that gear's TSA (the bands alone where
-    its shaft turns too few times), or the bands as they are (``plain``) where none is
-    found."""
+    followed by the spectrum's lines and binned (around the shaft of the gear mesh found in
+    the first recording's learned span, or as a ratio to the first seconds' where none is
+    found), the bands, and the found gear's TSA where its shaft turns often enough."""
     seconds = min(case.baseline_seconds, MESH_SEARCH_SECONDS)
     mesh = find_mesh(first.vs[: int(seconds * first.fs)], first.fs)
     table = None if mesh is None else found_gears(mesh, case.baseline_seconds)
     print(f"{case.name}: found {mesh}" + ("" if table else ", not watched"), file=sys.stderr)
-    if mesh is None:
-        return Method(FOUND, plain.alarms, first_span(plain))
     with ReplaySource(case.path) as src:
         cfg = default_config("baseline", src.channels, None, case.baseline_seconds, "")
-        operating = {**cfg.operating, **found_operating(60.0 * mesh.shaft_hz, "vs",
-                                                        src.channels, cfg.operating)}
+        rpm = None if mesh is None else 60.0 * mesh.shaft_hz
+        start = first.vs[: int(seconds * first.fs)]
+        followed = mesh is not None or lines_hold(start, first.fs)
+        operating = {**cfg.operating,
+                     **(found_operating(rpm, "vs", cfg.operating) if followed else {})}
     if table is None:
         report = run_monitor(case, tmp / "state" / f"{case.name}-found", operating)
         return Method(FOUND, report.alarms, first_span(report))

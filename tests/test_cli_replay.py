@@ -361,6 +361,7 @@ def test_a_replay_says_when_no_gear_mesh_stands_out(tmp_path):
     assert run.returncode == 0, run.stderr
     assert ("no gear mesh stands out in the first 2 s of noise.npz: the bands alone are "
             "watched") in run.stderr
+    assert "no lines in its spectrum to follow the speed by" in run.stderr
     assert list(json.loads(run.stdout)["learning"]) == ["vs"]
 
 

@@ -177,14 +177,15 @@ def _with_gears(cfg, args, specs):
     if gears == "auto":
         kept = _kept_gear(cfg.state_dir)
         found = kept or _found_gears(args, cfg, vibration)
-        gears = found["gears"]
-        speed = {} if found["rpm"] is None else found_operating(found["rpm"], found["channel"],
-                                                                specs, cfg.operating)
+        gears, rpm = found["gears"], found["rpm"]
+        channel = found["channel"]
+        speed = {} if channel is None else found_operating(rpm, channel, cfg.operating)
         if speed:
             table["operating"] = {**cfg.operating, **speed}
-            print(f"{found['channel']}: the speed is followed by the lines of its spectrum and "
-                  "binned, " + ("against the reference kept with those baselines" if kept else
-                                f"{found['rpm']:.0f} rpm at the start") + " (no tachometer)",
+            print(f"{channel}: the speed is followed by the lines of its spectrum and binned, "
+                  + ("against the reference kept with those baselines" if kept else
+                     f"{rpm:.0f} rpm at the start" if rpm else
+                     "as a ratio to its first seconds' (no gear found to tell it in rpm)"),
                   file=sys.stderr)
     if gears is None:
         return from_dict(table, cfg.file) if table["operating"] is not cfg.operating else cfg
@@ -258,9 +259,11 @@ def _search_gears(args, cfg, vibration: list[str]) -> dict:
 
     from drivers.replay import ReplaySource
     from monitor.dsp.mesh_search import find_mesh
+    from monitor.dsp.speed import lines_hold
 
+    nothing = {"channel": None, "rpm": None, "gears": None}
     if not vibration:
-        return None, None
+        return nothing
     learned = cfg.thresholds["baseline_seconds"]
     seconds = min(learned, MESH_SEARCH_SECONDS)
     parts: dict[str, list[np.ndarray]] = {n: [] for n in vibration}
@@ -276,10 +279,15 @@ def _search_gears(args, cfg, vibration: list[str]) -> dict:
     found = [(find_mesh(np.concatenate(p), fs[n]), n) for n, p in parts.items() if p]
     found = [(m, n) for m, n in found if m is not None]
     if not found:
+        # the speed can still be followed where the spectrum has lines (shaft harmonics, a
+        # mesh without sidebands), as a ratio to the first seconds'
+        lines = next((n for n, p in parts.items()
+                      if p and lines_hold(np.concatenate(p), fs[n])), None)
         print(f"no gear mesh stands out in the first {seconds:g} s of {first or args.files[0]}:"
-              " the bands alone are watched (--gears Z:Z[,Z:Z] --rpm RPM: the TSA too)",
+              " the bands alone are watched (--gears Z:Z[,Z:Z] --rpm RPM: the TSA too)"
+              + ("" if lines else "; no lines in its spectrum to follow the speed by"),
               file=sys.stderr)
-        return {"channel": None, "rpm": None, "gears": None}
+        return {**nothing, "channel": lines}
     mesh, name = max(found, key=lambda f: f[0].sidebands * f[0].contrast)
     where = (f"{name}: a gear mesh at {mesh.mesh_hz:.1f} Hz in the first {seconds:g} s of "
              f"{first}, {mesh.teeth} teeth on a shaft at {mesh.shaft_hz:.2f} Hz")
@@ -315,17 +323,16 @@ def found_gears(mesh, seconds: float) -> dict | None:
             "average": average, "revolutions": average // 2, "harmonics": 1}
 
 
-def found_operating(rpm: float, channel: str, specs, operating: dict) -> dict:
-    """``[operating]`` for a recording of channels ``specs`` (`drivers.base.ChannelSpec`)
-    whose gear mesh was found on ``channel``, on a shaft at ``rpm``: the speed from the lines
+def found_operating(rpm: float | None, channel: str, operating: dict) -> dict:
+    """``[operating]`` for a recording whose gear mesh was found on ``channel``, on a shaft at ``rpm`` (None: no mesh found, the
+    speed binned as a ratio to the first seconds'): the speed from the lines
     of that channel's spectrum, binned around ``rpm`` (``speed = "spectrum"``),
     not from the mesh line alone, which a broken tooth spreads into its sidebands. Empty
-    where the recording has a tachometer, or ``operating`` (the configuration's table) says
-    where the speed comes from."""
-    if any(s.kind == "tacho" for s in specs) or operating["speed"] != "auto" \
-            or operating["nominal_rpm"]:
+    where ``operating`` (the configuration's table) says where the speed comes from (a
+    tachometer channel gives it where a configuration names it, with the nominal speed)."""
+    if operating["speed"] != "auto" or operating["nominal_rpm"] or operating["speed_channel"]:
         return {}
-    return {"speed": "spectrum", "speed_channel": channel, "nominal_rpm": rpm}
+    return {"speed": "spectrum", "speed_channel": channel, "nominal_rpm": rpm or 0.0}
 
 
 def _profile_rpm(name: str) -> float:
