@@ -84,8 +84,8 @@ from drivers.manifest import Labels  # noqa: E402
 from drivers.replay import ReplaySource  # noqa: E402
 from monitor.cli.replay import MESH_SEARCH_SECONDS, found_gears, found_operating  # noqa: E402
 from monitor.dsp.mesh_search import find_mesh  # noqa: E402
-from monitor.dsp.speed import lines_hold  # noqa: E402
 from monitor.dsp.order import GearTrain, OrderBatch, OrderTracker  # noqa: E402
+from monitor.dsp.speed import lines_hold  # noqa: E402
 from monitor.errors import GearwatchError  # noqa: E402
 from monitor.events import Alarm  # noqa: E402
 from monitor.runtime.config import from_dict  # noqa: E402

@@ -324,9 +324,10 @@ def found_gears(mesh, seconds: float) -> dict | None:
 
 
 def found_operating(rpm: float | None, channel: str, operating: dict) -> dict:
-    """``[operating]`` for a recording whose gear mesh was found on ``channel``, on a shaft at ``rpm`` (None: no mesh found, the
-    speed binned as a ratio to the first seconds'): the speed from the lines
-    of that channel's spectrum, binned around ``rpm`` (``speed = "spectrum"``),
+    """``[operating]`` for a recording whose gear mesh was found on ``channel``, on a shaft at
+    ``rpm`` (None: no mesh found, the speed binned as a ratio to the first seconds'): the
+    speed from the lines of that channel's spectrum, binned around ``rpm`` (``speed =
+    "spectrum"``),
     not from the mesh line alone, which a broken tooth spreads into its sidebands. Empty
     where ``operating`` (the configuration's table) says where the speed comes from (a
     tachometer channel gives it where a configuration names it, with the nominal speed)."""

@@ -547,7 +547,8 @@ class SpectrumSpeed:
         corr = fft.irfft(fft.rfft(lines, self._nfft) * self._ref_fft, self._nfft)[k % self._nfft]
         energy = np.concatenate([[0.0], np.cumsum(lines * lines)])
         a, b = np.maximum(0, -k), np.minimum(n, n - k)
-        norm = np.sqrt((self._ref_energy[b] - self._ref_energy[a]) * (energy[b + k] - energy[a + k]))
+        norm = np.sqrt((self._ref_energy[b] - self._ref_energy[a])
+                       * (energy[b + k] - energy[a + k]))
         score = np.divide(corr, norm, out=np.zeros_like(corr), where=norm > 0)
         best = int(np.argmax(score))
         self.match = float(score[best])

@@ -15,12 +15,13 @@ goes to the outputs.
 State that survives a restart, in ``state_dir``: the alarm journal (``alarms.jsonl``), the
 learned baselines per operating bin (``baseline-<channel>.json``), the spectrum their speed
 bins are measured against where the speed comes from it (``speed-reference.json``) and the
-detector's levels, delays and CUSUM evidence (``detector.json``). The journal is written before anything else
-(an alarm is journaled before it is sent, and before the detector's state is saved), so it is
-the truth: latched levels and each channel's alarm sequence are restored from it, and
-``detector.json`` is a cache a crash may leave a step behind. So is a channel's sensor fault:
-a channel whose source has not opened yet (nothing is known of it but its name) gets its
-``sensor_fault`` alarm here, and a channel starts in the fault the journal leaves it in.
+detector's levels, delays and CUSUM evidence (``detector.json``). The journal is written
+before anything else (an alarm is journaled before it is sent, and before the detector's
+state is saved), so it is the truth: latched levels and each channel's alarm sequence are
+restored from it, and ``detector.json`` is a cache a crash may leave a step behind. So is a
+channel's sensor fault: a channel whose source has not opened yet (nothing is known of it
+but its name) gets its ``sensor_fault`` alarm here, and a channel starts in the fault the
+journal leaves it in.
 """
 
 from __future__ import annotations
