@@ -38,6 +38,7 @@ True
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import NamedTuple
 
 import numpy as np
@@ -413,11 +414,12 @@ class SpectrumSpeed:
     bearing tones — moves in proportion to its speed, so at ``r`` × the speed the spectrum's
     lines are the reference's stretched by ``r`` along the frequency axis: shifted by
     ``ln r`` on a log-frequency axis. Every hop the last ``span`` seconds are averaged into a
-    Welch spectrum (``segment``-long Hann segments, half overlapping: the noise's scatter
-    falls, the lines stay), its log-magnitude resampled on a log-frequency grid (each cell
-    the largest bin in it), and its lines kept: what stands more than ``floor`` above the
-    running median over a third of an octave (a structural resonance's hump, which does not
-    move with the speed, is taken out with the floor). The speed ratio is the shift, within
+    Welch spectrum (the Hann periodograms of the ``segment``-long segments that end at each
+    hop end within it: the noise's scatter falls, the lines stay), its log-magnitude
+    resampled on a log-frequency grid (each cell the largest bin in it), and its lines kept:
+    what stands more than ``floor`` above the running median over a third of an octave (a
+    structural resonance's hump, which does not move with the speed, is taken out with the
+    floor). The speed ratio is the shift, within
     ``search``, that best correlates these lines with the reference's (normalised over the
     overlap, refined by a parabola), times the nominal speed. Where one line is lost (a
     broken tooth spreads the mesh into its sidebands) the others still hold the pattern.
@@ -471,6 +473,11 @@ class SpectrumSpeed:
         self.fs, self.nominal_rpm, self.search, self.hop = fs, nominal_rpm, (lo, hi), hop
         self.floor = floor
         self.n, self.nseg = round(span * fs), round(segment * fs)
+        n_hop = round(hop * fs)
+        # periodograms of segments ending at each hop end, as many as the span holds
+        self._per_span = max(1, (self.n - self.nseg) // n_hop + 1)
+        self._covered = self.nseg + (self._per_span - 1) * n_hop  # samples they span
+        self._window = signal.get_window("hann", self.nseg)
         freqs = fft.rfftfreq(self.nseg, 1.0 / fs)
         self._u = np.arange(math.log(f_lo), math.log(0.4 * fs), self.STEP)
         edges = np.searchsorted(freqs, np.exp(np.append(self._u - 0.5 * self.STEP,
@@ -505,10 +512,16 @@ class SpectrumSpeed:
     def reset(self) -> None:
         """Forget the signal (a gap, a new recording); the reference stays: it is the rig's."""
         self._hops = _Hops(self.fs, self.hop)
-        self._recent = _Recent(self.n)
+        self._recent = _Recent(self.nseg)
+        self._segments: deque[np.ndarray] = deque(maxlen=self._per_span)
 
     def push(self, x, t0: float | None = None, new_segment: bool = False) -> SpeedEstimate:
-        """Add samples; return the speed of every hop the block completes (as `MeshSpeed`)."""
+        """Add samples; return the speed of every hop the block completes (as `MeshSpeed`).
+
+        Each hop end closes a segment (the last ``segment`` seconds), whose periodogram is
+        kept; the span's Welch spectrum is the mean of the last periodograms it holds, so
+        each hop costs one segment's transform.
+        """
         x = np.asarray(x, dtype=np.float64)
         if x.ndim != 1:
             raise ValueError(f"samples must be 1-D, got shape {x.shape}")
@@ -518,15 +531,23 @@ class SpectrumSpeed:
         for i, end in enumerate(ends):
             self._recent.push(x[start - before: end + 1 - before])
             start = end + 1
-            rpm[i] = self._estimate() if self._recent.full else np.inf
+            if self._recent.full:
+                # a Hann periodogram, its scale left out (the lines are levels over their
+                # running median): scipy.signal.periodogram costs a Python sum over the
+                # window per call, several times this transform
+                seg = self._recent.samples
+                psd = np.abs(fft.rfft((seg - seg.mean()) * self._window)) ** 2
+                self._segments.append(psd)
+            full = len(self._segments) == self._per_span
+            rpm[i] = self._estimate(np.mean(self._segments, axis=0)) if full else np.inf
         self._recent.push(x[start - before:])
-        t = self._hops.time(ends) - 0.5 * self.n / self.fs
+        t = self._hops.time(ends) - 0.5 * self._covered / self.fs
         full = rpm != np.inf
         return SpeedEstimate(t[full], rpm[full])
 
-    def lines(self, x: np.ndarray) -> np.ndarray:
-        """The lines of ``x`` on the log-frequency grid (what is compared), log units."""
-        _, psd = signal.welch(x, self.fs, nperseg=self.nseg)
+    def _lines(self, psd: np.ndarray) -> np.ndarray:
+        """The lines of a power spectrum on the log-frequency grid (what is compared), log
+        units."""
         level = 0.5 * np.log(psd + 1e-30 * (psd.max() + 1e-300))
         cells = np.interp(self._u, self._log_f, level)
         if self._wide.size:
@@ -535,11 +556,10 @@ class SpectrumSpeed:
         hump = ndimage.median_filter(cells, self._median, mode="nearest")
         return np.maximum(cells - hump - self.floor, 0.0)
 
-    def _estimate(self) -> float:
-        seg = self._recent.samples
-        if not np.all(np.isfinite(seg)) or not np.any(seg != seg[0]):
-            return math.nan
-        lines = self.lines(seg)
+    def _estimate(self, psd: np.ndarray) -> float:
+        if not np.all(np.isfinite(psd)) or not psd.any():
+            return math.nan  # a lost sample in the span, or silence
+        lines = self._lines(psd)
         if self.reference is None:
             self.set_reference(lines)
         n, k = lines.size, self._lags
