@@ -598,8 +598,9 @@ def _envelope(spec: np.ndarray, n: int, order: int, half_width: int) -> np.ndarr
 
 def _moment_ratio(x: np.ndarray, mean_variance: float | None) -> float:
     d = x - x.mean()
-    m2 = float(np.mean(d * d)) if mean_variance is None else float(mean_variance)
-    return float(np.mean(d ** 4)) / (m2 * m2) if m2 > 0 else math.nan
+    d2 = d * d  # squared, then the fourth power as its square: numpy's d ** 4 calls pow
+    m2 = float(d2.mean()) if mean_variance is None else float(mean_variance)
+    return float(np.dot(d2, d2)) / d.size / (m2 * m2) if m2 > 0 else math.nan
 
 
 def fm0(tsa_signal, mesh_orders, harmonics: int = 3) -> float:
