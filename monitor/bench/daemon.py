@@ -147,9 +147,19 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
                for name, path, fs, levels in (("vs", vs, VS_FS, 6), ("ae", ae, AE_FS, 9))}
     uniform_profile(healthy, seconds=seconds / 2, alert_ratio=1.5, danger_ratio=2.5,
                     band_signal="coefficients", window=0.2, hop=0.1).save(folder / "profile.json")
-    plain = _rated_run(folder, vs, ae, order=False)
-    order = _rated_run(folder, vs, ae, order=True)
+    # without, with, with, without: a machine whose other load drifts over the runs moves
+    # both sides alike, and each side is the two runs' one-second shares together
+    runs = [_rated_run(folder, vs, ae, order=order) for order in (False, True, True, False)]
+    plain, order = _joined(runs[0], runs[3]), _joined(runs[1], runs[2])
     return _rated_results(plain) + _order_results(plain, order)
+
+
+def _joined(a: _Run, b: _Run) -> _Run:
+    """Two runs of the same load as one."""
+    span = a.total + b.total
+    return _Run(a.shares + b.shares, (a.mean * a.total + b.mean * b.total) / span,
+                a.dropped + b.dropped, span,
+                {c: a.latencies[c] + b.latencies[c] for c in a.latencies})
 
 
 def _rated_run(folder: Path, vs: Path, ae: Path, order: bool) -> _Run:
@@ -275,8 +285,9 @@ def _order_results(plain: _Run, order: _Run) -> list[Result]:
             higher_is_better=False,
             target_text="≤ 1.2× without",
             meaning="× without",
-            note=f"median of {len(order.shares)} one-second shares, against "
-            f"{100 * plain.share:.1f} % without; {order.dropped} samples dropped",
+            note=f"median of {len(order.shares)} one-second shares of two runs, against "
+            f"{100 * plain.share:.1f} % without (two runs, before and after them); "
+            f"{order.dropped} samples dropped",
         ),
         Result(
             SUITE,
