@@ -171,9 +171,7 @@ def _with_gears(cfg, args, specs):
     gears = _gears(args)
     kinds = {s.name: s.kind for s in specs}
     vibration = [n for n in cfg.channels if kinds.get(n) == "vs"]
-    table = {"rig": cfg.rig, "thresholds": cfg.thresholds, "detector": cfg.detector,
-             "sources": cfg.sources, "channels": cfg.channels, "health": cfg.health,
-             "operating": cfg.operating, "outputs": cfg.outputs}
+    table = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != "file"}
     if gears == "auto":
         kept = _kept_gear(cfg.state_dir)
         found = kept or _found_gears(args, cfg, vibration)
@@ -327,10 +325,10 @@ def found_operating(rpm: float | None, channel: str, operating: dict) -> dict:
     """``[operating]`` for a recording whose gear mesh was found on ``channel``, on a shaft at
     ``rpm`` (None: no mesh found, the speed binned as a ratio to the first seconds'): the
     speed from the lines of that channel's spectrum, binned around ``rpm`` (``speed =
-    "spectrum"``),
-    not from the mesh line alone, which a broken tooth spreads into its sidebands. Empty
-    where ``operating`` (the configuration's table) says where the speed comes from (a
-    tachometer channel gives it where a configuration names it, with the nominal speed)."""
+    "spectrum"``), not from the mesh line alone, which a broken tooth spreads into its
+    sidebands. Empty where ``operating`` (the configuration's table) says where the speed
+    comes from (a tachometer channel gives it where a configuration names it, with the
+    nominal speed)."""
     if operating["speed"] != "auto" or operating["nominal_rpm"] or operating["speed_channel"]:
         return {}
     return {"speed": "spectrum", "speed_channel": channel, "nominal_rpm": rpm or 0.0}

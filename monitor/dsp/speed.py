@@ -419,10 +419,10 @@ class SpectrumSpeed:
     resampled on a log-frequency grid (each cell the largest bin in it), and its lines kept:
     what stands more than ``floor`` above the running median over a third of an octave (a
     structural resonance's hump, which does not move with the speed, is taken out with the
-    floor). The speed ratio is the shift, within
-    ``search``, that best correlates these lines with the reference's (normalised over the
-    overlap, refined by a parabola), times the nominal speed. Where one line is lost (a
-    broken tooth spreads the mesh into its sidebands) the others still hold the pattern.
+    floor). The speed ratio is the shift, within ``search``, that best correlates these lines
+    with the reference's (normalised over the overlap, refined by a parabola), times the
+    nominal speed. Where one line is lost (a broken tooth spreads the mesh into its
+    sidebands) the others still hold the pattern.
 
     The reference is the first whole span the estimator sees, taken for the nominal speed,
     unless one is given (`reference`, kept with the baselines learned against it).
