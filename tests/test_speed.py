@@ -171,8 +171,11 @@ def test_a_kept_reference_measures_a_new_stream_against_the_first():
     again = SpectrumSpeed(fs, nominal_rpm=1500.0, reference=first.reference)
     est = again.push(machine(np.full(int(3 * fs), 1200.0), fs, seed=1), 0.0)
     assert np.abs(est.rpm - 1200.0).max() < 4.0
+    # with a reference, from the first second on (standing for its middle), not the first 2 s
+    assert est.t[0] == pytest.approx(0.5)
     fresh = SpectrumSpeed(fs, nominal_rpm=1500.0).push(machine(np.full(int(3 * fs), 1200.0), fs))
     assert np.abs(fresh.rpm - 1500.0).max() < 4.0  # without it, the first span is the nominal
+    assert fresh.t[0] == pytest.approx(1.0)
     with pytest.raises(ValueError, match="reference must be"):
         SpectrumSpeed(10_000.0, nominal_rpm=1500.0, reference=first.reference)
 
@@ -191,8 +194,10 @@ def test_the_broken_spectraquest_gear_turns_as_fast_as_the_healthy_one(shared_da
     est.push(healthy.astype(np.float64))
     est.reset()  # the next recording: the reference stays
     out = est.push(broken.astype(np.float64))
-    # the same 29.6 Hz drive under the broken tooth, whose mesh line the break spreads
-    assert len(out.rpm) > 50 and np.abs(out.rpm / 1776.0 - 1.0).max() < 0.003
+    # the same 29.6 Hz drive under the broken tooth, whose mesh line the break spreads, from
+    # the broken file's first second on
+    assert out.t[0] == pytest.approx(0.5) and len(out.rpm) > 70
+    assert np.abs(out.rpm / 1776.0 - 1.0).max() < 0.003
 
 
 def test_bad_settings_are_refused():
@@ -208,6 +213,8 @@ def test_bad_settings_are_refused():
         SpectrumSpeed(10_000.0, 1500.0, search=(1.05, 1.5))
     with pytest.raises(ValueError, match="two octaves"):
         SpectrumSpeed(500.0, 1500.0, f_lo=100.0)
+    with pytest.raises(ValueError, match="least must be"):
+        SpectrumSpeed(10_000.0, 1500.0, least=3.0)
 
 
 def test_a_gap_starts_the_pulses_afresh_and_the_hops_follow_stream_time():

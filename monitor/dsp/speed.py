@@ -425,7 +425,11 @@ class SpectrumSpeed:
     sidebands) the others still hold the pattern.
 
     The reference is the first whole span the estimator sees, taken for the nominal speed,
-    unless one is given (`reference`, kept with the baselines learned against it).
+    unless one is given (`reference`, kept with the baselines learned against it). Once a
+    reference is known, a stream that starts again (a new recording, a gap, a restart)
+    has its speed from ``least`` seconds on, over the segments it has until the span is
+    whole: the lines of a machine stand out of one second's spectrum, and a monitor that
+    waits for the whole span judges nothing for that long after every break.
 
     Parameters
     ----------
@@ -446,6 +450,9 @@ class SpectrumSpeed:
         slower channel); the highest is 0.4 ``fs``.
     floor : float
         How far a line must stand above the running median, natural log units.
+    least : float
+        Stream time after which a speed is estimated once a reference is known, s (at most
+        ``span``).
     reference : ndarray, optional
         The lines of a reference spectrum on this estimator's grid (`reference` of one
         built with the same parameters).
@@ -456,7 +463,7 @@ class SpectrumSpeed:
 
     def __init__(self, fs: float, nominal_rpm: float, search: tuple[float, float] = (0.6, 1.15),
                  hop: float = 0.1, span: float = 2.0, segment: float = 0.5,
-                 f_lo: float | None = None, floor: float = 0.2,
+                 f_lo: float | None = None, floor: float = 0.2, least: float = 1.0,
                  reference: np.ndarray | None = None):
         _check(fs, hop, span)
         if not (math.isfinite(nominal_rpm) and nominal_rpm > 0):
@@ -466,6 +473,8 @@ class SpectrumSpeed:
             raise ValueError(f"search must be (lo, hi) with 0 < lo < 1 < hi, got {search!r}")
         if not 0 < segment <= span:
             raise ValueError(f"segment must be in (0, span], got {segment!r}")
+        if not segment <= least <= span:
+            raise ValueError(f"least must be in [segment, span], got {least!r}")
         f_lo = min(100.0, fs / 40.0) if f_lo is None else f_lo
         if not 0.4 * fs > 4.0 * f_lo > 0:
             raise ValueError(f"lines from {f_lo:g} Hz to 0.4 of the sampling rate {fs:g} Hz "
@@ -476,7 +485,8 @@ class SpectrumSpeed:
         n_hop = round(hop * fs)
         # periodograms of segments ending at each hop end, as many as the span holds
         self._per_span = max(1, (self.n - self.nseg) // n_hop + 1)
-        self._covered = self.nseg + (self._per_span - 1) * n_hop  # samples they span
+        self._least = min(self._per_span, max(1, (round(least * fs) - self.nseg) // n_hop + 1))
+        self._n_hop = n_hop
         self._window = signal.get_window("hann", self.nseg)
         freqs = fft.rfftfreq(self.nseg, 1.0 / fs)
         self._u = np.arange(math.log(f_lo), math.log(0.4 * fs), self.STEP)
@@ -526,7 +536,7 @@ class SpectrumSpeed:
         if x.ndim != 1:
             raise ValueError(f"samples must be 1-D, got shape {x.shape}")
         before, ends = self._hops.push(x.size, t0)
-        rpm = np.empty(ends.size)
+        rpm, covered = np.empty(ends.size), np.zeros(ends.size)
         start = before
         for i, end in enumerate(ends):
             self._recent.push(x[start - before: end + 1 - before])
@@ -538,10 +548,13 @@ class SpectrumSpeed:
                 seg = self._recent.samples
                 psd = np.abs(fft.rfft((seg - seg.mean()) * self._window)) ** 2
                 self._segments.append(psd)
-            full = len(self._segments) == self._per_span
-            rpm[i] = self._estimate(np.mean(self._segments, axis=0)) if full else np.inf
+            have = len(self._segments)
+            enough = have == self._per_span or (self.reference is not None
+                                                and have >= self._least)
+            rpm[i] = self._estimate(np.mean(self._segments, axis=0)) if enough else np.inf
+            covered[i] = self.nseg + (have - 1) * self._n_hop  # samples the segments span
         self._recent.push(x[start - before:])
-        t = self._hops.time(ends) - 0.5 * self._covered / self.fs
+        t = self._hops.time(ends) - 0.5 * covered / self.fs
         full = rpm != np.inf
         return SpeedEstimate(t[full], rpm[full])
 
