@@ -291,26 +291,40 @@ class MeshPhase:
         self._state = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
         self._history = np.zeros(self.delay)  # carrier phases of the last `delay` samples
 
-    def push(self, x, carrier_hz) -> np.ndarray:
+    def push(self, x, carrier_hz, every: int = 1, first: int = 0) -> np.ndarray:
         """Mesh phase (rad, unwrapped) of the samples ``delay`` before each pushed one;
-        ``carrier_hz`` per sample or one for all."""
+        ``carrier_hz`` per sample or one for all. With ``every`` > 1, only every
+        ``every``-th output from index ``first`` of this block is the phase, the others NaN:
+        the baseband phase moves far less than π in that many samples, so it is unwrapped
+        as well from those alone, and its arc tangent is not taken for the others."""
         x = np.ascontiguousarray(x, dtype=np.float64)
         f = np.ascontiguousarray(np.broadcast_to(np.asarray(carrier_hz, dtype=np.float64),
                                                  x.shape))
+        if not every >= 1:
+            raise ValueError(f"every must be a positive number of samples, got {every!r}")
         out = np.empty(x.size)
         _demodulate(x, f * (2 * np.pi / self.fs), self._sos, self._z, self._state,
-                    self._history, out)
+                    self._history, out, int(every), int(first) % int(every))
         return out
 
 
-@nb.njit(cache=True, nogil=True)
-def _demodulate(x, step, sos, z, state, history, out):
+@nb.njit(cache=True, nogil=True, fastmath={"contract"})
+def _demodulate(x, step, sos, z, state, history, out, every, first):
     """`MeshPhase.push`'s loop: mix down, low-pass (transposed direct form II sections, as
-    ``scipy.signal.sosfilt``), unwrap, add the carrier phase of the sample ``delay`` before."""
+    ``scipy.signal.sosfilt``), unwrap, add the carrier phase of the sample ``delay`` before.
+
+    The carrier's cosine and sine are taken at each output's sample and turned on from
+    there by each sample's step, whose own cosine and sine are their Taylor series to the
+    eleventh power (within 1e-12 for a carrier below a twelfth of the rate): the two calls
+    per sample cost twice the rest of the loop."""
     psi, wrapped, unwrapped, known, slot = state[0], state[1], state[2], state[3], int(state[4])
     delay = history.shape[0]
+    c, s_ = math.cos(psi), math.sin(psi)
     for n in range(x.shape[0]):
-        re, im = x[n] * np.cos(psi), -x[n] * np.sin(psi)
+        phase_here = (n - first) % every == 0
+        if phase_here:
+            c, s_ = math.cos(psi), math.sin(psi)
+        re, im = x[n] * c, -x[n] * s_
         for s in range(sos.shape[0]):
             b0, b1, b2, a1, a2 = sos[s, 0], sos[s, 1], sos[s, 2], sos[s, 4], sos[s, 5]
             yr = b0 * re + z[0, s, 0]
@@ -320,18 +334,31 @@ def _demodulate(x, step, sos, z, state, history, out):
             z[1, s, 0] = b1 * im - a1 * yi + z[1, s, 1]
             z[1, s, 1] = b2 * im - a2 * yi
             re, im = yr, yi
-        phase = np.arctan2(im, re)
-        if known:
-            d = phase - wrapped
-            d -= 2 * np.pi * np.floor((d + np.pi) / (2 * np.pi))
-            unwrapped += d
+        if phase_here:
+            phase = math.atan2(im, re)
+            if known:
+                d = phase - wrapped
+                d -= 2 * np.pi * np.floor((d + np.pi) / (2 * np.pi))
+                unwrapped += d
+            else:
+                unwrapped, known = phase, 1.0
+            wrapped = phase
+            out[n] = unwrapped + history[slot]
         else:
-            unwrapped, known = phase, 1.0
-        wrapped = phase
-        out[n] = unwrapped + history[slot]
+            out[n] = np.nan
         history[slot] = psi
         slot = (slot + 1) % delay
-        psi += step[n]
+        d = step[n]
+        if abs(d) <= 0.5:
+            d2 = d * d
+            cd = 1.0 - d2 * (1 / 2 - d2 * (1 / 24 - d2 * (1 / 720 - d2 * (1 / 40320 - d2
+                                                                            / 3628800))))
+            sd = d * (1.0 - d2 * (1 / 6 - d2 * (1 / 120 - d2 * (1 / 5040 - d2 * (
+                1 / 362880 - d2 / 39916800)))))
+        else:
+            cd, sd = math.cos(d), math.sin(d)
+        c, s_ = c * cd - s_ * sd, s_ * cd + c * sd
+        psi += d
     state[0], state[1], state[2], state[3], state[4] = psi, wrapped, unwrapped, known, slot
 
 
@@ -418,19 +445,23 @@ def interpolate(x: np.ndarray, position: np.ndarray) -> np.ndarray:
     return out
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def _interpolate(x, position, table, slope, out):
-    half = table.shape[1] // 2
+    # reassociation lets the taps' sum vectorise, where a chain of 16 additions waits on
+    # each one's latency; the zero-based views spare the loop its wraparound checks
+    taps = table.shape[1]
+    half = taps // 2
     phases = table.shape[0] - 1
     for k in range(position.shape[0]):
         i = int(np.floor(position[k]))
         q = (position[k] - i) * phases
         p = min(int(q), phases - 1)
         a = q - p
+        xs = x[i - half + 1: i - half + 1 + taps]
+        tp, sp = table[p], slope[p]
         acc = 0.0
-        first = i - half + 1
-        for m in range(2 * half):
-            acc += x[first + m] * (table[p, m] + a * slope[p, m])
+        for m in range(taps):
+            acc += xs[m] * (tp[m] + a * sp[m])
         out[k] = acc
 
 
@@ -1087,7 +1118,9 @@ class OrderTracker:
             if self._locked is None:
                 self._locked = int(end) + 1 + self._mesh.settle
         carrier[start:] = self._carrier_at(np.arange(n0 + start, self._n))
-        angle = self._mesh.push(x, carrier) / (2 * np.pi * self._order)
+        # only the knots' phases are used (below)
+        angle = self._mesh.push(x, carrier, _KNOT, self._mesh.delay - n0) \
+            / (2 * np.pi * self._order)
         if self._locked is None:
             return np.empty(0), np.empty(0)
         pos = np.arange(n0, self._n, dtype=np.float64) - self._mesh.delay
