@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from monitor.detection.acceptance import disagreement, nearest
+from monitor.detection.acceptance import between_visits, disagreement, nearest
 from monitor.detection.baseline import Baseline
 
 RNG = np.random.default_rng(7)
@@ -61,3 +61,13 @@ def test_a_short_baseline_s_uncertainty_widens_what_agrees():
     assert disagreement(baseline(moved, (0, 1), spread=0.8, n=20), learned) is None
     tight = [baseline(HEALTHY, (0, 0))]
     assert disagreement(baseline(moved, (0, 1)), tight) is not None
+
+
+def test_a_bin_s_visits_agree_through_a_load_change_and_not_through_a_defect():
+    before = baseline(HEALTHY, (0, 1))
+    heavier = HEALTHY * 1.15 * np.exp(RNG.normal(0.0, 0.05, HEALTHY.shape))
+    assert between_visits(before, baseline(heavier, (0, 1))) is None
+    broken = HEALTHY.copy()
+    broken[0] *= 3.0  # a tooth's impacts ring in d1
+    why = between_visits(before, baseline(broken, (0, 1)))
+    assert why is not None and why.startswith("d1 ") and why.endswith("of its windows up to 20.0 s")

@@ -86,6 +86,21 @@ def test_a_bin_learns_across_visits():
     assert b.seconds == pytest.approx(0.8) and b.t_end == pytest.approx(95.5)
 
 
+def test_a_bin_s_last_visit_and_the_ones_before_are_learned_apart():
+    ln = learner(seconds=10.0)
+    ln.push(windows(0.2 + 0.1 * np.arange(12), 1.0))  # 0–1.3 s
+    assert ln.visits(gap=2.0, least=10) is None  # one visit
+    ln.push(windows(4.0 + 0.1 * np.arange(5), 3.0))  # a short visit: 3.8–4.4 s
+    assert ln.visits(gap=2.0, least=10) is None  # too few windows after the pause
+    ln.push(windows(9.0 + 0.1 * np.arange(12), 2.0))  # 8.8–10.1 s
+    before, last = ln.visits(gap=2.0, least=10)
+    assert (before.n_windows, before.t_end, last.n_windows, last.t_start) == (
+        17, pytest.approx(4.4), 12, pytest.approx(9.0))
+    assert last.seconds == pytest.approx(1.3) and before.seconds == pytest.approx(1.3 + 0.6)
+    assert last.median[0, PEAK] == pytest.approx(2.0) and before.median[0, PEAK] == 1.0
+    assert ln.result().n_windows == 29  # the bin's baseline is all of them still
+
+
 def test_median_spread_and_tails_are_in_log_space_and_shrug_off_an_outlier():
     ln = learner(seconds=20.2)  # all 201 windows: [0, 0.2] to [20.0, 20.2]
     rng = np.random.default_rng(1)

@@ -199,6 +199,22 @@ def test_a_broken_gear_met_first_at_a_new_load_is_refused_not_learned(tmp_path):
     m.close()
 
 
+def test_a_tooth_that_breaks_between_two_visits_of_a_bin_is_not_learned_with_it(tmp_path):
+    m, g = mesh_rig(tmp_path, seconds=4.0), LoadedGear()
+    g.run(m, 8.0)
+    # the rig passes through 20 % more load, healthy, for less than the learning time …
+    assert g.run(m, 6.0, load=1.2) == [] and len(m.monitors["vs"].baselines) == 1
+    g.run(m, 3.0)
+    # … and comes back to it with a broken tooth: the windows of that visit finish the
+    # bin's learning, and the bin taken over both visits still passes for a neighbour of
+    # the first (the reason would be that check's)
+    alarms = g.run(m, 8.0, load=1.2, broken=True)
+    (notice,) = [a for a in alarms if a.test == "learning"]
+    assert "refused: the visit from" in notice.reason and "of its windows up to" in notice.reason
+    assert len(m.monitors["vs"].baselines) == 1 and state(m).mode == "waiting"
+    m.close()
+
+
 def test_an_estimated_load_s_bins_survive_a_restart_on_their_anchor(tmp_path):
     m, g = mesh_rig(tmp_path), LoadedGear()
     g.run(m, 6.0)

@@ -16,6 +16,10 @@ speed that moved by one bin):
   (distance in bins: neighbours differ little, bins far apart more) or beyond three standard
   errors of the two medians, whichever is wider.
 
+A bin learned across visits (the rig left it and came back before its learning time was up)
+is compared with itself as well: the windows of its last visit with those before
+(`between_visits`).
+
 A bin with no learned bin that near in speed has nothing to compare with and is accepted: the
 monitor must start somewhere, and an operator starts it on a gear known to be healthy. Bins
 further apart in speed are not compared, since a speed change moves the mesh harmonics from
@@ -67,7 +71,7 @@ def nearest(key: tuple, learned: Iterable[Baseline]) -> Baseline | None:
 
 
 def disagreement(new: Baseline, learned: Iterable[Baseline], expected: np.ndarray | None = None,
-                 tolerance: float = TOLERANCE) -> str | None:
+                 tolerance: float = TOLERANCE, against: str | None = None) -> str | None:
     """Why ``new`` disagrees with the nearest of ``learned``, or None when it agrees.
 
     Parameters
@@ -81,6 +85,8 @@ def disagreement(new: Baseline, learned: Iterable[Baseline], expected: np.ndarra
         bin's, feature by feature; None: 1 (no model).
     tolerance : float
         Ratio a feature may stray beyond the common factor between neighbouring bins.
+    against : str, optional
+        What the ratios are of, in the text; default the prediction from the nearest bin.
 
     Returns
     -------
@@ -111,4 +117,15 @@ def disagreement(new: Baseline, learned: Iterable[Baseline], expected: np.ndarra
     named = [f"{bands[i].name} {FEATURES[j]} ×{math.exp(off[i, j]):.3g}"
              for i, j in (np.unravel_index(k, off.shape) for k in order[:NAMED])]
     more = " …" if beyond.sum() > NAMED else ""
-    return f"{', '.join(named)}{more} of the prediction from bin {ref.label}"
+    return f"{', '.join(named)}{more} of {against or f'the prediction from bin {ref.label}'}"
+
+
+def between_visits(earlier: Baseline, last: Baseline, tolerance: float = TOLERANCE
+                   ) -> str | None:
+    """Why the windows of a bin's last visit disagree with those of its earlier visits, or
+    None when they agree: a bin learned across visits (`BaselineLearner.visits`) takes what
+    the gear does on each as healthy, and a tooth that breaks between two visits would
+    otherwise become part of that bin's baseline. The same test as between neighbouring
+    bins at distance one, the load's common factor taken out."""
+    return disagreement(last, [earlier], tolerance=tolerance,
+                        against=f"its windows up to {earlier.t_end:.1f} s")

@@ -445,8 +445,31 @@ class BaselineLearner:
         if not self._t:
             raise ConfigError(f"no feature windows of channel {self.channel!r} to learn a "
                               "baseline from")
-        x = np.concatenate(self._rows)  # (n_windows, n_bands, 3)
-        t = np.concatenate(self._t)
+        return self._learned(np.concatenate(self._t), np.concatenate(self._rows),
+                             self._covered)
+
+    def visits(self, gap: float, least: int) -> tuple[Baseline, Baseline] | None:
+        """The baselines of the windows before and after the last pause of more than ``gap``
+        seconds between two windows (the bin left and met again), each of ``least``
+        windows or more; None where the windows are one visit or a side has fewer."""
+        if not self._t:
+            return None
+        t, x = np.concatenate(self._t), np.concatenate(self._rows)
+        pauses = np.flatnonzero(np.diff(t) > gap)
+        if not pauses.size:
+            return None
+        cut = int(pauses[-1]) + 1
+        if min(cut, t.size - cut) < least:
+            return None
+        parts = []
+        for a, b in ((0, cut), (cut, t.size)):
+            covered = float(np.sum(_new_cover(t[a:b], -math.inf, self.window)))
+            parts.append(self._learned(t[a:b], x[a:b], covered))
+        return parts[0], parts[1]
+
+    def _learned(self, t: np.ndarray, x: np.ndarray, covered: float) -> Baseline:
+        """The baseline of windows ending at ``t`` with values ``x`` (n_windows, n_bands, 3),
+        covering ``covered`` s of stream."""
         # A window holding a non-finite sample gives NaN features; it is left out. So is a
         # value of 0 (a dead band), whose log is not finite.
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -480,7 +503,7 @@ class BaselineLearner:
         # the stream time to a nanosecond: a sum of window steps carries float noise, and
         # 4 s must count as the 20 windows it holds (`Baseline.n_independent`)
         return Baseline(self.channel, self.fs, self.levels, self.mode, self.window, self.hop,
-                        round(self._covered, 9), int(t.size), float(t.min()), float(t.max()),
+                        round(covered, 9), int(t.size), float(t.min()), float(t.max()),
                         median, np.where(dead, 0.0, spread), np.where(dead, 0.0, up),
                         np.where(dead, 0.0, down), key=self.key, label=self.label,
                         names=self.indicators)

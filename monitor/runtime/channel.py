@@ -11,8 +11,9 @@ it from them (``learn = "auto"``) or holds them until told to learn (``learn = "
 from. With absolute (``model``) levels every bin is armed from the start.
 
 A new bin's baseline is accepted only when it agrees with the bins learned before it
-(`monitor.detection.acceptance`): one that does not is refused with a notice (an alarm of test
-``"learning"``, journaled and sent), and the bin waits for an operator's command to learn it.
+(`monitor.detection.acceptance`), and, learned across visits, when its last visit agrees with
+the ones before: one that does not is refused with a notice (an alarm of test ``"learning"``,
+journaled and sent), and the bin waits for an operator's command to learn it.
 A bin not learned says how far its load lies from the learned ones where the load is
 estimated from the mesh line ("unlearned: load about ×1.3 of the learned bins").
 
@@ -41,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers import Block, ChannelSpec
-from monitor.detection.acceptance import disagreement, nearest
+from monitor.detection.acceptance import between_visits, disagreement, nearest
 from monitor.detection.baseline import Baseline, BaselineLearner, BaselineSet, load_baselines
 from monitor.detection.common_factor import LoadResponse
 from monitor.detection.detector import Context, Detector
@@ -56,6 +57,10 @@ from monitor.errors import ConfigError
 from monitor.events import FEATURES, Alarm, OperatingPoint
 
 log = logging.getLogger(__name__)
+
+#: A pause between two of a bin's learning windows longer than this (s) starts a new visit;
+#: a visit of fewer windows than this is not compared with the others (too few for a median).
+VISIT_GAP, VISIT_WINDOWS = 2.0, 10
 
 
 @dataclass
@@ -358,7 +363,8 @@ class ChannelMonitor:
                 del self._learners[b.key]
                 commanded = b.key in self._allowed
                 self._allowed.discard(b.key)
-                why = None if commanded else self._disagreement(baseline)
+                why = None if commanded else (self._disagreement(baseline)
+                                              or self._between_visits(ln))
                 if why is not None:
                     self._refuse(b, t, why)
                     continue
@@ -386,6 +392,15 @@ class ChannelMonitor:
                     expected = (ch.healthy_array(new.speed_rpm, new.torque)
                                 / ch.healthy_array(old.speed_rpm, old.torque))
         return disagreement(baseline, learned, expected)
+
+    def _between_visits(self, learner: BaselineLearner) -> str | None:
+        """Why a bin learned across visits disagrees with itself (`between_visits`), or
+        None."""
+        parts = learner.visits(VISIT_GAP, VISIT_WINDOWS)
+        if parts is None:
+            return None
+        why = between_visits(*parts)
+        return None if why is None else f"the visit from {parts[1].t_start:.1f} s: {why}"
 
     def _refuse(self, b: Bin, t: float, why: str) -> None:
         self._refused[b.key] = why
