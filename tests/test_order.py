@@ -225,21 +225,17 @@ def test_the_mesh_phase_gives_the_angle_modulo_one_tooth():
     assert np.abs(centred).max() < 0.02 * tooth  # a constant offset, to 2 % of a tooth
 
 
-def test_the_mesh_phase_at_every_eighth_sample_is_the_phase_at_every_sample():
+def test_the_mesh_phase_in_blocks_of_any_size_is_the_phase_of_the_whole():
     fs, teeth = 10_000.0, 30
     speed = lambda t: 24.0 + 0.5 * t  # noqa: E731
     x, _, _ = gear_signal(fs, speed, 3.0, teeth=teeth, noise=0.2)
     carrier = teeth * speed(np.arange(x.size) / fs)
-    every = MeshPhase(fs, 6.0).push(x, carrier)
-    sparse, at = MeshPhase(fs, 6.0), 3  # the phase of samples 3, 11, 19, … of the stream
-    got = np.concatenate([sparse.push(x[i:i + 997], carrier[i:i + 997], 8, at - i)
-                          for i in range(0, x.size, 997)])
-    kept = np.arange(x.size) % 8 == at
-    assert np.isnan(got[~kept]).all()
-    # the carrier turned by each sample's step between them: the same phase to 1e-9 rad
-    assert np.abs(got[kept] - every[kept]).max() < 1e-9
-    with pytest.raises(ValueError, match="every must be"):
-        sparse.push(x[:10], carrier[:10], 0)
+    whole = MeshPhase(fs, 6.0).push(x, carrier)
+    blocks = MeshPhase(fs, 6.0)
+    # the carrier's cosine and sine are taken anew every 8 samples of the stream, not of
+    # the block: the same operations, the same bits
+    parts = [blocks.push(x[i:i + 997], carrier[i:i + 997]) for i in range(0, x.size, 997)]
+    assert np.array_equal(np.concatenate(parts), whole)
 
 
 def test_interpolation_is_accurate_to_a_fraction_of_a_permille_up_to_0_3_fs():

@@ -287,42 +287,43 @@ class MeshPhase:
         """Forget the signal: the next push starts a new stream."""
         self._z = np.zeros((2, self._sos.shape[0], 2))  # filter state, real and imaginary
         # carrier phase at the next sample (rad), last baseband phase wrapped and unwrapped,
-        # whether there is one, the slot of the oldest carrier phase in the history
-        self._state = np.array([0.0, 0.0, 0.0, 0.0, 0.0])
+        # whether there is one, the slot of the oldest carrier phase in the history, the
+        # carrier's cosine and sine at the next sample, samples since they were computed
+        self._state = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0])
         self._history = np.zeros(self.delay)  # carrier phases of the last `delay` samples
 
-    def push(self, x, carrier_hz, every: int = 1, first: int = 0) -> np.ndarray:
+    def push(self, x, carrier_hz) -> np.ndarray:
         """Mesh phase (rad, unwrapped) of the samples ``delay`` before each pushed one;
-        ``carrier_hz`` per sample or one for all. With ``every`` > 1, only every
-        ``every``-th output from index ``first`` of this block is the phase, the others NaN:
-        the baseband phase moves far less than π in that many samples, so it is unwrapped
-        as well from those alone, and its arc tangent is not taken for the others."""
+        ``carrier_hz`` per sample or one for all."""
         x = np.ascontiguousarray(x, dtype=np.float64)
         f = np.ascontiguousarray(np.broadcast_to(np.asarray(carrier_hz, dtype=np.float64),
                                                  x.shape))
-        if not every >= 1:
-            raise ValueError(f"every must be a positive number of samples, got {every!r}")
         out = np.empty(x.size)
         _demodulate(x, f * (2 * np.pi / self.fs), self._sos, self._z, self._state,
-                    self._history, out, int(every), int(first) % int(every))
+                    self._history, out)
         return out
 
 
+#: Samples the carrier is turned by its steps before its cosine and sine are taken anew.
+_TURNS = 8
+
+
 @nb.njit(cache=True, nogil=True, fastmath={"contract"})
-def _demodulate(x, step, sos, z, state, history, out, every, first):
+def _demodulate(x, step, sos, z, state, history, out):
     """`MeshPhase.push`'s loop: mix down, low-pass (transposed direct form II sections, as
     ``scipy.signal.sosfilt``), unwrap, add the carrier phase of the sample ``delay`` before.
 
-    The carrier's cosine and sine are taken at each output's sample and turned on from
-    there by each sample's step, whose own cosine and sine are their Taylor series to the
-    eleventh power (within 1e-12 for a carrier below a twelfth of the rate): the two calls
-    per sample cost twice the rest of the loop."""
+    The carrier's cosine and sine are taken every `_TURNS` samples of the stream and turned
+    on by each sample's step between (the step's own cosine and sine by their Taylor series
+    to the eleventh power, within 1e-12 for a carrier below a twelfth of the rate): the two
+    calls per sample took a third of the loop's time. The phase is unwrapped at every
+    sample: near a null of the mesh line it moves fast (unwrapped from every eighth sample
+    only, NB4 of the real broken gear's TSAs moved by up to 75 %)."""
     psi, wrapped, unwrapped, known, slot = state[0], state[1], state[2], state[3], int(state[4])
+    c, s_, turned = state[5], state[6], int(state[7])
     delay = history.shape[0]
-    c, s_ = math.cos(psi), math.sin(psi)
     for n in range(x.shape[0]):
-        phase_here = (n - first) % every == 0
-        if phase_here:
+        if turned == 0:
             c, s_ = math.cos(psi), math.sin(psi)
         re, im = x[n] * c, -x[n] * s_
         for s in range(sos.shape[0]):
@@ -334,18 +335,15 @@ def _demodulate(x, step, sos, z, state, history, out, every, first):
             z[1, s, 0] = b1 * im - a1 * yi + z[1, s, 1]
             z[1, s, 1] = b2 * im - a2 * yi
             re, im = yr, yi
-        if phase_here:
-            phase = math.atan2(im, re)
-            if known:
-                d = phase - wrapped
-                d -= 2 * np.pi * np.floor((d + np.pi) / (2 * np.pi))
-                unwrapped += d
-            else:
-                unwrapped, known = phase, 1.0
-            wrapped = phase
-            out[n] = unwrapped + history[slot]
+        phase = math.atan2(im, re)
+        if known:
+            d = phase - wrapped
+            d -= 2 * np.pi * np.floor((d + np.pi) / (2 * np.pi))
+            unwrapped += d
         else:
-            out[n] = np.nan
+            unwrapped, known = phase, 1.0
+        wrapped = phase
+        out[n] = unwrapped + history[slot]
         history[slot] = psi
         slot = (slot + 1) % delay
         d = step[n]
@@ -359,7 +357,9 @@ def _demodulate(x, step, sos, z, state, history, out, every, first):
             cd, sd = math.cos(d), math.sin(d)
         c, s_ = c * cd - s_ * sd, s_ * cd + c * sd
         psi += d
+        turned = (turned + 1) % _TURNS
     state[0], state[1], state[2], state[3], state[4] = psi, wrapped, unwrapped, known, slot
+    state[5], state[6], state[7] = c, s_, turned
 
 
 def mesh_angle(x, fs: float, mesh_order: float, shaft_hz, cutoff: float | None = None
@@ -1118,9 +1118,7 @@ class OrderTracker:
             if self._locked is None:
                 self._locked = int(end) + 1 + self._mesh.settle
         carrier[start:] = self._carrier_at(np.arange(n0 + start, self._n))
-        # only the knots' phases are used (below)
-        angle = self._mesh.push(x, carrier, _KNOT, self._mesh.delay - n0) \
-            / (2 * np.pi * self._order)
+        angle = self._mesh.push(x, carrier) / (2 * np.pi * self._order)
         if self._locked is None:
             return np.empty(0), np.empty(0)
         pos = np.arange(n0, self._n, dtype=np.float64) - self._mesh.delay
