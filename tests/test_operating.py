@@ -139,15 +139,17 @@ def test_the_mesh_tracker_s_level_is_the_load_where_nothing_measures_it():
     assert state.estimated_load and state.bins.load_units == "mesh level"
     t = 0.1 * np.arange(1, 81)
     rng = np.random.default_rng(0)
-    # a real mesh line's level scatters by 10 %; a load step at 4 s lifts it 20 %
-    level = np.where(t < 4.0, 0.2, 0.24) * np.exp(0.1 * rng.standard_normal(t.size))
+    # a real mesh line's level scatters by 10 %; a load step at 4 s lifts it a bin, 15 %
+    level = np.where(t < 4.0, 0.2, 0.23) * np.exp(0.1 * rng.standard_normal(t.size))
     points = state.add_speed(SpeedEstimate(t, np.full(t.size, 1487.0), level))
+    # the grid is anchored on the first level, then on the median of the first 1.5 s
+    assert state.bins.nominal_load == pytest.approx(np.median(level[:16]))
     before, after = points[5:38], points[60:]
     assert all(p.steady and p.bin == before[0].bin for p in before)  # the scatter: one bin
     assert not all(p.steady for p in points[38:60])  # the step: the bin changes
     assert all(p.steady and p.bin == after[0].bin for p in after)
     assert after[0].bin != before[0].bin and after[0].load_units == "mesh level"
-    assert after[-1].load == pytest.approx(0.24, rel=0.1)  # the median of the last 2 s
+    assert after[-1].load == pytest.approx(0.23, rel=0.1)  # the median of the last 2 s
 
 
 def test_a_load_given_or_no_known_mesh_leaves_the_load_unestimated():

@@ -72,6 +72,9 @@ from monitor.schema import Field
 SPEED_SOURCES = ("auto", "tacho", "mesh", "spectrum", "none")
 #: Stream time whose mesh levels' median is an estimated load, s.
 LEVEL_SPAN = 2.0
+#: The share of `LEVEL_SPAN` the mesh levels must span before a floating grid is anchored
+#: for good (`OperatingState._add_levels`).
+ANCHOR_SPAN = 0.75
 LOAD_ESTIMATES = ("auto", "mesh", "common", "none")
 LEARN = ("auto", "command")
 LOAD_SCALES = ("linear", "log")
@@ -194,12 +197,16 @@ class Bins:
         self.load_bin = load_bin if self.nominal_load or self.floating else 0.0
         self.load_units = load_units
         self.relative_speed = relative_speed and self.nominal_rpm is not None
+        #: anchored for now: the next `anchor` moves the grid once more
+        self.provisional = False
 
-    def anchor(self, load: float) -> None:
+    def anchor(self, load: float, provisional: bool = False) -> None:
         """Centre a floating log grid's bin 0 on ``load`` (the first load estimated, or the
-        anchor stored with the baselines learned on it)."""
-        if self.floating and math.isfinite(load) and load > 0:
+        anchor stored with the baselines learned on it); a ``provisional`` anchor is moved
+        by the next one."""
+        if (self.floating or self.provisional) and math.isfinite(load) and load > 0:
             self.nominal_load, self.floating = float(load), False
+            self.provisional = provisional
 
     @property
     def binned(self) -> bool:
@@ -362,14 +369,25 @@ class OperatingState:
             self._add_levels(self.level_tracker.push(samples, t0, new_segment))
 
     def _add_levels(self, est: SpeedEstimate) -> None:
-        """Mesh levels in: each estimated load is the median of the last `LEVEL_SPAN` s."""
+        """Mesh levels in: each estimated load is the median of the last `LEVEL_SPAN` s.
+
+        A floating grid is anchored on the first one for now, and once more on the first
+        median over most of that span: the line's level wanders by several per cent over a
+        second, and bins centred on one early estimate could put a steady load on their
+        edge, where it flips between two bins, each learned piecemeal. The point keeps its
+        bin as the grid moves (less than half a bin), so nothing waits for the second."""
         for t, v in zip(est.t.tolist(), est.level.tolist(), strict=True):
             if not math.isfinite(v):
                 continue
             self._levels.append((t, v))
             while self._levels[0][0] <= t - LEVEL_SPAN:
                 self._levels.popleft()
-            self._load.append((t, float(np.median([lv for _, lv in self._levels]))))
+            load = float(np.median([lv for _, lv in self._levels]))
+            self._load.append((t, load))
+            if self.bins.floating:
+                self.bins.anchor(load, provisional=True)
+            elif self.bins.provisional and t - self._levels[0][0] >= ANCHOR_SPAN * LEVEL_SPAN:
+                self.bins.anchor(load)
 
     def _release(self) -> list[OperatingPoint]:
         out = []
