@@ -126,6 +126,30 @@ def test_recording_holds_signal_bands_features_limits_alarms_and_states(tmp_path
     assert reader.blueprints(), "the recording carries its layout"
 
 
+def test_a_slow_channel_s_features_go_in_batches_of_ten_windows_a_second(tmp_path):
+    """An order channel's TSA rows come every few revolutions: a batch of one second waits
+    for ten of them, since each send costs the recorder a call per indicator."""
+    bands = band_table(1000.0, 2)
+    one = np.ones((1, len(bands)))
+
+    def row(t):
+        return FeatureBatch(np.array([t]), one, one, one, bands)
+
+    path = tmp_path / "run.rrd"
+    opts = {"path": str(path), "batch_seconds": 1.0, "process": False}
+    with create_output("rerun", opts, CTX) as out:
+        sent = []
+        send = out.rec.send_columns
+        out.rec.send_columns = lambda entity, **kw: (sent.append(entity), send(entity, **kw))
+        for k in range(4):  # 1.2 s of rows 0.4 s apart: not yet ten
+            out.publish_features("vs.tsa", row(0.4 * k))
+        for k in range(11):  # 1 s of windows 0.1 s apart: sent
+            out.publish_features("vs", row(0.1 * k))
+        assert {e.split("/")[0] for e in sent} == {"vs"}
+    # what waited is recorded as the output closes
+    assert len(read_back(path)["/vs.tsa/features/d1"]["time"]) == 4
+
+
 def test_the_recorder_outlives_signals_to_the_process_group_and_a_lost_monitor(tmp_path):
     """SIGTERM or SIGINT to the whole group reach the recorder too: the monitor closes it,
     with every call it sent recorded; a monitor gone outright leaves a readable recording."""

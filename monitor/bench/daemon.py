@@ -14,9 +14,10 @@ to noise with bursts of impacts half-way, so alarms are raised and cleared again
   Zenoh session, median (target ≤ 20 ms).
 - The order channel: the same rated load with the VS channel's TSA indicators on (``order =
   true``, one 30/30 pair at 1487 rpm, the angle from the mesh phase), its CPU share and
-  latency each as a ratio to the run without (target ≤ 1.2); the VS recording carries that
-  gear's mesh (three harmonics, modulated at the shaft speed) under its noise, so the TSA
-  tracks and averages as on a rig.
+  latency each as a ratio to a run without it side by side, each daemon in a process of its
+  own, two such pairs (target ≤ 1.2); the VS recording carries that gear's mesh (three
+  harmonics, modulated at the shaft speed) under its noise, so the TSA tracks and averages
+  as on a rig.
 - Memory: resident set growth of the daemon over one hour of stream time, its sources
   looping the recordings as fast as it takes them, after a warm-up (target < 5 MB;
   ``--quick``: five minutes); with Zenoh and CAN, then also with a rerun recording of
@@ -26,10 +27,13 @@ to noise with bursts of impacts half-way, so alarms are raised and cleared again
 from __future__ import annotations
 
 import json
+import logging
+import multiprocessing
 import statistics
 import tempfile
 import threading
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,10 +94,12 @@ def _healthy_levels(path: Path, fs: float, levels: int) -> np.ndarray:
 
 
 def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None,
-            order: bool = False) -> dict:
+            order: bool = False, tag: str = "run") -> dict:
+    """The daemon's configuration; ``tag`` names its state folder and recording, so that
+    runs side by side share neither."""
     block = {"vs": int(VS_FS * BLOCK_SECONDS), "ae": int(AE_FS * BLOCK_SECONDS)}
     return {
-        "rig": {"name": "bench", "state_dir": str(folder / f"state{'-order' * order}"),
+        "rig": {"name": "bench", "state_dir": str(folder / f"state-{tag}"),
                 "gears": {"stages": [[TEETH, TEETH]], "nominal_rpm": RPM}},
         "thresholds": {
             "profile": str(folder / "profile.json"),
@@ -115,7 +121,7 @@ def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None,
         "outputs": {
             "zenoh": {"listen": [f"tcp/127.0.0.1:{port}"], "multicast_scouting": False},
             "can": {"interface": "virtual", "channel": "gearwatch-bench"},
-            "rerun": {"path": str(folder / "bench.rrd")},
+            "rerun": {"path": str(folder / f"bench-{tag}.rrd")},
         },
     }
 
@@ -147,11 +153,20 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
                for name, path, fs, levels in (("vs", vs, VS_FS, 6), ("ae", ae, AE_FS, 9))}
     uniform_profile(healthy, seconds=seconds / 2, alert_ratio=1.5, danger_ratio=2.5,
                     band_signal="coefficients", window=0.2, hop=0.1).save(folder / "profile.json")
-    # without, with, with, without: a machine whose other load drifts over the runs moves
-    # both sides alike, and each side is the two runs' one-second shares together
-    runs = [_rated_run(folder, vs, ae, order=order) for order in (False, True, True, False)]
-    plain, order = _joined(runs[0], runs[3]), _joined(runs[1], runs[2])
-    return _rated_results(plain) + _order_results(plain, order)
+    plain = _rated_run(folder, vs, ae, order=False, tag="alone")
+    # The order channel's cost: the runs without and with it side by side, each in a process
+    # of its own, so that both meet the same state of the shared machine (run one after the
+    # other, even as without, with, with, without, their ratio read 1.02–1.46× over runs
+    # of the same code, as other work on the machine came and went).
+    spawn = multiprocessing.get_context("spawn")
+    pairs = []
+    with ProcessPoolExecutor(2, mp_context=spawn, initializer=_quiet) as pool:
+        for pair in range(2):  # two pairs: twice the one-second shares
+            runs = [pool.submit(_rated_run, folder, vs, ae, order, f"side{pair}")
+                    for order in (False, True)]
+            pairs.append([r.result() for r in runs])
+    beside, order = (_joined(a, b) for a, b in zip(*pairs, strict=True))
+    return _rated_results(plain) + _order_results(beside, order)
 
 
 def _joined(a: _Run, b: _Run) -> _Run:
@@ -162,9 +177,15 @@ def _joined(a: _Run, b: _Run) -> _Run:
                 {c: a.latencies[c] + b.latencies[c] for c in a.latencies})
 
 
-def _rated_run(folder: Path, vs: Path, ae: Path, order: bool) -> _Run:
+def _quiet() -> None:
+    """A side-by-side run's process logs errors only: the run alone says the rest."""
+    logging.basicConfig(level=logging.ERROR)
+
+
+def _rated_run(folder: Path, vs: Path, ae: Path, order: bool, tag: str) -> _Run:
     port = free_port()
-    daemon = Daemon(from_dict(_config(folder, vs, ae, port, speed=1.0, order=order)))
+    daemon = Daemon(from_dict(_config(folder, vs, ae, port, speed=1.0, order=order,
+                                      tag=f"{tag}{'-order' * order}")))
     # channel -> (wall s, stream s) of its first block as the source delivered it: the
     # replay paces every later block from that moment
     first: dict[str, tuple[float, float]] = {}
@@ -285,9 +306,9 @@ def _order_results(plain: _Run, order: _Run) -> list[Result]:
             higher_is_better=False,
             target_text="≤ 1.2× without",
             meaning="× without",
-            note=f"median of {len(order.shares)} one-second shares of two runs, against "
-            f"{100 * plain.share:.1f} % without (two runs, before and after them); "
-            f"{order.dropped} samples dropped",
+            note=f"median of {len(order.shares)} one-second shares, against "
+            f"{100 * plain.share:.1f} % without in a run side by side with it, each in a "
+            f"process of its own; {order.dropped} samples dropped",
         ),
         Result(
             SUITE,

@@ -27,8 +27,10 @@ Signals faster than ``signal_rate`` are reduced to the minimum and maximum of ea
 samples, so peaks stay visible at a bounded cost (the paper's VS and AE channels with their
 bands are 19 signals: about 1 MB/s of recording at the default 2000 points/s each; set
 ``bands = false`` for long runs); features are sent in batches of
-``batch_seconds`` of stream time. Sinks: an ``.rrd`` file, a spawned viewer and/or a gRPC
-server that a viewer connects to, bound to 127.0.0.1 unless ``bind`` says otherwise. The native
+``batch_seconds`` of stream time, and of ten windows a second of it for a slower channel (an
+order channel's TSA rows): each send costs the recorder a call per band. Sinks: an ``.rrd``
+file, a spawned viewer and/or a gRPC server that a viewer connects to, bound to 127.0.0.1
+unless ``bind`` says otherwise. The native
 viewer needs a desktop (on Linux ``DISPLAY`` or ``WAYLAND_DISPLAY``); without one ``spawn``
 refuses to start, ``serve`` lets a viewer elsewhere connect (``rerun --connect
 rerun+http://127.0.0.1:<port>/proxy``, over an SSH tunnel from another host), and
@@ -119,6 +121,10 @@ def _recorded(method):
     return call
 
 
+#: Feature windows a batch holds per second of ``batch_seconds``, at least.
+WINDOWS_PER_SECOND = 10
+
+
 class RerunOutput(Output):
     """A rerun recording of everything the monitor sees and decides.
 
@@ -171,7 +177,8 @@ class RerunOutput(Output):
         ),
         "batch_seconds": Field(
             float, default=1.0, minimum=0.0,
-            doc="stream time of signals and features sent together, s",
+            doc="stream time of signals and features sent together, s (and at least ten "
+                "feature windows a second of it)",
         ),
         "rotate": Field(
             float, default=3600.0, minimum=0.0,
@@ -486,7 +493,11 @@ class RerunOutput(Output):
         self._declare_bands(channel, bands)
         pending = self._pending.setdefault(channel, [])
         pending.append((t, values))
-        if t[-1] - pending[0][0][0] >= self.options["batch_seconds"]:
+        # a batch of batch_seconds, and of ten windows for each of its seconds where the
+        # windows come slower (an order channel's TSA rows): each send costs the recorder
+        # its call per band, whatever the rows it carries
+        span, batch = t[-1] - pending[0][0][0], self.options["batch_seconds"]
+        if span >= batch and sum(len(p[0]) for p in pending) >= WINDOWS_PER_SECOND * batch:
             self._flush_features(channel)
 
     def _flush_features(self, channel: str) -> None:
