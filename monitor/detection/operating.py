@@ -374,8 +374,9 @@ class OperatingState:
         A floating grid is anchored on the first one for now, and once more on the first
         median over most of that span: the line's level wanders by several per cent over a
         second, and bins centred on one early estimate could put a steady load on their
-        edge, where it flips between two bins, each learned piecemeal. The point keeps its
-        bin as the grid moves (less than half a bin), so nothing waits for the second."""
+        edge, where it flips between two bins, each learned piecemeal. A point keeps its bin
+        as the grid moves while the median lies within three quarters of a bin of the first
+        level (`Bins.key`), so nothing usually waits for the second anchor."""
         for t, v in zip(est.t.tolist(), est.level.tolist(), strict=True):
             if not math.isfinite(v):
                 continue

@@ -30,8 +30,8 @@ bands are 19 signals: about 1 MB/s of recording at the default 2000 points/s eac
 ``batch_seconds`` of stream time, and of ten windows a second of it for a slower channel (an
 order channel's TSA rows): each send costs the recorder a call per band. Sinks: an ``.rrd``
 file, a spawned viewer and/or a gRPC server that a viewer connects to, bound to 127.0.0.1
-unless ``bind`` says otherwise. The native
-viewer needs a desktop (on Linux ``DISPLAY`` or ``WAYLAND_DISPLAY``); without one ``spawn``
+unless ``bind`` says otherwise. The native viewer needs a desktop (on Linux ``DISPLAY`` or
+``WAYLAND_DISPLAY``); without one ``spawn``
 refuses to start, ``serve`` lets a viewer elsewhere connect (``rerun --connect
 rerun+http://127.0.0.1:<port>/proxy``, over an SSH tunnel from another host), and
 ``serve_web`` adds rerun's web viewer, served over HTTP on ``web_port``, so that a browser is
