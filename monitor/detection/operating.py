@@ -461,9 +461,7 @@ class OperatingState:
 
     def _add_point(self, t: float, rpm: float) -> OperatingPoint:
         speed = rpm if math.isfinite(rpm) else None
-        load = self._current_load(t)
-        if load is not None and self.bins.floating:
-            self.bins.anchor(load)
+        load = self._current_load(t)  # a floating grid is anchored as its levels come in
         running = not (self.speed_source != "none" and (
             speed is None or (self.bins.nominal_rpm and
                               speed < self.min_speed * self.bins.nominal_rpm)))
