@@ -143,11 +143,12 @@ def test_a_damaged_detector_state_is_moved_aside(tmp_path, caplog):
     assert any("damaged" in r.getMessage() for r in caplog.records)
 
 
-def gear_rig(state) -> RigMonitor:
-    """A vibration channel and its order channel: the TSA of the input shaft of a 30/47 pair."""
+def gear_rig(state, learn: float = 20.0) -> RigMonitor:
+    """A vibration channel and its order channel: the TSA of the input shaft of a 30/47 pair,
+    learning over ``learn`` s."""
     return RigMonitor(from_dict({
         "rig": {"name": "r", "state_dir": str(state), "gears": {"stages": [[30, 47]]}},
-        "thresholds": {"profile": "baseline", "baseline_seconds": 20.0},
+        "thresholds": {"profile": "baseline", "baseline_seconds": learn},
         "operating": {"speed": "mesh", "teeth": 30, "nominal_rpm": 1487.0,
                       "load_estimate": "none"},
         "sources": {"s": {"driver": "replay"}},
@@ -188,6 +189,20 @@ def test_an_order_channel_learns_its_indicators_and_finds_a_broken_tooth(tmp_pat
     order = again.orders["vs"]
     assert not order.learning and order.order.tracker.baseline is not None
     again.close()
+
+
+def test_an_order_channel_refuses_to_learn_over_too_few_tsas(tmp_path):
+    # a TSA of 20 revolutions at 1487 rpm is 0.807 s: one of them has no scatter to set
+    # limits from, and four that share no revolution take 3.23 s
+    m = gear_rig(tmp_path, learn=3.0)
+    with pytest.raises(ConfigError, match=r"4 TSAs .* 3\.23 s or more, got 3 s") as exc:
+        m.channel(ChannelSpec("vs", "vs", 20480.0, "m/s^2"))
+    assert exc.value.key == "thresholds.baseline_seconds"
+    m.close()
+    m = gear_rig(tmp_path, learn=3.3)
+    assert m.channel(ChannelSpec("vs", "vs", 20480.0, "m/s^2")).learning
+    assert m.orders["vs"].learning
+    m.close()
 
 
 def test_an_order_channel_needs_its_gear_train(tmp_path):

@@ -15,9 +15,10 @@ to noise with bursts of impacts half-way, so alarms are raised and cleared again
 - The order channel: the same rated load with the VS channel's TSA indicators on (``order =
   true``, one 30/30 pair at 1487 rpm, the angle from the mesh phase), its CPU share and
   latency each as a ratio to a run without it side by side, each daemon in a process of its
-  own, two such pairs (target ≤ 1.2); the VS recording carries that gear's mesh (three
-  harmonics, modulated at the shaft speed) under its noise, so the TSA tracks and averages
-  as on a rig.
+  own, two such pairs (target ≤ 1.2), measured once every channel is armed; they learn over
+  `ORDER_LEARN` (the order channel's fewest TSAs), on recordings of `PAIR_SECONDS` at least.
+  The VS recording carries that gear's mesh (three harmonics, modulated at the shaft speed)
+  under its noise, so the TSA tracks and averages as on a rig.
 - Memory: resident set growth of the daemon over one hour of stream time, its sources
   looping the recordings as fast as it takes them, after a warm-up (target < 5 MB;
   ``--quick``: five minutes); with Zenoh and CAN, then also with a rerun recording of
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import multiprocessing
 import statistics
 import tempfile
@@ -46,6 +48,7 @@ from monitor.dsp.pipeline import ChannelPipeline
 from monitor.events import FEATURES
 from monitor.net import free_port
 from monitor.outputs.zenoh import peer_config
+from monitor.runtime.channel import LEAST_TSAS
 from monitor.runtime.config import from_dict
 from monitor.runtime.daemon import Daemon
 
@@ -54,6 +57,11 @@ VS_FS, AE_FS = 25_600.0, 2e6
 BLOCK_SECONDS = 0.01
 WARM_UP = 1.5  # stream s before the CPU share is measured: kernels loaded, baseline learned
 TEETH, RPM = 30, 1487.0  # the VS recording's gear mesh: the paper rig's pair
+#: Learning time of the runs side by side, s: the order channel's fewest TSAs (20 revolutions
+#: each) that share no revolution, and a hop to spare.
+ORDER_LEARN = math.ceil(LEAST_TSAS * 20 * 60.0 / RPM * 10 + 1) / 10
+#: Stream time of the runs side by side at least, s: their healthy half holds the learning.
+PAIR_SECONDS = 14.0
 
 
 def _recording(folder: Path, name: str, kind: str, fs: float, seconds: float, seed: int) -> Path:
@@ -94,9 +102,9 @@ def _healthy_levels(path: Path, fs: float, levels: int) -> np.ndarray:
 
 
 def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None,
-            order: bool = False, tag: str = "run") -> dict:
-    """The daemon's configuration; ``tag`` names its state folder and recording, so that
-    runs side by side share neither."""
+            order: bool = False, tag: str = "run", learn: float = 1.0) -> dict:
+    """The daemon's configuration, learning over ``learn`` s; ``tag`` names its state
+    folder and recording, so that runs side by side share neither."""
     block = {"vs": int(VS_FS * BLOCK_SECONDS), "ae": int(AE_FS * BLOCK_SECONDS)}
     return {
         "rig": {"name": "bench", "state_dir": str(folder / f"state-{tag}"),
@@ -104,7 +112,7 @@ def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None,
         "thresholds": {
             "profile": str(folder / "profile.json"),
             "mode": "learned",
-            "baseline_seconds": 1.0,
+            "baseline_seconds": learn,
         },
         "sources": {
             n: {
@@ -157,12 +165,17 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
     # The order channel's cost: the runs without and with it side by side, each in a process
     # of its own, so that both meet the same state of the shared machine (run one after the
     # other, even as without, with, with, without, their ratio read 1.02–1.46× over runs
-    # of the same code, as other work on the machine came and went).
+    # of the same code, as other work on the machine came and went). They learn long enough
+    # for the order channel's baseline, on recordings whose healthy half outlasts it, and
+    # are measured once every channel is armed.
+    (folder / "pairs").mkdir()
+    vs, ae = (_recording(folder / "pairs", n, n, fs, max(seconds, PAIR_SECONDS), seed)
+              for n, fs, seed in (("vs", VS_FS, 1), ("ae", AE_FS, 2)))
     spawn = multiprocessing.get_context("spawn")
     pairs = []
     with ProcessPoolExecutor(2, mp_context=spawn, initializer=_quiet) as pool:
         for pair in range(2):  # two pairs: twice the one-second shares
-            runs = [pool.submit(_rated_run, folder, vs, ae, order, f"side{pair}")
+            runs = [pool.submit(_rated_run, folder, vs, ae, order, f"side{pair}", ORDER_LEARN)
                     for order in (False, True)]
             pairs.append([r.result() for r in runs])
     beside, order = (_joined(a, b) for a, b in zip(*pairs, strict=True))
@@ -182,10 +195,13 @@ def _quiet() -> None:
     logging.basicConfig(level=logging.ERROR)
 
 
-def _rated_run(folder: Path, vs: Path, ae: Path, order: bool, tag: str) -> _Run:
+def _rated_run(folder: Path, vs: Path, ae: Path, order: bool, tag: str,
+               learn: float = 1.0) -> _Run:
     port = free_port()
     daemon = Daemon(from_dict(_config(folder, vs, ae, port, speed=1.0, order=order,
-                                      tag=f"{tag}{'-order' * order}")))
+                                      tag=f"{tag}{'-order' * order}", learn=learn)))
+    monitors = daemon.rig.monitors
+    armed = [False]  # every channel's baseline learned, its order channel's too
     # channel -> (wall s, stream s) of its first block as the source delivered it: the
     # replay paces every later block from that moment
     first: dict[str, tuple[float, float]] = {}
@@ -204,7 +220,10 @@ def _rated_run(folder: Path, vs: Path, ae: Path, order: bool, tag: str) -> _Run:
 
     def timed(block, spec):
         result = handle(block, spec)
-        if block.t_end >= WARM_UP:  # compiled kernels loaded, baseline learned
+        if not armed[0] and block.t_end >= WARM_UP:  # compiled kernels loaded
+            armed[0] = (len(monitors) == 2 + order
+                        and not any(m.learning for m in list(monitors.values())))
+        if armed[0]:
             with marking:
                 now = time.perf_counter()
                 if not marks or now - marks[-1][1] >= 1.0:

@@ -23,7 +23,8 @@ pipeline's place) is a monitor of the same blocks whose "bands" are a shaft's TS
 the same operating bins, whatever the thresholds' mode (no model predicts the indicators),
 judges their values (the ``peak`` column), and once a bin is learned normalises NA4 and NB4
 by that baseline's variances (NA4*, NB4*). It learns over ``baseline_seconds`` as the bands
-do; fewer than 20 TSAs that share no revolution make wide limits (a warning says so).
+do; fewer than 20 TSAs that share no revolution make wide limits (a warning says so), and
+a learning time shorter than `LEAST_TSAS` of them is refused.
 
 Where the operating point is measured, a window waits until it is known a margin past the
 window's end (`OperatingState.margin`, half the settling time): the features change from the
@@ -61,6 +62,10 @@ log = logging.getLogger(__name__)
 #: A pause between two of a bin's learning windows longer than this (s) starts a new visit;
 #: a visit of fewer windows than this is not compared with the others (too few for a median).
 VISIT_GAP, VISIT_WINDOWS = 2.0, 10
+#: TSAs that share no revolution an order channel's learning time must hold: fewer cannot
+#: measure the indicators' scatter (one TSA has none), and limits set from it raise alarms
+#: on the next TSAs of a healthy gear.
+LEAST_TSAS = 4
 
 
 @dataclass

@@ -57,7 +57,7 @@ from monitor.events import FEATURES, Alarm, ChannelState, Level, OperatingPoint
 from monitor.kernels import announce_compile
 from monitor.outputs import Journal, Outputs
 
-from .channel import ChannelMonitor, ChannelResult
+from .channel import LEAST_TSAS, ChannelMonitor, ChannelResult
 from .config import ORDER_SUFFIX, Config
 from .handover import within
 from .speed_reference import NAME as SPEED_REFERENCE
@@ -468,6 +468,13 @@ class RigMonitor:
             nominal = self.operating.bins.nominal_rpm * train.ratio(g["shaft"])
         features = OrderFeatures(spec.fs, train, g["shaft"], nominal, average=g["average"],
                                  revolutions=g["revolutions"], harmonics=g["harmonics"])
+        least, learn = LEAST_TSAS * features.window, self.config.thresholds["baseline_seconds"]
+        if learn < least * (1 - 1e-9):
+            raise ConfigError(f"the TSA of channel {spec.name!r} ({g['average']} revolutions, "
+                              f"{features.window:.3g} s at {nominal:.0f} rpm) needs a learning "
+                              f"time of {LEAST_TSAS} TSAs that share no revolution to measure "
+                              f"its indicators' scatter: {least:.3g} s or more, got {learn:g} s",
+                              self.config.file, "thresholds.baseline_seconds")
         name = spec.name + ORDER_SUFFIX
         # its indicators are ratios, amplitudes and energies: no one unit of the signal's
         return ChannelMonitor(replace(spec, name=name, units=""),
