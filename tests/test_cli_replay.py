@@ -376,7 +376,12 @@ def test_gear_mistakes_name_the_option():
                                                                  "takes the speed from the "
                                                                  "recording"),
                           (["--gears", "30:30", "--rpm", "-5"], "key '--rpm': expected a "
-                                                               "speed in rpm > 0")):
+                                                               "speed in rpm > 0"),
+                          # one TSA of 20 turns at 1487 rpm is 0.81 s: 2 s hold two
+                          (["--gears", "30:47", "--rpm", "1487", "--baseline-seconds", "2"],
+                           "key '--baseline-seconds': the TSA of channel 'vs' (20 "
+                           "revolutions, 0.807 s at 1487 rpm) needs a learning time of 4 TSAs "
+                           "that share no revolution")):
         run = gearwatch("replay", wav, *args)
         assert run.returncode == 2 and message in run.stderr, (args, run.stderr)
 

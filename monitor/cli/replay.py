@@ -387,8 +387,12 @@ def _plain_config(args, state_dir: str, specs):
 
 
 def _channel_error(exc: ConfigError, args) -> ConfigError:
-    """An error about a channel's table of the configuration the replay made itself (no
-    --config), in the terms of the command line: the channel, and the profile to change."""
+    """A channel's error in the terms of the command line: the learning time's (an order
+    channel's TSAs), where ``--baseline-seconds`` gave it; one about a channel's table of
+    the configuration the replay made itself (no --config): the channel, and the profile
+    to change."""
+    if exc.key == "thresholds.baseline_seconds" and args.baseline_seconds is not None:
+        return ConfigError(exc.message, key="--baseline-seconds")
     if args.config or not (exc.key or "").startswith("channels.") or exc.file is not None:
         return exc
     name, _, key = exc.key.removeprefix("channels.").partition(".")
