@@ -49,7 +49,7 @@ from monitor.events import FEATURES
 from monitor.net import free_port
 from monitor.outputs.zenoh import peer_config
 from monitor.runtime.channel import LEAST_TSAS
-from monitor.runtime.config import from_dict
+from monitor.runtime.config import GEARS, from_dict
 from monitor.runtime.daemon import Daemon
 
 SUITE = "daemon"
@@ -57,9 +57,9 @@ VS_FS, AE_FS = 25_600.0, 2e6
 BLOCK_SECONDS = 0.01
 WARM_UP = 1.5  # stream s before the CPU share is measured: kernels loaded, baseline learned
 TEETH, RPM = 30, 1487.0  # the VS recording's gear mesh: the paper rig's pair
-#: Learning time of the runs side by side, s: the order channel's fewest TSAs (20 revolutions
-#: each) that share no revolution, and a hop to spare.
-ORDER_LEARN = math.ceil(LEAST_TSAS * 20 * 60.0 / RPM * 10 + 1) / 10
+#: Learning time of the runs side by side, s: the order channel's fewest TSAs (of the
+#: default `average` revolutions) that share no revolution, and a hop to spare.
+ORDER_LEARN = math.ceil(LEAST_TSAS * GEARS["average"].default * 60.0 / RPM * 10 + 1) / 10
 #: Stream time of the runs side by side at least, s: their healthy half holds the learning.
 PAIR_SECONDS = 14.0
 
