@@ -168,9 +168,10 @@ def _rated_load(folder: Path, seconds: float) -> list[Result]:
     # of the same code, as other work on the machine came and went). They learn long enough
     # for the order channel's baseline, on recordings whose healthy half outlasts it, and
     # are measured once every channel is armed.
-    (folder / "pairs").mkdir()
-    vs, ae = (_recording(folder / "pairs", n, n, fs, max(seconds, PAIR_SECONDS), seed)
-              for n, fs, seed in (("vs", VS_FS, 1), ("ae", AE_FS, 2)))
+    if seconds < PAIR_SECONDS:  # else the run alone's recordings are long enough
+        (folder / "pairs").mkdir()
+        vs, ae = (_recording(folder / "pairs", n, n, fs, PAIR_SECONDS, seed)
+                  for n, fs, seed in (("vs", VS_FS, 1), ("ae", AE_FS, 2)))
     spawn = multiprocessing.get_context("spawn")
     pairs = []
     with ProcessPoolExecutor(2, mp_context=spawn, initializer=_quiet) as pool:
