@@ -260,7 +260,7 @@ def test_the_found_gears_tsa_is_as_short_as_the_learned_span_needs():
 
     pinion = Mesh(32, 29.62, 947.8, 30.0, 8.0, 4.0)  # the SpectraQuest input: 118 turns in 4 s
     assert found_gears(pinion, 4.0) == {"stages": [[32, 32]], "nominal_rpm": 60 * 29.62,
-                                        "average": 4, "revolutions": 2, "harmonics": 1}
+                                        "average": 4, "revolutions": 2, "harmonics": 3}
     assert found_gears(pinion, 60.0)["average"] == 20  # the default TSA's, at most
     assert found_gears(pinion._replace(shaft_hz=9.18), 4.0) is None  # 37 turns: too few
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from gearsignal import GearboxParams, ToothFault, generate
 
-from monitor.dsp.indicators import OrderFeatures
+from monitor.dsp.indicators import MAX_SMEAR, OrderFeatures
 from monitor.dsp.order import GearTrain, OrderTracker
 
 TRAIN = GearTrain(((30, 47),))
@@ -15,13 +15,15 @@ def test_each_tsa_is_a_row_whose_indicators_stand_in_the_bands_place():
     p = GearboxParams()
     sig = generate(p, 6.0, seed=1)
     features = OrderFeatures(p.fs, TRAIN, 0, p.nominal_rpm, average=10, revolutions=5)
-    reference = OrderTracker(p.fs, TRAIN, 0, p.nominal_rpm, average=10, revolutions=5)
+    # the tracker's rows, NaN where the angle's wander smeared a TSA
+    reference = OrderTracker(p.fs, TRAIN, 0, p.nominal_rpm, average=10, revolutions=5,
+                             max_smear=MAX_SMEAR)
     batches = [features.push(sig.vs[i:i + 1000], i / p.fs) for i in range(0, sig.vs.size, 1000)]
     batches.append(features.flush())
     rows = reference.push(sig.vs, 0.0)
     rows = np.concatenate([rows.values, reference.flush().values])
     peak = np.concatenate([b.peak for b in batches])
-    np.testing.assert_allclose(peak, rows, rtol=1e-9)
+    np.testing.assert_allclose(peak, rows, rtol=1e-9)  # NaN where NaN
     assert [b.name for b in batches[0].bands] == list(reference.names)
     assert [str(b) for b in batches[0].bands[:2]] == ["fm0", "fm4"]
     # one number per TSA: no peak-to-peak or RMS of it is measured

@@ -8,6 +8,7 @@ from scipy import stats
 from scipy.io import wavfile
 
 from monitor.dsp.order import (
+    SMEAR_SPAN,
     GearTrain,
     MeshPhase,
     OrderTracker,
@@ -268,6 +269,47 @@ def test_the_tsa_equals_the_plain_mean_of_whole_revolutions():
     names = tracker.names
     assert row[names.index("fm4")] == pytest.approx(fm4(difference_signal(plain, [30])))
     assert row[names.index("mesh30_2x")] == pytest.approx(mesh_amplitudes(plain, [30])[0, 1])
+
+
+def test_a_tsa_the_angles_wander_smeared_measures_nothing():
+    fs = 12_800.0  # 25 Hz: 512 samples per revolution exactly
+    tacho = np.zeros(int(8 * fs))
+    for k in range(40, tacho.size - N, N):
+        tacho[k], tacho[k + 1: k + 100] = 2.5, 5.0
+    i = np.arange(tacho.size)
+
+    def vibration(slip):
+        """A mesh that slips ``slip`` of a tooth behind the tachometer around 4 s."""
+        behind = slip / 30 * np.exp(-0.5 * ((i - 4.0 * fs) / (0.3 * N)) ** 2)
+        phi = 2 * np.pi * ((i - 40) / N + behind)
+        return (np.sin(30 * phi) + 0.4 * np.sin(60 * phi + 1) + 0.2 * np.sin(90 * phi + 2)
+                + 0.05 * np.random.default_rng(3).standard_normal(i.size))
+
+    def rows(x, max_smear):
+        tracker = OrderTracker(fs, ONE_STAGE, 0, 1500.0, tacho_shaft=0, average=10,
+                               revolutions=5, baseline=(1.0, 1.0), max_smear=max_smear)
+        return tracker, tracker.push(x, 0.0, tacho=tacho)
+
+    x = vibration(0.25)
+    everything = rows(x, None)[1]
+    gated, kept = rows(x, 0.1)
+    # the coherence of the first mesh harmonic over each row's revolutions, computed here
+    spectra = np.fft.rfft(resample(x, tacho_angle(tacho, fs), N), axis=1)[:, 30]
+    coherence = np.array([abs(spectra[5 * k: 5 * k + 10].sum())
+                          / abs(spectra[5 * k: 5 * k + 10]).sum()
+                          for k in range(len(everything.t))])
+    # the third harmonic kept less than 90 % of what the median TSA before it keeps
+    typical = [np.median(coherence[max(0, k - SMEAR_SPAN): k]) if k >= SMEAR_SPAN // 4
+               else np.nan for k in range(coherence.size)]
+    smeared = (coherence / typical) ** 9 < 0.9
+    assert 1 <= gated.smeared == smeared.sum() < len(everything.t) // 4
+    assert np.all(np.abs(everything.t[smeared] - 4.0) < 10 / 25.0 + 0.1)  # the slip's TSAs
+    assert kept.t == pytest.approx(everything.t)  # a row every 5 revolutions still
+    assert np.isnan(kept.values[smeared]).all()  # which measured nothing where smeared
+    assert kept.values[~smeared] == pytest.approx(everything.values[~smeared])
+    assert rows(vibration(0.0), 0.1)[0].smeared == 0
+    with pytest.raises(ValueError, match="max_smear must be a share between 0 and 1"):
+        OrderTracker(fs, ONE_STAGE, 0, 1500.0, max_smear=1.0)
 
 
 def test_samples_per_revolution_are_a_power_of_two_holding_both_needs():

@@ -177,7 +177,7 @@ def test_an_order_channel_learns_its_indicators_and_finds_a_broken_tooth(tmp_pat
     m = gear_rig(tmp_path / "faulty")
     run_gear(m, faulty.vs, p.fs)
     raised = [a for a in m.journal.history("vs.tsa") if a.level == "alert"]
-    assert raised and raised[0].t > 35.0 and raised[0].band in ("fm4", "na4")
+    assert raised and raised[0].t > 35.0 and raised[0].band in ("fm0", "fm4", "na4")
     assert raised[0].reason.startswith(raised[0].band + " ")  # an indicator: no feature named
     saved = json.loads((tmp_path / "faulty" / "baseline-vs.tsa.json").read_text())
     assert saved["mode"] == "order" and saved["levels"] == 0

@@ -310,15 +310,14 @@ def found_gears(mesh, seconds: float) -> dict | None:
     learned over ``seconds``; None where that span holds too few revolutions.
 
     Its TSAs are as short as the span needs to hold `LEARNED_TSAS` of them that share no
-    revolution, from `FOUND_AVERAGE` revolutions; its indicators take the first mesh
-    harmonic only: a phase tracked from the mesh line itself smears the higher ones of a
-    short TSA now and then, which would be taken for a change.
+    revolution, from `FOUND_AVERAGE` revolutions, and three mesh harmonics (a TSA that a phase
+    tracked from the mesh line smeared is not judged: `monitor.dsp.indicators.MAX_SMEAR`).
     """
     average = min(FOUND_AVERAGE[1], int(seconds * mesh.shaft_hz / LEARNED_TSAS) // 2 * 2)
     if average < FOUND_AVERAGE[0]:
         return None
     return {"stages": [[mesh.teeth, mesh.teeth]], "nominal_rpm": 60.0 * mesh.shaft_hz,
-            "average": average, "revolutions": average // 2, "harmonics": 1}
+            "average": average, "revolutions": average // 2, "harmonics": 3}
 
 
 def found_operating(rpm: float | None, channel: str, operating: dict) -> dict:

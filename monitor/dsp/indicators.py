@@ -27,6 +27,9 @@ from .order import GearTrain, OrderTracker
 #: mesh harmonics and sidebands not named follow it as amplitudes.
 _LOAD_POWERS = {"fm0": 0.0, "fm4": 0.0, "er": 0.0, "na4": 4.0, "nb4": 4.0,
                 "residual_var": 2.0, "envelope_var": 2.0}
+#: Largest share of its highest mesh harmonic a channel's TSA may have lost to the angle's
+#: wander (`OrderTracker`'s ``max_smear``): a TSA smeared further measures nothing (NaN).
+MAX_SMEAR = 0.1
 
 
 class OrderFeatures:
@@ -42,7 +45,8 @@ class OrderFeatures:
     nominal_rpm : float
         Nominal speed of that shaft, rpm.
     **tracker
-        More options of `OrderTracker` (``average``, ``revolutions``, ``harmonics`` …).
+        More options of `OrderTracker` (``average``, ``revolutions``, ``harmonics`` …);
+        ``max_smear`` is `MAX_SMEAR` unless given.
 
     Attributes
     ----------
@@ -64,7 +68,8 @@ class OrderFeatures:
 
     def __init__(self, fs: float, gears: GearTrain, shaft: int, nominal_rpm: float,
                  **tracker):
-        self.tracker = OrderTracker(fs, gears, shaft, nominal_rpm, **tracker)
+        self.tracker = OrderTracker(fs, gears, shaft, nominal_rpm,
+                                    **{"max_smear": MAX_SMEAR, **tracker})
         self.fs = float(fs)
         self.bands = indicator_bands(self.tracker.names)
         shaft_hz = nominal_rpm / 60.0

@@ -62,6 +62,7 @@ Examples
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -81,6 +82,9 @@ _KNOT = 8
 #: estimate, the demodulation, the resampling) is paid once per this much of any block size,
 #: and a TSA row (ten revolutions, 0.4 s at 1500 rpm) waits no more than it for its samples.
 CHUNK_SECONDS = 0.25
+#: TSAs whose median coherence is the typical one a TSA's smear is judged against
+#: (`OrderTracker`'s ``max_smear``); a quarter of them must be in before any is.
+SMEAR_SPAN = 64
 
 
 # ---------------------------------------------------------------------------------------
@@ -817,6 +821,10 @@ class OrderTracker:
         Mesh tracking's search range, fractions of the nominal speed.
     min_swing : float
         Least peak-to-peak of a tachometer pulse, its units.
+    max_smear : float, optional
+        Largest share of its highest mesh harmonic a TSA may have lost to the angle's
+        wander beyond the run's typical TSA (Notes); a TSA that lost more gives a row of
+        NaN (`smeared` counts them). None: every TSA gives its indicators.
 
     Attributes
     ----------
@@ -830,6 +838,8 @@ class OrderTracker:
         The mesh harmonics and NB4's half band used.
     chunk : int
         Samples queued before a push takes them in.
+    smeared : int
+        TSAs whose row is NaN for the angle's wander (``max_smear``), since the start.
 
     Notes
     -----
@@ -840,6 +850,18 @@ class OrderTracker:
     average too: the angle may have slipped there. A tachometer silent for 2 s (or four
     nominal periods of a slow shaft), or a mesh line `MeshSpeed` does not find, starts the
     angle and the average afresh once the pulses or the line are back.
+
+    The angle's wander over a TSA's revolutions shows in the first mesh harmonic: its
+    coherence ``c = |Σ X_r| / Σ |X_r|`` over the revolutions' complex amplitudes ``X_r`` is
+    1 where the angle holds, and about ``exp(−σ²/2)`` under a wander of spread ``σ``
+    radians at that order, which leaves mesh harmonic ``h`` with ``c ** h²`` of its
+    amplitude in the average. How far an angle wanders is the rig's own (a mesh phase
+    carries the other gear's eccentricity; a real mesh varies from one revolution to the
+    next), so each TSA is compared with the median coherence of the run's last
+    `SMEAR_SPAN` TSAs: one whose highest harmonic kept less than ``1 − max_smear`` of what
+    theirs keeps shows that its angle slipped for a moment, not the gear (the slip lowers
+    that harmonic, lifts FM4 and lowers the residual together): its row is NaN, measured
+    nothing, which a detector does not judge and a baseline leaves out.
     """
 
     def __init__(self, fs: float, gears: GearTrain, shaft: int, nominal_rpm: float, *,
@@ -848,7 +870,8 @@ class OrderTracker:
                  harmonics: int = 3, shaft_orders: int = 3, sidebands: int = 3,
                  envelope_orders: int | None = None, samples_per_rev: int | None = None,
                  baseline: tuple[float, float] | None = None,
-                 search: tuple[float, float] = (0.6, 1.15), min_swing: float = 0.5):
+                 search: tuple[float, float] = (0.6, 1.15), min_swing: float = 0.5,
+                 max_smear: float | None = None):
         if not (math.isfinite(fs) and fs > 0):
             raise ValueError(f"fs must be a positive number, got {fs!r}")
         if not isinstance(gears, GearTrain):
@@ -892,6 +915,17 @@ class OrderTracker:
                              f"(twice the highest order used, {top_order}), got "
                              f"{samples_per_rev!r}")
         self.samples_per_rev = int(samples_per_rev)
+        if max_smear is not None and not (isinstance(max_smear, (int, float))
+                                          and 0.0 < max_smear < 1.0):
+            raise ValueError(f"max_smear must be a share between 0 and 1, got {max_smear!r}")
+        # the first mesh harmonic's share of the typical coherence that leaves the highest
+        # harmonic 1 − max_smear of the typical TSA's
+        self._least_coherence = (None if max_smear is None
+                                 else (1.0 - max_smear) ** (1.0 / self.harmonics ** 2))
+        self._probe = np.exp(-2j * np.pi * z0 * np.arange(self.samples_per_rev)
+                             / self.samples_per_rev)
+        self._coherences: deque[float] = deque(maxlen=SMEAR_SPAN)
+        self.smeared = 0
         self.baseline = None
         if baseline is not None:
             self.set_baseline(*baseline)
@@ -961,6 +995,8 @@ class OrderTracker:
     def reset(self) -> None:
         """Forget everything but the settings and the baseline: a new run."""
         self._var_sum, self._var_n = np.zeros(2), 0
+        self._coherences.clear()
+        self.smeared = 0
         self.reset_segment()
 
     def reset_segment(self, t0: float | None = None) -> None:
@@ -1193,7 +1229,20 @@ class OrderTracker:
         if self._count < self.average or self._since < self.revolutions:
             return None
         self._since = 0
+        if self._least_coherence is not None and self._smeared():
+            self.smeared += 1
+            return np.full(len(self.names), np.nan)
         return self.indicators(tsa(self._ring))
+
+    def _smeared(self) -> bool:
+        """The TSA in the ring lost more of its highest harmonic to the angle's wander than
+        ``max_smear`` beyond the run's typical TSA (class Notes)."""
+        x = self._ring @ self._probe
+        coherence = abs(x.sum()) / max(np.abs(x).sum(), 1e-300)
+        known = self._coherences
+        typical = float(np.median(known)) if len(known) >= SMEAR_SPAN // 4 else None
+        self._coherences.append(coherence)
+        return typical is not None and coherence < self._least_coherence * typical
 
     def indicators(self, tsa_signal: np.ndarray) -> np.ndarray:
         """The row of indicators (`names` order) of one TSA of this shaft; counts it into the
