@@ -408,9 +408,10 @@ def test_a_channel_whose_source_opens_late_leaves_the_others_latches_alone(tmp_p
 # -- falling behind real time ---------------------------------------------------------------
 
 def slow_recording(path: Path, fs: float = 200_000.0) -> Path:
-    """1 s of noise, a pause of 11 s, then 0.01 s more, as CSV with a time column."""
+    """0.5 s of noise, a pause of 19.5 s, then 0.01 s more, as CSV with a time column."""
     rng = np.random.default_rng(1)
-    t = np.concatenate([np.arange(round(fs)), round(12 * fs) + np.arange(round(0.01 * fs))]) / fs
+    t = np.concatenate([np.arange(round(0.5 * fs)),
+                        round(20 * fs) + np.arange(round(0.01 * fs))]) / fs
     with open(path, "w") as f:
         f.write(f"# fs = {fs:g}\nt,vs\n")
         np.savetxt(f, np.column_stack([t, rng.standard_normal(t.size)]), fmt="%.6f,%.5f")
@@ -418,8 +419,9 @@ def slow_recording(path: Path, fs: float = 200_000.0) -> Path:
 
 
 def test_a_channel_slower_than_real_time_is_overloaded_until_it_catches_up(tmp_path, caplog):
-    """Judging 100 000 windows a second costs the worker some 2.5 s here: a real-time replay
-    falls behind (1.4 s at most here), and catches up in the pause of the recording."""
+    """Judging 100 000 windows a second takes the worker ten times real time or more here:
+    a real-time replay of 0.5 s of them falls 5–8 s behind, and catches up in the pause of
+    the recording."""
     bus = f"gw-lag-{os.getpid()}"
     daemon = Daemon(from_dict({
         "rig": {"name": "lag", "state_dir": str(tmp_path / "state")},
