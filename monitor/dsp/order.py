@@ -1237,7 +1237,9 @@ class OrderTracker:
     def _smeared(self) -> bool:
         """The TSA in the ring lost more of its highest harmonic to the angle's wander than
         ``max_smear`` beyond the run's typical TSA (class Notes)."""
-        x = self._ring @ self._probe
+        # einsum, not matmul: BLAS's worker threads spin on after each call, which cost
+        # the daemon a third of a core for one product per TSA
+        x = np.einsum("rk,k->r", self._ring, self._probe)
         coherence = abs(x.sum()) / max(np.abs(x).sum(), 1e-300)
         known = self._coherences
         typical = float(np.median(known)) if len(known) >= SMEAR_SPAN // 4 else None
