@@ -2,6 +2,7 @@
 `RigMonitor` keeps beside the journal, and the order channel it runs beside a channel."""
 
 import json
+import logging
 import subprocess
 
 import numpy as np
@@ -189,6 +190,22 @@ def test_an_order_channel_learns_its_indicators_and_finds_a_broken_tooth(tmp_pat
     order = again.orders["vs"]
     assert not order.learning and order.order.tracker.baseline is not None
     again.close()
+
+
+def test_an_order_channel_says_how_many_tsas_its_angle_smeared(tmp_path, caplog):
+    from gearsignal import GearboxParams, generate
+
+    p = GearboxParams()  # its mesh phase carries the 47-tooth gear's eccentricity
+    m = gear_rig(tmp_path, learn=10.0)
+    with caplog.at_level(logging.WARNING, logger="monitor.runtime.channel"):
+        run_gear(m, generate(p, 30.0, seed=4).vs, p.fs)
+    tracker = m.orders["vs"].order.tracker
+    assert tracker.smeared > 0.25 * tracker.tsas > 10
+    said = [r.getMessage() for r in caplog.records if "measured nothing" in r.getMessage()]
+    share = 100 * tracker.smeared / tracker.tsas
+    assert said == [f"vs.tsa: {tracker.smeared} of its {tracker.tsas} TSAs ({share:.0f} %) "
+                    "measured nothing: the shaft angle wandered over their revolutions (a "
+                    "tachometer channel gives a steadier angle than a mesh phase)"]
 
 
 def test_an_order_channel_refuses_to_learn_over_too_few_tsas(tmp_path):

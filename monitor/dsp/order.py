@@ -838,8 +838,9 @@ class OrderTracker:
         The mesh harmonics and NB4's half band used.
     chunk : int
         Samples queued before a push takes them in.
-    smeared : int
-        TSAs whose row is NaN for the angle's wander (``max_smear``), since the start.
+    tsas, smeared : int
+        TSAs whose row came, and of them those whose row is NaN for the angle's wander
+        (``max_smear``), since the start.
 
     Notes
     -----
@@ -925,7 +926,7 @@ class OrderTracker:
         self._probe = np.exp(-2j * np.pi * z0 * np.arange(self.samples_per_rev)
                              / self.samples_per_rev)
         self._coherences: deque[float] = deque(maxlen=SMEAR_SPAN)
-        self.smeared = 0
+        self.tsas = self.smeared = 0
         self.baseline = None
         if baseline is not None:
             self.set_baseline(*baseline)
@@ -996,7 +997,7 @@ class OrderTracker:
         """Forget everything but the settings and the baseline: a new run."""
         self._var_sum, self._var_n = np.zeros(2), 0
         self._coherences.clear()
-        self.smeared = 0
+        self.tsas = self.smeared = 0
         self.reset_segment()
 
     def reset_segment(self, t0: float | None = None) -> None:
@@ -1229,6 +1230,7 @@ class OrderTracker:
         if self._count < self.average or self._since < self.revolutions:
             return None
         self._since = 0
+        self.tsas += 1
         if self._least_coherence is not None and self._smeared():
             self.smeared += 1
             return np.full(len(self.names), np.nan)

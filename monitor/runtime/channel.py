@@ -66,6 +66,9 @@ VISIT_GAP, VISIT_WINDOWS = 2.0, 10
 #: measure the indicators' scatter (one TSA has none), and limits set from it raise alarms
 #: on the next TSAs of a healthy gear.
 LEAST_TSAS = 4
+#: The share of an order channel's TSAs its angle smeared (`OrderTracker.smeared`) beyond
+#: which the monitor says so as it closes (`ChannelMonitor.report_smear`).
+SMEARED_NOTICE = 0.25
 
 
 @dataclass
@@ -530,6 +533,16 @@ class ChannelMonitor:
         """Judge every waiting batch with what is known of the operating point (the stream
         ended)."""
         return self._judge(np.inf)
+
+    def report_smear(self) -> None:
+        """An order channel whose angle smeared many of its TSAs says so (the monitor
+        closes)."""
+        tracker = None if self.order is None else self.order.tracker
+        if tracker is not None and tracker.smeared > SMEARED_NOTICE * tracker.tsas:
+            log.warning("%s: %d of its %d TSAs (%.0f %%) measured nothing: the shaft angle "
+                        "wandered over their revolutions (a tachometer channel gives a "
+                        "steadier angle than a mesh phase)", self.name, tracker.smeared,
+                        tracker.tsas, 100.0 * tracker.smeared / tracker.tsas)
 
 
 def _last_end(batch: FeatureBatch, t0: float) -> float:

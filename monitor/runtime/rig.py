@@ -757,10 +757,13 @@ class RigMonitor:
             return alarms
 
     def close(self) -> None:
-        """Judge what is held back, publish the last state, make a last delivery attempt,
-        flush and close every output and the journal."""
+        """Judge what is held back, say which order channels' angle smeared many TSAs,
+        publish the last state, make a last delivery attempt, flush and close every output
+        and the journal."""
         with self.lock:
             self.flush()
+            for order in self.orders.values():
+                order.report_smear()
             self.publish_state()
             self.save_state()
             self.outputs.close()
