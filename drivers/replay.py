@@ -1,6 +1,7 @@
 """Recorded files as a stream of Blocks (registry kind ``replay``).
 
-Formats, by suffix: ``.wav`` (PCM 16/24/32, float), ``.csv``, ``.npy``/``.npz``, ``.tdms``,
+Formats, by suffix: ``.wav`` (PCM 16/24/32, float), text (``.csv``, ``.txt``, ``.tsv``,
+``.dat``; also gzipped, ``.csv.gz``), ``.npy``/``.npz``, ``.tdms``,
 ``.uff``/``.unv`` (type 58) and AEwin ``.dta`` (each waveform a segment); see
 `drivers.formats`. Files are read a second of stream at a time (`READ_SECONDS`), so one
 larger than memory replays in bounded memory; the blocks of a read are views of one array.

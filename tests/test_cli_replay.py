@@ -61,6 +61,39 @@ def test_a_csv_without_rate_takes_fs_from_the_command_line(tmp_path):
     assert '"operating": "1487 rpm, mesh level ' in ok.stdout  # speed and load from the mesh
 
 
+def test_the_spectraquest_pair_replays_alike_as_text_gzipped_csv_and_wav(tmp_path,
+                                                                          shared_data):
+    # the data set ships as text (OpenEI: columns of numbers split by blanks, no header and
+    # no rate; a copy on GitHub: gzipped CSV with a header): the same samples, the same run
+    folder = shared_data / "spectraquest-gfd"
+    if not (folder / "gfd_broken_30hz_load90_a1.wav").exists():
+        pytest.skip(f"{folder} is not here")
+    runs = {}
+    for form in ("wav", "txt", "csv.gz"):
+        files = []
+        for state in ("healthy", "broken"):
+            wav = folder / f"gfd_{state}_30hz_load90_a1.wav"
+            if form == "wav":
+                files.append(str(wav))
+                continue
+            x = scipy.io.wavfile.read(wav)[1].astype(np.float64)  # exact in 17 digits
+            path = tmp_path / f"{state[0]}30hz90.{form}"
+            if form == "txt":
+                np.savetxt(path, x[:, None], fmt="%.17g")
+            else:
+                np.savetxt(path, x[:, None], fmt="%.17g", header="a1", comments="")
+            files.append(str(path))
+        rate = [] if form == "wav" else ["--fs", "12800"]
+        run = gearwatch("replay", *files, *rate, "--channel", "a1:vs", "--profile", "baseline",
+                        "--baseline-seconds", "4", "--json", "-")
+        assert run.returncode == 0, run.stderr
+        runs[form] = [(r["alarms"], r["false_alarms"], r["sensors"]) for r in
+                      json.loads(run.stdout)["recordings"]]
+    healthy, broken = runs["wav"]
+    assert healthy[0] == 0 and broken[0] > 0  # the break raises alarms, the healthy half none
+    assert runs["txt"] == runs["csv.gz"] == runs["wav"]
+
+
 def test_channel_mistakes_are_one_line(tmp_path):
     csv = tmp_path / "run3.csv"
     csv.write_text("# fs = 1000\na\n" + "0.5\n" * 2000)

@@ -1,13 +1,14 @@
-"""CSV reader: files written with the csv module."""
+"""Text reader: files written with the csv module, numpy.savetxt and gzip."""
 
 from __future__ import annotations
 
 import csv
+import gzip
 
 import numpy as np
 import pytest
 
-from drivers.base import SourceFormatError
+from drivers.base import SourceConfigError, SourceFormatError
 from drivers.formats import open_reader
 
 
@@ -100,3 +101,54 @@ def test_a_time_that_is_not_finite_names_its_line(tmp_path):
     path.write_text("t,vs\n" + "".join(f"{k / 10},1\n" for k in range(10)) + "inf,1\n")
     with open_reader(path) as r, pytest.raises(SourceFormatError, match="line 12: time inf"):
         list(r.chunks(100))
+
+
+@pytest.mark.parametrize("name, write", [
+    ("h30hz90.txt", lambda p, x: np.savetxt(p, x, fmt="%.9g")),  # blanks, no header
+    ("run.tsv", lambda p, x: np.savetxt(p, x, fmt="%.9g", delimiter="\t", header="a\tb\tc",
+                                        comments="")),
+    ("run.csv", lambda p, x: np.savetxt(p, x, fmt="%.9g", delimiter=";", comments="",
+                                        header="# fs = 12800\na;b;c")),
+])
+def test_columns_split_by_blanks_tabs_or_semicolons(tmp_path, name, write):
+    x = np.random.default_rng(0).standard_normal((300, 3)).astype(np.float32)
+    path = tmp_path / name
+    write(path, x)
+    with open_reader(path, fs=12800.0) as r:
+        assert len(r.columns) == 3 and r.columns[0].fs == 12800.0
+        chunks = list(r.chunks(128))
+    got = np.stack([np.concatenate([c.values for c in chunks if c.column == k])
+                    for k in range(3)], axis=1)
+    np.testing.assert_array_equal(got.astype(np.float32), x)  # 9 digits hold a float32
+
+
+def test_a_gzipped_text_recording_reads_as_the_plain_one(tmp_path):
+    plain, packed = tmp_path / "b30hz90.csv", tmp_path / "b30hz90.csv.gz"
+    write_csv(plain, [[k, k * 0.5] for k in range(5000)], ["a1", "a2"], ["fs = 12800"])
+    packed.write_bytes(gzip.compress(plain.read_bytes()))
+    with open_reader(plain) as a, open_reader(packed) as b:
+        assert a.columns == b.columns
+        for ca, cb in zip(a.chunks(1000), b.chunks(1000), strict=True):
+            assert (ca.column, ca.t0) == (cb.column, cb.t0)
+            np.testing.assert_array_equal(ca.values, cb.values)
+
+
+def test_a_damaged_gzip_file_names_the_file_and_line(tmp_path):
+    rows = "".join(f"{k},{k}\n" for k in range(200_000))
+    cut = tmp_path / "cut.csv.gz"
+    cut.write_bytes(gzip.compress(("# fs = 100\n" + rows).encode())[:20_000])
+    with open_reader(cut) as r, pytest.raises(SourceFormatError) as err:
+        list(r.chunks(1000))
+    assert str(err.value).startswith(f"{cut}, line ") and "damaged gzip file" in str(err.value)
+    fake = tmp_path / "fake.txt.gz"
+    fake.write_text("1 2\n3 4\n")
+    with pytest.raises(SourceFormatError, match=r"fake.txt.gz, line 1: damaged gzip file"):
+        open_reader(fake, fs=10.0)
+
+
+def test_only_a_text_recording_is_read_through_gzip(tmp_path):
+    path = tmp_path / "run.wav.gz"
+    path.write_bytes(gzip.compress(b"RIFF"))
+    with pytest.raises(SourceConfigError, match=r"read as a text recording \(.csv.gz, "
+                                                r".dat.gz, .tsv.gz, .txt.gz\), not as .wav"):
+        open_reader(path)

@@ -37,6 +37,9 @@ MAX_TIME = 1e10
 SUFFIXES: dict[str, str] = {
     ".wav": "wav",
     ".csv": "csv",
+    ".txt": "csv",
+    ".tsv": "csv",
+    ".dat": "csv",
     ".npy": "npz",
     ".npz": "npz",
     ".tdms": "tdms",
@@ -182,10 +185,18 @@ def open_reader(path: str | Path, fs: float | None = None, **options) -> Reader:
         Format-specific options (e.g. ``time_column`` for CSV).
     """
     path = Path(path)
-    module = SUFFIXES.get(path.suffix.lower())
-    if module is None:
-        raise SourceConfigError(f"unknown recording format {path.suffix!r}; known: "
-                                f"{', '.join(sorted(SUFFIXES))}", str(path))
+    suffix = path.suffix.lower()
+    packed = suffix == ".gz"
+    if packed:  # a text recording read through gzip (`drivers.formats.csv`)
+        suffix = Path(path.stem).suffix.lower()
+    module = SUFFIXES.get(suffix)
+    if module is None or (packed and module != "csv"):
+        text = sorted(s for s, m in SUFFIXES.items() if m == "csv")
+        raise SourceConfigError(
+            f"a gzip file is read as a text recording ({', '.join(t + '.gz' for t in text)}), "
+            f"not as {suffix or 'a file with no suffix'}" if packed else
+            f"unknown recording format {suffix!r}; known: {', '.join(sorted(SUFFIXES))} "
+            "(text ones also gzipped, as .csv.gz)", str(path))
     try:
         mode = path.stat().st_mode
     except FileNotFoundError:

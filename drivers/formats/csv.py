@@ -1,4 +1,4 @@
-"""CSV recordings: one column per channel, optional header row and time column.
+"""Text recordings (CSV and its kin): one column per channel, optional header row and time column.
 
 ::
 
@@ -6,6 +6,11 @@
     t,vs,ae
     0.0000,0.013,-0.002
     0.0001,0.011,0.004
+
+The columns are separated by commas, semicolons or tabs (the first of these the first row
+holds), else by runs of blanks, as ``numpy.savetxt`` writes them and as public data sets
+ship (the SpectraQuest gearbox set's ``.txt`` files: four columns of numbers). A name ending
+in ``.gz`` (``run.csv.gz``) is read through gzip as it is, never unpacked to disk.
 
 Lines starting with ``#`` are comments; a comment ``fs = <Hz>`` (or ``sample_rate``) gives
 the sampling rate. A first row that is not numeric names the columns (else ``ch0``, ``ch1``
@@ -16,8 +21,10 @@ segment; without another source of fs the rate is taken from its first steps.
 
 from __future__ import annotations
 
+import gzip
 import itertools
 import re
+import zlib
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TextIO
@@ -32,13 +39,26 @@ TIME_NAMES = ("t", "time", "time_s")
 
 #: Longest line read, characters: a row of `MAX_CHANNELS` numbers fits many times over.
 MAX_LINE = 1 << 20
+#: Column separators, tried in this order on the first row; none there: runs of blanks.
+DELIMITERS = (",", ";", "\t")
 _FS_COMMENT = re.compile(r"#\s*(fs|sample_rate|sampling_rate)\s*[=:]\s*(\S+)", re.IGNORECASE)
 
 
+def _open(path: Path) -> TextIO:
+    """``path`` as text, through gzip where its name ends in ``.gz``."""
+    if path.suffix.lower() == ".gz":
+        return gzip.open(path, "rt", encoding="utf-8", errors="replace")
+    return open(path, encoding="utf-8", errors="replace")
+
+
 def _lines(fh: TextIO, where: str, first: int = 1) -> Iterator[str]:
-    """The lines of ``fh``, numbered from ``first``; a line over `MAX_LINE` is an error."""
+    """The lines of ``fh``, numbered from ``first``; a line over `MAX_LINE` is an error, and
+    so is a damaged compressed file."""
     for n in itertools.count(first):
-        line = fh.readline(MAX_LINE + 1)
+        try:
+            line = fh.readline(MAX_LINE + 1)
+        except (gzip.BadGzipFile, EOFError, zlib.error) as exc:
+            raise SourceFormatError(f"damaged gzip file ({exc})", f"{where}, line {n}") from None
         if not line:
             return
         if len(line) > MAX_LINE:
@@ -56,25 +76,26 @@ def _is_number(cell: str) -> bool:
 
 
 class CsvReader(Reader):
-    """A CSV file read in blocks of rows.
+    """A text recording read in blocks of rows.
 
     Parameters
     ----------
     path : str or Path
     fs : float, optional
         Sampling rate, Hz, when neither a comment nor a time column gives it.
-    delimiter : str
+    delimiter : str, optional
+        Column separator (default: the first of `DELIMITERS` the first row holds, else runs
+        of blanks).
     time_column : str, optional
         Header name of the time column (default: ``t``, ``time`` or ``time_s`` if present).
     """
 
-    def __init__(self, path: str | Path, fs: float | None = None, delimiter: str = ",",
-                 time_column: str | None = None):
+    def __init__(self, path: str | Path, fs: float | None = None,
+                 delimiter: str | None = None, time_column: str | None = None):
         super().__init__(path)
-        self.delimiter = delimiter
         where = str(self.path)
         file_fs, names, self._skip = None, None, 0
-        with open(self.path, encoding="utf-8", errors="replace") as fh:
+        with _open(self.path) as fh:
             lines = _lines(fh, where)
             for line in lines:
                 text = line.strip()
@@ -90,6 +111,9 @@ class CsvReader(Reader):
                                                 f"{where}, line {self._skip}") from None
             else:
                 raise SourceFormatError("no data rows", f"{where}, line {self._skip + 1}")
+            if delimiter is None:
+                delimiter = next((d for d in DELIMITERS if d in text), None)
+            self.delimiter = delimiter
             cells = [c.strip() for c in text.split(delimiter)]
             check_channels(len(cells), f"{where}, line {self._skip + 1}")
             if all(_is_number(c) for c in cells):
@@ -142,7 +166,7 @@ class CsvReader(Reader):
         fs = self.columns[0].fs
         cols = [k for k in range(self._ncols) if k != self._tcol]
         done, t_next, line_no = 0, None, self._skip + 1
-        with open(self.path, encoding="utf-8", errors="replace") as fh:
+        with _open(self.path) as fh:
             lines = itertools.islice(_lines(fh, str(self.path)), self._skip, None)
             while rows := list(itertools.islice(lines, block_size)):
                 values = self._parse(rows, line_no)

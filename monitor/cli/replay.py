@@ -16,7 +16,8 @@ from monitor.errors import ConfigError
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "replay", help="run the monitor over recordings as fast as possible and score it",
-        description="Replay recordings (WAV, CSV, NPY/NPZ, TDMS, UFF, AEwin DTA, or a manifest) "
+        description="Replay recordings (WAV, CSV or other text, gzipped or not, NPY/NPZ, TDMS, "
+                    "UFF, AEwin DTA, or a manifest) "
                     "through the same pipeline as 'gearwatch run'. With labels in a sidecar or "
                     "manifest it reports detection rate, false alarms per hour and detection "
                     "delay.")
@@ -26,7 +27,7 @@ def add_parser(sub) -> None:
                         "name (vs, ae for the built-in profile), kind (vs, ae, tacho, load) and "
                         "units; repeat for each channel, in order")
     p.add_argument("--fs", type=float, metavar="HZ",
-                   help="sampling rate of a file that records none (CSV, NPY)")
+                   help="sampling rate of a file that records none (text, NPY)")
     p.add_argument("--config", metavar="FILE",
                    help="rig configuration: channels, thresholds, detector, outputs")
     p.add_argument("--profile", metavar="FILE",
