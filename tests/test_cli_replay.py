@@ -190,6 +190,9 @@ def test_a_profile_that_does_not_fit_the_recording_is_named_with_what_to_give(tm
         "of the sampling rate 1000 Hz; the built-in profile does not fit this recording: give "
         "--profile baseline (no model) or a profile made for it ('gearwatch model thresholds "
         "--channel NAME:FS:LEVELS')\n")
+    named = gearwatch("replay", str(csv), "--channel", "vs", "--profile", "builtin",
+                      "--baseline-seconds", "1")  # the default, by its name
+    assert (named.returncode, named.stderr) == (proc.returncode, proc.stderr)
     flat = gearwatch("replay", str(csv), "--channel", "vs", "--profile", "baseline",
                      "--baseline-seconds", "1")
     assert flat.returncode == 0, flat.stderr

@@ -31,9 +31,9 @@ def add_parser(sub) -> None:
     p.add_argument("--config", metavar="FILE",
                    help="rig configuration: channels, thresholds, detector, outputs")
     p.add_argument("--profile", metavar="FILE",
-                   help="thresholds profile JSON, or 'baseline' for no model: every band of "
-                        "every channel from the learned baseline (default: the config's, else "
-                        "the built-in)")
+                   help="thresholds profile JSON, 'builtin' (the paper rig's model), or "
+                        "'baseline' for no model: every band of every channel from the learned "
+                        "baseline (default: the config's, else the built-in)")
     p.add_argument("--baseline-seconds", type=float, metavar="S",
                    help="learn each operating bin's healthy baseline over its first S s of "
                         "steady stream, within one recording (default without --config: the "
@@ -362,7 +362,7 @@ def _plain_config(args, state_dir: str, specs):
         cfg = load_config(args.config)
         thresholds = dict(cfg.thresholds)
         if args.profile:
-            thresholds["profile"] = (args.profile if args.profile == "baseline"
+            thresholds["profile"] = (args.profile if args.profile in ("baseline", "builtin")
                                      else str(Path(args.profile).resolve()))
         if args.baseline_seconds is not None:
             thresholds.update(mode="learned", baseline_seconds=args.baseline_seconds,
@@ -375,7 +375,7 @@ def _plain_config(args, state_dir: str, specs):
                          cfg.file)
     if args.profile == "baseline":
         name, profile = "baseline", None
-    elif args.profile:
+    elif args.profile not in (None, "builtin"):
         name, profile = str(Path(args.profile).resolve()), load_profile(args.profile)
     else:
         name, profile = "builtin", builtin_profile()
@@ -399,8 +399,8 @@ def _channel_error(exc: ConfigError, args) -> ConfigError:
     # the recording's rate came from --fs: the mismatch is that option's
     rate = f" at --fs {args.fs:g}" if key == "fs" and args.fs is not None else ""
     fix = ("" if args.profile == "baseline" else
-           f"; the {'built-in' if not args.profile else repr(args.profile)} profile does not "
-           "fit this recording: give --profile baseline (no model) or a profile made for it "
+           f"; the {'built-in' if args.profile in (None, 'builtin') else repr(args.profile)} "
+           "profile does not fit this recording: give --profile baseline (no model) or a profile made for it "
            "('gearwatch model thresholds --channel NAME:FS:LEVELS')")
     return ConfigError(f"channel {name!r}{rate}: {exc.message}{fix}", args.files[0])
 
