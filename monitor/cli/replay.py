@@ -400,8 +400,8 @@ def _channel_error(exc: ConfigError, args) -> ConfigError:
     rate = f" at --fs {args.fs:g}" if key == "fs" and args.fs is not None else ""
     fix = ("" if args.profile == "baseline" else
            f"; the {'built-in' if args.profile in (None, 'builtin') else repr(args.profile)} "
-           "profile does not fit this recording: give --profile baseline (no model) or a profile made for it "
-           "('gearwatch model thresholds --channel NAME:FS:LEVELS')")
+           "profile does not fit this recording: give --profile baseline (no model) or a "
+           "profile made for it ('gearwatch model thresholds --channel NAME:FS:LEVELS')")
     return ConfigError(f"channel {name!r}{rate}: {exc.message}{fix}", args.files[0])
 
 
