@@ -13,6 +13,13 @@ from 36 s; one ramps the speed to 0.7 × and back (`SPEED`, 40 s); one holds the
 point for 40 s with its d1 band's Peak median lifted 15 % from 20 s. The table gives, per
 gearbox, the false alarms over each schedule's judged healthy time (after the learned 8 s,
 before an onset) and each fault's detection delay.
+
+    python3 docs/unknown_gearbox.py --builtin
+
+does the same at the built-in profile's 10 kHz, replayed as a user who gives no profile at
+all does: ``gearwatch replay FILE --baseline-seconds 8``. That profile is the paper rig's (30
+teeth at 1487 rpm), so its mesh tracker reads any of these gearboxes' mesh lines as 30 teeth
+at some speed; the table gives that speed for the nominal point.
 """
 
 from __future__ import annotations
@@ -62,28 +69,37 @@ def recordings(params: gs.GearboxParams, folder: Path) -> dict[str, Path]:
     return out
 
 
-def replayed(path: Path) -> tuple[dict, str]:
-    """The replay's one recording (its ``--json`` entry) and what it said on stderr."""
-    run = subprocess.run([sys.executable, "-m", "monitor", "replay", str(path), "--profile",
-                          "baseline", "--baseline-seconds", str(LEARNED), "--json", "-"],
+#: The built-in profile's sampling rate, Hz (`--builtin`).
+BUILTIN_FS = 10_000.0
+
+
+def replayed(path: Path, builtin: bool = False) -> tuple[dict, str]:
+    """The replay's one recording (its ``--json`` entry) and what it said on stderr; with no
+    profile given where ``builtin``."""
+    profile = [] if builtin else ["--profile", "baseline"]
+    run = subprocess.run([sys.executable, "-m", "monitor", "replay", str(path), *profile,
+                          "--baseline-seconds", str(LEARNED), "--json", "-"],
                          capture_output=True, text=True, check=True)
     (rec,) = json.loads(run.stdout)["recordings"]
     return rec, run.stderr
 
 
-def main() -> int:
+def main(builtin: bool = False) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="gearwatch-unknown-"))
-    rows = ["| gearbox | mesh found | load steps, healthy | speed ramp, healthy | "
-            "impacts after the steps | stiffness loss after the steps | d1 +15 % |",
-            "|---|---|---|---|---|---|---|"]
+    rows = ["| gearbox | " + ("speed read as 30 teeth" if builtin else "mesh found")
+            + " | load steps, healthy | speed ramp, healthy | impacts after the steps | "
+            "stiffness loss after the steps | d1 +15 % |", "|---|---|---|---|---|---|---|"]
     for stages, rpm, fs in GEARBOXES:
+        fs = BUILTIN_FS if builtin else fs
         params = dataclasses.replace(gs.GearboxParams(), stages=stages, nominal_rpm=rpm, fs=fs)
         folder = tmp / f"{stages[0][0]}_{rpm:g}"
         folder.mkdir()
         cells, found = [], "–"
         for name, path in recordings(params, folder).items():
-            rec, said = replayed(path)
-            if name == "load steps":
+            rec, said = replayed(path, builtin)
+            if name == "load steps" and builtin:
+                found = rec["operating"].split(",")[0]  # the nominal point's, learned
+            elif name == "load steps":
                 m = FOUND.search(said)
                 found = f"{m.group(2)} @ {float(m.group(3)):.2f} Hz" if m else "none"
             fa = f"{rec['false_alarms']} FA"
@@ -101,4 +117,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(builtin="--builtin" in sys.argv[1:]))
