@@ -266,17 +266,23 @@ def test_a_high_band_alarms_without_waiting_for_the_deepest_band(tiny_profile_di
     profile = from_dict({**tiny_profile_dict, "band_signal": "coefficients"})
     pairs = _timeline(profile, 7, block=5, mode="coefficients")
     lags = ChannelPipeline(1000.0, levels=2, mode="coefficients").lags
-    assert pairs and all(a.band == "d1" for _, a in pairs)
-    for pushed, a in pairs:  # out with the block that finished d1's window
+    d1 = [(pushed, a) for pushed, a in pairs if a.band == "d1"]
+    assert d1 and d1[0] == pairs[0]  # the high band first
+    for pushed, a in d1:  # out with the block that finished d1's window
         waited = pushed - round(a.t * 1000.0)
         assert lags[0, 0] <= waited < lags[0, 1] + 5 < lags[-1, 0]
 
 
 def test_a_learned_baseline_catches_the_growth_and_names_the_defect(tiny_profile_dict):
-    alarms = _alarms(_timeline(from_dict(tiny_profile_dict), 7))
+    every = _alarms(_timeline(from_dict(tiny_profile_dict), 7))
+    assert all(a.t > 4.0 and a.source == "learned" for a in every)  # nothing before the change
+    # a2, which the model does not monitor, is armed from the baseline alone: the d1 tone
+    # leaks into it, and its CUSUM sees that leakage grow with the tone
+    leak = [a for a in every if a.band == "a2"]
+    assert all(a.test == "cusum" and a.direction == "rise" and a.ratio < 1.2 for a in leak)
+    alarms = [a for a in every if a.band != "a2"]
     assert alarms, "the ×1.6 growth in d1 must raise an alarm"
-    assert all(a.t > 4.0 for a in alarms)  # nothing before the change
-    assert all(a.band == "d1" and a.source == "learned" for a in alarms)
+    assert all(a.band == "d1" for a in alarms)  # d2 steady: nothing there
     assert {(a.previous, a.level) for a in alarms} == {("normal", "alert")}
     assert all(a.value > a.threshold and a.direction == "rise" for a in alarms)
     assert 1.3 < alarms[0].ratio < 1.65  # the first window may straddle the change

@@ -59,6 +59,21 @@ def test_learned_thresholds_are_the_baseline_times_the_model_ratios(tiny_profile
     assert (np.isfinite(th.scale_up) == armed).all()
 
 
+def test_the_bands_the_model_does_not_monitor_are_armed_from_the_baseline_alone(
+        tiny_profile_dict):
+    # the tiny profile monitors d1 and d2: a2 is armed as it is without a model, its limits
+    # the baseline's own (the same armed features share the false-alarm setting alike)
+    learned = baseline((0.1, 0.2, 0.05), (0.05,) * 3)
+    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=learned)
+    free = build_thresholds(None, "vs", **CONFIG, baseline=learned)
+    assert (th.armed == free.armed).all() and th.armed[2, :2].all()
+    for limit in ("alert", "danger", "alert_low", "danger_low", "h_up", "h_down"):
+        np.testing.assert_allclose(getattr(th, limit)[2], getattr(free, limit)[2])
+    # the model's bands keep its ratios as a floor over the same statistics
+    assert (th.alert[:2, :2] >= 1.2 * th.reference[:2, :2] - 1e-12).all()
+    assert (th.alert[:2, :2] >= free.alert[:2, :2] - 1e-12).all()
+
+
 def test_learned_alert_keeps_clear_of_the_healthy_scatter(tiny_profile_dict):
     profile = from_dict(tiny_profile_dict)  # d1 peak: alert ×1.2, danger ×1.5
     # peak scatters by 1.5 % (log) around 0.1: ×1.2 would be inside its own scatter's reach

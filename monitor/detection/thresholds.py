@@ -10,8 +10,11 @@ Three sources (`monitor.events.SOURCES`):
   scatters widely on the healthy rig is not set closer to its median than its own scatter
   allows, even where that puts the limit past the model's danger ratio
   (`Thresholds.unseen` marks them: there a defect of the size the model predicts cannot be
-  told from the healthy scatter by one window, only by the CUSUM or a longer baseline); only
-  the band features the profile monitors are armed, and falls and the CUSUM watch them too;
+  told from the healthy scatter by one window, only by the CUSUM or a longer baseline); the
+  band features the profile does not monitor are armed from the baseline alone, as under
+  ``"baseline"`` (a gearbox the model does not describe shows its faults in bands of its
+  own: a tooth that meshes less once a turn lifts the shaft orders' band, which the paper
+  rig's model does not rank), and falls and the CUSUM watch every armed feature;
 - ``"baseline"``: no model at all. Every band feature of every band is armed from the
   learned baseline alone: statistical limits both ways (`monitor.detection.limits`), danger
   at ``danger_ratio`` × (or ÷) the median, and the CUSUM.
@@ -378,7 +381,7 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
                               settings.hysteresis_spreads, nan, nan, nan, nan, nan, nan, ch,
                               bin)
         require(baseline, channel, fs, levels, mode, window, baseline_file)
-        armed = mask & monitored & (baseline.median > 0)
+        armed = mask & (baseline.median > 0)
     m = baseline.median
     stat = _statistical(baseline, armed, settings, hop)
     with np.errstate(over="ignore"):
@@ -397,6 +400,9 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
                                                       model_danger / m), np.nan)
         alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio", **at)), high)
         danger = np.maximum(model_danger, alert)
+        # the bands the model does not monitor, from the baseline alone
+        alert = np.where(monitored, alert, high)
+        danger = np.where(monitored, danger, np.maximum(high, m * settings.danger_ratio))
     danger_low = np.minimum(low, m / settings.danger_ratio)
 
     def armed_only(a):
