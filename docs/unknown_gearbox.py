@@ -17,9 +17,8 @@ before an onset) and each fault's detection delay.
     python3 docs/unknown_gearbox.py --builtin
 
 does the same at the built-in profile's 10 kHz, replayed as a user who gives no profile at
-all does: ``gearwatch replay FILE --baseline-seconds 8``. That profile is the paper rig's (30
-teeth at 1487 rpm), so its mesh tracker reads any of these gearboxes' mesh lines as 30 teeth
-at some speed; the table gives that speed for the nominal point.
+all does: ``gearwatch replay FILE --baseline-seconds 8`` (the paper rig's model; the replay
+looks for the gear just the same).
 """
 
 from __future__ import annotations
@@ -86,9 +85,9 @@ def replayed(path: Path, builtin: bool = False) -> tuple[dict, str]:
 
 def main(builtin: bool = False) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="gearwatch-unknown-"))
-    rows = ["| gearbox | " + ("speed read as 30 teeth" if builtin else "mesh found")
-            + " | load steps, healthy | speed ramp, healthy | impacts after the steps | "
-            "stiffness loss after the steps | d1 +15 % |", "|---|---|---|---|---|---|---|"]
+    rows = ["| gearbox | mesh found | load steps, healthy | speed ramp, healthy | "
+            "impacts after the steps | stiffness loss after the steps | d1 +15 % |",
+            "|---|---|---|---|---|---|---|"]
     for stages, rpm, fs in GEARBOXES:
         fs = BUILTIN_FS if builtin else fs
         params = dataclasses.replace(gs.GearboxParams(), stages=stages, nominal_rpm=rpm, fs=fs)
@@ -97,9 +96,7 @@ def main(builtin: bool = False) -> int:
         cells, found = [], "–"
         for name, path in recordings(params, folder).items():
             rec, said = replayed(path, builtin)
-            if name == "load steps" and builtin:
-                found = rec["operating"].split(",")[0]  # the nominal point's, learned
-            elif name == "load steps":
+            if name == "load steps":
                 m = FOUND.search(said)
                 found = f"{m.group(2)} @ {float(m.group(3)):.2f} Hz" if m else "none"
             fa = f"{rec['false_alarms']} FA"

@@ -43,8 +43,13 @@ def test_a_mono_wav_without_sidecar_replays_once_its_channel_is_named(tmp_path):
         "manifests' in the README\n")
     named = gearwatch("replay", str(wav), "--channel", "vs:vs:m/s^2", "--baseline-seconds", "4")
     assert named.returncode == 0, named.stderr
-    assert "run1.wav" in named.stdout and "1487 rpm" in named.stdout  # the mesh line tracked
-    assert "vs: baseline of 1487 rpm, mesh level" in named.stdout  # the load estimated too
+    # the tip's sidebands stand out: the gear found, its TSA watched, the speed followed
+    assert "30 teeth on a shaft at 24.78 Hz (1487 rpm)" in named.stderr
+    assert "run1.wav" in named.stdout and "vs.tsa: baseline of 1487 rpm" in named.stdout
+    plain = gearwatch("replay", str(wav), "--channel", "vs:vs:m/s^2", "--baseline-seconds", "4",
+                      "--gears", "none")
+    assert plain.returncode == 0, plain.stderr  # the profile's own mesh tracker, no search
+    assert "vs: baseline of 1487 rpm, mesh level" in plain.stdout  # the load estimated too
 
 
 def test_a_csv_without_rate_takes_fs_from_the_command_line(tmp_path):
@@ -58,7 +63,7 @@ def test_a_csv_without_rate_takes_fs_from_the_command_line(tmp_path):
     ok = gearwatch("replay", str(csv), "--fs", str(fs), "--channel", "vs", "--json", "-")
     assert ok.returncode == 0, ok.stderr
     assert '"file": "' + str(csv) in ok.stdout
-    assert '"operating": "1487 rpm, mesh level ' in ok.stdout  # speed and load from the mesh
+    assert '"operating": "1487 rpm' in ok.stdout  # the speed of the gear found
 
 
 def test_the_spectraquest_pair_replays_alike_as_text_gzipped_csv_and_wav(tmp_path,
@@ -406,11 +411,15 @@ def test_gear_mistakes_name_the_option():
     for args, message in ((["--gears", "30"], "key '--gears': expected the teeth of each "
                                               "stage as DRIVING:DRIVEN"),
                           (["--gears", "30:0"], "key '--gears'"),
-                          (["--rpm", "1487"], "key '--rpm': a nominal speed is for the gear "
-                                              "train: give it with --gears Z:Z[,Z:Z]"),
+                          (["--gears", "none", "--rpm", "1487"], "key '--rpm': a nominal "
+                                                                 "speed is for the gear train: "
+                                                                 "give it with --gears "
+                                                                 "Z:Z[,Z:Z]"),
+                          (["--rpm", "1487"], "key '--rpm': --gears auto (the default without "
+                                              "--config) takes the speed from the recording"),
                           (["--gears", "auto", "--rpm", "1487"], "key '--rpm': --gears auto "
-                                                                 "takes the speed from the "
-                                                                 "recording"),
+                                                                 "(the default without "
+                                                                 "--config) takes the speed"),
                           (["--gears", "30:30", "--rpm", "-5"], "key '--rpm': expected a "
                                                                "speed in rpm > 0"),
                           # one TSA of 20 turns at 1487 rpm is 0.81 s: 2 s hold two

@@ -114,7 +114,7 @@ labels = {{ condition = "defect", defect = "tip", size = 0.001 }}
 """)
     out = tmp_path / "report"
     proc = subprocess.run([sys.executable, "-m", "monitor", "replay", str(manifest),
-                           "--baseline-seconds", "4", "--report", str(out)],
+                           "--baseline-seconds", "4", "--gears", "none", "--report", str(out)],
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     warning = ("was learned over 1.9–5.9 s of tip_1mm.npz, labelled a defect from 0 s: "

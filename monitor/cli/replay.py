@@ -43,7 +43,8 @@ def add_parser(sub) -> None:
                         "(e.g. 32:80,48:64): every vibration channel's TSA indicators are also "
                         "watched, as channel '<name>.tsa'; 'auto': the gear mesh that stands "
                         "out in the learned span of the first recording, if one does (the "
-                        "default with --profile baseline); 'none': no TSA")
+                        "default without --config, with the built-in profile or --profile "
+                        "baseline); 'none': no TSA")
     p.add_argument("--rpm", type=float, metavar="RPM",
                    help="nominal speed of the input shaft, for --gears (default: the "
                         "profile's or the config's)")
@@ -144,14 +145,16 @@ def _gears(args) -> dict | str | None:
     if args.rpm is not None and not (math.isfinite(args.rpm) and args.rpm > 0):
         raise ConfigError(f"expected a speed in rpm > 0, got {args.rpm:g}", key="--rpm")
     gears = args.gears
-    if gears is None:  # a replay that knows nothing of the rig looks for its gear
-        gears = "auto" if args.profile == "baseline" and not args.config else "none"
+    if gears is None:  # a replay without a rig file looks for its gear
+        gears = ("auto" if args.profile in (None, "builtin", "baseline") and not args.config
+                 else "none")
     if gears in ("auto", "none"):
         if args.rpm is not None:
             raise ConfigError("a nominal speed is for the gear train: give it with --gears "
                               "Z:Z[,Z:Z]" if gears == "none" else
-                              "--gears auto takes the speed from the recording: give the gear "
-                              "train with --gears Z:Z[,Z:Z] for --rpm", key="--rpm")
+                              "--gears auto (the default without --config) takes the speed "
+                              "from the recording: give the gear train with --gears "
+                              "Z:Z[,Z:Z] for --rpm", key="--rpm")
         return "auto" if gears == "auto" else None
     stages = []
     for stage in args.gears.split(","):
@@ -173,12 +176,17 @@ def _with_gears(cfg, args, specs):
     kinds = {s.name: s.kind for s in specs}
     vibration = [n for n in cfg.channels if kinds.get(n) == "vs"]
     table = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != "file"}
+    if gears == "auto" and args.gears is None and not _fits_profile(cfg, specs, vibration):
+        gears = None  # the replay refuses the recording: nothing to search it for
     if gears == "auto":
         kept = _kept_gear(cfg.state_dir)
         found = kept or _found_gears(args, cfg, vibration)
         gears, rpm = found["gears"], found["rpm"]
         channel = found["channel"]
-        speed = {} if channel is None else found_operating(rpm, channel, cfg.operating)
+        # where no gear stands out, a profile that knows the rig's keeps following its mesh
+        # line (the built-in one: the paper rig's 30 teeth), its level binned as the load
+        known = rpm is None and _profile_rpm(cfg.thresholds["profile"])
+        speed = {} if channel is None or known else found_operating(rpm, channel, cfg.operating)
         if speed:
             table["operating"] = {**cfg.operating, **speed}
             print(f"{channel}: the speed is followed by the lines of its spectrum and binned, "
@@ -200,6 +208,19 @@ def _with_gears(cfg, args, specs):
                           "profile nor the configuration gives: give --rpm", key="--rpm")
     return from_dict({**table, "rig": {**cfg.rig, "gears": {**cfg.rig["gears"], **gears}},
                       "channels": channels}, cfg.file)
+
+
+def _fits_profile(cfg, specs, vibration: list[str]) -> bool:
+    """Every vibration channel samples at the rate of the profile's channel of that name
+    (always, without a model)."""
+    from monitor.detection.profile import builtin_profile, load_profile
+
+    name = cfg.thresholds["profile"]
+    if name == "baseline":
+        return True
+    channels = (builtin_profile() if name == "builtin" else load_profile(name)).channels
+    fs = {s.name: s.fs for s in specs}
+    return all(n in channels and channels[n].fs == fs[n] for n in vibration)
 
 
 #: The longest stretch of the learned span a gear mesh is looked for in, s.
