@@ -213,12 +213,10 @@ def _with_gears(cfg, args, specs):
 def _fits_profile(cfg, specs, vibration: list[str]) -> bool:
     """Every vibration channel samples at the rate of the profile's channel of that name
     (always, without a model)."""
-    from monitor.detection.profile import builtin_profile, load_profile
-
-    name = cfg.thresholds["profile"]
-    if name == "baseline":
+    profile = _named_profile(cfg.thresholds["profile"])
+    if profile is None:
         return True
-    channels = (builtin_profile() if name == "builtin" else load_profile(name)).channels
+    channels = profile.channels
     fs = {s.name: s.fs for s in specs}
     return all(n in channels and channels[n].fs == fs[n] for n in vibration)
 
@@ -355,14 +353,21 @@ def found_operating(rpm: float | None, channel: str, operating: dict) -> dict:
     return {"speed": "spectrum", "speed_channel": channel, "nominal_rpm": rpm or 0.0}
 
 
-def _profile_rpm(name: str) -> float:
-    """The input shaft's nominal speed the profile ``name`` knows, rpm (0: none)."""
+def _named_profile(name: str):
+    """The profile a configuration's ``thresholds.profile`` names (None: ``"baseline"``)."""
     from monitor.detection.profile import builtin_profile, load_profile
 
     if name == "baseline":
+        return None
+    return builtin_profile() if name == "builtin" else load_profile(name)
+
+
+def _profile_rpm(name: str) -> float:
+    """The input shaft's nominal speed the profile ``name`` knows, rpm (0: none)."""
+    profile = _named_profile(name)
+    if profile is None or profile.operation is None:
         return 0.0
-    profile = builtin_profile() if name == "builtin" else load_profile(name)
-    return profile.operation.speed_rpm if profile.operation is not None else 0.0
+    return profile.operation.speed_rpm
 
 
 def _make_config(args, state_dir: str):
