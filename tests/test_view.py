@@ -64,7 +64,10 @@ def shown(browser: Browser, url: str, tmp_path: Path, wanted: set[str], timeout:
             held = tmp_path / "held.rrd"
             held.write_bytes(browser.bytes(RECORDING))
             reader = rr.chunk.RrdReader(str(held))
-            paths = {c.entity_path for c in reader.stream()}
+            try:
+                paths = {c.entity_path for c in reader.stream()}
+            except ValueError:  # the recording made, none of its chunks in yet
+                paths = set()
             if wanted <= paths:
                 break
         assert time.monotonic() < deadline, "the viewer did not receive the recording"
