@@ -69,9 +69,11 @@ def stop(proc: subprocess.Popen) -> tuple[int, str]:
 
 
 def journaled(state: Path) -> dict[str, float]:
-    """The id and raise time (Unix s) of every alarm in a rig's journal."""
-    alarms = [json.loads(line)["alarm"] for line in (state / "alarms.jsonl").read_text()
-              .splitlines() if '"alarm"' in line]
+    """The id and raise time (Unix s) of every alarm in a rig's journal so far (a line the
+    daemon is writing is left for the next read)."""
+    text = (state / "alarms.jsonl").read_text()
+    lines = text[:text.rfind("\n") + 1].splitlines()
+    alarms = [json.loads(line)["alarm"] for line in lines if '"alarm"' in line]
     return {a["id"]: a["wall_time"] for a in alarms}
 
 
@@ -110,8 +112,14 @@ def test_rigs_through_a_router_that_restarts_reach_the_fleet_once_each(tmp_path)
                 for r in RIGS)
 
         assert wait_for(stream_end, 90)
-        raised = {i: t for name in RIGS for i, t in journaled(tmp_path / name).items()}
-        assert wait_for(lambda: {i for i, _ in shown} == set(raised), 20)
+
+        def raised() -> dict[str, float]:
+            # read again each time: the rigs run on, and the last blocks' alarms (the fleet
+            # saw the stream's time a poll ago) may be journaled after the stream's end shows
+            return {i: t for name in RIGS for i, t in journaled(tmp_path / name).items()}
+
+        assert wait_for(lambda: {i for i, _ in shown} == set(raised()), 20), (
+            sorted(set(raised()) ^ {i for i, _ in shown}))
     finally:
         watcher.close()
         ends = {name: stop(proc) for name, proc in daemons.items()}
@@ -120,9 +128,10 @@ def test_rigs_through_a_router_that_restarts_reach_the_fleet_once_each(tmp_path)
         assert status == 0, f"{name}: {out}"
     ids = [i for i, _ in shown]
     assert len(ids) == len(set(ids)), "an alarm was shown twice"
-    print(len(raised), "alarms,", sum(gone < t < back for t in raised.values()),
+    times = raised().values()
+    print(len(times), "alarms,", sum(gone < t < back for t in times),
           "raised while the router was down")
-    assert any(gone < t < back for t in raised.values()), "no alarm while the router was down"
+    assert any(gone < t < back for t in times), "no alarm while the router was down"
     snapshot = fleet.snapshot()
     assert [r["rig"] for r in snapshot["rigs"]] == list(RIGS)
     for rig in snapshot["rigs"]:
