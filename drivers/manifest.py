@@ -27,7 +27,9 @@ CONDITIONS = ("healthy", "defect")
 DEFECTS = ("tip", "crack", "pitting")
 
 LABEL_SPEC = {
-    "condition": Field(str, choices=CONDITIONS, doc="what the recording shows"),
+    "condition": Field(str, default=None, choices=CONDITIONS,
+                       doc="what the recording shows; a defect's name, size or onset say "
+                       "'defect'"),
     "defect": Field(str, default=None, doc="what the defect is, in any words"),
     "size": Field(float, default=None, minimum=0, exclusive=True, doc="defect size, m"),
     "onset": Field(float, default=None, minimum=0, doc="s from the start of the recording"),
@@ -116,11 +118,15 @@ class Recording:
 def _labels(table: dict | None, file: str, key: str) -> Labels | None:
     if table is None:
         return None
+    named = [k for k in ("defect", "size", "onset") if table[k] is not None]
+    if table["condition"] is None and not named:
+        raise ConfigError("missing; expected one of 'healthy', 'defect' (what the recording "
+                          "shows), or the defect's name, size or onset", file,
+                          f"{key}.condition")
     if table["condition"] == "healthy":
-        extra = [k for k in ("defect", "size", "onset") if table[k] is not None]
-        if extra:
+        if named:
             raise ConfigError("a healthy recording has no defect, size or onset", file,
-                              f"{key}.{extra[0]}")
+                              f"{key}.{named[0]}")
         return Labels("healthy")
     name = None if table["defect"] is None else table["defect"].strip()
     if name is not None and not (name and name.isprintable()):

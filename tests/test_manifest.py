@@ -83,7 +83,14 @@ def test_a_defect_takes_any_name_or_none(tmp_path, defect, name):
     assert load_sidecar(tmp_path / "a.wav").labels == Labels("defect", name, 2e-3, 1.5)
 
 
+def test_a_defect_named_needs_no_condition(tmp_path):
+    (tmp_path / "a.wav").write_bytes(b"")
+    sidecar_path(tmp_path / "a.wav").write_text('[labels]\ndefect = "broken tooth"\n')
+    assert load_sidecar(tmp_path / "a.wav").labels == Labels("defect", "broken tooth", None, 0.0)
+
+
 @pytest.mark.parametrize("text, key, what", [
+    ("[labels]\n", "labels.condition", "missing; expected one of 'healthy', 'defect'"),
     ('[labels]\ncondition = "healthy"\nonset = 3.0\n', "labels.onset", "healthy"),
     ('[labels]\ncondition = "defect"\ndefect = " "\n', "labels.defect", "the defect's name"),
     ('[labels]\ncondition = "defect"\ndefect = "a\\nb"\n', "labels.defect", "on one line"),
