@@ -923,8 +923,9 @@ class OrderTracker:
         # harmonic 1 − max_smear of the typical TSA's
         self._least_coherence = (None if max_smear is None
                                  else (1.0 - max_smear) ** (1.0 / self.harmonics ** 2))
-        self._probe = np.exp(-2j * np.pi * z0 * np.arange(self.samples_per_rev)
-                             / self.samples_per_rev)
+        self._probe = (None if max_smear is None
+                       else np.exp(-2j * np.pi * z0 * np.arange(self.samples_per_rev)
+                                   / self.samples_per_rev))
         self._coherences: deque[float] = deque(maxlen=SMEAR_SPAN)
         self.tsas = self.smeared = 0
         self.baseline = None
@@ -1231,7 +1232,7 @@ class OrderTracker:
             return None
         self._since = 0
         self.tsas += 1
-        if self._least_coherence is not None and self._smeared():
+        if self._probe is not None and self._smeared():
             self.smeared += 1
             return np.full(len(self.names), np.nan)
         return self.indicators(tsa(self._ring))
