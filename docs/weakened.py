@@ -2,6 +2,7 @@
 the table of docs/validation.md, section "A weaker break".
 
     python3 docs/weakened.py            # about five minutes on two cores
+    python3 docs/weakened.py --gain 1.25    # the broken file also 1.25 times as loud
 
 The measured SpectraQuest pair (``replay_data/spectraquest.toml``) differs mostly in how its
 energy lies between the octave bands. Each case here keeps the healthy recording and replaces
@@ -18,6 +19,10 @@ The column "monitor, gear found" is ``gearwatch replay --profile baseline`` as i
 default (`classics.found_gear`): the bands, and the TSA of the 32-tooth gear at 29.6 Hz it
 finds in the learned span.
 
+``--gain G`` scales each weakened broken file by ``G`` as well: every band of it ``G`` times
+as loud as the learned baseline, as a change of load would make it without a load channel
+(the healthy file is learned and judged as it is).
+
 What this measures is the detection limit on one real gearbox and sensor position for a
 change of this kind; a weaker break at another position or load may change the bands in
 other proportions.
@@ -25,6 +30,8 @@ other proportions.
 
 from __future__ import annotations
 
+import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -70,15 +77,17 @@ def pair_manifest(path: Path, fs: float, healthy: Path, broken: Path) -> Path:
     return path
 
 
-def cases(folder: Path) -> list[tuple[float, cl.Case]]:
-    """One case per fraction: a manifest of the healthy file and the weakened broken one."""
+def cases(folder: Path, gain: float = 1.0) -> list[tuple[float, cl.Case]]:
+    """One case per fraction: a manifest of the healthy file and the weakened broken one,
+    times ``gain``."""
     spans, signals = cl.vibration(cl.DATA / "spectraquest.toml")
     (healthy_span, _), (healthy, broken) = spans, signals
     fs = healthy.fs
     out = []
     for f in FRACTIONS:
         wav = folder / f"broken_{f:g}.wav"
-        wavfile.write(wav, int(fs), weakened(healthy.vs, broken.vs, f).astype(np.float32))
+        y = gain * weakened(healthy.vs, broken.vs, f)
+        wavfile.write(wav, int(fs), y.astype(np.float32))
         manifest = pair_manifest(folder / f"weakened_{f:g}.toml", fs,
                                  Path(healthy_span.recording.path), wav)
         half = (healthy_span.t_end - healthy_span.t_start) / 2
@@ -88,7 +97,13 @@ def cases(folder: Path) -> list[tuple[float, cl.Case]]:
 
 
 def main() -> int:
-    made = cl.cases_in_folder("gearwatch-weakened-", cases)
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--gain", type=float, default=1.0,
+                        help="scale each broken file by this factor too (default 1)")
+    gain = parser.parse_args().gain
+    if not (math.isfinite(gain) and gain > 0):
+        parser.error(f"--gain: expected a positive factor, got {gain:g}")
+    made = cl.cases_in_folder("gearwatch-weakened-", lambda folder: cases(folder, gain))
     if made is None:
         return 1
     tmp, runs = made
