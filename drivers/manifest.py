@@ -28,7 +28,7 @@ DEFECTS = ("tip", "crack", "pitting")
 
 LABEL_SPEC = {
     "condition": Field(str, default=None, choices=CONDITIONS,
-                       doc="what the recording shows; a defect's name, size or onset say "
+                       doc="what the recording shows; a defect's name, size or onset imply "
                        "'defect'"),
     "defect": Field(str, default=None, doc="what the defect is, in any words"),
     "size": Field(float, default=None, minimum=0, exclusive=True, doc="defect size, m"),
