@@ -379,8 +379,15 @@ def _make_config(args, state_dir: str):
     return _with_gears(_plain_config(args, state_dir, specs), args, specs)
 
 
+def _profile_name(args) -> str:
+    """The configuration's ``thresholds.profile`` for ``--profile``: ``"baseline"``,
+    ``"builtin"`` (also without it) or the file's absolute path."""
+    if args.profile in (None, "baseline", "builtin"):
+        return args.profile or "builtin"
+    return str(Path(args.profile).resolve())
+
+
 def _plain_config(args, state_dir: str, specs):
-    from monitor.detection.profile import builtin_profile, load_profile
     from monitor.runtime.config import from_dict, load_config
     from monitor.runtime.validation import default_config
 
@@ -388,8 +395,7 @@ def _plain_config(args, state_dir: str, specs):
         cfg = load_config(args.config)
         thresholds = dict(cfg.thresholds)
         if args.profile:
-            thresholds["profile"] = (args.profile if args.profile in ("baseline", "builtin")
-                                     else str(Path(args.profile).resolve()))
+            thresholds["profile"] = _profile_name(args)
         if args.baseline_seconds is not None:
             thresholds.update(mode="learned", baseline_seconds=args.baseline_seconds,
                               baseline_file="")
@@ -399,12 +405,8 @@ def _plain_config(args, state_dir: str, specs):
                           "sources": cfg.sources, "channels": cfg.channels, "health": cfg.health,
                           "operating": cfg.operating, "outputs": _outputs(args, cfg.outputs)},
                          cfg.file)
-    if args.profile == "baseline":
-        name, profile = "baseline", None
-    elif args.profile not in (None, "builtin"):
-        name, profile = str(Path(args.profile).resolve()), load_profile(args.profile)
-    else:
-        name, profile = "builtin", builtin_profile()
+    name = _profile_name(args)
+    profile = _named_profile(name)
     try:
         cfg = default_config(name, specs, profile, args.baseline_seconds, state_dir)
     except ConfigError as exc:
