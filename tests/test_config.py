@@ -23,7 +23,7 @@ def test_minimal_config_gets_defaults(tmp_path):
     cfg = load_config(path)
     assert cfg.rig["name"] == "bench-rig"
     assert cfg.thresholds["mode"] == "learned" and cfg.thresholds["profile"] == "builtin"
-    assert cfg.detector["features"] == []  # peak and p2p with a model, all three without
+    assert cfg.detector["features"] == []  # peak, p2p and rms
     assert cfg.channels["vs"]["levels"] == 6 and cfg.channels["vs"]["window"] == 0.2
     assert cfg.sources["sim"]["options"] == {}
     assert cfg.state_dir == tmp_path / "gearwatch-state"

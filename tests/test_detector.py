@@ -518,3 +518,33 @@ def test_latches_come_back_from_the_journal_whatever_the_saved_state(thresholds)
     (ack,) = again.acknowledge()
     assert (ack.previous, ack.level, ack.direction, ack.test) == ("alert", "normal", "rise",
                                                                   "window")
+
+
+def test_over_the_common_factor_a_lifted_band_is_found_and_a_load_step_is_not():
+    """Judged over their common factor (an estimated load), the windows of a steady load
+    keep a band that a defect lifted by 15 %: the median's own scatter is no load change.
+    A step of every band by ×1.1, which a load makes, raises nothing."""
+    rng = np.random.default_rng(7)
+
+    def windows(n, t0, factor=1.0, d1=1.0):
+        common = 0.01 * rng.standard_normal(n)
+        x = HEALTHY * np.exp(common[:, None, None] + 0.02 * rng.standard_normal((n, 3, 3)))
+        x = factor * x
+        x[:, 0, :] *= d1
+        return FeatureBatch(t0 + 0.1 * np.arange(n), x[..., 0], x[..., 1], x[..., 2], BANDS)
+
+    learner = BaselineLearner("vs", fs=1000.0, levels=2, mode="reconstructed", window=0.2,
+                              hop=0.1, seconds=30.0, normalise=True)
+    learner.push(windows(300, 0.2))
+    th = build_thresholds(None, "vs", fs=1000.0, levels=2, mode="reconstructed", window=0.2,
+                          hop=0.1, baseline=learner.result(),
+                          settings=LimitSettings(features=("peak", "p2p", "rms")))
+
+    def alarms(batch):
+        det = Detector("rig", DetectorSettings())
+        det.add_channel("vs", BANDS, window=0.2, hop=0.1, thresholds=th, normalise=0.15)
+        return [a for a in det.update("vs", batch, "ok") if a.level != "normal"]
+
+    assert alarms(windows(200, 30.2, factor=1.1)) == []
+    found = alarms(windows(200, 30.2, d1=1.15))
+    assert found and found[0].band == "d1" and found[0].t < 30.2 + 10.0

@@ -54,9 +54,9 @@ def test_every_window_is_kept_with_the_limits_of_its_bin(operating_replay):
         assert x.t_end - x.t_start == pytest.approx(4.0, abs=0.05) == x.seconds
     # where the rig moves between bins, nothing is judged
     assert any(th is None for t, th in steps if t > learned[0].t_end)
-    # the armed band features are those the model ranks: limits on peak and p2p, not rms
+    # every band feature is armed: peak and p2p at the model's ratios, rms from the baseline
     armed = features.armed("vs")
-    assert armed and {j for _, j in armed} == {0, 1}
+    assert armed and {j for _, j in armed} == {0, 1, 2}
 
 
 def test_report_plots_each_recording_and_summarises_the_scores(operating_replay):

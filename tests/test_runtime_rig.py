@@ -96,8 +96,9 @@ def test_the_features_armed_by_default_follow_whether_a_model_is_there(tmp_path)
         rig.close()
         return rig.limits.features
 
-    assert limits("builtin") == ("peak", "p2p")  # the paper found RMS the least telling
-    assert limits("baseline") == ("peak", "p2p", "rms")  # the steadiest, the classic one
+    # the steadiest of the three, armed from the baseline alone where the model has no ratio
+    assert limits("builtin") == ("peak", "p2p", "rms")
+    assert limits("baseline") == ("peak", "p2p", "rms")
 
 
 def test_a_full_state_disk_holds_the_alarms_and_says_so_in_every_state(tmp_path,

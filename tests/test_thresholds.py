@@ -62,16 +62,43 @@ def test_learned_thresholds_are_the_baseline_times_the_model_ratios(tiny_profile
 def test_the_bands_the_model_does_not_monitor_are_armed_from_the_baseline_alone(
         tiny_profile_dict):
     # the tiny profile monitors d1 and d2: a2 is armed as it is without a model, its limits
-    # the baseline's own (the same armed features share the false-alarm setting alike)
+    # the baseline's own where its scatter puts them past the profile's least ratio, ×1.2
+    # (the same armed features share the false-alarm setting alike)
     learned = baseline((0.1, 0.2, 0.05), (0.05,) * 3)
     th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=learned)
     free = build_thresholds(None, "vs", **CONFIG, baseline=learned)
     assert (th.armed == free.armed).all() and th.armed[2, :2].all()
-    for limit in ("alert", "danger", "alert_low", "danger_low", "h_up", "h_down"):
+    for limit in ("alert", "danger", "alert_low", "danger_low", "scale_up", "scale_down"):
         np.testing.assert_allclose(getattr(th, limit)[2], getattr(free, limit)[2])
+    assert (th.h_up[2] < free.h_up[2]).all()  # its CUSUM tuned for 10 %, not 5 %
     # the model's bands keep its ratios as a floor over the same statistics
     assert (th.alert[:2, :2] >= 1.2 * th.reference[:2, :2] - 1e-12).all()
     assert (th.alert[:2, :2] >= free.alert[:2, :2] - 1e-12).all()
+
+
+def test_a_feature_the_model_does_not_rank_keeps_its_cusum_and_the_profiles_least_ratio(
+        tiny_profile_dict):
+    # the tiny profile ranks d1 and d2 peak and p2p (alert ×1.2), no rms: armed, rms has the
+    # baseline's CUSUM (it scatters least: a small lasting change shows there first), tuned
+    # for a change of 10 %, half the ratio, and one window of it is held to ×1.2 either
+    # way, as the model's features are
+    settings = LimitSettings(features=("peak", "p2p", "rms"))
+    learned = baseline((0.1, 0.2, 0.05), (0.05, 0.05, 0.005))
+    th = build_thresholds(from_dict(tiny_profile_dict), "vs", **CONFIG, baseline=learned,
+                          settings=settings)
+    free = build_thresholds(None, "vs", **CONFIG, baseline=learned, settings=settings)
+    tuned = build_thresholds(None, "vs", **CONFIG, baseline=learned,
+                             settings=LimitSettings(features=("peak", "p2p", "rms"),
+                                                    min_shift=0.1))
+    assert th.armed[:, RMS].all()
+    for limit in ("scale_up", "scale_down", "k_up", "k_down", "h_up", "h_down"):
+        np.testing.assert_allclose(getattr(th, limit)[:, RMS], getattr(tuned, limit)[:, RMS])
+    assert (th.k_up[:, RMS] > free.k_up[:, RMS]).all()  # not min_shift's 5 %
+    np.testing.assert_allclose(th.alert[:, RMS], 1.2 * th.reference[:, RMS])
+    np.testing.assert_allclose(th.alert_low[:, RMS], th.reference[:, RMS] / 1.2)
+    assert (free.alert[:, RMS] < th.alert[:, RMS]).all()  # the scatter alone: closer
+    # the features the model ranks keep min_shift's CUSUM
+    np.testing.assert_allclose(th.k_up[:2, PEAK], free.k_up[:2, PEAK])
 
 
 def test_learned_alert_keeps_clear_of_the_healthy_scatter(tiny_profile_dict):

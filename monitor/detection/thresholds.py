@@ -11,10 +11,12 @@ Three sources (`monitor.events.SOURCES`):
   allows, even where that puts the limit past the model's danger ratio
   (`Thresholds.unseen` marks them: there a defect of the size the model predicts cannot be
   told from the healthy scatter by one window, only by the CUSUM or a longer baseline); the
-  band features the profile does not monitor are armed from the baseline alone, as under
-  ``"baseline"`` (a gearbox the model does not describe shows its faults in bands of its
-  own: a tooth that meshes less once a turn lifts the shaft orders' band, which the paper
-  rig's model does not rank), and falls and the CUSUM watch every armed feature;
+  band features the profile does not monitor (RMS, and the bands the model does not rank)
+  are armed from the baseline, as under ``"baseline"`` (a gearbox the model does not
+  describe shows its faults in bands of its own: a tooth that meshes less once a turn lifts
+  the shaft orders' band, which the paper rig's model does not rank), one window of them held
+  to the profile's least ratio either way and their CUSUM tuned for a lasting change of half
+  that ratio, and falls and the CUSUM watch every armed feature;
 - ``"baseline"``: no model at all. Every band feature of every band is armed from the
   learned baseline alone: statistical limits both ways (`monitor.detection.limits`), danger
   at ``danger_ratio`` × (or ÷) the median, and the CUSUM.
@@ -45,6 +47,7 @@ Examples
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -69,7 +72,8 @@ class LimitSettings:
     Attributes
     ----------
     features : tuple of str
-        Features armed (the paper found RMS the least telling on VS).
+        Features armed; those a profile gives no ratios for (the paper found RMS the least
+        telling on VS) from the baseline.
     false_alarms_per_hour : float
         False alarms a healthy channel may raise per hour, over all its armed band features
         and tests.
@@ -398,11 +402,28 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
         with np.errstate(divide="ignore", invalid="ignore"):
             until = np.where(unseen, _baseline_to_see(baseline, armed, settings, hop,
                                                       model_danger / m), np.nan)
-        alert = np.maximum(m * _grid(ch, ch.threshold_array("alert_ratio", **at)), high)
+        ratio = _grid(ch, ch.threshold_array("alert_ratio", **at))
+        alert = np.maximum(m * ratio, high)
         danger = np.maximum(model_danger, alert)
-        # the bands the model does not monitor, from the baseline alone
+        # the band features the model does not monitor, from the baseline
         alert = np.where(monitored, alert, high)
         danger = np.where(monitored, danger, np.maximum(high, m * settings.danger_ratio))
+        # A feature the model does not rank here (RMS, which the paper found the least
+        # telling of a tooth defect) is armed from the baseline, but it scatters so little
+        # that a speed its bin still holds, or the first instant of a ramp, moves it past
+        # limits set from that scatter alone. So one window of it is held to the profile's
+        # least ratio either way, as one of the model's own, and its CUSUM, which sees a
+        # small lasting change of it first (a band lifted by 15 %), is tuned for a change
+        # of half that ratio rather than `LimitSettings.min_shift`.
+        if monitored.any():
+            floor = np.nanmin(ratio)
+            alert = np.where(monitored, alert, np.maximum(alert, m * floor))
+            low = np.where(monitored, low, np.minimum(low, m / floor))
+            if settings.cusum:
+                wide = _statistical(baseline, armed, dataclasses.replace(
+                    settings, min_shift=max(settings.min_shift, 0.5 * (floor - 1.0))), hop)
+                for k in ("k_up", "k_down", "h_up", "h_down"):
+                    stat[k] = np.where(monitored, stat[k], wide[k])
     danger_low = np.minimum(low, m / settings.danger_ratio)
 
     def armed_only(a):

@@ -106,13 +106,16 @@ THRESHOLDS = {
 }
 DETECTOR = {
     "features": Field(list, default=[],
-                      doc="features that raise alarms ([] = peak and p2p with a model's "
-                          "profile, where the paper found RMS the least telling; peak, p2p "
-                          "and rms without one, RMS being the steadiest of the three)"),
+                      doc="features that raise alarms ([] = peak, p2p and rms; a model's "
+                          "profile gives ratios for peak and p2p, where the paper found RMS "
+                          "the least telling, and rms is armed from the baseline, RMS "
+                          "being the steadiest of the three)"),
     "false_alarms_per_hour": Field(float, default=0.1, minimum=0, exclusive=True,
                                    maximum=3600, doc="of a healthy channel, all tests"),
     "min_shift": Field(float, default=0.05, minimum=0, exclusive=True, maximum=10,
-                       doc="smallest lasting change the CUSUM is tuned for, ratio − 1"),
+                       doc="smallest lasting change the CUSUM is tuned for, ratio − 1 (with "
+                           "a model's profile, at least half its least ratio − 1 for the "
+                           "features it does not rank)"),
     "cusum": Field(bool, default=True, doc="sequential test for small persistent shifts"),
     "hysteresis": Field(float, default=0.05, minimum=0, maximum=0.9),
     "hysteresis_spreads": Field(float, default=4.0, minimum=0, maximum=100,

@@ -218,8 +218,7 @@ class RigMonitor:
         self.detector = Detector(self.rig, DetectorSettings(
             on_delay=d["on_delay"], off_delay=d["off_delay"], latch=d["latch"]))
         self.limits = LimitSettings(
-            features=tuple(d["features"]) or (
-                ("peak", "p2p") if self.profile is not None else FEATURES),
+            features=tuple(d["features"]) or FEATURES,
             false_alarms_per_hour=d["false_alarms_per_hour"],
             min_shift=d["min_shift"], cusum=d["cusum"], hysteresis=d["hysteresis"],
             hysteresis_spreads=d["hysteresis_spreads"],
