@@ -34,9 +34,17 @@ def test_a_mono_wav_without_sidecar_replays_once_its_channel_is_named(tmp_path):
     x, fs = vibration()
     wav = tmp_path / "run1.wav"
     scipy.io.wavfile.write(wav, int(fs), x.astype(np.float32))
-    bare = gearwatch("replay", str(wav))
-    assert bare.returncode == 2
-    assert bare.stderr == (
+    # its one channel, ch0, is none the built-in profile knows: watched without the model
+    bare = gearwatch("replay", str(wav), "--baseline-seconds", "4")
+    assert bare.returncode == 0, bare.stderr
+    assert bare.stderr.startswith(
+        "the built-in profile, the paper rig's model, knows no channel of this recording "
+        "(ch0; it has vs, ae: --channel names them): every band is armed from the baseline "
+        "alone, as with --profile baseline")
+    assert "ch0: baseline of" in bare.stdout
+    refused = gearwatch("replay", str(wav), "--profile", "builtin")
+    assert refused.returncode == 2
+    assert refused.stderr == (
         f"gearwatch: error: {wav}: none of the recording's channels, ch0 (vs), can be "
         "monitored: the profile monitors vs, ae; say what they are with --channel vs "
         "(NAME[:KIND[:UNITS]], one per channel in order) or in a sidecar: see 'Sidecars and "
@@ -188,21 +196,35 @@ def test_learning_time_and_rate_mistakes_name_the_option():
 def test_a_profile_that_does_not_fit_the_recording_is_named_with_what_to_give(tmp_path):
     csv = tmp_path / "slow.csv"
     csv.write_text("# fs = 1000\na\n" + "0.5\n" * 2000)
-    proc = gearwatch("replay", str(csv), "--channel", "vs", "--baseline-seconds", "1")
-    assert proc.returncode == 2
-    assert proc.stderr == (
+    named = gearwatch("replay", str(csv), "--channel", "vs", "--profile", "builtin",
+                      "--baseline-seconds", "1")
+    assert named.returncode == 2
+    assert named.stderr == (
         f"gearwatch: error: {csv}: channel 'vs': the mesh line up to 855 Hz lies above 0.45 "
         "of the sampling rate 1000 Hz; the built-in profile does not fit this recording: give "
         "--profile baseline (no model) or a profile made for it ('gearwatch model thresholds "
         "--channel NAME:FS:LEVELS')\n")
-    named = gearwatch("replay", str(csv), "--channel", "vs", "--profile", "builtin",
-                      "--baseline-seconds", "1")  # the default, by its name
-    assert (named.returncode, named.stderr) == (proc.returncode, proc.stderr)
     flat = gearwatch("replay", str(csv), "--channel", "vs", "--profile", "baseline",
                      "--baseline-seconds", "1")
     assert flat.returncode == 0, flat.stderr
     assert ("vs: nothing was judged: no steady, healthy window came to learn a baseline from: "
             "the sensor was faulty (flatline)") in flat.stdout
+    # asked for no profile, the replay watches it without the model, and says why
+    plain = gearwatch("replay", str(csv), "--channel", "vs", "--baseline-seconds", "1")
+    assert plain.returncode == 0, plain.stderr
+    assert plain.stderr.startswith(
+        "the built-in profile, the paper rig's model, is for vs at 10000 Hz, not the 1000 Hz "
+        "of this recording: every band is armed from the baseline alone, as with --profile "
+        "baseline (a model's profile for this rig: gearwatch model thresholds --channel "
+        "NAME:FS:LEVELS)\n")
+    assert plain.stdout == flat.stdout
+    # and so a recording whose channels the model does not know
+    other = tmp_path / "a1.csv"
+    other.write_text("# fs = 1000\na1\n" + "0.5\n" * 2000)
+    named = gearwatch("replay", str(other), "--channel", "a1:vs", "--baseline-seconds", "1")
+    assert named.returncode == 0, named.stderr
+    assert ("the built-in profile, the paper rig's model, knows no channel of this recording "
+            "(a1; it has vs, ae: --channel names them)") in named.stderr
 
 
 def test_a_baseline_kept_from_an_earlier_replay_is_named_as_such(tmp_path):
@@ -243,10 +265,15 @@ def test_a_short_baseline_is_a_note_while_the_cusum_watches_and_a_warning_withou
 def test_a_rate_given_with_fs_is_named_as_the_option(tmp_path):
     csv = tmp_path / "run3.csv"
     csv.write_text("a\n" + "0.5\n" * 6000)
-    other = gearwatch("replay", str(csv), "--channel", "vs", "--fs", "5000")
+    other = gearwatch("replay", str(csv), "--channel", "vs", "--fs", "5000", "--profile",
+                      "builtin")
     assert other.returncode == 2
     assert other.stderr.startswith(f"gearwatch: error: {csv}: channel 'vs' at --fs 5000: the "
                                    "profile's sampling rate (Hz) is 10000.0")
+    plain = gearwatch("replay", str(csv), "--channel", "vs", "--fs", "5000")  # no profile
+    assert plain.returncode == 0, plain.stderr
+    assert plain.stderr.startswith("the built-in profile, the paper rig's model, is for vs at "
+                                   "10000 Hz, not the 5000 Hz of this recording")
     recorded = gearwatch("replay", str(REPLAY_DATA / "healthy.npz"), "--fs", "5000")
     assert recorded.returncode == 2
     assert recorded.stderr.endswith("the file says fs = 10000 Hz but 5000 Hz was given (--fs, "

@@ -407,11 +407,34 @@ def _plain_config(args, state_dir: str, specs):
                          cfg.file)
     name = _profile_name(args)
     profile = _named_profile(name)
+    unfit = _unfit(profile, specs) if args.profile is None else None
+    if unfit:
+        # no profile asked for: the recording is watched without a model rather than refused
+        print(f"the built-in profile, the paper rig's model, {unfit}: every band is armed "
+              "from the baseline alone, as with --profile baseline (a model's profile for "
+              "this rig: gearwatch model thresholds --channel NAME:FS:LEVELS)",
+              file=sys.stderr)
+        name, profile = "baseline", None
     try:
         cfg = default_config(name, specs, profile, args.baseline_seconds, state_dir)
     except ConfigError as exc:
         raise ConfigError(exc.message, args.files[0], exc.key) from None
     return dataclasses.replace(cfg, outputs=_outputs(args, {}))
+
+
+def _unfit(profile, specs) -> str | None:
+    """Why ``profile`` cannot watch the recording of channels ``specs`` (it knows none of
+    its vibration and AE channels, or one at another rate), or None where it can."""
+    own = [s for s in specs if s.kind in ("vs", "ae")]
+    known = [s for s in own if s.name in profile.channels]
+    if own and not known:
+        return (f"knows no channel of this recording ({', '.join(s.name for s in own)}; "
+                f"it has {', '.join(profile.channels)}: --channel names them)")
+    for s in known:
+        theirs = profile.channels[s.name].fs
+        if not math.isclose(theirs, s.fs, rel_tol=1e-9):
+            return f"is for {s.name} at {theirs:g} Hz, not the {s.fs:g} Hz of this recording"
+    return None
 
 
 def _channel_error(exc: ConfigError, args) -> ConfigError:
