@@ -1,0 +1,122 @@
+"""A band lifted 15 % on a gearbox signal of a generator of its own; the table of
+docs/validation.md, section "A band lifted on a signal made apart".
+
+    python3 docs/band_lift.py        # about two minutes on two cores
+
+The signal shares no code with the offline model or `tests/gearsignal.py`: a 27-tooth pinion
+at 1500 rpm, 10 kHz; five mesh harmonics (1, 0.55, 0.3, 0.18, 0.1) growing linearly with the
+load and with the square of the speed, modulated 5 % at the shaft speed; the shaft's speed
+a slow random walk (some 0.1 %); white noise through one resonance at 0.3 × fs (Q 8), its
+level as the square root of the load; white sensor noise. The load changes through a
+first-order lag of 50 ms, the speed by linear ramps. Recordings of 40 s, the first 8 s
+learned, every one replayed twice, as a user without a profile
+(``gearwatch replay FILE --baseline-seconds 8``: the built-in profile, the paper rig's
+model) and without a model (``--profile baseline``):
+
+- healthy at the nominal point; the load down 15 % or up 20 % at 20 s; load steps to
+  1.2 ×, 0.8 × and back at 14, 22 and 30 s; a ramp to 0.7 × speed and back (12–18 s and
+  24–30 s): the false alarms over the judged time;
+- two seeds at the nominal point, with band d1, d2, d3 or d4 grown from 20 s so that its
+  median Peak is 1.15 × what it was (`gearsignal.lift_band`, the tests' own band lift, a
+  Butterworth band cut out and added back): the detection delay.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))  # the band lift lives with the tests that use it
+
+import gearsignal as gs  # noqa: E402
+
+FS, SECONDS, ONSET, LEARNED = 10_000.0, 40.0, 20.0, 8.0
+TEETH, RPM = 27, 1500.0
+HARMONICS = (1.0, 0.55, 0.3, 0.18, 0.1)
+HEALTHY = {"healthy": {}, "load −15 %": {"load": [(20.0, 0.85)]},
+           "load +20 %": {"load": [(20.0, 1.2)]},
+           "load steps": {"load": [(14.0, 1.2), (22.0, 0.8), (30.0, 1.0)]},
+           "speed ramp": {"speed": [(12.0, 0.7, 6.0), (24.0, 1.0, 6.0)]}}
+SEEDS = (11, 12)
+PROFILES = {"built-in profile": [], "no model": ["--profile", "baseline"]}
+
+
+def vibration(seed: int, load=(), speed=()) -> np.ndarray:
+    """40 s of the gearbox; ``load``: (at, factor) steps; ``speed``: (at, factor, ramp)."""
+    rng = np.random.default_rng(seed)
+    n = int(FS * SECONDS)
+    t = np.arange(n) / FS
+    torque = np.ones(n)
+    for at, value in load:
+        torque = np.where(t >= at, value, torque)
+    lag = np.exp(-1.0 / (0.05 * FS))
+    torque = signal.lfilter([1 - lag], [1, -lag], torque, zi=[torque[0] * lag])[0]
+    rate = np.ones(n)
+    for at, value, ramp in speed:
+        start = rate[np.searchsorted(t, at)]
+        rate = np.where(t >= at, start + (value - start) * np.clip((t - at) / ramp, 0, 1), rate)
+    walk = np.cumsum(rng.standard_normal(n)) * 2e-6
+    theta = 2 * np.pi * np.cumsum(RPM / 60.0 * rate * (1 + walk - walk.mean())) / FS
+    x = np.zeros(n)
+    for h, a in enumerate(HARMONICS, start=1):
+        x += a * torque * rate ** 2 * (1 + 0.05 * np.cos(theta + 0.3)) * np.cos(
+            h * TEETH * theta + 0.7 * h)
+    b, a = signal.iirpeak(0.3 * FS, 8, FS)
+    x += 3 * signal.lfilter(b, a, 0.6 * np.sqrt(torque) * rng.standard_normal(n))
+    return x + 0.05 * rng.standard_normal(n)
+
+
+def write(folder: Path, name: str, x: np.ndarray, labels: str) -> Path:
+    path = folder / f"{name}.npz"
+    np.savez(path, vs=x.astype(np.float32), fs=np.float64(FS))
+    path.with_name(path.name + ".toml").write_text(
+        f"labels = {{ {labels} }}\n\n[[channels]]\ncolumn = \"vs\"\nname = \"vs\"\n"
+        "kind = \"vs\"\nunits = \"m/s^2\"\n", encoding="utf-8")
+    return path
+
+
+def replay(path: Path, options: list[str]) -> dict:
+    import json
+
+    out = path.with_suffix(f".{len(options)}.json")
+    subprocess.run([sys.executable, "-m", "monitor", "replay", str(path), "--baseline-seconds",
+                    str(LEARNED), "--json", str(out), *options], check=True,
+                   capture_output=True, cwd=ROOT)
+    return json.loads(out.read_text())["summary"]
+
+
+def main() -> int:
+    folder = Path(tempfile.mkdtemp(prefix="gearwatch-lift-"))
+    rows = ["| recording | " + " | ".join(PROFILES) + " |",
+            "|---|" + "---|" * len(PROFILES)]
+    for i, (name, changes) in enumerate(HEALTHY.items()):
+        path = write(folder, f"healthy{i}", vibration(i, **changes), 'condition = "healthy"')
+        cells = []
+        for options in PROFILES.values():
+            s = replay(path, options)
+            cells.append(f"{s['false_alarms']} FA in {s['judged_hours'] * 3600:.0f} s")
+        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    for band in (1, 2, 3, 4):
+        cells = {p: [] for p in PROFILES}
+        for seed in SEEDS:
+            x = gs.lift_band(vibration(seed), FS, band, 1.15, ONSET)
+            path = write(folder, f"d{band}_{seed}", x,
+                         f'condition = "defect", defect = "band lift", onset = {ONSET}')
+            for profile, options in PROFILES.items():
+                s = replay(path, options)
+                cells[profile].append("missed" if not s["detection_rate"] else
+                                      f"{s['median_delay']:.1f} s")
+        rows.append(f"| d{band} Peak median ×1.15 | " + " | ".join(
+            ", ".join(c) for c in cells.values()) + " |")
+    print("\n".join(rows))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
