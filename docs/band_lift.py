@@ -23,6 +23,7 @@ model) and without a model (``--profile baseline``):
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import tempfile
@@ -82,9 +83,8 @@ def write(folder: Path, name: str, x: np.ndarray, labels: str) -> Path:
 
 
 def replay(path: Path, options: list[str]) -> dict:
-    import json
-
-    out = path.with_suffix(f".{len(options)}.json")
+    """The replay's summary (`gearwatch replay PATH --baseline-seconds 8 OPTIONS --json`)."""
+    out = path.with_name(f"{path.stem}{''.join(options)}.json")
     subprocess.run([sys.executable, "-m", "monitor", "replay", str(path), "--baseline-seconds",
                     str(LEARNED), "--json", str(out), *options], check=True,
                    capture_output=True, cwd=ROOT)
