@@ -113,13 +113,13 @@ def cusum_scale(spread, tail, n_independent: float) -> np.ndarray:
     return spread * uncertainty(n_independent) * heavy
 
 
-def cusum_reference(scale, min_shift: float, n_independent: float, spread=None) -> np.ndarray:
+def cusum_reference(scale, min_shift, n_independent: float, spread=None) -> np.ndarray:
     """CUSUM reference ``k`` in units of ``scale``: half the smallest shift of interest (one
-    scale or ``min_shift`` as a ratio, the larger) plus two standard errors of the learned
-    median (1.2533 spreads / √n, in units of ``scale``; ``spread`` None: as large as the
-    scale)."""
+    scale or ``min_shift`` as a ratio, the larger; a float, or one per feature) plus two
+    standard errors of the learned median (1.2533 spreads / √n, in units of ``scale``;
+    ``spread`` None: as large as the scale)."""
     scale = np.asarray(scale, dtype=float)
-    shift = math.log1p(min_shift) / scale
+    shift = np.log1p(min_shift) / scale
     ratio = 1.0 if spread is None else np.maximum(np.asarray(spread, dtype=float),
                                                   MIN_SPREAD) / scale
     return (0.5 * np.maximum(1.0, shift)

@@ -47,7 +47,6 @@ Examples
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -275,8 +274,9 @@ def check_profile(profile: Profile, channel: str, *, fs: float, levels: int, mod
 
 
 def _statistical(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
-                 hop: float) -> dict[str, np.ndarray]:
-    """Window limits (log distances), clearance and CUSUM parameters of a baseline."""
+                 hop: float, min_shift=None) -> dict[str, np.ndarray]:
+    """Window limits (log distances), clearance and CUSUM parameters of a baseline; the
+    CUSUM tuned for ``min_shift`` (per feature; default ``settings.min_shift``)."""
     n_ind = baseline.n_independent
     rate = limits.per_test_rate(settings.false_alarms_per_hour, int(armed.sum()))
     p = rate * hop / 3600.0  # per window: one window per hop
@@ -294,7 +294,8 @@ def _statistical(baseline: Baseline, armed: np.ndarray, settings: LimitSettings,
     arl = samples_per_hour / rate
     for d, tail in (("up", baseline.tail_up), ("down", baseline.tail_down)):
         scale = limits.cusum_scale(baseline.spread, tail, n_ind)
-        k = limits.cusum_reference(scale, settings.min_shift, n_ind, baseline.spread)
+        k = limits.cusum_reference(scale, settings.min_shift if min_shift is None else
+                                   min_shift, n_ind, baseline.spread)
         h = np.vectorize(lambda kk: limits.cusum_threshold(arl, kk))(k)
         out[f"scale_{d}"] = np.where(armed, scale, np.nan)
         out[f"k_{d}"], out[f"h_{d}"] = k, h
@@ -387,7 +388,20 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
         require(baseline, channel, fs, levels, mode, window, baseline_file)
         armed = mask & (baseline.median > 0)
     m = baseline.median
-    stat = _statistical(baseline, armed, settings, hop)
+    # A feature the model does not rank here (RMS, which the paper found the least telling
+    # of a tooth defect) is armed from the baseline, but it scatters so little that a speed
+    # its bin still holds, or the first instant of a ramp, moves it past limits set from
+    # that scatter alone. So one window of it is held to the profile's least ratio (`floor`)
+    # either way, as one of the model's own, and its CUSUM, which sees a small lasting
+    # change of it first (a band lifted by 15 %), is tuned for a change of half that ratio
+    # rather than `LimitSettings.min_shift`.
+    floor, min_shift = None, None
+    ratio = None if ch is None else _grid(ch, ch.threshold_array("alert_ratio", **at))
+    if ch is not None and monitored.any():
+        floor = np.nanmin(ratio)
+        min_shift = np.where(monitored, settings.min_shift,
+                             max(settings.min_shift, 0.5 * (floor - 1.0)))
+    stat = _statistical(baseline, armed, settings, hop, min_shift)
     with np.errstate(over="ignore"):
         high, low = m * np.exp(stat["up"]), m * np.exp(-stat["down"])
     if ch is None:
@@ -402,28 +416,14 @@ def build_thresholds(profile: Profile | None, channel: str, *, fs: float, levels
         with np.errstate(divide="ignore", invalid="ignore"):
             until = np.where(unseen, _baseline_to_see(baseline, armed, settings, hop,
                                                       model_danger / m), np.nan)
-        ratio = _grid(ch, ch.threshold_array("alert_ratio", **at))
         alert = np.maximum(m * ratio, high)
         danger = np.maximum(model_danger, alert)
         # the band features the model does not monitor, from the baseline
         alert = np.where(monitored, alert, high)
         danger = np.where(monitored, danger, np.maximum(high, m * settings.danger_ratio))
-        # A feature the model does not rank here (RMS, which the paper found the least
-        # telling of a tooth defect) is armed from the baseline, but it scatters so little
-        # that a speed its bin still holds, or the first instant of a ramp, moves it past
-        # limits set from that scatter alone. So one window of it is held to the profile's
-        # least ratio either way, as one of the model's own, and its CUSUM, which sees a
-        # small lasting change of it first (a band lifted by 15 %), is tuned for a change
-        # of half that ratio rather than `LimitSettings.min_shift`.
-        if monitored.any():
-            floor = np.nanmin(ratio)
+        if floor is not None:
             alert = np.where(monitored, alert, np.maximum(alert, m * floor))
             low = np.where(monitored, low, np.minimum(low, m / floor))
-            if settings.cusum:
-                wide = _statistical(baseline, armed, dataclasses.replace(
-                    settings, min_shift=max(settings.min_shift, 0.5 * (floor - 1.0))), hop)
-                for k in ("k_up", "k_down", "h_up", "h_down"):
-                    stat[k] = np.where(monitored, stat[k], wide[k])
     danger_low = np.minimum(low, m / settings.danger_ratio)
 
     def armed_only(a):
