@@ -211,14 +211,9 @@ def _with_gears(cfg, args, specs):
 
 
 def _fits_profile(cfg, specs, vibration: list[str]) -> bool:
-    """Every vibration channel samples at the rate of the profile's channel of that name
-    (always, without a model)."""
+    """The profile knows the vibration channels and their rate (always, without a model)."""
     profile = _named_profile(cfg.thresholds["profile"])
-    if profile is None:
-        return True
-    channels = profile.channels
-    fs = {s.name: s.fs for s in specs}
-    return all(n in channels and channels[n].fs == fs[n] for n in vibration)
+    return profile is None or _unfit(profile, [s for s in specs if s.name in vibration]) is None
 
 
 #: The longest stretch of the learned span a gear mesh is looked for in, s.
@@ -437,11 +432,11 @@ def _unfit(profile, specs) -> str | None:
     return None
 
 
-def _channel_error(exc: ConfigError, args) -> ConfigError:
+def _channel_error(exc: ConfigError, args, profile: str) -> ConfigError:
     """A channel's error in the terms of the command line: the learning time's (an order
     channel's TSAs), where ``--baseline-seconds`` gave it; one about a channel's table of
     the configuration the replay made itself (no --config): the channel, and the profile
-    to change."""
+    (``profile``, the name it replayed with) to change."""
     if exc.key == "thresholds.baseline_seconds" and args.baseline_seconds is not None:
         return ConfigError(exc.message, key="--baseline-seconds")
     if args.config or not (exc.key or "").startswith("channels.") or exc.file is not None:
@@ -449,8 +444,8 @@ def _channel_error(exc: ConfigError, args) -> ConfigError:
     name, _, key = exc.key.removeprefix("channels.").partition(".")
     # the recording's rate came from --fs: the mismatch is that option's
     rate = f" at --fs {args.fs:g}" if key == "fs" and args.fs is not None else ""
-    fix = ("" if args.profile == "baseline" else
-           f"; the {'built-in' if args.profile in (None, 'builtin') else repr(args.profile)} "
+    fix = ("" if profile == "baseline" else
+           f"; the {'built-in' if profile == 'builtin' else repr(args.profile)} "
            "profile does not fit this recording: give --profile baseline (no model) or a "
            "profile made for it ('gearwatch model thresholds --channel NAME:FS:LEVELS')")
     return ConfigError(f"channel {name!r}{rate}: {exc.message}{fix}", args.files[0])
@@ -567,7 +562,7 @@ def run(args) -> int:
                 report = replay(args.files, cfg, progress=progress, features=features,
                                 source=source_options(args))
             except ConfigError as exc:
-                raise _channel_error(exc, args) from None
+                raise _channel_error(exc, args, cfg.thresholds["profile"]) from None
     if args.json:
         text = json.dumps(report.to_dict(), indent=1)
         if args.json == "-":
