@@ -754,8 +754,9 @@ def test_refused_commands_and_malformed_queries_are_logged_once_a_peer_and_key(t
         assert len(replies) == 50 and all(r.ok is None for r in replies)
         error = json.loads(replies[0].err.payload.to_bytes())["error"]
         assert error == "from must fall between 1970 and the year 9999, got '-1e308'"
-        assert len([m for m in said if "acknowledge by mallory" in m]) == 1
-        assert "no alarm 'paper/vs/99'" in said[0]
+        # puts and queries reach the rig on threads of their own: in either order
+        (ack,) = [m for m in said if "acknowledge by mallory" in m]
+        assert "no alarm 'paper/vs/99'" in ack
         assert len([m for m in said if "trend query" in m]) == 1
         assert not any(r.exc_info for r in caplog.records)  # no traceback for any of them
         assert len(rig.journal.latched()) == 1  # nothing was acknowledged
