@@ -149,13 +149,14 @@ class LoadedGear:
         self.t, self.rng = 0.0, np.random.default_rng(seed)
 
     def run(self, monitor: RigMonitor, seconds: float, load: float = 1.0,
-            broken: bool = False) -> list:
+            broken: bool = False, fundamental: float = 1.0) -> list:
         alarms, n = [], int(0.1 * FS)
         ring = np.exp(-np.arange(200) / 25.0) * np.sin(2 * np.pi * 3500.0 * np.arange(200) / FS)
         for _ in range(round(seconds / 0.1)):
             t = self.t + np.arange(n) / FS
             mesh = 2 * np.pi * 750.0 * t
-            vs = load * (np.sin(mesh) + 0.4 * np.sin(2 * mesh) + 0.2 * np.sin(3 * mesh))
+            vs = load * (fundamental * np.sin(mesh) + 0.4 * np.sin(2 * mesh)
+                         + 0.2 * np.sin(3 * mesh))
             vs += 0.05 * self.rng.standard_normal(n)
             if broken:
                 knocks = np.zeros(n + ring.size)
@@ -178,6 +179,24 @@ def test_a_load_step_without_a_load_channel_moves_to_a_bin_of_its_own(tmp_path):
     assert len(m.monitors["vs"].baselines) == 2
     # and 20 % less is a third bin, learned as quietly
     assert g.run(m, 9.0, load=0.8) == [] and len(m.monitors["vs"].baselines) == 3
+    m.close()
+
+
+def test_a_mesh_line_that_rises_alone_is_no_load_change_and_is_found(tmp_path, caplog):
+    """The line at 750 Hz 20 % stronger, its harmonics as they were: the mesh level the
+    load is read from rises 17 %, past the bin's edge, but d2, which carries the harmonics,
+    does not follow it; the windows stay in the learned bin and the rise of d3 is found."""
+    m, g = mesh_rig(tmp_path), LoadedGear()
+    g.run(m, 6.0)
+    first = state(m).bin
+    alarms = g.run(m, 8.0, fundamental=1.2)
+    found = [a for a in alarms if a.level != "normal"]
+    assert any(a.band == "d3" and a.direction == "rise" for a in found)
+    assert {a.bin for a in found} == {first}  # judged in the bin it did not leave
+    assert len(m.monitors["vs"].baselines) == 1  # nothing learned over the defect
+    assert state(m).mode == "armed" and state(m).bin == first
+    (said,) = [r.getMessage() for r in caplog.records if "did not follow" in r.getMessage()]
+    assert "but d2 did not follow" in said and "not a load change" in said
     m.close()
 
 

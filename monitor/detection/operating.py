@@ -37,7 +37,11 @@ scatters by some 10 % from one half second to the next (the shaft's modulation, 
 stage), so the level binned is the median of the last `LEVEL_SPAN` seconds of estimates. A
 load step moves the mesh line by some 10–20 % per 20 % of load (the line grows as a power of
 the load from about 0.5 to 1): a large step leaves the bin, a smaller one stays and is judged
-within it over the factor common to the bands (`monitor.detection.detector`). Its scatter
+within it over the factor common to the bands (`monitor.detection.detector`). A load change
+moves every mesh harmonic; a window leaves a learned bin for one not yet learned only when
+the bands of the harmonics the level is read from all follow its change, for a change of
+the band of the strongest line alone is a defect in it (`ChannelMonitor._placed` in
+`monitor.runtime.channel`). Its scatter
 does not make the point unsteady (only its bin changing does): a speed that holds is steady.
 Where no mesh line can be read, or with ``load_estimate = "common"``, the load is not binned
 (one load bin) and each vibration window is judged over its bands' common factor just the
@@ -502,6 +506,14 @@ class OperatingState:
             if k != key:
                 return False
         return covered or young or self.speed_source == "none"
+
+    def mesh_lines(self, rpm: float | None) -> list[float]:
+        """The frequencies, Hz, of the mesh harmonics whose level is the estimated load at
+        shaft speed ``rpm``; none where the load is not estimated from them."""
+        tracker = self.level_tracker or self.tracker
+        if not (self.estimated_load and isinstance(tracker, MeshSpeed) and rpm):
+            return []
+        return [h * tracker.teeth * rpm / 60.0 for h in range(1, tracker.harmonics + 1)]
 
     # -- windows out --------------------------------------------------------------------------
 

@@ -15,7 +15,10 @@ A new bin's baseline is accepted only when it agrees with the bins learned befor
 the ones before: one that does not is refused with a notice (an alarm of test ``"learning"``,
 journaled and sent), and the bin waits for an operator's command to learn it.
 A bin not learned says how far its load lies from the learned ones where the load is
-estimated from the mesh line ("unlearned: load about ×1.3 of the learned bins").
+estimated from the mesh line ("unlearned: load about ×1.3 of the learned bins"). There a
+window whose mesh level left a learned bin for one not learned, but whose bands of the mesh
+harmonics did not all follow it, is no load change: it is judged in the learned bin
+(`ChannelMonitor._placed`, said once in the log).
 
 An **order channel** (``"<name>.tsa"``, `monitor.dsp.indicators.OrderFeatures` in the
 pipeline's place) is a monitor of the same blocks whose "bands" are a shaft's TSA indicators
@@ -69,6 +72,9 @@ LEAST_TSAS = 4
 #: The share of an order channel's TSAs its angle smeared (`OrderTracker.smeared`) beyond
 #: which the monitor says so as it closes (`ChannelMonitor.report_smear`).
 SMEARED_NOTICE = 0.25
+#: The least share of an estimated load's change (log) each band of a mesh harmonic must
+#: follow for a window to leave a learned bin for one not yet learned (`ChannelMonitor._placed`).
+CONFIRMS = 0.5
 
 
 @dataclass
@@ -158,6 +164,7 @@ class ChannelMonitor:
         self._allowed: set[Key] = set()  # bins told to learn (learn = "command")
         self._refused: dict[Key, str] = {}  # bins whose baseline was refused, and why
         self._notices: list[Alarm] = []  # refusals not yet handed out
+        self._kept: tuple[Key, Key] | None = None  # the last (bin, learned bin) `_placed` kept
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
         self._health = ""  # the health of the last block handed to the detector
@@ -342,9 +349,70 @@ class ChannelMonitor:
         raise ConfigError(f"channel {self.name!r} has no bin {label!r}; its bins are "
                           f"{', '.join(sorted(b.label for b in known)) or 'none'}", key="bin")
 
-    def _learn(self, batch: FeatureBatch) -> dict[Key, float]:
-        """Feed the whole rows of ``batch`` to the learners of their bins; return the bins
-        that finished, with the stream time of the window that finished them."""
+    def _placements(self, batch: FeatureBatch) -> dict[float, Bin]:
+        """The bin of each window of ``batch`` (its whole rows and its lead rows) that
+        `_placed` keeps in a learned bin its operating point left."""
+        out = {}
+        if self.model or self._normalise <= 0 or self._response is not None or not len(
+                self.baselines):
+            return out
+        window = self.settings["window"]
+        for part in (batch, batch.lead):
+            if part is None or len(part.t) == 0:
+                continue
+            values = None
+            for i, t in enumerate(np.asarray(part.t, dtype=np.float64).tolist()):
+                regime = self.operating.regime(t, window)
+                b = regime.bin
+                if b is None or b.key in self.baselines.baselines or b.key[1] is None:
+                    continue
+                if values is None:
+                    values = np.stack([np.asarray(getattr(part, f), dtype=np.float64)
+                                       for f in FEATURES], axis=-1)
+                kept = self._placed(b, regime.point, values[i])
+                if kept is not b:
+                    out[t] = kept
+        return out
+
+    def _placed(self, b: Bin, point: OperatingPoint, v: np.ndarray) -> Bin:
+        """``b``, or the learned bin at ``b``'s speed nearest in load when a band that carries
+        a mesh harmonic of the load estimate did not follow its change from there.
+
+        A load change lifts or lowers every mesh harmonic, while a change of the band that
+        carries the strongest one alone (a defect in it) moves the mesh level the load is
+        estimated from and leaves the other harmonics' bands as they were: taken for a load
+        change, it would be learned as healthy in a bin of its own. Each band's change is
+        the median of its features' log ratios to the learned bin's baseline; each must
+        be at least `CONFIRMS` of the mesh level's."""
+        same = [k for k in self.baselines.baselines
+                if k[0] == b.key[0] and k[1] is not None and k != b.key]
+        lines = self.operating.mesh_lines(point.speed_rpm)
+        bands = sorted({i for f in lines for i, band in enumerate(self.pipeline.bands)
+                        if band.f_lo <= f < band.f_hi})
+        if not same or len(bands) < 2 or point.load is None or not point.load > 0:
+            return b
+        key = min(same, key=lambda k: abs(k[1] - b.key[1]))
+        near = self.operating.bins.bin(key)
+        shift = math.log(point.load / near.load)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            moved = np.median(np.log(v[bands] / self.baselines.get(key).median[bands]), axis=1)
+        followed = moved * math.copysign(1.0, shift)
+        known = np.isfinite(followed)
+        if known.sum() < 2 or np.all(followed[known] >= CONFIRMS * abs(shift)):
+            return b
+        if self._kept != (b.key, key):
+            self._kept = (b.key, key)
+            slow = int(np.nanargmin(followed))
+            log.warning("%s: the mesh level moved to %s (×%.3g of %s), but %s did not "
+                        "follow (×%.3g): not a load change; judged in %s", self.name, b.label,
+                        math.exp(shift), near.label, self.pipeline.bands[bands[slow]].name,
+                        math.exp(moved[slow]), near.label)
+        return near
+
+    def _learn(self, batch: FeatureBatch, placed: dict[float, Bin]) -> dict[Key, float]:
+        """Feed the whole rows of ``batch`` to the learners of their bins (but those
+        ``placed`` in a learned bin); return the bins that finished, with the stream time of
+        the window that finished them."""
         done = {}
         if self.model or len(batch.t) == 0:
             return done
@@ -353,8 +421,8 @@ class ChannelMonitor:
         window = self.settings["window"]
         for i, t in enumerate(np.asarray(batch.t, dtype=np.float64).tolist()):
             b = self.operating.regime(t, window).bin
-            if (b is None or b.key in self.baselines.baselines or b.key in self._refused
-                    or not self._may_learn(b.key)):
+            if (b is None or t in placed or b.key in self.baselines.baselines
+                    or b.key in self._refused or not self._may_learn(b.key)):
                 continue
             if values is None:
                 values = np.stack([np.asarray(getattr(batch, f), dtype=np.float64)
@@ -441,7 +509,7 @@ class ChannelMonitor:
         self._learners.clear()
         return dropped
 
-    def _context(self, just_learned: dict[Key, float]):
+    def _context(self, just_learned: dict[Key, float], placed: dict[float, Bin]):
         window = self.settings["window"]
 
         def context(t: float) -> Context:
@@ -449,6 +517,10 @@ class ChannelMonitor:
             b = regime.bin
             if b is None:
                 return Context(None, "transient", regime.point, 0.0)
+            if t in placed:  # judged in the learned bin it did not leave (`_placed`)
+                b = placed[t]
+                regime = dataclasses.replace(
+                    regime, point=dataclasses.replace(regime.point, bin=b.label))
             th = self.thresholds_for(b)
             if th is not None and t > just_learned.get(b.key, -np.inf):
                 if self.judged is not None:
@@ -522,11 +594,12 @@ class ChannelMonitor:
             if last > until and newest - t0 < self.operating.stale + self.operating.margin:
                 break
             self._waiting.pop(0)
-            learned = self._learn(batch) if health == "ok" else {}
+            placed = self._placements(batch) if health == "ok" else {}
+            learned = self._learn(batch, placed) if health == "ok" else {}
             alarms += self._notices
             self._notices = []
             alarms += self.detector.update(self.name, batch, health, t=t0,
-                                           context=self._context(learned))
+                                           context=self._context(learned, placed))
         return alarms
 
     def flush(self) -> list[Alarm]:
