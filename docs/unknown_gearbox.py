@@ -4,13 +4,14 @@ docs/validation.md, section "A gearbox nobody described".
     python3 docs/unknown_gearbox.py     # about two minutes on two cores
 
 For each gearbox of `found_gear.GEARBOXES` (the phenomenological generator's, one or two
-stages, 17 to 41 teeth on the input, 900 to 3000 rpm, 10 to 25.6 kHz) five recordings
+stages, 17 to 41 teeth on the input, 900 to 3000 rpm, 10 to 25.6 kHz) six recordings
 without a tachometer or load channel are written and replayed as a user without gear data
 or a model replays them: ``gearwatch replay FILE --profile baseline --baseline-seconds 8``.
 Three hold the nominal speed through load steps to 1.2 ×, 0.8 × and back to 1 × (`LOAD`,
 44 s), healthy, then with a tooth's impacts (severity 1) or a tooth losing 30 % of its mesh
 from 36 s; one ramps the speed to 0.7 × and back (`SPEED`, 40 s); one holds the nominal
-point for 40 s with its d1 band's Peak median lifted 15 % from 20 s. The table gives, per
+point for 40 s with its d1 band's Peak median lifted 15 % from 20 s, and the same with the
+band that holds the first mesh fundamental lifted instead (`mesh_band`). The table gives, per
 gearbox, the false alarms over each schedule's judged healthy time (after the learned 8 s,
 before an onset) and each fault's detection delay.
 
@@ -25,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import subprocess
 import sys
 import tempfile
@@ -49,7 +51,7 @@ FAULTS = {"impacts": ([gs.ToothFault(ONSET, 1.0)], {"defect": "tip"}),
 
 
 def recordings(params: gs.GearboxParams, folder: Path) -> dict[str, Path]:
-    """The five recordings of one gearbox, by name."""
+    """The six recordings of one gearbox, by name."""
     healthy = {"condition": "healthy"}
     out = {"load steps": gs.write_recording(
         gs.generate(params, 44.0, load=LOAD, seed=SEED), folder / "load.npz", healthy)}
@@ -65,7 +67,19 @@ def recordings(params: gs.GearboxParams, folder: Path) -> dict[str, Path]:
                                          folder / "shift.npz",
                                          {"condition": "defect", "defect": "tip",
                                           "onset": 20.0})
+    band = mesh_band(params)
+    lifted = gs.lift_band(steady.vs, params.fs, band=band, ratio=1.15, onset=20.0)
+    out[f"d{band} +15 %"] = gs.write_recording(dataclasses.replace(steady, vs=lifted),
+                                               folder / "mesh_shift.npz",
+                                               {"condition": "defect", "defect": "band lift",
+                                                "onset": 20.0})
     return out
+
+
+def mesh_band(params: gs.GearboxParams) -> int:
+    """The octave band d1, d2, … that holds the first stage's mesh fundamental."""
+    teeth, _ = params.stages[0]
+    return int(math.log2(params.fs / (teeth * params.nominal_rpm / 60.0)))
 
 
 #: The built-in profile's sampling rate, Hz (`--builtin`).
@@ -86,8 +100,9 @@ def replayed(path: Path, builtin: bool = False) -> tuple[dict, str]:
 def main(builtin: bool = False) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="gearwatch-unknown-"))
     rows = ["| gearbox | mesh found | load steps, healthy | speed ramp, healthy | "
-            "impacts after the steps | stiffness loss after the steps | d1 +15 % |",
-            "|---|---|---|---|---|---|---|"]
+            "impacts after the steps | stiffness loss after the steps | d1 +15 % | "
+            "mesh fundamental's band +15 % |",
+            "|---|---|---|---|---|---|---|---|"]
     for stages, rpm, fs in GEARBOXES:
         fs = BUILTIN_FS if builtin else fs
         params = dataclasses.replace(gs.GearboxParams(), stages=stages, nominal_rpm=rpm, fs=fs)
@@ -104,6 +119,8 @@ def main(builtin: bool = False) -> int:
                 cells.append(f"{fa} in {rec['judged_seconds']:.0f} s")
             else:
                 hit = f"{rec['delay']:.1f} s" if rec["delay"] is not None else "missed"
+                if name.startswith("d") and name != "d1 +15 %":
+                    hit = f"{name.split()[0]}: {hit}"
                 cells.append(hit + (f" · {fa}" if rec["false_alarms"] else ""))
         text = ", ".join(f"{a}:{b}" for a, b in stages)
         rows.append(f"| {text} at {rpm:g} rpm, {fs / 1000:g} kHz | {found} | "
