@@ -2,6 +2,7 @@
 docs/validation.md, section "A band lifted on a signal made apart".
 
     python3 docs/band_lift.py        # about two minutes on two cores
+    python3 docs/band_lift.py --harmonics 1,0.2,0.08,0.05,0.03   # weaker higher harmonics
 
 The signal shares no code with the offline model or `tests/gearsignal.py`: a 27-tooth pinion
 at 1500 rpm, 10 kHz; five mesh harmonics (1, 0.55, 0.3, 0.18, 0.1) growing linearly with the
@@ -48,8 +49,9 @@ SEEDS = (11, 12)
 PROFILES = {"built-in profile": [], "no model": ["--profile", "baseline"]}
 
 
-def vibration(seed: int, load=(), speed=()) -> np.ndarray:
-    """40 s of the gearbox; ``load``: (at, factor) steps; ``speed``: (at, factor, ramp)."""
+def vibration(seed: int, load=(), speed=(), harmonics=HARMONICS) -> np.ndarray:
+    """40 s of the gearbox; ``load``: (at, factor) steps; ``speed``: (at, factor, ramp);
+    ``harmonics``: the mesh harmonics' amplitudes at the nominal point."""
     rng = np.random.default_rng(seed)
     n = int(FS * SECONDS)
     t = np.arange(n) / FS
@@ -65,7 +67,7 @@ def vibration(seed: int, load=(), speed=()) -> np.ndarray:
     walk = np.cumsum(rng.standard_normal(n)) * 2e-6
     theta = 2 * np.pi * np.cumsum(RPM / 60.0 * rate * (1 + walk - walk.mean())) / FS
     x = np.zeros(n)
-    for h, a in enumerate(HARMONICS, start=1):
+    for h, a in enumerate(harmonics, start=1):
         x += a * torque * rate ** 2 * (1 + 0.05 * np.cos(theta + 0.3)) * np.cos(
             h * TEETH * theta + 0.7 * h)
     b, a = signal.iirpeak(0.3 * FS, 8, FS)
@@ -91,12 +93,13 @@ def replay(path: Path, options: list[str]) -> dict:
     return json.loads(out.read_text())["summary"]
 
 
-def main() -> int:
+def main(harmonics=HARMONICS) -> int:
     folder = Path(tempfile.mkdtemp(prefix="gearwatch-lift-"))
     rows = ["| recording | " + " | ".join(PROFILES) + " |",
             "|---|" + "---|" * len(PROFILES)]
     for i, (name, changes) in enumerate(HEALTHY.items()):
-        path = write(folder, f"healthy{i}", vibration(i, **changes), 'condition = "healthy"')
+        path = write(folder, f"healthy{i}", vibration(i, **changes, harmonics=harmonics),
+                     'condition = "healthy"')
         cells = []
         for options in PROFILES.values():
             s = replay(path, options)
@@ -105,7 +108,7 @@ def main() -> int:
     for band in (1, 2, 3, 4):
         cells = {p: [] for p in PROFILES}
         for seed in SEEDS:
-            x = gs.lift_band(vibration(seed), FS, band, 1.15, ONSET)
+            x = gs.lift_band(vibration(seed, harmonics=harmonics), FS, band, 1.15, ONSET)
             path = write(folder, f"d{band}_{seed}", x,
                          f'condition = "defect", defect = "band lift", onset = {ONSET}')
             for profile, options in PROFILES.items():
@@ -119,4 +122,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    given = sys.argv[sys.argv.index("--harmonics") + 1] if "--harmonics" in sys.argv else None
+    raise SystemExit(main(tuple(float(a) for a in given.split(",")) if given else HARMONICS))

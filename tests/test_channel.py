@@ -145,8 +145,8 @@ class LoadedGear:
     """A gear at 1500 rpm whose mesh line (30 teeth: 750 Hz and two harmonics) grows with
     the load it carries; a broken tooth adds a knock once a turn that rings at 3.5 kHz."""
 
-    def __init__(self, seed=0):
-        self.t, self.rng = 0.0, np.random.default_rng(seed)
+    def __init__(self, seed=0, harmonics=(0.4, 0.2)):
+        self.t, self.rng, self.harmonics = 0.0, np.random.default_rng(seed), harmonics
 
     def run(self, monitor: RigMonitor, seconds: float, load: float = 1.0,
             broken: bool = False, fundamental: float = 1.0) -> list:
@@ -155,8 +155,9 @@ class LoadedGear:
         for _ in range(round(seconds / 0.1)):
             t = self.t + np.arange(n) / FS
             mesh = 2 * np.pi * 750.0 * t
-            vs = load * (fundamental * np.sin(mesh) + 0.4 * np.sin(2 * mesh)
-                         + 0.2 * np.sin(3 * mesh))
+            second, third = self.harmonics
+            vs = load * (fundamental * np.sin(mesh) + second * np.sin(2 * mesh)
+                         + third * np.sin(3 * mesh))
             vs += 0.05 * self.rng.standard_normal(n)
             if broken:
                 knocks = np.zeros(n + ring.size)
@@ -197,6 +198,19 @@ def test_a_mesh_line_that_rises_alone_is_no_load_change_and_is_found(tmp_path, c
     assert state(m).mode == "armed" and state(m).bin == first
     (said,) = [r.getMessage() for r in caplog.records if "did not follow" in r.getMessage()]
     assert "but d2 did not follow" in said and "not a load change" in said
+    m.close()
+
+
+def test_where_the_harmonics_are_too_weak_to_tell_a_load_step_still_learns_its_bin(
+        tmp_path, caplog):
+    """With harmonics a hundredth of the line, the noise fills d2: a load change would move
+    it by less than its scatter, so it tells nothing, and 20 % more load is a bin of its
+    own, as the level says, with nothing raised."""
+    m, g = mesh_rig(tmp_path), LoadedGear(harmonics=(0.01, 0.005))
+    g.run(m, 6.0)
+    assert [a for a in g.run(m, 9.0, load=1.2) if a.level != "normal"] == []
+    assert len(m.monitors["vs"].baselines) == 2
+    assert not [r for r in caplog.records if "did not follow" in r.getMessage()]
     m.close()
 
 

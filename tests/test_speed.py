@@ -102,6 +102,18 @@ def test_a_fast_channel_is_averaged_down_and_still_finds_the_line():
     assert abs(est.push(x).rpm[-1] - 1440.0) < 4.0  # 0.3 %: a bin is 5 %
 
 
+def test_each_mesh_harmonic_s_amplitude_is_told_and_the_level_is_their_root_sum_square():
+    fs = 10_000.0
+    t = np.arange(int(2.0 * fs)) / fs
+    mesh = 2 * np.pi * 30 * 1487.0 / 60.0 * t
+    x = 0.8 * np.sin(mesh) + 0.3 * np.sin(2 * mesh + 1.0) + 0.1 * np.sin(3 * mesh + 2.0)
+    x += 0.01 * np.random.default_rng(5).standard_normal(t.size)
+    out = MeshSpeed(fs, 30, 1487.0).push(x)
+    np.testing.assert_allclose(out.lines, np.broadcast_to([0.8, 0.3, 0.1], out.lines.shape),
+                               rtol=0.02)
+    np.testing.assert_allclose(out.level, np.sqrt(np.sum(out.lines ** 2, axis=1)))
+
+
 def test_noise_or_silence_has_no_mesh_line():
     est = MeshSpeed(10_000.0, 30, 1487.0)
     rng = np.random.default_rng(4)

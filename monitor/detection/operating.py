@@ -39,9 +39,9 @@ load step moves the mesh line by some 10–20 % per 20 % of load (the line grows
 the load from about 0.5 to 1): a large step leaves the bin, a smaller one stays and is judged
 within it over the factor common to the bands (`monitor.detection.detector`). A load change
 moves every mesh harmonic; a window leaves a learned bin for one not yet learned only when
-the bands of the harmonics the level is read from all follow its change, for a change of
-the band of the strongest line alone is a defect in it (`ChannelMonitor._placed` in
-`monitor.runtime.channel`). Its scatter
+the bands the harmonics fill follow as far as they fill them (`mesh_lines` gives their
+amplitudes), for a change of the band of the strongest line alone is a defect in it
+(`ChannelMonitor._placed` in `monitor.runtime.channel`). Its scatter
 does not make the point unsteady (only its bin changing does): a speed that holds is steady.
 Where no mesh line can be read, or with ``load_estimate = "common"``, the load is not binned
 (one load bin) and each vibration window is judged over its bands' common factor just the
@@ -333,6 +333,7 @@ class OperatingState:
         self._pending: deque[tuple[float, float]] = deque()  # speeds waiting for their load
         self._load: deque[tuple[float, float]] = deque()  # (t, load)
         self._levels: deque[tuple[float, float]] = deque()  # (t, mesh level) of LEVEL_SPAN
+        self._lines: deque[np.ndarray] = deque()  # the harmonics' amplitudes of each level
         self._load_grid: list | None = None  # the hop being averaged, see feed_load
         self._points: deque[OperatingPoint] = deque()
         self._keys: deque[Key] = deque()
@@ -381,12 +382,15 @@ class OperatingState:
         edge, where it flips between two bins, each learned piecemeal. A point keeps its bin
         as the grid moves while the median lies within three quarters of a bin of the first
         level (`Bins.key`), so nothing usually waits for the second anchor."""
-        for t, v in zip(est.t.tolist(), est.level.tolist(), strict=True):
+        lines = est.lines if est.lines is not None else np.full((est.t.size, 1), np.nan)
+        for t, v, amps in zip(est.t.tolist(), est.level.tolist(), lines, strict=True):
             if not math.isfinite(v):
                 continue
             self._levels.append((t, v))
+            self._lines.append(amps)
             while self._levels[0][0] <= t - LEVEL_SPAN:
                 self._levels.popleft()
+                self._lines.popleft()
             load = float(np.median([lv for _, lv in self._levels]))
             self._load.append((t, load))
             if self.bins.floating:
@@ -507,13 +511,16 @@ class OperatingState:
                 return False
         return covered or young or self.speed_source == "none"
 
-    def mesh_lines(self, rpm: float | None) -> list[float]:
-        """The frequencies, Hz, of the mesh harmonics whose level is the estimated load at
-        shaft speed ``rpm``; none where the load is not estimated from them."""
+    def mesh_lines(self, rpm: float | None) -> list[tuple[float, float]]:
+        """The mesh harmonics whose level is the estimated load, at shaft speed ``rpm``: each
+        one's frequency, Hz, and amplitude (the median of the last `LEVEL_SPAN` s), in the
+        signal's units; none where the load is not estimated from them."""
         tracker = self.level_tracker or self.tracker
-        if not (self.estimated_load and isinstance(tracker, MeshSpeed) and rpm):
+        if not (self.estimated_load and isinstance(tracker, MeshSpeed) and rpm and self._lines):
             return []
-        return [h * tracker.teeth * rpm / 60.0 for h in range(1, tracker.harmonics + 1)]
+        amps = np.median(np.array(self._lines), axis=0)
+        return [(h * tracker.teeth * rpm / 60.0, float(a)) for h, a in enumerate(amps, start=1)
+                if math.isfinite(a)]
 
     # -- windows out --------------------------------------------------------------------------
 

@@ -60,11 +60,15 @@ class SpeedEstimate(NamedTuple):
         estimator that sees no mesh line (a tachometer). A gear's mesh force, and so this
         level, grows with the load it carries: it stands in for the load where nothing
         measures it.
+    lines : ndarray, shape (n, harmonics), optional
+        The amplitude of each mesh harmonic summed into `level` (the first, the second, …),
+        in the signal's units.
     """
 
     t: np.ndarray
     rpm: np.ndarray
     level: np.ndarray | None = None
+    lines: np.ndarray | None = None
 
 
 def _check(fs: float, hop: float, span: float) -> int:
@@ -353,16 +357,17 @@ class MeshSpeed:
         if x.ndim != 1:
             raise ValueError(f"samples must be 1-D, got shape {x.shape}")
         before, ends = self._hops.push(x.size, t0)
-        rpm, level = np.empty(ends.size), np.empty(ends.size)
+        rpm, lines = np.empty(ends.size), np.empty((ends.size, self.harmonics))
         start = before
         for i, end in enumerate(ends):
             self._append(x[start - before: end + 1 - before])
             start = end + 1
-            rpm[i], level[i] = self._estimate() if self._recent.full else (np.inf, np.nan)
+            rpm[i], lines[i] = self._estimate() if self._recent.full else (np.inf, np.nan)
         self._append(x[start - before:])
         t = self._hops.time(ends) - 0.5 * self.n * self.step / self.fs
         full = rpm != np.inf  # no estimate at all until a whole span is in
-        return SpeedEstimate(t[full], rpm[full], level[full])
+        level = np.sqrt(np.sum(np.square(lines), axis=1))
+        return SpeedEstimate(t[full], rpm[full], level[full], lines[full])
 
     def _append(self, x: np.ndarray) -> None:
         if self.step > 1:
@@ -372,8 +377,9 @@ class MeshSpeed:
             x = x[:whole].reshape(-1, self.step).mean(axis=1)
         self._recent.push(x)
 
-    def _estimate(self) -> tuple[float, float]:
-        """Shaft speed (rpm) and mesh level of the span in the buffer; NaN where no line."""
+    def _estimate(self) -> tuple[float, np.ndarray | float]:
+        """Shaft speed (rpm) and mesh harmonics' amplitudes of the span in the buffer; NaN
+        where no line."""
         seg = self._recent.samples
         if not np.all(np.isfinite(seg)):
             return math.nan, math.nan
@@ -392,19 +398,19 @@ class MeshSpeed:
             denom = a - 2 * b + c
             if denom < 0:
                 f += 0.5 * (a - c) / denom * (self._candidates[1] - self._candidates[0])
-        return 60.0 * f, self._level(spec, f)
+        return 60.0 * f, self._lines(spec, f)
 
-    def _level(self, spec: np.ndarray, f: float) -> float:
-        """Root sum square of the amplitudes of the mesh harmonics of shaft frequency ``f``:
-        each the largest magnitude within a bin of the harmonic (the Hann window spreads a
-        line over about two bins), over the window's coherent gain."""
+    def _lines(self, spec: np.ndarray, f: float) -> np.ndarray:
+        """The amplitudes of the mesh harmonics of shaft frequency ``f``: each the largest
+        magnitude within a bin of the harmonic (the Hann window spreads a line over about
+        two bins), over the window's coherent gain."""
         df = self._freqs[1]
-        amps = []
+        amps = np.empty(self.harmonics)
         for h in range(1, self.harmonics + 1):
             k = h * self.teeth * f / df
             lo, hi = max(int(math.floor(k - 1.0)), 0), min(int(math.ceil(k + 1.0)), spec.size - 1)
-            amps.append(spec[lo:hi + 1].max())
-        return float(2.0 * math.sqrt(sum(a * a for a in amps)) / self._window.sum())
+            amps[h - 1] = spec[lo:hi + 1].max()
+        return 2.0 * amps / self._window.sum()
 
 
 class SpectrumSpeed:

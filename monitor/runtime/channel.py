@@ -16,9 +16,9 @@ the ones before: one that does not is refused with a notice (an alarm of test ``
 journaled and sent), and the bin waits for an operator's command to learn it.
 A bin not learned says how far its load lies from the learned ones where the load is
 estimated from the mesh line ("unlearned: load about ×1.3 of the learned bins"). There a
-window whose mesh level left a learned bin for one not learned, but whose bands of the mesh
-harmonics did not all follow it, is no load change: it is judged in the learned bin
-(`ChannelMonitor._placed`, said once in the log).
+window whose mesh level left a learned bin for one not learned, but whose bands the mesh
+harmonics fill did not follow as a load change would move them, is no load change: it is
+judged in the learned bin (`ChannelMonitor._placed`, said once in the log).
 
 An **order channel** (``"<name>.tsa"``, `monitor.dsp.indicators.OrderFeatures` in the
 pipeline's place) is a monitor of the same blocks whose "bands" are a shaft's TSA indicators
@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,6 +63,8 @@ from monitor.events import FEATURES, Alarm, OperatingPoint
 
 log = logging.getLogger(__name__)
 
+RMS = FEATURES.index("rms")  # a feature row's column of the band's RMS
+
 #: A pause between two of a bin's learning windows longer than this (s) starts a new visit;
 #: a visit of fewer windows than this is not compared with the others (too few for a median).
 VISIT_GAP, VISIT_WINDOWS = 2.0, 10
@@ -72,9 +75,11 @@ LEAST_TSAS = 4
 #: The share of an order channel's TSAs its angle smeared (`OrderTracker.smeared`) beyond
 #: which the monitor says so as it closes (`ChannelMonitor.report_smear`).
 SMEARED_NOTICE = 0.25
-#: The least share of an estimated load's change (log) each band of a mesh harmonic must
-#: follow for a window to leave a learned bin for one not yet learned (`ChannelMonitor._placed`).
-CONFIRMS = 0.5
+#: The least share of the change a load change would give a band its mesh harmonics fill
+#: (log RMS) the band must show, over the median of its last `FOLLOWED` windows, for a window
+#: to leave a learned bin for one not yet learned (`ChannelMonitor._placed`), where that
+#: change is at least `TELLING` of its spreads.
+CONFIRMS, TELLING, FOLLOWED = 0.3, 2.0, 5
 
 
 @dataclass
@@ -165,6 +170,9 @@ class ChannelMonitor:
         self._refused: dict[Key, str] = {}  # bins whose baseline was refused, and why
         self._notices: list[Alarm] = []  # refusals not yet handed out
         self._kept: tuple[Key, Key] | None = None  # the last (bin, learned bin) `_placed` kept
+        #: the bins `_placed` weighs a window between, the bands' log RMS ratios of its last
+        #: windows there and whether each left the learned bin
+        self._moves: tuple[tuple[Key, Key], deque[np.ndarray], deque[bool]] | None = None
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
         self._health = ""  # the health of the last block handed to the detector
@@ -375,38 +383,60 @@ class ChannelMonitor:
         return out
 
     def _placed(self, b: Bin, point: OperatingPoint, v: np.ndarray) -> Bin:
-        """``b``, or the learned bin at ``b``'s speed nearest in load when a band that carries
-        a mesh harmonic of the load estimate did not follow its change from there.
+        """``b``, or the learned bin at ``b``'s speed nearest in load when a band the mesh
+        harmonics of the load estimate fill did not follow the level's change from there.
 
-        A load change lifts or lowers every mesh harmonic, while a change of the band that
-        carries the strongest one alone (a defect in it) moves the mesh level the load is
-        estimated from and leaves the other harmonics' bands as they were: taken for a load
-        change, it would be learned as healthy in a bin of its own. Each band's change is
-        the median of its features' log ratios to the learned bin's baseline; each must
-        be at least `CONFIRMS` of the mesh level's."""
+        A load change lifts or lowers every mesh harmonic, and each band as far as they fill
+        it; a change of the band of the strongest harmonic alone (a defect in it) moves the
+        mesh level the load is estimated from and leaves the other harmonics' bands as they
+        were: taken for a load change, it would be learned as healthy in a bin of its own.
+        Under a load change of the level's ratio ``g`` a band of power ``P`` in the learned
+        bin's baseline whose harmonics hold ``H`` now holds ``P + H (1 − 1/g²)``: each band
+        whose expected change of RMS is `TELLING` of its spreads or more must have moved at
+        least `CONFIRMS` of it over its last `FOLLOWED` windows, and so in each of those
+        windows, for the window to leave the learned bin. A gear's harmonics need not
+        follow the load alike (the offline model's first one hardly does), hence the small
+        share. Only the channel the level is read from knows ``H`` in its units."""
         same = [k for k in self.baselines.baselines
                 if k[0] == b.key[0] and k[1] is not None and k != b.key]
-        lines = self.operating.mesh_lines(point.speed_rpm)
-        bands = sorted({i for f in lines for i, band in enumerate(self.pipeline.bands)
-                        if band.f_lo <= f < band.f_hi})
-        if not same or len(bands) < 2 or point.load is None or not point.load > 0:
+        lines = self.operating.mesh_lines(point.speed_rpm) if self.speed or self.level else []
+        if not same or not lines or point.load is None or not point.load > 0:
             return b
         key = min(same, key=lambda k: abs(k[1] - b.key[1]))
-        near = self.operating.bins.bin(key)
+        near, baseline = self.operating.bins.bin(key), self.baselines.get(key)
         shift = math.log(point.load / near.load)
+        bands = self.pipeline.bands
+        harmonics = np.zeros(len(bands))  # power of the mesh lines in each band
+        for f, a in lines:
+            harmonics += [0.5 * a * a if band.f_lo <= f < band.f_hi else 0.0 for band in bands]
+        rms = baseline.median[:, RMS]
+        power = np.square(rms)
+        if self.settings["band_signal"] == "coefficients":  # orthonormal: a level's share
+            power /= 2.0 ** np.array([band.level for band in bands])
         with np.errstate(divide="ignore", invalid="ignore"):
-            moved = np.median(np.log(v[bands] / self.baselines.get(key).median[bands]), axis=1)
+            expected = 0.5 * np.log(np.maximum(
+                1.0 + harmonics * -np.expm1(-2.0 * shift) / power, 1e-12))
+            moved = np.log(v[:, RMS] / rms)
+        if self._moves is None or self._moves[0] != (b.key, key):
+            self._moves = ((b.key, key), deque(maxlen=FOLLOWED), deque(maxlen=FOLLOWED))
+        _, moves, verdicts = self._moves
+        moves.append(moved)
+        moved = np.median(np.array(moves), axis=0)
+        expected = np.clip(np.nan_to_num(expected), min(shift, 0.0), max(shift, 0.0))
+        telling = np.isfinite(moved) & (np.abs(expected) >= TELLING * baseline.spread[:, RMS])
         followed = moved * math.copysign(1.0, shift)
-        known = np.isfinite(followed)
-        if known.sum() < 2 or np.all(followed[known] >= CONFIRMS * abs(shift)):
+        short = telling & (followed < CONFIRMS * np.abs(expected))
+        verdicts.append(telling.sum() < 2 or not short.any())
+        if all(verdicts):  # a band's scatter passing the test once does not leave the bin
             return b
-        if self._kept != (b.key, key):
+        if self._kept != (b.key, key) and short.any():
             self._kept = (b.key, key)
-            slow = int(np.nanargmin(followed))
+            slow = int(np.argmax(np.where(short, np.abs(expected) - followed, -np.inf)))
             log.warning("%s: the mesh level moved to %s (×%.3g of %s), but %s did not "
-                        "follow (×%.3g): not a load change; judged in %s", self.name, b.label,
-                        math.exp(shift), near.label, self.pipeline.bands[bands[slow]].name,
-                        math.exp(moved[slow]), near.label)
+                        "follow (RMS ×%.3g where a load change gives ×%.3g): not a load "
+                        "change; judged in %s", self.name, b.label, math.exp(shift),
+                        near.label, bands[slow].name, math.exp(moved[slow]),
+                        math.exp(expected[slow]), near.label)
         return near
 
     def _learn(self, batch: FeatureBatch, placed: dict[float, Bin]) -> dict[Key, float]:
