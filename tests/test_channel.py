@@ -145,8 +145,9 @@ class LoadedGear:
     """A gear at 1500 rpm whose mesh line (30 teeth: 750 Hz and two harmonics) grows with
     the load it carries; a broken tooth adds a knock once a turn that rings at 3.5 kHz."""
 
-    def __init__(self, seed=0, harmonics=(0.4, 0.2)):
+    def __init__(self, seed=0, harmonics=(0.4, 0.2), noise=0.05):
         self.t, self.rng, self.harmonics = 0.0, np.random.default_rng(seed), harmonics
+        self.noise = noise
 
     def run(self, monitor: RigMonitor, seconds: float, load: float = 1.0,
             broken: bool = False, fundamental: float = 1.0) -> list:
@@ -158,7 +159,7 @@ class LoadedGear:
             second, third = self.harmonics
             vs = load * (fundamental * np.sin(mesh) + second * np.sin(2 * mesh)
                          + third * np.sin(3 * mesh))
-            vs += 0.05 * self.rng.standard_normal(n)
+            vs += self.noise * self.rng.standard_normal(n)
             if broken:
                 knocks = np.zeros(n + ring.size)
                 knocks[np.flatnonzero(np.diff(np.floor(t * 25.0), prepend=np.floor(
@@ -198,6 +199,28 @@ def test_a_mesh_line_that_rises_alone_is_no_load_change_and_is_found(tmp_path, c
     assert state(m).mode == "armed" and state(m).bin == first
     (said,) = [r.getMessage() for r in caplog.records if "did not follow" in r.getMessage()]
     assert "but d2 did not follow" in said and "not a load change" in said
+    m.close()
+
+
+def test_a_mesh_line_risen_alone_for_long_is_not_learned_from_windows_noise_lets_through(
+        tmp_path):
+    """With noise that fills d2, its RMS scatters, and a window now and then passes the
+    check: a bin learned from such windows would take the risen line for healthy. A window
+    the check keeps in the learned bin drops what the other has learned so far, so a minute
+    on only the first bin is learned and d3's rise is still reported. An operator who knows
+    the gear is healthy there still commands the learn: the level's bin is learned at once."""
+    m, g = mesh_rig(tmp_path), LoadedGear(noise=0.3)
+    g.run(m, 6.0)
+    first = state(m).bin
+    g.run(m, 60.0, fundamental=1.2)
+    assert len(m.monitors["vs"].baselines) == 1
+    s = state(m)
+    assert s.bin == first and any(k.startswith("d3.") for k in s.active)
+    (said,) = m.learn({})
+    alarms = g.run(m, 4.0, fundamental=1.2)
+    assert {a.level for a in alarms} == {"normal"}  # the rise, cleared there
+    assert len(m.monitors["vs"].baselines) == 2 and said == f"vs: learning {state(m).bin}"
+    assert state(m).mode == "armed"
     m.close()
 
 

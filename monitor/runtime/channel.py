@@ -18,7 +18,9 @@ A bin not learned says how far its load lies from the learned ones where the loa
 estimated from the mesh line ("unlearned: load about ×1.3 of the learned bins"). There a
 window whose mesh level left a learned bin for one not learned, but whose bands the mesh
 harmonics fill did not follow as a load change would move them, is no load change: it is
-judged in the learned bin (`ChannelMonitor._placed`, said once in the log).
+judged in the learned bin (`ChannelMonitor._placed`, said once in the log), and what the bin
+it did not enter has learned so far is dropped: a band's scatter lets a window through now
+and then, and over minutes of a defect those windows alone would fill a baseline.
 
 An **order channel** (``"<name>.tsa"``, `monitor.dsp.indicators.OrderFeatures` in the
 pipeline's place) is a monitor of the same blocks whose "bands" are a shaft's TSA indicators
@@ -372,17 +374,20 @@ class ChannelMonitor:
             for i, t in enumerate(np.asarray(part.t, dtype=np.float64).tolist()):
                 regime = self.operating.regime(t, window)
                 b = regime.bin
-                if b is None or b.key in self.baselines.baselines or b.key[1] is None:
+                if (b is None or b.key in self.baselines.baselines or b.key[1] is None
+                        or b.key in self._allowed):  # an operator's learn: as the level says
                     continue
                 if values is None:
                     values = np.stack([np.asarray(getattr(part, f), dtype=np.float64)
                                        for f in FEATURES], axis=-1)
-                kept = self._placed(b, regime.point, values[i])
+                # a lead row's window comes again as a whole row: its verdict counts then
+                kept = self._placed(b, regime.point, values[i], part is batch)
                 if kept is not b:
                     out[t] = kept
         return out
 
-    def _placed(self, b: Bin, point: OperatingPoint, v: np.ndarray) -> Bin:
+    def _placed(self, b: Bin, point: OperatingPoint, v: np.ndarray, keep: bool = True
+                ) -> Bin:
         """``b``, or the learned bin at ``b``'s speed nearest in load when a band the mesh
         harmonics of the load estimate fill did not follow the level's change from there.
 
@@ -396,7 +401,10 @@ class ChannelMonitor:
         least `CONFIRMS` of it over its last `FOLLOWED` windows, and so in each of those
         windows, for the window to leave the learned bin. A gear's harmonics need not
         follow the load alike (the offline model's first one hardly does), hence the small
-        share. Only the channel the level is read from knows ``H`` in its units."""
+        share. Only the channel the level is read from knows ``H`` in its units. A window
+        kept in the learned bin also drops what ``b`` has learned so far (`_learn`). With
+        ``keep`` False the window is judged with the last ones but not counted among them
+        (a lead row, which comes again whole)."""
         same = [k for k in self.baselines.baselines
                 if k[0] == b.key[0] and k[1] is not None and k != b.key]
         lines = self.operating.mesh_lines(point.speed_rpm) if self.speed or self.level else []
@@ -418,8 +426,13 @@ class ChannelMonitor:
                 1.0 + harmonics * -np.expm1(-2.0 * shift) / power, 1e-12))
             moved = np.log(v[:, RMS] / rms)
         if self._moves is None or self._moves[0] != (b.key, key):
-            self._moves = ((b.key, key), deque(maxlen=FOLLOWED), deque(maxlen=FOLLOWED))
-        _, moves, verdicts = self._moves
+            moves, verdicts = deque(maxlen=FOLLOWED), deque(maxlen=FOLLOWED)
+            if keep:
+                self._moves = ((b.key, key), moves, verdicts)
+        else:
+            _, moves, verdicts = self._moves
+        if not keep:
+            moves, verdicts = deque(moves, FOLLOWED), deque(verdicts, FOLLOWED)
         moves.append(moved)
         moved = np.median(np.array(moves), axis=0)
         expected = np.clip(np.nan_to_num(expected), min(shift, 0.0), max(shift, 0.0))
@@ -441,8 +454,9 @@ class ChannelMonitor:
 
     def _learn(self, batch: FeatureBatch, placed: dict[float, Bin]) -> dict[Key, float]:
         """Feed the whole rows of ``batch`` to the learners of their bins (but those
-        ``placed`` in a learned bin); return the bins that finished, with the stream time of
-        the window that finished them."""
+        ``placed`` in a learned bin, which drop what their point's bin has learned so far);
+        return the bins that finished, with the stream time of the window that finished
+        them."""
         done = {}
         if self.model or len(batch.t) == 0:
             return done
@@ -451,7 +465,12 @@ class ChannelMonitor:
         window = self.settings["window"]
         for i, t in enumerate(np.asarray(batch.t, dtype=np.float64).tolist()):
             b = self.operating.regime(t, window).bin
-            if (b is None or t in placed or b.key in self.baselines.baselines
+            if b is not None and t in placed:
+                # the bands said the point's move was no load change: what the bin has
+                # learned so far came from windows a band's scatter let through
+                self._learners.pop(b.key, None)
+                continue
+            if (b is None or b.key in self.baselines.baselines
                     or b.key in self._refused or not self._may_learn(b.key)):
                 continue
             if values is None:
