@@ -1,7 +1,7 @@
 """A band lifted 15 % on a gearbox signal of a generator of its own; the table of
 docs/validation.md, section "A band lifted on a signal made apart".
 
-    python3 docs/band_lift.py        # about two minutes on two cores
+    python3 docs/band_lift.py        # about three minutes on two cores
     python3 docs/band_lift.py --harmonics 1,0.2,0.08,0.05,0.03   # weaker higher harmonics
 
 The signal shares no code with the offline model or `tests/gearsignal.py`: a 27-tooth pinion
@@ -19,7 +19,9 @@ model) and without a model (``--profile baseline``):
   24–30 s): the false alarms over the judged time;
 - two seeds at the nominal point, with band d1, d2, d3 or d4 grown from 20 s so that its
   median Peak is 1.15 × what it was (`gearsignal.lift_band`, the tests' own band lift, a
-  Butterworth band cut out and added back): the detection delay.
+  Butterworth band cut out and added back): the detection delay;
+- the same d3 lift in recordings of 240 s: the delay and the share of the 220 s lifted in
+  which some band stands in alert or danger.
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ sys.path.insert(0, str(ROOT / "tests"))  # the band lift lives with the tests th
 
 import gearsignal as gs  # noqa: E402
 
-FS, SECONDS, ONSET, LEARNED = 10_000.0, 40.0, 20.0, 8.0
+FS, SECONDS, ONSET, LEARNED, LONG = 10_000.0, 40.0, 20.0, 8.0, 240.0
 TEETH, RPM = 27, 1500.0
 HARMONICS = (1.0, 0.55, 0.3, 0.18, 0.1)
 HEALTHY = {"healthy": {}, "load −15 %": {"load": [(20.0, 0.85)]},
@@ -49,11 +51,12 @@ SEEDS = (11, 12)
 PROFILES = {"built-in profile": [], "no model": ["--profile", "baseline"]}
 
 
-def vibration(seed: int, load=(), speed=(), harmonics=HARMONICS) -> np.ndarray:
-    """40 s of the gearbox; ``load``: (at, factor) steps; ``speed``: (at, factor, ramp);
-    ``harmonics``: the mesh harmonics' amplitudes at the nominal point."""
+def vibration(seed: int, load=(), speed=(), harmonics=HARMONICS,
+              seconds=SECONDS) -> np.ndarray:
+    """``seconds`` of the gearbox; ``load``: (at, factor) steps; ``speed``: (at, factor,
+    ramp); ``harmonics``: the mesh harmonics' amplitudes at the nominal point."""
     rng = np.random.default_rng(seed)
-    n = int(FS * SECONDS)
+    n = int(FS * seconds)
     t = np.arange(n) / FS
     torque = np.ones(n)
     for at, value in load:
@@ -85,12 +88,27 @@ def write(folder: Path, name: str, x: np.ndarray, labels: str) -> Path:
 
 
 def replay(path: Path, options: list[str]) -> dict:
-    """The replay's summary (`gearwatch replay PATH --baseline-seconds 8 OPTIONS --json`)."""
+    """The replay's output (`gearwatch replay PATH --baseline-seconds 8 OPTIONS --json`)."""
     out = path.with_name(f"{path.stem}{''.join(options)}.json")
     subprocess.run([sys.executable, "-m", "monitor", "replay", str(path), "--baseline-seconds",
                     str(LEARNED), "--json", str(out), *options], check=True,
                    capture_output=True, cwd=ROOT)
-    return json.loads(out.read_text())["summary"]
+    return json.loads(out.read_text())
+
+
+def held(alarms: list[dict], start: float, end: float) -> float:
+    """Share of ``start``–``end`` s during which some band feature stood in alert or
+    danger."""
+    level, on, since = {}, 0.0, start
+    for a in sorted((a for a in alarms if a.get("band")), key=lambda a: a["t"]):
+        t = min(max(a["t"], start), end)
+        if any(v in ("alert", "danger") for v in level.values()):
+            on += t - since
+        since = t
+        level[(a["band"], a["feature"])] = a["level"]
+    if any(v in ("alert", "danger") for v in level.values()):
+        on += end - since
+    return on / (end - start)
 
 
 def main(harmonics=HARMONICS) -> int:
@@ -102,7 +120,7 @@ def main(harmonics=HARMONICS) -> int:
                      'condition = "healthy"')
         cells = []
         for options in PROFILES.values():
-            s = replay(path, options)
+            s = replay(path, options)["summary"]
             cells.append(f"{s['false_alarms']} FA in {s['judged_hours'] * 3600:.0f} s")
         rows.append(f"| {name} | " + " | ".join(cells) + " |")
     for band in (1, 2, 3, 4):
@@ -112,11 +130,26 @@ def main(harmonics=HARMONICS) -> int:
             path = write(folder, f"d{band}_{seed}", x,
                          f'condition = "defect", defect = "band lift", onset = {ONSET}')
             for profile, options in PROFILES.items():
-                s = replay(path, options)
+                s = replay(path, options)["summary"]
                 cells[profile].append("missed" if not s["detection_rate"] else
                                       f"{s['median_delay']:.1f} s")
         rows.append(f"| d{band} Peak median ×1.15 | " + " | ".join(
             ", ".join(c) for c in cells.values()) + " |")
+    # a lift that lasts: windows a band's scatter lets through must not become a baseline
+    cells = {p: [] for p in PROFILES}
+    for seed in SEEDS:
+        x = gs.lift_band(vibration(seed, harmonics=harmonics, seconds=LONG), FS, 3, 1.15,
+                         ONSET)
+        path = write(folder, f"long_d3_{seed}", x,
+                     f'condition = "defect", defect = "band lift", onset = {ONSET}')
+        for profile, options in PROFILES.items():
+            out = replay(path, options)
+            s = out["summary"]
+            cells[profile].append("missed" if not s["detection_rate"] else
+                                  f"{s['median_delay']:.1f} s · "
+                                  f"{100 * held(out['alarms'], ONSET, LONG):.0f} % held")
+    rows.append(f"| d3 Peak median ×1.15 for {LONG - ONSET:.0f} s | " + " | ".join(
+        ", ".join(c) for c in cells.values()) + " |")
     print("\n".join(rows))
     return 0
 
