@@ -207,8 +207,10 @@ def test_a_mesh_line_risen_alone_for_long_is_not_learned_from_windows_noise_lets
     """With noise that fills d2, its RMS scatters, and a window now and then passes the
     check: a bin learned from such windows would take the risen line for healthy. A window
     the check keeps in the learned bin drops what the other has learned so far, so a minute
-    on only the first bin is learned and d3's rise is still reported. An operator who knows
-    the gear is healthy there still commands the learn: the level's bin is learned at once."""
+    on only the first bin is learned and d3's rise is still reported. Nor does a run of
+    windows that pass, after a minute that did not, learn the bin before they outnumber
+    those kept. An operator who knows the gear is healthy there still commands the learn:
+    the level's bin is learned at once."""
     m, g = mesh_rig(tmp_path), LoadedGear(noise=0.3)
     g.run(m, 6.0)
     first = state(m).bin
@@ -216,11 +218,28 @@ def test_a_mesh_line_risen_alone_for_long_is_not_learned_from_windows_noise_lets
     assert len(m.monitors["vs"].baselines) == 1
     s = state(m)
     assert s.bin == first and any(k.startswith("d3.") for k in s.active)
+    g.run(m, 6.0, load=1.2)  # every harmonic up: as a load change, in the same bin
+    assert len(m.monitors["vs"].baselines) == 1 and state(m).bin != first
     (said,) = m.learn({})
-    alarms = g.run(m, 4.0, fundamental=1.2)
+    alarms = g.run(m, 4.0, load=1.2)
     assert {a.level for a in alarms} == {"normal"}  # the rise, cleared there
     assert len(m.monitors["vs"].baselines) == 2 and said == f"vs: learning {state(m).bin}"
     assert state(m).mode == "armed"
+    m.close()
+
+
+def test_a_bin_commanded_to_learn_takes_the_windows_the_level_puts_there(tmp_path):
+    """The operator knows better than the check: the line risen alone, once commanded, is
+    learned where the level says, not kept in the learned bin."""
+    m, g = mesh_rig(tmp_path), LoadedGear()
+    g.run(m, 6.0)
+    first = state(m).bin
+    g.run(m, 8.0, fundamental=1.2)
+    assert state(m).bin == first
+    assert m.learn({}) != [f"vs: learning {first}"]
+    g.run(m, 4.0, fundamental=1.2)
+    assert len(m.monitors["vs"].baselines) == 2
+    assert state(m).mode == "armed" and state(m).bin != first
     m.close()
 
 

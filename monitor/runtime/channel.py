@@ -20,7 +20,9 @@ window whose mesh level left a learned bin for one not learned, but whose bands 
 harmonics fill did not follow as a load change would move them, is no load change: it is
 judged in the learned bin (`ChannelMonitor._placed`, said once in the log), and what the bin
 it did not enter has learned so far is dropped: a band's scatter lets a window through now
-and then, and over minutes of a defect those windows alone would fill a baseline.
+and then, and over minutes of a defect those windows alone would fill a baseline. Nor does
+that bin learn while the check has kept more of the windows since the point entered it than
+it let through: a load change passes from its fifth window on, a defect only by luck.
 
 An **order channel** (``"<name>.tsa"``, `monitor.dsp.indicators.OrderFeatures` in the
 pipeline's place) is a monitor of the same blocks whose "bands" are a shaft's TSA indicators
@@ -175,6 +177,9 @@ class ChannelMonitor:
         #: the bins `_placed` weighs a window between, the bands' log RMS ratios of its last
         #: windows there and whether each left the learned bin
         self._moves: tuple[tuple[Key, Key], deque[np.ndarray], deque[bool]] | None = None
+        #: the bin not learned `_placed` last weighed whole windows in, and how many of them
+        #: it kept in a learned bin and let through since the point entered it
+        self._visit: list = [None, 0, 0]
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
         self._health = ""  # the health of the last block handed to the detector
@@ -384,6 +389,10 @@ class ChannelMonitor:
                 kept = self._placed(b, regime.point, values[i], part is batch)
                 if kept is not b:
                     out[t] = kept
+                if part is batch:
+                    if self._visit[0] != b.key:
+                        self._visit = [b.key, 0, 0]
+                    self._visit[1 if kept is not b else 2] += 1
         return out
 
     def _placed(self, b: Bin, point: OperatingPoint, v: np.ndarray, keep: bool = True
@@ -454,9 +463,9 @@ class ChannelMonitor:
 
     def _learn(self, batch: FeatureBatch, placed: dict[float, Bin]) -> dict[Key, float]:
         """Feed the whole rows of ``batch`` to the learners of their bins (but those
-        ``placed`` in a learned bin, which drop what their point's bin has learned so far);
-        return the bins that finished, with the stream time of the window that finished
-        them."""
+        ``placed`` in a learned bin, which drop what their point's bin has learned so far,
+        and those of a bin whose visit `_placed` kept more of than it let through); return
+        the bins that finished, with the stream time of the window that finished them."""
         done = {}
         if self.model or len(batch.t) == 0:
             return done
@@ -470,6 +479,9 @@ class ChannelMonitor:
                 # learned so far came from windows a band's scatter let through
                 self._learners.pop(b.key, None)
                 continue
+            if (b is not None and self._visit[0] == b.key and self._visit[1] > self._visit[2]
+                    and b.key not in self._allowed):
+                continue  # most of the visit was no load change: a run that passed is luck
             if (b is None or b.key in self.baselines.baselines
                     or b.key in self._refused or not self._may_learn(b.key)):
                 continue
