@@ -228,6 +228,19 @@ def test_a_mesh_line_risen_alone_for_long_is_not_learned_from_windows_noise_lets
     m.close()
 
 
+def test_a_load_change_after_the_point_came_back_is_learned_as_any(tmp_path):
+    """What the check kept counts for one visit of the bin: once the point has been back in
+    the learned bin (the line mended), a load change into the same bin is learned."""
+    m, g = mesh_rig(tmp_path), LoadedGear(noise=0.3)
+    g.run(m, 6.0)
+    g.run(m, 30.0, fundamental=1.2)
+    g.run(m, 8.0)
+    assert len(m.monitors["vs"].baselines) == 1
+    g.run(m, 12.0, load=1.2)
+    assert len(m.monitors["vs"].baselines) == 2 and state(m).mode == "armed"
+    m.close()
+
+
 def test_a_bin_commanded_to_learn_takes_the_windows_the_level_puts_there(tmp_path):
     """The operator knows better than the check: the line risen alone, once commanded, is
     learned where the level says, not kept in the learned bin."""

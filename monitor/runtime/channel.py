@@ -177,8 +177,8 @@ class ChannelMonitor:
         #: the bins `_placed` weighs a window between, the bands' log RMS ratios of its last
         #: windows there and whether each left the learned bin
         self._moves: tuple[tuple[Key, Key], deque[np.ndarray], deque[bool]] | None = None
-        #: the bin not learned `_placed` last weighed whole windows in, and how many of them
-        #: it kept in a learned bin and let through since the point entered it
+        #: the bin of the last whole window, and how many of the windows `_placed` weighed
+        #: since the point entered it it kept in a learned bin and let through
         self._visit: list = [None, 0, 0]
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
@@ -379,6 +379,8 @@ class ChannelMonitor:
             for i, t in enumerate(np.asarray(part.t, dtype=np.float64).tolist()):
                 regime = self.operating.regime(t, window)
                 b = regime.bin
+                if b is not None and b.key != self._visit[0] and part is batch:
+                    self._visit = [b.key, 0, 0]  # the point entered another bin
                 if (b is None or b.key in self.baselines.baselines or b.key[1] is None
                         or b.key in self._allowed):  # an operator's learn: as the level says
                     continue
@@ -390,8 +392,6 @@ class ChannelMonitor:
                 if kept is not b:
                     out[t] = kept
                 if part is batch:
-                    if self._visit[0] != b.key:
-                        self._visit = [b.key, 0, 0]
                     self._visit[1 if kept is not b else 2] += 1
         return out
 
