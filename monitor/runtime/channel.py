@@ -177,8 +177,8 @@ class ChannelMonitor:
         #: the bins `_placed` weighs a window between, the bands' log RMS ratios of its last
         #: windows there and whether each left the learned bin
         self._moves: tuple[tuple[Key, Key], deque[np.ndarray], deque[bool]] | None = None
-        #: the bin of the last whole window, and how many of the windows `_placed` weighed
-        #: since the point entered it it kept in a learned bin and let through
+        #: the bin of the last whole window and, of the windows `_placed` weighed since the
+        #: point entered it, how many it kept in a learned bin and how many it let through
         self._visit: list = [None, 0, 0]
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
