@@ -87,6 +87,22 @@ CONFIRMS, TELLING, FOLLOWED = 0.3, 2.0, 5
 
 
 @dataclass
+class _Visit:
+    """The bin of the last whole window and, of the windows `ChannelMonitor._placed`
+    weighed since the point entered it, how many it kept in a learned bin and how many it
+    let through."""
+
+    key: Key | None = None
+    kept: int = 0
+    passed: int = 0
+
+    @property
+    def refused(self) -> bool:
+        """Most of the visit was no load change: a run that passed is luck."""
+        return self.kept > self.passed
+
+
+@dataclass
 class ChannelResult:
     """What one block produced."""
 
@@ -177,9 +193,7 @@ class ChannelMonitor:
         #: the bins `_placed` weighs a window between, the bands' log RMS ratios of its last
         #: windows there and whether each left the learned bin
         self._moves: tuple[tuple[Key, Key], deque[np.ndarray], deque[bool]] | None = None
-        #: the bin of the last whole window and, of the windows `_placed` weighed since the
-        #: point entered it, how many it kept in a learned bin and how many it let through
-        self._visit: list = [None, 0, 0]
+        self._visit = _Visit()
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
         self._health = ""  # the health of the last block handed to the detector
@@ -379,8 +393,8 @@ class ChannelMonitor:
             for i, t in enumerate(np.asarray(part.t, dtype=np.float64).tolist()):
                 regime = self.operating.regime(t, window)
                 b = regime.bin
-                if b is not None and b.key != self._visit[0] and part is batch:
-                    self._visit = [b.key, 0, 0]  # the point entered another bin
+                if b is not None and b.key != self._visit.key and part is batch:
+                    self._visit = _Visit(b.key)  # the point entered another bin
                 if (b is None or b.key in self.baselines.baselines or b.key[1] is None
                         or b.key in self._allowed):  # an operator's learn: as the level says
                     continue
@@ -391,8 +405,10 @@ class ChannelMonitor:
                 kept = self._placed(b, regime.point, values[i], part is batch)
                 if kept is not b:
                     out[t] = kept
-                if part is batch:
-                    self._visit[1 if kept is not b else 2] += 1
+                if part is batch and kept is b:
+                    self._visit.passed += 1
+                elif part is batch:
+                    self._visit.kept += 1
         return out
 
     def _placed(self, b: Bin, point: OperatingPoint, v: np.ndarray, keep: bool = True
@@ -479,9 +495,9 @@ class ChannelMonitor:
                 # learned so far came from windows a band's scatter let through
                 self._learners.pop(b.key, None)
                 continue
-            if (b is not None and self._visit[0] == b.key and self._visit[1] > self._visit[2]
+            if (b is not None and self._visit.key == b.key and self._visit.refused
                     and b.key not in self._allowed):
-                continue  # most of the visit was no load change: a run that passed is luck
+                continue
             if (b is None or b.key in self.baselines.baselines
                     or b.key in self._refused or not self._may_learn(b.key)):
                 continue
