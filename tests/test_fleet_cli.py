@@ -19,29 +19,34 @@ from monitor.outputs import Journal, Outputs
 def test_the_fleet_command_shows_a_rig_through_a_router_until_sigterm(tmp_path):
     endpoint, port = f"tcp/127.0.0.1:{free_port()}", free_port()
     router = start_router(endpoint)
-    fleet = subprocess.Popen([sys.executable, "-m", "monitor", "fleet", "--no-table",
-                              "--connect", endpoint, "--web", str(port)],
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     rig = Outputs.from_config({"zenoh": {"mode": "client", "connect": [endpoint],
                                          "listen": []}},
                               rig="paper", channels=["vs"], journal=Journal(tmp_path / "j"))
+    rig.open()
+    rig.publish_alarm(make_alarm(0))  # no fleet yet: kept in the rig's journal
+    fleet = subprocess.Popen([sys.executable, "-m", "monitor", "fleet", "--no-table",
+                              "--connect", endpoint, "--web", str(port)],
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         assert f"fleet page: http://127.0.0.1:{port}/" in fleet.stdout.readline()
-        rig.open()
-        rig.publish_alarm(make_alarm(0))  # sent now, or fetched from the history
 
-        def shown():
+        def shown(n: int):
             try:
                 with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/fleet",
                                             timeout=2) as reply:
                     rigs = json.load(reply)["rigs"]
             except (urllib.error.URLError, OSError):
                 return None
-            return rigs and rigs[0]["channels"] and rigs[0]["channels"][0]["active"]
+            active = rigs and rigs[0]["channels"] and rigs[0]["channels"][0]["active"]
+            return active if active and len(active) == n else None
 
-        assert wait_for(shown, 30, fleet), fleet.stdout.read() if fleet.poll() else ""
-        (active,) = shown()
-        assert active["id"] == "paper/vs/0" and active["text"] == "d3 rms alert"
+        # fetched from the rig's history when the fleet sees it appear
+        assert wait_for(lambda: shown(1), 30, fleet), fleet.stdout.read() if fleet.poll() else ""
+        rig.publish_alarm(make_alarm(1, band="d2", level="danger"))  # sent, or fetched later
+        assert wait_for(lambda: shown(2), 30, fleet), fleet.stdout.read() if fleet.poll() else ""
+        danger, alert = shown(2)  # worst first
+        assert (danger["id"], danger["text"]) == ("paper/vs/1", "d2 rms danger")
+        assert (alert["id"], alert["text"]) == ("paper/vs/0", "d3 rms alert")
     finally:
         rig.close()
         rig.journal.close()

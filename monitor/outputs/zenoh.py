@@ -503,7 +503,9 @@ class ZenohOutput(Output):
             "rig": self.context.rig,
             "uptime": time.monotonic() - self._opened,
             "operating": self._operating,
-            "channels": {ch: dict(st) for ch, st in self._states.items()},
+            # every configured channel, stated or not yet: a fleet asks the alarm history
+            # of the channels named here
+            "channels": {ch: dict(self._states.get(ch, {})) for ch in self.context.channels},
             "thresholds": self._thresholds,
             "baselines": self._baselines,
         }
