@@ -20,6 +20,11 @@ before an onset) and each fault's detection delay.
 does the same at the built-in profile's 10 kHz, replayed as a user who gives no profile at
 all does: ``gearwatch replay FILE --baseline-seconds 8`` (the paper rig's model; the replay
 looks for the gear just the same).
+
+    python3 docs/unknown_gearbox.py --gears
+
+replays them as a user who knows the gearbox: ``--profile baseline --gears Z:Z[,Z:Z] --rpm
+RPM`` (no model; the speed and the load followed by the input pinion's mesh line).
 """
 
 from __future__ import annotations
@@ -86,20 +91,21 @@ def mesh_band(params: gs.GearboxParams) -> int:
 BUILTIN_FS = 10_000.0
 
 
-def replayed(path: Path, builtin: bool = False) -> tuple[dict, str]:
+def replayed(path: Path, builtin: bool = False, gears: list[str] = ()) -> tuple[dict, str]:
     """The replay's one recording (its ``--json`` entry) and what it said on stderr; with no
-    profile given where ``builtin``."""
+    profile given where ``builtin``; ``gears``: more options (``--gears … --rpm …``)."""
     profile = [] if builtin else ["--profile", "baseline"]
     run = subprocess.run([sys.executable, "-m", "monitor", "replay", str(path), *profile,
-                          "--baseline-seconds", str(LEARNED), "--json", "-"],
+                          "--baseline-seconds", str(LEARNED), "--json", "-", *gears],
                          capture_output=True, text=True, check=True)
     (rec,) = json.loads(run.stdout)["recordings"]
     return rec, run.stderr
 
 
-def main(builtin: bool = False) -> int:
+def main(builtin: bool = False, given: bool = False) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="gearwatch-unknown-"))
-    rows = ["| gearbox | mesh found | load steps, healthy | speed ramp, healthy | "
+    rows = [f"| gearbox | {'gears given' if given else 'mesh found'} | load steps, healthy | "
+            "speed ramp, healthy | "
             "impacts after the steps | stiffness loss after the steps | d1 +15 % | "
             "mesh fundamental's band +15 % |",
             "|---|---|---|---|---|---|---|---|"]
@@ -108,10 +114,14 @@ def main(builtin: bool = False) -> int:
         params = dataclasses.replace(gs.GearboxParams(), stages=stages, nominal_rpm=rpm, fs=fs)
         folder = tmp / f"{stages[0][0]}_{rpm:g}"
         folder.mkdir()
+        text = ", ".join(f"{a}:{b}" for a, b in stages)
+        gears = ["--gears", text.replace(" ", ""), "--rpm", f"{rpm:g}"] if given else []
         cells, found = [], "–"
         for name, path in recordings(params, folder).items():
-            rec, said = replayed(path, builtin)
-            if name == "load steps":
+            rec, said = replayed(path, builtin, gears)
+            if given:
+                found = f"--gears {gears[1]} --rpm {rpm:g}"
+            elif name == "load steps":
                 m = FOUND.search(said)
                 found = f"{m.group(2)} @ {float(m.group(3)):.2f} Hz" if m else "none"
             fa = f"{rec['false_alarms']} FA"
@@ -122,7 +132,6 @@ def main(builtin: bool = False) -> int:
                 if name.startswith("d") and name != "d1 +15 %":
                     hit = f"{name.split()[0]}: {hit}"
                 cells.append(hit + (f" · {fa}" if rec["false_alarms"] else ""))
-        text = ", ".join(f"{a}:{b}" for a, b in stages)
         rows.append(f"| {text} at {rpm:g} rpm, {fs / 1000:g} kHz | {found} | "
                     + " | ".join(cells) + " |")
         print(rows[-1], file=sys.stderr)
@@ -131,4 +140,4 @@ def main(builtin: bool = False) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main(builtin="--builtin" in sys.argv[1:]))
+    sys.exit(main(builtin="--builtin" in sys.argv[1:], given="--gears" in sys.argv[1:]))

@@ -504,3 +504,31 @@ def test_a_gearbox_nobody_described_keeps_quiet_through_a_speed_ramp(tmp_path):
     assert "followed by the lines of its spectrum" in run.stderr
     (rec,) = json.loads(run.stdout)["recordings"]
     assert rec["false_alarms"] == 0 and rec["delay"] <= 3.0, rec
+
+
+def test_a_gear_train_given_without_a_model_gives_the_speed_its_bins_are_around(tmp_path):
+    """The same gearbox with its gears given (``--gears 23:61 --rpm 1800``, no model): the
+    replay follows the speed by the lines of the spectrum, binned around 1800 rpm, and takes
+    the bands' common factor for the load, so a ramp to 0.7 × speed and back and load steps
+    of ±20 % raise nothing, and a tooth's impacts once back at the nominal point are found
+    within 3 s."""
+    import gearsignal as gs
+
+    p = dataclasses.replace(gs.GearboxParams(), stages=((23, 61),), nominal_rpm=1800.0,
+                            fs=12800.0)
+    speed = [gs.Change(10.0, 0.7, ramp=4.0), gs.Change(18.0, 1.0, ramp=4.0)]
+    load = [gs.Change(26.0, 1.2, ramp=0.2), gs.Change(32.0, 0.8, ramp=0.2),
+            gs.Change(38.0, 1.0, ramp=0.2)]
+    sig = gs.generate(p, 52.0, speed=speed, load=load, faults=[gs.ToothFault(46.0, 1.0)],
+                      seed=3)
+    path = gs.write_recording(sig, tmp_path / "changes.npz",
+                              {"condition": "defect", "defect": "tip", "onset": 46.0})
+    run = gearwatch("replay", str(path), "--profile", "baseline", "--baseline-seconds", "8",
+                    "--gears", "23:61", "--rpm", "1800", "--json", "-")
+    assert run.returncode == 0, run.stderr
+    report = json.loads(run.stdout)
+    (rec,) = report["recordings"]
+    assert rec["false_alarms"] == 0 and rec["delay"] <= 3.0, rec
+    # the slow point is a bin of its own, in rpm, too short to be learned
+    bins = {x["bin"]: x["done"] for x in report["learning"]["vs"]}
+    assert bins == {"1800 rpm": True, "1260 rpm": False}, report["learning"]

@@ -97,7 +97,8 @@ SPEC = {
     "teeth": Field(int, default=0, minimum=0, maximum=10_000,
                    doc="teeth of the gear on the measured shaft (0 = the profile's)"),
     "nominal_rpm": Field(float, default=0.0, minimum=0, maximum=1e6,
-                         doc="nominal shaft speed, rpm (0 = the profile's)"),
+                         doc="nominal shaft speed, rpm (0 = the profile's; without a model, the "
+                             "input shaft's of [rig.gears])"),
     "search": Field(list, default=[0.6, 1.15],
                     doc="mesh or spectrum tracking: speeds searched, fractions of nominal "
                         "(lo, hi)"),
@@ -582,8 +583,8 @@ def operating_state(table: dict, *, teeth: int | None, nominal_rpm: float | None
     table : dict
         The table, checked against `SPEC`.
     teeth, nominal_rpm, nominal_load
-        What the profile knows of the rig (None where it does not); the table's non-zero
-        values take precedence.
+        What the profile knows of the rig (None where it does not; without a model, the
+        nominal speed of the gear train); the table's non-zero values take precedence.
     speed_kind : str or None
         Kind of the speed channel (``"tacho"``, ``"vs"``, …), None when there is none.
     hop : float

@@ -258,10 +258,21 @@ class RigMonitor:
         kind = ("vs" if name in channels else "tacho") if name else None
         state = operating_state(
             op, teeth=operation.z1 if operation else None,
-            nominal_rpm=operation.speed_rpm if operation else None,
+            nominal_rpm=operation.speed_rpm if operation else self._input_rpm(),
             nominal_load=operation.load_torque if operation else None, speed_kind=kind,
             hop=self._hop, file=self.config.file)
         return (name if state.speed_source != "none" else ""), state
+
+    def _input_rpm(self) -> float | None:
+        """The input shaft's nominal speed, rpm, as ``[rig.gears]`` gives it (None where it
+        does not): where no model knows the rig, a gear train's speed is what the spectrum's
+        lines are followed against (``speed = "auto"``), as a replay does around a gear it
+        found. Not its teeth: the mesh line's level taken for the load would take a broken
+        tooth, which spreads that line into its sidebands, for a lighter load."""
+        g, train = self.config.rig["gears"], self.config.gear_train()
+        if train is None or not g["nominal_rpm"]:
+            return None
+        return g["nominal_rpm"] / train.ratio(g["shaft"])
 
     def _profile_kind(self, channel: str) -> str | None:
         if self.profile is None:
