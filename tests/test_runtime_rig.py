@@ -223,6 +223,26 @@ def test_an_order_channel_refuses_to_learn_over_too_few_tsas(tmp_path):
     m.close()
 
 
+def test_without_a_model_the_gear_trains_speed_is_what_the_spectrum_is_followed_against(
+        tmp_path):
+    """Speed "auto" with no model and no [operating] speed: the input shaft's nominal speed
+    of [rig.gears] (its output shaft's given, through the ratio), followed on the channel the
+    gear data is for."""
+    m = RigMonitor(from_dict({
+        "rig": {"name": "r", "state_dir": str(tmp_path),
+                "gears": {"stages": [[32, 80], [48, 64]], "shaft": 2, "nominal_rpm": 532.8}},
+        "thresholds": {"profile": "baseline", "baseline_seconds": 20.0},
+        "sources": {"s": {"driver": "replay"}},
+        "channels": {"ae": {"source": "s"}, "vs": {"source": "s", "order": True}},
+    }))
+    try:
+        assert (m.operating.speed_source, m.speed_channel) == ("spectrum", "vs")
+        assert m.operating.bins.nominal_rpm == pytest.approx(1776.0)  # 532.8 / 0.3
+        assert m.operating.bins.bin(m.operating.bins.key(1776.0, None)).label == "1776 rpm"
+    finally:
+        m.close()
+
+
 def test_an_order_channel_needs_its_gear_train(tmp_path):
     table = {"rig": {"name": "r", "state_dir": str(tmp_path)},
              "thresholds": {"profile": "baseline"},

@@ -254,7 +254,9 @@ class RigMonitor:
         name = op["speed_channel"]
         if not name and op["speed"] in ("auto", "mesh"):
             kinds = {c: self._profile_kind(c) for c in channels}
-            name = next((c for c, k in kinds.items() if k == "vs"), next(iter(channels)))
+            # without a model's kinds: the vibration the gear data is for (its TSA), if any
+            name = next((c for c, k in kinds.items() if k == "vs"),
+                        next((c for c, t in channels.items() if t["order"]), next(iter(channels))))
         kind = ("vs" if name in channels else "tacho") if name else None
         state = operating_state(
             op, teeth=operation.z1 if operation else None,
