@@ -161,7 +161,9 @@ class OperatingPoint:
         Units of `load` (``"N·m"``, ``"A"``, ``""``).
     speed_source : str
         How the speed was obtained: ``"tacho"`` (pulses of a tachometer channel), ``"mesh"``
-        (the mesh line tracked in the vibration), ``"config"`` (fixed) or ``"none"``.
+        (the mesh line tracked in the vibration), ``"spectrum"`` (the lines of the
+        vibration's spectrum against those of its first seconds), ``"config"`` (fixed) or
+        ``"none"``.
     steady : bool
         False while the operating point moves faster than its bins allow (a ramp, a step).
     bin : str

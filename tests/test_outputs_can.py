@@ -176,7 +176,7 @@ def test_operating_point_frames_with_bins_numbered_as_met(channel):
                        speed_source="tacho", steady=True, bin="1487 rpm"),
         OperatingPoint(t=0.2, speed_rpm=1102.0, load=8.0, speed_source="mesh", steady=False,
                        bin="1100 rpm"),
-        OperatingPoint(t=0.3, speed_rpm=1490.0, load=12.4, speed_source="tacho",
+        OperatingPoint(t=0.3, speed_rpm=1490.0, load=12.4, speed_source="spectrum",
                        bin="1487 rpm"),
         OperatingPoint(t=0.4),  # nothing known, not binned
         OperatingPoint(t=0.5, speed_rpm=99_999.0, speed_source="config"),  # beyond the range
@@ -190,7 +190,8 @@ def test_operating_point_frames_with_bins_numbered_as_met(channel):
     assert (first["SpeedKnown"], first["Steady"], str(first["SpeedSource"]), first["Bin"]) == (
         1, 1, "tacho", 0)
     assert (second["Steady"], str(second["SpeedSource"]), second["Bin"]) == (0, "mesh", 1)
-    assert again["Bin"] == 0 and again["SpeedRpm"] == pytest.approx(1490.0)
+    assert (again["Bin"], str(again["SpeedSource"])) == (0, "spectrum")
+    assert again["SpeedRpm"] == pytest.approx(1490.0)
     assert (unknown["SpeedKnown"], unknown["Bin"], str(unknown["SpeedSource"])) == (
         0, NOT_BINNED, "none")
     assert math.isnan(unknown["Load"])

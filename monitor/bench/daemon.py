@@ -114,6 +114,9 @@ def _config(folder: Path, vs: Path, ae: Path, port: int, speed: float | None,
             "mode": "learned",
             "baseline_seconds": learn,
         },
+        # a rig held at its speed, whose speed nothing follows (the gear train's nominal
+        # speed would have the spectrum's lines followed against it, 2 s to set)
+        "operating": {"speed": "none"},
         "sources": {
             n: {
                 "driver": "replay",

@@ -290,7 +290,7 @@ class OperatingState:
     Parameters
     ----------
     bins : Bins
-    speed_source : {"tacho", "mesh", "none"}
+    speed_source : {"tacho", "mesh", "spectrum", "none"}
     settle : float
         The point is steady when it moved less than half a bin over this long, s.
     min_speed : float

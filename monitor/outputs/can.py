@@ -46,7 +46,7 @@ _FEATURE = {"peak": 0, "p2p": 1, "rms": 2, None: 3}
 _SOURCE = {"model": 0, "learned": 1, "baseline": 2, None: 3}
 _DIRECTION = {"rise": 0, "fall": 1, None: 3}
 _TEST = {"window": 0, "cusum": 1, "learning": 2, None: 3}
-_SPEED_SOURCE = {"none": 0, "config": 1, "tacho": 2, "mesh": 3}
+_SPEED_SOURCE = {"none": 0, "config": 1, "tacho": 2, "mesh": 3, "spectrum": 4}
 CHANNEL_WIDE = 15
 """``Band`` of an alarm that concerns the whole channel (a sensor fault)."""
 NOT_BINNED = 255
