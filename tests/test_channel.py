@@ -150,13 +150,14 @@ class LoadedGear:
         self.noise = noise
 
     def run(self, monitor: RigMonitor, seconds: float, load: float = 1.0,
-            broken: bool = False, fundamental: float = 1.0) -> list:
+            broken: bool = False, fundamental: float = 1.0, harmonics=None) -> list:
+        """``harmonics``: the second and third for this run (default the gear's)."""
         alarms, n = [], int(0.1 * FS)
         ring = np.exp(-np.arange(200) / 25.0) * np.sin(2 * np.pi * 3500.0 * np.arange(200) / FS)
         for _ in range(round(seconds / 0.1)):
             t = self.t + np.arange(n) / FS
             mesh = 2 * np.pi * 750.0 * t
-            second, third = self.harmonics
+            second, third = harmonics or self.harmonics
             vs = load * (fundamental * np.sin(mesh) + second * np.sin(2 * mesh)
                          + third * np.sin(3 * mesh))
             vs += self.noise * self.rng.standard_normal(n)
@@ -181,6 +182,25 @@ def test_a_load_step_without_a_load_channel_moves_to_a_bin_of_its_own(tmp_path):
     assert len(m.monitors["vs"].baselines) == 2
     # and 20 % less is a third bin, learned as quietly
     assert g.run(m, 9.0, load=0.8) == [] and len(m.monitors["vs"].baselines) == 3
+    m.close()
+
+
+def test_mesh_harmonics_that_move_apart_are_no_load_change_and_are_found(tmp_path, caplog):
+    """The line at 750 Hz 30 % weaker, the second harmonic ×1.67 and the third halved: the
+    mesh level falls by a quarter, past the bin's edge, and d3 and d2 both fall as a lighter
+    load would lower them; but a lighter load lowers every harmonic, so the windows stay in
+    the learned bin and the fall of d3 is found there (the measured broken tooth moved its
+    harmonics so: the first ×1.76, the third ×0.11)."""
+    m, g = mesh_rig(tmp_path), LoadedGear(harmonics=(0.3, 0.6))
+    g.run(m, 6.0)
+    first = state(m).bin
+    alarms = g.run(m, 8.0, fundamental=0.7, harmonics=(0.5, 0.3))
+    found = [a for a in alarms if a.level != "normal"]
+    assert any(a.band == "d3" and a.direction == "fall" for a in found)
+    assert {a.bin for a in found} == {first}  # judged in the bin it did not leave
+    assert len(m.monitors["vs"].baselines) == 1  # nothing learned over the defect
+    (said,) = [r.getMessage() for r in caplog.records if "moved apart" in r.getMessage()]
+    assert "2nd ×1.6" in said and "3rd ×0.5" in said and "not a load change" in said
     m.close()
 
 

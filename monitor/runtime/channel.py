@@ -17,7 +17,8 @@ journaled and sent), and the bin waits for an operator's command to learn it.
 A bin not learned says how far its load lies from the learned ones where the load is
 estimated from the mesh line ("unlearned: load about ×1.3 of the learned bins"). There a
 window whose mesh level left a learned bin for one not learned, but whose bands the mesh
-harmonics fill did not follow as a load change would move them, is no load change: it is
+harmonics fill did not follow as a load change would move them, or whose mesh harmonics
+moved apart (one up, another down), is no load change: it is
 judged in the learned bin (`ChannelMonitor._placed`, said once in the log), and what the bin
 it did not enter has learned so far is dropped: a band's scatter lets a window through now
 and then, and over minutes of a defect those windows alone would fill a baseline. Nor does
@@ -84,6 +85,12 @@ SMEARED_NOTICE = 0.25
 #: to leave a learned bin for one not yet learned (`ChannelMonitor._placed`), where that
 #: change is at least `TELLING` of its spreads.
 CONFIRMS, TELLING, FOLLOWED = 0.3, 2.0, 5
+#: A mesh harmonic up by this ratio or more from a learned bin's while another is down by as
+#: much is no load change (`ChannelMonitor._placed`): a heavier torque lifts every mesh
+#: harmonic, some more than others; the measured broken tooth lifted the first ×1.76 and
+#: lowered the third to ×0.11. The harmonics the level is read from are taken over the bin's
+#: first `LINES_SEEN` windows (`ChannelMonitor._see_lines`).
+APART, LINES_SEEN = 1.5, 20
 
 
 @dataclass
@@ -194,6 +201,8 @@ class ChannelMonitor:
         #: windows there and whether each left the learned bin
         self._moves: tuple[tuple[Key, Key], deque[np.ndarray], deque[bool]] | None = None
         self._visit = _Visit()
+        #: per load bin, the mesh harmonics' amplitudes over its first windows (then frozen)
+        self._lines: dict[Key, list[np.ndarray]] = {}
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
         self._health = ""  # the health of the last block handed to the detector
@@ -426,7 +435,9 @@ class ChannelMonitor:
         least `CONFIRMS` of it over its last `FOLLOWED` windows, and so in each of those
         windows, for the window to leave the learned bin. A gear's harmonics need not
         follow the load alike (the offline model's first one hardly does), hence the small
-        share. Only the channel the level is read from knows ``H`` in its units. A window
+        share. Nor does a window leave it whose mesh harmonics moved apart from the learned
+        bin's (`_apart`): a torque moves them all one way. Only the channel the level is
+        read from knows ``H`` in its units. A window
         kept in the learned bin also drops what ``b`` has learned so far (`_learn`). With
         ``keep`` False the window is judged with the last ones but not counted among them
         (a lead row, which comes again whole)."""
@@ -464,10 +475,12 @@ class ChannelMonitor:
         telling = np.isfinite(moved) & (np.abs(expected) >= TELLING * baseline.spread[:, RMS])
         followed = moved * math.copysign(1.0, shift)
         short = telling & (followed < CONFIRMS * np.abs(expected))
-        verdicts.append(telling.sum() < 2 or not short.any())
+        apart = self._apart(key, np.array([a for _, a in lines]))
+        told = telling.sum() >= 2 and short.any()
+        verdicts.append(not told and apart is None)
         if all(verdicts):  # a band's scatter passing the test once does not leave the bin
             return b
-        if self._kept != (b.key, key) and short.any():
+        if self._kept != (b.key, key) and told:
             self._kept = (b.key, key)
             slow = int(np.argmax(np.where(short, np.abs(expected) - followed, -np.inf)))
             log.warning("%s: the mesh level moved to %s (×%.3g of %s), but %s did not "
@@ -475,7 +488,40 @@ class ChannelMonitor:
                         "change; judged in %s", self.name, b.label, math.exp(shift),
                         near.label, bands[slow].name, math.exp(moved[slow]),
                         math.exp(expected[slow]), near.label)
+        elif self._kept != (b.key, key) and apart is not None:
+            self._kept = (b.key, key)
+            log.warning("%s: the mesh level moved to %s (×%.3g of %s), but its harmonics "
+                        "moved apart (%s): not a load change; judged in %s", self.name,
+                        b.label, math.exp(shift), near.label, apart, near.label)
         return near
+
+    def _apart(self, key: Key, amps: np.ndarray) -> str | None:
+        """How the mesh harmonics ``amps`` moved apart from those of learned bin ``key``
+        (``"1st ×1.76, 3rd ×0.11"``), one up and another down by `APART` or more; None
+        where they did not, or where the bin's are not known."""
+        seen = self._lines.get(key)
+        if seen is None or len(seen) < LINES_SEEN or amps.size != seen[0].size:
+            return None
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = amps / np.median(np.array(seen), axis=0)
+        if not np.all(np.isfinite(ratio)) or not (ratio.max() >= APART
+                                                   and ratio.min() <= 1.0 / APART):
+            return None
+        up, down = int(np.argmax(ratio)), int(np.argmin(ratio))
+        order = ("1st", "2nd", "3rd") + tuple(f"{h}th" for h in range(4, 51))
+        return f"{order[up]} ×{ratio[up]:.3g}, {order[down]} ×{ratio[down]:.3g}"
+
+    def _see_lines(self, b: Bin, point: OperatingPoint) -> None:
+        """Note the mesh harmonics of a window in load bin ``b`` (learned or learning), up
+        to `LINES_SEEN` windows: what `_apart` compares a move out of it with. Over a
+        bin's first windows, not its latest: a defect that grows within the bin must not
+        become its reference (after a restart, its first windows since)."""
+        seen = self._lines.setdefault(b.key, [])
+        if len(seen) >= LINES_SEEN or not (self.speed or self.level):
+            return
+        amps = [a for _, a in self.operating.mesh_lines(point.speed_rpm)]
+        if amps and (not seen or len(amps) == seen[0].size):
+            seen.append(np.array(amps))
 
     def _learn(self, batch: FeatureBatch, placed: dict[float, Bin]) -> dict[Key, float]:
         """Feed the whole rows of ``batch`` to the learners of their bins (but those
@@ -489,12 +535,16 @@ class ChannelMonitor:
         s = self.settings
         window = self.settings["window"]
         for i, t in enumerate(np.asarray(batch.t, dtype=np.float64).tolist()):
-            b = self.operating.regime(t, window).bin
+            regime = self.operating.regime(t, window)
+            b = regime.bin
             if b is not None and t in placed:
                 # the bands said the point's move was no load change: what the bin has
                 # learned so far came from windows a band's scatter let through
                 self._learners.pop(b.key, None)
                 continue
+            if b is not None and b.key[1] is not None and regime.point is not None and (
+                    b.key in self.baselines.baselines or b.key in self._learners):
+                self._see_lines(b, regime.point)
             if (b is not None and self._visit.key == b.key and self._visit.refused
                     and b.key not in self._allowed):
                 continue
