@@ -129,13 +129,14 @@ def test_windows_wait_for_their_operating_point(tmp_path):
     m.close()
 
 
-def mesh_rig(state, learn="auto", seconds=2.0) -> RigMonitor:
-    """No tachometer, no load channel: speed and load both come from the mesh line."""
+def mesh_rig(state, learn="auto", seconds=2.0, others=()) -> RigMonitor:
+    """No tachometer, no load channel: speed and load both come from the mesh line (of vs;
+    ``others``: more channels)."""
     return RigMonitor(from_dict({
         "rig": {"name": "r", "state_dir": str(state)},
         "thresholds": {"profile": "baseline", "baseline_seconds": seconds},
         "sources": {"s": {"driver": "replay"}},
-        "channels": {"vs": {"source": "s"}},
+        "channels": {name: {"source": "s"} for name in ("vs", *others)},
         "operating": {"speed": "mesh", "speed_channel": "vs", "teeth": 30,
                       "nominal_rpm": 1500.0, "learn": learn},
     }))
@@ -150,8 +151,10 @@ class LoadedGear:
         self.noise = noise
 
     def run(self, monitor: RigMonitor, seconds: float, load: float = 1.0,
-            broken: bool = False, fundamental: float = 1.0, harmonics=None) -> list:
-        """``harmonics``: the second and third for this run (default the gear's)."""
+            broken: bool = False, fundamental: float = 1.0, harmonics=None,
+            others=()) -> list:
+        """``harmonics``: the second and third for this run (default the gear's);
+        ``others``: channel specs of sensors beside vs that hear the gear as it does."""
         alarms, n = [], int(0.1 * FS)
         ring = np.exp(-np.arange(200) / 25.0) * np.sin(2 * np.pi * 3500.0 * np.arange(200) / FS)
         for _ in range(round(seconds / 0.1)):
@@ -166,7 +169,9 @@ class LoadedGear:
                 knocks[np.flatnonzero(np.diff(np.floor(t * 25.0), prepend=np.floor(
                     self.t * 25.0 - 1e-9)) > 0)] = 3.0
                 vs += np.convolve(knocks, ring)[:n]
-            alarms += monitor.handle(Block("vs", self.t, FS, vs, round(self.t * 10)), VS).alarms
+            for spec in (VS, *others):
+                block = Block(spec.name, self.t, FS, vs, round(self.t * 10))
+                alarms += monitor.handle(block, spec).alarms
             self.t += 0.1
         return alarms
 
@@ -191,14 +196,16 @@ def test_mesh_harmonics_that_move_apart_are_no_load_change_and_are_found(tmp_pat
     load would lower them; but a lighter load lowers every harmonic, so the windows stay in
     the learned bin and the fall of d3 is found there (the measured broken tooth moved its
     harmonics so: the first ×1.76, the third ×0.11)."""
-    m, g = mesh_rig(tmp_path), LoadedGear(harmonics=(0.3, 0.6))
-    g.run(m, 6.0)
-    first = state(m).bin
-    alarms = g.run(m, 8.0, fundamental=0.7, harmonics=(0.5, 0.3))
-    found = [a for a in alarms if a.level != "normal"]
-    assert any(a.band == "d3" and a.direction == "fall" for a in found)
-    assert {a.bin for a in found} == {first}  # judged in the bin it did not leave
-    assert len(m.monitors["vs"].baselines) == 1  # nothing learned over the defect
+    beside = ChannelSpec("vs2", "vs", FS, "m/s^2")  # a second sensor: it cannot tell
+    m, g = mesh_rig(tmp_path, others=["vs2"]), LoadedGear(harmonics=(0.3, 0.6))
+    g.run(m, 6.0, others=[beside])
+    (first,) = [s.bin for s in m.channel_states() if s.channel == "vs"]
+    alarms = g.run(m, 8.0, fundamental=0.7, harmonics=(0.5, 0.3), others=[beside])
+    for name in ("vs", "vs2"):  # each judged in the bin vs's harmonics did not leave
+        found = [a for a in alarms if a.level != "normal" and a.channel == name]
+        assert any(a.band == "d3" and a.direction == "fall" for a in found), name
+        assert {a.bin for a in found} == {first}, name
+        assert len(m.monitors[name].baselines) == 1, name  # nothing learned over the defect
     (said,) = [r.getMessage() for r in caplog.records if "moved apart" in r.getMessage()]
     assert "2nd ×1.6" in said and "3rd ×0.5" in said and "not a load change" in said
     m.close()

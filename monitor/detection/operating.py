@@ -329,6 +329,11 @@ class OperatingState:
         self.level_tracker: MeshSpeed | None = None
         self.teeth: int | None = None  # of the gear whose mesh line a tracker follows
         self.search = (0.6, 1.15)  # speeds a mesh tracker searches, fractions of nominal
+        #: (bin, learned bin): the point is in a bin not yet learned, but the channel the
+        #: mesh level is read from judged its move no load change, and judges its windows
+        #: in the learned bin (`monitor.runtime.channel.ChannelMonitor._placed`): so do the
+        #: rig's other channels, which cannot tell
+        self.held: tuple[Key, Key] | None = None
         self._history = history
         self._speed: deque[tuple[float, float]] = deque()  # (t, rpm)
         self._pending: deque[tuple[float, float]] = deque()  # speeds waiting for their load

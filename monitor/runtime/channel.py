@@ -19,7 +19,8 @@ estimated from the mesh line ("unlearned: load about ×1.3 of the learned bins")
 window whose mesh level left a learned bin for one not learned, but whose bands the mesh
 harmonics fill did not follow as a load change would move them, or whose mesh harmonics
 moved apart (one up, another down), is no load change: it is
-judged in the learned bin (`ChannelMonitor._placed`, said once in the log), and what the bin
+judged in the learned bin (`ChannelMonitor._placed`, said once in the log; the rig's other
+channels, which cannot read the level, follow its verdict), and what the bin
 it did not enter has learned so far is dropped: a band's scatter lets a window through now
 and then, and over minutes of a defect those windows alone would fill a baseline. Nor does
 that bin learn while the check has kept more of the windows since the point entered it than
@@ -389,11 +390,14 @@ class ChannelMonitor:
 
     def _placements(self, batch: FeatureBatch) -> dict[float, Bin]:
         """The bin of each window of ``batch`` (its whole rows and its lead rows) that
-        `_placed` keeps in a learned bin its operating point left."""
+        `_placed` keeps in a learned bin its operating point left; on a channel the level
+        is not read from, the bin the one it is read from keeps its windows in
+        (`OperatingState.held`)."""
         out = {}
-        if self.model or self._normalise <= 0 or self._response is not None or not len(
-                self.baselines):
+        if self.model or not len(self.baselines):
             return out
+        reads = (self._normalise > 0 and self._response is None
+                 and bool(self.speed or self.level))
         window = self.settings["window"]
         for part in (batch, batch.lead):
             if part is None or len(part.t) == 0:
@@ -407,11 +411,20 @@ class ChannelMonitor:
                 if (b is None or b.key in self.baselines.baselines or b.key[1] is None
                         or b.key in self._allowed):  # an operator's learn: as the level says
                     continue
-                if values is None:
-                    values = np.stack([np.asarray(getattr(part, f), dtype=np.float64)
-                                       for f in FEATURES], axis=-1)
-                # a lead row's window comes again as a whole row: its verdict counts then
-                kept = self._placed(b, regime.point, values[i], part is batch)
+                held = self.operating.held
+                if not reads:
+                    kept = (self.operating.bins.bin(held[1]) if held and held[0] == b.key
+                            and held[1] in self.baselines.baselines else b)
+                else:
+                    if values is None:
+                        values = np.stack([np.asarray(getattr(part, f), dtype=np.float64)
+                                           for f in FEATURES], axis=-1)
+                    # a lead row's window comes again as a whole row: its verdict counts then
+                    kept = self._placed(b, regime.point, values[i], part is batch)
+                    if part is batch and kept is not b:
+                        self.operating.held = (b.key, kept.key)
+                    elif part is batch and held and held[0] == b.key:
+                        self.operating.held = None  # the bands now say a load change
                 if kept is not b:
                     out[t] = kept
                 if part is batch and kept is b:
