@@ -458,6 +458,8 @@ class Daemon:
                     last_dog = now
                 if until_sources_end and not any(t.is_alive() for t in workers):
                     self.ended_by = "sources"
+                    if tick is not None:  # the last blocks may have come after its last call
+                        tick()
                     break
         finally:
             notify("STOPPING=1")
