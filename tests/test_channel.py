@@ -3,6 +3,8 @@ baselines across a restart, windows held until their operating point is known.""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -209,6 +211,25 @@ def test_mesh_harmonics_that_move_apart_are_no_load_change_and_are_found(tmp_pat
     (said,) = [r.getMessage() for r in caplog.records if "moved apart" in r.getMessage()]
     assert "2nd ×1.6" in said and "3rd ×0.5" in said and "not a load change" in said
     m.close()
+
+
+def test_the_learned_bins_mesh_harmonics_survive_a_restart(tmp_path):
+    """The harmonics the learned bin is compared with are kept in its baseline file: a gear
+    that breaks while the monitor is down is compared with the healthy gear's, not taken for
+    a lighter load in a bin of its own."""
+    m, g = mesh_rig(tmp_path), LoadedGear(harmonics=(0.3, 0.6))
+    g.run(m, 6.0)
+    (learned,) = m.monitors["vs"].baselines.baselines.values()
+    m.close()
+    (saved,) = json.loads(next(tmp_path.glob("*vs*.json")).read_text())["bins"]
+    assert saved["mesh_lines"] == pytest.approx([1.0, 0.3, 0.6], rel=0.05)
+    again = mesh_rig(tmp_path)
+    alarms = g.run(again, 8.0, fundamental=0.7, harmonics=(0.5, 0.3))
+    found = [a for a in alarms if a.level != "normal"]
+    assert any(a.band == "d3" and a.direction == "fall" for a in found)
+    assert {a.bin for a in found} == {learned.label}
+    assert len(again.monitors["vs"].baselines) == 1
+    again.close()
 
 
 def test_a_mesh_line_that_rises_alone_is_no_load_change_and_is_found(tmp_path, caplog):

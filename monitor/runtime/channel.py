@@ -90,7 +90,7 @@ CONFIRMS, TELLING, FOLLOWED = 0.3, 2.0, 5
 #: much is no load change (`ChannelMonitor._placed`): a heavier torque lifts every mesh
 #: harmonic, some more than others; the measured broken tooth lifted the first ×1.76 and
 #: lowered the third to ×0.11. The harmonics the level is read from are taken over the bin's
-#: first `LINES_SEEN` windows (`ChannelMonitor._see_lines`).
+#: first `LINES_SEEN` windows (`ChannelMonitor._see_lines`), and kept with its baseline.
 APART, LINES_SEEN = 1.5, 20
 
 
@@ -512,11 +512,11 @@ class ChannelMonitor:
         """How the mesh harmonics ``amps`` moved apart from those of learned bin ``key``
         (``"1st ×1.76, 3rd ×0.11"``), one up and another down by `APART` or more; None
         where they did not, or where the bin's are not known."""
-        seen = self._lines.get(key)
-        if seen is None or len(seen) < LINES_SEEN or amps.size != seen[0].size:
+        ref = self._bin_lines(key)
+        if ref is None or amps.size != ref.size:
             return None
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = amps / np.median(np.array(seen), axis=0)
+            ratio = amps / ref
         if not np.all(np.isfinite(ratio)) or not (ratio.max() >= APART
                                                    and ratio.min() <= 1.0 / APART):
             return None
@@ -528,13 +528,29 @@ class ChannelMonitor:
         """Note the mesh harmonics of a window in load bin ``b`` (learned or learning), up
         to `LINES_SEEN` windows: what `_apart` compares a move out of it with. Over a
         bin's first windows, not its latest: a defect that grows within the bin must not
-        become its reference (after a restart, its first windows since)."""
+        become its reference. Their median is kept with the bin's baseline, so a restart
+        does not take them again from what the gear has become since."""
         seen = self._lines.setdefault(b.key, [])
         if len(seen) >= LINES_SEEN or not (self.speed or self.level):
+            return
+        baseline = self.baselines.get(b.key)
+        if baseline is not None and baseline.mesh_lines is not None:
             return
         amps = [a for _, a in self.operating.mesh_lines(point.speed_rpm)]
         if amps and (not seen or len(amps) == seen[0].size):
             seen.append(np.array(amps))
+        if baseline is not None and len(seen) == LINES_SEEN:  # learned before they were seen
+            self.baselines.add(dataclasses.replace(baseline, mesh_lines=self._bin_lines(b.key)))
+            self._save_baselines()
+
+    def _bin_lines(self, key: Key) -> np.ndarray | None:
+        """The mesh harmonics of load bin ``key`` as its baseline keeps them, or the median
+        of its first `LINES_SEEN` windows; None before that many were seen."""
+        baseline = self.baselines.get(key)
+        if baseline is not None and baseline.mesh_lines is not None:
+            return baseline.mesh_lines
+        seen = self._lines.get(key, [])
+        return np.median(np.array(seen), axis=0) if len(seen) >= LINES_SEEN else None
 
     def _learn(self, batch: FeatureBatch, placed: dict[float, Bin]) -> dict[Key, float]:
         """Feed the whole rows of ``batch`` to the learners of their bins (but those
@@ -584,6 +600,8 @@ class ChannelMonitor:
                 if why is not None:
                     self._refuse(b, t, why)
                     continue
+                if b.key[1] is not None:
+                    baseline = dataclasses.replace(baseline, mesh_lines=self._bin_lines(b.key))
                 self.baselines.add(baseline)
                 self._normalise_by(baseline)
                 self._cache.pop(b.key, None)
