@@ -25,7 +25,7 @@ from monitor.dsp.pipeline import BandSignals
 from monitor.errors import ConfigError
 from monitor.events import Alarm, ChannelState, OperatingPoint
 from monitor.net import free_port
-from monitor.outputs import OutputContext, OutputError, create_output
+from monitor.outputs import Journal, OutputContext, OutputError, Outputs, create_output
 from monitor.outputs.recorder import TOKEN_BYTES, _proves
 from monitor.outputs.recorder_main import NICE
 from monitor.outputs.rerun import _index, _scalars
@@ -335,6 +335,17 @@ def test_fast_signal_is_reduced_to_its_envelope(tmp_path):
     values = np.array(read_back(path)["/vs/signal"]["Scalars:scalars"]).ravel()
     assert len(values) <= 10_000 * (len(x) / fs) + 2
     assert values.max() == 50.0 and values.min() == x.min()
+
+
+def test_band_signals_are_put_together_for_an_output_that_records_them_only(tmp_path):
+    rrd = str(tmp_path / "run.rrd")
+    with Journal(tmp_path / "alarms.jsonl") as journal:
+        def outputs(table):
+            return Outputs.from_config(table, rig="paper", channels=("vs",), journal=journal)
+
+        assert outputs({"rerun": {"path": rrd}}).takes_bands
+        assert not outputs({"rerun": {"path": rrd, "bands": False}}).takes_bands
+        assert not outputs({"can": {"interface": "virtual", "channel": "gw-bands"}}).takes_bands
 
 
 def test_a_sink_is_required_and_spawn_excludes_serve():

@@ -281,6 +281,11 @@ class Outputs:
         for out in self.outputs:
             self._guard(out, "log_signal", channel, t0, fs, samples)
 
+    @property
+    def takes_bands(self) -> bool:
+        """Whether some output records band signals (`Output.takes_bands`)."""
+        return any(out.takes_bands for out in self.outputs)
+
     def log_bands(self, channel: str, band_signals: Sequence) -> None:
         for out in self.outputs:
             self._guard(out, "log_bands", channel, band_signals)

@@ -203,6 +203,10 @@ class Output(abc.ABC):
         channels' calls may run at the same time.
         """
 
+    #: Whether `log_bands` records anything: the band signals are put together for an
+    #: output that takes them only.
+    takes_bands = False
+
     def log_bands(self, channel: str, band_signals: Sequence) -> None:  # noqa: B027 (no-op default)
         """Record the new band samples of one push, ``d1 … dL, aL``.
 

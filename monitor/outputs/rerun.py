@@ -422,6 +422,10 @@ class RerunOutput(Output):
             self._log_series([f"{channel}/signal"], x, np.array([0, x.size]), _ONE,
                              np.array([t0]), np.array([fs]))
 
+    @property
+    def takes_bands(self) -> bool:
+        return self.options["bands"]
+
     def log_bands(self, channel: str, band_signals: BandSignals) -> None:
         if self.options["bands"] and len(band_signals):
             b = band_signals

@@ -561,7 +561,8 @@ class RigMonitor:
                 # the channel's own work stays outside the rig's lock, its signals' logging
                 # too (an output reduces them first): other workers run meanwhile
                 self.outputs.log_signal(part.channel, part.t0, part.fs, part.samples)
-                self.outputs.log_bands(part.channel, mon.pipeline.band_signals)
+                if self.outputs.takes_bands:  # put together for an output that takes them
+                    self.outputs.log_bands(part.channel, mon.pipeline.band_signals)
                 self._send(part, result)
                 if order is not None:
                     with self._busy[order.name]:
