@@ -3,6 +3,7 @@ docs/validation.md, section "A band lifted on a signal made apart".
 
     python3 docs/band_lift.py        # about three minutes on two cores
     python3 docs/band_lift.py --harmonics 1,0.2,0.08,0.05,0.03   # weaker higher harmonics
+    python3 docs/band_lift.py --shapes   # four gearboxes of other shapes, some 8 minutes
 
 The signal shares no code with the offline model or `tests/gearsignal.py`: a 27-tooth pinion
 at 1500 rpm, 10 kHz; five mesh harmonics (1, 0.55, 0.3, 0.18, 0.1) growing linearly with the
@@ -51,36 +52,47 @@ SEEDS = (11, 12)
 PROFILES = {"built-in profile": [], "no model": ["--profile", "baseline"]}
 
 
-def vibration(seed: int, load=(), speed=(), harmonics=HARMONICS,
-              seconds=SECONDS) -> np.ndarray:
+#: Gearboxes of other shapes (``--shapes``): sampling rate, Hz; pinion teeth; speed, rpm;
+#: mesh harmonics; the resonance's centre, a fraction of the sampling rate, and its Q.
+SHAPES = {"A": (25_600.0, 19, 900.0, (1.0, 0.5, 0.25), 0.15, 5.0),
+          "B": (20_000.0, 41, 3000.0, (1.0, 0.3, 0.1), 0.4, 15.0),
+          "C": (10_000.0, 23, 1200.0, (1.0, 0.7, 0.5, 0.3), 0.2, 4.0),
+          "D": (51_200.0, 32, 1800.0, (1.0, 0.4, 0.2), 0.05, 10.0)}
+
+
+def vibration(seed: int, load=(), speed=(), harmonics=HARMONICS, seconds=SECONDS,
+              shape=(FS, TEETH, RPM, None, 0.3, 8.0)) -> np.ndarray:
     """``seconds`` of the gearbox; ``load``: (at, factor) steps; ``speed``: (at, factor,
-    ramp); ``harmonics``: the mesh harmonics' amplitudes at the nominal point."""
+    ramp); ``harmonics``: the mesh harmonics' amplitudes at the nominal point; ``shape``: a
+    `SHAPES` entry (its harmonics, where not None, in the place of ``harmonics``)."""
+    fs, teeth, rpm, own, centre, q = shape
+    harmonics = harmonics if own is None else own
     rng = np.random.default_rng(seed)
-    n = int(FS * seconds)
-    t = np.arange(n) / FS
+    n = int(fs * seconds)
+    t = np.arange(n) / fs
     torque = np.ones(n)
     for at, value in load:
         torque = np.where(t >= at, value, torque)
-    lag = np.exp(-1.0 / (0.05 * FS))
+    lag = np.exp(-1.0 / (0.05 * fs))
     torque = signal.lfilter([1 - lag], [1, -lag], torque, zi=[torque[0] * lag])[0]
     rate = np.ones(n)
     for at, value, ramp in speed:
         start = rate[np.searchsorted(t, at)]
         rate = np.where(t >= at, start + (value - start) * np.clip((t - at) / ramp, 0, 1), rate)
     walk = np.cumsum(rng.standard_normal(n)) * 2e-6
-    theta = 2 * np.pi * np.cumsum(RPM / 60.0 * rate * (1 + walk - walk.mean())) / FS
+    theta = 2 * np.pi * np.cumsum(rpm / 60.0 * rate * (1 + walk - walk.mean())) / fs
     x = np.zeros(n)
     for h, a in enumerate(harmonics, start=1):
         x += a * torque * rate ** 2 * (1 + 0.05 * np.cos(theta + 0.3)) * np.cos(
-            h * TEETH * theta + 0.7 * h)
-    b, a = signal.iirpeak(0.3 * FS, 8, FS)
+            h * teeth * theta + 0.7 * h)
+    b, a = signal.iirpeak(centre * fs, q, fs)
     x += 3 * signal.lfilter(b, a, 0.6 * np.sqrt(torque) * rng.standard_normal(n))
     return x + 0.05 * rng.standard_normal(n)
 
 
-def write(folder: Path, name: str, x: np.ndarray, labels: str) -> Path:
+def write(folder: Path, name: str, x: np.ndarray, labels: str, fs: float = FS) -> Path:
     path = folder / f"{name}.npz"
-    np.savez(path, vs=x.astype(np.float32), fs=np.float64(FS))
+    np.savez(path, vs=x.astype(np.float32), fs=np.float64(fs))
     path.with_name(path.name + ".toml").write_text(
         f"labels = {{ {labels} }}\n\n[[channels]]\ncolumn = \"vs\"\nname = \"vs\"\n"
         "kind = \"vs\"\nunits = \"m/s^2\"\n", encoding="utf-8")
@@ -154,6 +166,37 @@ def main(harmonics=HARMONICS) -> int:
     return 0
 
 
+def shapes() -> int:
+    """The healthy rows and the d1–d3 lifts (seed 11) of each of `SHAPES`."""
+    folder = Path(tempfile.mkdtemp(prefix="gearwatch-shapes-"))
+    rows = ["| shape | recording | " + " | ".join(PROFILES) + " |",
+            "|---|---|" + "---|" * len(PROFILES)]
+    for key, shape in SHAPES.items():
+        fs = shape[0]
+        for i, (name, changes) in enumerate(HEALTHY.items()):
+            path = write(folder, f"{key}_healthy{i}", vibration(i, **changes, shape=shape),
+                         'condition = "healthy"', fs)
+            cells = []
+            for options in PROFILES.values():
+                s = replay(path, options)["summary"]
+                cells.append(f"{s['false_alarms']} FA in {s['judged_hours'] * 3600:.0f} s")
+            rows.append(f"| {key} | {name} | " + " | ".join(cells) + " |")
+        for band in (1, 2, 3):
+            x = gs.lift_band(vibration(SEEDS[0], shape=shape), fs, band, 1.15, ONSET)
+            path = write(folder, f"{key}_d{band}", x,
+                         f'condition = "defect", defect = "band lift", onset = {ONSET}', fs)
+            cells = []
+            for options in PROFILES.values():
+                s = replay(path, options)["summary"]
+                cells.append("missed" if not s["detection_rate"] else
+                             f"{s['median_delay']:.1f} s")
+            rows.append(f"| {key} | d{band} Peak median ×1.15 | " + " | ".join(cells) + " |")
+    print("\n".join(rows))
+    return 0
+
+
 if __name__ == "__main__":
+    if "--shapes" in sys.argv:
+        raise SystemExit(shapes())
     given = sys.argv[sys.argv.index("--harmonics") + 1] if "--harmonics" in sys.argv else None
     raise SystemExit(main(tuple(float(a) for a in given.split(",")) if given else HARMONICS))

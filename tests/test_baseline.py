@@ -171,16 +171,16 @@ def test_save_and_load_round_trip_of_several_bins(tmp_path):
 def test_a_bin_s_mesh_harmonics_are_kept_with_it(tmp_path):
     s = _set(((0, 0), "1487 rpm, mesh level 1", 1.0))
     (b,) = s.baselines.values()
-    s.add(dataclasses.replace(b, mesh_lines=np.array([1.2, 0.3, 0.05])))
+    s.add(dataclasses.replace(b, lines=np.array([1.2, 0.3, 0.05])))
     path = tmp_path / "baseline-vs.json"
     s.save(path)
-    assert load_baselines(path).get((0, 0)).mesh_lines.tolist() == [1.2, 0.3, 0.05]
+    assert load_baselines(path).get((0, 0)).lines.tolist() == [1.2, 0.3, 0.05]
     d = json.loads(path.read_text())
-    d["bins"][0]["mesh_lines"] = [1.2, -0.3]
+    d["bins"][0]["lines"] = [1.2, -0.3]
     path.write_text(json.dumps(d))
     with pytest.raises(ConfigError, match="amplitudes >= 0") as err:
         load_baselines(path)
-    assert err.value.key == "bins[0].mesh_lines[1]"
+    assert err.value.key == "bins[0].lines[1]"
 
 
 def test_forgetting_bins(tmp_path):

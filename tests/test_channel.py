@@ -222,7 +222,7 @@ def test_the_learned_bins_mesh_harmonics_survive_a_restart(tmp_path):
     (learned,) = m.monitors["vs"].baselines.baselines.values()
     m.close()
     (saved,) = json.loads(next(tmp_path.glob("*vs*.json")).read_text())["bins"]
-    assert saved["mesh_lines"] == pytest.approx([1.0, 0.3, 0.6], rel=0.05)
+    assert saved["lines"] == pytest.approx([1.0, 0.3, 0.6], rel=0.05)
     again = mesh_rig(tmp_path)
     alarms = g.run(again, 8.0, fundamental=0.7, harmonics=(0.5, 0.3))
     found = [a for a in alarms if a.level != "normal"]

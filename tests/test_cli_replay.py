@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.io.wavfile
+import scipy.signal
 from notices import errors
 
 REPLAY_DATA = Path(__file__).resolve().parents[1] / "replay_data"
@@ -504,6 +505,55 @@ def test_a_gearbox_nobody_described_keeps_quiet_through_a_speed_ramp(tmp_path):
     assert "followed by the lines of its spectrum" in run.stderr
     (rec,) = json.loads(run.stdout)["recordings"]
     assert rec["false_alarms"] == 0 and rec["delay"] <= 3.0, rec
+
+
+def few_band_gear(path: Path, load: float = 1.0, lift: int | None = None) -> Path:
+    """40 s of a 41-tooth pinion at 3000 rpm sampled at 20 kHz, labelled: its mesh (2050
+    Hz, harmonics 0.3 and 0.1, modulated 5 % at the shaft speed) fills two of the eight
+    bands, the rest is noise and a resonance at 8 kHz; from 20 s on the load is ``load`` ×
+    (the mesh grows with it, the resonance as its square root) or band ``lift`` grown 15 %."""
+    import gearsignal as gs
+
+    fs, n = 20_000.0, 800_000
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(5)
+    torque = np.where(t < 20.0, 1.0, load)
+    theta = 2 * np.pi * 50.0 * t
+    x = sum(a * torque * (1 + 0.05 * np.cos(theta)) * np.cos(41 * h * theta + h)
+            for h, a in ((1, 1.0), (2, 0.3), (3, 0.1)))
+    b, a = scipy.signal.iirpeak(8000.0, 15.0, fs)
+    x = x + 1.8 * scipy.signal.lfilter(b, a, np.sqrt(torque) * rng.standard_normal(n))
+    x = x + 0.05 * rng.standard_normal(n)
+    labels = 'condition = "healthy"'
+    if lift is not None:
+        x = gs.lift_band(x, fs, lift, 1.15, 20.0)
+        labels = 'condition = "defect", defect = "band lift", onset = 20.0'
+    np.savez(path, vs=x.astype(np.float32), fs=np.float64(fs))
+    Path(f"{path}.toml").write_text(f'labels = {{ {labels} }}\n\n[[channels]]\ncolumn = "vs"\n'
+                                    'name = "vs"\nkind = "vs"\nunits = "m/s^2"\n')
+    return path
+
+
+@pytest.mark.parametrize("load", [0.85, 1.2])
+def test_a_load_change_on_a_gear_that_fills_few_bands_raises_nothing(tmp_path, load):
+    """No model, no gear found: a load change moves the two mesh bands and the resonance's,
+    not the other five, so the factor common to every band hardly moves; the lines' height
+    above the spectrum's floor does, and the bands are judged over it."""
+    run = gearwatch("replay", str(few_band_gear(tmp_path / "load.npz", load=load)),
+                    "--profile", "baseline", "--baseline-seconds", "8", "--json", "-")
+    assert run.returncode == 0, run.stderr
+    (rec,) = json.loads(run.stdout)["recordings"]
+    assert rec["false_alarms"] == 0, rec
+
+
+def test_a_band_grown_on_a_gear_that_fills_few_bands_is_found(tmp_path):
+    """The band of the mesh line grown 15 % as a whole lifts the line and the floor around
+    it alike: the lines' height does not move, and the growth is found."""
+    run = gearwatch("replay", str(few_band_gear(tmp_path / "lift.npz", lift=3)),
+                    "--profile", "baseline", "--baseline-seconds", "8", "--json", "-")
+    assert run.returncode == 0, run.stderr
+    (rec,) = json.loads(run.stdout)["recordings"]
+    assert rec["false_alarms"] == 0 and rec["delay"] <= 10.0, rec
 
 
 def test_a_gear_train_given_without_a_model_gives_the_speed_its_bins_are_around(tmp_path):

@@ -192,6 +192,22 @@ def test_a_kept_reference_measures_a_new_stream_against_the_first():
         SpectrumSpeed(10_000.0, nominal_rpm=1500.0, reference=first.reference)
 
 
+def test_the_lines_height_above_the_floor_follows_the_lines_and_not_a_band_grown_whole():
+    """A load change lifts or lowers a gear's lines over a floor that stays: 4 s of lines
+    in noise, then the lines at 0.8 ×, then lines and noise both at 1.25 × (a band grown
+    as a whole)."""
+    fs, n = 12_800.0, int(4 * 12_800)
+    t = np.arange(n) / fs
+    lines = sum(np.sin(2 * np.pi * f * t + f) / k for k, f in
+                enumerate((675.0, 1350.0, 2025.0, 2700.0, 337.5), start=1))
+    noise = 0.05 * np.random.default_rng(2).standard_normal((3, n))
+    x = np.concatenate([lines + noise[0], 0.8 * lines + noise[1], 1.25 * (lines + noise[2])])
+    est = SpectrumSpeed(fs, nominal_rpm=1500.0).push(x)
+    for (a, b), ratio in (((1.0, 3.0), 1.0), ((5.0, 7.0), 0.8), ((9.0, 11.0), 1.0)):
+        got = est.line_ratio[(est.t >= a) & (est.t <= b)]
+        assert np.median(got) == pytest.approx(ratio, abs=0.03), (a, b)
+
+
 def test_silence_has_no_spectrum_speed():
     assert np.isnan(SpectrumSpeed(10_000.0, 1500.0).push(np.zeros(30_000)).rpm).all()
 

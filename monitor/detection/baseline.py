@@ -82,8 +82,8 @@ _BIN = {
     "t_start": Field(float, minimum=-1e15, maximum=1e15, doc="first window's end, s"),
     "t_end": Field(float, minimum=-1e15, maximum=1e15, doc="last window's end, s"),
     "bands": Field(list, spec=_BAND, doc="one entry per band, d1 … dL, aL"),
-    "mesh_lines": Field((list, type(None)), default=None,
-                        doc="mesh harmonics' amplitudes over the bin's first windows"),
+    "lines": Field((list, type(None)), default=None,
+                   doc="the levels of the lines a load change moves, over its first windows"),
 }
 _GRID = {"nominal_rpm": Field((float, type(None)), default=None, minimum=0, maximum=1e6),
          "speed_bin": Field(float, minimum=0, maximum=1),
@@ -138,10 +138,12 @@ class Baseline:
     names : tuple of str, optional
         The indicators in the bands' place, with mode ``"order"``
         (`monitor.dsp.indicators`).
-    mesh_lines : ndarray, optional
-        Amplitudes of the mesh harmonics the load level is read from (1st first, in the
-        signal's units), the median over the bin's first windows; None where they were not
-        read (`monitor.runtime.channel.ChannelMonitor._apart`).
+    lines : ndarray, optional
+        The lines a load change moves, the median over the bin's first windows: the
+        amplitudes of the mesh harmonics the load level is read from (1st first, in the
+        signal's units), or, one value, how far the spectrum's lines stood above its floor
+        against the speed reference (`monitor.detection.operating.OperatingState.line_factor`,
+        as a ratio); None where they were not read (`monitor.runtime.channel`).
     """
 
     channel: str
@@ -161,7 +163,7 @@ class Baseline:
     key: Key = (None, None)
     label: str = "any"
     names: tuple[str, ...] | None = None
-    mesh_lines: np.ndarray | None = field(default=None, repr=False)
+    lines: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def bands(self):
@@ -184,8 +186,8 @@ class Baseline:
         out = {"speed_index": self.key[0], "load_index": self.key[1], "label": self.label,
                "seconds": self.seconds, "n_windows": self.n_windows,
                "t_start": self.t_start, "t_end": self.t_end, "bands": bands}
-        if self.mesh_lines is not None:
-            out["mesh_lines"] = self.mesh_lines.tolist()
+        if self.lines is not None:
+            out["lines"] = self.lines.tolist()
         return out
 
 
@@ -218,14 +220,14 @@ def _stats_of(bands: list, names: tuple[str, ...], file: str | None, key: str
             for k in ("median", "spread", "tail_up", "tail_down")}
 
 
-def _mesh_lines(lines: list | None, file: str | None, key: str) -> np.ndarray | None:
+def _lines_of(lines: list | None, file: str | None, key: str) -> np.ndarray | None:
     if lines is None:
         return None
     ok = [isinstance(a, int | float) and not isinstance(a, bool) and math.isfinite(a)
           and 0 <= a <= _NUM["maximum"] for a in lines]
     if not lines or not all(ok):
         raise ConfigError("expected a list of amplitudes >= 0", file,
-                          f"{key}.mesh_lines" + (f"[{ok.index(False)}]" if lines else ""))
+                          f"{key}.lines" + (f"[{ok.index(False)}]" if lines else ""))
     return np.array(lines, dtype=np.float64)
 
 
@@ -324,7 +326,7 @@ class BaselineSet:
             out.add(Baseline(d["channel"], d["fs"], d["levels"], d["mode"], d["window"],
                              d["hop"], b["seconds"], b["n_windows"], b["t_start"], b["t_end"],
                              **stats, key=key, label=b["label"], names=names,
-                             mesh_lines=_mesh_lines(b["mesh_lines"], file, k)))
+                             lines=_lines_of(b["lines"], file, k)))
         return out
 
     @classmethod

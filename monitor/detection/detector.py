@@ -113,6 +113,11 @@ class DetectorSettings:
                                   key=f"detector.{k}")
 
 
+#: How far the spectrum's lines must move above its floor (log units; `Context.lines`) to
+#: be taken for a load change: beyond the few per cent their estimate scatters by.
+LINES_MOVED = 0.06
+
+
 class Context(NamedTuple):
     """How one window of a channel is to be treated.
 
@@ -129,6 +134,12 @@ class Context(NamedTuple):
     note : str
         Why a bin is not armed, for a person (``"unlearned: load about ×1.3 of the learned
         bins"``); ``""`` when there is nothing to say.
+    lines : float, optional
+        Log of how far the spectrum's lines moved above its floor against the bin's
+        baseline, where known: a load change lifts or lowers the lines a gear's mesh makes,
+        not the floor between them. A window judged over its bands' common factor is
+        judged over this one where it moved the same way as they and further, once it
+        moved `LINES_MOVED` or more and until it is back within half of that.
     """
 
     thresholds: Thresholds | None
@@ -136,6 +147,7 @@ class Context(NamedTuple):
     point: OperatingPoint | None = None
     progress: float = 1.0
     note: str = ""
+    lines: float | None = None
 
 
 class _Channel:
@@ -147,6 +159,7 @@ class _Channel:
         self.name, self.bands, self.window, self.settings = name, tuple(bands), window, settings
         self.hop, self.floor, self.normalise, self.response = hop, floor, normalise, response
         self.common = 0.0  # log of the last whole window's common factor (`common_factor`)
+        self.lines_moved = False  # the spectrum's lines moved as a load moves them (`Context`)
         self.hops_per_window = max(1, round(window / hop))
         n = len(self.bands)
         self.trailing = np.zeros((n, n), np.int64) if trailing is None else np.asarray(
@@ -403,7 +416,14 @@ class Detector:
                 if whole:
                     common = min(max(common_factor(v, th.reference, ch.response),
                                      -ch.normalise), ch.normalise)
-                v = allowed(v, th.reference, ch.common, ch.response)
+                c = ch.common
+                # where a gear's lines fill a few bands of many, the median of every band
+                # does not follow a load change, which their height above the floor does
+                lines = ctx.lines if ch.response is None and ctx.lines is not None else 0.0
+                ch.lines_moved = abs(lines) >= LINES_MOVED * (0.5 if ch.lines_moved else 1.0)
+                if ch.lines_moved and lines * c >= 0 and abs(lines) > abs(c):
+                    c = min(max(lines, -ch.normalise), ch.normalise)
+                v = allowed(v, th.reference, c, ch.response)
             ch.remember(tw, v, fresh)
             if th is None:
                 continue

@@ -76,6 +76,9 @@ from monitor.schema import Field
 SPEED_SOURCES = ("auto", "tacho", "mesh", "spectrum", "none")
 #: Stream time whose mesh levels' median is an estimated load, s.
 LEVEL_SPAN = 2.0
+#: Stream time the spectrum's line heights are taken over around a window, s
+#: (`OperatingState.line_factor`): each estimate scatters by several per cent.
+RATIO_SPAN = 3.0
 #: The share of `LEVEL_SPAN` the mesh levels must span before a floating grid is anchored
 #: for good (`OperatingState._add_levels`).
 ANCHOR_SPAN = 0.75
@@ -340,6 +343,8 @@ class OperatingState:
         self._load: deque[tuple[float, float]] = deque()  # (t, load)
         self._levels: deque[tuple[float, float]] = deque()  # (t, mesh level) of LEVEL_SPAN
         self._lines: deque[np.ndarray] = deque()  # the harmonics' amplitudes of each level
+        #: (t, log `SpeedEstimate.line_ratio`) of a spectrum tracker
+        self._ratios: deque[tuple[float, float]] = deque()
         self._load_grid: list | None = None  # the hop being averaged, see feed_load
         self._points: deque[OperatingPoint] = deque()
         self._keys: deque[Key] = deque()
@@ -369,6 +374,9 @@ class OperatingState:
         for t, rpm in zip(est.t.tolist(), est.rpm.tolist(), strict=True):
             self._speed.append((t, rpm))
             self._pending.append((t, rpm))
+        if est.line_ratio is not None:
+            self._ratios.extend((t, math.log(r)) for t, r in zip(
+                est.t.tolist(), est.line_ratio.tolist(), strict=True) if r > 0)
         if self.estimated_load and est.level is not None:
             self._add_levels(est)
         return self._release()
@@ -458,7 +466,7 @@ class OperatingState:
         if not self._points:
             return
         old = self._points[-1].t - self._history
-        for q in (self._speed, self._load):
+        for q in (self._speed, self._load, self._ratios):
             while len(q) > 2 and q[0][0] < old:
                 q.popleft()
         while len(self._points) > 2 and self._points[0].t < old:
@@ -527,6 +535,15 @@ class OperatingState:
         amps = np.median(np.array(self._lines), axis=0)
         return [(h * tracker.teeth * rpm / 60.0, float(a)) for h, a in enumerate(amps, start=1)
                 if math.isfinite(a)]
+
+    def line_factor(self, t: float, window: float) -> float | None:
+        """Log of how far the spectrum's lines stood above its floor around the window of
+        ``window`` s ending at ``t``, against the speed reference (`SpeedEstimate.line_ratio`):
+        the median of the estimates standing for times within `RATIO_SPAN` / 2 of its middle
+        (those known yet); None without a spectrum tracker or an estimate there."""
+        mid = t - 0.5 * window
+        near = [r for s, r in self._ratios if abs(s - mid) <= 0.5 * RATIO_SPAN]
+        return float(np.median(near)) if near else None
 
     # -- windows out --------------------------------------------------------------------------
 

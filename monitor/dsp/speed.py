@@ -63,12 +63,17 @@ class SpeedEstimate(NamedTuple):
     lines : ndarray, shape (n, harmonics), optional
         The amplitude of each mesh harmonic summed into `level` (the first, the second, …),
         in the signal's units.
+    line_ratio : ndarray, optional
+        Of a `SpectrumSpeed`: how far its lines stand above the spectrum's floor against
+        how far the reference's did, the median ratio over the reference's strongest
+        lines; NaN where it cannot be told.
     """
 
     t: np.ndarray
     rpm: np.ndarray
     level: np.ndarray | None = None
     lines: np.ndarray | None = None
+    line_ratio: np.ndarray | None = None
 
 
 def _check(fs: float, hop: float, span: float) -> int:
@@ -466,6 +471,10 @@ class SpectrumSpeed:
 
     #: Log-frequency grid step (0.2 %) and the running median's width, octaves.
     STEP, MEDIAN_OCTAVES = 0.002, 1.0 / 3.0
+    #: The reference's lines `SpeedEstimate.line_ratio` is taken over: its peaks this far
+    #: or more above the floor (log units), the strongest `RATIO_LINES`, no fewer than
+    #: `LEAST_LINES`.
+    RATIO_HEIGHT, RATIO_LINES, LEAST_LINES = 1.0, 24, 3
 
     def __init__(self, fs: float, nominal_rpm: float, search: tuple[float, float] = (0.6, 1.15),
                  hop: float = 0.1, span: float = 2.0, segment: float = 0.5,
@@ -524,6 +533,10 @@ class SpectrumSpeed:
         self.reference = lines
         self._ref_fft = np.conj(fft.rfft(lines, self._nfft))
         self._ref_energy = np.concatenate([[0.0], np.cumsum(lines * lines)])
+        inner = lines[1:-1]
+        peaks = 1 + np.flatnonzero((inner >= self.RATIO_HEIGHT) & (inner >= lines[:-2])
+                                   & (inner > lines[2:]))
+        self._peaks = peaks[np.argsort(lines[peaks])[::-1][: self.RATIO_LINES]]
 
     def reset(self) -> None:
         """Forget the signal (a gap, a new recording); the reference stays: it is the rig's."""
@@ -543,6 +556,7 @@ class SpectrumSpeed:
             raise ValueError(f"samples must be 1-D, got shape {x.shape}")
         before, ends = self._hops.push(x.size, t0)
         rpm, covered = np.empty(ends.size), np.zeros(ends.size)
+        ratio = np.full(ends.size, np.nan)
         start = before
         for i, end in enumerate(ends):
             self._recent.push(x[start - before: end + 1 - before])
@@ -557,12 +571,15 @@ class SpectrumSpeed:
             have = len(self._segments)
             enough = have == self._per_span or (self.reference is not None
                                                 and have >= self._least)
-            rpm[i] = self._estimate(np.mean(self._segments, axis=0)) if enough else np.inf
+            if enough:
+                rpm[i], ratio[i] = self._estimate(np.mean(self._segments, axis=0))
+            else:
+                rpm[i] = np.inf
             covered[i] = self.nseg + (have - 1) * self._n_hop  # samples the segments span
         self._recent.push(x[start - before:])
         t = self._hops.time(ends) - 0.5 * covered / self.fs
         full = rpm != np.inf
-        return SpeedEstimate(t[full], rpm[full])
+        return SpeedEstimate(t[full], rpm[full], line_ratio=ratio[full])
 
     def _lines(self, psd: np.ndarray) -> np.ndarray:
         """The lines of a power spectrum on the log-frequency grid (what is compared), log
@@ -575,9 +592,10 @@ class SpectrumSpeed:
         hump = ndimage.median_filter(cells, self._median, mode="nearest")
         return np.maximum(cells - hump - self.floor, 0.0)
 
-    def _estimate(self, psd: np.ndarray) -> float:
+    def _estimate(self, psd: np.ndarray) -> tuple[float, float]:
+        """The speed, rpm, and the `SpeedEstimate.line_ratio` of a span's spectrum."""
         if not np.all(np.isfinite(psd)) or not psd.any():
-            return math.nan  # a lost sample in the span, or silence
+            return math.nan, math.nan  # a lost sample in the span, or silence
         lines = self._lines(psd)
         if self.reference is None:
             self.set_reference(lines)
@@ -592,14 +610,27 @@ class SpectrumSpeed:
         best = int(np.argmax(score))
         self.match = float(score[best])
         if score[best] <= 0:
-            return math.nan  # no line to follow: a stopped rig, a disconnected sensor
+            return math.nan, math.nan  # no line to follow: a stopped rig, a lost sensor
         shift = float(k[best])
         if 0 < best < score.size - 1:
             lo, mid, hi = score[best - 1], score[best], score[best + 1]
             denom = lo - 2 * mid + hi
             if denom < 0:
                 shift += 0.5 * (lo - hi) / denom
-        return self.nominal_rpm * math.exp(shift * self.STEP)
+        return self.nominal_rpm * math.exp(shift * self.STEP), self._ratio(lines, int(k[best]))
+
+    def _ratio(self, lines: np.ndarray, lag: int) -> float:
+        """The median ratio, over the reference's strongest lines moved by ``lag`` cells
+        (the speed), of how far each stands above the floor in ``lines`` (the largest of
+        its cell's and its two neighbours') to how far it stood in the reference. A load change
+        lifts or lowers the lines of a gear's mesh, not the floor between them; a band that
+        grows as a whole lifts both."""
+        at = self._peaks + lag
+        at = at[(at >= 1) & (at < lines.size - 1)]
+        if at.size < self.LEAST_LINES:
+            return math.nan
+        now = np.maximum(np.maximum(lines[at - 1], lines[at]), lines[at + 1])
+        return math.exp(float(np.median(now - self.reference[at - lag])))
 
 
 def lines_hold(x: np.ndarray, fs: float, span: float = 2.0, least: float = 0.5) -> bool:

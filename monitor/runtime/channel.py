@@ -64,6 +64,7 @@ from monitor.detection.thresholds import LimitSettings, Thresholds, build_thresh
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.indicators import OrderFeatures
 from monitor.dsp.pipeline import ChannelPipeline
+from monitor.dsp.speed import SpectrumSpeed
 from monitor.errors import ConfigError
 from monitor.events import FEATURES, Alarm, OperatingPoint
 
@@ -92,6 +93,9 @@ CONFIRMS, TELLING, FOLLOWED = 0.3, 2.0, 5
 #: lowered the third to ×0.11. The harmonics the level is read from are taken over the bin's
 #: first `LINES_SEEN` windows (`ChannelMonitor._see_lines`), and kept with its baseline.
 APART, LINES_SEEN = 1.5, 20
+#: Windows a bin's spectrum lines are taken over (`ChannelMonitor._line_shift`): their
+#: height above the floor scatters by several per cent from one span to the next.
+RATIO_SEEN = 80
 
 
 @dataclass
@@ -524,33 +528,68 @@ class ChannelMonitor:
         order = ("1st", "2nd", "3rd") + tuple(f"{h}th" for h in range(4, 51))
         return f"{order[up]} ×{ratio[up]:.3g}, {order[down]} ×{ratio[down]:.3g}"
 
-    def _see_lines(self, b: Bin, point: OperatingPoint) -> None:
-        """Note the mesh harmonics of a window in load bin ``b`` (learned or learning), up
-        to `LINES_SEEN` windows: what `_apart` compares a move out of it with. Over a
-        bin's first windows, not its latest: a defect that grows within the bin must not
-        become its reference. Their median is kept with the bin's baseline, so a restart
-        does not take them again from what the gear has become since."""
+    @property
+    def _spectrum_lines(self) -> bool:
+        """The lines a load change moves are the spectrum's (`_window_lines`): its speed is
+        followed by them, and its windows are judged over their bands' common factor."""
+        return (self._normalise > 0 and self._response is None
+                and isinstance(self.operating.tracker, SpectrumSpeed))
+
+    def _window_lines(self, t: float, point: OperatingPoint) -> list[float]:
+        """The lines a load change moves, in the window ending at ``t``: how far the
+        spectrum's lines stand above its floor (a ratio, `_spectrum_lines`), or the mesh
+        harmonics' amplitudes where the load is read from them (on the channel they are
+        read from); none where neither is known."""
+        if self._spectrum_lines:
+            f = self.operating.line_factor(t, self.settings["window"])
+            return [] if f is None else [math.exp(f)]
+        if self.speed or self.level:
+            return [a for _, a in self.operating.mesh_lines(point.speed_rpm)]
+        return []
+
+    def _see_lines(self, b: Bin, t: float, point: OperatingPoint) -> None:
+        """Note the lines of a window ending at ``t`` in bin ``b`` (learned or learning), up
+        to `LINES_SEEN` windows (`RATIO_SEEN` of the spectrum's): what `_apart` and
+        `_line_shift` compare a window of it with. Over a bin's first windows, not its
+        latest: a defect that grows within the bin must not become its reference. Their
+        median is kept with the bin's baseline, so a restart does not take them again from
+        what the gear has become since."""
         seen = self._lines.setdefault(b.key, [])
-        if len(seen) >= LINES_SEEN or not (self.speed or self.level):
+        if len(seen) >= self._seen_enough:
             return
         baseline = self.baselines.get(b.key)
-        if baseline is not None and baseline.mesh_lines is not None:
+        if baseline is not None and baseline.lines is not None:
             return
-        amps = [a for _, a in self.operating.mesh_lines(point.speed_rpm)]
+        amps = self._window_lines(t, point)
         if amps and (not seen or len(amps) == seen[0].size):
             seen.append(np.array(amps))
-        if baseline is not None and len(seen) == LINES_SEEN:  # learned before they were seen
-            self.baselines.add(dataclasses.replace(baseline, mesh_lines=self._bin_lines(b.key)))
+        if baseline is not None and len(seen) == self._seen_enough:  # learned before that
+            self.baselines.add(dataclasses.replace(baseline, lines=self._bin_lines(b.key)))
             self._save_baselines()
 
+    @property
+    def _seen_enough(self) -> int:
+        """The windows a bin's lines are taken over."""
+        return RATIO_SEEN if self._spectrum_lines else LINES_SEEN
+
     def _bin_lines(self, key: Key) -> np.ndarray | None:
-        """The mesh harmonics of load bin ``key`` as its baseline keeps them, or the median
-        of its first `LINES_SEEN` windows; None before that many were seen."""
+        """The lines of bin ``key`` (`_window_lines`) as its baseline keeps them, or the
+        median of its first `LINES_SEEN` (`RATIO_SEEN`) windows; None before that many."""
         baseline = self.baselines.get(key)
-        if baseline is not None and baseline.mesh_lines is not None:
-            return baseline.mesh_lines
+        if baseline is not None and baseline.lines is not None:
+            return baseline.lines
         seen = self._lines.get(key, [])
-        return np.median(np.array(seen), axis=0) if len(seen) >= LINES_SEEN else None
+        return np.median(np.array(seen), axis=0) if len(seen) >= self._seen_enough else None
+
+    def _line_shift(self, b: Bin, t: float) -> float | None:
+        """Log of how far the spectrum's lines moved above its floor in the window ending
+        at ``t`` against bin ``b``'s first windows (`Context.lines`); None where either is
+        not known."""
+        ref = self._bin_lines(b.key) if self._spectrum_lines else None
+        if ref is None:
+            return None
+        f = self.operating.line_factor(t, self.settings["window"])
+        return None if f is None else f - math.log(ref[0])
 
     def _learn(self, batch: FeatureBatch, placed: dict[float, Bin]) -> dict[Key, float]:
         """Feed the whole rows of ``batch`` to the learners of their bins (but those
@@ -571,9 +610,9 @@ class ChannelMonitor:
                 # learned so far came from windows a band's scatter let through
                 self._learners.pop(b.key, None)
                 continue
-            if b is not None and b.key[1] is not None and regime.point is not None and (
+            if b is not None and regime.point is not None and (
                     b.key in self.baselines.baselines or b.key in self._learners):
-                self._see_lines(b, regime.point)
+                self._see_lines(b, t, regime.point)
             if (b is not None and self._visit.key == b.key and self._visit.refused
                     and b.key not in self._allowed):
                 continue
@@ -600,8 +639,7 @@ class ChannelMonitor:
                 if why is not None:
                     self._refuse(b, t, why)
                     continue
-                if b.key[1] is not None:
-                    baseline = dataclasses.replace(baseline, mesh_lines=self._bin_lines(b.key))
+                baseline = dataclasses.replace(baseline, lines=self._bin_lines(b.key))
                 self.baselines.add(baseline)
                 self._normalise_by(baseline)
                 self._cache.pop(b.key, None)
@@ -683,7 +721,7 @@ class ChannelMonitor:
             if th is not None and t > just_learned.get(b.key, -np.inf):
                 if self.judged is not None:
                     self.judged.append(t)
-                return Context(th, "armed", regime.point, 1.0)
+                return Context(th, "armed", regime.point, 1.0, lines=self._line_shift(b, t))
             note = self.unlearned(b, regime.point) if th is None and len(self.baselines) else ""
             ln = self._learners.get(b.key)
             if th is not None or ln is not None or (
