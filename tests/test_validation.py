@@ -398,6 +398,11 @@ def test_the_measured_gearbox_without_a_model(shared_data, tmp_path):
     assert "a gear mesh at 947.8 Hz in the first 4 s" in proc.stderr
     assert "32 teeth on a shaft at 29.62 Hz" in proc.stderr
     assert any(a["channel"] == "vs.tsa" and a["t"] > 8.3 for a in alarms)  # in the broken file
+    # each channel learned once, in the healthy file (the bin's spectrum lines, taken over
+    # 80 windows, are kept with its baseline in the broken file: still the same learning)
+    learning = json.loads(out.read_text())["learning"]
+    assert {ch: [Path(x["file"]).name for x in spans] for ch, spans in learning.items()} == {
+        "vs": ["gfd_healthy_30hz_load90_a1.wav"], "vs.tsa": ["gfd_healthy_30hz_load90_a1.wav"]}
 
 
 def test_a_bare_wav_with_a_sidecar_replays_as_before(tmp_path):

@@ -429,9 +429,9 @@ class _Scorer:
 
     def __init__(self, rig: RigMonitor, report: ReplayReport):
         self.rig, self.report = rig, report
-        # the baselines already in the report, or loaded before the replay, by id (held, so
-        # that no id is taken again)
-        self.known: dict[int, Baseline] = {}
+        # the baselines already in the report, or loaded before the replay, by what they
+        # were learned over: a baseline that gains its bin's lines later is the same one
+        self.known: set[tuple] = set()
 
     def run(self, src: ReplaySource, offset: float, progress: Callable[[float], None] | None,
             features: FeatureLog | None) -> float:
@@ -474,7 +474,7 @@ class _Scorer:
         """Keep the windows ``mon`` judges, from its first block on."""
         if mon.judged is None:
             mon.judged = []
-            self.known.update((id(b), b) for b in mon.baselines.baselines.values())
+            self.known.update(_learning(b) for b in mon.baselines.baselines.values())
             file = self.rig.config.thresholds["baseline_file"] or str(mon.baseline_path)
             self.report.loaded[mon.name] = [(b.label, file)
                                             for b in mon.baselines.baselines.values()]
@@ -493,8 +493,8 @@ class _Scorer:
         for name, mon in self.rig.monitors.items():
             learned = report.learning[name]
             for b in mon.baselines.baselines.values():
-                if id(b) not in self.known:
-                    self.known[id(b)] = b
+                if _learning(b) not in self.known:
+                    self.known.add(_learning(b))
                     learned.append(Learned(b.label, file, b.t_start - b.window, b.t_end,
                                            b.seconds, t0))
             for ln in mon.drop_learning():
@@ -519,3 +519,8 @@ class _Scorer:
 
 __all__ = ["Learned", "RecordingScore", "ReplayReport", "default_config", "describe", "replay",
            "score"]
+
+
+def _learning(b: Baseline) -> tuple:
+    """What tells one learning of a bin from another: its bin and windows."""
+    return b.channel, b.key, b.t_start, b.t_end, b.n_windows
