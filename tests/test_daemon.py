@@ -408,9 +408,9 @@ def test_a_channel_whose_source_opens_late_leaves_the_others_latches_alone(tmp_p
 # -- falling behind real time ---------------------------------------------------------------
 
 def slow_recording(path: Path, fs: float = 200_000.0) -> Path:
-    """0.5 s of noise, a pause of 19.5 s, then 0.01 s more, as CSV with a time column."""
+    """0.2 s of noise, a pause of 19.8 s, then 0.01 s more, as CSV with a time column."""
     rng = np.random.default_rng(1)
-    t = np.concatenate([np.arange(round(0.5 * fs)),
+    t = np.concatenate([np.arange(round(0.2 * fs)),
                         round(20 * fs) + np.arange(round(0.01 * fs))]) / fs
     with open(path, "w") as f:
         f.write(f"# fs = {fs:g}\nt,vs\n")
@@ -420,8 +420,9 @@ def slow_recording(path: Path, fs: float = 200_000.0) -> Path:
 
 def test_a_channel_slower_than_real_time_is_overloaded_until_it_catches_up(tmp_path, caplog):
     """Judging 100 000 windows a second takes the worker ten times real time or more here:
-    a real-time replay of 0.5 s of them falls 5–8 s behind, and catches up in the pause of
-    the recording."""
+    a real-time replay of 0.2 s of them falls 2 s behind or more, and catches up in the
+    pause of the recording (on a machine busy with other work too: 0.5 s of them once took
+    longer than the pause)."""
     bus = f"gw-lag-{os.getpid()}"
     daemon = Daemon(from_dict({
         "rig": {"name": "lag", "state_dir": str(tmp_path / "state")},
