@@ -95,12 +95,19 @@ def test_rigs_through_a_router_that_restarts_reach_the_fleet_once_each(tmp_path)
         def alarmed(rig: str) -> bool:
             return any(i.startswith(f"{rig}/") for i, _ in shown)
 
+        def raised() -> dict[str, float]:
+            # read again each time: the rigs run on, and the last blocks' alarms (the fleet
+            # saw the stream's time a poll ago) may be journaled after the stream's end shows
+            return {i: t for name in RIGS for i, t in journaled(tmp_path / name).items()}
+
         assert wait_for(lambda: all(map(alarmed, RIGS)), 120), shown
-        # the router goes away while the rigs run on and raise more alarms
+        # the router goes away while the rigs run on and raise more alarms: it stays away
+        # until one is raised (the stream's alarms come at 5, 9 and 13 s)
         assert stop(router)[0] == 0
         gone = time.time()
         assert wait_for(lambda: not any(r.alive for r in fleet.rigs.values()), 10)
-        time.sleep(2.0)
+        assert wait_for(lambda: any(t > gone for t in raised().values()), DURATION)
+        time.sleep(1.0)
         back = time.time()
         router = start_router(endpoint)
         assert wait_for(lambda: all(fleet.rigs[r].alive for r in RIGS), 30)
@@ -112,12 +119,6 @@ def test_rigs_through_a_router_that_restarts_reach_the_fleet_once_each(tmp_path)
                 for r in RIGS)
 
         assert wait_for(stream_end, 90)
-
-        def raised() -> dict[str, float]:
-            # read again each time: the rigs run on, and the last blocks' alarms (the fleet
-            # saw the stream's time a poll ago) may be journaled after the stream's end shows
-            return {i: t for name in RIGS for i, t in journaled(tmp_path / name).items()}
-
         assert wait_for(lambda: {i for i, _ in shown} == set(raised()), 20), (
             sorted(set(raised()) ^ {i for i, _ in shown}))
     finally:
