@@ -206,7 +206,7 @@ class ChannelMonitor:
         #: windows there and whether each left the learned bin
         self._moves: tuple[tuple[Key, Key], deque[np.ndarray], deque[bool]] | None = None
         self._visit = _Visit()
-        #: per load bin, the mesh harmonics' amplitudes over its first windows (then frozen)
+        #: per bin, the lines a load change moves over its first windows (`_see_lines`)
         self._lines: dict[Key, list[np.ndarray]] = {}
         self._armed: Thresholds | None = None  # limits last handed to the outputs
         self._waiting: list[tuple[FeatureBatch, str, float]] = []  # (batch, health, t0)
