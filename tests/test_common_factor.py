@@ -54,3 +54,14 @@ def test_an_order_channel_s_indicators_follow_the_load_as_their_powers_say():
     # FM0, a ratio, is allowed ±c either way; beyond it, it is judged
     ratio = reference * np.array([[a ** 2], [1.0], [a], [a], [1.0]])
     assert allowed(ratio, reference, c, response)[0, 0] / reference[0, 0] == pytest.approx(a)
+
+
+def test_a_load_on_the_move_is_allowed_every_factor_to_as_far_again():
+    c, on = math.log(0.95), math.log(0.9 / 0.95)  # at ×0.95 and moving on to ×0.9
+    v = REFERENCE * np.array([[0.81, 1.0], [0.9, 0.95], [0.85, 0.82]])
+    np.testing.assert_allclose(allowed(v, REFERENCE, c, moving=on), REFERENCE)
+    assert allowed(v, REFERENCE, c)[0, 0] / REFERENCE[0, 0] == pytest.approx(0.81 / 0.95 ** 2)
+    # beyond twice the furthest factor, what is left is judged; a rise is allowed nothing
+    v = REFERENCE * np.array([[0.81 * 0.9, 1.1], [1.0, 1.0], [1.0, 1.0]])
+    out = allowed(v, REFERENCE, c, moving=on) / REFERENCE
+    assert out[0, 0] == pytest.approx(0.9) and out[0, 1] == pytest.approx(1.1)

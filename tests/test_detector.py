@@ -548,3 +548,32 @@ def test_over_the_common_factor_a_lifted_band_is_found_and_a_load_step_is_not():
     assert alarms(windows(200, 30.2, factor=1.1)) == []
     found = alarms(windows(200, 30.2, d1=1.15))
     assert found and found[0].band == "d1" and found[0].t < 30.2 + 10.0
+
+
+def test_a_load_step_that_reaches_one_band_a_window_early_raises_nothing():
+    """A load step moves the bands at slightly different moments: here every band falls
+    from ×1.15 to ×0.87 over three windows, d1 a window ahead of the others. Each window is
+    judged over the factor of the whole window before, which leaves d1 at ×0.87 of what
+    that allows for two windows (an alert, before); while the factor moves that fast, it
+    is allowed to move as far again."""
+    rng = np.random.default_rng(8)
+
+    def windows(n, common):
+        return HEALTHY * np.exp(common[:, None, None]
+                                + 0.005 * rng.standard_normal((n, 3, 3)))
+
+    learner = BaselineLearner("vs", fs=1000.0, levels=2, mode="reconstructed", window=0.2,
+                              hop=0.1, seconds=30.0, normalise=True)
+    x = windows(300, np.zeros(300))
+    learner.push(FeatureBatch(0.2 + 0.1 * np.arange(300), x[..., 0], x[..., 1], x[..., 2],
+                              BANDS))
+    th = build_thresholds(None, "vs", fs=1000.0, levels=2, mode="reconstructed", window=0.2,
+                          hop=0.1, baseline=learner.result(),
+                          settings=LimitSettings(features=("peak", "p2p", "rms")))
+    step = np.concatenate([np.full(20, 0.14), [0.09, 0.0], np.full(28, -0.14)])
+    x = windows(50, step)
+    x[:-1, 0] *= np.exp(step[1:] - step[:-1])[:, None]  # d1 a window ahead
+    det = Detector("rig", DetectorSettings())
+    det.add_channel("vs", BANDS, window=0.2, hop=0.1, thresholds=th, normalise=0.15)
+    batch = FeatureBatch(30.2 + 0.1 * np.arange(50), x[..., 0], x[..., 1], x[..., 2], BANDS)
+    assert [a for a in det.update("vs", batch, "ok") if a.level != "normal"] == []

@@ -28,11 +28,13 @@ class LoadResponse:
 
 
 def allowed(v: np.ndarray, reference: np.ndarray, common: float,
-            response: LoadResponse | None = None) -> np.ndarray:
+            response: LoadResponse | None = None, moving: float = 0.0) -> np.ndarray:
     """``v`` with the share of its log ratios to ``reference`` that a load change of common
     factor ``exp(common)`` can explain taken out: each is moved toward the reference by up
     to ``max(power, 1) * |common|`` from ``power * common``, and by no more than puts it
-    there (``response`` None: every power 1, the bands of a channel).
+    there (``response`` None: every power 1, the bands of a channel). ``moving``: a log step
+    the factor may take beyond ``common`` (a load still moving); every factor between the
+    two is allowed.
 
     A load change does not scale every band alike (a shaft's unbalance line does not follow
     the torque, a resonance rung by the mesh follows it more than the median): over a change
@@ -42,10 +44,15 @@ def allowed(v: np.ndarray, reference: np.ndarray, common: float,
     features are judged as they are; a defect moves some features further than any load
     change would."""
     k = 1.0 if response is None else response.powers[:, None]
+    m = np.maximum(k, 1.0)
+    # the allowed log ratios over c in [c1, c2]: bounds linear in c but for a kink at 0
+    ends = [c for c in (common, common + moving, 0.0)
+            if min(common, common + moving) <= c <= max(common, common + moving)]
+    lo = np.min([k * c - m * abs(c) for c in ends], axis=0)
+    hi = np.max([k * c + m * abs(c) for c in ends], axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        d = np.log(v / reference) - k * common
-        shrunk = np.sign(d) * np.maximum(np.abs(d) - np.maximum(k, 1.0) * abs(common), 0.0)
-        out = reference * np.exp(shrunk)
+        d = np.log(v / reference)
+        out = reference * np.exp(d - np.clip(d, lo, hi))
     return np.where(np.isfinite(out) & (v > 0), out, v)
 
 

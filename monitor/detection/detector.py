@@ -116,6 +116,11 @@ class DetectorSettings:
 #: How far the spectrum's lines must move above its floor (log units; `Context.lines`) to
 #: be taken for a load change: beyond the few per cent their estimate scatters by.
 LINES_MOVED = 0.06
+#: How far a whole window's bands must move from those of the whole window before (the
+#: median of their features' log ratios) to be taken for a load on the move, which may move
+#: as far again by the next window: beyond the per cent or two they move by at a steady
+#: load, and the 5 % they seldom reach.
+FACTOR_STEP = 0.08
 
 
 class Context(NamedTuple):
@@ -159,6 +164,8 @@ class _Channel:
         self.name, self.bands, self.window, self.settings = name, tuple(bands), window, settings
         self.hop, self.floor, self.normalise, self.response = hop, floor, normalise, response
         self.common = 0.0  # log of the last whole window's common factor (`common_factor`)
+        self.before: np.ndarray | None = None  # the features of the last whole window
+        self.step = 0.0  # how far they moved from the whole window before, where a load did
         self.lines_moved = False  # the spectrum's lines moved as a load moves them (`Context`)
         self.hops_per_window = max(1, round(window / hop))
         n = len(self.bands)
@@ -307,12 +314,14 @@ class Detector:
             evidence of a fall: a sensor that goes dead is the health check's to report.
         normalise : float
             Judge each window's features over their common factor
-            (`monitor.detection.common_factor`; that of the whole window before it), up to
-            this far from 1 (log units; 0: not at all), less the allowance a load change of
-            that factor makes each band: what a load the rig does not measure does to every
-            band is taken out, what a defect does to some bands and not others is left. A
-            common factor beyond it is no load change within an operating bin (the bin would
-            change), so no more than it is taken out.
+            (`monitor.detection.common_factor`; that of the whole window before it, and
+            where the bands moved by `FACTOR_STEP` or more from the one before, every factor
+            on to as far again), up to this far from 1 (log units; 0: not at all),
+            less the allowance a load change of that factor makes each band: what a load
+            the rig does not measure does to every band is taken out, what a defect does to
+            some bands and not others is left. A common factor beyond it is no load change
+            within an operating bin (the bin would change), so no more than it is taken
+            out.
         response : LoadResponse, optional
             How the features follow the load (an order channel's indicators); default: as
             bands do, each with power 1 and all of them carriers of the common factor.
@@ -416,6 +425,14 @@ class Detector:
                 if whole:
                     common = min(max(common_factor(v, th.reference, ch.response),
                                      -ch.normalise), ch.normalise)
+                    # the bands reach a load step through filters of different delays; a
+                    # TSA's indicators come from one average, and its carriers, three mesh
+                    # harmonics, scatter too much from row to row to tell a load on the move
+                    # (not the move of the median itself: where a defect moved half the
+                    # features, the median jumps between the two halves from window to window)
+                    step = 0.0 if ch.before is None or ch.response is not None else (
+                        common_factor(v, ch.before))
+                    ch.before = v.copy()
                 c = ch.common
                 # where a gear's lines fill a few bands of many, the median of every band
                 # does not follow a load change, which their height above the floor does
@@ -423,7 +440,11 @@ class Detector:
                 ch.lines_moved = abs(lines) >= LINES_MOVED * (0.5 if ch.lines_moved else 1.0)
                 if ch.lines_moved and lines * c >= 0 and abs(lines) > abs(c):
                     c = min(max(lines, -ch.normalise), ch.normalise)
-                v = allowed(v, th.reference, c, ch.response)
+                # a load step moves the bands at slightly different moments: a window
+                # judged over the factor of the one before, as the load moves, is allowed
+                # every factor on to where that pace would take it
+                moving = min(max(c + ch.step, -ch.normalise), ch.normalise) - c
+                v = allowed(v, th.reference, c, ch.response, moving)
             ch.remember(tw, v, fresh)
             if th is None:
                 continue
@@ -431,7 +452,7 @@ class Detector:
             ch.arm(ctx.thresholds)
             alarms.extend(self._step(ch, tw, v, fresh, ctx.point, held))
             if common is not None:
-                ch.common = common
+                ch.step, ch.common = (step if abs(step) >= FACTOR_STEP else 0.0), common
         return alarms
 
     def _step(self, ch: _Channel, t: float, v: np.ndarray, fresh: np.ndarray,
