@@ -46,3 +46,18 @@ def test_a_baseline_s_variances_normalise_na4_from_then_on():
     na4 = [bb.name for bb in a.bands].index("na4")
     # a residual variance far below this one's makes NA4* far above its run-normalised NA4
     assert (b.peak[:, na4] > 10 * a.peak[:, na4]).all()
+
+
+def test_each_indicator_follows_a_louder_mesh_as_its_load_power_says():
+    """The whole signal ×1.2, as a load that scales the mesh and what it excites: each
+    indicator moves by 1.2 ** its power (NA4* and NB4* over the baseline's fixed variances)."""
+    p = GearboxParams()
+    sig = generate(p, 6.0, faults=[ToothFault(0.0, 1.0)], seed=3)
+    rows = []
+    for a in (1.0, 1.2):
+        features = OrderFeatures(p.fs, TRAIN, 0, p.nominal_rpm)
+        features.set_baseline(1e-3, 1e-3)
+        rows.append(np.concatenate([features.push(a * sig.vs, 0.0).peak,
+                                    features.flush().peak]))
+    expected = np.broadcast_to(1.2 ** features.load_powers, rows[0].shape)
+    np.testing.assert_allclose(rows[1] / rows[0], expected, rtol=1e-6)

@@ -23,10 +23,11 @@ from .bands import indicator_bands
 from .features import FeatureBatch
 from .order import GearTrain, OrderTracker
 
-#: The power of the mesh's scale each indicator follows (`OrderFeatures.load_powers`); the
-#: mesh harmonics and sidebands not named follow it as amplitudes.
+#: The power of the mesh's scale each indicator follows (`OrderFeatures.load_powers`), by
+#: name or by the start of it: the mesh harmonics (``mesh{z}_{h}x``) follow it as amplitudes,
+#: their sidebands' energies (``sideband{z}_{h}x``, units²) as squares.
 _LOAD_POWERS = {"fm0": 0.0, "fm4": 0.0, "er": 0.0, "na4": 4.0, "nb4": 4.0,
-                "residual_var": 2.0, "envelope_var": 2.0}
+                "residual_var": 2.0, "envelope_var": 2.0, "mesh": 1.0, "sideband": 2.0}
 #: Largest share of its highest mesh harmonic a channel's TSA may have lost to the angle's
 #: wander (`OrderTracker`'s ``max_smear``): a TSA smeared further measures nothing (NaN).
 MAX_SMEAR = 0.1
@@ -59,9 +60,9 @@ class OrderFeatures:
     load_powers : ndarray
         How each indicator follows a load change that scales the mesh by a factor ``a``: as
         ``a ** power`` (`monitor.detection.common_factor.LoadResponse`): the mesh harmonics
-        and their sidebands as amplitudes (1), the variances as their squares (2), NA4* and
-        NB4* as fourth moments over fixed variances (4), FM0, FM4 and the energy ratio as
-        ratios (0).
+        as amplitudes (1), their sidebands' energies and the variances as squares (2), NA4*
+        and NB4* as fourth moments over fixed variances (4), FM0, FM4 and the energy ratio
+        as ratios (0).
     load_carriers : ndarray of bool
         The mesh harmonics: a load change moves them all, a local defect little of them.
     """
@@ -77,7 +78,8 @@ class OrderFeatures:
         self.hop = self.tracker.revolutions / shaft_hz
         self.trailing = np.zeros((len(self.bands),) * 2, np.int64)
         names = self.tracker.names
-        self.load_powers = np.array([_LOAD_POWERS.get(n, 1.0) for n in names])
+        self.load_powers = np.array([_LOAD_POWERS[n] if n in _LOAD_POWERS else next(
+            p for k, p in _LOAD_POWERS.items() if n.startswith(k)) for n in names])
         self.load_carriers = np.array([n.startswith("mesh") for n in names])
         self._empty: FeatureBatch | None = None
 
