@@ -52,6 +52,28 @@ def test_a_mesh_whose_second_harmonic_is_stronger_is_found_at_its_fundamental():
     assert (mesh.teeth, round(mesh.mesh_hz, 1)) == (30, 744.0)
 
 
+def once_a_revolution(seed, fs, shaft, teeth, seconds=4.0):
+    """Three mesh harmonics modulated 5 % once a revolution (sidebands at ±1 shaft order
+    alone), the shaft's speed wandering some 0.05 % as a random walk, and white noise."""
+    rng = np.random.default_rng(seed)
+    n = int(seconds * fs)
+    theta = 2 * np.pi * np.cumsum(shaft * (1 + 2e-6 * np.cumsum(rng.standard_normal(n)))) / fs
+    x = sum(a * np.cos(h * teeth * theta) for h, a in ((1, 1.0), (2, 0.4), (3, 0.2)))
+    return (1 + 0.05 * np.cos(theta)) * x + 0.05 * rng.standard_normal(n)
+
+
+def test_a_mesh_modulated_once_a_revolution_is_found_or_not_guessed_a_tooth_off():
+    found = []
+    for fs, shaft, teeth in ((20_000.0, 25.0, 41), (10_000.0, 20.0, 23), (51_200.0, 30.0, 32)):
+        for seed in range(6):
+            mesh = find_mesh(once_a_revolution(seed, fs, shaft, teeth), fs)
+            if mesh is not None:  # the wander can smear a line past telling its count
+                assert mesh.teeth == teeth, (fs, seed, mesh)
+                assert mesh.shaft_hz == pytest.approx(shaft, rel=2e-3)
+                found.append(mesh)
+    assert len(found) >= 15
+
+
 @pytest.mark.parametrize("what", ["noise", "tone", "shaft harmonics"])
 def test_no_mesh_where_nothing_is_modulated_by_a_shaft(what):
     fs = 10_000.0

@@ -8,15 +8,21 @@ gear by eye that way; `find_mesh` does it on a stretch of healthy signal:
 1. the amplitude spectrum (Hann window, the whole stretch) over its running median (a band of
    `FLOOR_HZ`): how far each bin stands above the broadband floor;
 2. candidate meshes: the `CANDIDATES` most prominent lines from ``teeth[0] × shaft_hz[0]``
-   to 0.45 × the sampling rate;
+   to 0.45 × the sampling rate, but a peak beside one `OVERSHADOWED` times as prominent
+   (within half the slowest shaft rate: the speed's wander splits a tall line in a long
+   stretch);
 3. for each line and each tooth count, the shaft rate it implies, and how far the sidebands
    at ±1, 2, 3 × that rate stand above the floor (their geometric mean): the best tooth
-   count of each line;
+   count of each line, where it scores `COUNT_OVER_NEIGHBOURS` times a tooth more or fewer
+   (where the speed's wander smears the lines, their sidebands cannot tell those apart),
+   and where a tooth more or fewer would move the first sidebands by two bins or more;
 4. a mesh must stand above its sidebands (`MESH_OVER_SIDEBANDS`, and `MESH_OVER_NEAREST`
    above each of the two nearest): the harmonics of a shaft also form lines spaced by the
    shaft rate, but as a comb of like lines, none of which stands out from its neighbours;
    its sidebands must stand above the floor (`MIN_SIDEBANDS`, and so must one of the two
-   nearest), not far below the line (`SIDEBANDS_OF_LINE`), and be lines of their own,
+   nearest), the nearest not far below the line (`SIDEBANDS_OF_LINE`: a shaft's once-per-
+   revolution modulation makes those two above all), none `OVERSHADOWED` times above it (it
+   would be that one's sideband), and be lines of their own,
    above the spectrum halfway between them (`MIN_CONTRAST`), not the skirt of a broad line;
    of the whole fractions of the best shaft rate that explain them about as well
    (`SUBHARMONIC`), the slowest: the sidebands of every shaft harmonic are also spaced by a
@@ -78,6 +84,13 @@ MESH_OVER_NEAREST = 1.5
 #: Sidebands fainter than this share of the line (−40 dB) cannot be told from the skirt of a
 #: line that stands far above the floor, nor its tooth count from its neighbours'.
 SIDEBANDS_OF_LINE = 0.01
+#: The best tooth count of a line scores this many times a tooth more or fewer: where the
+#: speed's wander smears the lines, their sidebands cannot tell them apart.
+COUNT_OVER_NEIGHBOURS = 1.5
+#: A line is part of one that stands this many times further above the floor within half the
+#: slowest shaft rate (a line the speed's wander split), or a sideband of one at a sideband's
+#: place: no mesh of its own.
+OVERSHADOWED = 4.0
 #: A sideband is the mesh instead where its harmonics stand out this many times further
 #: than the line's (`_family_centre`).
 HARMONICS_OVER = 2.0
@@ -164,7 +177,10 @@ def find_mesh(x, fs: float, teeth: tuple[int, int] = (15, 200),
 
     best: Mesh | None = None
     z = np.arange(teeth[0], teeth[1] + 1)
+    split = int(0.5 * shaft_hz[0] / df)  # bins: a mesh's nearest lines lie a shaft rate away
     for i in lines:
+        if prominence[max(i - split, 0): i + split + 1].max() > OVERSHADOWED * prominence[i]:
+            continue
         f_mesh = _refined(amplitude, int(i)) * df
         rate = f_mesh / z
         ok = (rate >= shaft_hz[0]) & (rate <= shaft_hz[1])
@@ -188,12 +204,23 @@ def find_mesh(x, fs: float, teeth: tuple[int, int] = (15, 200),
                 if score[jm] >= SUBHARMONIC * score[j]:
                     j = jm
                     break
+        teeth_j = int(counts[j])
+        # a tooth more or fewer moves the k-th sidebands by k·f_mesh / z²: by less than two
+        # bins out to the furthest that stands above the floor, or fitting about as well
+        # (passing or not), the count is not known
+        fit = level * contrast
+        furthest = np.abs(_ORDERS)[side[j] >= MIN_SIDEBANDS].max(initial=1.0)
+        if (furthest * f_mesh / (teeth_j * (teeth_j + 1)) < 2 * df or COUNT_OVER_NEIGHBOURS
+                * max((fit[k] for k in (j - 1, j + 1) if 0 <= k < fit.size), default=0.0)
+                > score[j]):
+            continue
         line = float(prominence[i])
         if line < MESH_OVER_SIDEBANDS * level[j] or line < MESH_OVER_NEAREST * side[j, 2:4].max():
             continue
-        if level[j] < SIDEBANDS_OF_LINE * line:
+        if side[j].max() > OVERSHADOWED * line:
+            continue  # a sideband of a taller line
+        if side[j, 2:4].max() < SIDEBANDS_OF_LINE * line:
             continue  # too faint beside the line to be told from its own skirt
-        teeth_j = int(z[ok][j])
         # a mesh whose second (third …) harmonic is its strongest line: the fundamental
         # is a line that stands above its own sidebands and not far below the harmonic (not
         # one of the shaft's many harmonics), at a whole fraction of the teeth; where the
