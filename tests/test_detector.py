@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from monitor.detection.baseline import BaselineLearner
+from monitor.detection.common_factor import LoadResponse
 from monitor.detection.detector import Context, Detector, DetectorSettings
 from monitor.detection.profile import builtin_profile, from_dict
 from monitor.detection.thresholds import LimitSettings, build_thresholds
-from monitor.dsp.bands import band_table
+from monitor.dsp.bands import band_table, indicator_bands
 from monitor.dsp.features import FeatureBatch
 from monitor.dsp.pipeline import ChannelPipeline
 from monitor.errors import ConfigError
@@ -577,3 +578,32 @@ def test_a_load_step_that_reaches_one_band_a_window_early_raises_nothing():
     det.add_channel("vs", BANDS, window=0.2, hop=0.1, thresholds=th, normalise=0.15)
     batch = FeatureBatch(30.2 + 0.1 * np.arange(50), x[..., 0], x[..., 1], x[..., 2], BANDS)
     assert [a for a in det.update("vs", batch, "ok") if a.level != "normal"] == []
+
+
+def test_a_tsa_row_is_judged_over_its_own_factor_as_a_load_step_passes():
+    """A TSA's indicators come from one average of revolutions, all at once: its row is
+    judged over its own factor. Here the load steps from ×1.2 to ×0.8 through two TSAs that
+    straddle it (the mesh at ×1.13 and ×0.93), the residual's variance as its square. Judged
+    over the factor of the row before, the row at ×0.93 and the first at ×0.8 would each
+    stand 7–8 % below what it allows (an alert, before)."""
+    names = ("mesh30_1x", "mesh30_2x", "residual_var")
+    bands = indicator_bands(names)
+    response = LoadResponse(np.array([1.0, 1.0, 2.0]), np.array([True, True, False]))
+    rng = np.random.default_rng(9)
+
+    def rows(t0, common):  # a TSA is one number per row: its peak
+        x = np.array([1.0, 0.4, 0.02]) * np.exp(response.powers * common[:, None] + 0.005
+                                                 * rng.standard_normal((common.size, 3)))
+        return FeatureBatch(t0 + 0.4 * np.arange(common.size), x, np.full_like(x, np.nan),
+                            np.full_like(x, np.nan), bands)
+
+    learner = BaselineLearner("vs.tsa", fs=10_000.0, levels=0, mode="order", window=0.8,
+                              hop=0.4, seconds=30.0, names=names)
+    learner.push(rows(0.8, np.zeros(100)))
+    th = build_thresholds(None, "vs.tsa", fs=10_000.0, levels=0, mode="order", window=0.8,
+                          hop=0.4, baseline=learner.result(), names=names)
+    det = Detector("rig", DetectorSettings())
+    det.add_channel("vs.tsa", bands, window=0.8, hop=0.4, thresholds=th, normalise=0.15,
+                    response=response)
+    step = np.log(np.concatenate([np.full(10, 1.2), [1.13, 0.93], np.full(10, 0.8)]))
+    assert [a for a in det.update("vs.tsa", rows(41.0, step), "ok") if a.level != "normal"] == []

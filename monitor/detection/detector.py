@@ -314,14 +314,14 @@ class Detector:
             evidence of a fall: a sensor that goes dead is the health check's to report.
         normalise : float
             Judge each window's features over their common factor
-            (`monitor.detection.common_factor`; that of the whole window before it, and
-            where the bands moved by `FACTOR_STEP` or more from the one before, every factor
-            on to as far again), up to this far from 1 (log units; 0: not at all),
-            less the allowance a load change of that factor makes each band: what a load
-            the rig does not measure does to every band is taken out, what a defect does to
-            some bands and not others is left. A common factor beyond it is no load change
-            within an operating bin (the bin would change), so no more than it is taken
-            out.
+            (`monitor.detection.common_factor`; of bands, that of the whole window before,
+            and where they moved by `FACTOR_STEP` or more from the one before, every factor
+            on to as far again; of a TSA's indicators, their own), up to this far from 1
+            (log units; 0: not at all), less the allowance a load change of that factor
+            makes each band: what a load the rig does not measure does to every band is
+            taken out, what a defect does to some bands and not others is left. A common
+            factor beyond it is no load change within an operating bin (the bin would
+            change), so no more than it is taken out.
         response : LoadResponse, optional
             How the features follow the load (an order channel's indicators); default: as
             bands do, each with power 1 and all of them carriers of the common factor.
@@ -419,20 +419,22 @@ class Detector:
             th = ctx.thresholds
             common = None
             if ch.normalise and th is not None and th.source != "model":
-                # over the common factor of the whole window before: a lead row's bands,
-                # judged before the slower bands are in, see the factor the whole row of a
-                # longer run of blocks sees; and they alone would take a defect for load
+                # bands over the common factor of the whole window before: a lead row's
+                # bands, judged before the slower bands are in, see the factor the whole row
+                # of a longer run of blocks sees; and they alone would take a defect for load
                 if whole:
                     common = min(max(common_factor(v, th.reference, ch.response),
                                      -ch.normalise), ch.normalise)
-                    # the bands reach a load step through filters of different delays; a
-                    # TSA's indicators come from one average, and its carriers, three mesh
-                    # harmonics, scatter too much from row to row to tell a load on the move
-                    # (not the move of the median itself: where a defect moved half the
-                    # features, the median jumps between the two halves from window to window)
+                    # the bands reach a load step through filters of different delays (the
+                    # median of their moves, not the move of their median: where a defect
+                    # moved half of them, the median jumps between the halves)
                     step = 0.0 if ch.before is None or ch.response is not None else (
                         common_factor(v, ch.before))
                     ch.before = v.copy()
+                    if ch.response is not None:
+                        # a TSA's indicators come from one average, all at once: its row is
+                        # judged over its own factor, which moves with a load step in it
+                        ch.common = common
                 c = ch.common
                 # where a gear's lines fill a few bands of many, the median of every band
                 # does not follow a load change, which their height above the floor does
