@@ -408,10 +408,11 @@ def test_a_channel_whose_source_opens_late_leaves_the_others_latches_alone(tmp_p
 # -- falling behind real time ---------------------------------------------------------------
 
 def slow_recording(path: Path, fs: float = 200_000.0) -> Path:
-    """0.2 s of noise, a pause of 19.8 s, then 0.01 s more, as CSV with a time column."""
+    """0.2 s of noise, a pause of 19.8 s, then 1 ms more (short enough to be judged within
+    max_lag itself), as CSV with a time column."""
     rng = np.random.default_rng(1)
     t = np.concatenate([np.arange(round(0.2 * fs)),
-                        round(20 * fs) + np.arange(round(0.01 * fs))]) / fs
+                        round(20 * fs) + np.arange(round(0.001 * fs))]) / fs
     with open(path, "w") as f:
         f.write(f"# fs = {fs:g}\nt,vs\n")
         np.savetxt(f, np.column_stack([t, rng.standard_normal(t.size)]), fmt="%.6f,%.5f")
