@@ -45,11 +45,11 @@ def allowed(v: np.ndarray, reference: np.ndarray, common: float,
     change would."""
     k = 1.0 if response is None else response.powers[:, None]
     m = np.maximum(k, 1.0)
-    # the allowed log ratios over c in [c1, c2]: bounds linear in c but for a kink at 0
-    ends = [c for c in (common, common + moving, 0.0)
-            if min(common, common + moving) <= c <= max(common, common + moving)]
-    lo = np.min([k * c - m * abs(c) for c in ends], axis=0)
-    hi = np.max([k * c + m * abs(c) for c in ends], axis=0)
+    # the allowed log ratios over c from common to common + moving: each c's range holds 0
+    # (m >= k >= 0), so their union spans the two ends'
+    ends = common, common + moving
+    lo = np.minimum(*(k * c - m * abs(c) for c in ends))
+    hi = np.maximum(*(k * c + m * abs(c) for c in ends))
     with np.errstate(divide="ignore", invalid="ignore"):
         d = np.log(v / reference)
         out = reference * np.exp(d - np.clip(d, lo, hi))

@@ -425,16 +425,16 @@ class Detector:
                 if whole:
                     common = min(max(common_factor(v, th.reference, ch.response),
                                      -ch.normalise), ch.normalise)
-                    # the bands reach a load step through filters of different delays (the
-                    # median of their moves, not the move of their median: where a defect
-                    # moved half of them, the median jumps between the halves)
-                    step = 0.0 if ch.before is None or ch.response is not None else (
-                        common_factor(v, ch.before))
-                    ch.before = v.copy()
-                    if ch.response is not None:
+                    if ch.response is None:
+                        # the bands reach a load step through filters of different delays
+                        # (the median of their moves, not the move of their median: where a
+                        # defect moved half of them, the median jumps between the halves)
+                        step = 0.0 if ch.before is None else common_factor(v, ch.before)
+                        ch.before = v.copy()
+                    else:
                         # a TSA's indicators come from one average, all at once: its row is
                         # judged over its own factor, which moves with a load step in it
-                        ch.common = common
+                        step, ch.common = 0.0, common
                 c = ch.common
                 # where a gear's lines fill a few bands of many, the median of every band
                 # does not follow a load change, which their height above the floor does
